@@ -1,0 +1,72 @@
+//! The paper's controller, dimension-generic (any output dimension l): the reference model (4),
+//! the unit vector control (12), the modulation function (8)/(10), the ordered set of
+//! pre-compensators S_q and the monitoring function (13)–(15) that switches among them.
+//!
+//! Pure: no GPU, no I/O, no globals. Signals are `nalgebra::DVector<f64>` of length l.
+//! Other controllers (baselines) implement [`Controller`] beside [`SmcMonitor`].
+
+mod modulation;
+mod monitor;
+mod precomp;
+mod reference;
+mod smc;
+mod uvc;
+
+pub use modulation::Modulation;
+pub use monitor::{MonitorStep, MonitoringFunction};
+pub use precomp::{PreCompensators, is_hurwitz};
+pub use reference::{ReferenceModel, ReferenceSignal};
+pub use smc::SmcMonitor;
+pub use uvc::UnitVectorControl;
+
+use nalgebra::DVector;
+
+/// One switch of the pre-compensator: at time `t` the monitor's counter became `k` and the
+/// index moved from `from` to `to`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Switch {
+    pub t: f64,
+    pub k: usize,
+    pub from: usize,
+    pub to: usize,
+}
+
+/// What a controller computed from one measurement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlStep {
+    /// The control u (for the visual servo: Cartesian velocity, mm/s).
+    pub u: DVector<f64>,
+    /// Reference model output y_m(t) (4).
+    pub ym: DVector<f64>,
+    /// Tracking error e = y − y_m (3).
+    pub e: DVector<f64>,
+    /// |e|.
+    pub e_norm: f64,
+    /// Monitoring function φ_m(t) (14), after any switch at this sample.
+    pub phi_m: f64,
+    /// Index q of the pre-compensator in use.
+    pub q: usize,
+    /// Number of switches so far (the k of (13)).
+    pub k: usize,
+    /// Modulation ρ (10) used for u.
+    pub rho: f64,
+    /// The switch that happened at this sample, if any.
+    pub switch: Option<Switch>,
+}
+
+/// An output-feedback controller: sees the measured output y at sample times, returns u.
+///
+/// The closed loop ([`crate::sim`]) only knows this trait, so baselines plug in beside the
+/// paper's [`SmcMonitor`].
+pub trait Controller {
+    /// Output (and input) dimension l.
+    fn dim(&self) -> usize;
+    /// Short name for logs and summaries.
+    fn name(&self) -> &str;
+    /// Compute u from the measurement y at time t (t non-decreasing between calls). The first
+    /// call initialises the reference model with y_m(0) = y(0).
+    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep;
+    /// No measurement at time t (target lost): advance the internal state, command u = 0 and
+    /// make no switching decision. `last_y` is the last good measurement, for the log.
+    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep;
+}

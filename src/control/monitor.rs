@@ -1,0 +1,88 @@
+/// The monitoring function (13)–(15). On [t_k, t_{k+1}):
+/// φ_k(t) = |e(t_k)| e^{−λ_m (t − t_k)} + a(k) e^{−λ_c t} + offset, a(k) = a₀ + a₁ k.
+/// At the first sample t > t_k where |e(t)| ≥ φ_k(t), the pre-compensator index advances,
+/// k ← k + 1 and t_{k+1} ← t (15), so |e| ≤ φ_m holds at every sample (16).
+///
+/// The paper uses a(k) = k + 1, λ_m = λ_c = 0.9 and adds a constant 15 px against noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MonitoringFunction {
+    pub lambda_m: f64,
+    pub lambda_c: f64,
+    pub offset: f64,
+    pub a0: f64,
+    pub a1: f64,
+    k: usize,
+    t_k: f64,
+    e_tk: f64,
+}
+
+/// The monitor's verdict at one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MonitorStep {
+    /// φ_m(t), after a switch at this sample if there was one.
+    pub phi: f64,
+    /// Whether |e(t)| reached φ_k(t), so the index must advance now.
+    pub switched: bool,
+}
+
+impl MonitoringFunction {
+    pub fn new(lambda_m: f64, lambda_c: f64, offset: f64, a0: f64, a1: f64) -> Self {
+        MonitoringFunction { lambda_m, lambda_c, offset, a0, a1, k: 0, t_k: 0.0, e_tk: 0.0 }
+    }
+
+    /// The paper's constants: λ_m = λ_c = 0.9, a(k) = k + 1, offset 15 px.
+    pub fn paper() -> Self {
+        Self::new(0.9, 0.9, 15.0, 1.0, 1.0)
+    }
+
+    /// Start the first interval at t₀ with |e(t₀)|.
+    pub fn start(&mut self, t0: f64, e_norm: f64) {
+        self.k = 0;
+        self.t_k = t0;
+        self.e_tk = e_norm;
+    }
+
+    /// a(k).
+    pub fn a(&self, k: usize) -> f64 {
+        self.a0 + self.a1 * k as f64
+    }
+
+    /// Number of switches so far.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// φ_k(t) for the current interval (13)–(14).
+    pub fn phi(&self, t: f64) -> f64 {
+        self.e_tk * (-self.lambda_m * (t - self.t_k)).exp() + self.a(self.k) * (-self.lambda_c * t).exp() + self.offset
+    }
+
+    /// Evaluate at a sample: switch if |e(t)| ≥ φ_k(t) and t > t_k (15).
+    pub fn update(&mut self, t: f64, e_norm: f64) -> MonitorStep {
+        let switched = t > self.t_k && e_norm >= self.phi(t);
+        if switched {
+            self.k += 1;
+            self.t_k = t;
+            self.e_tk = e_norm;
+        }
+        MonitorStep { phi: self.phi(t), switched }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn switches_when_error_reaches_phi_and_stays_below_after() {
+        let mut m = MonitoringFunction::paper();
+        m.start(0.0, 0.0);
+        assert!(!m.update(0.0, 100.0).switched, "no switch at t_k itself");
+        let s = m.update(0.1, 3.0);
+        assert!(!s.switched && (s.phi - (15.0 + (-0.09f64).exp())).abs() < 1e-12);
+        let s = m.update(0.2, 40.0);
+        assert!(s.switched && s.phi > 40.0 && m.k() == 1);
+        // a(1) = 2: the bound at the new interval includes 2 e^{−λ_c t}.
+        assert!((s.phi - (40.0 + 2.0 * (-0.18f64).exp() + 15.0)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,118 @@
+use nalgebra::DMatrix;
+
+/// The ordered finite set 𝒬 of static pre-compensators S_q of (A1)(iii), cycled through by the
+/// monitoring function: after S_{N−1} comes S₀ again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreCompensators {
+    set: Vec<DMatrix<f64>>,
+}
+
+impl PreCompensators {
+    /// The paper's set for the image plane (Sec. VII-B): S₀ = [0 1; −1 0], S₁ = I,
+    /// S₂ = [0 −1; 1 0], S₃ = −I, i.e. S_q = R(θ_q) with θ_q = −π/2, 0, π/2, π. With
+    /// K_p = λ D R(ψ), −K_p S_q is Hurwitz exactly when cos(ψ + θ_q) > 0.
+    pub fn image_plane() -> Self {
+        let m = |a: f64, b: f64, c: f64, d: f64| DMatrix::from_row_slice(2, 2, &[a, b, c, d]);
+        PreCompensators {
+            set: vec![m(0.0, 1.0, -1.0, 0.0), m(1.0, 0.0, 0.0, 1.0), m(0.0, -1.0, 1.0, 0.0), m(-1.0, 0.0, 0.0, -1.0)],
+        }
+    }
+
+    /// The SISO set of the paper's remark on (A1): S₀ = −1, S₁ = +1.
+    pub fn sign() -> Self {
+        PreCompensators { set: vec![DMatrix::from_element(1, 1, -1.0), DMatrix::from_element(1, 1, 1.0)] }
+    }
+
+    /// A user-given set: non-empty, every matrix l×l, entries finite, each invertible (a
+    /// singular S_q could never make −K_p S_q Hurwitz).
+    pub fn new(set: Vec<DMatrix<f64>>) -> Result<Self, String> {
+        let l = set.first().ok_or("the pre-compensator set is empty")?.nrows();
+        for (i, s) in set.iter().enumerate() {
+            if s.nrows() != l || s.ncols() != l || l == 0 {
+                return Err(format!("S_{i} is {}×{}, expected {l}×{l}", s.nrows(), s.ncols()));
+            }
+            if s.iter().any(|x| !x.is_finite()) {
+                return Err(format!("S_{i} has a non-finite entry"));
+            }
+            if s.determinant().abs() < 1e-12 {
+                return Err(format!("S_{i} is singular"));
+            }
+        }
+        Ok(PreCompensators { set })
+    }
+
+    pub fn len(&self) -> usize {
+        self.set.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.set.is_empty()
+    }
+
+    /// Dimension l of the matrices.
+    pub fn dim(&self) -> usize {
+        self.set[0].nrows()
+    }
+
+    /// S_q (indices wrap around).
+    pub fn get(&self, q: usize) -> &DMatrix<f64> {
+        &self.set[q % self.set.len()]
+    }
+
+    /// The index that follows q in the cycle.
+    pub fn next(&self, q: usize) -> usize {
+        (q + 1) % self.set.len()
+    }
+
+    pub fn matrices(&self) -> &[DMatrix<f64>] {
+        &self.set
+    }
+}
+
+/// Whether every eigenvalue of `m` has a strictly negative real part.
+pub fn is_hurwitz(m: &DMatrix<f64>) -> bool {
+    m.is_square() && m.clone().complex_eigenvalues().iter().all(|z| z.re < 0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+
+    /// The Hurwitz table of DESIGN.md: for ψ on a 1° grid, −K_p S_q is Hurwitz exactly when
+    /// cos(ψ + θ_q) > 0. Angles where cos is within 1e-9 of 0 are marginal and skipped.
+    #[test]
+    fn hurwitz_table_on_one_degree_grid() {
+        let cam = Camera::default();
+        let set = PreCompensators::image_plane();
+        let theta_q = [-std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2, std::f64::consts::PI];
+        let mut checked = 0;
+        for deg in -180..180 {
+            let psi = (deg as f64).to_radians();
+            let kp = DMatrix::from_iterator(2, 2, cam.kp(psi).iter().copied());
+            let mut stable = 0;
+            for (q, &tq) in theta_q.iter().enumerate() {
+                let c = (psi + tq).cos();
+                if c.abs() < 1e-9 {
+                    continue;
+                }
+                let h = is_hurwitz(&(-(&kp * set.get(q))));
+                assert_eq!(h, c > 0.0, "ψ = {deg}°, q = {q}");
+                stable += h as usize;
+                checked += 1;
+            }
+            assert!(stable >= 1, "ψ = {deg}°: no stabilising S_q");
+        }
+        assert!(checked > 1400);
+    }
+
+    #[test]
+    fn rejects_bad_sets() {
+        assert!(PreCompensators::new(vec![]).is_err());
+        let a = DMatrix::identity(2, 2);
+        let b = DMatrix::identity(3, 3);
+        assert!(PreCompensators::new(vec![a.clone(), b]).is_err());
+        assert!(PreCompensators::new(vec![DMatrix::zeros(2, 2)]).is_err());
+        assert!(PreCompensators::new(vec![a]).is_ok());
+    }
+}

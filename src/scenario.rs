@@ -1,0 +1,672 @@
+//! Scenarios: everything a run needs (arm, camera and its ψ schedule, reference, controller,
+//! monitor, timing, noise, duration, seed) as a TOML document, validated on load, plus the
+//! built-in scenarios.
+//!
+//! Every section and key is optional in a file: what is left out takes the value of the `paper`
+//! scenario's defaults. Unknown keys are errors. Loading never panics: every failure is an
+//! [`Error::Input`] naming the key (or file) and what is wrong.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+use std::path::Path;
+
+use nalgebra::{DMatrix, DVector, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::Error;
+use crate::camera::{Camera, PsiEvent, PsiSchedule};
+use crate::control::{
+    Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
+};
+use crate::kinematics::Arm;
+
+/// A complete scenario. `Scenario::default()` is the `paper` scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Seed of every random stream (measurement and image noise).
+    pub seed: u64,
+    pub timing: Timing,
+    pub arm: ArmSpec,
+    pub camera: CameraSpec,
+    pub reference: ReferenceSpec,
+    pub controller: ControllerSpec,
+    pub monitor: MonitorSpec,
+    pub noise: NoiseSpec,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Timing {
+    /// Camera frame rate, frames/s (the paper: 30).
+    pub fps: f64,
+    /// Command latency L, s: the command computed from frame n acts from t_n + L.
+    pub latency: f64,
+    /// Fixed step of the arm's integration between command changes, s.
+    pub inner_step: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSpec {
+    pub l1: f64,
+    pub l2: f64,
+    /// Initial joint angles θ(0), rad.
+    pub theta0: [f64; 2],
+    pub max_joint_speed: f64,
+    /// Manipulability |sin θ₂| below which damped least squares replaces J⁻¹.
+    pub singular_threshold: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSpec {
+    pub f0: f64,
+    pub z0: f64,
+    pub alpha: [f64; 2],
+    pub width: u32,
+    pub height: u32,
+    /// Principal point c, px (default: image centre).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub centre: Option<[f64; 2]>,
+    /// World point x_c on the optical axis, mm. Give this or `initial_image`, not both.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub axis_world: Option<[f64; 2]>,
+    /// Where the disc appears at t = 0 (at ψ(0)), px; x_c is derived from it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_image: Option<[f64; 2]>,
+    pub psi: PsiSpec,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PsiSpec {
+    /// ψ(0), rad.
+    pub initial: f64,
+    /// Changes of ψ, in time order.
+    pub events: Vec<PsiEventSpec>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PsiEventSpec {
+    Step { t: f64, to: f64 },
+    Ramp { t0: f64, t1: f64, to: f64 },
+    AfterSwitch { switch: usize, delay: f64, to: f64 },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceSpec {
+    /// "circle" (24)–(25), "sine" or "hold".
+    pub kind: String,
+    /// γ_i of A_m = −diag(γ) (4); its length is the output dimension l.
+    pub gamma: Vec<f64>,
+    /// Circle radius R, px.
+    pub radius: f64,
+    /// ω_r, rad/s (circle and sine).
+    pub omega: f64,
+    /// Sine amplitude, px.
+    pub amplitude: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSpec {
+    /// "smc": unit vector control with monitoring function (the paper's).
+    pub kind: String,
+    /// c ≥ |K_p⁻¹| of (A1), mm/px.
+    pub c: f64,
+    /// c_d of (10).
+    pub c_d: f64,
+    /// δ of (10), mm/s.
+    pub delta: f64,
+    /// Boundary layer ε of u = −S_q ρ e/(|e| + ε), px (0: pure unit vector).
+    pub epsilon: f64,
+    /// Index of the first pre-compensator.
+    pub initial_q: usize,
+    /// "image-plane", "sign", or an explicit list of l×l matrices (rows).
+    pub precompensators: PreCompSpec,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PreCompSpec {
+    Named(String),
+    Explicit(Vec<Vec<Vec<f64>>>),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorSpec {
+    pub lambda_m: f64,
+    pub lambda_c: f64,
+    /// Constant added to φ_m against noise, px (the paper: 15).
+    pub offset: f64,
+    /// a(k) = a0 + a1·k (the paper: k + 1).
+    pub a0: f64,
+    pub a1: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseSpec {
+    /// σ of Gaussian noise added to the ideal measurement, px per coordinate.
+    pub measurement_px: f64,
+    /// σ of per-pixel image noise for rendered measurement, grey levels.
+    pub image_sigma: f64,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Timing { fps: 30.0, latency: 0.035, inner_step: 0.001 }
+    }
+}
+
+impl Default for ArmSpec {
+    fn default() -> Self {
+        let a = Arm::default();
+        ArmSpec {
+            l1: a.l1,
+            l2: a.l2,
+            theta0: [0.6, 2.2],
+            max_joint_speed: a.max_joint_speed,
+            singular_threshold: a.singular_threshold,
+        }
+    }
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        let c = Camera::default();
+        CameraSpec {
+            f0: c.f0,
+            z0: c.z0,
+            alpha: c.alpha,
+            width: c.size[0],
+            height: c.size[1],
+            centre: None,
+            axis_world: None,
+            initial_image: Some([330.0, 275.0]),
+            psi: PsiSpec::default(),
+        }
+    }
+}
+
+impl Default for PsiSpec {
+    fn default() -> Self {
+        PsiSpec { initial: PI, events: Vec::new() }
+    }
+}
+
+impl Default for ReferenceSpec {
+    fn default() -> Self {
+        ReferenceSpec { kind: "circle".into(), gamma: vec![1.0, 1.0], radius: 40.0, omega: PI / 5.0, amplitude: 0.0 }
+    }
+}
+
+impl Default for ControllerSpec {
+    fn default() -> Self {
+        let m = Modulation::default();
+        ControllerSpec {
+            kind: "smc".into(),
+            c: m.c,
+            c_d: m.c_d,
+            delta: m.delta,
+            epsilon: 0.0,
+            initial_q: 0,
+            precompensators: PreCompSpec::Named("image-plane".into()),
+        }
+    }
+}
+
+impl Default for MonitorSpec {
+    fn default() -> Self {
+        MonitorSpec { lambda_m: 0.9, lambda_c: 0.9, offset: 15.0, a0: 1.0, a1: 1.0 }
+    }
+}
+
+impl Default for NoiseSpec {
+    fn default() -> Self {
+        NoiseSpec { measurement_px: 0.3, image_sigma: 4.0 }
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        paper()
+    }
+}
+
+/// The built-in `paper` scenario: DESIGN.md, "The paper's experiment".
+fn paper() -> Scenario {
+    Scenario {
+        name: "paper".into(),
+        description: "The paper's experiment: ψ = π against a nominal π/2, ψ steps to π/2 after the 2nd switch; expect S0→S1→S2→S3→S0".into(),
+        duration: 40.0,
+        seed: 1,
+        timing: Timing::default(),
+        arm: ArmSpec::default(),
+        camera: CameraSpec {
+            psi: PsiSpec { initial: PI, events: vec![PsiEventSpec::AfterSwitch { switch: 2, delay: 0.1, to: FRAC_PI_2 }] },
+            ..CameraSpec::default()
+        },
+        reference: ReferenceSpec::default(),
+        controller: ControllerSpec::default(),
+        monitor: MonitorSpec::default(),
+        noise: NoiseSpec::default(),
+    }
+}
+
+/// A built-in scenario: its name and constructor (the description is in the scenario itself).
+type Builtin = (&'static str, fn() -> Scenario);
+
+const BUILTINS: &[Builtin] = &[
+    ("paper", paper),
+    ("paper-fixed", || Scenario {
+        name: "paper-fixed".into(),
+        description: "The paper's setup with ψ = π throughout; expect S0→S1→S2→S3, then tracking".into(),
+        camera: CameraSpec { psi: PsiSpec { initial: PI, events: vec![] }, ..CameraSpec::default() },
+        ..paper()
+    }),
+    ("aligned", || Scenario {
+        name: "aligned".into(),
+        description: "Nominal camera ψ = π/2, so S0 is right from the start: expect no switch".into(),
+        camera: CameraSpec { psi: PsiSpec { initial: FRAC_PI_2, events: vec![] }, ..CameraSpec::default() },
+        ..paper()
+    }),
+];
+
+/// Names and one-line descriptions of the built-in scenarios.
+pub fn builtins() -> Vec<(String, String)> {
+    BUILTINS.iter().map(|(n, f)| (n.to_string(), f().description)).collect()
+}
+
+/// The built-in scenario `name`.
+pub fn builtin(name: &str) -> Result<Scenario, Error> {
+    BUILTINS.iter().find(|(n, _)| *n == name).map(|(_, f)| f()).ok_or_else(|| {
+        let names: Vec<&str> = BUILTINS.iter().map(|(n, _)| *n).collect();
+        Error::Input(format!("unknown scenario '{name}' (built-ins: {})", names.join(", ")))
+    })
+}
+
+/// Load a scenario by built-in name or file path (a path is anything with a `/` or a `.toml`
+/// suffix, or an existing file), apply `KEY=VALUE` overrides, and validate.
+pub fn load(spec: &str, overrides: &[String]) -> Result<Scenario, Error> {
+    let (origin, table) = if spec.ends_with(".toml") || spec.contains('/') || Path::new(spec).is_file() {
+        let text = std::fs::read_to_string(spec)
+            .map_err(|e| Error::Input(format!("scenario file {spec}: {}", crate::io_reason(&e))))?;
+        let table: toml::Table = toml::from_str(&text).map_err(|e| toml_error(spec, &text, &e))?;
+        (spec.to_string(), table)
+    } else {
+        let sc = builtin(spec)?;
+        let table = toml::Table::try_from(&sc).map_err(|e| Error::Input(format!("scenario {spec}: {e}")))?;
+        (format!("scenario {spec}"), table)
+    };
+    from_table(&origin, table, overrides)
+}
+
+/// Parse TOML text as a scenario (for tests and library users).
+pub fn from_toml(origin: &str, text: &str) -> Result<Scenario, Error> {
+    let table: toml::Table = toml::from_str(text).map_err(|e| toml_error(origin, text, &e))?;
+    from_table(origin, table, &[])
+}
+
+fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> Error {
+    let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+    let msg = e.message().lines().next().unwrap_or("invalid TOML").trim();
+    match line {
+        Some(l) => Error::Input(format!("{origin}: line {l}: {msg}")),
+        None => Error::Input(format!("{origin}: {msg}")),
+    }
+}
+
+fn from_table(origin: &str, mut table: toml::Table, overrides: &[String]) -> Result<Scenario, Error> {
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    let sc: Scenario = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner().to_string();
+        let inner = inner.lines().next().unwrap_or("").trim().to_string();
+        if path == "." || path.is_empty() {
+            Error::Input(format!("{origin}: {inner}"))
+        } else {
+            Error::Input(format!("{origin}: key `{path}`: {inner}"))
+        }
+    })?;
+    sc.validate().map_err(|m| Error::Input(format!("{origin}: {m}")))?;
+    Ok(sc)
+}
+
+/// `a.b.c=VALUE`: VALUE is read as a TOML value (number, bool, array, …), else as a string.
+fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
+    let (key, raw) = o.split_once('=').ok_or_else(|| Error::Input(format!("--set {o}: expected KEY=VALUE")))?;
+    let key = key.trim();
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(Error::Input(format!("--set {o}: bad key '{key}'")));
+    }
+    let value = match toml::from_str::<toml::Table>(&format!("v = {}", raw.trim())) {
+        Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let mut cur = table;
+    for p in &parts[..parts.len() - 1] {
+        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = entry.as_table_mut().ok_or_else(|| Error::Input(format!("--set {o}: `{p}` is not a table")))?;
+    }
+    cur.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+/// Validation helpers: each returns "key: what is wrong (got X)".
+fn finite(key: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() { Ok(()) } else { Err(format!("key `{key}`: must be a finite number (got {v})")) }
+}
+fn positive(key: &str, v: f64) -> Result<(), String> {
+    finite(key, v)?;
+    if v > 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be > 0 (got {v})")) }
+}
+fn non_negative(key: &str, v: f64) -> Result<(), String> {
+    finite(key, v)?;
+    if v >= 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be ≥ 0 (got {v})")) }
+}
+
+impl Scenario {
+    /// Check every value; the message names the key and what is wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
+            return Err("key `name`: must not be empty".into());
+        }
+        positive("duration", self.duration)?;
+        if self.duration > 1e6 {
+            return Err(format!("key `duration`: at most 1e6 s (got {})", self.duration));
+        }
+        let t = &self.timing;
+        positive("timing.fps", t.fps)?;
+        if t.fps > 10_000.0 {
+            return Err(format!("key `timing.fps`: at most 10000 (got {})", t.fps));
+        }
+        non_negative("timing.latency", t.latency)?;
+        positive("timing.inner_step", t.inner_step)?;
+        if t.inner_step > 1.0 / t.fps {
+            return Err(format!("key `timing.inner_step`: must not exceed the frame period 1/fps = {} s", 1.0 / t.fps));
+        }
+        let a = &self.arm;
+        positive("arm.l1", a.l1)?;
+        positive("arm.l2", a.l2)?;
+        finite("arm.theta0[0]", a.theta0[0])?;
+        finite("arm.theta0[1]", a.theta0[1])?;
+        positive("arm.max_joint_speed", a.max_joint_speed)?;
+        positive("arm.singular_threshold", a.singular_threshold)?;
+        if a.singular_threshold >= 1.0 {
+            return Err("key `arm.singular_threshold`: must be < 1 (it is a bound on |sin θ₂|)".into());
+        }
+        let c = &self.camera;
+        positive("camera.f0", c.f0)?;
+        positive("camera.z0", c.z0)?;
+        positive("camera.alpha[0]", c.alpha[0])?;
+        positive("camera.alpha[1]", c.alpha[1])?;
+        for (k, v) in [("camera.width", c.width), ("camera.height", c.height)] {
+            if !(16..=8192).contains(&v) {
+                return Err(format!("key `{k}`: must be in 16..=8192 px (got {v})"));
+            }
+        }
+        for (k, p) in [
+            ("camera.centre", c.centre),
+            ("camera.axis_world", c.axis_world),
+            ("camera.initial_image", c.initial_image),
+        ] {
+            if let Some(p) = p {
+                finite(&format!("{k}[0]"), p[0])?;
+                finite(&format!("{k}[1]"), p[1])?;
+            }
+        }
+        if c.axis_world.is_some() && c.initial_image.is_some() {
+            return Err("camera: give `axis_world` or `initial_image`, not both".into());
+        }
+        finite("camera.psi.initial", c.psi.initial)?;
+        let mut last_t = 0.0f64;
+        let mut last_switch = 0usize;
+        for (i, ev) in c.psi.events.iter().enumerate() {
+            let key = format!("camera.psi.events[{i}]");
+            match *ev {
+                PsiEventSpec::Step { t, to } => {
+                    non_negative(&format!("{key}.t"), t)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if t < last_t {
+                        return Err(format!("key `{key}.t`: events out of order ({t} < {last_t})"));
+                    }
+                    last_t = t;
+                }
+                PsiEventSpec::Ramp { t0, t1, to } => {
+                    non_negative(&format!("{key}.t0"), t0)?;
+                    finite(&format!("{key}.t1"), t1)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if t1 <= t0 {
+                        return Err(format!("key `{key}.t1`: must be > t0 ({t1} ≤ {t0})"));
+                    }
+                    if t0 < last_t {
+                        return Err(format!("key `{key}.t0`: events out of order ({t0} < {last_t})"));
+                    }
+                    last_t = t1;
+                }
+                PsiEventSpec::AfterSwitch { switch, delay, to } => {
+                    non_negative(&format!("{key}.delay"), delay)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if switch == 0 {
+                        return Err(format!("key `{key}.switch`: switches count from 1"));
+                    }
+                    if switch < last_switch {
+                        return Err(format!("key `{key}.switch`: events out of order ({switch} < {last_switch})"));
+                    }
+                    last_switch = switch;
+                }
+            }
+        }
+        let r = &self.reference;
+        if r.gamma.is_empty() {
+            return Err("key `reference.gamma`: must not be empty (its length is the output dimension)".into());
+        }
+        for (i, g) in r.gamma.iter().enumerate() {
+            positive(&format!("reference.gamma[{i}]"), *g)?;
+        }
+        non_negative("reference.radius", r.radius)?;
+        finite("reference.omega", r.omega)?;
+        finite("reference.amplitude", r.amplitude)?;
+        match r.kind.as_str() {
+            "circle" if r.gamma.len() != 2 => {
+                return Err(format!("key `reference.gamma`: a circle needs l = 2 (got {} values)", r.gamma.len()));
+            }
+            "circle" | "sine" | "hold" => {}
+            k => return Err(format!("key `reference.kind`: unknown '{k}' (circle, sine, hold)")),
+        }
+        let k = &self.controller;
+        if k.kind != "smc" {
+            return Err(format!("key `controller.kind`: unknown '{}' (smc)", k.kind));
+        }
+        positive("controller.c", k.c)?;
+        positive("controller.c_d", k.c_d)?;
+        non_negative("controller.delta", k.delta)?;
+        non_negative("controller.epsilon", k.epsilon)?;
+        let set = self.precompensators()?;
+        if set.dim() != self.dim() {
+            return Err(format!(
+                "key `controller.precompensators`: matrices are {0}×{0} but the output dimension (length of reference.gamma) is {1}",
+                set.dim(),
+                self.dim()
+            ));
+        }
+        if k.initial_q >= set.len() {
+            return Err(format!("key `controller.initial_q`: {} but the set has {} matrices", k.initial_q, set.len()));
+        }
+        let m = &self.monitor;
+        positive("monitor.lambda_m", m.lambda_m)?;
+        positive("monitor.lambda_c", m.lambda_c)?;
+        non_negative("monitor.offset", m.offset)?;
+        positive("monitor.a0", m.a0)?;
+        positive("monitor.a1", m.a1)?;
+        non_negative("noise.measurement_px", self.noise.measurement_px)?;
+        non_negative("noise.image_sigma", self.noise.image_sigma)?;
+        if self.dim() != 2 {
+            return Err(format!("key `reference.gamma`: the visual servo has l = 2 outputs (got {})", self.dim()));
+        }
+        Ok(())
+    }
+
+    /// Output dimension l (length of `reference.gamma`).
+    pub fn dim(&self) -> usize {
+        self.reference.gamma.len()
+    }
+
+    pub fn precompensators(&self) -> Result<PreCompensators, String> {
+        let key = "key `controller.precompensators`";
+        match &self.controller.precompensators {
+            PreCompSpec::Named(n) if n == "image-plane" => Ok(PreCompensators::image_plane()),
+            PreCompSpec::Named(n) if n == "sign" => Ok(PreCompensators::sign()),
+            PreCompSpec::Named(n) => {
+                Err(format!("{key}: unknown set '{n}' (image-plane, sign, or a list of matrices)"))
+            }
+            PreCompSpec::Explicit(list) => {
+                let mut mats = Vec::new();
+                for (i, rows) in list.iter().enumerate() {
+                    let n = rows.len();
+                    if n == 0 || rows.iter().any(|r| r.len() != n) {
+                        return Err(format!("{key}: S_{i} is not a square matrix"));
+                    }
+                    mats.push(DMatrix::from_fn(n, n, |r, c| rows[r][c]));
+                }
+                PreCompensators::new(mats).map_err(|m| format!("{key}: {m}"))
+            }
+        }
+    }
+
+    pub fn arm(&self) -> Arm {
+        let a = &self.arm;
+        Arm { l1: a.l1, l2: a.l2, max_joint_speed: a.max_joint_speed, singular_threshold: a.singular_threshold }
+    }
+
+    pub fn theta0(&self) -> Vector2<f64> {
+        Vector2::from(self.arm.theta0)
+    }
+
+    /// The camera, with x_c derived from `initial_image` when that is given.
+    pub fn camera(&self) -> Camera {
+        let c = &self.camera;
+        let mut cam = Camera {
+            f0: c.f0,
+            z0: c.z0,
+            alpha: c.alpha,
+            size: [c.width, c.height],
+            centre: c.centre.map(Vector2::from).unwrap_or(Vector2::new(c.width as f64 / 2.0, c.height as f64 / 2.0)),
+            axis_world: Vector2::zeros(),
+        };
+        let disc0 = self.arm().forward(self.theta0());
+        cam.axis_world = match (c.axis_world, c.initial_image) {
+            (Some(a), _) => Vector2::from(a),
+            (None, Some(y)) => cam.axis_for(c.psi.initial, disc0, Vector2::from(y)),
+            (None, None) => disc0,
+        };
+        cam
+    }
+
+    pub fn psi_schedule(&self) -> PsiSchedule {
+        PsiSchedule {
+            initial: self.camera.psi.initial,
+            events: self
+                .camera
+                .psi
+                .events
+                .iter()
+                .map(|e| match *e {
+                    PsiEventSpec::Step { t, to } => PsiEvent::Step { t, to },
+                    PsiEventSpec::Ramp { t0, t1, to } => PsiEvent::Ramp { t0, t1, to },
+                    PsiEventSpec::AfterSwitch { switch, delay, to } => PsiEvent::AfterSwitch { switch, delay, to },
+                })
+                .collect(),
+        }
+    }
+
+    pub fn reference_model(&self) -> ReferenceModel {
+        let r = &self.reference;
+        let signal = match r.kind.as_str() {
+            "circle" => ReferenceSignal::Circle { radius: r.radius, omega: r.omega },
+            "sine" => ReferenceSignal::Sine { amplitude: r.amplitude, omega: r.omega },
+            _ => ReferenceSignal::Hold,
+        };
+        ReferenceModel::new(DVector::from_vec(r.gamma.clone()), signal)
+    }
+
+    /// The paper's controller as configured (the scenario must have been validated).
+    pub fn controller(&self) -> SmcMonitor {
+        let k = &self.controller;
+        let m = &self.monitor;
+        SmcMonitor::new(
+            self.reference_model(),
+            Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
+            UnitVectorControl { epsilon: k.epsilon },
+            self.precompensators().unwrap_or_else(|_| PreCompensators::image_plane()),
+            MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
+            k.initial_q,
+        )
+    }
+
+    /// The complete TOML of this scenario (what `scenario show` prints).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_validate_and_round_trip_through_toml() {
+        for (name, _) in builtins() {
+            let sc = builtin(&name).unwrap();
+            sc.validate().unwrap();
+            let back = from_toml("x", &sc.to_toml()).unwrap();
+            assert_eq!(back, sc, "{name}");
+        }
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let cases = [
+            ("duration = -1", "duration"),
+            ("[timing]\nfps = 0", "timing.fps"),
+            ("[controller]\nc = nan", "controller.c"),
+            ("[monitor]\nlambda_m = inf", "monitor.lambda_m"),
+            ("[arm]\nl1 = \"long\"", "arm.l1"),
+            ("[arm]\nbogus = 1", "bogus"),
+            ("[controller]\nprecompensators = []", "precompensators"),
+            ("[controller]\nprecompensators = [[[1.0, 0.0]]]", "precompensators"),
+            (
+                "[[camera.psi.events]]\nkind = \"step\"\nt = 5\nto = 1\n[[camera.psi.events]]\nkind = \"step\"\nt = 2\nto = 0",
+                "events[1]",
+            ),
+            ("[reference]\ngamma = [1.0, 0.0]", "reference.gamma[1]"),
+            ("duration = = 3", "line 1"),
+        ];
+        for (text, want) in cases {
+            let e = from_toml("f.toml", text).unwrap_err().to_string();
+            assert!(e.contains(want), "{text:?} → {e}");
+            assert!(!e.contains('\n'), "one line: {e}");
+        }
+    }
+
+    #[test]
+    fn overrides_apply_and_are_validated() {
+        let sc = load("paper", &["controller.c=3".into(), "camera.psi.initial=0.5".into()]).unwrap();
+        assert_eq!(sc.controller.c, 3.0);
+        assert_eq!(sc.camera.psi.initial, 0.5);
+        assert!(load("paper", &["controller.c=-3".into()]).is_err());
+        assert!(load("paper", &["nokey".into()]).is_err());
+        assert!(load("nope", &[]).is_err());
+    }
+}

@@ -1,0 +1,309 @@
+//! The closed loop, one iteration per camera frame: scene state → measurement → controller →
+//! arm. Frames are at t_n = n/fps; the command computed from frame n acts from t_n + L until the
+//! next command acts; between command changes the arm is integrated with a fixed inner step.
+//!
+//! The measurement is a [`Sensor`]: [`IdealSensor`] is the exact projection (21) plus optional
+//! Gaussian noise; the rendered sensor (render + track) plugs in the same way. The loop is
+//! deterministic for a seed.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{DVector, Vector2};
+
+use crate::Error;
+use crate::camera::{Camera, Projection, PsiSchedule};
+use crate::control::{ControlStep, Controller, Switch};
+use crate::kinematics::Arm;
+use crate::rng::Rng;
+
+/// Everything about the world at one frame that a sensor may look at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneState {
+    pub t: f64,
+    pub frame: u64,
+    pub theta: Vector2<f64>,
+    pub psi: f64,
+    pub projection: Projection,
+    /// Disc centre (wrist) in world mm.
+    pub disc_world: Vector2<f64>,
+    /// Analytic image of the disc centre, K_p x + y₀ (the ground truth), px.
+    pub disc_px: Vector2<f64>,
+}
+
+/// How a measurement was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// Exact projection (+ noise), no image.
+    Ideal,
+    /// Found by a search over the whole frame.
+    Acquired,
+    /// Found in the tracking window.
+    Ok,
+    /// No trustworthy centroid this frame.
+    Lost,
+}
+
+impl TrackStatus {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            TrackStatus::Ideal => "ideal",
+            TrackStatus::Acquired => "acquired",
+            TrackStatus::Ok => "ok",
+            TrackStatus::Lost => "lost",
+        }
+    }
+}
+
+/// A sensor's output for one frame: the centroid (None when lost) and its status.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    pub y: Option<Vector2<f64>>,
+    pub status: TrackStatus,
+}
+
+/// Produces the measured output y from the scene.
+pub trait Sensor {
+    /// "ideal", "rendered", … (goes into the summary).
+    fn name(&self) -> &str;
+    fn measure(&mut self, scene: &SceneState) -> Result<Measurement, Error>;
+}
+
+/// y = K_p x + y₀ plus independent Gaussian noise of σ px per coordinate.
+#[derive(Debug, Clone)]
+pub struct IdealSensor {
+    sigma: f64,
+    rng: Rng,
+}
+
+impl IdealSensor {
+    pub fn new(sigma: f64, seed: u64) -> Self {
+        IdealSensor { sigma, rng: Rng::new(seed, 1) }
+    }
+}
+
+impl Sensor for IdealSensor {
+    fn name(&self) -> &str {
+        "ideal"
+    }
+    fn measure(&mut self, scene: &SceneState) -> Result<Measurement, Error> {
+        let mut y = scene.disc_px;
+        if self.sigma > 0.0 {
+            y += Vector2::new(self.rng.gaussian(), self.rng.gaussian()) * self.sigma;
+        }
+        Ok(Measurement { y: Some(y), status: TrackStatus::Ideal })
+    }
+}
+
+/// One logged frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    pub scene: SceneState,
+    /// What the sensor reported (y is None when the target was lost).
+    pub measurement: Measurement,
+    pub control: ControlStep,
+    /// The joint-speed limit was hit during this frame's integration.
+    pub saturated: bool,
+    /// Damped least squares was used during this frame's integration.
+    pub damped: bool,
+}
+
+/// Receives every frame as the loop runs (log writer, progress bar, …).
+pub trait Observer {
+    fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error>;
+}
+
+impl<F: FnMut(&FrameRecord) -> Result<(), Error>> Observer for F {
+    fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error> {
+        self(rec)
+    }
+}
+
+/// The loop's fixed parameters.
+#[derive(Debug, Clone)]
+pub struct LoopConfig {
+    pub arm: Arm,
+    pub camera: Camera,
+    pub psi: PsiSchedule,
+    pub theta0: Vector2<f64>,
+    pub fps: f64,
+    pub latency: f64,
+    pub inner_step: f64,
+    pub duration: f64,
+}
+
+impl LoopConfig {
+    /// From a validated scenario.
+    pub fn from_scenario(sc: &crate::scenario::Scenario) -> Self {
+        LoopConfig {
+            arm: sc.arm(),
+            camera: sc.camera(),
+            psi: sc.psi_schedule(),
+            theta0: sc.theta0(),
+            fps: sc.timing.fps,
+            latency: sc.timing.latency,
+            inner_step: sc.timing.inner_step,
+            duration: sc.duration,
+        }
+    }
+
+    /// Frames at t = 0, 1/fps, … ≤ duration.
+    pub fn frames(&self) -> u64 {
+        (self.duration * self.fps + 1e-9).floor() as u64 + 1
+    }
+}
+
+/// What a run produced, beyond the per-frame records.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunResult {
+    pub frames: u64,
+    pub switches: Vec<Switch>,
+    pub final_q: usize,
+    /// Stopped by the stop flag before the end.
+    pub interrupted: bool,
+    pub saturated_frames: u64,
+    pub damped_frames: u64,
+    pub lost_frames: u64,
+    /// (t, |e|) of every frame, for the residual figures.
+    pub error_norms: Vec<(f64, f64)>,
+}
+
+impl RunResult {
+    /// (RMS, max) of |e| over the last `window` seconds of the run.
+    pub fn residual(&self, window: f64) -> (f64, f64) {
+        let Some(&(t_end, _)) = self.error_norms.last() else { return (0.0, 0.0) };
+        let tail: Vec<f64> = self.error_norms.iter().filter(|(t, _)| *t >= t_end - window).map(|p| p.1).collect();
+        let n = tail.len().max(1) as f64;
+        let rms = (tail.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        (rms, tail.iter().cloned().fold(0.0, f64::max))
+    }
+}
+
+/// Run the closed loop. `stop`, when set, ends the run cleanly after the current frame.
+pub fn run(
+    cfg: &LoopConfig,
+    controller: &mut dyn Controller,
+    sensor: &mut dyn Sensor,
+    observer: &mut dyn Observer,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult, Error> {
+    let period = 1.0 / cfg.fps;
+    let frames = cfg.frames();
+    let mut theta = cfg.theta0;
+    let mut pending: VecDeque<(f64, Vector2<f64>)> = VecDeque::new();
+    let mut u_now = Vector2::zeros();
+    let mut switch_times: Vec<f64> = Vec::new();
+    let mut res = RunResult {
+        frames: 0,
+        switches: Vec::new(),
+        final_q: 0,
+        interrupted: false,
+        saturated_frames: 0,
+        damped_frames: 0,
+        lost_frames: 0,
+        error_norms: Vec::with_capacity(frames as usize),
+    };
+    let mut last_y: Option<Vector2<f64>> = None;
+    for n in 0..frames {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            res.interrupted = true;
+            break;
+        }
+        let t = n as f64 * period;
+        let psi = cfg.psi.at(t, &switch_times);
+        let projection = cfg.camera.projection(psi);
+        let disc_world = cfg.arm.forward(theta);
+        let scene =
+            SceneState { t, frame: n, theta, psi, projection, disc_world, disc_px: projection.project(disc_world) };
+        let measurement = sensor.measure(&scene)?;
+        let control = match (measurement.y, last_y) {
+            (Some(y), _) => controller.step(t, &dvec(y)),
+            (None, Some(prev)) => controller.hold(t, &dvec(prev)),
+            // Lost before the first good measurement: nothing to hold on to; the loop waits with
+            // u = 0 and the reference model not started (it starts at the first good y).
+            (None, None) => blind_step(controller.dim()),
+        };
+        match measurement.y {
+            Some(y) => last_y = Some(y),
+            None => res.lost_frames += 1,
+        }
+        if let Some(sw) = control.switch {
+            switch_times.push(sw.t);
+            res.switches.push(sw);
+        }
+        let u = Vector2::new(control.u[0], control.u[1]);
+        pending.push_back((t + cfg.latency, u));
+        let (saturated, damped) = integrate(cfg, &mut theta, t, t + period, &mut pending, &mut u_now);
+        res.saturated_frames += saturated as u64;
+        res.damped_frames += damped as u64;
+        res.final_q = control.q;
+        res.error_norms.push((t, control.e_norm));
+        res.frames += 1;
+        observer.frame(&FrameRecord { scene, measurement, control, saturated, damped })?;
+    }
+    Ok(res)
+}
+
+fn dvec(v: Vector2<f64>) -> DVector<f64> {
+    DVector::from_column_slice(v.as_slice())
+}
+
+fn blind_step(l: usize) -> ControlStep {
+    ControlStep {
+        u: DVector::zeros(l),
+        ym: DVector::zeros(l),
+        e: DVector::zeros(l),
+        e_norm: 0.0,
+        phi_m: 0.0,
+        q: 0,
+        k: 0,
+        rho: 0.0,
+        switch: None,
+    }
+}
+
+/// Integrate θ̇ = sat(J(θ)⁻¹ u) (19) from t0 to t1 with RK4 at the fixed inner step, switching u
+/// to each pending command at its activation time. Returns (saturated, damped) flags.
+fn integrate(
+    cfg: &LoopConfig,
+    theta: &mut Vector2<f64>,
+    t0: f64,
+    t1: f64,
+    pending: &mut VecDeque<(f64, Vector2<f64>)>,
+    u_now: &mut Vector2<f64>,
+) -> (bool, bool) {
+    const EPS: f64 = 1e-12;
+    let (mut sat, mut damp) = (false, false);
+    let mut t = t0;
+    while t < t1 - EPS {
+        while let Some(&(ta, u)) = pending.front() {
+            if ta <= t + EPS {
+                *u_now = u;
+                pending.pop_front();
+            } else {
+                break;
+            }
+        }
+        let seg_end = pending.front().map_or(t1, |&(ta, _)| ta.min(t1));
+        let steps = ((seg_end - t) / cfg.inner_step - EPS).ceil().max(1.0) as usize;
+        let h = (seg_end - t) / steps as f64;
+        let u = *u_now;
+        let mut f = |th: Vector2<f64>| {
+            let c = cfg.arm.cartesian_to_joint(th, u);
+            sat |= c.saturated;
+            damp |= c.damped;
+            c.v
+        };
+        if u != Vector2::zeros() {
+            for _ in 0..steps {
+                let k1 = f(*theta);
+                let k2 = f(*theta + k1 * (h / 2.0));
+                let k3 = f(*theta + k2 * (h / 2.0));
+                let k4 = f(*theta + k3 * h);
+                *theta += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            }
+        }
+        t = seg_end;
+    }
+    (sat, damp)
+}

@@ -1,0 +1,159 @@
+//! The binary end to end: every bad-input class gives exit code 2 and one line on stderr, the
+//! `scenario show` TOML reproduces the built-in run, outputs are complete.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_smc-servo"));
+    c.env_remove("RUST_BACKTRACE");
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("spawn smc-servo")
+}
+
+/// stderr lines that are ours (Mesa's loader may add its own warnings on some machines).
+fn our_lines(o: &Output) -> Vec<String> {
+    String::from_utf8_lossy(&o.stderr)
+        .lines()
+        .filter(|l| !l.contains("XDG_RUNTIME_DIR") && !l.trim().is_empty())
+        .map(String::from)
+        .collect()
+}
+
+fn assert_input_error(o: &Output, want: &str, what: &str) {
+    let lines = our_lines(o);
+    assert_eq!(o.status.code(), Some(2), "{what}: exit code {:?}, stderr {lines:?}", o.status.code());
+    assert_eq!(lines.len(), 1, "{what}: expected one line, got {lines:?}");
+    assert!(lines[0].contains(want), "{what}: {:?} does not mention {want:?}", lines[0]);
+    assert!(!lines[0].contains("panicked"), "{what}: panic");
+}
+
+#[test]
+fn scenario_show_round_trips_through_a_file() {
+    let d = tmp("roundtrip");
+    for name in ["paper", "paper-fixed", "aligned"] {
+        let show = run(&["scenario", "show", name]);
+        assert!(show.status.success());
+        let file = d.join(format!("{name}.toml"));
+        std::fs::write(&file, &show.stdout).unwrap();
+        let (a, b) = (d.join(format!("{name}-builtin")), d.join(format!("{name}-file")));
+        let ra = run(&["run", "--scenario", name, "--duration", "12", "--out", a.to_str().unwrap()]);
+        let rb = run(&["run", "--scenario", file.to_str().unwrap(), "--duration", "12", "--out", b.to_str().unwrap()]);
+        assert!(ra.status.success() && rb.status.success(), "{name}: {:?}", our_lines(&rb));
+        let la = std::fs::read(a.join("log.csv")).unwrap();
+        let lb = std::fs::read(b.join("log.csv")).unwrap();
+        assert!(la == lb, "{name}: the file run differs from the built-in run");
+    }
+}
+
+#[test]
+fn run_writes_log_and_summary_and_prints_switches() {
+    let d = tmp("paper").join("out");
+    let o = run(&["run", "--scenario", "paper", "--measurement", "ideal", "--out", d.to_str().unwrap()]);
+    assert!(o.status.success(), "{:?}", our_lines(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("switch sequence: 0→1→2→3→0"), "{stdout}");
+    let log = std::fs::read_to_string(d.join("log.csv")).unwrap();
+    let mut lines = log.lines();
+    assert!(lines.next().unwrap().starts_with("t,frame,y1,y2,ym1,ym2,e1,e2,e_norm,phi_m,q,k,u1,u2,theta1,theta2,psi"));
+    let rows: Vec<&str> = lines.collect();
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["frames"].as_u64().unwrap() as usize, rows.len());
+    assert!(!log.contains("NaN") && !log.contains("inf"));
+    for key in ["scenario", "seed", "measurement", "frames", "duration_s", "wall_s", "switches", "final_q", "residual"]
+    {
+        assert!(!s[key].is_null(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["switches"].as_array().unwrap().len(), 4);
+    assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 3.0);
+
+    // A non-empty folder is not overwritten without --force, and is with it.
+    let again = run(&["run", "--duration", "1", "--out", d.to_str().unwrap()]);
+    assert_input_error(&again, "--force", "non-empty output");
+    let forced = run(&["run", "--duration", "1", "--force", "--out", d.to_str().unwrap()]);
+    assert!(forced.status.success());
+}
+
+#[test]
+fn scenarios_lists_builtins() {
+    let o = run(&["scenarios"]);
+    assert!(o.status.success());
+    let s = String::from_utf8_lossy(&o.stdout);
+    for n in ["paper", "paper-fixed", "aligned"] {
+        assert!(s.lines().any(|l| l.starts_with(n)), "{s}");
+    }
+}
+
+#[test]
+fn bad_input_gives_exit_2_and_one_line() {
+    let d = tmp("bad");
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let cases: Vec<(String, &str)> = vec![
+        (write("syntax.toml", "duration = = 3\n"), "line 1"),
+        (write("unknown.toml", "[arm]\nlength = 3\n"), "length"),
+        (write("type.toml", "[timing]\nfps = \"fast\"\n"), "timing.fps"),
+        (write("nan.toml", "[controller]\nc = nan\n"), "controller.c"),
+        (write("inf.toml", "duration = inf\n"), "duration"),
+        (write("fps.toml", "[timing]\nfps = 0\n"), "timing.fps"),
+        (write("duration.toml", "duration = -5\n"), "duration"),
+        (write("gamma.toml", "[reference]\ngamma = [1.0, -1.0]\n"), "reference.gamma[1]"),
+        (write("lm.toml", "[monitor]\nlambda_m = 0\n"), "monitor.lambda_m"),
+        (write("lc.toml", "[monitor]\nlambda_c = -0.9\n"), "monitor.lambda_c"),
+        (write("c.toml", "[controller]\nc = 0\n"), "controller.c"),
+        (write("l1.toml", "[arm]\nl1 = -300\n"), "arm.l1"),
+        (write("empty-set.toml", "[controller]\nprecompensators = []\n"), "precompensators"),
+        (write("shape-set.toml", "[controller]\nprecompensators = [[[1.0, 0.0], [0.0]]]\n"), "precompensators"),
+        (write("dim-set.toml", "[controller]\nprecompensators = [[[1.0]]]\n"), "precompensators"),
+        (
+            write(
+                "order.toml",
+                "[[camera.psi.events]]\nkind = \"step\"\nt = 5.0\nto = 1.0\n[[camera.psi.events]]\nkind = \"step\"\nt = 1.0\nto = 0.0\n",
+            ),
+            "out of order",
+        ),
+        (d.join("missing.toml").to_str().unwrap().to_string(), "not found"),
+    ];
+    for (file, want) in &cases {
+        let out = d.join("never");
+        let o = run(&["run", "--scenario", file, "--out", out.to_str().unwrap()]);
+        assert_input_error(&o, want, file);
+        assert!(!out.exists(), "{file}: output folder created despite the error");
+    }
+    let out = d.join("never").to_str().unwrap().to_string();
+    let flag_cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["run", "--scenario", "nonesuch"], "nonesuch"),
+        (vec!["run", "--bogus"], "--bogus"),
+        (vec!["run", "--seed", "minus-one"], "--seed"),
+        (vec!["run", "--duration", "NaN"], "--duration"),
+        (vec!["run", "--measurement", "telepathy"], "--measurement"),
+        (vec!["run", "--set", "controller.c"], "KEY=VALUE"),
+        (vec!["run", "--set", "controller.c=-1"], "controller.c"),
+        (vec!["run", "--set", "controller.nokey=1"], "nokey"),
+        (vec!["run", "--out", "/proc/smc-servo-cannot-write"], "/proc/smc-servo-cannot-write"),
+        (vec!["frobnicate"], "frobnicate"),
+        (vec!["scenario", "show", "nonesuch"], "nonesuch"),
+    ];
+    for (args, want) in flag_cases {
+        let mut a = args.clone();
+        if args[0] == "run" && !args.contains(&"--out") {
+            a.extend(["--out", out.as_str()]);
+        }
+        let o = run(&a);
+        assert_input_error(&o, want, &format!("{args:?}"));
+    }
+    assert!(!Path::new(&out).exists());
+}
