@@ -24,5 +24,36 @@ fn ideal_loop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ideal_loop);
+/// Renderer figures (skipped with a line on stderr when there is no GPU adapter).
+fn render(c: &mut Criterion) {
+    use smc_servo::gpu::{BackendChoice, Gpu};
+    use smc_servo::render::{FrameSpec, Renderer};
+    let Ok(gpu) = Gpu::open(BackendChoice::resolve(None).unwrap_or(BackendChoice::Auto)) else {
+        eprintln!("render benchmarks skipped: no GPU adapter");
+        return;
+    };
+    let sc = scenario::builtin("paper").expect("paper");
+    let cam = sc.camera();
+    let mut r = Renderer::new(&gpu, cam.size[0], cam.size[1]).expect("renderer");
+    let mut spec = FrameSpec::new(&sc.arm(), sc.theta0(), cam.projection(sc.camera.psi.initial));
+    let mut g = c.benchmark_group(format!("render/{}", gpu.report.backend));
+    g.bench_function("render_frame", |b| {
+        b.iter(|| {
+            spec.frame += 1;
+            r.render(&gpu, &spec, None).unwrap();
+            gpu.wait().unwrap()
+        })
+    });
+    g.bench_function("render_readback", |b| {
+        b.iter(|| {
+            spec.frame += 1;
+            r.render(&gpu, &spec, None).unwrap();
+            r.read_full(&gpu).unwrap()
+        })
+    });
+    g.bench_function("bare_roundtrip", |b| b.iter(|| r.bare_roundtrip(&gpu).unwrap()));
+    g.finish();
+}
+
+criterion_group!(benches, ideal_loop, render);
 criterion_main!(benches);

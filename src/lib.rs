@@ -10,10 +10,13 @@
 //! pre-compensators, monitoring function), [`sim`] (the closed loop), [`scenario`] (TOML
 //! scenarios) and [`output`] (log and summary files).
 
+pub mod bench;
 pub mod camera;
 pub mod control;
+pub mod gpu;
 pub mod kinematics;
 pub mod output;
+pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod sim;

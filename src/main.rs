@@ -31,6 +31,20 @@ enum Command {
     Run(RunArgs),
     /// List the built-in scenarios.
     Scenarios,
+    /// Render one frame of a scenario's scene to a PNG, with a JSON sidecar of its ground truth.
+    Render(RenderArgs),
+    /// Measure the pipeline's speed on this machine (medians, same run, so ratios compare).
+    Bench {
+        /// Print one JSON object on stdout instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Fewer repetitions (for a quick look).
+        #[arg(long)]
+        quick: bool,
+        /// GPU backend: vulkan, gl or auto.
+        #[arg(long)]
+        backend: Option<String>,
+    },
     /// Scenario utilities.
     Scenario {
         #[command(subcommand)]
@@ -74,6 +88,34 @@ struct RunArgs {
     set: Vec<String>,
 }
 
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Built-in scenario name or a TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// Joint angles θ₁,θ₂ in rad (default: the scenario's θ(0)).
+    #[arg(long, value_name = "A,B", allow_hyphen_values = true)]
+    theta: Option<String>,
+    /// Camera angle ψ in rad (default: the scenario's ψ(0)).
+    #[arg(long, allow_hyphen_values = true)]
+    psi: Option<String>,
+    /// Image noise σ in grey levels (default: the scenario's noise.image_sigma).
+    #[arg(long, allow_hyphen_values = true)]
+    noise: Option<String>,
+    /// Noise seed (default: the scenario's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Frame index (selects the noise pattern).
+    #[arg(long, default_value_t = 0)]
+    frame: u64,
+    /// GPU backend: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long)]
+    backend: Option<String>,
+    /// Output PNG; the sidecar goes beside it with the extension .json.
+    #[arg(long)]
+    out: PathBuf,
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -83,9 +125,15 @@ fn main() -> ExitCode {
                 let _ = e.print();
                 return ExitCode::from(if e.kind() == DisplayHelpOnMissingArgumentOrSubcommand { 2 } else { 0 });
             }
-            // One line: clap's first line names the flag and the problem.
+            // One line: clap's first line names the problem; when it ends in ':' the flag is on
+            // the next line.
             let text = e.render().to_string();
-            eprintln!("{}", text.lines().next().unwrap_or("error: bad command line"));
+            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            let first = lines.next().unwrap_or("error: bad command line");
+            match (first.ends_with(':'), lines.next()) {
+                (true, Some(next)) => eprintln!("{first} {next}"),
+                _ => eprintln!("{first}"),
+            }
             return ExitCode::from(2);
         }
     };
@@ -101,6 +149,8 @@ fn main() -> ExitCode {
 fn dispatch(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Command::Run(a) => cmd_run(a),
+        Command::Render(a) => cmd_render(a),
+        Command::Bench { json, quick, backend } => cmd_bench(json, quick, backend.as_deref()),
         Command::Scenarios => {
             for (name, desc) in scenario::builtins() {
                 println!("{name:<14} {desc}");
@@ -222,4 +272,151 @@ fn print_summary(s: &Summary, dir: &std::path::Path) {
         if s.interrupted { "  (interrupted)" } else { "" }
     );
     println!("wrote {}", dir.display());
+}
+
+/// A finite number from a flag's text.
+fn parse_finite(flag: &str, text: &str) -> Result<f64, Error> {
+    let v: f64 = text.trim().parse().map_err(|_| Error::Input(format!("{flag}: '{text}' is not a number")))?;
+    if !v.is_finite() {
+        return Err(Error::Input(format!("{flag}: must be finite (got {text})")));
+    }
+    Ok(v)
+}
+
+/// Check that `path` can be written (its folder exists and accepts a file) without leaving
+/// anything behind.
+fn check_writable(flag: &str, path: &std::path::Path) -> Result<(), Error> {
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if path.is_dir() {
+        return Err(Error::Input(format!("{flag} {}: is a folder", path.display())));
+    }
+    if !parent.is_dir() {
+        return Err(Error::Input(format!("{flag} {}: folder {} does not exist", path.display(), parent.display())));
+    }
+    let probe = parent.join(format!(".smc-servo-probe-{}", std::process::id()));
+    std::fs::File::create(&probe)
+        .map_err(|e| Error::Input(format!("{flag} {}: cannot write there ({})", path.display(), short_io(&e))))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+fn short_io(e: &std::io::Error) -> String {
+    let s = e.to_string();
+    s.split(" (os error").next().unwrap_or(&s).to_lowercase()
+}
+
+/// Write bytes through a temporary file and a rename, so a reader never sees half a file.
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), Error> {
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("out")));
+    std::fs::write(&tmp, bytes)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| Error::Runtime(format!("{}: {}", path.display(), short_io(&e))))
+}
+
+fn cmd_render(a: RenderArgs) -> Result<(), Error> {
+    use nalgebra::Vector2;
+    use smc_servo::gpu::{BackendChoice, Gpu};
+    use smc_servo::render::{FrameSpec, Renderer};
+
+    // Everything the user gave is checked before the GPU is touched.
+    let sc = scenario::load(&a.scenario, &[])?;
+    let theta = match &a.theta {
+        Some(t) => {
+            let parts: Vec<&str> = t.split(',').collect();
+            if parts.len() != 2 {
+                return Err(Error::Input(format!("--theta: expected two angles A,B in rad (got '{t}')")));
+            }
+            Vector2::new(parse_finite("--theta", parts[0])?, parse_finite("--theta", parts[1])?)
+        }
+        None => sc.theta0(),
+    };
+    let psi = match &a.psi {
+        Some(p) => parse_finite("--psi", p)?,
+        None => sc.camera.psi.initial,
+    };
+    let sigma = match &a.noise {
+        Some(n) => parse_finite("--noise", n)?,
+        None => sc.noise.image_sigma,
+    };
+    if sigma < 0.0 {
+        return Err(Error::Input(format!("--noise: σ must be ≥ 0 grey levels (got {sigma})")));
+    }
+    if a.out.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()) != Some("png".into()) {
+        return Err(Error::Input(format!("--out {}: must end in .png", a.out.display())));
+    }
+    check_writable("--out", &a.out)?;
+    let backend = BackendChoice::resolve(a.backend.as_deref())?;
+
+    let cam = sc.camera();
+    let arm = sc.arm();
+    let projection = cam.projection(psi);
+    let mut spec = FrameSpec::new(&arm, theta, projection);
+    spec.noise_sigma = sigma;
+    spec.seed = a.seed.unwrap_or(sc.seed);
+    spec.frame = a.frame;
+
+    let gpu = Gpu::open(backend)?;
+    let mut renderer = Renderer::new(&gpu, cam.size[0], cam.size[1])?;
+    renderer.render(&gpu, &spec, None)?;
+    let img = renderer.read_full(&gpu)?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| Error::Runtime(format!("PNG encoding: {e}")))?;
+    let kp = projection.kp;
+    let truth = spec.disc_px();
+    let sidecar = serde_json::json!({
+        "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
+        "y0": [projection.y0[0], projection.y0[1]],
+        "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
+        "disc_px_true": [truth[0], truth[1]],
+        "disc_radius_mm": spec.look.disc_radius,
+        "psi": psi,
+        "theta": [theta[0], theta[1]],
+        "noise_sigma": sigma,
+        "seed": spec.seed,
+        "frame": spec.frame,
+        "width": cam.size[0],
+        "height": cam.size[1],
+        "scenario": sc.name,
+        "adapter": gpu.report,
+    });
+    let json_path = a.out.with_extension("json");
+    let mut text = serde_json::to_string_pretty(&sidecar).map_err(|e| Error::Runtime(e.to_string()))?;
+    text.push('\n');
+    write_atomic(&a.out, &png)?;
+    write_atomic(&json_path, text.as_bytes())?;
+    println!(
+        "wrote {} ({}×{}, ψ = {psi:.4}, disc at ({:.3}, {:.3}) px) and {} on {}",
+        a.out.display(),
+        cam.size[0],
+        cam.size[1],
+        truth[0],
+        truth[1],
+        json_path.display(),
+        gpu.report
+    );
+    Ok(())
+}
+
+fn cmd_bench(json: bool, quick: bool, backend: Option<&str>) -> Result<(), Error> {
+    use smc_servo::gpu::{BackendChoice, Gpu};
+    let backend = BackendChoice::resolve(backend)?;
+    let sc = scenario::builtin("paper")?;
+    let iters = if quick { 30 } else { 300 };
+    let gpu = Gpu::open(backend)?;
+    let m = smc_servo::bench::render_figures(&gpu, &sc, iters)?;
+    if json {
+        println!("{}", serde_json::Value::Object(m));
+    } else {
+        for (k, v) in &m {
+            match v.as_f64() {
+                Some(x) => println!("{k:<28} {x:>12.2}"),
+                None => println!("{k:<28} {v}"),
+            }
+        }
+    }
+    Ok(())
 }

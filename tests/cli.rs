@@ -157,3 +157,65 @@ fn bad_input_gives_exit_2_and_one_line() {
     }
     assert!(!Path::new(&out).exists());
 }
+
+#[test]
+fn render_bad_input_gives_exit_2_before_the_gpu() {
+    let d = tmp("render-bad");
+    let png = d.join("f.png");
+    let png = png.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--theta", "abc,1", "--out", png], "--theta"),
+        (vec!["--theta", "1", "--out", png], "--theta"),
+        (vec!["--theta", "1,nan", "--out", png], "--theta"),
+        (vec!["--psi", "north", "--out", png], "--psi"),
+        (vec!["--psi", "inf", "--out", png], "--psi"),
+        (vec!["--noise", "-1", "--out", png], "--noise"),
+        (vec!["--out", "/nonexistent-folder/f.png"], "/nonexistent-folder"),
+        (vec!["--out", "/proc/f.png"], "/proc/f.png"),
+        (vec!["--out", d.to_str().unwrap()], "--out"),
+        (vec!["--out", "f.bmp"], ".png"),
+        (vec!["--backend", "metal", "--out", png], "--backend"),
+        (vec!["--scenario", "nonesuch", "--out", png], "nonesuch"),
+        (vec!["--psi", "1.0"], "--out"),
+    ];
+    for (args, want) in cases {
+        let mut a = vec!["render"];
+        a.extend(args.iter());
+        let o = run(&a);
+        assert_input_error(&o, want, &format!("{args:?}"));
+        assert!(!Path::new(png).exists(), "{args:?}: wrote a file");
+    }
+}
+
+/// Needs a GPU adapter (lavapipe in CI); elsewhere, without one, says so and skips.
+#[test]
+fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
+    let d = tmp("render-ok");
+    let png = d.join("f.png");
+    let o = run(&["render", "--scenario", "paper", "--psi", "2.3", "--noise", "0", "--out", png.to_str().unwrap()]);
+    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
+        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter: {:?}", our_lines(&o));
+        eprintln!("SKIPPED: no GPU adapter");
+        return;
+    }
+    assert!(o.status.success(), "{:?}", our_lines(&o));
+    let img = image::open(&png).unwrap().to_rgba8();
+    assert_eq!(img.dimensions(), (640, 480));
+    let side: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("f.json")).unwrap()).unwrap();
+    for key in ["kp", "y0", "disc_world_mm", "disc_px_true", "psi", "theta", "noise_sigma", "seed", "frame", "adapter"]
+    {
+        assert!(!side[key].is_null(), "sidecar lacks {key}");
+    }
+    assert_eq!(side["kp"].as_array().unwrap().len(), 2);
+    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
+    for (x, y, p) in img.enumerate_pixels() {
+        let w = (p[0] as f64 - p[1].max(p[2]) as f64).max(0.0);
+        m00 += w;
+        m10 += w * (x as f64 + 0.5);
+        m01 += w * (y as f64 + 0.5);
+    }
+    let t = &side["disc_px_true"];
+    let (tx, ty) = (t[0].as_f64().unwrap(), t[1].as_f64().unwrap());
+    let err = ((m10 / m00 - tx).powi(2) + (m01 / m00 - ty).powi(2)).sqrt();
+    assert!(err < 0.05, "centroid off by {err} px");
+}

@@ -1,0 +1,133 @@
+// The robot scene seen by the camera, owned by `src/render.rs`.
+//
+// Pass 1 (`vs_shape`/`fs_shape`): every shape is a capsule in the workspace plane (segment a→b,
+// radius r; a circle has a = b), drawn as one instanced quad that just covers it, in painter's
+// order, blended over the plate colour that the pass cleared to. The fragment maps its pixel
+// centre p back to the plane, x = K_p^{-1} (p - y0) (pixel (i, j) has centre (i + 1/2, j + 1/2),
+// the convention of the whole project), and turns the signed distance d (mm) into pixels along
+// its gradient, d_px = d / |K_p^{-T} n|, through a one-pixel linear ramp: sub-pixel accurate,
+// anti-aliased edges, and the disc's coverage is point-symmetric about its centre, so its
+// weighted centroid is K_p x_disc + y0. Every colour but the disc's is neutral grey (R = G = B),
+// so the disc's redness R - max(G, B) is coverage x (disc redness) whatever lies under its edge.
+//
+// Pass 2 (`vs_fullscreen`/`fs_noise`, only when sigma > 0): adds Gaussian sensor noise per pixel
+// and channel, from a hash of (seed, frame, pixel) so it is reproducible and independent
+// between pixels and frames.
+
+struct Camera {
+    kp: vec4<f32>,        // K_p row-major (k00, k01, k10, k11), px/mm
+    inv_kp: vec4<f32>,    // K_p^{-1} row-major
+    y0_size: vec4<f32>,   // y0 (px) in xy, frame width and height in zw
+    misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), unused, unused
+    noise: vec4<u32>,     // seed lo, seed hi, frame lo, frame hi
+};
+
+@group(0) @binding(0) var<uniform> cam: Camera;
+@group(1) @binding(0) var clean: texture_2d<f32>;
+
+struct ShapeIn {
+    @location(0) a: vec2<f32>,
+    @location(1) b: vec2<f32>,
+    @location(2) radius: vec2<f32>, // radius (mm), unused
+    @location(3) colour: vec4<f32>,
+};
+
+struct ShapeOut {
+    @builtin(position) pos: vec4<f32>,
+    @location(0) @interpolate(flat) a: vec2<f32>,
+    @location(1) @interpolate(flat) b: vec2<f32>,
+    @location(2) @interpolate(flat) radius: f32,
+    @location(3) @interpolate(flat) colour: vec4<f32>,
+};
+
+fn kp() -> mat2x2<f32> {
+    // mat2x2 is column-major: columns (k00, k10) and (k01, k11).
+    return mat2x2<f32>(vec2<f32>(cam.kp.x, cam.kp.z), vec2<f32>(cam.kp.y, cam.kp.w));
+}
+
+fn inv_kp() -> mat2x2<f32> {
+    return mat2x2<f32>(vec2<f32>(cam.inv_kp.x, cam.inv_kp.z), vec2<f32>(cam.inv_kp.y, cam.inv_kp.w));
+}
+
+@vertex
+fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
+    // A world-space rectangle around the capsule, grown by a margin of a couple of pixels so the
+    // anti-aliasing ramp is inside it; the affine camera maps it to a parallelogram.
+    let ab = s.b - s.a;
+    let len = length(ab);
+    var d = vec2<f32>(1.0, 0.0);
+    if (len > 1e-6) {
+        d = ab / len;
+    }
+    let n = vec2<f32>(-d.y, d.x);
+    let ext = s.radius.x + cam.misc.x;
+    // Two triangles: corners (u, v) in {-1, 1}^2, u along the segment.
+    var u = array<f32, 6>(-1.0, 1.0, 1.0, -1.0, 1.0, -1.0);
+    var v = array<f32, 6>(-1.0, -1.0, 1.0, -1.0, 1.0, 1.0);
+    var x = s.a - d * ext;
+    if (u[vi] > 0.0) {
+        x = s.b + d * ext;
+    }
+    x = x + n * (ext * v[vi]);
+    let p = kp() * x + cam.y0_size.xy;
+    let clip = vec2<f32>(p.x / cam.y0_size.z * 2.0 - 1.0, 1.0 - p.y / cam.y0_size.w * 2.0);
+    var out: ShapeOut;
+    out.pos = vec4<f32>(clip, 0.0, 1.0);
+    out.a = s.a;
+    out.b = s.b;
+    out.radius = s.radius.x;
+    out.colour = s.colour;
+    return out;
+}
+
+@fragment
+fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
+    let x = inv_kp() * (in.pos.xy - cam.y0_size.xy);
+    let ab = in.b - in.a;
+    let h = clamp(dot(x - in.a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0);
+    let q = x - (in.a + h * ab);
+    let l = length(q);
+    var n = vec2<f32>(1.0, 0.0);
+    if (l > 0.0) {
+        n = q / l;
+    }
+    // Gradient of d with respect to the pixel position: (dx/dp)^T n = K_p^{-T} n.
+    let g = length(transpose(inv_kp()) * n);
+    let cov = clamp(0.5 - (l - in.radius) / max(g, 1e-9), 0.0, 1.0) * in.colour.a;
+    // Premultiplied: blended as cov * colour + (1 - cov) * under.
+    return vec4<f32>(in.colour.rgb * cov, cov);
+}
+
+@vertex
+fn vs_fullscreen(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let uv = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u));
+    return vec4<f32>(uv * 2.0 - 1.0, 0.0, 1.0);
+}
+
+// PCG hash (O'Neill), on u32 only so every backend computes the same bits.
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+// Uniform in (0, 1) from 16 bits: never 0, so log() is finite.
+fn u16_01(h: u32) -> f32 {
+    return (f32(h & 0xffffu) + 0.5) / 65536.0;
+}
+
+@fragment
+fn fs_noise(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
+    let px = vec2<u32>(pos.xy);
+    let c = textureLoad(clean, vec2<i32>(px), 0).rgb;
+    let key = pcg(cam.noise.x ^ pcg(cam.noise.y ^ pcg(cam.noise.z ^ pcg(cam.noise.w))));
+    let h1 = pcg(key ^ pcg(px.x ^ pcg(px.y)));
+    let h2 = pcg(h1);
+    // Two Box–Muller pairs from four 16-bit uniforms: three normals for R, G, B.
+    let r1 = sqrt(-2.0 * log(u16_01(h1)));
+    let r2 = sqrt(-2.0 * log(u16_01(h2)));
+    let a1 = 6.2831853 * u16_01(h1 >> 16u);
+    let a2 = 6.2831853 * u16_01(h2 >> 16u);
+    let z = vec3<f32>(r1 * cos(a1), r1 * sin(a1), r2 * cos(a2));
+    return vec4<f32>(clamp(c + z * (cam.misc.y / 255.0), vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
+}

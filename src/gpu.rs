@@ -1,0 +1,183 @@
+//! The one place that creates the wgpu instance, picks the adapter and opens the device.
+//! Headless: no window, no surface, no display. On machines without a GPU it runs on Mesa's CPU
+//! drivers (Vulkan lavapipe, or OpenGL llvmpipe through EGL).
+
+use std::str::FromStr;
+
+use crate::Error;
+
+/// Environment variable that picks the backend when no `--backend` flag is given.
+pub const BACKEND_ENV: &str = "SMC_SERVO_BACKEND";
+
+/// Which wgpu backend to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// The best adapter of any backend (hardware before software, Vulkan before GL).
+    Auto,
+    Vulkan,
+    Gl,
+}
+
+impl FromStr for BackendChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" | "" => Ok(BackendChoice::Auto),
+            "vulkan" | "vk" => Ok(BackendChoice::Vulkan),
+            "gl" | "gles" | "opengl" => Ok(BackendChoice::Gl),
+            other => Err(Error::Input(format!("backend '{other}': expected vulkan, gl or auto"))),
+        }
+    }
+}
+
+impl BackendChoice {
+    /// The flag's value if given, else `SMC_SERVO_BACKEND`, else `auto`.
+    pub fn resolve(flag: Option<&str>) -> Result<Self, Error> {
+        match flag {
+            Some(f) => f.parse().map_err(|e: Error| Error::Input(format!("--backend: {e}"))),
+            None => match std::env::var(BACKEND_ENV) {
+                Ok(v) => v.parse().map_err(|e: Error| Error::Input(format!("{BACKEND_ENV}: {e}"))),
+                Err(_) => Ok(BackendChoice::Auto),
+            },
+        }
+    }
+
+    fn backends(self) -> wgpu::Backends {
+        match self {
+            BackendChoice::Auto => wgpu::Backends::VULKAN | wgpu::Backends::GL,
+            BackendChoice::Vulkan => wgpu::Backends::VULKAN,
+            BackendChoice::Gl => wgpu::Backends::GL,
+        }
+    }
+}
+
+/// What adapter is in use, for logs, summaries and sidecars.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct AdapterReport {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+}
+
+impl AdapterReport {
+    /// Whether the adapter is a CPU (software) implementation such as lavapipe or llvmpipe.
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == "cpu"
+    }
+}
+
+impl std::fmt::Display for AdapterReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ({}, {})", self.name, self.backend, self.device_type)
+    }
+}
+
+/// An open device and its queue.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: wgpu::Adapter,
+    pub report: AdapterReport,
+}
+
+fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let t = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    };
+    (t, if info.backend == wgpu::Backend::Vulkan { 0 } else { 1 })
+}
+
+impl Gpu {
+    /// Open the best adapter for `choice`. No adapter → a runtime error (exit 1) that names the
+    /// Debian package providing a software driver.
+    pub fn open(choice: BackendChoice) -> Result<Gpu, Error> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = choice.backends();
+        let instance = wgpu::Instance::new(desc);
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(choice.backends()));
+        adapters.sort_by_key(|a| rank(&a.get_info()));
+        let adapter = adapters.into_iter().next().ok_or_else(|| {
+            let what = match choice {
+                BackendChoice::Auto => "Vulkan or GL",
+                BackendChoice::Vulkan => "Vulkan",
+                BackendChoice::Gl => "GL",
+            };
+            Error::Runtime(format!(
+                "no {what} GPU adapter found; for a software driver install `mesa-vulkan-drivers` (Vulkan lavapipe) or `libegl-mesa0` (GL llvmpipe)"
+            ))
+        })?;
+        let info = adapter.get_info();
+        let report = AdapterReport {
+            name: info.name.clone(),
+            backend: format!("{:?}", info.backend).to_lowercase(),
+            device_type: match info.device_type {
+                wgpu::DeviceType::DiscreteGpu => "discrete",
+                wgpu::DeviceType::IntegratedGpu => "integrated",
+                wgpu::DeviceType::VirtualGpu => "virtual",
+                wgpu::DeviceType::Cpu => "cpu",
+                wgpu::DeviceType::Other => "other",
+            }
+            .into(),
+            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("smc-servo"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| Error::Runtime(format!("cannot open GPU device on {report}: {e}")))?;
+        Ok(Gpu { device, queue, adapter, report })
+    }
+
+    /// Block until all submitted work is done.
+    pub fn wait(&self) -> Result<(), Error> {
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: None, timeout: None })
+            .map(|_| ())
+            .map_err(|e| Error::Runtime(format!("GPU wait failed: {e}")))
+    }
+
+    /// Read `size` bytes of a MAP_READ buffer (after the copies into it were submitted).
+    pub fn read_buffer(&self, buffer: &wgpu::Buffer, size: u64, out: &mut Vec<u8>) -> Result<(), Error> {
+        let slice = buffer.slice(..size);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        match rx.recv() {
+            Ok(Ok(())) => {}
+            _ => return Err(Error::Runtime("GPU buffer mapping failed".into())),
+        }
+        {
+            let view = slice.get_mapped_range().map_err(|e| Error::Runtime(format!("GPU buffer mapping: {e}")))?;
+            out.clear();
+            out.extend_from_slice(&view);
+        }
+        buffer.unmap();
+        Ok(())
+    }
+}
+
+/// Open the adapter for tests: `None` (with a line on stderr saying the test skipped) when there
+/// is none, except in CI (`CI=true`), where a missing adapter is a failure.
+pub fn for_tests(choice: BackendChoice) -> Option<Gpu> {
+    match Gpu::open(choice) {
+        Ok(g) => Some(g),
+        Err(e) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
+                panic!("CI requires a GPU adapter for {choice:?}: {e}");
+            }
+            eprintln!("SKIPPED: no {choice:?} adapter ({e})");
+            None
+        }
+    }
+}

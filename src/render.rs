@@ -1,0 +1,622 @@
+//! Offscreen wgpu renderer of the robot scene through the rotated, noisy camera
+//! (`shaders/scene.wgsl`). 640×480 (or the camera's size) RGBA8, non-sRGB.
+//!
+//! The scene is a list of capsules in the workspace plane (grid lines, base, links, joints, the
+//! disc), each drawn as one instanced quad that just covers it, over a cleared plate: on CPU
+//! drivers a per-pixel evaluation of the whole scene costs several milliseconds, while this
+//! touches each pixel about once. Noise, when asked for, is a second full-screen pass.
+//!
+//! The frame stays on the GPU ([`Renderer::texture`], for the tracker); reading it back is a
+//! separate, explicit step ([`Renderer::read_full`], [`Renderer::read_rect`]). A render may be
+//! limited to a sub-rectangle (scissor): the pixels inside are identical to a full render,
+//! since every pixel is computed from its own position only.
+
+use bytemuck::{Pod, Zeroable};
+use image::RgbaImage;
+use nalgebra::Vector2;
+
+use crate::Error;
+use crate::camera::Projection;
+use crate::gpu::Gpu;
+use crate::kinematics::Arm;
+
+/// Texture format of frames: 8 bits per channel, linear (no sRGB curve), so grey levels are
+/// what the shader computed.
+pub const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+
+/// wgpu requires texture→buffer copies to have rows a multiple of this many bytes.
+const ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+
+/// A pixel rectangle of the frame: columns x..x+w, rows y..y+h.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Rect {
+    pub x: u32,
+    pub y: u32,
+    pub w: u32,
+    pub h: u32,
+}
+
+/// Sizes of the scene's shapes, mm (world). The disc radius is the paper's feature: 20 mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneLook {
+    pub disc_radius: f64,
+    pub link1_half_width: f64,
+    pub link2_half_width: f64,
+    pub joint_radius: f64,
+    pub base_radius: f64,
+    pub grid_spacing: f64,
+    pub grid_half_width: f64,
+    /// Workspace plate (xmin, ymin, xmax, ymax), mm.
+    pub plate: [f64; 4],
+}
+
+impl Default for SceneLook {
+    fn default() -> Self {
+        SceneLook {
+            disc_radius: 20.0,
+            link1_half_width: 18.0,
+            link2_half_width: 13.0,
+            joint_radius: 24.0,
+            base_radius: 40.0,
+            grid_spacing: 50.0,
+            grid_half_width: 0.7,
+            plate: [-1100.0, -700.0, 1300.0, 1500.0],
+        }
+    }
+}
+
+/// Everything one frame depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSpec {
+    pub projection: Projection,
+    pub base: Vector2<f64>,
+    pub elbow: Vector2<f64>,
+    /// Wrist = disc centre, world mm.
+    pub wrist: Vector2<f64>,
+    pub look: SceneLook,
+    /// σ of per-pixel, per-channel Gaussian noise, grey levels (0: none).
+    pub noise_sigma: f64,
+    pub seed: u64,
+    pub frame: u64,
+}
+
+/// Grey levels (linear, 0–1) of the scene. Everything but the disc is neutral (R = G = B).
+const BACKGROUND: f32 = 0.10;
+const PLATE: f32 = 0.80;
+const GRID: f32 = 0.66;
+const BASE: f32 = 0.22;
+const LINK1: f32 = 0.45;
+const JOINT: f32 = 0.30;
+const LINK2: f32 = 0.56;
+const DISC: [f32; 3] = [0.86, 0.12, 0.12];
+
+/// One capsule (segment a→b, radius r, world mm); a circle has a = b. Instance data of the
+/// shape pass.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Shape {
+    pub a: [f32; 2],
+    pub b: [f32; 2],
+    pub radius: [f32; 2],
+    pub colour: [f32; 4],
+}
+
+fn grey(g: f32) -> [f32; 4] {
+    [g, g, g, 1.0]
+}
+
+fn shape(a: Vector2<f64>, b: Vector2<f64>, r: f64, colour: [f32; 4]) -> Shape {
+    Shape { a: [a[0] as f32, a[1] as f32], b: [b[0] as f32, b[1] as f32], radius: [r as f32, 0.0], colour }
+}
+
+impl FrameSpec {
+    /// The frame of `arm` at joint angles `theta` seen through `projection`.
+    pub fn new(arm: &Arm, theta: Vector2<f64>, projection: Projection) -> Self {
+        FrameSpec {
+            projection,
+            base: Vector2::zeros(),
+            elbow: arm.elbow(theta),
+            wrist: arm.forward(theta),
+            look: SceneLook::default(),
+            noise_sigma: 0.0,
+            seed: 0,
+            frame: 0,
+        }
+    }
+
+    /// The analytic image of the disc centre K_p x + y₀ (its area centroid, the ground truth).
+    pub fn disc_px(&self) -> Vector2<f64> {
+        self.projection.project(self.wrist)
+    }
+
+    /// The static part of the picture for a `w`×`h` frame: what lies outside the plate and the
+    /// grid lines, in painter's order (drawn over the plate colour). Depends only on the camera
+    /// and the look, so the renderer caches it while ψ does not change.
+    pub fn background_shapes(&self, w: u32, h: u32) -> Result<Vec<Shape>, Error> {
+        let inv = self.projection.kp.try_inverse().ok_or_else(|| Error::Input("camera: K_p is singular".into()))?;
+        let l = &self.look;
+        let [px0, py0, px1, py1] = l.plate;
+        // The part of the plane in view: the screen's corners mapped back.
+        let corners: Vec<Vector2<f64>> = [(0.0, 0.0), (w as f64, 0.0), (0.0, h as f64), (w as f64, h as f64)]
+            .iter()
+            .map(|&(x, y)| inv * (Vector2::new(x, y) - self.projection.y0))
+            .collect();
+        let (mut vx0, mut vy0, mut vx1, mut vy1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for c in &corners {
+            vx0 = vx0.min(c[0]);
+            vy0 = vy0.min(c[1]);
+            vx1 = vx1.max(c[0]);
+            vy1 = vy1.max(c[1]);
+        }
+        let mut out = Vec::with_capacity(96);
+        let margin = 4.0 * inv.norm();
+        let plate_fills_view = corners
+            .iter()
+            .all(|c| c[0] > px0 + margin && c[0] < px1 - margin && c[1] > py0 + margin && c[1] < py1 - margin);
+        if !plate_fills_view {
+            // Outside the plate: four huge capsules whose inner edges are the plate's edges.
+            let r = 1e4;
+            let bg = grey(BACKGROUND);
+            let v = Vector2::new;
+            out.push(shape(v(px0 - r, py0 - r), v(px1 + r, py0 - r), r, bg));
+            out.push(shape(v(px0 - r, py1 + r), v(px1 + r, py1 + r), r, bg));
+            out.push(shape(v(px0 - r, py0 - r), v(px0 - r, py1 + r), r, bg));
+            out.push(shape(v(px1 + r, py0 - r), v(px1 + r, py1 + r), r, bg));
+        }
+        // Grid lines inside the plate and the view.
+        let (gx0, gy0, gx1, gy1) = (vx0.max(px0), vy0.max(py0), vx1.min(px1), vy1.min(py1));
+        let s = l.grid_spacing;
+        let hw = l.grid_half_width;
+        if s > 0.0 && hw > 0.0 && gx0 < gx1 && gy0 < gy1 && (gx1 - gx0) / s < 2000.0 && (gy1 - gy0) / s < 2000.0 {
+            let (ya, yb) = (py0.max(gy0 - s) + hw, py1.min(gy1 + s) - hw);
+            let (xa, xb) = (px0.max(gx0 - s) + hw, px1.min(gx1 + s) - hw);
+            let mut k = (gx0 / s).ceil();
+            while k * s <= gx1 {
+                out.push(shape(Vector2::new(k * s, ya), Vector2::new(k * s, yb), hw, grey(GRID)));
+                k += 1.0;
+            }
+            let mut k = (gy0 / s).ceil();
+            while k * s <= gy1 {
+                out.push(shape(Vector2::new(xa, k * s), Vector2::new(xb, k * s), hw, grey(GRID)));
+                k += 1.0;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The arm in painter's order: base, link 1, elbow, link 2, and the disc last, on top.
+    pub fn arm_shapes(&self) -> [Shape; 5] {
+        let l = &self.look;
+        [
+            shape(self.base, self.base, l.base_radius, grey(BASE)),
+            shape(self.base, self.elbow, l.link1_half_width, grey(LINK1)),
+            shape(self.elbow, self.elbow, l.joint_radius, grey(JOINT)),
+            shape(self.elbow, self.wrist, l.link2_half_width, grey(LINK2)),
+            shape(self.wrist, self.wrist, l.disc_radius, [DISC[0], DISC[1], DISC[2], 1.0]),
+        ]
+    }
+
+    /// What the cached background depends on.
+    fn background_key(&self) -> BackgroundKey {
+        let p = &self.projection;
+        let l = &self.look;
+        let mut k = [0u64; 14];
+        let vals = [
+            p.kp[(0, 0)],
+            p.kp[(0, 1)],
+            p.kp[(1, 0)],
+            p.kp[(1, 1)],
+            p.y0[0],
+            p.y0[1],
+            l.grid_spacing,
+            l.grid_half_width,
+            l.plate[0],
+            l.plate[1],
+            l.plate[2],
+            l.plate[3],
+        ];
+        for (k, v) in k.iter_mut().zip(vals) {
+            *k = v.to_bits();
+        }
+        BackgroundKey(k)
+    }
+
+    fn uniforms(&self, w: u32, h: u32) -> Result<Uniforms, Error> {
+        let kp = self.projection.kp;
+        let inv = kp.try_inverse().ok_or_else(|| Error::Input("camera: K_p is singular".into()))?;
+        let f = |v: f64| v as f32;
+        Ok(Uniforms {
+            kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
+            inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
+            y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), w as f32, h as f32],
+            // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
+            misc: [f(2.0 * inv.norm()), f(self.noise_sigma), 0.0, 0.0],
+            noise: [self.seed as u32, (self.seed >> 32) as u32, self.frame as u32, (self.frame >> 32) as u32],
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct BackgroundKey([u64; 14]);
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Uniforms {
+    kp: [f32; 4],
+    inv_kp: [f32; 4],
+    y0_size: [f32; 4],
+    misc: [f32; 4],
+    noise: [u32; 4],
+}
+
+/// Most shapes a frame may have (grid lines included); more are dropped, never overflowed.
+const MAX_SHAPES: usize = 4096;
+
+/// The scene renderer: pipelines, the frame texture and read-back buffers.
+pub struct Renderer {
+    shape_pipeline: wgpu::RenderPipeline,
+    noise_pipeline: wgpu::RenderPipeline,
+    bind_group: wgpu::BindGroup,
+    /// The noise pass's input: the clean frame.
+    clean_group: wgpu::BindGroup,
+    uniforms: wgpu::Buffer,
+    shapes: wgpu::Buffer,
+    /// The noise-free scene (only used as the noise pass's input).
+    clean: wgpu::Texture,
+    clean_view: wgpu::TextureView,
+    /// Plate, grid and outside, cached for `background_for`.
+    background: wgpu::Texture,
+    background_view: wgpu::TextureView,
+    background_for: Option<BackgroundKey>,
+    /// The frame: what the tracker and read-backs see.
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    width: u32,
+    height: u32,
+    scratch: Vec<u8>,
+}
+
+fn begin_pass<'a>(
+    enc: &'a mut wgpu::CommandEncoder,
+    view: &'a wgpu::TextureView,
+    load: wgpu::LoadOp<wgpu::Color>,
+    rect: Rect,
+    bind_group: &'a wgpu::BindGroup,
+) -> wgpu::RenderPass<'a> {
+    let mut p = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("scene"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations { load, store: wgpu::StoreOp::Store },
+        })],
+        depth_stencil_attachment: None,
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    });
+    p.set_scissor_rect(rect.x, rect.y, rect.w, rect.h);
+    p.set_bind_group(0, bind_group, &[]);
+    p
+}
+
+/// Bytes per row of a `width`-pixel RGBA8 copy, padded to wgpu's 256-byte alignment.
+pub fn padded_row_bytes(width: u32) -> u32 {
+    (width * 4).div_ceil(ROW_ALIGN) * ROW_ALIGN
+}
+
+fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: FORMAT,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::COPY_DST
+            | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    })
+}
+
+impl Renderer {
+    pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
+        let device = &gpu.device;
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("scene.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/scene.wgsl").into()),
+        });
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("scene"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
+        });
+        let texture_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("clean frame"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            }],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("scene"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let noise_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("noise"),
+            bind_group_layouts: &[Some(&layout), Some(&texture_layout)],
+            immediate_size: 0,
+        });
+        let attributes = wgpu::vertex_attr_array![0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32x4];
+        let instance_layout = wgpu::VertexBufferLayout {
+            array_stride: std::mem::size_of::<Shape>() as u64,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &attributes,
+        };
+        let target =
+            |blend| [Some(wgpu::ColorTargetState { format: FORMAT, blend, write_mask: wgpu::ColorWrites::ALL })];
+        let shape_targets = target(Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING));
+        let shape_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("shapes"),
+            layout: Some(&pipeline_layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_shape"),
+                compilation_options: Default::default(),
+                buffers: &[Some(instance_layout)],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs_shape"),
+                compilation_options: Default::default(),
+                targets: &shape_targets,
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let noise_targets = target(None);
+        let noise_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("noise"),
+            layout: Some(&noise_layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs_noise"),
+                compilation_options: Default::default(),
+                targets: &noise_targets,
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("scene uniforms"),
+            size: std::mem::size_of::<Uniforms>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let shapes = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("shapes"),
+            size: (MAX_SHAPES * std::mem::size_of::<Shape>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let clean = frame_texture(device, "clean frame", width, height);
+        let clean_view = clean.create_view(&wgpu::TextureViewDescriptor::default());
+        let background = frame_texture(device, "background", width, height);
+        let background_view = background.create_view(&wgpu::TextureViewDescriptor::default());
+        let texture = frame_texture(device, "frame", width, height);
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("scene"),
+            layout: &layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniforms.as_entire_binding() }],
+        });
+        let clean_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("clean frame"),
+            layout: &texture_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&clean_view) }],
+        });
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame readback"),
+            size: padded_row_bytes(width) as u64 * height as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(Renderer {
+            shape_pipeline,
+            noise_pipeline,
+            bind_group,
+            clean_group,
+            uniforms,
+            shapes,
+            clean,
+            clean_view,
+            background,
+            background_view,
+            background_for: None,
+            texture,
+            view,
+            readback,
+            width,
+            height,
+            scratch: Vec::new(),
+        })
+    }
+
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// The frame texture (RGBA8, TEXTURE_BINDING | COPY_SRC), for the GPU tracker.
+    pub fn texture(&self) -> &wgpu::Texture {
+        &self.texture
+    }
+
+    /// The whole frame as a rectangle.
+    pub fn full_rect(&self) -> Rect {
+        Rect { x: 0, y: 0, w: self.width, h: self.height }
+    }
+
+    fn check_rect(&self, r: Rect) -> Result<(), Error> {
+        if r.w == 0 || r.h == 0 || r.x + r.w > self.width || r.y + r.h > self.height {
+            return Err(Error::Input(format!(
+                "rectangle {}×{} at ({}, {}) is not inside the {}×{} frame",
+                r.w, r.h, r.x, r.y, self.width, self.height
+            )));
+        }
+        Ok(())
+    }
+
+    /// Render `spec` into the frame texture, only inside `rect` if given (pixels outside keep
+    /// their previous contents). Submits the work; does not wait for it.
+    ///
+    /// The background (plate, grid, outside) is re-rendered only when the camera changed; each
+    /// frame copies it (inside `rect`) and draws the arm over it, then adds noise if σ > 0.
+    pub fn render(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Option<Rect>) -> Result<(), Error> {
+        let rect = rect.unwrap_or(self.full_rect());
+        self.check_rect(rect)?;
+        gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&spec.uniforms(self.width, self.height)?));
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
+        let key = spec.background_key();
+        let arm = spec.arm_shapes();
+        // Instance buffer: the arm first (offset 0), then the background's shapes if needed.
+        let arm_bytes: &[u8] = bytemuck::cast_slice(&arm);
+        gpu.queue.write_buffer(&self.shapes, 0, arm_bytes);
+        if self.background_for != Some(key) {
+            let mut bg = spec.background_shapes(self.width, self.height)?;
+            bg.truncate(MAX_SHAPES - arm.len());
+            gpu.queue.write_buffer(&self.shapes, arm_bytes.len() as u64, bytemuck::cast_slice(&bg));
+            let plate = PLATE as f64;
+            let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
+            let mut p = begin_pass(&mut enc, &self.background_view, clear, self.full_rect(), &self.bind_group);
+            p.set_pipeline(&self.shape_pipeline);
+            p.set_vertex_buffer(0, self.shapes.slice(arm_bytes.len() as u64..));
+            p.draw(0..6, 0..bg.len() as u32);
+            drop(p);
+            self.background_for = Some(key);
+        }
+        let noisy = spec.noise_sigma > 0.0;
+        let (target, target_view) = if noisy { (&self.clean, &self.clean_view) } else { (&self.texture, &self.view) };
+        let at = |texture| wgpu::TexelCopyTextureInfo {
+            texture,
+            mip_level: 0,
+            origin: wgpu::Origin3d { x: rect.x, y: rect.y, z: 0 },
+            aspect: wgpu::TextureAspect::All,
+        };
+        enc.copy_texture_to_texture(
+            at(&self.background),
+            at(target),
+            wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
+        );
+        {
+            let mut p = begin_pass(&mut enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            p.set_pipeline(&self.shape_pipeline);
+            p.set_vertex_buffer(0, self.shapes.slice(..arm_bytes.len() as u64));
+            p.draw(0..6, 0..arm.len() as u32);
+        }
+        if noisy {
+            let mut p = begin_pass(&mut enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            p.set_pipeline(&self.noise_pipeline);
+            p.set_bind_group(1, &self.clean_group, &[]);
+            p.draw(0..3, 0..1);
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// Forget the cached background (for benchmarks of the cold path).
+    pub fn invalidate_background(&mut self) {
+        self.background_for = None;
+    }
+
+    /// Copy `rect` of the frame texture back to the CPU (rows padded to 256 bytes on the GPU
+    /// side, stripped here).
+    pub fn read_rect(&mut self, gpu: &Gpu, rect: Rect) -> Result<RgbaImage, Error> {
+        self.check_rect(rect)?;
+        let padded = padded_row_bytes(rect.w);
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        enc.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &self.texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: rect.x, y: rect.y, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded), rows_per_image: None },
+            },
+            wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
+        );
+        gpu.queue.submit([enc.finish()]);
+        let size = padded as u64 * rect.h as u64;
+        gpu.read_buffer(&self.readback, size, &mut self.scratch)?;
+        let row = (rect.w * 4) as usize;
+        let mut px = Vec::with_capacity(row * rect.h as usize);
+        for r in self.scratch.chunks_exact(padded as usize).take(rect.h as usize) {
+            px.extend_from_slice(&r[..row]);
+        }
+        RgbaImage::from_raw(rect.w, rect.h, px).ok_or_else(|| Error::Runtime("read-back size mismatch".into()))
+    }
+
+    /// Copy the whole frame back to the CPU.
+    pub fn read_full(&mut self, gpu: &Gpu) -> Result<RgbaImage, Error> {
+        self.read_rect(gpu, self.full_rect())
+    }
+
+    /// Render a bare clear of the whole texture (no scene) and read it back: the yardstick round
+    /// trip for benchmarks.
+    pub fn bare_roundtrip(&mut self, gpu: &Gpu) -> Result<RgbaImage, Error> {
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("clear") });
+        {
+            let _pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("clear"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &self.view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: None,
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+        }
+        gpu.queue.submit([enc.finish()]);
+        self.read_full(gpu)
+    }
+}

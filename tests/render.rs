@@ -1,0 +1,214 @@
+//! Renderer tests on every available backend (Vulkan lavapipe and GL llvmpipe in CI):
+//! golden images, the analytic centroid, noise statistics, scissor equality.
+//!
+//! Re-bless the golden images (after a deliberate change of the scene's look) with
+//! `BLESS=1 cargo test --release --test render golden`; it writes `testdata/golden/*.png` from
+//! the Vulkan backend. Review the new pictures before committing them.
+
+use image::RgbaImage;
+use nalgebra::Vector2;
+use smc_servo::gpu::{self, BackendChoice, Gpu};
+use smc_servo::render::{FrameSpec, Rect, Renderer};
+use smc_servo::rng::Rng;
+use smc_servo::scenario;
+
+const BACKENDS: [BackendChoice; 2] = [BackendChoice::Vulkan, BackendChoice::Gl];
+
+fn backends() -> Vec<(BackendChoice, Gpu)> {
+    BACKENDS.iter().filter_map(|&b| gpu::for_tests(b).map(|g| (b, g))).collect()
+}
+
+fn spec(theta: [f64; 2], psi: f64) -> FrameSpec {
+    let sc = scenario::builtin("paper").unwrap();
+    FrameSpec::new(&sc.arm(), Vector2::from(theta), sc.camera().projection(psi))
+}
+
+fn render_full(gpu: &Gpu, r: &mut Renderer, s: &FrameSpec) -> RgbaImage {
+    r.render(gpu, s, None).unwrap();
+    r.read_full(gpu).unwrap()
+}
+
+/// Centroid of the redness R − max(G, B) over the whole image (pixel centres at i + ½).
+fn red_centroid(img: &RgbaImage) -> (f64, f64, f64) {
+    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
+    for (x, y, p) in img.enumerate_pixels() {
+        let w = (p[0] as i32 - p[1].max(p[2]) as i32).max(0) as f64;
+        m00 += w;
+        m10 += w * (x as f64 + 0.5);
+        m01 += w * (y as f64 + 0.5);
+    }
+    (m10 / m00, m01 / m00, m00)
+}
+
+fn golden_cases() -> Vec<(&'static str, [f64; 2], f64)> {
+    vec![
+        ("psi0", [0.6, 2.2], 0.0),
+        ("psi_half_pi", [0.6, 2.2], std::f64::consts::FRAC_PI_2),
+        ("psi_pi", [0.6, 2.2], std::f64::consts::PI),
+        ("psi_2_3", [0.6, 2.2], 2.3),
+        ("edge", [0.0606, 0.827], std::f64::consts::PI), // disc ≈ 14 px from the left border
+    ]
+}
+
+#[test]
+fn golden_images() {
+    let golden_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata/golden");
+    let fail_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/golden-failures");
+    let bless = std::env::var_os("BLESS").is_some();
+    let mut failures = Vec::new();
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        for (name, theta, psi) in golden_cases() {
+            let img = render_full(&gpu, &mut r, &spec(theta, psi));
+            let path = golden_dir.join(format!("{name}.png"));
+            if bless && backend == BackendChoice::Vulkan {
+                img.save(&path).unwrap();
+                eprintln!("blessed {}", path.display());
+                continue;
+            }
+            let want = image::open(&path)
+                .unwrap_or_else(|e| panic!("{}: {e} (bless with BLESS=1)", path.display()))
+                .to_rgba8();
+            let (mut sum, mut off) = (0u64, 0u64);
+            let mut diff = RgbaImage::new(640, 480);
+            for ((a, b), d) in img.pixels().zip(want.pixels()).zip(diff.pixels_mut()) {
+                let mut m = 0u8;
+                for c in 0..3 {
+                    let e = a[c].abs_diff(b[c]);
+                    sum += e as u64;
+                    m = m.max(e);
+                }
+                off += (m > 8) as u64;
+                *d = image::Rgba([m.saturating_mul(16), m.saturating_mul(16), m.saturating_mul(16), 255]);
+            }
+            let n = 640 * 480;
+            let mad = sum as f64 / (3 * n) as f64;
+            let frac = off as f64 / n as f64;
+            if mad > 1.0 || frac > 0.005 {
+                std::fs::create_dir_all(&fail_dir).unwrap();
+                let a = fail_dir.join(format!("{backend:?}-{name}-actual.png"));
+                let d = fail_dir.join(format!("{backend:?}-{name}-diff.png"));
+                img.save(&a).unwrap();
+                diff.save(&d).unwrap();
+                failures.push(format!(
+                    "{backend:?} {name}: mean abs diff {mad:.3}, {:.3}% pixels off by > 8; see {} and {}",
+                    frac * 100.0,
+                    a.display(),
+                    d.display()
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn disc_centroid_is_the_analytic_projection() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut rng = Rng::new(42, 7);
+        let mut n = 0;
+        let mut worst = 0.0f64;
+        while n < 40 {
+            let theta = [(rng.uniform() * 2.0 - 1.0) * std::f64::consts::PI, 0.4 + rng.uniform() * 2.4];
+            let psi = (rng.uniform() * 2.0 - 1.0) * std::f64::consts::PI;
+            let s = spec(theta, psi);
+            let t = s.disc_px();
+            // Disc (≤ 15 px radius in the image) well inside the frame.
+            if t[0] < 20.0 || t[0] > 620.0 || t[1] < 20.0 || t[1] > 460.0 {
+                continue;
+            }
+            let (cx, cy, _) = red_centroid(&render_full(&gpu, &mut r, &s));
+            let err = ((cx - t[0]).powi(2) + (cy - t[1]).powi(2)).sqrt();
+            assert!(
+                err <= 0.05,
+                "{backend:?} θ {theta:?} ψ {psi}: centroid ({cx:.4}, {cy:.4}) vs ({:.4}, {:.4})",
+                t[0],
+                t[1]
+            );
+            worst = worst.max(err);
+            n += 1;
+        }
+        eprintln!("{backend:?}: worst centroid error over {n} frames {worst:.4} px");
+    }
+}
+
+#[test]
+fn noise_statistics_and_reproducibility() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut s = spec([0.6, 2.2], std::f64::consts::PI);
+        s.look.grid_spacing = 1e5; // no grid line in view: a flat plate
+        let clean = render_full(&gpu, &mut r, &s);
+        s.noise_sigma = 8.0;
+        s.seed = 5;
+        s.frame = 3;
+        let noisy = render_full(&gpu, &mut r, &s);
+        // Top-left corner of the picture is plate, far from the arm at ψ = π.
+        let region = (20..180u32).flat_map(|y| (20..220u32).map(move |x| (x, y)));
+        for c in 0..3 {
+            let base = clean.get_pixel(100, 100)[c] as f64;
+            let vals: Vec<f64> = region.clone().map(|(x, y)| noisy.get_pixel(x, y)[c] as f64).collect();
+            assert!(region.clone().all(|(x, y)| clean.get_pixel(x, y)[c] as f64 == base), "region not flat");
+            let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+            let sd = (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt();
+            assert!((mean - base).abs() <= 0.5, "{backend:?} channel {c}: mean {mean:.3} vs {base}");
+            assert!((sd - 8.0).abs() <= 0.8, "{backend:?} channel {c}: σ {sd:.3}");
+        }
+        assert_eq!(render_full(&gpu, &mut r, &s), noisy, "same seed and frame must give the same image");
+        s.frame = 4;
+        assert_ne!(render_full(&gpu, &mut r, &s), noisy, "another frame must give other noise");
+        s.frame = 3;
+        s.seed = 6;
+        assert_ne!(render_full(&gpu, &mut r, &s), noisy, "another seed must give other noise");
+    }
+}
+
+#[test]
+fn scissor_window_equals_full_render() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut s = spec([0.6, 2.2], 2.3);
+        s.noise_sigma = 6.0;
+        s.seed = 9;
+        let full = render_full(&gpu, &mut r, &s);
+        for rect in [
+            Rect { x: 307, y: 207, w: 100, h: 100 },
+            Rect { x: 0, y: 0, w: 100, h: 100 },
+            Rect { x: 540, y: 380, w: 100, h: 100 },
+            Rect { x: 13, y: 250, w: 37, h: 5 },
+        ] {
+            // Spoil the texture first, so a window that was not drawn would show.
+            let mut other = s;
+            other.wrist += Vector2::new(100.0, 0.0);
+            other.seed = 1;
+            r.render(&gpu, &other, None).unwrap();
+            r.render(&gpu, &s, Some(rect)).unwrap();
+            let win = r.read_rect(&gpu, rect).unwrap();
+            let want = image::imageops::crop_imm(&full, rect.x, rect.y, rect.w, rect.h).to_image();
+            assert!(win == want, "{backend:?}: window {rect:?} differs from the full render");
+        }
+    }
+}
+
+#[test]
+fn plate_edges_and_outside_are_drawn_where_in_view() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut s = spec([0.6, 2.2], 2.3);
+        let inside = s.wrist;
+        // A plate of ±150 mm around the disc: the rest of the view is the dark background.
+        s.look.plate = [inside[0] - 150.0, inside[1] - 150.0, inside[0] + 150.0, inside[1] + 150.0];
+        let img = render_full(&gpu, &mut r, &s);
+        let corner = img.get_pixel(2, 2);
+        assert_eq!(corner[0], corner[1]);
+        assert!(corner[0] < 40, "{backend:?}: outside the plate should be dark, got {corner:?}");
+        let p = s.projection.project(inside + Vector2::new(60.0, 60.0));
+        let plate = img.get_pixel(p[0] as u32, p[1] as u32);
+        assert!(plate[0] > 150, "{backend:?}: inside the plate should be light, got {plate:?}");
+        // Changing only the plate must not reuse the cached background.
+        s.look.plate = smc_servo::render::SceneLook::default().plate;
+        let img2 = render_full(&gpu, &mut r, &s);
+        assert!(img2.get_pixel(2, 2)[0] > 150, "{backend:?}: stale background");
+    }
+}
