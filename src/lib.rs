@@ -20,6 +20,7 @@ pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod sim;
+pub mod tracker;
 
 /// Errors. `Input` is the user's to fix (exit code 2); `Runtime` is a failure while running
 /// (exit code 1).

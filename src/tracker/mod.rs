@@ -1,0 +1,308 @@
+//! The window tracker: the red disc's centroid from image moments in an N×N window (default
+//! 100, the paper's), after a first estimate over the whole frame.
+//!
+//! - Weight of a pixel: w = max(0, R − max(G, B) − τ); τ = 40 grey levels by default, about 5σ
+//!   of the redness of a neutral pixel under σ = 8 image noise, so noise alone almost never
+//!   weighs. A grey (R = G = B) pixel weighs nothing, whatever its brightness.
+//! - Moments ([`Moments`]): exact integers, pixel centres at (i + ½, j + ½) in full-frame
+//!   coordinates. Two paths give identical integers: [`moments_cpu`] over any in-memory image
+//!   (a window read back from the GPU, or a frame from disk), and [`GpuMoments`], a compute
+//!   shader over the rendered texture that reads back only per-tile sums.
+//! - Window: centred on the prediction (constant velocity from the last two centroids),
+//!   clamped to the frame.
+//! - Acquisition (first frame, and the frame after a loss): over the whole frame, the connected
+//!   red blobs (8-connectivity); the one whose mass is closest to the expected mass, else the
+//!   largest, so a smaller red distractor elsewhere is not taken.
+//! - Lost: no weight in the window, mass outside [0.5, 2]× the expected mass (a larger red
+//!   object entering the window, or the disc leaving it), or more than 0.5 % of the mass on the
+//!   window's border (the blob is cut, so its centroid would be biased); at acquisition, a
+//!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
+//!   re-acquires over the whole frame.
+
+mod gpu;
+mod moments;
+
+pub use gpu::GpuMoments;
+pub use moments::{Moments, moments_cpu, weight};
+
+use image::RgbaImage;
+use imageproc::region_labelling::{Connectivity, connected_components};
+
+use crate::Error;
+use crate::render::Rect;
+
+/// Tracker settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// Window side N, px (the paper: 100).
+    pub window: u32,
+    /// Redness threshold τ, grey levels.
+    pub threshold: u8,
+    /// The window is lost when m00 leaves [low, high] × the expected mass.
+    pub mass_low: f64,
+    pub mass_high: f64,
+    /// Smallest blob mass (Σ w) taken for a target.
+    pub min_mass: u64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig { window: 100, threshold: 40, mass_low: 0.5, mass_high: 2.0, min_mass: 2000 }
+    }
+}
+
+/// How a frame was tracked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Found by the whole-frame search.
+    Acquired,
+    /// Found in the window.
+    Ok,
+    /// No trustworthy centroid this frame.
+    Lost,
+}
+
+impl Status {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Status::Acquired => "acquired",
+            Status::Ok => "ok",
+            Status::Lost => "lost",
+        }
+    }
+}
+
+/// The result for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Track {
+    /// Centroid in full-frame px; None when lost.
+    pub centroid: Option<(f64, f64)>,
+    pub status: Status,
+    /// Mass Σ w of what was measured (window, or chosen blob).
+    pub m00: u64,
+    /// Where it was measured (the window, or the whole frame for acquisition).
+    pub region: Rect,
+    /// Why it was lost.
+    pub reason: Option<&'static str>,
+}
+
+/// The tracking state machine. It does not own frames: the caller asks [`Tracker::next_window`]
+/// and measures moments there (CPU or GPU), or hands a whole frame to [`Tracker::acquire`].
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    cfg: TrackerConfig,
+    width: u32,
+    height: u32,
+    /// The last (at most two) centroids, oldest first.
+    history: Vec<(f64, f64)>,
+    expected_mass: Option<u64>,
+}
+
+impl Tracker {
+    pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
+        if cfg.window < 8 || cfg.window > 8192 {
+            return Err(Error::Input(format!("window: must be in 8..=8192 px (got {})", cfg.window)));
+        }
+        if cfg.window > width || cfg.window > height {
+            return Err(Error::Input(format!(
+                "window {0}×{0} does not fit in the {width}×{height} frame",
+                cfg.window
+            )));
+        }
+        Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None })
+    }
+
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    pub fn frame_size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Start in a window centred at (x, y) instead of with a whole-frame acquisition.
+    pub fn start_at(&mut self, x: f64, y: f64) {
+        self.history = vec![(x, y)];
+        self.expected_mass = None;
+    }
+
+    /// The predicted centroid: constant velocity from the last two, else the last one.
+    pub fn prediction(&self) -> Option<(f64, f64)> {
+        match self.history.as_slice() {
+            [] => None,
+            [p] => Some(*p),
+            [.., a, b] => Some((2.0 * b.0 - a.0, 2.0 * b.1 - a.1)),
+        }
+    }
+
+    /// The window for this frame, centred on the prediction and clamped to the frame; None when
+    /// the frame must be searched whole ([`Tracker::acquire`]).
+    pub fn next_window(&self) -> Option<Rect> {
+        let (px, py) = self.prediction()?;
+        Some(self.window_at(px, py))
+    }
+
+    /// The N×N window centred (as nearly as whole pixels allow) at (x, y), clamped to the frame.
+    pub fn window_at(&self, x: f64, y: f64) -> Rect {
+        let n = self.cfg.window;
+        let clamp = |c: f64, size: u32| -> u32 {
+            let o = (c - n as f64 / 2.0).round();
+            if o.is_nan() { 0 } else { o.clamp(0.0, (size - n) as f64) as u32 }
+        };
+        Rect { x: clamp(x, self.width), y: clamp(y, self.height), w: n, h: n }
+    }
+
+    fn lose(&mut self, m00: u64, region: Rect, reason: &'static str) -> Track {
+        self.history.clear();
+        Track { centroid: None, status: Status::Lost, m00, region, reason: Some(reason) }
+    }
+
+    fn found(&mut self, c: (f64, f64), m00: u64, region: Rect, status: Status) -> Track {
+        self.history.push(c);
+        if self.history.len() > 2 {
+            self.history.remove(0);
+        }
+        Track { centroid: Some(c), status, m00, region, reason: None }
+    }
+
+    /// Judge the moments measured in `rect` (the window returned by `next_window`).
+    pub fn accept_window(&mut self, rect: Rect, m: &Moments) -> Track {
+        if m.m00 == 0 {
+            return self.lose(0, rect, "no red weight in the window");
+        }
+        if m.border * 200 > m.m00 {
+            return self.lose(m.m00, rect, "the blob touches the window border");
+        }
+        match self.expected_mass {
+            Some(e) if (m.m00 as f64) < self.cfg.mass_low * e as f64 => {
+                return self.lose(m.m00, rect, "too little red weight in the window");
+            }
+            Some(e) if (m.m00 as f64) > self.cfg.mass_high * e as f64 => {
+                return self.lose(m.m00, rect, "too much red weight in the window (another red object?)");
+            }
+            None if m.m00 < self.cfg.min_mass => return self.lose(m.m00, rect, "too little red weight in the window"),
+            None => self.expected_mass = Some(m.m00),
+            _ => {}
+        }
+        // m00 > 0 here, so the centroid exists.
+        let c = m.centroid().unwrap_or_default();
+        self.found(c, m.m00, rect, Status::Ok)
+    }
+
+    /// Moments of the next window of `frame` (a whole frame in memory) and its verdict, or a
+    /// whole-frame acquisition when there is no window: one frame of CPU tracking.
+    pub fn track_cpu(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
+        if frame.dimensions() != (self.width, self.height) {
+            return Err(Error::Input(format!(
+                "frame is {}×{}, the tracker expects {}×{}",
+                frame.width(),
+                frame.height(),
+                self.width,
+                self.height
+            )));
+        }
+        Ok(match self.next_window() {
+            Some(rect) => {
+                let m = moments_cpu(frame, (0, 0), rect, self.cfg.threshold);
+                self.accept_window(rect, &m)
+            }
+            None => self.acquire(frame),
+        })
+    }
+
+    /// Search the whole frame for the target blob (see the module docs) and start tracking it.
+    pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
+        let full = Rect { x: 0, y: 0, w: self.width, h: self.height };
+        let blobs = blobs(frame, self.cfg.threshold);
+        let candidates: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
+        let chosen = match self.expected_mass {
+            Some(e) => {
+                let ok: Vec<&&Blob> = candidates
+                    .iter()
+                    .filter(|b| {
+                        let r = b.mass as f64 / e as f64;
+                        r >= self.cfg.mass_low && r <= self.cfg.mass_high
+                    })
+                    .collect();
+                let closest = ok.into_iter().min_by(|a, b| {
+                    let da = (a.mass as f64 / e as f64).ln().abs();
+                    let db = (b.mass as f64 / e as f64).ln().abs();
+                    da.total_cmp(&db)
+                });
+                closest.copied().or_else(|| candidates.iter().max_by_key(|b| b.mass).copied())
+            }
+            None => candidates.iter().max_by_key(|b| b.mass).copied(),
+        };
+        let Some(b) = chosen else {
+            return self.lose(0, full, "no red blob in the frame");
+        };
+        if b.touches_edge {
+            return self.lose(b.mass, full, "the blob is cut by the frame's edge");
+        }
+        self.expected_mass = Some(b.mass);
+        self.history.clear();
+        let c = (b.m10 as f64 / (2.0 * b.mass as f64), b.m01 as f64 / (2.0 * b.mass as f64));
+        self.found(c, b.mass, full, Status::Acquired)
+    }
+}
+
+/// A connected red blob of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Blob {
+    /// Σ w over the blob.
+    pub mass: u64,
+    /// Σ w X, Σ w Y (full-frame doubled coordinates, as in [`Moments`]).
+    pub m10: u64,
+    pub m01: u64,
+    pub pixels: u32,
+    /// Some pixel of the blob lies on the frame's outermost rows or columns.
+    pub touches_edge: bool,
+}
+
+/// The 8-connected blobs of positive weight in `frame`.
+pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
+    let (w, h) = frame.dimensions();
+    // Bounding box of weighted pixels first: labelling runs only there.
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
+    let raw = frame.as_raw();
+    for y in 0..h {
+        let row = &raw[(y * w * 4) as usize..((y + 1) * w * 4) as usize];
+        for (x, p) in row.chunks_exact(4).enumerate() {
+            if weight(p, tau) > 0 {
+                let x = x as u32;
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if x0 == u32::MAX {
+        return Vec::new();
+    }
+    let (cw, ch) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mask = image::GrayImage::from_fn(cw, ch, |x, y| {
+        let p = frame.get_pixel(x0 + x, y0 + y);
+        image::Luma([if weight(&p.0, tau) > 0 { 255 } else { 0 }])
+    });
+    let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
+    let mut out: Vec<Blob> = Vec::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        let l = l[0] as usize;
+        if l == 0 {
+            continue;
+        }
+        if out.len() < l {
+            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, pixels: 0, touches_edge: false });
+        }
+        let (fx, fy) = (x0 + x, y0 + y);
+        let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
+        let b = &mut out[l - 1];
+        b.mass += wt;
+        b.m10 += wt * (2 * fx as u64 + 1);
+        b.m01 += wt * (2 * fy as u64 + 1);
+        b.pixels += 1;
+        b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
+    }
+    out
+}

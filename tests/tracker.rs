@@ -1,0 +1,222 @@
+//! Tracker tests: GPU and CPU moments bit for bit on both drivers, accuracy against the
+//! analytic truth, window clamping, lost targets, distractors.
+
+use image::{Rgba, RgbaImage};
+use nalgebra::Vector2;
+use smc_servo::gpu::{self, BackendChoice, Gpu};
+use smc_servo::render::{FrameSpec, Rect, Renderer};
+use smc_servo::rng::Rng;
+use smc_servo::scenario;
+use smc_servo::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
+
+fn backends() -> Vec<(BackendChoice, Gpu)> {
+    [BackendChoice::Vulkan, BackendChoice::Gl].iter().filter_map(|&b| gpu::for_tests(b).map(|g| (b, g))).collect()
+}
+
+/// A random state whose disc lies well inside the frame.
+fn random_spec(rng: &mut Rng) -> FrameSpec {
+    let sc = scenario::builtin("paper").unwrap();
+    loop {
+        let pi = std::f64::consts::PI;
+        let theta = Vector2::new((rng.uniform() * 2.0 - 1.0) * pi, 0.4 + rng.uniform() * 2.4);
+        let psi = (rng.uniform() * 2.0 - 1.0) * pi;
+        let s = FrameSpec::new(&sc.arm(), theta, sc.camera().projection(psi));
+        let t = s.disc_px();
+        if t[0] > 60.0 && t[0] < 580.0 && t[1] > 60.0 && t[1] < 420.0 {
+            return s;
+        }
+    }
+}
+
+#[test]
+fn gpu_and_cpu_moments_are_bit_identical() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut g = GpuMoments::new(&gpu, r.texture()).unwrap();
+        let mut rng = Rng::new(3, 3);
+        for n in 0..24 {
+            let mut s = random_spec(&mut rng);
+            s.noise_sigma = 8.0;
+            s.seed = 11;
+            s.frame = n;
+            r.render(&gpu, &s, None).unwrap();
+            let full = r.read_full(&gpu).unwrap();
+            let t = s.disc_px();
+            let tracker = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+            let mut rects = vec![
+                tracker.window_at(t[0], t[1]),
+                tracker.window_at(t[0] + 30.0, t[1] - 20.0),
+                tracker.window_at(-10.0, -10.0),
+                tracker.window_at(700.0, 500.0),
+                Rect { x: 17, y: 33, w: 37, h: 91 },
+            ];
+            rects.push(Rect { x: 0, y: 0, w: 640, h: 256 });
+            for rect in rects {
+                let tau = 40;
+                let cpu = moments_cpu(&full, (0, 0), rect, tau);
+                let gpu_m = g.moments(&gpu, rect, tau).unwrap();
+                assert_eq!(cpu, gpu_m, "{backend:?} frame {n} window {rect:?}");
+                // The CPU path on a window read back alone gives the same integers too.
+                if rect.w <= 256 && rect.h <= 256 {
+                    let win = r.read_rect(&gpu, rect).unwrap();
+                    assert_eq!(moments_cpu(&win, (rect.x, rect.y), rect, tau), cpu);
+                }
+            }
+        }
+    }
+}
+
+fn accuracy(gpu: &Gpu, sigma: f64, n: usize) -> (f64, f64) {
+    let mut r = Renderer::new(gpu, 640, 480).unwrap();
+    let mut rng = Rng::new(8, 1);
+    let (mut se, mut max) = (0.0, 0.0f64);
+    for k in 0..n {
+        let mut s = random_spec(&mut rng);
+        s.noise_sigma = sigma;
+        s.seed = 2;
+        s.frame = k as u64;
+        r.render(gpu, &s, None).unwrap();
+        let frame = r.read_full(gpu).unwrap();
+        let t = s.disc_px();
+        // Window path: a window placed from a prediction a few px off.
+        let mut tr = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        tr.start_at(t[0] + rng.uniform() * 10.0 - 5.0, t[1] + rng.uniform() * 10.0 - 5.0);
+        let track = tr.track_cpu(&frame).unwrap();
+        assert_eq!(track.status, Status::Ok, "{:?}", track.reason);
+        // Acquisition path.
+        let mut acq = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let a = acq.track_cpu(&frame).unwrap();
+        assert_eq!(a.status, Status::Acquired, "{:?}", a.reason);
+        for c in [track.centroid.unwrap(), a.centroid.unwrap()] {
+            let e = ((c.0 - t[0]).powi(2) + (c.1 - t[1]).powi(2)).sqrt();
+            se += e * e;
+            max = max.max(e);
+        }
+    }
+    ((se / (2 * n) as f64).sqrt(), max)
+}
+
+#[test]
+fn centroid_accuracy_against_the_analytic_truth() {
+    for (backend, gpu) in backends() {
+        let (rms0, max0) = accuracy(&gpu, 0.0, 50);
+        let (rms8, max8) = accuracy(&gpu, 8.0, 50);
+        eprintln!("{backend:?}: noise-free rms {rms0:.4} max {max0:.4} px; σ = 8: rms {rms8:.4} max {max8:.4} px");
+        assert!(max0 <= 0.05, "{backend:?}: noise-free max error {max0}");
+        assert!(rms8 <= 0.2 && max8 <= 0.5, "{backend:?}: σ = 8 rms {rms8} max {max8}");
+    }
+}
+
+/// A synthetic frame: grey, with red discs (centre, radius, redness) painted with exact
+/// coverage by 4×4 supersampling.
+fn synthetic(discs: &[((f64, f64), f64)]) -> RgbaImage {
+    let mut img = RgbaImage::from_pixel(640, 480, Rgba([180, 180, 180, 255]));
+    for &((cx, cy), r) in discs {
+        let (x0, x1) = ((cx - r - 1.0).max(0.0) as u32, ((cx + r + 2.0) as u32).min(640));
+        let (y0, y1) = ((cy - r - 1.0).max(0.0) as u32, ((cy + r + 2.0) as u32).min(480));
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let mut cov = 0.0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let (px, py) = (x as f64 + (sx as f64 + 0.5) / 4.0, y as f64 + (sy as f64 + 0.5) / 4.0);
+                        cov += (((px - cx).powi(2) + (py - cy).powi(2)) <= r * r) as u8 as f64 / 16.0;
+                    }
+                }
+                let p = img.get_pixel_mut(x, y);
+                let mix = |a: u8, b: f64| (a as f64 * (1.0 - cov) + b * cov).round() as u8;
+                *p = Rgba([mix(p[0], 220.0), mix(p[1], 30.0), mix(p[2], 30.0), 255]);
+            }
+        }
+    }
+    img
+}
+
+#[test]
+fn window_is_clamped_at_every_border_and_corner() {
+    let t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    for (x, y, want) in [
+        (320.0, 240.0, (270, 190)),
+        (10.0, 240.0, (0, 190)),
+        (635.0, 240.0, (540, 190)),
+        (320.0, 3.0, (270, 0)),
+        (320.0, 479.0, (270, 380)),
+        (-500.0, -500.0, (0, 0)),
+        (1e9, -3.0, (540, 0)),
+        (-1.0, 1e9, (0, 380)),
+        (900.0, 900.0, (540, 380)),
+        (f64::NAN, f64::INFINITY, (0, 380)),
+    ] {
+        let r = t.window_at(x, y);
+        assert_eq!((r.x, r.y, r.w, r.h), (want.0, want.1, 100, 100), "at ({x}, {y})");
+    }
+}
+
+#[test]
+fn disc_partly_outside_the_frame_is_lost_not_biased() {
+    for (cx, cy) in [(3.0, 240.0), (320.0, 478.0), (639.0, 0.5)] {
+        let img = synthetic(&[((cx, cy), 14.0)]);
+        // Acquisition refuses a blob cut by the frame's edge.
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let a = t.track_cpu(&img).unwrap();
+        assert_eq!(a.status, Status::Lost, "acquire at ({cx}, {cy})");
+        assert!(a.centroid.is_none());
+        // A window clamped at the edge sees the blob on its border.
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        t.start_at(cx, cy);
+        let w = t.track_cpu(&img).unwrap();
+        assert_eq!(w.status, Status::Lost, "window at ({cx}, {cy}): {:?}", w.reason);
+    }
+    // Entirely inside but touching the window's own border (window placed off-centre).
+    let img = synthetic(&[((300.0, 240.0), 14.0)]);
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    t.start_at(300.0 + 45.0, 240.0);
+    assert_eq!(t.track_cpu(&img).unwrap().status, Status::Lost);
+}
+
+#[test]
+fn distractors_are_handled_as_documented() {
+    let disc = ((300.0, 240.0), 14.0);
+    // A smaller red blob elsewhere is not taken at acquisition.
+    let img = synthetic(&[disc, ((500.0, 100.0), 9.0)]);
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let a = t.track_cpu(&img).unwrap();
+    let c = a.centroid.unwrap();
+    assert_eq!(a.status, Status::Acquired);
+    assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "{c:?}");
+    // … nor in the window (it is outside it).
+    let w = t.track_cpu(&img).unwrap();
+    assert_eq!(w.status, Status::Ok);
+    assert!((w.centroid.unwrap().0 - 300.0).abs() < 0.05);
+    // A larger red blob entering the window: that frame is lost (too much weight, never a
+    // blended centroid), and the next frame re-acquires the blob whose mass matches the disc.
+    let img2 = synthetic(&[disc, ((330.0, 250.0), 9.0), ((500.0, 300.0), 25.0)]);
+    let img2b = synthetic(&[disc, ((340.0, 280.0), 22.0)]);
+    let l = t.track_cpu(&img2b).unwrap();
+    assert_eq!(l.status, Status::Lost, "{:?}", l.reason);
+    assert!(l.centroid.is_none());
+    let again = t.track_cpu(&img2).unwrap();
+    assert_eq!(again.status, Status::Acquired);
+    let c = again.centroid.unwrap();
+    assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "re-acquired {c:?}");
+}
+
+#[test]
+fn empty_frame_is_lost_without_nan() {
+    let img = synthetic(&[]);
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let a = t.track_cpu(&img).unwrap();
+    assert_eq!(a.status, Status::Lost);
+    assert!(a.centroid.is_none());
+    t.start_at(320.0, 240.0);
+    let w = t.track_cpu(&img).unwrap();
+    assert_eq!((w.status, w.m00), (Status::Lost, 0));
+    let m = moments_cpu(&img, (0, 0), Rect { x: 0, y: 0, w: 100, h: 100 }, 40);
+    assert!(m.centroid().is_none() && m.central(Rect { x: 0, y: 0, w: 100, h: 100 }).is_none());
+}
+
+#[test]
+fn bad_windows_are_errors() {
+    assert!(Tracker::new(TrackerConfig { window: 500, ..Default::default() }, 640, 480).is_err());
+    assert!(Tracker::new(TrackerConfig { window: 0, ..Default::default() }, 640, 480).is_err());
+}
