@@ -53,6 +53,30 @@ fn render(c: &mut Criterion) {
     });
     g.bench_function("bare_roundtrip", |b| b.iter(|| r.bare_roundtrip(&gpu).unwrap()));
     g.finish();
+
+    // Tracker: a noisy frame, the window on the disc.
+    use smc_servo::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
+    spec.noise_sigma = 8.0;
+    r.render(&gpu, &spec, None).unwrap();
+    let frame = r.read_full(&gpu).unwrap();
+    let cfg = TrackerConfig::default();
+    let t = spec.disc_px();
+    let rect = Tracker::new(cfg, cam.size[0], cam.size[1]).unwrap().window_at(t[0], t[1]);
+    let window = r.read_rect(&gpu, rect).unwrap();
+    let mut gm = GpuMoments::new(&gpu, r.texture()).unwrap();
+    let mut g = c.benchmark_group(format!("tracker/{}", gpu.report.backend));
+    g.bench_function("cpu_window", |b| b.iter(|| moments_cpu(&window, (rect.x, rect.y), rect, cfg.threshold)));
+    g.bench_function("gpu_window", |b| b.iter(|| gm.moments(&gpu, rect, cfg.threshold).unwrap()));
+    g.bench_function("cpu_readback", |b| {
+        b.iter(|| {
+            let w = r.read_rect(&gpu, rect).unwrap();
+            moments_cpu(&w, (rect.x, rect.y), rect, cfg.threshold)
+        })
+    });
+    g.bench_function("acquire_full_frame", |b| {
+        b.iter(|| Tracker::new(cfg, cam.size[0], cam.size[1]).unwrap().acquire(&frame))
+    });
+    g.finish();
 }
 
 criterion_group!(benches, ideal_loop, render);

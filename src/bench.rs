@@ -9,6 +9,7 @@ use crate::Error;
 use crate::gpu::Gpu;
 use crate::render::{FrameSpec, Renderer};
 use crate::scenario::Scenario;
+use crate::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
 
 /// Median wall time of `f` in µs over `iters` runs, after `iters / 10 + 1` warm-up runs.
 pub fn median_us(iters: usize, mut f: impl FnMut() -> Result<(), Error>) -> Result<f64, Error> {
@@ -69,5 +70,50 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
     m.insert("render_noisy_readback_us".into(), json!(noisy_readback));
     m.insert("bare_roundtrip_us".into(), json!(bare));
     m.insert("render_readback_over_bare".into(), json!(render_readback / bare));
+    Ok(m)
+}
+
+/// The tracker's figures on a rendered noisy frame of the scenario: `tracker_cpu_window_us` (CPU
+/// moments over a 100×100 RGBA window already in memory, weight included),
+/// `tracker_gpu_window_us` (compute dispatch + read-back of the moments),
+/// `tracker_cpu_readback_us` (window copy from the GPU + CPU moments), `acquire_full_frame_us`
+/// (whole-frame blob search on a frame in memory).
+pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<String, Value>, Error> {
+    let cam = sc.camera();
+    let mut r = Renderer::new(gpu, cam.size[0], cam.size[1])?;
+    let mut spec = FrameSpec::new(&sc.arm(), sc.theta0(), cam.projection(sc.camera.psi.initial));
+    spec.noise_sigma = 8.0;
+    r.render(gpu, &spec, None)?;
+    let frame = r.read_full(gpu)?;
+    let cfg = TrackerConfig::default();
+    let tracker = Tracker::new(cfg, cam.size[0], cam.size[1])?;
+    let t = spec.disc_px();
+    let rect = tracker.window_at(t[0], t[1]);
+    let window = r.read_rect(gpu, rect)?;
+    let tau = cfg.threshold;
+    // The CPU kernel is a few µs: time batches of 100 so the clock's resolution does not matter.
+    let cpu_window = median_us(iters, || {
+        for _ in 0..100 {
+            std::hint::black_box(moments_cpu(std::hint::black_box(&window), (rect.x, rect.y), rect, tau));
+        }
+        Ok(())
+    })? / 100.0;
+    let mut g = GpuMoments::new(gpu, r.texture())?;
+    let gpu_window = median_us(iters, || g.moments(gpu, rect, tau).map(|_| ()))?;
+    let cpu_readback = median_us(iters, || {
+        let w = r.read_rect(gpu, rect)?;
+        std::hint::black_box(moments_cpu(&w, (rect.x, rect.y), rect, tau));
+        Ok(())
+    })?;
+    let acquire = median_us(iters.min(100), || {
+        let mut t = Tracker::new(cfg, cam.size[0], cam.size[1])?;
+        std::hint::black_box(t.acquire(&frame));
+        Ok(())
+    })?;
+    let mut m = Map::new();
+    m.insert("tracker_cpu_window_us".into(), json!(cpu_window));
+    m.insert("tracker_gpu_window_us".into(), json!(gpu_window));
+    m.insert("tracker_cpu_readback_us".into(), json!(cpu_readback));
+    m.insert("acquire_full_frame_us".into(), json!(acquire));
     Ok(m)
 }

@@ -33,6 +33,8 @@ enum Command {
     Scenarios,
     /// Render one frame of a scenario's scene to a PNG, with a JSON sidecar of its ground truth.
     Render(RenderArgs),
+    /// Track the red disc through a sequence of image files (CPU path); CSV on stdout.
+    Track(TrackArgs),
     /// Measure the pipeline's speed on this machine (medians, same run, so ratios compare).
     Bench {
         /// Print one JSON object on stdout instead of a table.
@@ -86,6 +88,22 @@ struct RunArgs {
     /// Override a scenario key, e.g. --set controller.c=3 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+}
+
+#[derive(clap::Args)]
+struct TrackArgs {
+    /// Image files (PNG or JPEG), tracked in the order given.
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// Start with the window centred at X,Y px instead of searching the first frame.
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+    init: Option<String>,
+    /// Window side, px.
+    #[arg(long, default_value_t = 100)]
+    window: u32,
+    /// Redness threshold τ, grey levels (w = max(0, R − max(G, B) − τ)).
+    #[arg(long, default_value_t = 40)]
+    threshold: u8,
 }
 
 #[derive(clap::Args)]
@@ -150,6 +168,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Command::Run(a) => cmd_run(a),
         Command::Render(a) => cmd_render(a),
+        Command::Track(a) => cmd_track(a),
         Command::Bench { json, quick, backend } => cmd_bench(json, quick, backend.as_deref()),
         Command::Scenarios => {
             for (name, desc) in scenario::builtins() {
@@ -407,7 +426,8 @@ fn cmd_bench(json: bool, quick: bool, backend: Option<&str>) -> Result<(), Error
     let sc = scenario::builtin("paper")?;
     let iters = if quick { 30 } else { 300 };
     let gpu = Gpu::open(backend)?;
-    let m = smc_servo::bench::render_figures(&gpu, &sc, iters)?;
+    let mut m = smc_servo::bench::render_figures(&gpu, &sc, iters)?;
+    m.extend(smc_servo::bench::tracker_figures(&gpu, &sc, iters)?);
     if json {
         println!("{}", serde_json::Value::Object(m));
     } else {
@@ -417,6 +437,80 @@ fn cmd_bench(json: bool, quick: bool, backend: Option<&str>) -> Result<(), Error
                 None => println!("{k:<28} {v}"),
             }
         }
+    }
+    Ok(())
+}
+
+fn cmd_track(a: TrackArgs) -> Result<(), Error> {
+    use smc_servo::tracker::{Tracker, TrackerConfig};
+    let init = match &a.init {
+        Some(t) => {
+            let parts: Vec<&str> = t.split(',').collect();
+            if parts.len() != 2 {
+                return Err(Error::Input(format!("--init: expected X,Y in px (got '{t}')")));
+            }
+            Some((parse_finite("--init", parts[0])?, parse_finite("--init", parts[1])?))
+        }
+        None => None,
+    };
+    if !(8..=8192).contains(&a.window) {
+        return Err(Error::Input(format!("--window: must be in 8..=8192 px (got {})", a.window)));
+    }
+    let cfg = TrackerConfig { window: a.window, threshold: a.threshold, ..TrackerConfig::default() };
+    let stdout = std::io::stdout();
+    let mut out = csv::Writer::from_writer(stdout.lock());
+    let csv_err = |e: csv::Error| Error::Runtime(format!("stdout: {e}"));
+    out.write_record(["file", "cx", "cy", "m00", "status"]).map_err(csv_err)?;
+    let mut tracker: Option<Tracker> = None;
+    let mut failed = 0usize;
+    for file in &a.files {
+        let name = file.display().to_string();
+        let decoded = image::ImageReader::open(file)
+            .map_err(|e| short_io(&e))
+            .and_then(|r| r.with_guessed_format().map_err(|e| short_io(&e)))
+            .and_then(|r| r.decode().map_err(|e| e.to_string()));
+        let img = match decoded {
+            Ok(img) => img.to_rgba8(),
+            Err(why) => {
+                eprintln!("error: {name}: {why}");
+                out.write_record([name.as_str(), "", "", "", "error"]).map_err(csv_err)?;
+                failed += 1;
+                continue;
+            }
+        };
+        let (w, h) = img.dimensions();
+        if tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
+            if tracker.is_some() {
+                eprintln!("note: {name}: {w}×{h} differs from the previous frame's size; searching it whole");
+            }
+            match Tracker::new(cfg, w, h) {
+                Ok(mut t) => {
+                    if let (Some((x, y)), None) = (init, &tracker) {
+                        t.start_at(x, y);
+                    }
+                    tracker = Some(t);
+                }
+                Err(e) => {
+                    eprintln!("error: {name}: {e}");
+                    out.write_record([name.as_str(), "", "", "", "error"]).map_err(csv_err)?;
+                    failed += 1;
+                    tracker = None;
+                    continue;
+                }
+            }
+        }
+        let Some(t) = tracker.as_mut() else { continue };
+        let track = t.track_cpu(&img)?;
+        let (cx, cy) = match track.centroid {
+            Some((x, y)) => (format!("{x:.4}"), format!("{y:.4}")),
+            None => (String::new(), String::new()),
+        };
+        out.write_record([name.as_str(), &cx, &cy, &track.m00.to_string(), track.status.as_str()]).map_err(csv_err)?;
+        out.flush().map_err(|e| Error::Runtime(format!("stdout: {e}")))?;
+    }
+    out.flush().map_err(|e| Error::Runtime(format!("stdout: {e}")))?;
+    if failed > 0 {
+        return Err(Error::Input(format!("{failed} of {} files could not be read", a.files.len())));
     }
     Ok(())
 }

@@ -219,3 +219,73 @@ fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
     let err = ((m10 / m00 - tx).powi(2) + (m01 / m00 - ty).powi(2)).sqrt();
     assert!(err < 0.05, "centroid off by {err} px");
 }
+
+fn gpu_missing(o: &Output) -> bool {
+    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
+        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter: {:?}", our_lines(o));
+        eprintln!("SKIPPED: no GPU adapter");
+        return true;
+    }
+    false
+}
+
+/// `render` writes a path of states, `track` follows them; a corrupt file in the middle gives
+/// one `error` row and exit code 2, and the others are still right.
+#[test]
+fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
+    let d = tmp("track");
+    let mut files = Vec::new();
+    let mut truth = Vec::new();
+    for k in 0..8 {
+        let theta = format!("{},{}", 0.6 + 0.02 * k as f64, 2.2 - 0.015 * k as f64);
+        let f = d.join(format!("f{k}.png"));
+        let o = run(&[
+            "render",
+            "--theta",
+            &theta,
+            "--noise",
+            "8",
+            "--frame",
+            &k.to_string(),
+            "--out",
+            f.to_str().unwrap(),
+        ]);
+        if gpu_missing(&o) {
+            return;
+        }
+        assert!(o.status.success(), "{:?}", our_lines(&o));
+        let side: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(f.with_extension("json")).unwrap()).unwrap();
+        truth.push((side["disc_px_true"][0].as_f64().unwrap(), side["disc_px_true"][1].as_f64().unwrap()));
+        files.push(f.to_str().unwrap().to_string());
+    }
+    std::fs::write(&files[4], b"not a png").unwrap();
+    let mut args = vec!["track"];
+    args.extend(files.iter().map(String::as_str));
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(2));
+    let err = our_lines(&o);
+    assert!(err.iter().any(|l| l.contains("f4.png")), "{err:?}");
+    let text = String::from_utf8_lossy(&o.stdout);
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("file,cx,cy,m00,status"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 8);
+    for (k, row) in rows.iter().enumerate() {
+        if k == 4 {
+            assert_eq!(row[4], "error");
+            continue;
+        }
+        assert_eq!(row[4], if k == 0 { "acquired" } else { "ok" }, "row {k}: {row:?}");
+        let (cx, cy): (f64, f64) = (row[1].parse().unwrap(), row[2].parse().unwrap());
+        let e = ((cx - truth[k].0).powi(2) + (cy - truth[k].1).powi(2)).sqrt();
+        assert!(e < 0.5, "row {k}: error {e} px");
+    }
+    // --init skips the search; a bad --init or --window is an input error.
+    let o = run(&["track", "--init", &format!("{},{}", truth[0].0 + 3.0, truth[0].1 - 3.0), &files[0]]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains(",ok"), "{:?}", String::from_utf8_lossy(&o.stdout));
+    assert_input_error(&run(&["track", "--init", "a,b", &files[0]]), "--init", "bad init");
+    assert_input_error(&run(&["track", "--window", "4", &files[0]]), "--window", "bad window");
+    assert_input_error(&run(&["track", "--threshold", "300", &files[0]]), "--threshold", "bad threshold");
+    assert_input_error(&run(&["track"]), "FILES", "no files");
+}

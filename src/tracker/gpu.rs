@@ -120,13 +120,5 @@ fn combine(words: &[u32], tiles_x: u32, rect: Rect) -> Moments {
         m11 += sxy + 2 * ox * sy + 2 * oy * sx + 4 * ox * oy * a;
         border += b;
     }
-    Moments {
-        m00,
-        m10: lx1 + 2 * rect.x as u64 * m00,
-        m01: ly1 + 2 * rect.y as u64 * m00,
-        m20,
-        m11,
-        m02,
-        border,
-    }
+    Moments { m00, m10: lx1 + 2 * rect.x as u64 * m00, m01: ly1 + 2 * rect.y as u64 * m00, m20, m11, m02, border }
 }

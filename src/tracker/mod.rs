@@ -104,10 +104,7 @@ impl Tracker {
             return Err(Error::Input(format!("window: must be in 8..=8192 px (got {})", cfg.window)));
         }
         if cfg.window > width || cfg.window > height {
-            return Err(Error::Input(format!(
-                "window {0}×{0} does not fit in the {width}×{height} frame",
-                cfg.window
-            )));
+            return Err(Error::Input(format!("window {0}×{0} does not fit in the {width}×{height} frame", cfg.window)));
         }
         Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None })
     }
