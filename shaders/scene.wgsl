@@ -12,14 +12,14 @@
 //
 // Pass 2 (`vs_fullscreen`/`fs_noise`, only when sigma > 0): adds Gaussian sensor noise per pixel
 // and channel, from a hash of (seed, frame, pixel) so it is reproducible and independent
-// between pixels and frames.
+// between pixels and frames (deviates from a table of normal quantiles, see `normal`).
 
 struct Camera {
     kp: vec4<f32>,        // K_p row-major (k00, k01, k10, k11), px/mm
     inv_kp: vec4<f32>,    // K_p^{-1} row-major
     y0_size: vec4<f32>,   // y0 (px) in xy, frame width and height in zw
     misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), unused, unused
-    noise: vec4<u32>,     // seed lo, seed hi, frame lo, frame hi
+    noise: vec4<u32>,     // hash of (seed, frame), unused x3
 };
 
 @group(0) @binding(0) var<uniform> cam: Camera;
@@ -111,23 +111,22 @@ fn pcg(v: u32) -> u32 {
     return (word >> 22u) ^ word;
 }
 
-// Uniform in (0, 1) from 16 bits: never 0, so log() is finite.
-fn u16_01(h: u32) -> f32 {
-    return (f32(h & 0xffffu) + 0.5) / 65536.0;
+// 4096 quantiles of N(0, 1) at (k + 1/2)/4096: a uniform 12-bit index gives a normal deviate
+// (to 1/4096 in probability; tails cut at 3.49 sigma) for the price of a table read, where
+// Box–Muller's log and cos cost more than the rest of the frame on CPU drivers.
+@group(1) @binding(1) var<uniform> normal_table: array<vec4<f32>, 1024>;
+
+fn normal(k: u32) -> f32 {
+    return normal_table[k >> 2u][k & 3u];
 }
 
 @fragment
 fn fs_noise(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     let px = vec2<u32>(pos.xy);
     let c = textureLoad(clean, vec2<i32>(px), 0).rgb;
-    let key = pcg(cam.noise.x ^ pcg(cam.noise.y ^ pcg(cam.noise.z ^ pcg(cam.noise.w))));
-    let h1 = pcg(key ^ pcg(px.x ^ pcg(px.y)));
-    let h2 = pcg(h1);
-    // Two Box–Muller pairs from four 16-bit uniforms: three normals for R, G, B.
-    let r1 = sqrt(-2.0 * log(u16_01(h1)));
-    let r2 = sqrt(-2.0 * log(u16_01(h2)));
-    let a1 = 6.2831853 * u16_01(h1 >> 16u);
-    let a2 = 6.2831853 * u16_01(h2 >> 16u);
-    let z = vec3<f32>(r1 * cos(a1), r1 * sin(a1), r2 * cos(a2));
+    // cam.noise.x is a hash of (seed, frame) made on the CPU; the pixel is mixed in here.
+    let h1 = pcg(cam.noise.x ^ pcg(px.x ^ (px.y << 16u)));
+    let h2 = pcg(h1 ^ 0x9e3779b9u);
+    let z = vec3<f32>(normal(h1 & 4095u), normal((h1 >> 12u) & 4095u), normal(h2 & 4095u));
     return vec4<f32>(clamp(c + z * (cam.misc.y / 255.0), vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
 }

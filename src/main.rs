@@ -47,6 +47,11 @@ enum Command {
         #[arg(long)]
         backend: Option<String>,
     },
+    /// Redraw the plots of a run folder from its log.csv.
+    Plot {
+        /// The run folder (holding log.csv).
+        dir: PathBuf,
+    },
     /// Scenario utilities.
     Scenario {
         #[command(subcommand)]
@@ -76,9 +81,22 @@ struct RunArgs {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     force: bool,
-    /// How y is measured: `ideal` (exact projection + noise).
-    #[arg(long, default_value = "ideal")]
+    /// How y is measured: `rendered` (render + track each frame) or `ideal` (exact projection
+    /// plus Gaussian noise).
+    #[arg(long, default_value = "rendered")]
     measurement: String,
+    /// GPU backend for rendered measurement: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long)]
+    backend: Option<String>,
+    /// Tracker path: cpu, gpu or auto (default: the scenario's tracker.path).
+    #[arg(long)]
+    tracker: Option<String>,
+    /// Write every camera frame to frames/NNNNNN.png (rendered measurement).
+    #[arg(long)]
+    dump_frames: bool,
+    /// Write animation.gif: the run at about 10 frames/s with the trajectories drawn over it.
+    #[arg(long)]
+    animation: bool,
     /// Override the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -169,6 +187,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         Command::Run(a) => cmd_run(a),
         Command::Render(a) => cmd_render(a),
         Command::Track(a) => cmd_track(a),
+        Command::Plot { dir } => cmd_plot(&dir),
         Command::Bench { json, quick, backend } => cmd_bench(json, quick, backend.as_deref()),
         Command::Scenarios => {
             for (name, desc) in scenario::builtins() {
@@ -185,6 +204,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
 }
 
 fn cmd_run(a: RunArgs) -> Result<(), Error> {
+    use smc_servo::gpu::{BackendChoice, Gpu};
     let mut overrides = a.set.clone();
     if let Some(seed) = a.seed {
         overrides.push(format!("seed={seed}"));
@@ -195,14 +215,36 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         }
         overrides.push(format!("duration={d:?}"));
     }
-    let sc = scenario::load(&a.scenario, &overrides)?;
-    if a.measurement != "ideal" {
-        return Err(Error::Input(format!(
-            "--measurement {}: only `ideal` is available in this build (rendered measurement is not implemented yet)",
-            a.measurement
-        )));
+    if let Some(t) = &a.tracker {
+        if !["cpu", "gpu", "auto"].contains(&t.as_str()) {
+            return Err(Error::Input(format!("--tracker {t}: expected cpu, gpu or auto")));
+        }
+        overrides.push(format!("tracker.path=\"{t}\""));
     }
+    let sc = scenario::load(&a.scenario, &overrides)?;
+    let rendered = match a.measurement.as_str() {
+        "rendered" => true,
+        "ideal" => false,
+        m => return Err(Error::Input(format!("--measurement {m}: expected rendered or ideal"))),
+    };
+    if !rendered && (a.dump_frames || a.animation) {
+        return Err(Error::Input(
+            "--dump-frames and --animation need --measurement rendered (ideal has no images)".into(),
+        ));
+    }
+    let backend = BackendChoice::resolve(a.backend.as_deref())?;
+    let existed = a.out.as_ref().is_some_and(|d| d.exists());
     let dir = output::prepare_dir(a.out.as_deref(), &sc.name, a.force)?;
+    let gpu = match rendered.then(|| Gpu::open(backend)).transpose() {
+        Ok(g) => g,
+        Err(e) => {
+            // No adapter: leave nothing behind (the folder is still empty).
+            if !existed {
+                let _ = std::fs::remove_dir(&dir);
+            }
+            return Err(e);
+        }
+    };
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -210,23 +252,52 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         // log is still valid up to the last row.
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
     }
-    let summary = run_to_dir(&sc, &dir, &stop)?;
+    let opts = RunOptions { dump_frames: a.dump_frames, animation: a.animation };
+    let summary = run_to_dir(&sc, gpu.as_ref(), &dir, &stop, opts)?;
     print_summary(&summary, &dir);
     Ok(())
 }
 
-/// Progress bar on stderr (hidden when stderr is not a terminal) plus the CSV log.
+#[derive(Clone, Copy)]
+struct RunOptions {
+    dump_frames: bool,
+    animation: bool,
+}
+
+/// Progress bar on stderr (hidden when stderr is not a terminal), the CSV log, tracking-error
+/// figures, frame dumps and the animation.
 struct RunObserver {
     log: CsvLog,
     bar: ProgressBar,
     switches: usize,
     started: Instant,
+    track_sq: f64,
+    track_max: f64,
+    track_n: u64,
+    dumper: Option<output::FrameDumper>,
+    animation: Option<(output::Animation, u64)>,
 }
 
 impl Observer for RunObserver {
     fn frame(&mut self, r: &FrameRecord) -> Result<(), Error> {
         self.log.frame(r)?;
         self.switches += r.control.switch.is_some() as usize;
+        let y = r.measurement.y;
+        if let Some(y) = y {
+            let err = (y - r.scene.disc_px).norm();
+            self.track_sq += err * err;
+            self.track_max = self.track_max.max(err);
+            self.track_n += 1;
+        }
+        if let (Some(img), Some(d)) = (&r.measurement.frame, &self.dumper) {
+            d.push(r.scene.frame, img.clone())?;
+        }
+        if let Some((anim, every)) = &mut self.animation {
+            anim.track((r.control.ym[0], r.control.ym[1]), y.map(|y| (y[0], y[1])));
+            if let Some(img) = r.measurement.frame.as_ref().filter(|_| r.scene.frame.is_multiple_of(*every)) {
+                anim.push(img.clone())?;
+            }
+        }
         if r.scene.frame.is_multiple_of(64) {
             let fps = (r.scene.frame + 1) as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
             self.bar.set_position(r.scene.frame + 1);
@@ -236,25 +307,90 @@ impl Observer for RunObserver {
     }
 }
 
-fn run_to_dir(sc: &Scenario, dir: &std::path::Path, stop: &AtomicBool) -> Result<Summary, Error> {
+fn run_to_dir(
+    sc: &Scenario,
+    gpu: Option<&smc_servo::gpu::Gpu>,
+    dir: &std::path::Path,
+    stop: &AtomicBool,
+    opts: RunOptions,
+) -> Result<Summary, Error> {
+    use smc_servo::sim::{FullFrames, RenderedSensor, Sensor, TrackerPath};
     let cfg = LoopConfig::from_scenario(sc);
     let mut controller = sc.controller();
-    let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+    // The animation shows about 10 frames per simulated second.
+    let anim_every = ((cfg.fps / 10.0).round() as u64).max(1);
+    let mut sensor: Box<dyn Sensor + '_> = match gpu {
+        Some(gpu) => {
+            let full = if opts.dump_frames {
+                FullFrames::Every(1)
+            } else if opts.animation {
+                FullFrames::Every(anim_every)
+            } else {
+                FullFrames::Never
+            };
+            let path = TrackerPath::parse(&sc.tracker.path, gpu)?;
+            let cam = sc.camera();
+            Box::new(RenderedSensor::new(
+                gpu,
+                cam.size,
+                sc.arm(),
+                sc.noise.image_sigma,
+                sc.seed,
+                sc.tracker_config(),
+                path,
+                full,
+            )?)
+        }
+        None => Box::new(IdealSensor::new(sc.noise.measurement_px, sc.seed)),
+    };
     let bar = ProgressBar::new(cfg.frames());
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut obs = RunObserver { log: CsvLog::create(&dir.join("log.csv"))?, bar, switches: 0, started: Instant::now() };
+    let animation = if opts.animation {
+        let delay = (1000.0 * anim_every as f64 / cfg.fps).round() as u32;
+        Some((output::Animation::new(&dir.join("animation.gif"), delay, cfg.camera.size[0], 480)?, anim_every))
+    } else {
+        None
+    };
+    let mut obs = RunObserver {
+        log: CsvLog::create(&dir.join("log.csv"))?,
+        bar,
+        switches: 0,
+        started: Instant::now(),
+        track_sq: 0.0,
+        track_max: 0.0,
+        track_n: 0,
+        dumper: if opts.dump_frames { Some(output::FrameDumper::new(dir)?) } else { None },
+        animation,
+    };
     let started = Instant::now();
-    let res = sim::run(&cfg, &mut controller, &mut sensor, &mut obs, Some(stop))?;
+    let result = sim::run(&cfg, &mut controller, sensor.as_mut(), &mut obs, Some(stop));
+    // Finish the writers whatever happened, so files are whole.
+    let dumped = obs.dumper.take().map(|d| d.finish()).transpose();
+    let anim_frames = obs.animation.take().map(|(a, _)| a.finish()).transpose();
+    let res = result?;
     let wall = started.elapsed().as_secs_f64();
     obs.bar.finish_and_clear();
     let (rms, max) = res.residual(10.0);
+    let mut extra = sensor.report();
+    let n = obs.track_n.max(1) as f64;
+    extra.insert(
+        "tracking_error_px".into(),
+        serde_json::json!({ "rms": (obs.track_sq / n).sqrt(), "max": obs.track_max }),
+    );
+    extra.insert("frame_size".into(), serde_json::json!(cfg.camera.size));
+    if let Some(d) = dumped? {
+        extra.insert("frames_dumped".into(), serde_json::json!(d));
+    }
+    if let Some(a) = anim_frames? {
+        extra.insert("animation_frames".into(), serde_json::json!(a));
+    }
     let summary = Summary {
         scenario: sc.name.clone(),
         seed: sc.seed,
-        measurement: "ideal".into(),
+        measurement: sensor.name().into(),
         controller: "smc".into(),
         frames: res.frames,
         duration_s: res.frames.saturating_sub(1) as f64 / cfg.fps,
@@ -267,10 +403,40 @@ fn run_to_dir(sc: &Scenario, dir: &std::path::Path, stop: &AtomicBool) -> Result
         saturated_frames: res.saturated_frames,
         damped_frames: res.damped_frames,
         lost_frames: res.lost_frames,
-        extra: Default::default(),
+        extra,
     };
     output::write_json_atomic(&dir.join("summary.json"), &summary)?;
+    let log = smc_servo::plot::read_log(&dir.join("log.csv"))?;
+    smc_servo::plot::draw_all(&log.series, &dir.join("plots"), (cfg.camera.size[0], cfg.camera.size[1]))?;
     Ok(summary)
+}
+
+fn cmd_plot(dir: &std::path::Path) -> Result<(), Error> {
+    let log_path = dir.join("log.csv");
+    if !log_path.is_file() {
+        return Err(Error::Input(format!("{}: no log.csv in this folder", dir.display())));
+    }
+    let log = smc_servo::plot::read_log(&log_path)?;
+    if log.series.t.is_empty() {
+        return Err(Error::Input(format!("{}: no complete row to plot", log_path.display())));
+    }
+    let size = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| Some((v["frame_size"][0].as_u64()? as u32, v["frame_size"][1].as_u64()? as u32)))
+        .unwrap_or((640, 480));
+    let files = smc_servo::plot::draw_all(&log.series, &dir.join("plots"), size)?;
+    if let Some(line) = log.truncated_at {
+        eprintln!(
+            "note: {} ends in a partial or malformed row at line {line}: plotted the {} rows before it",
+            log_path.display(),
+            log.series.t.len()
+        );
+    }
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 fn print_summary(s: &Summary, dir: &std::path::Path) {
@@ -290,6 +456,19 @@ fn print_summary(s: &Summary, dir: &std::path::Path) {
         s.residual.max_last_10s,
         if s.interrupted { "  (interrupted)" } else { "" }
     );
+    if let (Some(a), Some(p)) = (s.extra.get("adapter"), s.extra.get("tracker_path")) {
+        let t = &s.extra["tracking_error_px"];
+        println!(
+            "rendered on {} ({}), tracker {}: tracking error rms {:.3} px, max {:.3} px, {} lost frames, {:.0} fps",
+            a["name"].as_str().unwrap_or("?"),
+            a["backend"].as_str().unwrap_or("?"),
+            p.as_str().unwrap_or("?"),
+            t["rms"].as_f64().unwrap_or(0.0),
+            t["max"].as_f64().unwrap_or(0.0),
+            s.lost_frames,
+            s.fps
+        );
+    }
     println!("wrote {}", dir.display());
 }
 

@@ -231,7 +231,8 @@ impl FrameSpec {
             y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), w as f32, h as f32],
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
             misc: [f(2.0 * inv.norm()), f(self.noise_sigma), 0.0, 0.0],
-            noise: [self.seed as u32, (self.seed >> 32) as u32, self.frame as u32, (self.frame >> 32) as u32],
+            // One key per (seed, frame); the shader mixes in the pixel.
+            noise: [crate::rng::mix(self.seed ^ crate::rng::mix(self.frame.wrapping_add(0x5EED))) as u32, 0, 0, 0],
         })
     }
 }
@@ -345,16 +346,28 @@ impl Renderer {
         });
         let texture_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("clean frame"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::FRAGMENT,
-                ty: wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                    view_dimension: wgpu::TextureViewDimension::D2,
-                    multisampled: false,
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
                 },
-                count: None,
-            }],
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                },
+            ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
@@ -430,6 +443,16 @@ impl Renderer {
             usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        // Quantiles of N(0, 1) for the noise pass (see `normal` in scene.wgsl).
+        let table: Vec<f32> =
+            (0..4096).map(|k| crate::rng::normal_quantile((k as f64 + 0.5) / 4096.0) as f32).collect();
+        let normal_table = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("normal quantiles"),
+            size: (table.len() * 4) as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue.write_buffer(&normal_table, 0, bytemuck::cast_slice(&table));
         let clean = frame_texture(device, "clean frame", width, height);
         let clean_view = clean.create_view(&wgpu::TextureViewDescriptor::default());
         let background = frame_texture(device, "background", width, height);
@@ -444,7 +467,10 @@ impl Renderer {
         let clean_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("clean frame"),
             layout: &texture_layout,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&clean_view) }],
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&clean_view) },
+                wgpu::BindGroupEntry { binding: 1, resource: normal_table.as_entire_binding() },
+            ],
         });
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame readback"),
@@ -504,9 +530,25 @@ impl Renderer {
     /// frame copies it (inside `rect`) and draws the arm over it, then adds noise if σ > 0.
     pub fn render(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Option<Rect>) -> Result<(), Error> {
         let rect = rect.unwrap_or(self.full_rect());
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
+        self.encode(gpu, spec, rect, &mut enc)?;
+        gpu.queue.submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// Render `spec` inside `rect` and read that rectangle back, in one submission (what the
+    /// loop does every frame).
+    pub fn render_read(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Rect) -> Result<RgbaImage, Error> {
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render+read") });
+        self.encode(gpu, spec, rect, &mut enc)?;
+        self.encode_copy(rect, &mut enc);
+        gpu.queue.submit([enc.finish()]);
+        self.map_rect(gpu, rect)
+    }
+
+    fn encode(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Rect, enc: &mut wgpu::CommandEncoder) -> Result<(), Error> {
         self.check_rect(rect)?;
         gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&spec.uniforms(self.width, self.height)?));
-        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
         let key = spec.background_key();
         let arm = spec.arm_shapes();
         // Instance buffer: the arm first (offset 0), then the background's shapes if needed.
@@ -518,7 +560,7 @@ impl Renderer {
             gpu.queue.write_buffer(&self.shapes, arm_bytes.len() as u64, bytemuck::cast_slice(&bg));
             let plate = PLATE as f64;
             let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
-            let mut p = begin_pass(&mut enc, &self.background_view, clear, self.full_rect(), &self.bind_group);
+            let mut p = begin_pass(enc, &self.background_view, clear, self.full_rect(), &self.bind_group);
             p.set_pipeline(&self.shape_pipeline);
             p.set_vertex_buffer(0, self.shapes.slice(arm_bytes.len() as u64..));
             p.draw(0..6, 0..bg.len() as u32);
@@ -539,18 +581,17 @@ impl Renderer {
             wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
         );
         {
-            let mut p = begin_pass(&mut enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group);
             p.set_pipeline(&self.shape_pipeline);
             p.set_vertex_buffer(0, self.shapes.slice(..arm_bytes.len() as u64));
             p.draw(0..6, 0..arm.len() as u32);
         }
         if noisy {
-            let mut p = begin_pass(&mut enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            let mut p = begin_pass(enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group);
             p.set_pipeline(&self.noise_pipeline);
             p.set_bind_group(1, &self.clean_group, &[]);
             p.draw(0..3, 0..1);
         }
-        gpu.queue.submit([enc.finish()]);
         Ok(())
     }
 
@@ -563,8 +604,13 @@ impl Renderer {
     /// side, stripped here).
     pub fn read_rect(&mut self, gpu: &Gpu, rect: Rect) -> Result<RgbaImage, Error> {
         self.check_rect(rect)?;
-        let padded = padded_row_bytes(rect.w);
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        self.encode_copy(rect, &mut enc);
+        gpu.queue.submit([enc.finish()]);
+        self.map_rect(gpu, rect)
+    }
+
+    fn encode_copy(&self, rect: Rect, enc: &mut wgpu::CommandEncoder) {
         enc.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture: &self.texture,
@@ -574,11 +620,19 @@ impl Renderer {
             },
             wgpu::TexelCopyBufferInfo {
                 buffer: &self.readback,
-                layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded), rows_per_image: None },
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(padded_row_bytes(rect.w)),
+                    rows_per_image: None,
+                },
             },
             wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
         );
-        gpu.queue.submit([enc.finish()]);
+    }
+
+    /// Map the read-back buffer after a copy of `rect` and strip the row padding.
+    fn map_rect(&mut self, gpu: &Gpu, rect: Rect) -> Result<RgbaImage, Error> {
+        let padded = padded_row_bytes(rect.w);
         let size = padded as u64 * rect.h as u64;
         gpu.read_buffer(&self.readback, size, &mut self.scratch)?;
         let row = (rect.w * 4) as usize;

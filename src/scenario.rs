@@ -36,6 +36,26 @@ pub struct Scenario {
     pub controller: ControllerSpec,
     pub monitor: MonitorSpec,
     pub noise: NoiseSpec,
+    pub tracker: TrackerSpec,
+}
+
+/// The window tracker (rendered measurement).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerSpec {
+    /// Window side N, px (the paper: 100).
+    pub window: u32,
+    /// Redness threshold τ, grey levels.
+    pub threshold: u8,
+    /// "cpu", "gpu" or "auto" (CPU on software adapters).
+    pub path: String,
+}
+
+impl Default for TrackerSpec {
+    fn default() -> Self {
+        let t = crate::tracker::TrackerConfig::default();
+        TrackerSpec { window: t.window, threshold: t.threshold, path: "auto".into() }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -258,6 +278,7 @@ fn paper() -> Scenario {
         controller: ControllerSpec::default(),
         monitor: MonitorSpec::default(),
         noise: NoiseSpec::default(),
+        tracker: TrackerSpec::default(),
     }
 }
 
@@ -512,6 +533,20 @@ impl Scenario {
         positive("monitor.a1", m.a1)?;
         non_negative("noise.measurement_px", self.noise.measurement_px)?;
         non_negative("noise.image_sigma", self.noise.image_sigma)?;
+        if self.noise.image_sigma > 128.0 {
+            return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
+        }
+        let tr = &self.tracker;
+        if tr.window < 8 || tr.window > c.width.min(c.height) {
+            return Err(format!(
+                "key `tracker.window`: must be in 8..={} px, the frame's smaller side (got {})",
+                c.width.min(c.height),
+                tr.window
+            ));
+        }
+        if !["cpu", "gpu", "auto"].contains(&tr.path.as_str()) {
+            return Err(format!("key `tracker.path`: unknown '{}' (cpu, gpu, auto)", tr.path));
+        }
         if self.dim() != 2 {
             return Err(format!("key `reference.gamma`: the visual servo has l = 2 outputs (got {})", self.dim()));
         }
@@ -613,6 +648,14 @@ impl Scenario {
             MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
             k.initial_q,
         )
+    }
+
+    pub fn tracker_config(&self) -> crate::tracker::TrackerConfig {
+        crate::tracker::TrackerConfig {
+            window: self.tracker.window,
+            threshold: self.tracker.threshold,
+            ..Default::default()
+        }
     }
 
     /// The complete TOML of this scenario (what `scenario show` prints).

@@ -47,8 +47,18 @@ fn scenario_show_round_trips_through_a_file() {
         let file = d.join(format!("{name}.toml"));
         std::fs::write(&file, &show.stdout).unwrap();
         let (a, b) = (d.join(format!("{name}-builtin")), d.join(format!("{name}-file")));
-        let ra = run(&["run", "--scenario", name, "--duration", "12", "--out", a.to_str().unwrap()]);
-        let rb = run(&["run", "--scenario", file.to_str().unwrap(), "--duration", "12", "--out", b.to_str().unwrap()]);
+        let ra = run(&["run", "--measurement", "ideal", "--scenario", name, "--duration", "12", "--out", a.to_str().unwrap()]);
+        let rb = run(&[
+            "run",
+            "--measurement",
+            "ideal",
+            "--scenario",
+            file.to_str().unwrap(),
+            "--duration",
+            "12",
+            "--out",
+            b.to_str().unwrap(),
+        ]);
         assert!(ra.status.success() && rb.status.success(), "{name}: {:?}", our_lines(&rb));
         let la = std::fs::read(a.join("log.csv")).unwrap();
         let lb = std::fs::read(b.join("log.csv")).unwrap();
@@ -78,9 +88,9 @@ fn run_writes_log_and_summary_and_prints_switches() {
     assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 3.0);
 
     // A non-empty folder is not overwritten without --force, and is with it.
-    let again = run(&["run", "--duration", "1", "--out", d.to_str().unwrap()]);
+    let again = run(&["run", "--measurement", "ideal", "--duration", "1", "--out", d.to_str().unwrap()]);
     assert_input_error(&again, "--force", "non-empty output");
-    let forced = run(&["run", "--duration", "1", "--force", "--out", d.to_str().unwrap()]);
+    let forced = run(&["run", "--measurement", "ideal", "--duration", "1", "--force", "--out", d.to_str().unwrap()]);
     assert!(forced.status.success());
 }
 
@@ -140,6 +150,11 @@ fn bad_input_gives_exit_2_and_one_line() {
         (vec!["run", "--seed", "minus-one"], "--seed"),
         (vec!["run", "--duration", "NaN"], "--duration"),
         (vec!["run", "--measurement", "telepathy"], "--measurement"),
+        (vec!["run", "--measurement", "ideal", "--dump-frames"], "--dump-frames"),
+        (vec!["run", "--tracker", "abacus"], "--tracker"),
+        (vec!["run", "--backend", "metal"], "--backend"),
+        (vec!["run", "--set", "tracker.window=1000"], "tracker.window"),
+        (vec!["run", "--set", "tracker.threshold=300"], "tracker.threshold"),
         (vec!["run", "--set", "controller.c"], "KEY=VALUE"),
         (vec!["run", "--set", "controller.c=-1"], "controller.c"),
         (vec!["run", "--set", "controller.nokey=1"], "nokey"),
@@ -288,4 +303,21 @@ fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
     assert_input_error(&run(&["track", "--window", "4", &files[0]]), "--window", "bad window");
     assert_input_error(&run(&["track", "--threshold", "300", &files[0]]), "--threshold", "bad threshold");
     assert_input_error(&run(&["track"]), "FILES", "no files");
+}
+
+/// No adapter at all: exit 1, one line naming the Debian package, nothing left behind.
+#[test]
+fn no_adapter_is_one_line_and_exit_1() {
+    let d = tmp("no-adapter").join("out");
+    let o = bin()
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .args(["run", "--backend", "vulkan", "--out", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let lines = our_lines(&o);
+    assert_eq!(o.status.code(), Some(1), "{lines:?}");
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(lines[0].contains("mesa-vulkan-drivers"), "{lines:?}");
+    assert!(!d.exists());
 }

@@ -6,8 +6,15 @@
 //! Gaussian noise; the rendered sensor (render + track) plugs in the same way. The loop is
 //! deterministic for a seed.
 
+mod rendered;
+
+pub use rendered::{FullFrames, RenderedSensor, TrackerPath};
+
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+
+use image::RgbaImage;
 
 use nalgebra::{DVector, Vector2};
 
@@ -55,11 +62,13 @@ impl TrackStatus {
     }
 }
 
-/// A sensor's output for one frame: the centroid (None when lost) and its status.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A sensor's output for one frame: the centroid (None when lost), its status, and the whole
+/// camera image when the sensor rendered one (for frame dumps and animations).
+#[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     pub y: Option<Vector2<f64>>,
     pub status: TrackStatus,
+    pub frame: Option<Arc<RgbaImage>>,
 }
 
 /// Produces the measured output y from the scene.
@@ -67,6 +76,10 @@ pub trait Sensor {
     /// "ideal", "rendered", … (goes into the summary).
     fn name(&self) -> &str;
     fn measure(&mut self, scene: &SceneState) -> Result<Measurement, Error>;
+    /// Facts for the summary (adapter, tracker path, …).
+    fn report(&self) -> serde_json::Map<String, serde_json::Value> {
+        serde_json::Map::new()
+    }
 }
 
 /// y = K_p x + y₀ plus independent Gaussian noise of σ px per coordinate.
@@ -91,7 +104,7 @@ impl Sensor for IdealSensor {
         if self.sigma > 0.0 {
             y += Vector2::new(self.rng.gaussian(), self.rng.gaussian()) * self.sigma;
         }
-        Ok(Measurement { y: Some(y), status: TrackStatus::Ideal })
+        Ok(Measurement { y: Some(y), status: TrackStatus::Ideal, frame: None })
     }
 }
 

@@ -1,0 +1,185 @@
+//! The loop closed image by image (render → track → control → arm). Needs a GPU adapter
+//! (lavapipe in CI); elsewhere, without one, each test says it skipped.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use smc_servo::gpu::{self, BackendChoice};
+use smc_servo::scenario;
+use smc_servo::sim::{
+    self, FrameRecord, FullFrames, IdealSensor, LoopConfig, RenderedSensor, TrackStatus, TrackerPath,
+};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("loop").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_smc-servo")).args(args).output().expect("spawn")
+}
+
+/// The paper's experiment, rendered: S0→S1→S2→S3→S0, (16) at every frame, residual within
+/// 1 px of the ideal-measurement run, tracking error RMS ≤ 0.3 px; on both tracker paths.
+#[test]
+fn paper_rendered_matches_the_ideal_run() {
+    let Some(gpu) = gpu::for_tests(BackendChoice::Auto) else { return };
+    let sc = scenario::builtin("paper").unwrap();
+    let cfg = LoopConfig::from_scenario(&sc);
+    let ideal = {
+        let mut c = sc.controller();
+        let mut s = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+        sim::run(&cfg, &mut c, &mut s, &mut |_: &FrameRecord| Ok(()), None).unwrap()
+    };
+    for path in [TrackerPath::Cpu, TrackerPath::Gpu] {
+        let mut c = sc.controller();
+        let mut s = RenderedSensor::new(
+            &gpu,
+            sc.camera().size,
+            sc.arm(),
+            sc.noise.image_sigma,
+            sc.seed,
+            sc.tracker_config(),
+            path,
+            FullFrames::Never,
+        )
+        .unwrap();
+        let (mut sq, mut n, mut bad) = (0.0, 0usize, Vec::new());
+        let mut obs = |r: &FrameRecord| {
+            if r.control.e_norm > r.control.phi_m {
+                bad.push(r.scene.t);
+            }
+            if let Some(y) = r.measurement.y {
+                sq += (y - r.scene.disc_px).norm_squared();
+                n += 1;
+            }
+            assert!(r.measurement.y.is_some() || r.measurement.status == TrackStatus::Lost);
+            Ok(())
+        };
+        let res = sim::run(&cfg, &mut c, &mut s, &mut obs, None).unwrap();
+        assert!(bad.is_empty(), "{path:?}: (16) violated at {bad:?}");
+        let seq: Vec<usize> = std::iter::once(res.switches.first().map_or(0, |s| s.from))
+            .chain(res.switches.iter().map(|s| s.to))
+            .collect();
+        assert_eq!(seq, vec![0, 1, 2, 3, 0], "{path:?}");
+        let track_rms = (sq / n as f64).sqrt();
+        let (rms, _) = res.residual(10.0);
+        let (ideal_rms, _) = ideal.residual(10.0);
+        eprintln!(
+            "{path:?}: residual {rms:.3} px (ideal {ideal_rms:.3}), tracking rms {track_rms:.4} px, {} lost",
+            res.lost_frames
+        );
+        assert!((rms - ideal_rms).abs() <= 1.0, "{path:?}: residual {rms} vs ideal {ideal_rms}");
+        assert!(track_rms <= 0.3, "{path:?}: tracking error rms {track_rms}");
+    }
+}
+
+fn skip_without_gpu(o: &Output) -> bool {
+    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
+        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter");
+        eprintln!("SKIPPED: no GPU adapter");
+        return true;
+    }
+    false
+}
+
+/// Dumping frames renders whole frames instead of windows: the results must not change.
+#[test]
+fn dump_frames_does_not_change_the_run_and_outputs_decode() {
+    let d = tmp("dump");
+    let (a, b) = (d.join("plain"), d.join("dumped"));
+    let o = run(&["run", "--duration", "4", "--out", a.to_str().unwrap()]);
+    if skip_without_gpu(&o) {
+        return;
+    }
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&["run", "--duration", "4", "--dump-frames", "--animation", "--out", b.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let la = std::fs::read_to_string(a.join("log.csv")).unwrap();
+    let lb = std::fs::read_to_string(b.join("log.csv")).unwrap();
+    assert!(la == lb, "log.csv differs with --dump-frames");
+    let frames = la.lines().count() - 1;
+    let pngs: Vec<_> = std::fs::read_dir(b.join("frames")).unwrap().collect();
+    assert_eq!(pngs.len(), frames);
+    let f0 = image::open(b.join("frames/000000.png")).unwrap();
+    assert_eq!((f0.width(), f0.height()), (640, 480));
+    let last = image::open(b.join(format!("frames/{:06}.png", frames - 1))).unwrap();
+    assert_eq!(last.width(), 640);
+    // Animation: a GIF with about 10 frames per simulated second, downscaled to 480 px wide.
+    let gif = std::fs::File::open(b.join("animation.gif")).unwrap();
+    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).unwrap();
+    use image::AnimationDecoder;
+    let anim: Vec<_> = dec.into_frames().collect::<Result<_, _>>().unwrap();
+    assert!(anim.len() >= 40 && anim.len() <= 42, "{} animation frames", anim.len());
+    assert_eq!(anim[0].buffer().dimensions(), (480, 360));
+    for (name, size) in [
+        ("fig3_monitor.png", (1000, 700)),
+        ("fig4_error_control.png", (1000, 700)),
+        ("fig5_trajectory.png", (960, 760)),
+        ("psi.png", (1000, 700)),
+    ] {
+        let img = image::open(b.join("plots").join(name)).unwrap();
+        assert_eq!((img.width(), img.height()), size, "{name}");
+    }
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(b.join("summary.json")).unwrap()).unwrap();
+    for key in ["adapter", "tracker_path", "tracking_error_px", "fps", "lost_frames"] {
+        assert!(!s[key].is_null(), "summary lacks {key}");
+    }
+    assert_eq!(s["frames_dumped"].as_u64().unwrap() as usize, frames);
+}
+
+/// `plot DIR` on a log cut in the middle of a row draws what is there and says so.
+#[test]
+fn plot_redraws_from_a_truncated_log() {
+    let d = tmp("plot");
+    let run_dir = d.join("run");
+    let o = run(&["run", "--measurement", "ideal", "--duration", "6", "--out", run_dir.to_str().unwrap()]);
+    assert!(o.status.success());
+    let log = std::fs::read_to_string(run_dir.join("log.csv")).unwrap();
+    let cut = &log[..log.len() * 2 / 3];
+    let cut_dir = d.join("cut");
+    std::fs::create_dir_all(&cut_dir).unwrap();
+    std::fs::write(cut_dir.join("log.csv"), cut).unwrap();
+    let o = run(&["plot", cut_dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("partial or malformed row"), "{err}");
+    for name in ["fig3_monitor.png", "fig4_error_control.png", "fig5_trajectory.png", "psi.png"] {
+        image::open(cut_dir.join("plots").join(name)).unwrap();
+    }
+    let o = run(&["plot", d.join("nothing-here").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// Ctrl-C stops cleanly: the log is whole, the summary says interrupted.
+#[test]
+fn interrupt_leaves_valid_files() {
+    let d = tmp("interrupt").join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["run", "--measurement", "ideal", "--duration", "200000", "--out", d.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the run has started writing, then interrupt it.
+    let log = d.join("log.csv");
+    for _ in 0..100 {
+        if std::fs::metadata(&log).map(|m| m.len() > 10_000).unwrap_or(false) {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let ok = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(ok.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["interrupted"], serde_json::json!(true));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.ends_with('\n'));
+    let rows = text.lines().count() - 1;
+    assert_eq!(rows as u64, s["frames"].as_u64().unwrap());
+    assert!(rows < 6_000_001);
+}
