@@ -128,5 +128,10 @@ fn fs_noise(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     let h1 = pcg(cam.noise.x ^ pcg(px.x ^ (px.y << 16u)));
     let h2 = pcg(h1 ^ 0x9e3779b9u);
     let z = vec3<f32>(normal(h1 & 4095u), normal((h1 >> 12u) & 4095u), normal(h2 & 4095u));
-    return vec4<f32>(clamp(c + z * (cam.misc.y / 255.0), vec3<f32>(0.0), vec3<f32>(1.0)), 1.0);
+    // Integer grey levels throughout (as a sensor's ADC would give), so the CPU can add the
+    // very same noise to a window it read back clean (`render::add_noise`): round() is
+    // round-half-to-even in WGSL and in Rust's round_ties_even, and k/255 converts back to k.
+    let c8 = vec3<i32>(round(c * 255.0));
+    let v = clamp(c8 + vec3<i32>(round(z * cam.misc.y)), vec3<i32>(0), vec3<i32>(255));
+    return vec4<f32>(vec3<f32>(v) / 255.0, 1.0);
 }

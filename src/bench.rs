@@ -117,3 +117,57 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     m.insert("acquire_full_frame_us".into(), json!(acquire));
     Ok(m)
 }
+
+/// The whole loop's figures on the `paper` scenario (10 s simulated, 301 frames, median of
+/// `runs`): `loop_rendered_fps` (render window + track + control, no dump), `loop_dump_fps`
+/// (whole frames rendered, read back and written as PNG by the encoder threads),
+/// `loop_ideal_fps` (ideal measurement). Frames per wall-clock second.
+pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String, Value>, Error> {
+    use crate::sim::{self, FrameRecord, FullFrames, IdealSensor, LoopConfig, RenderedSensor, Sensor, TrackerPath};
+    let mut sc = sc.clone();
+    sc.duration = 10.0;
+    let cfg = LoopConfig::from_scenario(&sc);
+    let frames = cfg.frames() as f64;
+    let tmp = std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()));
+    let once = |mode: u8| -> Result<f64, Error> {
+        let mut c = sc.controller();
+        let mut sensor: Box<dyn Sensor> = match mode {
+            0 => Box::new(IdealSensor::new(sc.noise.measurement_px, sc.seed)),
+            _ => Box::new(RenderedSensor::new(
+                gpu,
+                cfg.camera.size,
+                sc.arm(),
+                sc.noise.image_sigma,
+                sc.seed,
+                sc.tracker_config(),
+                TrackerPath::auto(gpu),
+                if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never },
+            )?),
+        };
+        let dumper = if mode == 2 { Some(crate::output::FrameDumper::new(&tmp)?) } else { None };
+        let start = Instant::now();
+        let mut obs = |r: &FrameRecord| match (&dumper, &r.measurement.frame) {
+            (Some(d), Some(img)) => d.push(r.scene.frame, img.clone()),
+            _ => Ok(()),
+        };
+        sim::run(&cfg, &mut c, sensor.as_mut(), &mut obs, None)?;
+        if let Some(d) = dumper {
+            d.finish()?;
+        }
+        Ok(frames / start.elapsed().as_secs_f64())
+    };
+    let median = |mode: u8| -> Result<f64, Error> {
+        let mut v = (0..runs.max(1)).map(|_| once(mode)).collect::<Result<Vec<_>, _>>()?;
+        v.sort_by(f64::total_cmp);
+        Ok(v[v.len() / 2])
+    };
+    let ideal = median(0)?;
+    let rendered = median(1)?;
+    let dump = median(2);
+    let _ = std::fs::remove_dir_all(&tmp);
+    let mut m = Map::new();
+    m.insert("loop_ideal_fps".into(), json!(ideal));
+    m.insert("loop_rendered_fps".into(), json!(rendered));
+    m.insert("loop_dump_fps".into(), json!(dump?));
+    Ok(m)
+}

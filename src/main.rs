@@ -607,6 +607,11 @@ fn cmd_bench(json: bool, quick: bool, backend: Option<&str>) -> Result<(), Error
     let gpu = Gpu::open(backend)?;
     let mut m = smc_servo::bench::render_figures(&gpu, &sc, iters)?;
     m.extend(smc_servo::bench::tracker_figures(&gpu, &sc, iters)?);
+    m.extend(smc_servo::bench::loop_figures(&gpu, &sc, if quick { 1 } else { 3 })?);
+    // The window-only loop against the naive full-frame round trip (target ≤ 0.5).
+    if let (Some(fps), Some(bare)) = (m["loop_rendered_fps"].as_f64(), m["bare_roundtrip_us"].as_f64()) {
+        m.insert("loop_frame_over_bare".into(), serde_json::json!(1e6 / fps / bare));
+    }
     if json {
         println!("{}", serde_json::Value::Object(m));
     } else {

@@ -221,6 +221,11 @@ impl FrameSpec {
         BackgroundKey(k)
     }
 
+    /// The per-frame noise key the shader mixes each pixel into.
+    fn noise_key(&self) -> u32 {
+        crate::rng::mix(self.seed ^ crate::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
+    }
+
     fn uniforms(&self, w: u32, h: u32) -> Result<Uniforms, Error> {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::Input("camera: K_p is singular".into()))?;
@@ -232,7 +237,7 @@ impl FrameSpec {
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
             misc: [f(2.0 * inv.norm()), f(self.noise_sigma), 0.0, 0.0],
             // One key per (seed, frame); the shader mixes in the pixel.
-            noise: [crate::rng::mix(self.seed ^ crate::rng::mix(self.frame.wrapping_add(0x5EED))) as u32, 0, 0, 0],
+            noise: [self.noise_key(), 0, 0, 0],
         })
     }
 }
@@ -444,15 +449,14 @@ impl Renderer {
             mapped_at_creation: false,
         });
         // Quantiles of N(0, 1) for the noise pass (see `normal` in scene.wgsl).
-        let table: Vec<f32> =
-            (0..4096).map(|k| crate::rng::normal_quantile((k as f64 + 0.5) / 4096.0) as f32).collect();
+        let table = normal_table();
         let normal_table = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("normal quantiles"),
             size: (table.len() * 4) as u64,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        gpu.queue.write_buffer(&normal_table, 0, bytemuck::cast_slice(&table));
+        gpu.queue.write_buffer(&normal_table, 0, bytemuck::cast_slice(table.as_slice()));
         let clean = frame_texture(device, "clean frame", width, height);
         let clean_view = clean.create_view(&wgpu::TextureViewDescriptor::default());
         let background = frame_texture(device, "background", width, height);
@@ -672,5 +676,48 @@ impl Renderer {
         }
         gpu.queue.submit([enc.finish()]);
         self.read_full(gpu)
+    }
+}
+
+/// The 4096 quantiles of N(0, 1) at (k + ½)/4096 that the noise pass draws from.
+pub fn normal_table() -> &'static [f32; 4096] {
+    static TABLE: std::sync::OnceLock<[f32; 4096]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| std::array::from_fn(|k| crate::rng::normal_quantile((k as f64 + 0.5) / 4096.0) as f32))
+}
+
+fn pcg(v: u32) -> u32 {
+    let state = v.wrapping_mul(747796405).wrapping_add(2891336453);
+    let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277803737);
+    (word >> 22) ^ word
+}
+
+/// Add `spec`'s sensor noise to `img`, a noise-free part of the frame whose top-left pixel is
+/// `origin`: exactly the bytes the GPU noise pass gives (`fs_noise` in scene.wgsl), so a window
+/// can be rendered clean, read back and made noisy on the CPU (cheaper than a GPU pass over a
+/// small window on CPU drivers).
+pub fn add_noise(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec) {
+    if spec.noise_sigma <= 0.0 {
+        return;
+    }
+    let table = normal_table();
+    let key = spec.noise_key();
+    let sigma = spec.noise_sigma as f32;
+    // Round half to even in f32, like WGSL's round(): adding and subtracting 1.5·2²³ leaves the
+    // nearest integer (ties to even) for |v| < 2²² (here |v| ≤ 3.5·σ); exact IEEE arithmetic,
+    // and much faster than `round_ties_even` without SSE4.1.
+    const MAGIC: f32 = 12_582_912.0;
+    let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
+    let w = img.width() as usize;
+    for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
+        let y = origin.1 + r as u32;
+        for (i, p) in row.chunks_exact_mut(4).enumerate() {
+            let x = origin.0 + i as u32;
+            let h1 = pcg(key ^ pcg(x ^ (y << 16)));
+            let h2 = pcg(h1 ^ 0x9e37_79b9);
+            let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
+            for c in 0..3 {
+                p[c] = (p[c] as i32 + round(z[c] * sigma)).clamp(0, 255) as u8;
+            }
+        }
     }
 }

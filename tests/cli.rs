@@ -47,7 +47,17 @@ fn scenario_show_round_trips_through_a_file() {
         let file = d.join(format!("{name}.toml"));
         std::fs::write(&file, &show.stdout).unwrap();
         let (a, b) = (d.join(format!("{name}-builtin")), d.join(format!("{name}-file")));
-        let ra = run(&["run", "--measurement", "ideal", "--scenario", name, "--duration", "12", "--out", a.to_str().unwrap()]);
+        let ra = run(&[
+            "run",
+            "--measurement",
+            "ideal",
+            "--scenario",
+            name,
+            "--duration",
+            "12",
+            "--out",
+            a.to_str().unwrap(),
+        ]);
         let rb = run(&[
             "run",
             "--measurement",

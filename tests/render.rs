@@ -212,3 +212,27 @@ fn plate_edges_and_outside_are_drawn_where_in_view() {
         assert!(img2.get_pixel(2, 2)[0] > 150, "{backend:?}: stale background");
     }
 }
+
+/// The CPU's copy of the noise gives exactly the GPU's noisy bytes.
+#[test]
+fn cpu_noise_equals_gpu_noise_byte_for_byte() {
+    for (backend, gpu) in backends() {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        for (sigma, frame) in [(8.0, 3u64), (4.0, 17), (30.0, 1)] {
+            let mut s = spec([0.6, 2.2], 2.3);
+            let mut clean = render_full(&gpu, &mut r, &s);
+            s.noise_sigma = sigma;
+            s.seed = 12;
+            s.frame = frame;
+            let noisy = render_full(&gpu, &mut r, &s);
+            smc_servo::render::add_noise(&mut clean, (0, 0), &s);
+            let diff = clean.pixels().zip(noisy.pixels()).filter(|(a, b)| a != b).count();
+            assert_eq!(diff, 0, "{backend:?} σ = {sigma}: {diff} pixels differ");
+            // A window made noisy on its own equals the same window of the noisy frame.
+            let rect = Rect { x: 300, y: 200, w: 100, h: 100 };
+            let mut win = r.render_read(&gpu, &FrameSpec { noise_sigma: 0.0, ..s }, rect).unwrap();
+            smc_servo::render::add_noise(&mut win, (rect.x, rect.y), &s);
+            assert!(win == image::imageops::crop_imm(&noisy, 300, 200, 100, 100).to_image(), "{backend:?}");
+        }
+    }
+}

@@ -131,7 +131,10 @@ impl Sensor for RenderedSensor<'_> {
                         g.moments(self.gpu, rect, tau)?
                     }
                     None => {
-                        let win = self.renderer.render_read(self.gpu, &spec, rect)?;
+                        // Clean window from the GPU, the same noise added here (bit-identical).
+                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                        let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
+                        crate::render::add_noise(&mut win, (rect.x, rect.y), &spec);
                         moments_cpu(&win, (rect.x, rect.y), rect, tau)
                     }
                 };
