@@ -16,6 +16,7 @@ pub mod control;
 pub mod gpu;
 pub mod kinematics;
 pub mod output;
+pub mod plant;
 pub mod plot;
 pub mod render;
 pub mod rng;

@@ -81,10 +81,10 @@ struct RunArgs {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     force: bool,
-    /// How y is measured: `rendered` (render + track each frame) or `ideal` (exact projection
-    /// plus Gaussian noise).
-    #[arg(long, default_value = "rendered")]
-    measurement: String,
+    /// How y is measured: `rendered` (render + track each frame; the default for the visual
+    /// servo) or `ideal` (exact output plus Gaussian noise; the only one for other plants).
+    #[arg(long)]
+    measurement: Option<String>,
     /// GPU backend for rendered measurement: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
     #[arg(long)]
     backend: Option<String>,
@@ -222,10 +222,17 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         overrides.push(format!("tracker.path=\"{t}\""));
     }
     let sc = scenario::load(&a.scenario, &overrides)?;
-    let rendered = match a.measurement.as_str() {
-        "rendered" => true,
-        "ideal" => false,
-        m => return Err(Error::Input(format!("--measurement {m}: expected rendered or ideal"))),
+    let rendered = match a.measurement.as_deref() {
+        None => sc.is_visual_servo(),
+        Some("rendered") if !sc.is_visual_servo() => {
+            return Err(Error::Input(format!(
+                "--measurement rendered: the {} plant has no camera; use --measurement ideal",
+                sc.plant.kind
+            )));
+        }
+        Some("rendered") => true,
+        Some("ideal") => false,
+        Some(m) => return Err(Error::Input(format!("--measurement {m}: expected rendered or ideal"))),
     };
     if !rendered && (a.dump_frames || a.animation) {
         return Err(Error::Input(
@@ -253,7 +260,11 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
     }
     let opts = RunOptions { dump_frames: a.dump_frames, animation: a.animation };
-    let summary = run_to_dir(&sc, gpu.as_ref(), &dir, &stop, opts)?;
+    let summary = if sc.is_visual_servo() {
+        run_to_dir(&sc, gpu.as_ref(), &dir, &stop, opts)?
+    } else {
+        run_plant_to_dir(&sc, &dir, &stop)?
+    };
     print_summary(&summary, &dir);
     Ok(())
 }
@@ -411,6 +422,52 @@ fn run_to_dir(
     Ok(summary)
 }
 
+/// A normal-form plant (see `smc_servo::plant`): the output-feedback loop, log, summary, plots.
+fn run_plant_to_dir(sc: &Scenario, dir: &std::path::Path, stop: &AtomicBool) -> Result<Summary, Error> {
+    let Some((plant, bounds)) = sc.normal_form_plant() else {
+        return Err(Error::Input(format!("plant `{}` is not a normal-form plant", sc.plant.kind)));
+    };
+    let cfg = sc.plant_loop();
+    let mut controller = sc.controller().with_bounds(Arc::new(bounds));
+    let mut log = output::PlantLog::create(&dir.join("log.csv"), smc_servo::plant::Plant::dim(&plant))?;
+    let bar = ProgressBar::new(cfg.frames());
+    let mut obs = |r: &smc_servo::sim::PlantRecord| {
+        if r.frame.is_multiple_of(256) {
+            bar.set_position(r.frame + 1);
+        }
+        log.row(r)
+    };
+    let started = Instant::now();
+    let res = sim::run_plant(&cfg, &plant, &mut controller, &mut obs, Some(stop))?;
+    let wall = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let (rms, max) = res.residual(10.0);
+    let mut extra = serde_json::Map::new();
+    extra.insert("plant".into(), serde_json::json!(sc.plant.kind));
+    let summary = Summary {
+        scenario: sc.name.clone(),
+        seed: sc.seed,
+        measurement: "ideal".into(),
+        controller: "smc".into(),
+        frames: res.frames,
+        duration_s: res.frames.saturating_sub(1) as f64 * cfg.period,
+        wall_s: wall,
+        fps: res.frames as f64 / wall.max(1e-9),
+        switches: res.switches.clone(),
+        final_q: res.final_q,
+        residual: Residual { rms_last_10s: rms, max_last_10s: max },
+        interrupted: res.interrupted,
+        saturated_frames: 0,
+        damped_frames: 0,
+        lost_frames: 0,
+        extra,
+    };
+    output::write_json_atomic(&dir.join("summary.json"), &summary)?;
+    let log = smc_servo::plot::read_log(&dir.join("log.csv"))?;
+    smc_servo::plot::draw_all(&log.series, &dir.join("plots"), (640, 480))?;
+    Ok(summary)
+}
+
 fn cmd_plot(dir: &std::path::Path) -> Result<(), Error> {
     let log_path = dir.join("log.csv");
     if !log_path.is_file() {
@@ -450,8 +507,9 @@ fn print_summary(s: &Summary, dir: &std::path::Path) {
     for w in &s.switches {
         println!("  t = {:7.3} s  switch {}: S{} → S{}", w.t, w.k, w.from, w.to);
     }
+    let unit = if s.extra.contains_key("plant") { "" } else { " px" };
     println!(
-        "residual |e| over the last 10 s: rms {:.3} px, max {:.3} px{}",
+        "residual |e| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit}{}",
         s.residual.rms_last_10s,
         s.residual.max_last_10s,
         if s.interrupted { "  (interrupted)" } else { "" }

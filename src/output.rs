@@ -136,6 +136,55 @@ impl Observer for CsvLog {
     }
 }
 
+/// `log.csv` of a normal-form plant run (any l):
+/// `t,frame,y1..yl,ym1..yl,e1..el,e_norm,phi_m,q,k,u1..ul,rho,eta_norm,eta_bar`, streamed and
+/// flushed per row like [`CsvLog`].
+pub struct PlantLog {
+    out: BufWriter<File>,
+    path: PathBuf,
+    line: String,
+}
+
+impl PlantLog {
+    pub fn create(path: &Path, l: usize) -> Result<Self, Error> {
+        let f =
+            File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
+        let mut cols = vec!["t".to_string(), "frame".to_string()];
+        for p in ["y", "ym", "e"] {
+            cols.extend((1..=l).map(|i| format!("{p}{i}")));
+        }
+        cols.extend(["e_norm", "phi_m", "q", "k"].map(String::from));
+        cols.extend((1..=l).map(|i| format!("u{i}")));
+        cols.extend(["rho", "eta_norm", "eta_bar"].map(String::from));
+        let mut log = PlantLog { out: BufWriter::new(f), path: path.to_path_buf(), line: cols.join(",") };
+        log.flush_line()?;
+        Ok(log)
+    }
+
+    fn flush_line(&mut self) -> Result<(), Error> {
+        self.line.push('\n');
+        let r = self.out.write_all(self.line.as_bytes()).and_then(|_| self.out.flush());
+        self.line.clear();
+        r.map_err(|e| Error::Runtime(format!("{}: {}", self.path.display(), crate::io_reason(&e))))
+    }
+
+    pub fn row(&mut self, r: &crate::sim::PlantRecord) -> Result<(), Error> {
+        use std::fmt::Write as _;
+        let c = &r.control;
+        let l = &mut self.line;
+        let _ = write!(l, "{:.6},{}", r.t, r.frame);
+        for v in r.y.iter().chain(c.ym.iter()).chain(c.e.iter()) {
+            let _ = write!(l, ",{v:.6}");
+        }
+        let _ = write!(l, ",{:.6},{:.6},{},{}", c.e_norm, c.phi_m, c.q, c.k);
+        for v in c.u.iter() {
+            let _ = write!(l, ",{v:.6}");
+        }
+        let _ = write!(l, ",{:.6},{:.6},{:.6}", c.rho, r.eta_norm, c.eta_bar);
+        self.flush_line()
+    }
+}
+
 /// Residual figures of |e| over the last 10 s, px.
 #[derive(Debug, Clone, Serialize)]
 pub struct Residual {

@@ -13,26 +13,29 @@ static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 const W: u32 = 1000;
 const H: u32 = 700;
 
-/// The columns of `log.csv` the figures need, one entry per frame.
+/// The columns of `log.csv` the figures need, one entry per frame; vectors per component
+/// (l of them: 2 for the visual servo, any l for other plants).
 #[derive(Debug, Default, Clone)]
 pub struct Series {
     pub t: Vec<f64>,
-    pub y: Vec<Option<(f64, f64)>>,
-    pub ym: Vec<(f64, f64)>,
-    pub e: Vec<(f64, f64)>,
+    /// y_i per frame; None on a lost frame.
+    pub y: Vec<Vec<Option<f64>>>,
+    pub ym: Vec<Vec<f64>>,
+    pub e: Vec<Vec<f64>>,
+    pub u: Vec<Vec<f64>>,
     pub e_norm: Vec<f64>,
     pub phi: Vec<f64>,
     pub q: Vec<f64>,
     pub k: Vec<u64>,
-    pub u: Vec<(f64, f64)>,
-    pub psi: Vec<f64>,
+    /// ψ(t), only in visual-servo logs.
+    pub psi: Option<Vec<f64>>,
 }
 
 /// What was read from a log.
 #[derive(Debug, Clone)]
 pub struct LogRead {
     pub series: Series,
-    /// Some(row) when the file ended in a partial or malformed row (an interrupted run): the
+    /// Some(line) when the file ended in a partial or malformed row (an interrupted run): the
     /// rows before it are used.
     pub truncated_at: Option<usize>,
 }
@@ -46,49 +49,70 @@ pub fn read_log(path: &Path) -> Result<LogRead, Error> {
         .from_path(path)
         .map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?;
     let headers = rdr.headers().map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?.clone();
-    let col = |name: &str| {
-        headers.iter().position(|h| h == name).ok_or_else(|| Error::Input(format!("{show}: no column `{name}`")))
+    let find = |name: &str| headers.iter().position(|h| h == name);
+    let col = |name: &str| find(name).ok_or_else(|| Error::Input(format!("{show}: no column `{name}`")));
+    let l = (1..).take_while(|i| find(&format!("y{i}")).is_some()).count();
+    if l == 0 {
+        return Err(Error::Input(format!("{show}: no column `y1`")));
+    }
+    let per = |p: &str| (1..=l).map(|i| col(&format!("{p}{i}"))).collect::<Result<Vec<_>, _>>();
+    let (cy, cym, ce, cu) = (per("y")?, per("ym")?, per("e")?, per("u")?);
+    let (ct, cen, cphi, cq, ck) = (col("t")?, col("e_norm")?, col("phi_m")?, col("q")?, col("k")?);
+    let cpsi = find("psi");
+    let mut s = Series {
+        y: vec![Vec::new(); l],
+        ym: vec![Vec::new(); l],
+        e: vec![Vec::new(); l],
+        u: vec![Vec::new(); l],
+        psi: cpsi.map(|_| Vec::new()),
+        ..Series::default()
     };
-    let names = ["t", "y1", "y2", "ym1", "ym2", "e1", "e2", "e_norm", "phi_m", "q", "k", "u1", "u2", "psi"];
-    let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_, _>>()?;
-    let mut s = Series::default();
     let mut truncated_at = None;
     for (row, rec) in rdr.records().enumerate() {
-        let parsed = rec.ok().filter(|r| r.len() == headers.len()).and_then(|r| {
-            let num = |i: usize| r.get(idx[i]).and_then(|v| v.parse::<f64>().ok()).filter(|v| v.is_finite());
-            let y = match (num(1), num(2)) {
-                (Some(a), Some(b)) => Some(Some((a, b))),
-                // An empty y is a lost frame; anything else unreadable is a bad row.
-                _ if r.get(idx[1]) == Some("") && r.get(idx[2]) == Some("") => Some(None),
-                _ => None,
-            }?;
+        let Some(r) = rec.ok().filter(|r| r.len() == headers.len()) else {
+            truncated_at = Some(row + 2); // file line: the header is line 1
+            break;
+        };
+        let num = |i: usize| r.get(i).and_then(|v| v.parse::<f64>().ok()).filter(|v| v.is_finite());
+        let nums = |cols: &[usize]| cols.iter().map(|&i| num(i)).collect::<Option<Vec<f64>>>();
+        // An empty y is a lost frame; anything else unreadable is a bad row.
+        let y: Option<Vec<Option<f64>>> =
+            cy.iter().map(|&i| if r.get(i) == Some("") { Some(None) } else { num(i).map(Some) }).collect();
+        let parsed = (|| {
             Some((
-                num(0)?,
-                y,
-                (num(3)?, num(4)?),
-                (num(5)?, num(6)?),
-                num(7)?,
-                num(8)?,
-                num(9)?,
-                num(10)? as u64,
-                (num(11)?, num(12)?),
-                num(13)?,
+                num(ct)?,
+                y?,
+                nums(&cym)?,
+                nums(&ce)?,
+                nums(&cu)?,
+                num(cen)?,
+                num(cphi)?,
+                num(cq)?,
+                num(ck)? as u64,
+                match cpsi {
+                    Some(c) => Some(num(c)?),
+                    None => None,
+                },
             ))
-        });
-        let Some((t, y, ym, e, en, phi, q, k, u, psi)) = parsed else {
-            truncated_at = Some(row + 2); // file line: header is line 1
+        })();
+        let Some((t, y, ym, e, u, en, phi, q, k, psi)) = parsed else {
+            truncated_at = Some(row + 2);
             break;
         };
         s.t.push(t);
-        s.y.push(y);
-        s.ym.push(ym);
-        s.e.push(e);
+        for i in 0..l {
+            s.y[i].push(y[i]);
+            s.ym[i].push(ym[i]);
+            s.e[i].push(e[i]);
+            s.u[i].push(u[i]);
+        }
         s.e_norm.push(en);
         s.phi.push(phi);
         s.q.push(q);
         s.k.push(k);
-        s.u.push(u);
-        s.psi.push(psi);
+        if let (Some(v), Some(p)) = (s.psi.as_mut(), psi) {
+            v.push(p);
+        }
     }
     Ok(LogRead { series: s, truncated_at })
 }
@@ -128,20 +152,20 @@ fn save(buf: &[u8], w: u32, h: u32, path: &Path) -> Result<(), Error> {
     img.save(path).map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))
 }
 
-/// Draw the four figures into `dir` (created if needed). `frame` is the image size for Fig. 5.
+/// Draw the figures into `dir` (created if needed): Fig. 3 and Fig. 4 always; Fig. 5 and ψ(t)
+/// for visual-servo logs (l = 2 with a ψ column). `frame` is the image size for Fig. 5.
 pub fn draw_all(s: &Series, dir: &Path, frame: (u32, u32)) -> Result<Vec<PathBuf>, Error> {
     register_font()?;
     std::fs::create_dir_all(dir).map_err(|e| Error::Runtime(format!("{}: {}", dir.display(), crate::io_reason(&e))))?;
-    let out = vec![
-        dir.join("fig3_monitor.png"),
-        dir.join("fig4_error_control.png"),
-        dir.join("fig5_trajectory.png"),
-        dir.join("psi.png"),
-    ];
+    let mut out = vec![dir.join("fig3_monitor.png"), dir.join("fig4_error_control.png")];
     fig3(s, &out[0])?;
     fig4(s, &out[1])?;
-    fig5(s, &out[2], frame)?;
-    psi(s, &out[3])?;
+    if let (Some(psi_series), 2) = (&s.psi, s.y.len()) {
+        out.push(dir.join("fig5_trajectory.png"));
+        fig5(s, &out[2], frame)?;
+        out.push(dir.join("psi.png"));
+        psi(s, psi_series, &out[3])?;
+    }
     Ok(out)
 }
 
@@ -164,7 +188,8 @@ fn fig3(s: &Series, path: &Path) -> Result<(), Error> {
             .y_label_area_size(60)
             .build_cartesian_2d(t_range(s), 0.0..top)
             .map_err(&e)?;
-        c.configure_mesh().x_desc("t [s]").y_desc("[px]").label_style(("sans-serif", 16)).draw().map_err(&e)?;
+        let unit = if s.psi.is_some() { "[px]" } else { "" };
+        c.configure_mesh().x_desc("t [s]").y_desc(unit).label_style(("sans-serif", 16)).draw().map_err(&e)?;
         let pts = |v: &[f64]| s.t.iter().cloned().zip(v.iter().cloned()).collect::<Vec<_>>();
         c.draw_series(LineSeries::new(pts(&s.phi), RED.stroke_width(2)))
             .map_err(&e)?
@@ -202,10 +227,10 @@ fn fig3(s: &Series, path: &Path) -> Result<(), Error> {
     save(&buf, W, H, path)
 }
 
-/// A panel: title, unit, and up to two named series (an empty series is skipped).
-type Panel<'a> = (&'a str, &'a str, [(&'a str, Vec<f64>); 2]);
+/// A panel: title, unit, and named series.
+type Panel<'a> = (&'a str, &'a str, Vec<(String, Vec<f64>)>);
 
-/// Two stacked panels of two series each against t.
+/// Two stacked panels of series against t.
 fn two_panels(path: &Path, t: &[f64], panels: [Panel<'_>; 2], caption: &str) -> Result<(), Error> {
     let mut buf = vec![255u8; (W * H * 3) as usize];
     {
@@ -224,7 +249,9 @@ fn two_panels(path: &Path, t: &[f64], panels: [Panel<'_>; 2], caption: &str) -> 
                 .build_cartesian_2d(tr.clone(), lo..hi)
                 .map_err(&e)?;
             c.configure_mesh().x_desc("t [s]").y_desc(unit).label_style(("sans-serif", 14)).draw().map_err(&e)?;
-            for ((name, v), colour) in series.into_iter().zip([RED, BLUE]).filter(|((_, v), _)| !v.is_empty()) {
+            let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+            for (i, (name, v)) in series.into_iter().enumerate() {
+                let colour = palette[i % palette.len()];
                 c.draw_series(LineSeries::new(t.iter().cloned().zip(v), colour.stroke_width(1)))
                     .map_err(&e)?
                     .label(name)
@@ -242,35 +269,26 @@ fn two_panels(path: &Path, t: &[f64], panels: [Panel<'_>; 2], caption: &str) -> 
     save(&buf, W, H, path)
 }
 
-/// Fig. 4: e₁, e₂ and u₁, u₂ against t.
+/// Fig. 4: e_i and u_i against t.
 fn fig4(s: &Series, path: &Path) -> Result<(), Error> {
+    let named =
+        |p: &str, v: &[Vec<f64>]| v.iter().enumerate().map(|(i, x)| (format!("{p}{}", i + 1), x.clone())).collect();
     two_panels(
         path,
         &s.t,
-        [
-            (
-                "image error e",
-                "[px]",
-                [("e1", s.e.iter().map(|e| e.0).collect()), ("e2", s.e.iter().map(|e| e.1).collect())],
-            ),
-            (
-                "control u",
-                "[mm/s]",
-                [("u1", s.u.iter().map(|u| u.0).collect()), ("u2", s.u.iter().map(|u| u.1).collect())],
-            ),
-        ],
-        "Image error and control signal  (paper Fig. 4)",
+        [("error e", "", named("e", &s.e)), ("control u", "", named("u", &s.u))],
+        "Tracking error and control signal  (paper Fig. 4)",
     )
 }
 
 /// ψ(t) and q(t).
-fn psi(s: &Series, path: &Path) -> Result<(), Error> {
+fn psi(s: &Series, psi: &[f64], path: &Path) -> Result<(), Error> {
     two_panels(
         path,
         &s.t,
         [
-            ("camera angle ψ", "[rad]", [("ψ", s.psi.clone()), ("", Vec::new())]),
-            ("pre-compensator index q", "", [("q", s.q.clone()), ("", Vec::new())]),
+            ("camera angle ψ", "[rad]", vec![("ψ".into(), psi.to_vec())]),
+            ("pre-compensator index q", "", vec![("q".into(), s.q.clone())]),
         ],
         "Camera angle and pre-compensator",
     )
@@ -300,16 +318,16 @@ fn fig5(s: &Series, path: &Path, (fw, fh): (u32, u32)) -> Result<(), Error> {
         .map_err(&e)?
         .label("frame")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-        c.draw_series(LineSeries::new(s.ym.iter().cloned(), BLUE.stroke_width(2)))
+        c.draw_series(LineSeries::new(s.ym[0].iter().cloned().zip(s.ym[1].iter().cloned()), BLUE.stroke_width(2)))
             .map_err(&e)?
             .label("reference ym")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
         // Measured: broken where the target was lost.
         let mut segs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
-        for y in &s.y {
-            match y {
-                Some(p) => segs.last_mut().map(|v| v.push(*p)).unwrap_or(()),
-                None => segs.push(Vec::new()),
+        for (a, b) in s.y[0].iter().zip(&s.y[1]) {
+            match (a, b) {
+                (Some(a), Some(b)) => segs.last_mut().map(|v| v.push((*a, *b))).unwrap_or(()),
+                _ => segs.push(Vec::new()),
             }
         }
         let mut first = true;

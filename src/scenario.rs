@@ -37,6 +37,39 @@ pub struct Scenario {
     pub monitor: MonitorSpec,
     pub noise: NoiseSpec,
     pub tracker: TrackerSpec,
+    pub plant: PlantSpec,
+}
+
+/// Which plant the loop drives. `visual-servo` (the arm seen by the camera) uses the `arm`,
+/// `camera` and `tracker` sections; the normal-form plants (see [`crate::plant`]) use the keys
+/// here, and the loop samples y at `timing.fps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSpec {
+    /// "visual-servo", "nonlinear-mimo" or "siso-unknown-sign".
+    pub kind: String,
+    /// nonlinear-mimo: K_p = diag(kp_scale) R(kp_rotation).
+    pub kp_rotation: f64,
+    pub kp_scale: [f64; 2],
+    /// siso-unknown-sign: the high-frequency gain k_p (its sign is unknown to the controller).
+    pub kp: f64,
+    /// Initial unmeasured state η(0) (length 2 for nonlinear-mimo, 1 for siso).
+    pub eta0: Vec<f64>,
+    /// Initial output y(0) (length l).
+    pub y0: Vec<f64>,
+}
+
+impl Default for PlantSpec {
+    fn default() -> Self {
+        PlantSpec {
+            kind: "visual-servo".into(),
+            kp_rotation: 0.0,
+            kp_scale: [1.0, 0.5],
+            kp: 2.0,
+            eta0: Vec::new(),
+            y0: Vec::new(),
+        }
+    }
 }
 
 /// The window tracker (rendered measurement).
@@ -279,6 +312,75 @@ fn paper() -> Scenario {
         monitor: MonitorSpec::default(),
         noise: NoiseSpec::default(),
         tracker: TrackerSpec::default(),
+        plant: PlantSpec::default(),
+    }
+}
+
+/// The built-in `nonlinear-mimo` scenario: the plant of [`crate::plant::nonlinear_mimo`],
+/// K_p rotated by 2.5 rad (so the first pre-compensators are wrong), sampled at 1 kHz.
+/// c_d = 4: (10) asks c_d to cover the Hurwitz margin of the S_q in use, and with K_p's 2:1
+/// scaling and S_q up to 45°–70° off, 1.5 lets a poorly aligned S_q hold a residual that the
+/// monitor catches only late (tried on the grid test: switches up to 27 s into a 30 s run).
+/// offset 0.15: above the discrete-time chattering band |K_p| ρ T (≈ 0.02–0.09 here), as the
+/// paper's 15 px sits above its image noise; with 0.05 the monitor switched on chattering.
+fn nonlinear_mimo() -> Scenario {
+    Scenario {
+        name: "nonlinear-mimo".into(),
+        description: "The paper's general case: l = 2, unmeasured ISS η-subsystem, polynomial φ₁, unknown rotated K_p"
+            .into(),
+        duration: 30.0,
+        seed: 1,
+        timing: Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
+        reference: ReferenceSpec {
+            kind: "circle".into(),
+            gamma: vec![1.0, 1.0],
+            radius: 1.0,
+            omega: 1.0,
+            amplitude: 0.0,
+        },
+        controller: ControllerSpec { c: 3.0, c_d: 4.0, delta: 0.5, ..ControllerSpec::default() },
+        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.15, a0: 1.0, a1: 1.0 },
+        noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0 },
+        plant: PlantSpec {
+            kind: "nonlinear-mimo".into(),
+            kp_rotation: 2.5,
+            kp_scale: [1.0, 0.5],
+            kp: 0.0,
+            eta0: vec![2.0, -1.0],
+            y0: vec![0.5, -0.3],
+        },
+        ..paper()
+    }
+}
+
+/// The built-in `siso-unknown-sign` scenario: [`crate::plant::siso`] with k_p = +2 against a
+/// first guess S₀ = −1 (one switch expected).
+fn siso_unknown_sign() -> Scenario {
+    Scenario {
+        name: "siso-unknown-sign".into(),
+        description: "The paper's SISO remark: l = 1, relative degree one, sign of k_p unknown, Q = {S = −1, S = +1}"
+            .into(),
+        duration: 20.0,
+        seed: 1,
+        timing: Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
+        reference: ReferenceSpec { kind: "sine".into(), gamma: vec![1.0], radius: 0.0, omega: 1.0, amplitude: 1.0 },
+        controller: ControllerSpec {
+            c: 1.0,
+            c_d: 1.5,
+            delta: 0.5,
+            precompensators: PreCompSpec::Named("sign".into()),
+            ..ControllerSpec::default()
+        },
+        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.05, a0: 1.0, a1: 1.0 },
+        noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0 },
+        plant: PlantSpec {
+            kind: "siso-unknown-sign".into(),
+            kp: 2.0,
+            eta0: vec![0.5],
+            y0: vec![0.2],
+            ..PlantSpec::default()
+        },
+        ..paper()
     }
 }
 
@@ -299,6 +401,8 @@ const BUILTINS: &[Builtin] = &[
         camera: CameraSpec { psi: PsiSpec { initial: FRAC_PI_2, events: vec![] }, ..CameraSpec::default() },
         ..paper()
     }),
+    ("nonlinear-mimo", nonlinear_mimo),
+    ("siso-unknown-sign", siso_unknown_sign),
 ];
 
 /// Names and one-line descriptions of the built-in scenarios.
@@ -547,8 +651,46 @@ impl Scenario {
         if !["cpu", "gpu", "auto"].contains(&tr.path.as_str()) {
             return Err(format!("key `tracker.path`: unknown '{}' (cpu, gpu, auto)", tr.path));
         }
-        if self.dim() != 2 {
-            return Err(format!("key `reference.gamma`: the visual servo has l = 2 outputs (got {})", self.dim()));
+        let p = &self.plant;
+        let want_dim = match p.kind.as_str() {
+            "visual-servo" => 2,
+            "nonlinear-mimo" => {
+                finite("plant.kp_rotation", p.kp_rotation)?;
+                positive("plant.kp_scale[0]", p.kp_scale[0])?;
+                positive("plant.kp_scale[1]", p.kp_scale[1])?;
+                if p.eta0.len() != 2 {
+                    return Err(format!("key `plant.eta0`: nonlinear-mimo has η ∈ ℝ² (got {} values)", p.eta0.len()));
+                }
+                2
+            }
+            "siso-unknown-sign" => {
+                finite("plant.kp", p.kp)?;
+                if p.kp == 0.0 {
+                    return Err("key `plant.kp`: must not be 0 (det K_p ≠ 0, (A1))".into());
+                }
+                if p.eta0.len() != 1 {
+                    return Err(format!("key `plant.eta0`: siso-unknown-sign has η ∈ ℝ (got {} values)", p.eta0.len()));
+                }
+                1
+            }
+            k => {
+                return Err(format!(
+                    "key `plant.kind`: unknown '{k}' (visual-servo, nonlinear-mimo, siso-unknown-sign)"
+                ));
+            }
+        };
+        if p.kind != "visual-servo" && p.y0.len() != want_dim {
+            return Err(format!("key `plant.y0`: expected {want_dim} values (got {})", p.y0.len()));
+        }
+        for (i, v) in p.eta0.iter().chain(&p.y0).enumerate() {
+            finite(&format!("plant initial state [{i}]"), *v)?;
+        }
+        if self.dim() != want_dim {
+            return Err(format!(
+                "key `reference.gamma`: the {} plant has l = {want_dim} outputs (got {} values)",
+                p.kind,
+                self.dim()
+            ));
         }
         Ok(())
     }
@@ -648,6 +790,39 @@ impl Scenario {
             MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
             k.initial_q,
         )
+    }
+
+    /// The visual servo (arm + camera), or one of the normal-form plants.
+    pub fn is_visual_servo(&self) -> bool {
+        self.plant.kind == "visual-servo"
+    }
+
+    /// A normal-form plant and the bounds its author gives the controller (None for the visual
+    /// servo).
+    pub fn normal_form_plant(&self) -> Option<(crate::plant::NormalForm, crate::plant::Bounds)> {
+        let p = &self.plant;
+        let two = |v: &[f64]| [v.first().copied().unwrap_or(0.0), v.get(1).copied().unwrap_or(0.0)];
+        match p.kind.as_str() {
+            "nonlinear-mimo" => Some(crate::plant::nonlinear_mimo(p.kp_rotation, p.kp_scale, two(&p.eta0), two(&p.y0))),
+            "siso-unknown-sign" => Some(crate::plant::siso(
+                p.kp,
+                p.eta0.first().copied().unwrap_or(0.0),
+                p.y0.first().copied().unwrap_or(0.0),
+            )),
+            _ => None,
+        }
+    }
+
+    /// The plant loop's timing (normal-form plants).
+    pub fn plant_loop(&self) -> crate::sim::PlantLoop {
+        crate::sim::PlantLoop {
+            period: 1.0 / self.timing.fps,
+            latency: self.timing.latency,
+            inner_step: self.timing.inner_step,
+            duration: self.duration,
+            noise_sigma: self.noise.measurement_px,
+            seed: self.seed,
+        }
     }
 
     pub fn tracker_config(&self) -> crate::tracker::TrackerConfig {

@@ -50,6 +50,8 @@ pub struct ControlStep {
     pub k: usize,
     /// Modulation ρ (10) used for u.
     pub rho: f64,
+    /// Norm observer output η̄ (5) (0 when the plant has no inverse system).
+    pub eta_bar: f64,
     /// The switch that happened at this sample, if any.
     pub switch: Option<Switch>,
 }

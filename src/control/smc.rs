@@ -1,12 +1,18 @@
+use std::sync::Arc;
+
 use nalgebra::DVector;
+
+use crate::plant::{NormObserver, PlantBounds};
 
 use super::{
     ControlStep, Controller, Modulation, MonitoringFunction, PreCompensators, ReferenceModel, Switch, UnitVectorControl,
 };
 
 /// The paper's controller: unit vector control (12) with modulation (8)/(10), the pre-compensator
-/// S_q chosen by the monitoring function (13)–(15) from an ordered set, cycling.
-#[derive(Debug, Clone)]
+/// S_q chosen by the monitoring function (13)–(15) from an ordered set, cycling. For plants with
+/// an inverse system and φ₁ ≠ 0, [`SmcMonitor::with_bounds`] adds the norm observer (5) and the
+/// bound terms of (8): ρ = c_d (c [α₁(2|η̄|) + φ₁(y, t) + |A_m y + r|]) + δ.
+#[derive(Clone)]
 pub struct SmcMonitor {
     pub reference: ReferenceModel,
     pub modulation: Modulation,
@@ -14,9 +20,22 @@ pub struct SmcMonitor {
     pub precompensators: PreCompensators,
     pub monitor: MonitoringFunction,
     q: usize,
-    /// Plant bound term b(t) = α₁(2|η̄|) + φ₁(y, t) of (8), supplied by the loop for plants that
-    /// have one (0 for the visual servo).
-    bound: f64,
+    /// (A2)–(A3) knowledge of the plant and the norm observer (5) it drives; None for the visual
+    /// servo (no inverse system, φ₁ = 0).
+    bounds: Option<(Arc<dyn PlantBounds>, NormObserver)>,
+}
+
+impl std::fmt::Debug for SmcMonitor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SmcMonitor")
+            .field("modulation", &self.modulation)
+            .field("uvc", &self.uvc)
+            .field("precompensators", &self.precompensators)
+            .field("monitor", &self.monitor)
+            .field("q", &self.q)
+            .field("eta_bar", &self.bounds.as_ref().map(|b| b.1.eta_bar))
+            .finish()
+    }
 }
 
 impl SmcMonitor {
@@ -30,17 +49,29 @@ impl SmcMonitor {
         initial_q: usize,
     ) -> Self {
         let q = initial_q % precompensators.len();
-        SmcMonitor { reference, modulation, uvc, precompensators, monitor, q, bound: 0.0 }
+        SmcMonitor { reference, modulation, uvc, precompensators, monitor, q, bounds: None }
+    }
+
+    /// Use the plant's bounds (A2)–(A3) in the modulation (8), with the norm observer (5).
+    pub fn with_bounds(mut self, bounds: Arc<dyn PlantBounds>) -> Self {
+        self.bounds = Some((bounds, NormObserver::default()));
+        self
+    }
+
+    /// α₁(2|η̄|) + φ₁(y, t) of (8) at time t (advancing the norm observer), and η̄.
+    fn bound_terms(&mut self, t: f64, y: &DVector<f64>) -> (f64, f64) {
+        match &mut self.bounds {
+            Some((b, obs)) => {
+                let eta_bar = obs.advance(t, b.lambda_o(), b.phi_o(y, t));
+                ((b.alpha1(2.0 * eta_bar) + b.phi1_bound(y, t)).max(0.0), eta_bar)
+            }
+            None => (0.0, 0.0),
+        }
     }
 
     /// Current pre-compensator index.
     pub fn q(&self) -> usize {
         self.q
-    }
-
-    /// Set the plant bound term α₁(2|η̄|) + φ₁(y, t) used by the next [`Controller::step`].
-    pub fn set_bound(&mut self, bound: f64) {
-        self.bound = bound.max(0.0);
     }
 
     fn init(&mut self, t: f64, y: &DVector<f64>) {
@@ -71,16 +102,19 @@ impl Controller for SmcMonitor {
             self.q = self.precompensators.next(from);
             Switch { t, k: self.monitor.k(), from, to: self.q }
         });
-        let rho = self.modulation.rho(self.reference.am_y_plus_r(y, t).norm(), self.bound);
+        let (bound, eta_bar) = self.bound_terms(t, y);
+        let rho = self.modulation.rho(self.reference.am_y_plus_r(y, t).norm(), bound);
         let u = self.uvc.apply(self.precompensators.get(self.q), rho, &e);
-        ControlStep { u, ym, e, e_norm, phi_m: mon.phi, q: self.q, k: self.monitor.k(), rho, switch }
+        ControlStep { u, ym, e, e_norm, phi_m: mon.phi, q: self.q, k: self.monitor.k(), rho, eta_bar, switch }
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         self.init(t, last_y);
         let ym = self.reference.advance_to(t).clone();
         let e = last_y - &ym;
+        let (_, eta_bar) = self.bound_terms(t, last_y);
         ControlStep {
+            eta_bar,
             u: DVector::zeros(self.dim()),
             e_norm: e.norm(),
             ym,

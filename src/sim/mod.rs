@@ -271,7 +271,37 @@ fn blind_step(l: usize) -> ControlStep {
         q: 0,
         k: 0,
         rho: 0.0,
+        eta_bar: 0.0,
         switch: None,
+    }
+}
+
+/// Advance from t0 to t1 in steps of at most `inner_step`, holding the command: each pending
+/// command (activation time, value) takes over at its time. `step(t, h, u)` advances the state
+/// by h under u. Shared by the visual-servo loop and the plant loop.
+fn advance_held<U: Clone>(
+    t0: f64,
+    t1: f64,
+    inner_step: f64,
+    pending: &mut VecDeque<(f64, U)>,
+    u_now: &mut U,
+    mut step: impl FnMut(f64, f64, &U),
+) {
+    const EPS: f64 = 1e-12;
+    let mut t = t0;
+    while t < t1 - EPS {
+        while pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
+            if let Some((_, u)) = pending.pop_front() {
+                *u_now = u;
+            }
+        }
+        let seg_end = pending.front().map_or(t1, |(ta, _)| ta.min(t1));
+        let steps = ((seg_end - t) / inner_step - EPS).ceil().max(1.0) as usize;
+        let h = (seg_end - t) / steps as f64;
+        for i in 0..steps {
+            step(t + i as f64 * h, h, u_now);
+        }
+        t = seg_end;
     }
 }
 
@@ -285,38 +315,118 @@ fn integrate(
     pending: &mut VecDeque<(f64, Vector2<f64>)>,
     u_now: &mut Vector2<f64>,
 ) -> (bool, bool) {
-    const EPS: f64 = 1e-12;
     let (mut sat, mut damp) = (false, false);
-    let mut t = t0;
-    while t < t1 - EPS {
-        while let Some(&(ta, u)) = pending.front() {
-            if ta <= t + EPS {
-                *u_now = u;
-                pending.pop_front();
-            } else {
-                break;
-            }
+    advance_held(t0, t1, cfg.inner_step, pending, u_now, |_, h, u| {
+        if *u == Vector2::zeros() {
+            return;
         }
-        let seg_end = pending.front().map_or(t1, |&(ta, _)| ta.min(t1));
-        let steps = ((seg_end - t) / cfg.inner_step - EPS).ceil().max(1.0) as usize;
-        let h = (seg_end - t) / steps as f64;
-        let u = *u_now;
         let mut f = |th: Vector2<f64>| {
-            let c = cfg.arm.cartesian_to_joint(th, u);
+            let c = cfg.arm.cartesian_to_joint(th, *u);
             sat |= c.saturated;
             damp |= c.damped;
             c.v
         };
-        if u != Vector2::zeros() {
-            for _ in 0..steps {
-                let k1 = f(*theta);
-                let k2 = f(*theta + k1 * (h / 2.0));
-                let k3 = f(*theta + k2 * (h / 2.0));
-                let k4 = f(*theta + k3 * h);
-                *theta += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
-            }
-        }
-        t = seg_end;
-    }
+        let k1 = f(*theta);
+        let k2 = f(*theta + k1 * (h / 2.0));
+        let k3 = f(*theta + k2 * (h / 2.0));
+        let k4 = f(*theta + k3 * h);
+        *theta += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    });
     (sat, damp)
+}
+
+/// Timing of the plant loop: y sampled every `period`, the command acting from t_n + `latency`,
+/// the plant integrated with RK4 at `inner_step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantLoop {
+    pub period: f64,
+    pub latency: f64,
+    pub inner_step: f64,
+    pub duration: f64,
+    /// σ of Gaussian noise on each output component.
+    pub noise_sigma: f64,
+    pub seed: u64,
+}
+
+impl PlantLoop {
+    pub fn frames(&self) -> u64 {
+        (self.duration / self.period + 1e-9).floor() as u64 + 1
+    }
+}
+
+/// One sample of the plant loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantRecord {
+    pub t: f64,
+    pub frame: u64,
+    /// The plant's true output and the measured one.
+    pub y_true: DVector<f64>,
+    pub y: DVector<f64>,
+    pub control: ControlStep,
+    /// |η| of the unmeasured state.
+    pub eta_norm: f64,
+}
+
+/// The output-feedback loop around any [`Plant`](crate::plant::Plant): the controller sees only
+/// the (noisy) output y. Stops with an error if the state leaves the finite numbers (a finite
+/// escape), so no NaN reaches the outputs.
+pub fn run_plant(
+    cfg: &PlantLoop,
+    plant: &dyn crate::plant::Plant,
+    controller: &mut dyn Controller,
+    observer: &mut dyn FnMut(&PlantRecord) -> Result<(), Error>,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult, Error> {
+    let l = plant.dim();
+    let mut x = plant.initial_state();
+    let mut rng = Rng::new(cfg.seed, 2);
+    let mut pending: VecDeque<(f64, DVector<f64>)> = VecDeque::new();
+    let mut u_now = DVector::zeros(l);
+    let frames = cfg.frames();
+    let mut res = RunResult {
+        frames: 0,
+        switches: Vec::new(),
+        final_q: 0,
+        interrupted: false,
+        saturated_frames: 0,
+        damped_frames: 0,
+        lost_frames: 0,
+        error_norms: Vec::with_capacity(frames as usize),
+    };
+    for n in 0..frames {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            res.interrupted = true;
+            break;
+        }
+        let t = n as f64 * cfg.period;
+        let y_true = plant.output(t, &x);
+        let mut y = y_true.clone();
+        if cfg.noise_sigma > 0.0 {
+            y.iter_mut().for_each(|v| *v += cfg.noise_sigma * rng.gaussian());
+        }
+        let control = controller.step(t, &y);
+        if let Some(sw) = control.switch {
+            res.switches.push(sw);
+        }
+        pending.push_back((t + cfg.latency, control.u.clone()));
+        res.final_q = control.q;
+        res.error_norms.push((t, control.e_norm));
+        res.frames += 1;
+        observer(&PlantRecord { t, frame: n, y_true, y, eta_norm: plant.eta_norm(&x), control })?;
+        advance_held(t, t + cfg.period, cfg.inner_step, &mut pending, &mut u_now, |ts, h, u| {
+            let f = |tt: f64, xx: &DVector<f64>| plant.derivative(tt, xx, u);
+            let k1 = f(ts, &x);
+            let k2 = f(ts + h / 2.0, &(&x + &k1 * (h / 2.0)));
+            let k3 = f(ts + h / 2.0, &(&x + &k2 * (h / 2.0)));
+            let k4 = f(ts + h, &(&x + &k3 * h));
+            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        });
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Runtime(format!(
+                "the plant's state left the finite numbers at t = {:.4} s (finite escape)",
+                t + cfg.period
+            )));
+        }
+    }
+    Ok(res)
 }
