@@ -95,18 +95,39 @@ impl Camera {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PsiEvent {
     /// ψ jumps to `to` at time `t`.
-    Step { t: f64, to: f64 },
+    Step {
+        /// When, s.
+        t: f64,
+        /// The new angle, rad.
+        to: f64,
+    },
     /// ψ moves linearly from its value at `t0` to `to` at `t1`.
-    Ramp { t0: f64, t1: f64, to: f64 },
+    Ramp {
+        /// Start of the ramp, s.
+        t0: f64,
+        /// End of the ramp, s.
+        t1: f64,
+        /// The angle reached at `t1`, rad.
+        to: f64,
+    },
     /// ψ jumps to `to` a time `delay` after the monitor's `switch`-th switch (1 = first).
-    AfterSwitch { switch: usize, delay: f64, to: f64 },
+    AfterSwitch {
+        /// Which switch (1 = the first).
+        switch: usize,
+        /// Time after that switch, s.
+        delay: f64,
+        /// The new angle, rad.
+        to: f64,
+    },
 }
 
 /// ψ(t): an initial angle followed by events in time order. Switch-triggered events are
 /// placed on the time line once the switch has happened.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PsiSchedule {
+    /// ψ(0), rad.
     pub initial: f64,
+    /// Changes of ψ, in time order.
     pub events: Vec<PsiEvent>,
 }
 

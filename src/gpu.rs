@@ -14,7 +14,9 @@ pub const BACKEND_ENV: &str = "SMC_SERVO_BACKEND";
 pub enum BackendChoice {
     /// The best adapter of any backend (hardware before software, Vulkan before GL).
     Auto,
+    /// Vulkan only (lavapipe on CPU-only machines).
     Vulkan,
+    /// OpenGL through EGL only (llvmpipe on CPU-only machines).
     Gl,
 }
 
@@ -54,9 +56,13 @@ impl BackendChoice {
 /// What adapter is in use, for logs, summaries and sidecars.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct AdapterReport {
+    /// The adapter's name, e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`.
     pub name: String,
+    /// `vulkan` or `gl`.
     pub backend: String,
+    /// `discrete`, `integrated`, `virtual`, `cpu` or `other`.
     pub device_type: String,
+    /// Driver name and version.
     pub driver: String,
 }
 
@@ -75,9 +81,13 @@ impl std::fmt::Display for AdapterReport {
 
 /// An open device and its queue.
 pub struct Gpu {
+    /// The wgpu device.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// The adapter it was opened on.
     pub adapter: wgpu::Adapter,
+    /// What the adapter is, for logs.
     pub report: AdapterReport,
 }
 

@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! # smc-servo
 //!
 //! Uncalibrated visual servoing with the unit vector sliding mode controller and monitoring
@@ -8,7 +9,34 @@
 //! The pipeline, one module per stage: [`kinematics`] (the arm), [`camera`] (the camera model
 //! (21) and its angle schedule), [`control`] (reference model, unit vector control, modulation,
 //! pre-compensators, monitoring function), [`sim`] (the closed loop), [`scenario`] (TOML
-//! scenarios) and [`output`] (log and summary files).
+//! scenarios) and [`output`] (log and summary files); [`render`] and [`tracker`] make and read
+//! the camera images (wgpu; [`gpu`] opens the device), [`plant`] is the general normal form
+//! (1)–(2) for plants of your own, and [`plot`] draws the paper's figures.
+//!
+//! A complete closed loop — the paper's experiment with ideal measurement (no GPU):
+//!
+//! ```
+//! use smc_servo::scenario;
+//! use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig};
+//!
+//! let sc = scenario::builtin("paper")?;
+//! let cfg = LoopConfig::from_scenario(&sc);
+//! let mut controller = sc.controller();
+//! let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+//! let mut check = |r: &FrameRecord| {
+//!     assert!(r.control.e_norm <= r.control.phi_m); // (16)
+//!     Ok(())
+//! };
+//! let res = sim::run(&cfg, &mut controller, &mut sensor, &mut check, None)?;
+//! let order: Vec<usize> = res.switches.iter().map(|s| s.to).collect();
+//! assert_eq!(order, [1, 2, 3, 0]); // S0 → S1 → S2 → S3 → S0, as in the paper
+//! assert!(res.residual(10.0).0 < 3.0); // RMS |e| over the last 10 s, px
+//! # Ok::<(), smc_servo::Error>(())
+//! ```
+//!
+//! A plant of your own goes through [`plant::NormalForm`] (or any [`plant::Plant`]),
+//! [`plant::Bounds`] for what (A2)–(A3) let the controller know, [`control::SmcMonitor::with_bounds`]
+//! and [`sim::run_plant`]; see `examples/custom_plant.rs`.
 
 pub mod bench;
 pub mod camera;
@@ -29,8 +57,10 @@ pub mod tracker;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error("{0}")]
+    /// A problem with what the user gave (scenario, flag, file): exit code 2.
     Input(String),
     #[error("{0}")]
+    /// A failure while running (no GPU adapter, a write that failed): exit code 1.
     Runtime(String),
 }
 

@@ -85,6 +85,7 @@ pub struct CsvLog {
 }
 
 impl CsvLog {
+    /// Create the file and write the header.
     pub fn create(path: &Path) -> Result<Self, Error> {
         let f =
             File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
@@ -146,6 +147,7 @@ pub struct PlantLog {
 }
 
 impl PlantLog {
+    /// Create the file and write the header.
     pub fn create(path: &Path, l: usize) -> Result<Self, Error> {
         let f =
             File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
@@ -168,6 +170,7 @@ impl PlantLog {
         r.map_err(|e| Error::Runtime(format!("{}: {}", self.path.display(), crate::io_reason(&e))))
     }
 
+    /// Write one sample's row.
     pub fn row(&mut self, r: &crate::sim::PlantRecord) -> Result<(), Error> {
         use std::fmt::Write as _;
         let c = &r.control;
@@ -188,27 +191,44 @@ impl PlantLog {
 /// Residual figures of |e| over the last 10 s, px.
 #[derive(Debug, Clone, Serialize)]
 pub struct Residual {
+    /// RMS of |e| over the last 10 s.
     pub rms_last_10s: f64,
+    /// Largest |e| over the last 10 s.
     pub max_last_10s: f64,
 }
 
 /// Contents of `summary.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
+    /// Scenario name.
     pub scenario: String,
+    /// Seed of the noise streams.
     pub seed: u64,
+    /// `rendered` or `ideal`.
     pub measurement: String,
+    /// The controller's name.
     pub controller: String,
+    /// Frames (samples) run.
     pub frames: u64,
+    /// Simulated time, s.
     pub duration_s: f64,
+    /// Wall-clock time of the loop, s.
     pub wall_s: f64,
+    /// Frames per wall-clock second.
     pub fps: f64,
+    /// Every switch of the pre-compensator.
     pub switches: Vec<Switch>,
+    /// Index of the pre-compensator at the end.
     pub final_q: usize,
+    /// Residual |e| over the last 10 s.
     pub residual: Residual,
+    /// Stopped early (Ctrl-C).
     pub interrupted: bool,
+    /// Frames in which the joint-speed limit was hit.
     pub saturated_frames: u64,
+    /// Frames in which damped least squares replaced J⁻¹.
     pub damped_frames: u64,
+    /// Frames without a centroid.
     pub lost_frames: u64,
     /// Extra keys from later stages (adapter, tracker, …).
     #[serde(flatten)]
@@ -234,6 +254,7 @@ pub struct FrameDumper {
 }
 
 impl FrameDumper {
+    /// Start the encoder threads writing into `dir/frames/`.
     pub fn new(dir: &Path) -> Result<Self, Error> {
         let frames = dir.join("frames");
         fs::create_dir_all(&frames)

@@ -22,8 +22,11 @@ use crate::kinematics::Arm;
 pub trait Plant: Send + Sync {
     /// Output (and input) dimension l.
     fn dim(&self) -> usize;
+    /// The state at t = 0.
     fn initial_state(&self) -> DVector<f64>;
+    /// ẋ = f(t, x, u).
     fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64>;
+    /// The measured output y = h(t, x).
     fn output(&self, t: f64, x: &DVector<f64>) -> DVector<f64>;
     /// |η| of the unmeasured inverse system, for logs (0 when there is none).
     fn eta_norm(&self, _x: &DVector<f64>) -> f64 {
@@ -49,9 +52,13 @@ pub type OutputFn = Box<dyn Fn(&DVector<f64>, f64) -> f64 + Send + Sync>;
 
 /// [`PlantBounds`] from closures.
 pub struct Bounds {
+    /// λ_o of (5).
     pub lambda_o: f64,
+    /// φ_o(y, t) of (5).
     pub phi_o: OutputFn,
+    /// α₁ of (A3).
     pub alpha1: Box<dyn Fn(f64) -> f64 + Send + Sync>,
+    /// φ₁(y, t) of (A3).
     pub phi1_bound: OutputFn,
 }
 
@@ -74,6 +81,7 @@ impl PlantBounds for Bounds {
 /// the linear equation is solved exactly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormObserver {
+    /// η̄, the observer's output.
     pub eta_bar: f64,
     t: Option<f64>,
 }
@@ -104,7 +112,9 @@ type Field = dyn Fn(&DVector<f64>, &DVector<f64>, f64) -> DVector<f64> + Send + 
 pub struct NormalForm {
     /// The high-frequency gain K_p (l×l), unknown to the controller.
     pub kp: DMatrix<f64>,
+    /// η(0).
     pub eta0: DVector<f64>,
+    /// y(0).
     pub y0: DVector<f64>,
     /// φ₀(η, y, t).
     pub phi0: Arc<Field>,
@@ -220,7 +230,9 @@ pub fn siso(kp: f64, eta0: f64, y0: f64) -> (NormalForm, Bounds) {
 /// (19) with the joint-speed limit; the output is the disc's world position x = f(θ) (the
 /// camera (21) is the sensor's business).
 pub struct ArmPlant {
+    /// The arm.
     pub arm: Arm,
+    /// θ(0), rad.
     pub theta0: Vector2<f64>,
 }
 

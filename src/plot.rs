@@ -17,15 +17,23 @@ const H: u32 = 700;
 /// (l of them: 2 for the visual servo, any l for other plants).
 #[derive(Debug, Default, Clone)]
 pub struct Series {
+    /// Time of each frame, s.
     pub t: Vec<f64>,
     /// y_i per frame; None on a lost frame.
     pub y: Vec<Vec<Option<f64>>>,
+    /// y_m,i per frame.
     pub ym: Vec<Vec<f64>>,
+    /// e_i per frame.
     pub e: Vec<Vec<f64>>,
+    /// u_i per frame.
     pub u: Vec<Vec<f64>>,
+    /// |e| per frame.
     pub e_norm: Vec<f64>,
+    /// φ_m per frame.
     pub phi: Vec<f64>,
+    /// Pre-compensator index per frame.
     pub q: Vec<f64>,
+    /// Switch count per frame.
     pub k: Vec<u64>,
     /// ψ(t), only in visual-servo logs.
     pub psi: Option<Vec<f64>>,
@@ -34,6 +42,7 @@ pub struct Series {
 /// What was read from a log.
 #[derive(Debug, Clone)]
 pub struct LogRead {
+    /// The rows read.
     pub series: Series,
     /// Some(line) when the file ended in a partial or malformed row (an interrupted run): the
     /// rows before it are used.

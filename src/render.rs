@@ -30,21 +30,32 @@ const ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
 /// A pixel rectangle of the frame: columns x..x+w, rows y..y+h.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Rect {
+    /// First column.
     pub x: u32,
+    /// First row.
     pub y: u32,
+    /// Width, px.
     pub w: u32,
+    /// Height, px.
     pub h: u32,
 }
 
 /// Sizes of the scene's shapes, mm (world). The disc radius is the paper's feature: 20 mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneLook {
+    /// Radius of the red disc, mm.
     pub disc_radius: f64,
+    /// Half width of link 1, mm.
     pub link1_half_width: f64,
+    /// Half width of link 2, mm.
     pub link2_half_width: f64,
+    /// Radius of the elbow joint, mm.
     pub joint_radius: f64,
+    /// Radius of the base, mm.
     pub base_radius: f64,
+    /// Spacing of the plate's grid lines, mm.
     pub grid_spacing: f64,
+    /// Half width of a grid line, mm.
     pub grid_half_width: f64,
     /// Workspace plate (xmin, ymin, xmax, ymax), mm.
     pub plate: [f64; 4],
@@ -68,15 +79,21 @@ impl Default for SceneLook {
 /// Everything one frame depends on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameSpec {
+    /// The camera map at this frame's ψ.
     pub projection: Projection,
+    /// Base position, world mm.
     pub base: Vector2<f64>,
+    /// Elbow position, world mm.
     pub elbow: Vector2<f64>,
     /// Wrist = disc centre, world mm.
     pub wrist: Vector2<f64>,
+    /// Sizes of the shapes.
     pub look: SceneLook,
     /// σ of per-pixel, per-channel Gaussian noise, grey levels (0: none).
     pub noise_sigma: f64,
+    /// Noise seed.
     pub seed: u64,
+    /// Frame index (selects the noise pattern).
     pub frame: u64,
 }
 
@@ -95,9 +112,13 @@ const DISC: [f32; 3] = [0.86, 0.12, 0.12];
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct Shape {
+    /// Segment start, world mm.
     pub a: [f32; 2],
+    /// Segment end, world mm.
     pub b: [f32; 2],
+    /// Radius, mm (second value unused, for alignment).
     pub radius: [f32; 2],
+    /// Linear RGBA, 0–1.
     pub colour: [f32; 4],
 }
 
@@ -330,6 +351,7 @@ fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) ->
 }
 
 impl Renderer {
+    /// Pipelines and textures for `width`×`height` frames.
     pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
         let device = &gpu.device;
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -503,6 +525,7 @@ impl Renderer {
         })
     }
 
+    /// Frame size (width, height), px.
     pub fn size(&self) -> (u32, u32) {
         (self.width, self.height)
     }

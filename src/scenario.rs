@@ -23,20 +23,31 @@ use crate::kinematics::Arm;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scenario {
+    /// Name, used for the default run folder.
     pub name: String,
+    /// One line for `smc-servo scenarios`.
     pub description: String,
     /// Simulated time, s.
     pub duration: f64,
     /// Seed of every random stream (measurement and image noise).
     pub seed: u64,
+    /// Frame rate, latency, integration step.
     pub timing: Timing,
+    /// The arm (visual servo).
     pub arm: ArmSpec,
+    /// The camera and its ψ schedule (visual servo).
     pub camera: CameraSpec,
+    /// The reference model (4).
     pub reference: ReferenceSpec,
+    /// The controller's constants.
     pub controller: ControllerSpec,
+    /// The monitoring function's constants.
     pub monitor: MonitorSpec,
+    /// Measurement and image noise.
     pub noise: NoiseSpec,
+    /// The window tracker (rendered measurement).
     pub tracker: TrackerSpec,
+    /// Which plant the loop drives.
     pub plant: PlantSpec,
 }
 
@@ -50,6 +61,7 @@ pub struct PlantSpec {
     pub kind: String,
     /// nonlinear-mimo: K_p = diag(kp_scale) R(kp_rotation).
     pub kp_rotation: f64,
+    /// nonlinear-mimo: the scaling (s₁, s₂) of K_p.
     pub kp_scale: [f64; 2],
     /// siso-unknown-sign: the high-frequency gain k_p (its sign is unknown to the controller).
     pub kp: f64,
@@ -93,6 +105,7 @@ impl Default for TrackerSpec {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[timing]`: when frames are taken and commands act.
 pub struct Timing {
     /// Camera frame rate, frames/s (the paper: 30).
     pub fps: f64,
@@ -104,11 +117,15 @@ pub struct Timing {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[arm]`: the planar two-link arm.
 pub struct ArmSpec {
+    /// Link 1 length, mm.
     pub l1: f64,
+    /// Link 2 length, mm.
     pub l2: f64,
     /// Initial joint angles θ(0), rad.
     pub theta0: [f64; 2],
+    /// Joint-speed limit, rad/s.
     pub max_joint_speed: f64,
     /// Manipulability |sin θ₂| below which damped least squares replaces J⁻¹.
     pub singular_threshold: f64,
@@ -116,11 +133,17 @@ pub struct ArmSpec {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[camera]`: the camera of (21).
 pub struct CameraSpec {
+    /// Focal length f₀, mm.
     pub f0: f64,
+    /// Depth z₀, mm.
     pub z0: f64,
+    /// Scaling factors (α₁, α₂), px/mm.
     pub alpha: [f64; 2],
+    /// Image width, px.
     pub width: u32,
+    /// Image height, px.
     pub height: u32,
     /// Principal point c, px (default: image centre).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -131,11 +154,13 @@ pub struct CameraSpec {
     /// Where the disc appears at t = 0 (at ψ(0)), px; x_c is derived from it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub initial_image: Option<[f64; 2]>,
+    /// `[camera.psi]`: the schedule of ψ.
     pub psi: PsiSpec,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[camera.psi]`: ψ(0) and its changes.
 pub struct PsiSpec {
     /// ψ(0), rad.
     pub initial: f64,
@@ -145,14 +170,39 @@ pub struct PsiSpec {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+/// One `[[camera.psi.events]]` entry.
 pub enum PsiEventSpec {
-    Step { t: f64, to: f64 },
-    Ramp { t0: f64, t1: f64, to: f64 },
-    AfterSwitch { switch: usize, delay: f64, to: f64 },
+    /// `kind = "step"`: ψ jumps to `to` at time `t`.
+    Step {
+        /// When, s.
+        t: f64,
+        /// The new angle, rad.
+        to: f64,
+    },
+    /// `kind = "ramp"`: ψ moves linearly to `to` between `t0` and `t1`.
+    Ramp {
+        /// Start, s.
+        t0: f64,
+        /// End, s.
+        t1: f64,
+        /// The angle reached at `t1`, rad.
+        to: f64,
+    },
+    /// `kind = "after-switch"`: ψ jumps to `to` a time `delay` after the monitor's
+    /// `switch`-th switch.
+    AfterSwitch {
+        /// Which switch (1 = the first).
+        switch: usize,
+        /// Time after that switch, s.
+        delay: f64,
+        /// The new angle, rad.
+        to: f64,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[reference]`: the reference model (4) and its input.
 pub struct ReferenceSpec {
     /// "circle" (24)–(25), "sine" or "hold".
     pub kind: String,
@@ -168,6 +218,7 @@ pub struct ReferenceSpec {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[controller]`: the unit vector control and its modulation.
 pub struct ControllerSpec {
     /// "smc": unit vector control with monitoring function (the paper's).
     pub kind: String,
@@ -187,25 +238,33 @@ pub struct ControllerSpec {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
+/// The pre-compensator set: a named one or explicit matrices.
 pub enum PreCompSpec {
+    /// `"image-plane"` or `"sign"`.
     Named(String),
+    /// A list of l×l matrices, each a list of rows.
     Explicit(Vec<Vec<Vec<f64>>>),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[monitor]`: the monitoring function (13)–(15).
 pub struct MonitorSpec {
+    /// λ_m of (13).
     pub lambda_m: f64,
+    /// λ_c of (13).
     pub lambda_c: f64,
     /// Constant added to φ_m against noise, px (the paper: 15).
     pub offset: f64,
     /// a(k) = a0 + a1·k (the paper: k + 1).
     pub a0: f64,
+    /// a(k) = a0 + a1·k: a1.
     pub a1: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// `[noise]`: measurement and image noise.
 pub struct NoiseSpec {
     /// σ of Gaussian noise added to the ideal measurement, px per coordinate.
     pub measurement_px: f64,
@@ -317,7 +376,7 @@ fn paper() -> Scenario {
 }
 
 /// The built-in `nonlinear-mimo` scenario: the plant of [`crate::plant::nonlinear_mimo`],
-/// K_p rotated by 2.5 rad (so the first pre-compensators are wrong), sampled at 1 kHz.
+/// K_p rotated by −2.2 rad, so S₀ and S₁ are wrong and S₂ (36° off) is right; sampled at 1 kHz.
 /// c_d = 4: (10) asks c_d to cover the Hurwitz margin of the S_q in use, and with K_p's 2:1
 /// scaling and S_q up to 45°–70° off, 1.5 lets a poorly aligned S_q hold a residual that the
 /// monitor catches only late (tried on the grid test: switches up to 27 s into a 30 s run).
@@ -343,7 +402,7 @@ fn nonlinear_mimo() -> Scenario {
         noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0 },
         plant: PlantSpec {
             kind: "nonlinear-mimo".into(),
-            kp_rotation: 2.5,
+            kp_rotation: -2.2,
             kp_scale: [1.0, 0.5],
             kp: 0.0,
             eta0: vec![2.0, -1.0],
@@ -700,6 +759,7 @@ impl Scenario {
         self.reference.gamma.len()
     }
 
+    /// The pre-compensator set, checked.
     pub fn precompensators(&self) -> Result<PreCompensators, String> {
         let key = "key `controller.precompensators`";
         match &self.controller.precompensators {
@@ -722,11 +782,13 @@ impl Scenario {
         }
     }
 
+    /// The arm.
     pub fn arm(&self) -> Arm {
         let a = &self.arm;
         Arm { l1: a.l1, l2: a.l2, max_joint_speed: a.max_joint_speed, singular_threshold: a.singular_threshold }
     }
 
+    /// θ(0), rad.
     pub fn theta0(&self) -> Vector2<f64> {
         Vector2::from(self.arm.theta0)
     }
@@ -751,6 +813,7 @@ impl Scenario {
         cam
     }
 
+    /// The ψ schedule.
     pub fn psi_schedule(&self) -> PsiSchedule {
         PsiSchedule {
             initial: self.camera.psi.initial,
@@ -768,6 +831,7 @@ impl Scenario {
         }
     }
 
+    /// The reference model (4) with its input.
     pub fn reference_model(&self) -> ReferenceModel {
         let r = &self.reference;
         let signal = match r.kind.as_str() {
@@ -825,6 +889,7 @@ impl Scenario {
         }
     }
 
+    /// The tracker's settings.
     pub fn tracker_config(&self) -> crate::tracker::TrackerConfig {
         crate::tracker::TrackerConfig {
             window: self.tracker.window,

@@ -25,9 +25,13 @@ use nalgebra::DVector;
 /// index moved from `from` to `to`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Switch {
+    /// Time of the switch, s.
     pub t: f64,
+    /// The monitor's counter after the switch (1 for the first).
     pub k: usize,
+    /// Index of the pre-compensator before.
     pub from: usize,
+    /// Index of the pre-compensator after.
     pub to: usize,
 }
 

@@ -4,8 +4,11 @@
 /// where φ₁ = 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Modulation {
+    /// c ≥ |K_p⁻¹| of (A1)(ii).
     pub c: f64,
+    /// c_d of (10).
     pub c_d: f64,
+    /// δ of (10) (> 0: sliding reached in finite time).
     pub delta: f64,
 }
 

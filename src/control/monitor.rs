@@ -6,10 +6,15 @@
 /// The paper uses a(k) = k + 1, λ_m = λ_c = 0.9 and adds a constant 15 px against noise.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MonitoringFunction {
+    /// λ_m of (13).
     pub lambda_m: f64,
+    /// λ_c of (13).
     pub lambda_c: f64,
+    /// Constant added to φ_m against measurement noise.
     pub offset: f64,
+    /// a(k) = a0 + a1·k: a0.
     pub a0: f64,
+    /// a(k) = a0 + a1·k: a1 (> 0, so a(k) grows without bound).
     pub a1: f64,
     k: usize,
     t_k: f64,
@@ -26,6 +31,7 @@ pub struct MonitorStep {
 }
 
 impl MonitoringFunction {
+    /// A monitor with λ_m, λ_c, the offset and a(k) = a0 + a1·k.
     pub fn new(lambda_m: f64, lambda_c: f64, offset: f64, a0: f64, a1: f64) -> Self {
         MonitoringFunction { lambda_m, lambda_c, offset, a0, a1, k: 0, t_k: 0.0, e_tk: 0.0 }
     }

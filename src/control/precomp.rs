@@ -41,10 +41,12 @@ impl PreCompensators {
         Ok(PreCompensators { set })
     }
 
+    /// Number of matrices in the set.
     pub fn len(&self) -> usize {
         self.set.len()
     }
 
+    /// Whether the set is empty (never, once built).
     pub fn is_empty(&self) -> bool {
         self.set.is_empty()
     }
@@ -64,6 +66,7 @@ impl PreCompensators {
         (q + 1) % self.set.len()
     }
 
+    /// The matrices, in cycling order.
     pub fn matrices(&self) -> &[DMatrix<f64>] {
         &self.set
     }

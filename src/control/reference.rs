@@ -5,9 +5,19 @@ use nalgebra::DVector;
 pub enum ReferenceSignal {
     /// The paper's circle (24)–(25): r₁ = y₁(0) + R(1 − cos ω t), r₂ = y₂(0) + R sin ω t.
     /// Only for l = 2.
-    Circle { radius: f64, omega: f64 },
+    Circle {
+        /// R, px.
+        radius: f64,
+        /// ω_r, rad/s.
+        omega: f64,
+    },
     /// r_i = y_i(0) + A sin(ω t) in every component (any l).
-    Sine { amplitude: f64, omega: f64 },
+    Sine {
+        /// A.
+        amplitude: f64,
+        /// ω, rad/s.
+        omega: f64,
+    },
     /// r = γ ∘ y(0): y_m stays at y(0) (regulation).
     Hold,
 }
@@ -27,15 +37,18 @@ pub struct ReferenceModel {
 const MAX_STEP: f64 = 0.005;
 
 impl ReferenceModel {
+    /// A reference model with A_m = −diag(γ) driven by `signal`.
     pub fn new(gamma: DVector<f64>, signal: ReferenceSignal) -> Self {
         let l = gamma.len();
         ReferenceModel { gamma, signal, y_init: DVector::zeros(l), ym: DVector::zeros(l), t: 0.0, started: false }
     }
 
+    /// Output dimension l.
     pub fn dim(&self) -> usize {
         self.gamma.len()
     }
 
+    /// γ of A_m = −diag(γ).
     pub fn gamma(&self) -> &DVector<f64> {
         &self.gamma
     }
@@ -97,6 +110,7 @@ impl ReferenceModel {
         &self.ym
     }
 
+    /// y_m at the time reached so far.
     pub fn ym(&self) -> &DVector<f64> {
         &self.ym
     }

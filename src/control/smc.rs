@@ -14,10 +14,15 @@ use super::{
 /// bound terms of (8): ρ = c_d (c [α₁(2|η̄|) + φ₁(y, t) + |A_m y + r|]) + δ.
 #[derive(Clone)]
 pub struct SmcMonitor {
+    /// The reference model (4).
     pub reference: ReferenceModel,
+    /// The modulation (8)/(10).
     pub modulation: Modulation,
+    /// The unit vector control (12).
     pub uvc: UnitVectorControl,
+    /// The ordered set 𝒬 of pre-compensators.
     pub precompensators: PreCompensators,
+    /// The monitoring function (13)–(15).
     pub monitor: MonitoringFunction,
     q: usize,
     /// (A2)–(A3) knowledge of the plant and the norm observer (5) it drives; None for the visual

@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, DVector};
 /// u = −S_q ρ e/(|e| + ε) (smooth near e = 0; trades exact sliding for less chattering).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct UnitVectorControl {
+    /// Boundary layer ε ≥ 0 (0: the pure unit vector).
     pub epsilon: f64,
 }
 

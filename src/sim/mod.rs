@@ -27,10 +27,15 @@ use crate::rng::Rng;
 /// Everything about the world at one frame that a sensor may look at.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneState {
+    /// Time, s.
     pub t: f64,
+    /// Frame index.
     pub frame: u64,
+    /// Joint angles θ, rad.
     pub theta: Vector2<f64>,
+    /// Camera angle ψ, rad.
     pub psi: f64,
+    /// The camera map at ψ.
     pub projection: Projection,
     /// Disc centre (wrist) in world mm.
     pub disc_world: Vector2<f64>,
@@ -52,6 +57,7 @@ pub enum TrackStatus {
 }
 
 impl TrackStatus {
+    /// As written in `log.csv`.
     pub fn as_str(&self) -> &'static str {
         match self {
             TrackStatus::Ideal => "ideal",
@@ -66,8 +72,11 @@ impl TrackStatus {
 /// camera image when the sensor rendered one (for frame dumps and animations).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
+    /// The measured output (None when lost).
     pub y: Option<Vector2<f64>>,
+    /// How it was measured.
     pub status: TrackStatus,
+    /// The whole camera image, when one was rendered and asked for.
     pub frame: Option<Arc<RgbaImage>>,
 }
 
@@ -75,6 +84,7 @@ pub struct Measurement {
 pub trait Sensor {
     /// "ideal", "rendered", … (goes into the summary).
     fn name(&self) -> &str;
+    /// Measure y in this scene.
     fn measure(&mut self, scene: &SceneState) -> Result<Measurement, Error>;
     /// Facts for the summary (adapter, tracker path, …).
     fn report(&self) -> serde_json::Map<String, serde_json::Value> {
@@ -90,6 +100,7 @@ pub struct IdealSensor {
 }
 
 impl IdealSensor {
+    /// Noise of σ px from the stream of `seed`.
     pub fn new(sigma: f64, seed: u64) -> Self {
         IdealSensor { sigma, rng: Rng::new(seed, 1) }
     }
@@ -111,9 +122,11 @@ impl Sensor for IdealSensor {
 /// One logged frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameRecord {
+    /// The world at this frame.
     pub scene: SceneState,
     /// What the sensor reported (y is None when the target was lost).
     pub measurement: Measurement,
+    /// What the controller computed.
     pub control: ControlStep,
     /// The joint-speed limit was hit during this frame's integration.
     pub saturated: bool,
@@ -123,6 +136,7 @@ pub struct FrameRecord {
 
 /// Receives every frame as the loop runs (log writer, progress bar, …).
 pub trait Observer {
+    /// Called once per frame, in order.
     fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error>;
 }
 
@@ -135,13 +149,21 @@ impl<F: FnMut(&FrameRecord) -> Result<(), Error>> Observer for F {
 /// The loop's fixed parameters.
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
+    /// The arm.
     pub arm: Arm,
+    /// The camera.
     pub camera: Camera,
+    /// The ψ schedule.
     pub psi: PsiSchedule,
+    /// θ(0), rad.
     pub theta0: Vector2<f64>,
+    /// Frame rate, frames/s.
     pub fps: f64,
+    /// Command latency L, s.
     pub latency: f64,
+    /// Integration step, s.
     pub inner_step: f64,
+    /// Simulated time, s.
     pub duration: f64,
 }
 
@@ -169,13 +191,19 @@ impl LoopConfig {
 /// What a run produced, beyond the per-frame records.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunResult {
+    /// Frames run.
     pub frames: u64,
+    /// Every switch of the pre-compensator.
     pub switches: Vec<Switch>,
+    /// Index of the pre-compensator at the end.
     pub final_q: usize,
     /// Stopped by the stop flag before the end.
     pub interrupted: bool,
+    /// Frames in which the joint-speed limit was hit.
     pub saturated_frames: u64,
+    /// Frames in which damped least squares was used.
     pub damped_frames: u64,
+    /// Frames without a centroid.
     pub lost_frames: u64,
     /// (t, |e|) of every frame, for the residual figures.
     pub error_norms: Vec<(f64, f64)>,
@@ -339,16 +367,22 @@ fn integrate(
 /// the plant integrated with RK4 at `inner_step`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantLoop {
+    /// Sample period T, s.
     pub period: f64,
+    /// Command latency L, s.
     pub latency: f64,
+    /// Integration step, s.
     pub inner_step: f64,
+    /// Simulated time, s.
     pub duration: f64,
     /// σ of Gaussian noise on each output component.
     pub noise_sigma: f64,
+    /// Seed of the noise stream.
     pub seed: u64,
 }
 
 impl PlantLoop {
+    /// Samples at t = 0, T, … ≤ duration.
     pub fn frames(&self) -> u64 {
         (self.duration / self.period + 1e-9).floor() as u64 + 1
     }
@@ -357,11 +391,15 @@ impl PlantLoop {
 /// One sample of the plant loop.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantRecord {
+    /// Time, s.
     pub t: f64,
+    /// Frame index.
     pub frame: u64,
     /// The plant's true output and the measured one.
     pub y_true: DVector<f64>,
+    /// The measured output (None when lost).
     pub y: DVector<f64>,
+    /// What the controller computed.
     pub control: ControlStep,
     /// |η| of the unmeasured state.
     pub eta_norm: f64,

@@ -31,6 +31,7 @@ impl TrackerPath {
         if gpu.report.is_cpu() { TrackerPath::Cpu } else { TrackerPath::Gpu }
     }
 
+    /// `cpu`, `gpu` or `auto` (decided for this adapter).
     pub fn parse(s: &str, gpu: &Gpu) -> Result<Self, Error> {
         match s {
             "cpu" => Ok(TrackerPath::Cpu),
@@ -40,6 +41,7 @@ impl TrackerPath {
         }
     }
 
+    /// As written in `summary.json`.
     pub fn as_str(&self) -> &'static str {
         match self {
             TrackerPath::Cpu => "cpu",
@@ -51,6 +53,7 @@ impl TrackerPath {
 /// Which frames are rendered whole even when tracking needs only the window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FullFrames {
+    /// Only for acquisition.
     Never,
     /// Every k-th frame (k ≥ 1; 1 = every frame).
     Every(u64),
@@ -72,6 +75,7 @@ pub struct RenderedSensor<'g> {
 
 impl<'g> RenderedSensor<'g> {
     #[allow(clippy::too_many_arguments)]
+    /// A renderer and tracker for frames of `size` showing `arm`, with image noise σ, the noise seed, the tracker's settings and path, and which frames to render whole.
     pub fn new(
         gpu: &'g Gpu,
         size: [u32; 2],
@@ -102,6 +106,7 @@ impl<'g> RenderedSensor<'g> {
         })
     }
 
+    /// The tracker path in use.
     pub fn path(&self) -> TrackerPath {
         self.path
     }

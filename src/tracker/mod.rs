@@ -40,6 +40,7 @@ pub struct TrackerConfig {
     pub threshold: u8,
     /// The window is lost when m00 leaves [low, high] × the expected mass.
     pub mass_low: f64,
+    /// Upper bound of the mass ratio.
     pub mass_high: f64,
     /// Smallest blob mass (Σ w) taken for a target.
     pub min_mass: u64,
@@ -63,6 +64,7 @@ pub enum Status {
 }
 
 impl Status {
+    /// As written in logs and CSV.
     pub fn as_str(&self) -> &'static str {
         match self {
             Status::Acquired => "acquired",
@@ -77,6 +79,7 @@ impl Status {
 pub struct Track {
     /// Centroid in full-frame px; None when lost.
     pub centroid: Option<(f64, f64)>,
+    /// How the frame was tracked.
     pub status: Status,
     /// Mass Σ w of what was measured (window, or chosen blob).
     pub m00: u64,
@@ -99,6 +102,7 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// A tracker for `width`×`height` frames; the window must fit.
     pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
         if cfg.window < 8 || cfg.window > 8192 {
             return Err(Error::Input(format!("window: must be in 8..=8192 px (got {})", cfg.window)));
@@ -109,10 +113,12 @@ impl Tracker {
         Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None })
     }
 
+    /// Its settings.
     pub fn config(&self) -> &TrackerConfig {
         &self.cfg
     }
 
+    /// The frame size it was made for.
     pub fn frame_size(&self) -> (u32, u32) {
         (self.width, self.height)
     }
@@ -250,7 +256,9 @@ pub struct Blob {
     pub mass: u64,
     /// Σ w X, Σ w Y (full-frame doubled coordinates, as in [`Moments`]).
     pub m10: u64,
+    /// Σ w Y (full-frame doubled coordinates).
     pub m01: u64,
+    /// Number of pixels with positive weight.
     pub pixels: u32,
     /// Some pixel of the blob lies on the frame's outermost rows or columns.
     pub touches_edge: bool,
