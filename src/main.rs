@@ -191,7 +191,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         Command::Bench { json, quick, backend } => cmd_bench(json, quick, backend.as_deref()),
         Command::Scenarios => {
             for (name, desc) in scenario::builtins() {
-                println!("{name:<14} {desc}");
+                println!("{name:<18} {desc}");
             }
             Ok(())
         }

@@ -41,7 +41,7 @@ fn assert_input_error(o: &Output, want: &str, what: &str) {
 #[test]
 fn scenario_show_round_trips_through_a_file() {
     let d = tmp("roundtrip");
-    for name in ["paper", "paper-fixed", "aligned"] {
+    for name in ["paper", "paper-fixed", "aligned", "nonlinear-mimo", "siso-unknown-sign"] {
         let show = run(&["scenario", "show", name]);
         assert!(show.status.success());
         let file = d.join(format!("{name}.toml"));
@@ -109,7 +109,7 @@ fn scenarios_lists_builtins() {
     let o = run(&["scenarios"]);
     assert!(o.status.success());
     let s = String::from_utf8_lossy(&o.stdout);
-    for n in ["paper", "paper-fixed", "aligned"] {
+    for n in ["paper", "paper-fixed", "aligned", "nonlinear-mimo", "siso-unknown-sign"] {
         assert!(s.lines().any(|l| l.starts_with(n)), "{s}");
     }
 }
@@ -165,6 +165,10 @@ fn bad_input_gives_exit_2_and_one_line() {
         (vec!["run", "--backend", "metal"], "--backend"),
         (vec!["run", "--set", "tracker.window=1000"], "tracker.window"),
         (vec!["run", "--set", "tracker.threshold=300"], "tracker.threshold"),
+        (vec!["run", "--set", "plant.kind=\"teapot\""], "plant.kind"),
+        (vec!["run", "--scenario", "siso-unknown-sign", "--set", "plant.kp=0"], "plant.kp"),
+        (vec!["run", "--scenario", "siso-unknown-sign", "--measurement", "rendered"], "--measurement"),
+        (vec!["run", "--scenario", "nonlinear-mimo", "--set", "plant.eta0=[1.0]"], "plant.eta0"),
         (vec!["run", "--set", "controller.c"], "KEY=VALUE"),
         (vec!["run", "--set", "controller.c=-1"], "controller.c"),
         (vec!["run", "--set", "controller.nokey=1"], "nokey"),

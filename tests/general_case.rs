@@ -136,3 +136,26 @@ fn siso_unknown_sign_both_signs() {
         eprintln!("siso k_p = {kp}: {} switches, RMS {rms:.5}", o.res.switches.len());
     }
 }
+
+/// `smc-servo run --scenario nonlinear-mimo|siso-unknown-sign` runs, converges and plots.
+#[test]
+fn general_scenarios_run_from_the_command_line() {
+    for (name, switches) in [("nonlinear-mimo", 2usize), ("siso-unknown-sign", 1)] {
+        let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("general").join(name);
+        let _ = std::fs::remove_dir_all(&d);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+            .args(["run", "--scenario", name, "--out", d.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(s["switches"].as_array().unwrap().len(), switches, "{name}");
+        assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 0.05, "{name}: {}", s["residual"]);
+        for plot in ["fig3_monitor.png", "fig4_error_control.png"] {
+            let img = image::open(d.join("plots").join(plot)).unwrap();
+            assert_eq!(img.width(), 1000, "{name} {plot}");
+        }
+        let header = std::fs::read_to_string(d.join("log.csv")).unwrap();
+        assert!(header.starts_with("t,frame,y1,"), "{name}");
+    }
+}
