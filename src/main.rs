@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use smc_servo::Error;
-use smc_servo::output::{self, CsvLog, Residual, Summary};
+use smc_servo::output::{self, CsvLog, Summary};
 use smc_servo::scenario::{self, Scenario};
 use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig, Observer};
 
@@ -384,7 +384,6 @@ fn run_to_dir(
     let res = result?;
     let wall = started.elapsed().as_secs_f64();
     obs.bar.finish_and_clear();
-    let (rms, max) = res.residual(10.0);
     let mut extra = sensor.report();
     let n = obs.track_n.max(1) as f64;
     extra.insert(
@@ -398,27 +397,8 @@ fn run_to_dir(
     if let Some(a) = anim_frames? {
         extra.insert("animation_frames".into(), serde_json::json!(a));
     }
-    let summary = Summary {
-        scenario: sc.name.clone(),
-        seed: sc.seed,
-        measurement: sensor.name().into(),
-        controller: "smc".into(),
-        frames: res.frames,
-        duration_s: res.frames.saturating_sub(1) as f64 / cfg.fps,
-        wall_s: wall,
-        fps: res.frames as f64 / wall.max(1e-9),
-        switches: res.switches.clone(),
-        final_q: res.final_q,
-        residual: Residual { rms_last_10s: rms, max_last_10s: max },
-        interrupted: res.interrupted,
-        saturated_frames: res.saturated_frames,
-        damped_frames: res.damped_frames,
-        lost_frames: res.lost_frames,
-        extra,
-    };
-    output::write_json_atomic(&dir.join("summary.json"), &summary)?;
-    let log = smc_servo::plot::read_log(&dir.join("log.csv"))?;
-    smc_servo::plot::draw_all(&log.series, &dir.join("plots"), (cfg.camera.size[0], cfg.camera.size[1]))?;
+    let summary = Summary::from_run(sc, sensor.name(), &res, 1.0 / cfg.fps, wall, extra);
+    finish_run(dir, &summary, (cfg.camera.size[0], cfg.camera.size[1]))?;
     Ok(summary)
 }
 
@@ -441,31 +421,19 @@ fn run_plant_to_dir(sc: &Scenario, dir: &std::path::Path, stop: &AtomicBool) -> 
     let res = sim::run_plant(&cfg, &plant, &mut controller, &mut obs, Some(stop))?;
     let wall = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let (rms, max) = res.residual(10.0);
     let mut extra = serde_json::Map::new();
     extra.insert("plant".into(), serde_json::json!(sc.plant.kind));
-    let summary = Summary {
-        scenario: sc.name.clone(),
-        seed: sc.seed,
-        measurement: "ideal".into(),
-        controller: "smc".into(),
-        frames: res.frames,
-        duration_s: res.frames.saturating_sub(1) as f64 * cfg.period,
-        wall_s: wall,
-        fps: res.frames as f64 / wall.max(1e-9),
-        switches: res.switches.clone(),
-        final_q: res.final_q,
-        residual: Residual { rms_last_10s: rms, max_last_10s: max },
-        interrupted: res.interrupted,
-        saturated_frames: 0,
-        damped_frames: 0,
-        lost_frames: 0,
-        extra,
-    };
-    output::write_json_atomic(&dir.join("summary.json"), &summary)?;
-    let log = smc_servo::plot::read_log(&dir.join("log.csv"))?;
-    smc_servo::plot::draw_all(&log.series, &dir.join("plots"), (640, 480))?;
+    let summary = Summary::from_run(sc, "ideal", &res, cfg.period, wall, extra);
+    finish_run(dir, &summary, (640, 480))?;
     Ok(summary)
+}
+
+/// Write the summary (atomically), then the plots from the log just written.
+fn finish_run(dir: &std::path::Path, summary: &Summary, frame: (u32, u32)) -> Result<(), Error> {
+    output::write_json_atomic(&dir.join("summary.json"), summary)?;
+    let log = smc_servo::plot::read_log(&dir.join("log.csv"))?;
+    smc_servo::plot::draw_all(&log.series, &dir.join("plots"), frame)?;
+    Ok(())
 }
 
 fn cmd_plot(dir: &std::path::Path) -> Result<(), Error> {

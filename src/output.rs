@@ -76,25 +76,24 @@ pub fn prepare_dir(dir: Option<&Path>, scenario: &str, force: bool) -> Result<Pa
     Ok(dir)
 }
 
-/// Streams one CSV row per frame, flushed per row so the file is valid up to the last frame
-/// even if the process dies.
-pub struct CsvLog {
+/// A text file written one whole line at a time and flushed per line, so it is valid up to its
+/// last line even if the process dies.
+struct LineWriter {
     out: BufWriter<File>,
     path: PathBuf,
     line: String,
 }
 
-impl CsvLog {
-    /// Create the file and write the header.
-    pub fn create(path: &Path) -> Result<Self, Error> {
+impl LineWriter {
+    fn create(path: &Path, first_line: String) -> Result<Self, Error> {
         let f =
             File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
-        let mut log = CsvLog { out: BufWriter::new(f), path: path.to_path_buf(), line: String::new() };
-        log.line = LOG_HEADER.join(",");
-        log.flush_line()?;
-        Ok(log)
+        let mut w = LineWriter { out: BufWriter::new(f), path: path.to_path_buf(), line: first_line };
+        w.flush_line()?;
+        Ok(w)
     }
 
+    /// Write the line built in `self.line` and start a new one.
     fn flush_line(&mut self) -> Result<(), Error> {
         self.line.push('\n');
         let r = self.out.write_all(self.line.as_bytes()).and_then(|_| self.out.flush());
@@ -103,12 +102,25 @@ impl CsvLog {
     }
 }
 
+/// Streams one CSV row per frame of the visual servo (see [`LOG_HEADER`]), flushed per row so
+/// the file is valid up to the last frame even if the process dies.
+pub struct CsvLog {
+    w: LineWriter,
+}
+
+impl CsvLog {
+    /// Create the file and write the header.
+    pub fn create(path: &Path) -> Result<Self, Error> {
+        Ok(CsvLog { w: LineWriter::create(path, LOG_HEADER.join(","))? })
+    }
+}
+
 impl Observer for CsvLog {
     fn frame(&mut self, r: &FrameRecord) -> Result<(), Error> {
         use std::fmt::Write as _;
         let c = &r.control;
         let s = &r.scene;
-        let l = &mut self.line;
+        let l = &mut self.w.line;
         let _ = write!(l, "{:.6},{}", s.t, s.frame);
         match r.measurement.y {
             Some(y) => {
@@ -133,7 +145,7 @@ impl Observer for CsvLog {
             r.saturated as u8,
             r.damped as u8
         );
-        self.flush_line()
+        self.w.flush_line()
     }
 }
 
@@ -141,16 +153,12 @@ impl Observer for CsvLog {
 /// `t,frame,y1..yl,ym1..yl,e1..el,e_norm,phi_m,q,k,u1..ul,rho,eta_norm,eta_bar`, streamed and
 /// flushed per row like [`CsvLog`].
 pub struct PlantLog {
-    out: BufWriter<File>,
-    path: PathBuf,
-    line: String,
+    w: LineWriter,
 }
 
 impl PlantLog {
     /// Create the file and write the header.
     pub fn create(path: &Path, l: usize) -> Result<Self, Error> {
-        let f =
-            File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
         let mut cols = vec!["t".to_string(), "frame".to_string()];
         for p in ["y", "ym", "e"] {
             cols.extend((1..=l).map(|i| format!("{p}{i}")));
@@ -158,23 +166,14 @@ impl PlantLog {
         cols.extend(["e_norm", "phi_m", "q", "k"].map(String::from));
         cols.extend((1..=l).map(|i| format!("u{i}")));
         cols.extend(["rho", "eta_norm", "eta_bar"].map(String::from));
-        let mut log = PlantLog { out: BufWriter::new(f), path: path.to_path_buf(), line: cols.join(",") };
-        log.flush_line()?;
-        Ok(log)
-    }
-
-    fn flush_line(&mut self) -> Result<(), Error> {
-        self.line.push('\n');
-        let r = self.out.write_all(self.line.as_bytes()).and_then(|_| self.out.flush());
-        self.line.clear();
-        r.map_err(|e| Error::Runtime(format!("{}: {}", self.path.display(), crate::io_reason(&e))))
+        Ok(PlantLog { w: LineWriter::create(path, cols.join(","))? })
     }
 
     /// Write one sample's row.
     pub fn row(&mut self, r: &crate::sim::PlantRecord) -> Result<(), Error> {
         use std::fmt::Write as _;
         let c = &r.control;
-        let l = &mut self.line;
+        let l = &mut self.w.line;
         let _ = write!(l, "{:.6},{}", r.t, r.frame);
         for v in r.y.iter().chain(c.ym.iter()).chain(c.e.iter()) {
             let _ = write!(l, ",{v:.6}");
@@ -184,7 +183,7 @@ impl PlantLog {
             let _ = write!(l, ",{v:.6}");
         }
         let _ = write!(l, ",{:.6},{:.6},{:.6}", c.rho, r.eta_norm, c.eta_bar);
-        self.flush_line()
+        self.w.flush_line()
     }
 }
 
@@ -233,6 +232,39 @@ pub struct Summary {
     /// Extra keys from later stages (adapter, tracker, …).
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Summary {
+    /// The summary of a finished (or interrupted) run: `period` is the frame period, `wall_s`
+    /// the loop's wall time, `extra` the stage-specific keys.
+    pub fn from_run(
+        sc: &crate::scenario::Scenario,
+        measurement: &str,
+        res: &crate::sim::RunResult,
+        period: f64,
+        wall_s: f64,
+        extra: serde_json::Map<String, serde_json::Value>,
+    ) -> Self {
+        let (rms, max) = res.residual(10.0);
+        Summary {
+            scenario: sc.name.clone(),
+            seed: sc.seed,
+            measurement: measurement.into(),
+            controller: "smc".into(),
+            frames: res.frames,
+            duration_s: res.frames.saturating_sub(1) as f64 * period,
+            wall_s,
+            fps: res.frames as f64 / wall_s.max(1e-9),
+            switches: res.switches.clone(),
+            final_q: res.final_q,
+            residual: Residual { rms_last_10s: rms, max_last_10s: max },
+            interrupted: res.interrupted,
+            saturated_frames: res.saturated_frames,
+            damped_frames: res.damped_frames,
+            lost_frames: res.lost_frames,
+            extra,
+        }
+    }
 }
 
 /// Write `value` as pretty JSON to `path` atomically (temp file + rename).

@@ -148,7 +148,8 @@ fn general_scenarios_run_from_the_command_line() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
-        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
         assert_eq!(s["switches"].as_array().unwrap().len(), switches, "{name}");
         assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 0.05, "{name}: {}", s["residual"]);
         for plot in ["fig3_monitor.png", "fig4_error_control.png"] {

@@ -210,6 +210,20 @@ pub struct RunResult {
 }
 
 impl RunResult {
+    /// Nothing run yet, room for `frames` frames.
+    fn empty(frames: u64) -> Self {
+        RunResult {
+            frames: 0,
+            switches: Vec::new(),
+            final_q: 0,
+            interrupted: false,
+            saturated_frames: 0,
+            damped_frames: 0,
+            lost_frames: 0,
+            error_norms: Vec::with_capacity(frames as usize),
+        }
+    }
+
     /// (RMS, max) of |e| over the last `window` seconds of the run.
     pub fn residual(&self, window: f64) -> (f64, f64) {
         let Some(&(t_end, _)) = self.error_norms.last() else { return (0.0, 0.0) };
@@ -234,16 +248,7 @@ pub fn run(
     let mut pending: VecDeque<(f64, Vector2<f64>)> = VecDeque::new();
     let mut u_now = Vector2::zeros();
     let mut switch_times: Vec<f64> = Vec::new();
-    let mut res = RunResult {
-        frames: 0,
-        switches: Vec::new(),
-        final_q: 0,
-        interrupted: false,
-        saturated_frames: 0,
-        damped_frames: 0,
-        lost_frames: 0,
-        error_norms: Vec::with_capacity(frames as usize),
-    };
+    let mut res = RunResult::empty(frames);
     let mut last_y: Option<Vector2<f64>> = None;
     for n in 0..frames {
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
@@ -421,16 +426,7 @@ pub fn run_plant(
     let mut pending: VecDeque<(f64, DVector<f64>)> = VecDeque::new();
     let mut u_now = DVector::zeros(l);
     let frames = cfg.frames();
-    let mut res = RunResult {
-        frames: 0,
-        switches: Vec::new(),
-        final_q: 0,
-        interrupted: false,
-        saturated_frames: 0,
-        damped_frames: 0,
-        lost_frames: 0,
-        error_norms: Vec::with_capacity(frames as usize),
-    };
+    let mut res = RunResult::empty(frames);
     for n in 0..frames {
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             res.interrupted = true;
