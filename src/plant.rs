@@ -6,8 +6,8 @@
 //! simulation's view of any plant (a state, its derivative under an input, its output);
 //! [`NormalForm`] builds one from K_p, φ₀ and φ₁; [`PlantBounds`] is what the plant's author
 //! tells the controller: the norm observer (5) (λ_o, φ_o) of (A2) and the bounds α₁, φ₁ of
-//! (A3). The visual servo's arm is a plant too ([`ArmPlant`]: state θ, input the Cartesian
-//! velocity u).
+//! (A3). The visual servo is a plant too ([`ArmCameraPlant`]: state θ, input the Cartesian
+//! velocity u, output the disc's image).
 //!
 //! Pure: no GPU, no I/O.
 
@@ -226,17 +226,19 @@ pub fn siso(kp: f64, eta0: f64, y0: f64) -> (NormalForm, Bounds) {
     (plant, bounds)
 }
 
-/// The visual servo's arm as a plant: state θ, input the Cartesian velocity u, θ̇ = J(θ)⁻¹u
-/// (19) with the joint-speed limit; the output is the disc's world position x = f(θ) (the
-/// camera (21) is the sensor's business).
-pub struct ArmPlant {
+/// The visual servo as a plant (at a fixed camera angle): state θ, input the Cartesian velocity
+/// u, θ̇ = J(θ)⁻¹u (19) with the joint-speed limit, output y = K_p f(θ) + y₀ (21). Here
+/// ẏ = K_p u (22): the normal form with no inverse system and φ₁ = 0, as the paper notes.
+pub struct ArmCameraPlant {
     /// The arm.
     pub arm: Arm,
     /// θ(0), rad.
     pub theta0: Vector2<f64>,
+    /// The camera map.
+    pub projection: crate::camera::Projection,
 }
 
-impl Plant for ArmPlant {
+impl Plant for ArmCameraPlant {
     fn dim(&self) -> usize {
         2
     }
@@ -248,7 +250,8 @@ impl Plant for ArmPlant {
         DVector::from_row_slice(v.as_slice())
     }
     fn output(&self, _t: f64, x: &DVector<f64>) -> DVector<f64> {
-        DVector::from_row_slice(self.arm.forward(Vector2::new(x[0], x[1])).as_slice())
+        let y = self.projection.project(self.arm.forward(Vector2::new(x[0], x[1])));
+        DVector::from_row_slice(y.as_slice())
     }
 }
 

@@ -160,3 +160,41 @@ fn general_scenarios_run_from_the_command_line() {
         assert!(header.starts_with("t,frame,y1,"), "{name}");
     }
 }
+
+/// The visual servo is one implementation of the plant interface: the generic plant loop on the
+/// arm + camera gives the run of the visual-servo loop (ideal measurement, no noise, no
+/// latency, fixed ψ).
+#[test]
+fn the_visual_servo_through_the_plant_interface() {
+    use smc_servo::plant::ArmCameraPlant;
+    use smc_servo::sim::{FrameRecord, IdealSensor, LoopConfig, PlantLoop};
+    let sc = scenario::load(
+        "paper-fixed",
+        &["timing.latency=0.0".into(), "noise.measurement_px=0.0".into(), "duration=20.0".into()],
+    )
+    .unwrap();
+    let cfg = LoopConfig::from_scenario(&sc);
+    let mut c1 = sc.controller();
+    let mut sensor = IdealSensor::new(0.0, sc.seed);
+    let a = sim::run(&cfg, &mut c1, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).unwrap();
+    let plant = ArmCameraPlant {
+        arm: sc.arm(),
+        theta0: sc.theta0(),
+        projection: sc.camera().projection(sc.camera.psi.initial),
+    };
+    let pl = PlantLoop {
+        period: 1.0 / cfg.fps,
+        latency: 0.0,
+        inner_step: cfg.inner_step,
+        duration: cfg.duration,
+        noise_sigma: 0.0,
+        seed: 1,
+    };
+    let mut c2 = sc.controller();
+    let b = sim::run_plant(&pl, &plant, &mut c2, &mut |_: &PlantRecord| Ok(()), None).unwrap();
+    let seq = |r: &RunResult| r.switches.iter().map(|s| s.to).collect::<Vec<_>>();
+    assert_eq!(seq(&a), seq(&b));
+    assert_eq!(a.frames, b.frames);
+    let worst = a.error_norms.iter().zip(&b.error_norms).map(|(x, y)| (x.1 - y.1).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-6, "|e| differs by up to {worst} px");
+}
