@@ -349,6 +349,15 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
+    proptest::proptest! {
+        /// Any row, any τ: the SIMD kernels give the scalar kernel's integers.
+        #[test]
+        fn simd_equals_scalar_on_random_rows(row in proptest::collection::vec(proptest::num::u8::ANY, 0..800), tau: u8) {
+            let row = &row[..row.len() / 4 * 4];
+            proptest::prop_assert_eq!(row_sums(row, tau), row_sums_scalar(row, tau));
+        }
+    }
+
     #[test]
     fn simd_rows_equal_scalar_rows() {
         let mut rng = Rng::new(1, 2);
