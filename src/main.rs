@@ -27,7 +27,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a scenario's closed loop and write log.csv, summary.json into the output folder.
+    /// Run a scenario's closed loop; write log.csv, summary.json and plots/ into the output folder.
     Run(RunArgs),
     /// List the built-in scenarios.
     Scenarios,
