@@ -91,8 +91,10 @@ impl Camera {
     }
 }
 
-/// One change of the camera angle.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One change of the camera angle (in a scenario file: one `[[camera.psi.events]]` entry,
+/// `kind = "step" | "ramp" | "after-switch"`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum PsiEvent {
     /// ψ jumps to `to` at time `t`.
     Step {

@@ -165,39 +165,7 @@ pub struct PsiSpec {
     /// ψ(0), rad.
     pub initial: f64,
     /// Changes of ψ, in time order.
-    pub events: Vec<PsiEventSpec>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-/// One `[[camera.psi.events]]` entry.
-pub enum PsiEventSpec {
-    /// `kind = "step"`: ψ jumps to `to` at time `t`.
-    Step {
-        /// When, s.
-        t: f64,
-        /// The new angle, rad.
-        to: f64,
-    },
-    /// `kind = "ramp"`: ψ moves linearly to `to` between `t0` and `t1`.
-    Ramp {
-        /// Start, s.
-        t0: f64,
-        /// End, s.
-        t1: f64,
-        /// The angle reached at `t1`, rad.
-        to: f64,
-    },
-    /// `kind = "after-switch"`: ψ jumps to `to` a time `delay` after the monitor's
-    /// `switch`-th switch.
-    AfterSwitch {
-        /// Which switch (1 = the first).
-        switch: usize,
-        /// Time after that switch, s.
-        delay: f64,
-        /// The new angle, rad.
-        to: f64,
-    },
+    pub events: Vec<PsiEvent>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -363,7 +331,7 @@ fn paper() -> Scenario {
         timing: Timing::default(),
         arm: ArmSpec::default(),
         camera: CameraSpec {
-            psi: PsiSpec { initial: PI, events: vec![PsiEventSpec::AfterSwitch { switch: 2, delay: 0.1, to: FRAC_PI_2 }] },
+            psi: PsiSpec { initial: PI, events: vec![PsiEvent::AfterSwitch { switch: 2, delay: 0.1, to: FRAC_PI_2 }] },
             ..CameraSpec::default()
         },
         reference: ReferenceSpec::default(),
@@ -619,7 +587,7 @@ impl Scenario {
         for (i, ev) in c.psi.events.iter().enumerate() {
             let key = format!("camera.psi.events[{i}]");
             match *ev {
-                PsiEventSpec::Step { t, to } => {
+                PsiEvent::Step { t, to } => {
                     non_negative(&format!("{key}.t"), t)?;
                     finite(&format!("{key}.to"), to)?;
                     if t < last_t {
@@ -627,7 +595,7 @@ impl Scenario {
                     }
                     last_t = t;
                 }
-                PsiEventSpec::Ramp { t0, t1, to } => {
+                PsiEvent::Ramp { t0, t1, to } => {
                     non_negative(&format!("{key}.t0"), t0)?;
                     finite(&format!("{key}.t1"), t1)?;
                     finite(&format!("{key}.to"), to)?;
@@ -639,7 +607,7 @@ impl Scenario {
                     }
                     last_t = t1;
                 }
-                PsiEventSpec::AfterSwitch { switch, delay, to } => {
+                PsiEvent::AfterSwitch { switch, delay, to } => {
                     non_negative(&format!("{key}.delay"), delay)?;
                     finite(&format!("{key}.to"), to)?;
                     if switch == 0 {
@@ -815,20 +783,7 @@ impl Scenario {
 
     /// The ψ schedule.
     pub fn psi_schedule(&self) -> PsiSchedule {
-        PsiSchedule {
-            initial: self.camera.psi.initial,
-            events: self
-                .camera
-                .psi
-                .events
-                .iter()
-                .map(|e| match *e {
-                    PsiEventSpec::Step { t, to } => PsiEvent::Step { t, to },
-                    PsiEventSpec::Ramp { t0, t1, to } => PsiEvent::Ramp { t0, t1, to },
-                    PsiEventSpec::AfterSwitch { switch, delay, to } => PsiEvent::AfterSwitch { switch, delay, to },
-                })
-                .collect(),
-        }
+        PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() }
     }
 
     /// The reference model (4) with its input.

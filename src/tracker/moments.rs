@@ -249,7 +249,16 @@ unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[[std::arch::x86_64::__m12
         let v = _mm_add_epi32(v, _mm_shuffle_epi32(v, 0b10_11_00_01));
         _mm_cvtsi128_si32(v) as i64
     };
-    let (mut c0, mut c1, mut c2) = (hsum(v0), hsum(v1), hsum(v2));
+    let (c0, c1, c2) = (hsum(v0), hsum(v1), hsum(v2));
+    finish_centred(row, tau, done, (c0, c1, c2))
+}
+
+/// The SIMD kernels' last pixels (from `done`) in scalar code, then the exact shift from the
+/// centred coordinates x' = x − n back to x: Σ w x = Σ w x' + n Σ w,
+/// Σ w x² = Σ w x'² + 2n Σ w x' + n² Σ w.
+#[cfg(target_arch = "x86_64")]
+fn finish_centred(row: &[u8], tau: u8, done: usize, (mut c0, mut c1, mut c2): (i64, i64, i64)) -> (u64, u64, u64) {
+    let n = row.len() / 4;
     for i in done..n {
         let wt = weight(&row[i * 4..i * 4 + 4], tau) as i64;
         let xc = 2 * i as i64 + 1 - n as i64;
@@ -257,7 +266,6 @@ unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[[std::arch::x86_64::__m12
         c1 += wt * xc;
         c2 += wt * xc * xc;
     }
-    // x = x' + n: Σ w x = Σ w x' + n Σ w; Σ w x² = Σ w x'² + 2n Σ w x' + n² Σ w (all exact).
     let nn = n as i64;
     let a1 = c1 + nn * c0;
     let a2 = c2 + 2 * nn * c1 + nn * nn * c0;
@@ -331,17 +339,7 @@ unsafe fn row_sums_avx2(
         tail(_mm_packs_epi32(w4(done * 4), _mm_setzero_si128()), done / 8);
         done += 4;
     }
-    for i in done..n {
-        let wt = weight(&row[i * 4..i * 4 + 4], tau) as i64;
-        let xc = 2 * i as i64 + 1 - n as i64;
-        c0 += wt;
-        c1 += wt * xc;
-        c2 += wt * xc * xc;
-    }
-    let nn = n as i64;
-    let a1 = c1 + nn * c0;
-    let a2 = c2 + 2 * nn * c1 + nn * nn * c0;
-    (c0 as u64, a1 as u64, a2 as u64)
+    finish_centred(row, tau, done, (c0, c1, c2))
 }
 
 #[cfg(test)]
