@@ -75,7 +75,7 @@ impl Error {
 }
 
 /// A short reason for an I/O error, without the "(os error N)" noise.
-pub(crate) fn io_reason(e: &std::io::Error) -> String {
+pub fn io_reason(e: &std::io::Error) -> String {
     use std::io::ErrorKind::*;
     match e.kind() {
         NotFound => "not found".into(),

@@ -520,24 +520,8 @@ fn check_writable(flag: &str, path: &std::path::Path) -> Result<(), Error> {
     if !parent.is_dir() {
         return Err(Error::Input(format!("{flag} {}: folder {} does not exist", path.display(), parent.display())));
     }
-    let probe = parent.join(format!(".smc-servo-probe-{}", std::process::id()));
-    std::fs::File::create(&probe)
-        .map_err(|e| Error::Input(format!("{flag} {}: cannot write there ({})", path.display(), short_io(&e))))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
-}
-
-fn short_io(e: &std::io::Error) -> String {
-    let s = e.to_string();
-    s.split(" (os error").next().unwrap_or(&s).to_lowercase()
-}
-
-/// Write bytes through a temporary file and a rename, so a reader never sees half a file.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), Error> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("out")));
-    std::fs::write(&tmp, bytes)
-        .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| Error::Runtime(format!("{}: {}", path.display(), short_io(&e))))
+    output::probe_writable(&parent)
+        .map_err(|why| Error::Input(format!("{flag} {}: cannot write there ({why})", path.display())))
 }
 
 fn cmd_render(a: RenderArgs) -> Result<(), Error> {
@@ -610,8 +594,8 @@ fn cmd_render(a: RenderArgs) -> Result<(), Error> {
     let json_path = a.out.with_extension("json");
     let mut text = serde_json::to_string_pretty(&sidecar).map_err(|e| Error::Runtime(e.to_string()))?;
     text.push('\n');
-    write_atomic(&a.out, &png)?;
-    write_atomic(&json_path, text.as_bytes())?;
+    output::write_atomic(&a.out, &png)?;
+    output::write_atomic(&json_path, text.as_bytes())?;
     println!(
         "wrote {} ({}×{}, ψ = {psi:.4}, disc at ({:.3}, {:.3}) px) and {} on {}",
         a.out.display(),
@@ -676,8 +660,8 @@ fn cmd_track(a: TrackArgs) -> Result<(), Error> {
     for file in &a.files {
         let name = file.display().to_string();
         let decoded = image::ImageReader::open(file)
-            .map_err(|e| short_io(&e))
-            .and_then(|r| r.with_guessed_format().map_err(|e| short_io(&e)))
+            .map_err(|e| smc_servo::io_reason(&e))
+            .and_then(|r| r.with_guessed_format().map_err(|e| smc_servo::io_reason(&e)))
             .and_then(|r| r.decode().map_err(|e| e.to_string()));
         let img = match decoded {
             Ok(img) => img.to_rgba8(),

@@ -70,10 +70,16 @@ pub fn prepare_dir(dir: Option<&Path>, scenario: &str, force: bool) -> Result<Pa
     }
     fs::create_dir_all(&dir).map_err(|e| Error::Input(format!("output {show}: {}", crate::io_reason(&e))))?;
     // Probe writability now, so a read-only folder is an input error and not a half-run.
-    let probe = dir.join(".smc-servo-write-test");
-    File::create(&probe).map_err(|e| Error::Input(format!("output {show}: not writable: {}", crate::io_reason(&e))))?;
-    let _ = fs::remove_file(&probe);
+    probe_writable(&dir).map_err(|why| Error::Input(format!("output {show}: not writable: {why}")))?;
     Ok(dir)
+}
+
+/// Whether a file can be created in `dir` (creates one and removes it); the reason if not.
+pub fn probe_writable(dir: &Path) -> Result<(), String> {
+    let probe = dir.join(format!(".smc-servo-probe-{}", std::process::id()));
+    File::create(&probe).map_err(|e| crate::io_reason(&e))?;
+    let _ = fs::remove_file(&probe);
+    Ok(())
 }
 
 /// A text file written one whole line at a time and flushed per line, so it is valid up to its
@@ -269,13 +275,19 @@ impl Summary {
 
 /// Write `value` as pretty JSON to `path` atomically (temp file + rename).
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
-    let tmp = path.with_extension("json.tmp");
-    let err = |e: std::io::Error| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e)));
     let mut text =
         serde_json::to_string_pretty(value).map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))?;
     text.push('\n');
-    fs::write(&tmp, text).map_err(err)?;
-    fs::rename(&tmp, path).map_err(err)
+    write_atomic(path, text.as_bytes())
+}
+
+/// Write bytes through a temporary file and a rename, so a reader never sees half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Error> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("out");
+    let tmp = path.with_extension(format!("{ext}.tmp"));
+    fs::write(&tmp, bytes)
+        .and_then(|_| fs::rename(&tmp, path))
+        .map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))
 }
 
 /// Writes `frames/NNNNNN.png` off the loop's thread: a bounded queue (so memory stays bounded
@@ -351,6 +363,8 @@ pub struct Animation {
     measured: Vec<(f32, f32)>,
 }
 
+/// One animation frame and the trajectory points added since the previous one (the encoder
+/// thread keeps the whole trajectories, so nothing is copied twice).
 struct AnimFrame {
     img: std::sync::Arc<image::RgbaImage>,
     reference: Vec<(f32, f32)>,
@@ -371,14 +385,17 @@ impl Animation {
             let mut file = Some(f);
             let palette = gif_palette();
             let mut n = 0;
+            let (mut reference, mut measured) = (Vec::new(), Vec::new());
             for job in rx {
+                reference.extend(job.reference);
+                measured.extend(job.measured);
                 let (w, h) = job.img.dimensions();
                 let (sw, sh) =
                     (((w as f32) * scale).round().max(1.0) as u32, ((h as f32) * scale).round().max(1.0) as u32);
                 let mut small = image::imageops::resize(&*job.img, sw, sh, image::imageops::FilterType::Triangle);
                 let s = |p: &(f32, f32)| (p.0 * scale, p.1 * scale);
-                draw_polyline(&mut small, job.reference.iter().map(s), image::Rgba([40, 90, 255, 255]));
-                draw_polyline(&mut small, job.measured.iter().map(s), image::Rgba([255, 210, 0, 255]));
+                draw_polyline(&mut small, reference.iter().map(s), image::Rgba([40, 90, 255, 255]));
+                draw_polyline(&mut small, measured.iter().map(s), image::Rgba([255, 210, 0, 255]));
                 if enc.is_none() {
                     let f = file.take().ok_or_else(|| Error::Runtime("animation file".into()))?;
                     let mut e = gif::Encoder::new(BufWriter::new(f), sw as u16, sh as u16, &palette).map_err(err)?;
@@ -406,9 +423,14 @@ impl Animation {
         }
     }
 
-    /// Add an animation frame showing the trajectories so far.
+    /// Add an animation frame showing the trajectories so far (the points tracked since the
+    /// last frame travel with it).
     pub fn push(&mut self, img: std::sync::Arc<image::RgbaImage>) -> Result<(), Error> {
-        let job = AnimFrame { img, reference: self.reference.clone(), measured: self.measured.clone() };
+        let job = AnimFrame {
+            img,
+            reference: std::mem::take(&mut self.reference),
+            measured: std::mem::take(&mut self.measured),
+        };
         match &self.tx {
             Some(tx) => tx.send(job).map_err(|_| Error::Runtime("animation writer stopped".into())),
             None => Ok(()),
