@@ -3,22 +3,22 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use smc_servo::scenario;
-use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig};
+use smc_servo::sim::{self, FrameRecord, IdealSensor};
 
 /// The ideal-measurement loop of the `paper` scenario (60 s simulated, 1801 frames).
 fn ideal_loop(c: &mut Criterion) {
     let mut sc = scenario::builtin("paper").expect("paper");
     sc.duration = 60.0;
-    let cfg = LoopConfig::from_scenario(&sc);
-    let frames = cfg.frames();
+    let frames = sc.timing().frames();
     let mut g = c.benchmark_group("ideal_loop");
     g.throughput(criterion::Throughput::Elements(frames));
     g.bench_function("paper_60s", |b| {
         b.iter(|| {
-            let mut ctl = sc.controller();
-            let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+            let model = sc.model().expect("model");
+            let mut ctl = model.controller;
+            let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
             let mut sink = |_: &FrameRecord| Ok(());
-            sim::run(&cfg, &mut ctl, &mut sensor, &mut sink, None).expect("run")
+            sim::run(&model.timing, model.plant.as_plant(), &mut ctl, &mut sensor, &mut sink, None).expect("run")
         })
     });
     g.finish();

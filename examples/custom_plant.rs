@@ -15,10 +15,11 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 use smc_servo::control::{
-    Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
+    Bounds, Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor,
+    UnitVectorControl,
 };
-use smc_servo::plant::{Bounds, NormalForm};
-use smc_servo::sim::{self, PlantLoop, PlantRecord};
+use smc_servo::plant::NormalForm;
+use smc_servo::sim::{self, FrameRecord, IdealSensor, Timing};
 
 fn main() -> Result<(), smc_servo::Error> {
     let plant = NormalForm {
@@ -57,17 +58,18 @@ fn main() -> Result<(), smc_servo::Error> {
         0,
     )
     .with_bounds(Arc::new(bounds));
-    let cfg = PlantLoop { period: 0.001, latency: 0.0, inner_step: 0.0005, duration: 20.0, noise_sigma: 0.0, seed: 1 };
+    let timing = Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005, duration: 20.0 };
+    let mut sensor = IdealSensor::new(0.0, 1); // y exactly, no noise
     let mut last = None;
-    let mut keep = |r: &PlantRecord| {
-        last = Some((r.t, r.eta_norm, r.control.eta_bar));
+    let mut keep = |r: &FrameRecord| {
+        last = Some((r.sample.t, r.sample.truth.eta_norm, r.control.eta_bar));
         Ok(())
     };
-    let res = sim::run_plant(&cfg, &plant, &mut controller, &mut keep, None)?;
+    let res = sim::run(&timing, &plant, &mut controller, &mut sensor, &mut keep, None)?;
     for s in &res.switches {
         println!("t = {:6.3} s: S{} → S{}", s.t, s.from, s.to);
     }
-    let (rms, _) = res.residual(10.0);
+    let rms = res.residual().rms;
     if let Some((t, eta, bar)) = last {
         println!("t = {t:.1} s: |η| = {eta:.4}, norm observer η̄ = {bar:.4}");
     }

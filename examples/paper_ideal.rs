@@ -4,27 +4,27 @@
 //! `cargo run --release --example paper_ideal`
 
 use smc_servo::scenario;
-use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig};
+use smc_servo::sim::{self, FrameRecord, IdealSensor};
 
 fn main() -> Result<(), smc_servo::Error> {
     let sc = scenario::builtin("paper")?;
-    let cfg = LoopConfig::from_scenario(&sc);
-    let mut controller = sc.controller();
-    let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+    let model = sc.model()?; // the scenario as the core's plain types
+    let mut controller = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
     // Watch every frame: (16) says |e| never exceeds the monitoring function.
     let mut worst_margin = f64::INFINITY;
     let mut watch = |r: &FrameRecord| {
         worst_margin = worst_margin.min(r.control.phi_m - r.control.e_norm);
         Ok(())
     };
-    let res = sim::run(&cfg, &mut controller, &mut sensor, &mut watch, None)?;
+    let res = sim::run(&model.timing, model.plant.as_plant(), &mut controller, &mut sensor, &mut watch, None)?;
     for s in &res.switches {
         println!("t = {:6.3} s: S{} → S{}", s.t, s.from, s.to);
     }
-    let (rms, max) = res.residual(10.0);
+    let r = res.residual();
     println!(
-        "{} frames, final S{}, residual rms {rms:.3} px (max {max:.3}), min(φ_m − |e|) = {worst_margin:.3} px",
-        res.frames, res.final_q
+        "{} frames, final S{}, residual rms {:.3} px (max {:.3}), min(φ_m − |e|) = {worst_margin:.3} px",
+        res.frames, res.final_q, r.rms, r.max
     );
     Ok(())
 }

@@ -2,10 +2,10 @@
 // `src/tracker/gpu.rs`.
 //
 // One 16×16 workgroup per tile of the window. Each tile sums, in exact u32 arithmetic and in
-// tile-local doubled coordinates (x = 2·lx + 1 ∈ [1, 31]), the seven values
-// (m00, Σw·x, Σw·y, Σw·x², Σw·x·y, Σw·y², border weight); the CPU shifts each tile by its
-// offset and adds them in u64, which gives exactly the integers of the CPU path.
-// Bounds per tile: m00 ≤ 256·255 and Σw·x² ≤ 256·255·31² < 2^32.
+// tile-local doubled coordinates (x = 2·lx + 1 ∈ [1, 31]), the four values
+// (m00, Σw·x, Σw·y, border weight); the CPU shifts each tile by its offset and adds them in
+// u64, which gives exactly the integers of the CPU path.
+// Bounds per tile: m00 ≤ 256·255 and Σw·x ≤ 256·255·31 < 2^32.
 
 struct Params {
     rect: vec4<u32>,      // window x, y, w, h (full-frame px)
@@ -16,7 +16,7 @@ struct Params {
 @group(0) @binding(1) var frame: texture_2d<f32>;
 @group(0) @binding(2) var<storage, read_write> out: array<u32>;
 
-var<workgroup> sums: array<atomic<u32>, 7>;
+var<workgroup> sums: array<atomic<u32>, 4>;
 
 @compute @workgroup_size(16, 16, 1)
 fn moments(
@@ -24,7 +24,7 @@ fn moments(
     @builtin(local_invocation_index) li: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
 ) {
-    if (li < 7u) {
+    if (li < 4u) {
         atomicStore(&sums[li], 0u);
     }
     workgroupBarrier();
@@ -42,16 +42,13 @@ fn moments(
             atomicAdd(&sums[0], w);
             atomicAdd(&sums[1], w * x);
             atomicAdd(&sums[2], w * y);
-            atomicAdd(&sums[3], w * x * x);
-            atomicAdd(&sums[4], w * x * y);
-            atomicAdd(&sums[5], w * y * y);
             if (local.x == 0u || local.y == 0u || local.x + 1u == r.z || local.y + 1u == r.w) {
-                atomicAdd(&sums[6], w);
+                atomicAdd(&sums[3], w);
             }
         }
     }
     workgroupBarrier();
-    if (li < 7u) {
-        out[(wid.y * params.tiles.x + wid.x) * 7u + li] = atomicLoad(&sums[li]);
+    if (li < 4u) {
+        out[(wid.y * params.tiles.x + wid.x) * 4u + li] = atomicLoad(&sums[li]);
     }
 }

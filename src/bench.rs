@@ -123,34 +123,37 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
 /// (whole frames rendered, read back and written as PNG by the encoder threads),
 /// `loop_ideal_fps` (ideal measurement). Frames per wall-clock second.
 pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String, Value>, Error> {
-    use crate::sim::{self, FrameRecord, FullFrames, IdealSensor, LoopConfig, RenderedSensor, Sensor, TrackerPath};
+    use crate::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor};
+    use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
     let mut sc = sc.clone();
     sc.duration = 10.0;
-    let cfg = LoopConfig::from_scenario(&sc);
-    let frames = cfg.frames() as f64;
+    let timing = sc.timing();
+    let frames = timing.frames() as f64;
     let tmp = std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()));
     let once = |mode: u8| -> Result<f64, Error> {
-        let mut c = sc.controller();
+        let model = sc.model()?;
+        let mut c = model.controller;
+        let slot: FrameSlot = Default::default();
         let mut sensor: Box<dyn Sensor> = match mode {
-            0 => Box::new(IdealSensor::new(sc.noise.measurement_px, sc.seed)),
-            _ => Box::new(RenderedSensor::new(
-                gpu,
-                cfg.camera.size,
-                sc.arm(),
-                sc.noise.image_sigma,
-                sc.seed,
-                sc.tracker_config(),
-                TrackerPath::auto(gpu),
-                if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never },
-            )?),
+            0 => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
+            _ => {
+                let full = if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never };
+                Box::new(
+                    RenderedSensor::new(gpu, RenderedConfig::from_scenario(&sc, gpu, full))?
+                        .with_frame_slot(slot.clone()),
+                )
+            }
         };
         let dumper = if mode == 2 { Some(crate::output::FrameDumper::new(&tmp)?) } else { None };
         let start = Instant::now();
-        let mut obs = |r: &FrameRecord| match (&dumper, &r.measurement.frame) {
-            (Some(d), Some(img)) => d.push(r.scene.frame, img.clone()),
-            _ => Ok(()),
+        let mut obs = |_: &FrameRecord| -> Result<(), Error> {
+            let frame = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
+            match (&dumper, frame) {
+                (Some(d), Some((n, img))) => d.push(n, img),
+                _ => Ok(()),
+            }
         };
-        sim::run(&cfg, &mut c, sensor.as_mut(), &mut obs, None)?;
+        sim::run(&timing, model.plant.as_plant(), &mut c, sensor.as_mut(), &mut obs, None)?;
         if let Some(d) = dumper {
             d.finish()?;
         }
@@ -169,5 +172,20 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
     m.insert("loop_ideal_fps".into(), json!(ideal));
     m.insert("loop_rendered_fps".into(), json!(rendered));
     m.insert("loop_dump_fps".into(), json!(dump?));
+    Ok(m)
+}
+
+/// Every figure of `smc-servo bench` on the `paper` scenario, measured in this process: the
+/// renderer's, the tracker's and the loop's, and `loop_frame_over_bare`, a rendered loop frame
+/// against the naive full-frame round trip (target ≤ 0.5). `quick`: fewer repetitions.
+pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> {
+    let sc = crate::scenario::builtin("paper")?;
+    let iters = if quick { 30 } else { 300 };
+    let mut m = render_figures(gpu, &sc, iters)?;
+    m.extend(tracker_figures(gpu, &sc, iters)?);
+    m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
+    if let (Some(fps), Some(bare)) = (m["loop_rendered_fps"].as_f64(), m["bare_roundtrip_us"].as_f64()) {
+        m.insert("loop_frame_over_bare".into(), json!(1e6 / fps / bare));
+    }
     Ok(m)
 }

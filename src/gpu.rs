@@ -176,18 +176,3 @@ impl Gpu {
         Ok(())
     }
 }
-
-/// Open the adapter for tests: `None` (with a line on stderr saying the test skipped) when there
-/// is none, except in CI (`CI=true`), where a missing adapter is a failure.
-pub fn for_tests(choice: BackendChoice) -> Option<Gpu> {
-    match Gpu::open(choice) {
-        Ok(g) => Some(g),
-        Err(e) => {
-            if std::env::var("CI").is_ok_and(|v| v == "true" || v == "1") {
-                panic!("CI requires a GPU adapter for {choice:?}: {e}");
-            }
-            eprintln!("SKIPPED: no {choice:?} adapter ({e})");
-            None
-        }
-    }
-}

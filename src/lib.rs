@@ -6,73 +6,52 @@
 //! Multivariable Nonlinear Systems Applied to Uncalibrated Robotics Visual Servoing".
 //! Equation numbers (n) in these docs are the paper's.
 //!
-//! The pipeline, one module per stage: [`kinematics`] (the arm), [`camera`] (the camera model
-//! (21) and its angle schedule), [`control`] (reference model, unit vector control, modulation,
-//! pre-compensators, monitoring function), [`sim`] (the closed loop), [`scenario`] (TOML
-//! scenarios) and [`output`] (log and summary files); [`render`] and [`tracker`] make and read
-//! the camera images (wgpu; [`gpu`] opens the device), [`plant`] is the general normal form
-//! (1)–(2) for plants of your own, and [`plot`] draws the paper's figures.
+//! The pure core — [`kinematics`], [`camera`], [`control`], [`plant`], the closed loop
+//! [`sim`], its integrator [`integrate`] and the noise streams [`rng`] — is the crate
+//! `smc-control`, re-exported here. This crate adds the edges: [`scenario`] (TOML scenarios
+//! and their one conversion into the core's types), the GPU stages ([`gpu`] opens the device,
+//! [`render`] draws the camera's frames, [`tracker`] finds the disc in them, [`sensor`] is the
+//! two as the loop's rendered measurement, [`rect`] the pixel rectangle they share),
+//! [`output`] (log, summary, frames), [`plot`] (the paper's figures), [`bench`](mod@bench) and
+//! [`commands`] (what the command line does, as functions).
 //!
-//! A complete closed loop — the paper's experiment with ideal measurement (no GPU):
+//! The paper's experiment with ideal measurement (no GPU), from the built-in scenario:
 //!
 //! ```
 //! use smc_servo::scenario;
-//! use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig};
+//! use smc_servo::sim::{self, FrameRecord, IdealSensor};
 //!
 //! let sc = scenario::builtin("paper")?;
-//! let cfg = LoopConfig::from_scenario(&sc);
-//! let mut controller = sc.controller();
-//! let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
+//! let model = sc.model()?;
+//! let mut controller = model.controller;
+//! let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
 //! let mut check = |r: &FrameRecord| {
 //!     assert!(r.control.e_norm <= r.control.phi_m); // (16)
 //!     Ok(())
 //! };
-//! let res = sim::run(&cfg, &mut controller, &mut sensor, &mut check, None)?;
+//! let res = sim::run(&model.timing, model.plant.as_plant(), &mut controller, &mut sensor, &mut check, None)?;
 //! let order: Vec<usize> = res.switches.iter().map(|s| s.to).collect();
 //! assert_eq!(order, [1, 2, 3, 0]); // S0 → S1 → S2 → S3 → S0, as in the paper
-//! assert!(res.residual(10.0).0 < 3.0); // RMS |e| over the last 10 s, px
+//! assert!(res.residual().rms < 3.0); // RMS |e| over the last 10 s, px
 //! # Ok::<(), smc_servo::Error>(())
 //! ```
 //!
 //! A plant of your own goes through [`plant::NormalForm`] (or any [`plant::Plant`]),
-//! [`plant::Bounds`] for what (A2)–(A3) let the controller know, [`control::SmcMonitor::with_bounds`]
-//! and [`sim::run_plant`]; see `examples/custom_plant.rs`.
+//! [`control::Bounds`] for what (A2)–(A3) let the controller know,
+//! [`control::SmcMonitor::with_bounds`] and [`sim::run`]; see `examples/custom_plant.rs`.
+
+pub use smc_control::{Error, camera, control, integrate, kinematics, plant, rng, sim};
 
 pub mod bench;
-pub mod camera;
-pub mod control;
+pub mod commands;
 pub mod gpu;
-pub mod kinematics;
 pub mod output;
-pub mod plant;
 pub mod plot;
+pub mod rect;
 pub mod render;
-pub mod rng;
 pub mod scenario;
-pub mod sim;
+pub mod sensor;
 pub mod tracker;
-
-/// Errors. `Input` is the user's to fix (exit code 2); `Runtime` is a failure while running
-/// (exit code 1).
-#[derive(Debug, thiserror::Error)]
-pub enum Error {
-    #[error("{0}")]
-    /// A problem with what the user gave (scenario, flag, file): exit code 2.
-    Input(String),
-    #[error("{0}")]
-    /// A failure while running (no GPU adapter, a write that failed): exit code 1.
-    Runtime(String),
-}
-
-impl Error {
-    /// The process exit code for this error.
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            Error::Input(_) => 2,
-            Error::Runtime(_) => 1,
-        }
-    }
-}
 
 /// A short reason for an I/O error, without the "(os error N)" noise.
 pub fn io_reason(e: &std::io::Error) -> String {

@@ -8,129 +8,128 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::Error;
+use crate::output::log::{LogRow, RowExtra};
 
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 const W: u32 = 1000;
 const H: u32 = 700;
 
-/// The columns of `log.csv` the figures need, one entry per frame; vectors per component
+/// The columns of `log.csv` the figures need, one entry per plotted row; vectors per component
 /// (l of them: 2 for the visual servo, any l for other plants).
 #[derive(Debug, Default, Clone)]
 pub struct Series {
-    /// Time of each frame, s.
+    /// Time of each row, s.
     pub t: Vec<f64>,
-    /// y_i per frame; None on a lost frame.
+    /// y_i per row; None on a lost frame.
     pub y: Vec<Vec<Option<f64>>>,
-    /// y_m,i per frame.
+    /// y_m,i per row.
     pub ym: Vec<Vec<f64>>,
-    /// e_i per frame.
+    /// e_i per row.
     pub e: Vec<Vec<f64>>,
-    /// u_i per frame.
+    /// u_i per row.
     pub u: Vec<Vec<f64>>,
-    /// |e| per frame.
+    /// |e| per row.
     pub e_norm: Vec<f64>,
-    /// φ_m per frame.
+    /// φ_m per row.
     pub phi: Vec<f64>,
-    /// Pre-compensator index per frame.
+    /// Pre-compensator index per row.
     pub q: Vec<f64>,
-    /// Switch count per frame.
+    /// Switch count per row.
     pub k: Vec<u64>,
     /// ψ(t), only in visual-servo logs.
     pub psi: Option<Vec<f64>>,
 }
 
+/// The most rows a figure draws. A longer log is thinned to every 2ʲ-th row as it is read (a
+/// row where the switch count changes is always kept), so reading and drawing stay bounded in
+/// memory and time whatever the run's length. The paper's 40 s run has 1 201 rows.
+pub const MAX_ROWS: usize = 100_000;
+
+impl Series {
+    fn new(l: usize, psi: bool) -> Self {
+        Series {
+            y: vec![Vec::new(); l],
+            ym: vec![Vec::new(); l],
+            e: vec![Vec::new(); l],
+            u: vec![Vec::new(); l],
+            psi: psi.then(Vec::new),
+            ..Series::default()
+        }
+    }
+
+    fn push(&mut self, r: &LogRow) {
+        self.t.push(r.t);
+        for i in 0..self.ym.len() {
+            self.y[i].push(r.y.as_ref().map(|y| y[i]));
+            self.ym[i].push(r.ym[i]);
+            self.e[i].push(r.e[i]);
+            self.u[i].push(r.u[i]);
+        }
+        self.e_norm.push(r.e_norm);
+        self.phi.push(r.phi_m);
+        self.q.push(r.q as f64);
+        self.k.push(r.k as u64);
+        if let (Some(v), RowExtra::VisualServo { psi, .. }) = (self.psi.as_mut(), &r.extra) {
+            v.push(*psi);
+        }
+    }
+
+    /// Keep every other row (and every row where k changes).
+    fn thin(&mut self) {
+        let keep: Vec<bool> = (0..self.t.len()).map(|i| i % 2 == 0 || (i > 0 && self.k[i] != self.k[i - 1])).collect();
+        fn retain<T>(v: &mut Vec<T>, keep: &[bool]) {
+            let mut it = keep.iter();
+            v.retain(|_| *it.next().unwrap_or(&true));
+        }
+        retain(&mut self.t, &keep);
+        for i in 0..self.ym.len() {
+            retain(&mut self.y[i], &keep);
+            retain(&mut self.ym[i], &keep);
+            retain(&mut self.e[i], &keep);
+            retain(&mut self.u[i], &keep);
+        }
+        retain(&mut self.e_norm, &keep);
+        retain(&mut self.phi, &keep);
+        retain(&mut self.q, &keep);
+        retain(&mut self.k, &keep);
+        if let Some(p) = self.psi.as_mut() {
+            retain(p, &keep);
+        }
+    }
+}
+
 /// What was read from a log.
 #[derive(Debug, Clone)]
 pub struct LogRead {
-    /// The rows read.
+    /// The rows read (thinned to at most about [`MAX_ROWS`]).
     pub series: Series,
+    /// Rows in the file (before thinning).
+    pub rows: u64,
     /// Some(line) when the file ended in a partial or malformed row (an interrupted run): the
     /// rows before it are used.
     pub truncated_at: Option<usize>,
 }
 
-/// Read `log.csv`. A missing file or a bad header is an input error; a bad row stops the read
-/// there (reported in `truncated_at`).
+/// Read `log.csv` for the figures (see [`crate::output::log::read`]).
 pub fn read_log(path: &Path) -> Result<LogRead, Error> {
-    let show = path.display();
-    let mut rdr = csv::ReaderBuilder::new()
-        .flexible(true)
-        .from_path(path)
-        .map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?;
-    let headers = rdr.headers().map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?.clone();
-    let find = |name: &str| headers.iter().position(|h| h == name);
-    let col = |name: &str| find(name).ok_or_else(|| Error::Input(format!("{show}: no column `{name}`")));
-    let l = (1..).take_while(|i| find(&format!("y{i}")).is_some()).count();
-    if l == 0 {
-        return Err(Error::Input(format!("{show}: no column `y1`")));
-    }
-    let per = |p: &str| (1..=l).map(|i| col(&format!("{p}{i}"))).collect::<Result<Vec<_>, _>>();
-    let (cy, cym, ce, cu) = (per("y")?, per("ym")?, per("e")?, per("u")?);
-    let (ct, cen, cphi, cq, ck) = (col("t")?, col("e_norm")?, col("phi_m")?, col("q")?, col("k")?);
-    let cpsi = find("psi");
-    let mut s = Series {
-        y: vec![Vec::new(); l],
-        ym: vec![Vec::new(); l],
-        e: vec![Vec::new(); l],
-        u: vec![Vec::new(); l],
-        psi: cpsi.map(|_| Vec::new()),
-        ..Series::default()
-    };
-    let mut truncated_at = None;
-    for (row, rec) in rdr.records().enumerate() {
-        let Some(r) = rec.ok().filter(|r| r.len() == headers.len()) else {
-            truncated_at = Some(row + 2); // file line: the header is line 1
-            break;
-        };
-        let num = |i: usize| r.get(i).and_then(|v| v.parse::<f64>().ok()).filter(|v| v.is_finite());
-        let nums = |cols: &[usize]| cols.iter().map(|&i| num(i)).collect::<Option<Vec<f64>>>();
-        // An empty y is a lost frame; anything else unreadable is a bad row.
-        let y: Option<Vec<Option<f64>>> =
-            cy.iter().map(|&i| if r.get(i) == Some("") { Some(None) } else { num(i).map(Some) }).collect();
-        let parsed = (|| {
-            Some((
-                num(ct)?,
-                y?,
-                nums(&cym)?,
-                nums(&ce)?,
-                nums(&cu)?,
-                num(cen)?,
-                num(cphi)?,
-                num(cq)?,
-                num(ck)? as u64,
-                match cpsi {
-                    Some(c) => Some(num(c)?),
-                    None => None,
-                },
-            ))
-        })();
-        let Some((t, y, ym, e, u, en, phi, q, k, psi)) = parsed else {
-            truncated_at = Some(row + 2);
-            break;
-        };
-        s.t.push(t);
-        for i in 0..l {
-            s.y[i].push(y[i]);
-            s.ym[i].push(ym[i]);
-            s.e[i].push(e[i]);
-            s.u[i].push(u[i]);
+    let mut s: Option<Series> = None;
+    let (mut stride, mut n) = (1u64, 0u64);
+    let mut last_k = None;
+    let report = crate::output::log::read(path, |r| {
+        let s = s.get_or_insert_with(|| Series::new(r.ym.len(), matches!(r.extra, RowExtra::VisualServo { .. })));
+        if n.is_multiple_of(stride) || last_k.is_some_and(|k| k != r.k) {
+            s.push(&r);
+            if s.t.len() >= 2 * MAX_ROWS {
+                s.thin();
+                stride *= 2;
+            }
         }
-        s.e_norm.push(en);
-        s.phi.push(phi);
-        s.q.push(q);
-        s.k.push(k);
-        if let (Some(v), Some(p)) = (s.psi.as_mut(), psi) {
-            v.push(p);
-        }
-    }
-    Ok(LogRead { series: s, truncated_at })
-}
-
-fn csv_reason(e: &csv::Error) -> String {
-    match e.kind() {
-        csv::ErrorKind::Io(io) => crate::io_reason(io),
-        _ => e.to_string(),
-    }
+        last_k = Some(r.k);
+        n += 1;
+    })?;
+    let series =
+        s.unwrap_or_else(|| Series::new(report.kind.dim(), report.kind == crate::output::LogKind::VisualServo));
+    Ok(LogRead { series, rows: report.rows, truncated_at: report.truncated_at })
 }
 
 fn register_font() -> Result<(), Error> {

@@ -19,6 +19,7 @@ use crate::Error;
 use crate::camera::Projection;
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
+use crate::rect::Rect;
 
 /// Texture format of frames: 8 bits per channel, linear (no sRGB curve), so grey levels are
 /// what the shader computed.
@@ -26,19 +27,6 @@ pub const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 
 /// wgpu requires texture→buffer copies to have rows a multiple of this many bytes.
 const ROW_ALIGN: u32 = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-
-/// A pixel rectangle of the frame: columns x..x+w, rows y..y+h.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct Rect {
-    /// First column.
-    pub x: u32,
-    /// First row.
-    pub y: u32,
-    /// Width, px.
-    pub w: u32,
-    /// Height, px.
-    pub h: u32,
-}
 
 /// Sizes of the scene's shapes, mm (world). The disc radius is the paper's feature: 20 mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -244,7 +232,7 @@ impl FrameSpec {
 
     /// The per-frame noise key the shader mixes each pixel into.
     fn noise_key(&self) -> u32 {
-        crate::rng::mix(self.seed ^ crate::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
+        smc_control::rng::mix(self.seed ^ smc_control::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
     }
 
     fn uniforms(&self, w: u32, h: u32) -> Result<Uniforms, Error> {
@@ -705,7 +693,7 @@ impl Renderer {
 /// The 4096 quantiles of N(0, 1) at (k + ½)/4096 that the noise pass draws from.
 pub fn normal_table() -> &'static [f32; 4096] {
     static TABLE: std::sync::OnceLock<[f32; 4096]> = std::sync::OnceLock::new();
-    TABLE.get_or_init(|| std::array::from_fn(|k| crate::rng::normal_quantile((k as f64 + 0.5) / 4096.0) as f32))
+    TABLE.get_or_init(|| std::array::from_fn(|k| smc_control::rng::normal_quantile((k as f64 + 0.5) / 4096.0) as f32))
 }
 
 fn pcg(v: u32) -> u32 {

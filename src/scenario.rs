@@ -1,15 +1,19 @@
 //! Scenarios: everything a run needs (arm, camera and its ψ schedule, reference, controller,
-//! monitor, timing, noise, duration, seed) as a TOML document, validated on load, plus the
-//! built-in scenarios.
+//! monitor, timing, noise, duration, seed, plant) as a TOML document, validated on load, the
+//! built-in scenarios, and the one conversion into the core's plain types ([`Scenario::model`]).
 //!
 //! Every section and key is optional in a file: what is left out takes the value of the `paper`
-//! scenario's defaults. Unknown keys are errors. Loading never panics: every failure is an
-//! [`Error::Input`] naming the key (or file) and what is wrong.
+//! scenario's defaults. Sections with a `kind` (`plant`, `reference`, `controller`) are typed:
+//! each kind has exactly its own keys, so a key that kind does not use is an unknown key, and
+//! unknown keys are errors. Loading never panics: every failure is an [`Error::Input`] naming
+//! the key (or file) and what is wrong.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;
+use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector, Vector2};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
@@ -18,6 +22,9 @@ use crate::control::{
     Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
 };
 use crate::kinematics::Arm;
+use crate::plant::{NormalForm, Plant, VisualServo};
+use crate::sim::Timing;
+use crate::tracker::TrackerConfig;
 
 /// A complete scenario. `Scenario::default()` is the `paper` scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,14 +39,14 @@ pub struct Scenario {
     /// Seed of every random stream (measurement and image noise).
     pub seed: u64,
     /// Frame rate, latency, integration step.
-    pub timing: Timing,
+    pub timing: TimingSpec,
     /// The arm (visual servo).
     pub arm: ArmSpec,
     /// The camera and its ψ schedule (visual servo).
     pub camera: CameraSpec,
     /// The reference model (4).
     pub reference: ReferenceSpec,
-    /// The controller's constants.
+    /// The controller and its constants.
     pub controller: ControllerSpec,
     /// The monitoring function's constants.
     pub monitor: MonitorSpec,
@@ -51,73 +58,21 @@ pub struct Scenario {
     pub plant: PlantSpec,
 }
 
-/// Which plant the loop drives. `visual-servo` (the arm seen by the camera) uses the `arm`,
-/// `camera` and `tracker` sections; the normal-form plants (see [`crate::plant`]) use the keys
-/// here, and the loop samples y at `timing.fps`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PlantSpec {
-    /// "visual-servo", "nonlinear-mimo" or "siso-unknown-sign".
-    pub kind: String,
-    /// nonlinear-mimo: K_p = diag(kp_scale) R(kp_rotation).
-    pub kp_rotation: f64,
-    /// nonlinear-mimo: the scaling (s₁, s₂) of K_p.
-    pub kp_scale: [f64; 2],
-    /// siso-unknown-sign: the high-frequency gain k_p (its sign is unknown to the controller).
-    pub kp: f64,
-    /// Initial unmeasured state η(0) (length 2 for nonlinear-mimo, 1 for siso).
-    pub eta0: Vec<f64>,
-    /// Initial output y(0) (length l).
-    pub y0: Vec<f64>,
-}
-
-impl Default for PlantSpec {
-    fn default() -> Self {
-        PlantSpec {
-            kind: "visual-servo".into(),
-            kp_rotation: 0.0,
-            kp_scale: [1.0, 0.5],
-            kp: 2.0,
-            eta0: Vec::new(),
-            y0: Vec::new(),
-        }
-    }
-}
-
-/// The window tracker (rendered measurement).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TrackerSpec {
-    /// Window side N, px (the paper: 100).
-    pub window: u32,
-    /// Redness threshold τ, grey levels.
-    pub threshold: u8,
-    /// "cpu", "gpu" or "auto" (CPU on software adapters).
-    pub path: String,
-}
-
-impl Default for TrackerSpec {
-    fn default() -> Self {
-        let t = crate::tracker::TrackerConfig::default();
-        TrackerSpec { window: t.window, threshold: t.threshold, path: "auto".into() }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
 /// `[timing]`: when frames are taken and commands act.
-pub struct Timing {
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingSpec {
     /// Camera frame rate, frames/s (the paper: 30).
     pub fps: f64,
     /// Command latency L, s: the command computed from frame n acts from t_n + L.
     pub latency: f64,
-    /// Fixed step of the arm's integration between command changes, s.
+    /// Fixed step of the integration between command changes, s.
     pub inner_step: f64,
 }
 
+/// `[arm]`: the planar two-link arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[arm]`: the planar two-link arm.
 pub struct ArmSpec {
     /// Link 1 length, mm.
     pub l1: f64,
@@ -131,9 +86,9 @@ pub struct ArmSpec {
     pub singular_threshold: f64,
 }
 
+/// `[camera]`: the camera of (21).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[camera]`: the camera of (21).
 pub struct CameraSpec {
     /// Focal length f₀, mm.
     pub f0: f64,
@@ -158,9 +113,9 @@ pub struct CameraSpec {
     pub psi: PsiSpec,
 }
 
+/// `[camera.psi]`: ψ(0) and its changes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[camera.psi]`: ψ(0) and its changes.
 pub struct PsiSpec {
     /// ψ(0), rad.
     pub initial: f64,
@@ -168,28 +123,63 @@ pub struct PsiSpec {
     pub events: Vec<PsiEvent>,
 }
 
+/// `[reference]`: the reference model (4) and the trajectory it follows; `gamma` (γ of
+/// A_m = −diag(γ)) gives the output dimension l.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-/// `[reference]`: the reference model (4) and its input.
-pub struct ReferenceSpec {
-    /// "circle" (24)–(25), "sine" or "hold".
-    pub kind: String,
-    /// γ_i of A_m = −diag(γ) (4); its length is the output dimension l.
-    pub gamma: Vec<f64>,
-    /// Circle radius R, px.
-    pub radius: f64,
-    /// ω_r, rad/s (circle and sine).
-    pub omega: f64,
-    /// Sine amplitude, px.
-    pub amplitude: f64,
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum ReferenceSpec {
+    /// The paper's circle (24)–(25), l = 2.
+    Circle(CircleRef),
+    /// y(0) + A sin(ω t) in every component (any l).
+    Sine(SineRef),
+    /// y(0): regulation (any l).
+    Hold(HoldRef),
 }
 
+/// `kind = "circle"`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[controller]`: the unit vector control and its modulation.
-pub struct ControllerSpec {
-    /// "smc": unit vector control with monitoring function (the paper's).
-    pub kind: String,
+pub struct CircleRef {
+    /// γ of A_m = −diag(γ) (4).
+    pub gamma: [f64; 2],
+    /// R, px.
+    pub radius: f64,
+    /// ω_r, rad/s.
+    pub omega: f64,
+}
+
+/// `kind = "sine"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SineRef {
+    /// γ of A_m = −diag(γ) (4); its length is l.
+    pub gamma: Vec<f64>,
+    /// A.
+    pub amplitude: f64,
+    /// ω, rad/s.
+    pub omega: f64,
+}
+
+/// `kind = "hold"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HoldRef {
+    /// γ of A_m = −diag(γ) (4); its length is l.
+    pub gamma: Vec<f64>,
+}
+
+/// `[controller]`: which controller, with its constants.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum ControllerSpec {
+    /// The paper's unit vector control with the monitoring function (`[monitor]`).
+    Smc(SmcSpec),
+}
+
+/// `kind = "smc"`: the unit vector control (12) and its modulation (8)/(10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmcSpec {
     /// c ≥ |K_p⁻¹| of (A1), mm/px.
     pub c: f64,
     /// c_d of (10).
@@ -200,23 +190,33 @@ pub struct ControllerSpec {
     pub epsilon: f64,
     /// Index of the first pre-compensator.
     pub initial_q: usize,
-    /// "image-plane", "sign", or an explicit list of l×l matrices (rows).
+    /// `"image-plane"`, `"sign"`, or an explicit list of l×l matrices (rows).
     pub precompensators: PreCompSpec,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
 /// The pre-compensator set: a named one or explicit matrices.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, try_from = "toml::Value")]
 pub enum PreCompSpec {
-    /// `"image-plane"` or `"sign"`.
-    Named(String),
+    /// A named set.
+    Named(PreCompSet),
     /// A list of l×l matrices, each a list of rows.
     Explicit(Vec<Vec<Vec<f64>>>),
 }
 
+/// The named pre-compensator sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PreCompSet {
+    /// S_q = R(θ_q), θ_q = −π/2, 0, π/2, π (the paper's, l = 2).
+    ImagePlane,
+    /// S = −1, +1 (l = 1).
+    Sign,
+}
+
+/// `[monitor]`: the monitoring function (13)–(15).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[monitor]`: the monitoring function (13)–(15).
 pub struct MonitorSpec {
     /// λ_m of (13).
     pub lambda_m: f64,
@@ -230,9 +230,9 @@ pub struct MonitorSpec {
     pub a1: f64,
 }
 
+/// `[noise]`: measurement and image noise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// `[noise]`: measurement and image noise.
 pub struct NoiseSpec {
     /// σ of Gaussian noise added to the ideal measurement, px per coordinate.
     pub measurement_px: f64,
@@ -240,9 +240,90 @@ pub struct NoiseSpec {
     pub image_sigma: f64,
 }
 
-impl Default for Timing {
+/// `[tracker]`: the window tracker (rendered measurement).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerSpec {
+    /// Window side N, px (the paper: 100).
+    pub window: u32,
+    /// Redness threshold τ, grey levels.
+    pub threshold: u8,
+    /// Where the window's moments are computed.
+    pub path: TrackerPathChoice,
+}
+
+/// `tracker.path` (and `--tracker`): where the window's moments are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrackerPathChoice {
+    /// Read the window back and sum on the CPU.
+    Cpu,
+    /// Compute shader on the frame texture.
+    Gpu,
+    /// The faster for the adapter (the CPU path on software adapters).
+    Auto,
+}
+
+impl std::str::FromStr for TrackerPathChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cpu" => Ok(TrackerPathChoice::Cpu),
+            "gpu" => Ok(TrackerPathChoice::Gpu),
+            "auto" => Ok(TrackerPathChoice::Auto),
+            _ => Err(format!("unknown '{s}' (cpu, gpu, auto)")),
+        }
+    }
+}
+
+/// `[plant]`: which plant the loop drives. `visual-servo` (the arm seen by the camera) uses the
+/// `arm`, `camera` and `tracker` sections; the normal-form plants (see [`crate::plant`]) have
+/// their keys here, and the loop samples y at `timing.fps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum PlantSpec {
+    /// The arm seen by the camera (no keys here).
+    VisualServo(VisualServoSpec),
+    /// [`crate::plant::nonlinear_mimo`].
+    NonlinearMimo(NonlinearMimoSpec),
+    /// [`crate::plant::siso`].
+    SisoUnknownSign(SisoSpec),
+}
+
+/// `kind = "visual-servo"`: no keys of its own.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct VisualServoSpec {}
+
+/// `kind = "nonlinear-mimo"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NonlinearMimoSpec {
+    /// K_p = diag(kp_scale) R(kp_rotation): the rotation, rad.
+    pub kp_rotation: f64,
+    /// The scaling (s₁, s₂) of K_p.
+    pub kp_scale: [f64; 2],
+    /// η(0).
+    pub eta0: [f64; 2],
+    /// y(0).
+    pub y0: [f64; 2],
+}
+
+/// `kind = "siso-unknown-sign"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SisoSpec {
+    /// The high-frequency gain k_p (its sign is unknown to the controller).
+    pub kp: f64,
+    /// η(0).
+    pub eta0: [f64; 1],
+    /// y(0).
+    pub y0: [f64; 1],
+}
+
+impl Default for TimingSpec {
     fn default() -> Self {
-        Timing { fps: 30.0, latency: 0.035, inner_step: 0.001 }
+        TimingSpec { fps: 30.0, latency: 0.035, inner_step: 0.001 }
     }
 }
 
@@ -284,21 +365,44 @@ impl Default for PsiSpec {
 
 impl Default for ReferenceSpec {
     fn default() -> Self {
-        ReferenceSpec { kind: "circle".into(), gamma: vec![1.0, 1.0], radius: 40.0, omega: PI / 5.0, amplitude: 0.0 }
+        ReferenceSpec::Circle(CircleRef::default())
+    }
+}
+
+impl Default for CircleRef {
+    fn default() -> Self {
+        CircleRef { gamma: [1.0, 1.0], radius: 40.0, omega: PI / 5.0 }
+    }
+}
+
+impl Default for SineRef {
+    fn default() -> Self {
+        SineRef { gamma: vec![1.0, 1.0], amplitude: 1.0, omega: 1.0 }
+    }
+}
+
+impl Default for HoldRef {
+    fn default() -> Self {
+        HoldRef { gamma: vec![1.0, 1.0] }
     }
 }
 
 impl Default for ControllerSpec {
     fn default() -> Self {
+        ControllerSpec::Smc(SmcSpec::default())
+    }
+}
+
+impl Default for SmcSpec {
+    fn default() -> Self {
         let m = Modulation::default();
-        ControllerSpec {
-            kind: "smc".into(),
+        SmcSpec {
             c: m.c,
             c_d: m.c_d,
             delta: m.delta,
             epsilon: 0.0,
             initial_q: 0,
-            precompensators: PreCompSpec::Named("image-plane".into()),
+            precompensators: PreCompSpec::Named(PreCompSet::ImagePlane),
         }
     }
 }
@@ -315,11 +419,143 @@ impl Default for NoiseSpec {
     }
 }
 
+impl Default for TrackerSpec {
+    fn default() -> Self {
+        let t = TrackerConfig::default();
+        TrackerSpec { window: t.window, threshold: t.threshold, path: TrackerPathChoice::Auto }
+    }
+}
+
+impl Default for PlantSpec {
+    fn default() -> Self {
+        PlantSpec::VisualServo(VisualServoSpec {})
+    }
+}
+
+/// The built-in `nonlinear-mimo` plant's values.
+impl Default for NonlinearMimoSpec {
+    fn default() -> Self {
+        NonlinearMimoSpec { kp_rotation: -2.2, kp_scale: [1.0, 0.5], eta0: [2.0, -1.0], y0: [0.5, -0.3] }
+    }
+}
+
+/// The built-in `siso-unknown-sign` plant's values.
+impl Default for SisoSpec {
+    fn default() -> Self {
+        SisoSpec { kp: 2.0, eta0: [0.5], y0: [0.2] }
+    }
+}
+
 impl Default for Scenario {
     fn default() -> Self {
         paper()
     }
 }
+
+// ---- kinded sections: `kind` picks the variant, the other keys are that variant's ----------
+
+/// Deserialize one section's table (without its `kind`) into `T`. The message of an error
+/// starts with the key inside the section in backticks, which [`from_table`] joins to the
+/// section's path.
+fn section<T: DeserializeOwned>(t: toml::Table) -> Result<T, String> {
+    serde_path_to_error::deserialize(toml::Value::Table(t)).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = first_line(&e.into_inner().to_string());
+        if path == "." || path.is_empty() { inner } else { format!("`{path}`: {inner}") }
+    })
+}
+
+/// Remove and return `kind` (None when absent); an error unless it is one of `kinds`.
+fn take_kind(t: &mut toml::Table, kinds: &[&str]) -> Result<Option<String>, String> {
+    match t.remove("kind") {
+        None => Ok(None),
+        Some(toml::Value::String(k)) if kinds.contains(&k.as_str()) => Ok(Some(k)),
+        Some(toml::Value::String(k)) => Err(format!("`kind`: unknown '{k}' ({})", kinds.join(", "))),
+        Some(v) => Err(format!("`kind`: expected a string, got {}", v.type_str())),
+    }
+}
+
+impl TryFrom<toml::Table> for PlantSpec {
+    type Error = String;
+    fn try_from(mut t: toml::Table) -> Result<Self, String> {
+        let kind = take_kind(&mut t, &["visual-servo", "nonlinear-mimo", "siso-unknown-sign"])?;
+        Ok(match kind.as_deref().unwrap_or("visual-servo") {
+            "nonlinear-mimo" => PlantSpec::NonlinearMimo(section(t)?),
+            "siso-unknown-sign" => PlantSpec::SisoUnknownSign(section(t)?),
+            _ => PlantSpec::VisualServo(section(t)?),
+        })
+    }
+}
+
+impl TryFrom<toml::Table> for ReferenceSpec {
+    type Error = String;
+    fn try_from(mut t: toml::Table) -> Result<Self, String> {
+        let kind = take_kind(&mut t, &["circle", "sine", "hold"])?;
+        Ok(match kind.as_deref().unwrap_or("circle") {
+            "sine" => ReferenceSpec::Sine(section(t)?),
+            "hold" => ReferenceSpec::Hold(section(t)?),
+            _ => ReferenceSpec::Circle(section(t)?),
+        })
+    }
+}
+
+impl TryFrom<toml::Table> for ControllerSpec {
+    type Error = String;
+    fn try_from(mut t: toml::Table) -> Result<Self, String> {
+        take_kind(&mut t, &["smc"])?;
+        Ok(ControllerSpec::Smc(section(t)?))
+    }
+}
+
+impl TryFrom<toml::Value> for PreCompSpec {
+    type Error = String;
+    fn try_from(v: toml::Value) -> Result<Self, String> {
+        match v {
+            toml::Value::String(s) => match s.as_str() {
+                "image-plane" => Ok(PreCompSpec::Named(PreCompSet::ImagePlane)),
+                "sign" => Ok(PreCompSpec::Named(PreCompSet::Sign)),
+                _ => Err(format!("unknown set '{s}' (image-plane, sign, or a list of matrices)")),
+            },
+            toml::Value::Array(_) => v
+                .try_into::<Vec<Vec<Vec<f64>>>>()
+                .map(PreCompSpec::Explicit)
+                .map_err(|e| format!("a list of matrices (lists of rows of numbers): {}", first_line(&e.to_string()))),
+            other => Err(format!("expected a set name or a list of matrices, got {}", other.type_str())),
+        }
+    }
+}
+
+impl ReferenceSpec {
+    /// γ of A_m = −diag(γ); its length is the output dimension l.
+    pub fn gamma(&self) -> &[f64] {
+        match self {
+            ReferenceSpec::Circle(c) => &c.gamma,
+            ReferenceSpec::Sine(s) => &s.gamma,
+            ReferenceSpec::Hold(h) => &h.gamma,
+        }
+    }
+}
+
+impl PlantSpec {
+    /// The kind, as written in the file.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            PlantSpec::VisualServo(_) => "visual-servo",
+            PlantSpec::NonlinearMimo(_) => "nonlinear-mimo",
+            PlantSpec::SisoUnknownSign(_) => "siso-unknown-sign",
+        }
+    }
+
+    /// The plant's output dimension l.
+    pub fn dim(&self) -> usize {
+        match self {
+            PlantSpec::VisualServo(_) | PlantSpec::NonlinearMimo(_) => 2,
+            PlantSpec::SisoUnknownSign(_) => 1,
+        }
+    }
+}
+
+// ---- built-ins ----------------------------------------------------------------------------
 
 /// The built-in `paper` scenario: DESIGN.md, "The paper's experiment".
 fn paper() -> Scenario {
@@ -328,7 +564,7 @@ fn paper() -> Scenario {
         description: "The paper's experiment: ψ = π against a nominal π/2, ψ steps to π/2 after the 2nd switch; expect S0→S1→S2→S3→S0".into(),
         duration: 40.0,
         seed: 1,
-        timing: Timing::default(),
+        timing: TimingSpec::default(),
         arm: ArmSpec::default(),
         camera: CameraSpec {
             psi: PsiSpec { initial: PI, events: vec![PsiEvent::AfterSwitch { switch: 2, delay: 0.1, to: FRAC_PI_2 }] },
@@ -357,25 +593,12 @@ fn nonlinear_mimo() -> Scenario {
             .into(),
         duration: 30.0,
         seed: 1,
-        timing: Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
-        reference: ReferenceSpec {
-            kind: "circle".into(),
-            gamma: vec![1.0, 1.0],
-            radius: 1.0,
-            omega: 1.0,
-            amplitude: 0.0,
-        },
-        controller: ControllerSpec { c: 3.0, c_d: 4.0, delta: 0.5, ..ControllerSpec::default() },
+        timing: TimingSpec { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
+        reference: ReferenceSpec::Circle(CircleRef { gamma: [1.0, 1.0], radius: 1.0, omega: 1.0 }),
+        controller: ControllerSpec::Smc(SmcSpec { c: 3.0, c_d: 4.0, delta: 0.5, ..SmcSpec::default() }),
         monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.15, a0: 1.0, a1: 1.0 },
         noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0 },
-        plant: PlantSpec {
-            kind: "nonlinear-mimo".into(),
-            kp_rotation: -2.2,
-            kp_scale: [1.0, 0.5],
-            kp: 0.0,
-            eta0: vec![2.0, -1.0],
-            y0: vec![0.5, -0.3],
-        },
+        plant: PlantSpec::NonlinearMimo(NonlinearMimoSpec::default()),
         ..paper()
     }
 }
@@ -389,24 +612,18 @@ fn siso_unknown_sign() -> Scenario {
             .into(),
         duration: 20.0,
         seed: 1,
-        timing: Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
-        reference: ReferenceSpec { kind: "sine".into(), gamma: vec![1.0], radius: 0.0, omega: 1.0, amplitude: 1.0 },
-        controller: ControllerSpec {
+        timing: TimingSpec { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
+        reference: ReferenceSpec::Sine(SineRef { gamma: vec![1.0], amplitude: 1.0, omega: 1.0 }),
+        controller: ControllerSpec::Smc(SmcSpec {
             c: 1.0,
             c_d: 1.5,
             delta: 0.5,
-            precompensators: PreCompSpec::Named("sign".into()),
-            ..ControllerSpec::default()
-        },
+            precompensators: PreCompSpec::Named(PreCompSet::Sign),
+            ..SmcSpec::default()
+        }),
         monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.05, a0: 1.0, a1: 1.0 },
         noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0 },
-        plant: PlantSpec {
-            kind: "siso-unknown-sign".into(),
-            kp: 2.0,
-            eta0: vec![0.5],
-            y0: vec![0.2],
-            ..PlantSpec::default()
-        },
+        plant: PlantSpec::SisoUnknownSign(SisoSpec::default()),
         ..paper()
     }
 }
@@ -445,6 +662,8 @@ pub fn builtin(name: &str) -> Result<Scenario, Error> {
     })
 }
 
+// ---- loading ------------------------------------------------------------------------------
+
 /// Load a scenario by built-in name or file path (a path is anything with a `/` or a `.toml`
 /// suffix, or an existing file), apply `KEY=VALUE` overrides, and validate.
 pub fn load(spec: &str, overrides: &[String]) -> Result<Scenario, Error> {
@@ -467,6 +686,10 @@ pub fn from_toml(origin: &str, text: &str) -> Result<Scenario, Error> {
     from_table(origin, table, &[])
 }
 
+fn first_line(s: &str) -> String {
+    s.lines().next().unwrap_or("").trim().to_string()
+}
+
 fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> Error {
     let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
     let msg = e.message().lines().next().unwrap_or("invalid TOML").trim();
@@ -482,8 +705,12 @@ fn from_table(origin: &str, mut table: toml::Table, overrides: &[String]) -> Res
     }
     let sc: Scenario = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
         let path = e.path().to_string();
-        let inner = e.into_inner().to_string();
-        let inner = inner.lines().next().unwrap_or("").trim().to_string();
+        let inner = first_line(&e.into_inner().to_string());
+        // A kinded section's message starts with the key inside the section: join the paths.
+        let (path, inner) = match inner.strip_prefix('`').and_then(|r| r.split_once("`: ")) {
+            Some((key, rest)) if path != "." && !path.is_empty() => (format!("{path}.{key}"), rest.to_string()),
+            _ => (path, inner),
+        };
         if path == "." || path.is_empty() {
             Error::Input(format!("{origin}: {inner}"))
         } else {
@@ -495,6 +722,8 @@ fn from_table(origin: &str, mut table: toml::Table, overrides: &[String]) -> Res
 }
 
 /// `a.b.c=VALUE`: VALUE is read as a TOML value (number, bool, array, …), else as a string.
+/// Setting a section's `kind` to another kind starts that section afresh (the old kind's keys
+/// would not belong to the new one); later `--set`s fill it in.
 fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
     let (key, raw) = o.split_once('=').ok_or_else(|| Error::Input(format!("--set {o}: expected KEY=VALUE")))?;
     let key = key.trim();
@@ -511,9 +740,15 @@ fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
         let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
         cur = entry.as_table_mut().ok_or_else(|| Error::Input(format!("--set {o}: `{p}` is not a table")))?;
     }
-    cur.insert(parts[parts.len() - 1].to_string(), value);
+    let last = parts[parts.len() - 1];
+    if last == "kind" && parts.len() > 1 && cur.get("kind") != Some(&value) {
+        cur.clear();
+    }
+    cur.insert(last.to_string(), value);
     Ok(())
 }
+
+// ---- validation ---------------------------------------------------------------------------
 
 /// Validation helpers: each returns "key: what is wrong (got X)".
 fn finite(key: &str, v: f64) -> Result<(), String> {
@@ -527,9 +762,13 @@ fn non_negative(key: &str, v: f64) -> Result<(), String> {
     finite(key, v)?;
     if v >= 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be ≥ 0 (got {v})")) }
 }
+fn all_finite(key: &str, vs: &[f64]) -> Result<(), String> {
+    vs.iter().enumerate().try_for_each(|(i, v)| finite(&format!("{key}[{i}]"), *v))
+}
 
 impl Scenario {
-    /// Check every value; the message names the key and what is wrong.
+    /// Check every value; the message names the key and what is wrong. A scenario that passes
+    /// converts into the core's types ([`Scenario::model`]) without error.
     pub fn validate(&self) -> Result<(), String> {
         if self.name.trim().is_empty() {
             return Err("key `name`: must not be empty".into());
@@ -538,6 +777,27 @@ impl Scenario {
         if self.duration > 1e6 {
             return Err(format!("key `duration`: at most 1e6 s (got {})", self.duration));
         }
+        self.validate_timing()?;
+        self.validate_arm_and_camera()?;
+        self.validate_reference()?;
+        self.validate_controller()?;
+        let m = &self.monitor;
+        positive("monitor.lambda_m", m.lambda_m)?;
+        positive("monitor.lambda_c", m.lambda_c)?;
+        non_negative("monitor.offset", m.offset)?;
+        positive("monitor.a0", m.a0)?;
+        positive("monitor.a1", m.a1)?;
+        non_negative("noise.measurement_px", self.noise.measurement_px)?;
+        non_negative("noise.image_sigma", self.noise.image_sigma)?;
+        if self.noise.image_sigma > 128.0 {
+            return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
+        }
+        crate::tracker::check_window(self.tracker.window, Some((self.camera.width, self.camera.height)))
+            .map_err(|m| format!("key `tracker.window`: {m}"))?;
+        self.validate_plant()
+    }
+
+    fn validate_timing(&self) -> Result<(), String> {
         let t = &self.timing;
         positive("timing.fps", t.fps)?;
         if t.fps > 10_000.0 {
@@ -548,11 +808,14 @@ impl Scenario {
         if t.inner_step > 1.0 / t.fps {
             return Err(format!("key `timing.inner_step`: must not exceed the frame period 1/fps = {} s", 1.0 / t.fps));
         }
+        Ok(())
+    }
+
+    fn validate_arm_and_camera(&self) -> Result<(), String> {
         let a = &self.arm;
         positive("arm.l1", a.l1)?;
         positive("arm.l2", a.l2)?;
-        finite("arm.theta0[0]", a.theta0[0])?;
-        finite("arm.theta0[1]", a.theta0[1])?;
+        all_finite("arm.theta0", &a.theta0)?;
         positive("arm.max_joint_speed", a.max_joint_speed)?;
         positive("arm.singular_threshold", a.singular_threshold)?;
         if a.singular_threshold >= 1.0 {
@@ -574,8 +837,7 @@ impl Scenario {
             ("camera.initial_image", c.initial_image),
         ] {
             if let Some(p) = p {
-                finite(&format!("{k}[0]"), p[0])?;
-                finite(&format!("{k}[1]"), p[1])?;
+                all_finite(k, &p)?;
             }
         }
         if c.axis_world.is_some() && c.initial_image.is_some() {
@@ -620,27 +882,32 @@ impl Scenario {
                 }
             }
         }
-        let r = &self.reference;
-        if r.gamma.is_empty() {
+        Ok(())
+    }
+
+    fn validate_reference(&self) -> Result<(), String> {
+        let gamma = self.reference.gamma();
+        if gamma.is_empty() {
             return Err("key `reference.gamma`: must not be empty (its length is the output dimension)".into());
         }
-        for (i, g) in r.gamma.iter().enumerate() {
+        for (i, g) in gamma.iter().enumerate() {
             positive(&format!("reference.gamma[{i}]"), *g)?;
         }
-        non_negative("reference.radius", r.radius)?;
-        finite("reference.omega", r.omega)?;
-        finite("reference.amplitude", r.amplitude)?;
-        match r.kind.as_str() {
-            "circle" if r.gamma.len() != 2 => {
-                return Err(format!("key `reference.gamma`: a circle needs l = 2 (got {} values)", r.gamma.len()));
+        match &self.reference {
+            ReferenceSpec::Circle(c) => {
+                non_negative("reference.radius", c.radius)?;
+                finite("reference.omega", c.omega)
             }
-            "circle" | "sine" | "hold" => {}
-            k => return Err(format!("key `reference.kind`: unknown '{k}' (circle, sine, hold)")),
+            ReferenceSpec::Sine(s) => {
+                finite("reference.amplitude", s.amplitude)?;
+                finite("reference.omega", s.omega)
+            }
+            ReferenceSpec::Hold(_) => Ok(()),
         }
-        let k = &self.controller;
-        if k.kind != "smc" {
-            return Err(format!("key `controller.kind`: unknown '{}' (smc)", k.kind));
-        }
+    }
+
+    fn validate_controller(&self) -> Result<(), String> {
+        let ControllerSpec::Smc(k) = &self.controller;
         positive("controller.c", k.c)?;
         positive("controller.c_d", k.c_d)?;
         non_negative("controller.delta", k.delta)?;
@@ -656,66 +923,33 @@ impl Scenario {
         if k.initial_q >= set.len() {
             return Err(format!("key `controller.initial_q`: {} but the set has {} matrices", k.initial_q, set.len()));
         }
-        let m = &self.monitor;
-        positive("monitor.lambda_m", m.lambda_m)?;
-        positive("monitor.lambda_c", m.lambda_c)?;
-        non_negative("monitor.offset", m.offset)?;
-        positive("monitor.a0", m.a0)?;
-        positive("monitor.a1", m.a1)?;
-        non_negative("noise.measurement_px", self.noise.measurement_px)?;
-        non_negative("noise.image_sigma", self.noise.image_sigma)?;
-        if self.noise.image_sigma > 128.0 {
-            return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
-        }
-        let tr = &self.tracker;
-        if tr.window < 8 || tr.window > c.width.min(c.height) {
-            return Err(format!(
-                "key `tracker.window`: must be in 8..={} px, the frame's smaller side (got {})",
-                c.width.min(c.height),
-                tr.window
-            ));
-        }
-        if !["cpu", "gpu", "auto"].contains(&tr.path.as_str()) {
-            return Err(format!("key `tracker.path`: unknown '{}' (cpu, gpu, auto)", tr.path));
-        }
-        let p = &self.plant;
-        let want_dim = match p.kind.as_str() {
-            "visual-servo" => 2,
-            "nonlinear-mimo" => {
+        Ok(())
+    }
+
+    fn validate_plant(&self) -> Result<(), String> {
+        match &self.plant {
+            PlantSpec::VisualServo(_) => {}
+            PlantSpec::NonlinearMimo(p) => {
                 finite("plant.kp_rotation", p.kp_rotation)?;
                 positive("plant.kp_scale[0]", p.kp_scale[0])?;
                 positive("plant.kp_scale[1]", p.kp_scale[1])?;
-                if p.eta0.len() != 2 {
-                    return Err(format!("key `plant.eta0`: nonlinear-mimo has η ∈ ℝ² (got {} values)", p.eta0.len()));
-                }
-                2
+                all_finite("plant.eta0", &p.eta0)?;
+                all_finite("plant.y0", &p.y0)?;
             }
-            "siso-unknown-sign" => {
+            PlantSpec::SisoUnknownSign(p) => {
                 finite("plant.kp", p.kp)?;
                 if p.kp == 0.0 {
                     return Err("key `plant.kp`: must not be 0 (det K_p ≠ 0, (A1))".into());
                 }
-                if p.eta0.len() != 1 {
-                    return Err(format!("key `plant.eta0`: siso-unknown-sign has η ∈ ℝ (got {} values)", p.eta0.len()));
-                }
-                1
+                all_finite("plant.eta0", &p.eta0)?;
+                all_finite("plant.y0", &p.y0)?;
             }
-            k => {
-                return Err(format!(
-                    "key `plant.kind`: unknown '{k}' (visual-servo, nonlinear-mimo, siso-unknown-sign)"
-                ));
-            }
-        };
-        if p.kind != "visual-servo" && p.y0.len() != want_dim {
-            return Err(format!("key `plant.y0`: expected {want_dim} values (got {})", p.y0.len()));
         }
-        for (i, v) in p.eta0.iter().chain(&p.y0).enumerate() {
-            finite(&format!("plant initial state [{i}]"), *v)?;
-        }
-        if self.dim() != want_dim {
+        let want = self.plant.dim();
+        if self.dim() != want {
             return Err(format!(
-                "key `reference.gamma`: the {} plant has l = {want_dim} outputs (got {} values)",
-                p.kind,
+                "key `reference.gamma`: the {} plant has l = {want} outputs (got {} values)",
+                self.plant.kind(),
                 self.dim()
             ));
         }
@@ -724,18 +958,16 @@ impl Scenario {
 
     /// Output dimension l (length of `reference.gamma`).
     pub fn dim(&self) -> usize {
-        self.reference.gamma.len()
+        self.reference.gamma().len()
     }
 
     /// The pre-compensator set, checked.
     pub fn precompensators(&self) -> Result<PreCompensators, String> {
         let key = "key `controller.precompensators`";
-        match &self.controller.precompensators {
-            PreCompSpec::Named(n) if n == "image-plane" => Ok(PreCompensators::image_plane()),
-            PreCompSpec::Named(n) if n == "sign" => Ok(PreCompensators::sign()),
-            PreCompSpec::Named(n) => {
-                Err(format!("{key}: unknown set '{n}' (image-plane, sign, or a list of matrices)"))
-            }
+        let ControllerSpec::Smc(k) = &self.controller;
+        match &k.precompensators {
+            PreCompSpec::Named(PreCompSet::ImagePlane) => Ok(PreCompensators::image_plane()),
+            PreCompSpec::Named(PreCompSet::Sign) => Ok(PreCompensators::sign()),
             PreCompSpec::Explicit(list) => {
                 let mut mats = Vec::new();
                 for (i, rows) in list.iter().enumerate() {
@@ -749,6 +981,8 @@ impl Scenario {
             }
         }
     }
+
+    // ---- the one conversion into the core's types ---------------------------------------
 
     /// The arm.
     pub fn arm(&self) -> Arm {
@@ -776,87 +1010,116 @@ impl Scenario {
         cam.axis_world = match (c.axis_world, c.initial_image) {
             (Some(a), _) => Vector2::from(a),
             (None, Some(y)) => cam.axis_for(c.psi.initial, disc0, Vector2::from(y)),
+            // Neither given: the optical axis passes through the disc at t = 0.
             (None, None) => disc0,
         };
         cam
     }
 
-    /// The ψ schedule.
-    pub fn psi_schedule(&self) -> PsiSchedule {
-        PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() }
-    }
-
-    /// The reference model (4) with its input.
-    pub fn reference_model(&self) -> ReferenceModel {
-        let r = &self.reference;
-        let signal = match r.kind.as_str() {
-            "circle" => ReferenceSignal::Circle { radius: r.radius, omega: r.omega },
-            "sine" => ReferenceSignal::Sine { amplitude: r.amplitude, omega: r.omega },
-            _ => ReferenceSignal::Hold,
-        };
-        ReferenceModel::new(DVector::from_vec(r.gamma.clone()), signal)
-    }
-
-    /// The paper's controller as configured (the scenario must have been validated).
-    pub fn controller(&self) -> SmcMonitor {
-        let k = &self.controller;
-        let m = &self.monitor;
-        SmcMonitor::new(
-            self.reference_model(),
-            Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
-            UnitVectorControl { epsilon: k.epsilon },
-            self.precompensators().unwrap_or_else(|_| PreCompensators::image_plane()),
-            MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
-            k.initial_q,
-        )
-    }
-
-    /// The visual servo (arm + camera), or one of the normal-form plants.
-    pub fn is_visual_servo(&self) -> bool {
-        self.plant.kind == "visual-servo"
-    }
-
-    /// A normal-form plant and the bounds its author gives the controller (None for the visual
-    /// servo).
-    pub fn normal_form_plant(&self) -> Option<(crate::plant::NormalForm, crate::plant::Bounds)> {
-        let p = &self.plant;
-        let two = |v: &[f64]| [v.first().copied().unwrap_or(0.0), v.get(1).copied().unwrap_or(0.0)];
-        match p.kind.as_str() {
-            "nonlinear-mimo" => Some(crate::plant::nonlinear_mimo(p.kp_rotation, p.kp_scale, two(&p.eta0), two(&p.y0))),
-            "siso-unknown-sign" => Some(crate::plant::siso(
-                p.kp,
-                p.eta0.first().copied().unwrap_or(0.0),
-                p.y0.first().copied().unwrap_or(0.0),
-            )),
-            _ => None,
+    /// The visual servo: arm, camera and ψ schedule (whatever `plant.kind` says; the rendered
+    /// sensor and `render` use it to draw the scene).
+    pub fn visual_servo(&self) -> VisualServo {
+        VisualServo {
+            arm: self.arm(),
+            camera: self.camera(),
+            psi: PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() },
+            theta0: self.theta0(),
         }
     }
 
-    /// The plant loop's timing (normal-form plants).
-    pub fn plant_loop(&self) -> crate::sim::PlantLoop {
-        crate::sim::PlantLoop {
-            period: 1.0 / self.timing.fps,
+    /// The loop's timing.
+    pub fn timing(&self) -> Timing {
+        Timing {
+            fps: self.timing.fps,
             latency: self.timing.latency,
             inner_step: self.timing.inner_step,
             duration: self.duration,
-            noise_sigma: self.noise.measurement_px,
-            seed: self.seed,
         }
     }
 
     /// The tracker's settings.
-    pub fn tracker_config(&self) -> crate::tracker::TrackerConfig {
-        crate::tracker::TrackerConfig {
-            window: self.tracker.window,
-            threshold: self.tracker.threshold,
-            ..Default::default()
-        }
+    pub fn tracker_config(&self) -> TrackerConfig {
+        TrackerConfig { window: self.tracker.window, threshold: self.tracker.threshold, ..Default::default() }
+    }
+
+    /// Everything a run needs, as the core's plain types. The one conversion from a scenario:
+    /// it validates first, so nothing is defaulted silently.
+    pub fn model(&self) -> Result<Model, Error> {
+        self.validate().map_err(|m| Error::Input(format!("scenario {}: {m}", self.name)))?;
+        let r = &self.reference;
+        let (signal, gamma) = match r {
+            ReferenceSpec::Circle(c) => (ReferenceSignal::Circle { radius: c.radius, omega: c.omega }, r.gamma()),
+            ReferenceSpec::Sine(s) => (ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega }, r.gamma()),
+            ReferenceSpec::Hold(_) => (ReferenceSignal::Hold, r.gamma()),
+        };
+        let ControllerSpec::Smc(k) = &self.controller;
+        let m = &self.monitor;
+        let controller = SmcMonitor::new(
+            ReferenceModel::new(DVector::from_row_slice(gamma), signal),
+            Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
+            UnitVectorControl { epsilon: k.epsilon },
+            self.precompensators().map_err(Error::Input)?,
+            MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
+            k.initial_q,
+        );
+        let (plant, controller) = match &self.plant {
+            PlantSpec::VisualServo(_) => (PlantModel::VisualServo(self.visual_servo()), controller),
+            PlantSpec::NonlinearMimo(p) => {
+                let (plant, bounds) = crate::plant::nonlinear_mimo(p.kp_rotation, p.kp_scale, p.eta0, p.y0);
+                (PlantModel::NormalForm(plant), controller.with_bounds(Arc::new(bounds)))
+            }
+            PlantSpec::SisoUnknownSign(p) => {
+                let (plant, bounds) = crate::plant::siso(p.kp, p.eta0[0], p.y0[0]);
+                (PlantModel::NormalForm(plant), controller.with_bounds(Arc::new(bounds)))
+            }
+        };
+        Ok(Model {
+            timing: self.timing(),
+            plant,
+            controller,
+            measurement_sigma: self.noise.measurement_px,
+            seed: self.seed,
+        })
     }
 
     /// The complete TOML of this scenario (what `scenario show` prints).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
     }
+}
+
+/// The plant of a run.
+#[derive(Clone)]
+pub enum PlantModel {
+    /// The arm seen by the camera.
+    VisualServo(VisualServo),
+    /// A plant in the normal form (1)–(2).
+    NormalForm(NormalForm),
+}
+
+impl PlantModel {
+    /// As the loop sees it.
+    pub fn as_plant(&self) -> &dyn Plant {
+        match self {
+            PlantModel::VisualServo(p) => p,
+            PlantModel::NormalForm(p) => p,
+        }
+    }
+}
+
+/// One run's configuration as the core's plain types, from [`Scenario::model`]. Holds the
+/// controller's state: build a new one for each run.
+pub struct Model {
+    /// Samples, latency, integration step, duration.
+    pub timing: Timing,
+    /// The plant.
+    pub plant: PlantModel,
+    /// The controller (with the plant author's bounds for normal-form plants).
+    pub controller: SmcMonitor,
+    /// σ of the ideal sensor's noise.
+    pub measurement_sigma: f64,
+    /// Seed of every noise stream.
+    pub seed: u64,
 }
 
 #[cfg(test)]
@@ -884,11 +1147,19 @@ mod tests {
             ("[arm]\nbogus = 1", "bogus"),
             ("[controller]\nprecompensators = []", "precompensators"),
             ("[controller]\nprecompensators = [[[1.0, 0.0]]]", "precompensators"),
+            ("[controller]\nprecompensators = \"diagonal\"", "controller.precompensators"),
+            ("[controller]\nkind = \"pid\"", "controller.kind"),
+            ("[controller]\nc = \"x\"", "controller.c"),
             (
                 "[[camera.psi.events]]\nkind = \"step\"\nt = 5\nto = 1\n[[camera.psi.events]]\nkind = \"step\"\nt = 2\nto = 0",
                 "events[1]",
             ),
             ("[reference]\ngamma = [1.0, 0.0]", "reference.gamma[1]"),
+            ("[reference]\nkind = \"sine\"\nradius = 3", "reference.radius"),
+            ("[reference]\nkind = \"spiral\"", "reference.kind"),
+            ("[plant]\nkp = nan", "plant.kp"),
+            ("[plant]\nkind = \"nonlinear-mimo\"\neta0 = [1.0]", "plant.eta0"),
+            ("[plant]\nkind = \"nonlinear-mimo\"\nkp_rotation = nan", "plant.kp_rotation"),
             ("duration = = 3", "line 1"),
         ];
         for (text, want) in cases {
@@ -901,10 +1172,29 @@ mod tests {
     #[test]
     fn overrides_apply_and_are_validated() {
         let sc = load("paper", &["controller.c=3".into(), "camera.psi.initial=0.5".into()]).unwrap();
-        assert_eq!(sc.controller.c, 3.0);
+        let ControllerSpec::Smc(k) = &sc.controller;
+        assert_eq!(k.c, 3.0);
         assert_eq!(sc.camera.psi.initial, 0.5);
         assert!(load("paper", &["controller.c=-3".into()]).is_err());
         assert!(load("paper", &["nokey".into()]).is_err());
         assert!(load("nope", &[]).is_err());
+        // A new kind starts its section afresh, with that kind's defaults.
+        let sc = load("paper", &["reference.kind=\"hold\"".into()]).unwrap();
+        assert_eq!(sc.reference, ReferenceSpec::Hold(HoldRef::default()));
+        let e = load("paper", &["plant.kp=nan".into()]).unwrap_err().to_string();
+        assert!(e.contains("plant.kp") && e.contains("unknown field"), "{e}");
+    }
+
+    #[test]
+    fn the_model_is_the_scenario() {
+        let sc = builtin("nonlinear-mimo").unwrap();
+        let m = sc.model().unwrap();
+        assert_eq!(m.plant.as_plant().dim(), 2);
+        assert_eq!(m.plant.as_plant().initial_state().as_slice(), &[2.0, -1.0, 0.5, -0.3]);
+        assert_eq!(m.timing.frames(), 30_001);
+        let sc = builtin("paper").unwrap();
+        let PlantModel::VisualServo(vs) = sc.model().unwrap().plant else { panic!("visual servo") };
+        let y = vs.camera.projection(sc.camera.psi.initial).project(vs.arm.forward(vs.theta0));
+        assert!((y - Vector2::new(330.0, 275.0)).norm() < 1e-9);
     }
 }

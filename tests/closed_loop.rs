@@ -5,24 +5,30 @@
 use nalgebra::DMatrix;
 use smc_servo::control::is_hurwitz;
 use smc_servo::scenario::{self, Scenario};
-use smc_servo::sim::{self, FrameRecord, IdealSensor, LoopConfig, RunResult};
+use smc_servo::sim::{self, FrameRecord, IdealSensor, RunResult};
 
 /// Run a scenario with ideal measurement, checking (16) |e| ≤ φ_m at every sample.
 fn run_checked(sc: &Scenario) -> RunResult {
-    let cfg = LoopConfig::from_scenario(sc);
-    let mut c = sc.controller();
-    let mut sensor = IdealSensor::new(sc.noise.measurement_px, sc.seed);
-    let mut bad = Vec::new();
+    run_with_norms(sc).0
+}
+
+/// The same, with |e| of every frame.
+fn run_with_norms(sc: &Scenario) -> (RunResult, Vec<f64>) {
+    let model = sc.model().expect("model");
+    let mut c = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
+    let (mut bad, mut norms) = (Vec::new(), Vec::new());
     let mut obs = |r: &FrameRecord| {
         let c = &r.control;
         if c.e_norm > c.phi_m || !c.e_norm.is_finite() || c.u.iter().any(|u| !u.is_finite()) {
-            bad.push((r.scene.t, c.e_norm, c.phi_m));
+            bad.push((r.sample.t, c.e_norm, c.phi_m));
         }
+        norms.push(c.e_norm);
         Ok(())
     };
-    let res = sim::run(&cfg, &mut c, &mut sensor, &mut obs, None).expect("run");
+    let res = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None).expect("run");
     assert!(bad.is_empty(), "{}: (16) violated or non-finite at {:?}", sc.name, &bad[..bad.len().min(5)]);
-    res
+    (res, norms)
 }
 
 fn kp_dmatrix(sc: &Scenario, psi: f64) -> DMatrix<f64> {
@@ -57,7 +63,7 @@ fn psi_grid_converges_with_ideal_measurement() {
         assert!(res.switches.len() <= 4, "ψ = {deg}°: {} switches", res.switches.len());
         let s = sc.precompensators().unwrap().get(res.final_q).clone();
         assert!(is_hurwitz(&(-(kp_dmatrix(&sc, psi) * s))), "ψ = {deg}°: final S{} not stabilising", res.final_q);
-        let (rms, _) = res.residual(10.0);
+        let rms = res.residual().rms;
         assert!(rms < 10.0, "ψ = {deg}°: RMS |e| = {rms:.2} px");
         let last = res.switches.last().map_or(0.0, |s| s.t);
         eprintln!(
@@ -87,7 +93,8 @@ fn paper_switch_sequence_and_residual() {
             .chain(res.switches.iter().map(|s| s.to))
             .collect();
         assert_eq!(seq, vec![0, 1, 2, 3, 0], "seed {seed}");
-        let (rms, max) = res.residual(10.0);
+        let r = res.residual();
+        let (rms, max) = (r.rms, r.max);
         assert!(rms < 3.0 && max < 8.0, "seed {seed}: residual rms {rms:.2} max {max:.2}");
     }
 }
@@ -99,17 +106,17 @@ fn aligned_needs_no_switch() {
         sc.seed = seed;
         let res = run_checked(&sc);
         assert!(res.switches.is_empty(), "seed {seed}: {:?}", res.switches);
-        assert!(res.residual(10.0).0 < 3.0);
+        assert!(res.residual().rms < 3.0);
     }
 }
 
 #[test]
 fn same_seed_same_run_other_seed_other_noise() {
     let sc = scenario::builtin("paper").unwrap();
-    let a = run_checked(&sc);
-    let b = run_checked(&sc);
+    let a = run_with_norms(&sc);
+    let b = run_with_norms(&sc);
     assert_eq!(a, b);
     let mut sc2 = sc.clone();
     sc2.seed += 1;
-    assert_ne!(run_checked(&sc2).error_norms, a.error_norms);
+    assert_ne!(run_with_norms(&sc2).1, a.1);
 }

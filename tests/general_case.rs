@@ -1,13 +1,10 @@
 //! The paper's general case: nonlinear MIMO plants with an unmeasured inverse system, and the
 //! SISO unknown-sign case, through the library API.
 
-use std::sync::Arc;
-
 use nalgebra::DMatrix;
 use smc_servo::control::is_hurwitz;
-use smc_servo::plant::Plant;
-use smc_servo::scenario::{self, Scenario};
-use smc_servo::sim::{self, PlantRecord, RunResult};
+use smc_servo::scenario::{self, PlantSpec, Scenario};
+use smc_servo::sim::{self, FrameRecord, IdealSensor, RunResult};
 
 struct Outcome {
     res: RunResult,
@@ -18,26 +15,29 @@ struct Outcome {
 }
 
 fn run(sc: &Scenario) -> Outcome {
-    let (plant, bounds) = sc.normal_form_plant().expect("a normal-form plant");
-    let mut c = sc.controller().with_bounds(Arc::new(bounds));
+    let model = sc.model().expect("model");
+    let mut c = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
     let (mut bad, mut max_abs, mut max_eta, mut rho_tail) = (Vec::new(), 0.0f64, 0.0f64, 0.0f64);
     let tail_from = sc.duration - 10.0;
-    let mut obs = |r: &PlantRecord| {
+    let mut obs = |r: &FrameRecord| {
+        let t = r.sample.t;
         if r.control.e_norm > r.control.phi_m {
-            bad.push(r.t);
+            bad.push(t);
         }
-        let finite = r.y.iter().chain(r.control.u.iter()).all(|v| v.is_finite()) && r.control.phi_m.is_finite();
-        assert!(finite, "{}: non-finite signal at t = {}", sc.name, r.t);
-        max_abs = max_abs.max(r.y_true.amax()).max(r.control.u.amax());
-        max_eta = max_eta.max(r.eta_norm);
-        if r.t >= tail_from {
+        let y = r.measurement.y.as_ref().expect("the ideal sensor always measures");
+        let finite = y.iter().chain(r.control.u.iter()).all(|v| v.is_finite()) && r.control.phi_m.is_finite();
+        assert!(finite, "{}: non-finite signal at t = {t}", sc.name);
+        max_abs = max_abs.max(r.sample.truth.y.amax()).max(r.control.u.amax());
+        max_eta = max_eta.max(r.sample.truth.eta_norm);
+        if t >= tail_from {
             rho_tail = rho_tail.max(r.control.rho);
         }
         Ok(())
     };
-    let res = sim::run_plant(&sc.plant_loop(), &plant, &mut c, &mut obs, None).expect("no finite escape");
+    let res =
+        sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None).expect("no finite escape");
     assert!(bad.is_empty(), "{}: (16) violated at {:?}", sc.name, &bad[..bad.len().min(5)]);
-    let _ = plant.dim();
     Outcome { res, max_abs, max_eta, rho_tail }
 }
 
@@ -69,10 +69,8 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
             let rot = -std::f64::consts::PI + i as f64 * std::f64::consts::PI / 6.0 + 0.1;
             for (label, eta0, y0) in inits {
                 let mut sc = base.clone();
-                sc.plant.kp_rotation = rot;
-                sc.plant.kp_scale = scale;
-                sc.plant.eta0 = eta0.to_vec();
-                sc.plant.y0 = y0.to_vec();
+                let PlantSpec::NonlinearMimo(p) = &mut sc.plant else { panic!("nonlinear-mimo") };
+                (p.kp_rotation, p.kp_scale, p.eta0, p.y0) = (rot, scale, eta0, y0);
                 let what = format!("rot {rot:.2}, scale {scale:?}, {label}");
                 let o = run(&sc);
                 let n = o.res.switches.len();
@@ -87,7 +85,7 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
                 let s = sc.precompensators().unwrap().get(o.res.final_q).clone();
                 assert!(is_hurwitz(&(-(&kp * s))), "{what}: final S{} not stabilising", o.res.final_q);
                 assert!(o.max_abs < 1e3 && o.max_eta < 1e3, "{what}: signals up to {} / η {}", o.max_abs, o.max_eta);
-                let (rms, _) = o.res.residual(10.0);
+                let rms = o.res.residual().rms;
                 assert!(rms < sc.monitor.offset, "{what}: RMS |e| over the last 10 s = {rms} > offset");
                 let phi = rot + smc_servo::plant::IMAGE_PLANE_ANGLES[o.res.final_q];
                 let misalign = phi.sin().atan2(phi.cos()).abs();
@@ -119,12 +117,14 @@ fn siso_unknown_sign_both_signs() {
     let base = scenario::builtin("siso-unknown-sign").unwrap();
     for kp in [2.0, -2.0, 0.7, -0.7] {
         let mut sc = base.clone();
-        sc.plant.kp = kp;
-        sc.controller.c = 1.0 / 0.7_f64.min(kp.abs());
+        let PlantSpec::SisoUnknownSign(p) = &mut sc.plant else { panic!("siso") };
+        p.kp = kp;
+        let scenario::ControllerSpec::Smc(k) = &mut sc.controller;
+        k.c = 1.0 / 0.7_f64.min(kp.abs());
         let o = run(&sc);
         let s = sc.precompensators().unwrap().get(o.res.final_q)[(0, 0)];
         assert!(is_hurwitz(&DMatrix::from_element(1, 1, -kp * s)), "k_p = {kp}: final S = {s}");
-        let (rms, _) = o.res.residual(10.0);
+        let rms = o.res.residual().rms;
         let band = kp.abs() * o.rho_tail / sc.timing.fps;
         assert!(rms < band, "k_p = {kp}: RMS {rms} > |k_p| ρ T = {band}");
         // S₀ = −1 is right exactly when k_p < 0.
@@ -161,40 +161,38 @@ fn general_scenarios_run_from_the_command_line() {
     }
 }
 
-/// The visual servo is one implementation of the plant interface: the generic plant loop on the
-/// arm + camera gives the run of the visual-servo loop (ideal measurement, no noise, no
-/// latency, fixed ψ).
+/// The visual servo is one plant of the loop: with the arm away from its singularities and
+/// joint-speed limit, its output obeys ẏ = K_p u (22), so a command held over one period moves
+/// the disc's image by K_p u T, as the normal form (1)–(2) with φ₁ = 0 says. Checked at every
+/// frame of the paper's run at a fixed ψ (no latency, no noise), against the loop's own samples.
 #[test]
-fn the_visual_servo_through_the_plant_interface() {
-    use smc_servo::plant::ArmCameraPlant;
-    use smc_servo::sim::{FrameRecord, IdealSensor, LoopConfig, PlantLoop};
+fn the_visual_servo_is_a_plant_in_normal_form() {
     let sc = scenario::load(
         "paper-fixed",
         &["timing.latency=0.0".into(), "noise.measurement_px=0.0".into(), "duration=20.0".into()],
     )
     .unwrap();
-    let cfg = LoopConfig::from_scenario(&sc);
-    let mut c1 = sc.controller();
+    let model = sc.model().unwrap();
+    let kp = sc.camera().kp(sc.camera.psi.initial);
+    let period = model.timing.period();
+    let mut c = model.controller;
     let mut sensor = IdealSensor::new(0.0, sc.seed);
-    let a = sim::run(&cfg, &mut c1, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).unwrap();
-    let plant = ArmCameraPlant {
-        arm: sc.arm(),
-        theta0: sc.theta0(),
-        projection: sc.camera().projection(sc.camera.psi.initial),
+    let mut prev: Option<(nalgebra::DVector<f64>, nalgebra::DVector<f64>, bool)> = None;
+    let (mut worst, mut checked) = (0.0f64, 0);
+    let mut obs = |r: &FrameRecord| {
+        if let Some((y, u, _)) = prev.take().filter(|(_, _, limited)| !limited) {
+            let moved = &r.sample.truth.y - &y;
+            let want = kp * nalgebra::Vector2::new(u[0], u[1]) * period;
+            worst = worst.max((moved[0] - want[0]).hypot(moved[1] - want[1]));
+            checked += 1;
+        }
+        prev = Some((r.sample.truth.y.clone(), r.control.u.clone(), r.flags.saturated || r.flags.damped));
+        Ok(())
     };
-    let pl = PlantLoop {
-        period: 1.0 / cfg.fps,
-        latency: 0.0,
-        inner_step: cfg.inner_step,
-        duration: cfg.duration,
-        noise_sigma: 0.0,
-        seed: 1,
-    };
-    let mut c2 = sc.controller();
-    let b = sim::run_plant(&pl, &plant, &mut c2, &mut |_: &PlantRecord| Ok(()), None).unwrap();
-    let seq = |r: &RunResult| r.switches.iter().map(|s| s.to).collect::<Vec<_>>();
-    assert_eq!(seq(&a), seq(&b));
-    assert_eq!(a.frames, b.frames);
-    let worst = a.error_norms.iter().zip(&b.error_norms).map(|(x, y)| (x.1 - y.1).abs()).fold(0.0, f64::max);
-    assert!(worst < 1e-6, "|e| differs by up to {worst} px");
+    let res = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None).unwrap();
+    let seq: Vec<usize> = res.switches.iter().map(|s| s.to).collect();
+    assert_eq!(seq, [1, 2, 3]);
+    assert!(checked > 500, "{checked} frames checked");
+    // RK4 at 1 ms on the arm: measured 1e-9 px per frame.
+    assert!(worst < 1e-6, "y moved off K_p u T by up to {worst} px");
 }

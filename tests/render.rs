@@ -7,15 +7,20 @@
 
 use image::RgbaImage;
 use nalgebra::Vector2;
-use smc_servo::gpu::{self, BackendChoice, Gpu};
-use smc_servo::render::{FrameSpec, Rect, Renderer};
+mod common;
+
+use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::rect::Rect;
+use smc_servo::render::{FrameSpec, Renderer};
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
 
-const BACKENDS: [BackendChoice; 2] = [BackendChoice::Vulkan, BackendChoice::Gl];
-
-fn backends() -> Vec<(BackendChoice, Gpu)> {
-    BACKENDS.iter().filter_map(|&b| gpu::for_tests(b).map(|g| (b, g))).collect()
+/// The adapters of both drivers; each one missing is reported as a skip of `test`.
+fn backends(test: &str) -> Vec<(BackendChoice, Gpu)> {
+    [BackendChoice::Vulkan, BackendChoice::Gl]
+        .iter()
+        .filter_map(|&b| common::gpu_for(test, b).map(|g| (b, g)))
+        .collect()
 }
 
 fn spec(theta: [f64; 2], psi: f64) -> FrameSpec {
@@ -56,7 +61,7 @@ fn golden_images() {
     let fail_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/golden-failures");
     let bless = std::env::var_os("BLESS").is_some();
     let mut failures = Vec::new();
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("golden_images") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         for (name, theta, psi) in golden_cases() {
             let img = render_full(&gpu, &mut r, &spec(theta, psi));
@@ -104,7 +109,7 @@ fn golden_images() {
 
 #[test]
 fn disc_centroid_is_the_analytic_projection() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("disc_centroid_is_the_analytic_projection") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut rng = Rng::new(42, 7);
         let mut n = 0;
@@ -135,7 +140,7 @@ fn disc_centroid_is_the_analytic_projection() {
 
 #[test]
 fn noise_statistics_and_reproducibility() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("noise_statistics_and_reproducibility") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], std::f64::consts::PI);
         s.look.grid_spacing = 1e5; // no grid line in view: a flat plate
@@ -166,7 +171,7 @@ fn noise_statistics_and_reproducibility() {
 
 #[test]
 fn scissor_window_equals_full_render() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("scissor_window_equals_full_render") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], 2.3);
         s.noise_sigma = 6.0;
@@ -193,7 +198,7 @@ fn scissor_window_equals_full_render() {
 
 #[test]
 fn plate_edges_and_outside_are_drawn_where_in_view() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("plate_edges_and_outside_are_drawn_where_in_view") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], 2.3);
         let inside = s.wrist;
@@ -216,7 +221,7 @@ fn plate_edges_and_outside_are_drawn_where_in_view() {
 /// The CPU's copy of the noise gives exactly the GPU's noisy bytes.
 #[test]
 fn cpu_noise_equals_gpu_noise_byte_for_byte() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("cpu_noise_equals_gpu_noise_byte_for_byte") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         for (sigma, frame) in [(8.0, 3u64), (4.0, 17), (30.0, 1)] {
             let mut s = spec([0.6, 2.2], 2.3);

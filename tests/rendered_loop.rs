@@ -4,11 +4,12 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use smc_servo::gpu::{self, BackendChoice};
+mod common;
+
+use smc_servo::gpu::BackendChoice;
 use smc_servo::scenario;
-use smc_servo::sim::{
-    self, FrameRecord, FullFrames, IdealSensor, LoopConfig, RenderedSensor, TrackStatus, TrackerPath,
-};
+use smc_servo::sensor::{FullFrames, RenderedConfig, RenderedSensor, TrackerPath};
+use smc_servo::sim::{self, FrameRecord, IdealSensor, TrackStatus};
 
 fn tmp(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("loop").join(name);
@@ -25,48 +26,40 @@ fn run(args: &[&str]) -> Output {
 /// 1 px of the ideal-measurement run, tracking error RMS ≤ 0.3 px; on both tracker paths.
 #[test]
 fn paper_rendered_matches_the_ideal_run() {
-    let Some(gpu) = gpu::for_tests(BackendChoice::Auto) else { return };
+    let Some(gpu) = common::gpu_for("paper_rendered_matches_the_ideal_run", BackendChoice::Auto) else { return };
     let sc = scenario::builtin("paper").unwrap();
-    let cfg = LoopConfig::from_scenario(&sc);
     let ideal = {
-        let mut c = sc.controller();
-        let mut s = IdealSensor::new(sc.noise.measurement_px, sc.seed);
-        sim::run(&cfg, &mut c, &mut s, &mut |_: &FrameRecord| Ok(()), None).unwrap()
+        let m = sc.model().unwrap();
+        let mut c = m.controller;
+        let mut s = IdealSensor::new(m.measurement_sigma, m.seed);
+        sim::run(&m.timing, m.plant.as_plant(), &mut c, &mut s, &mut |_: &FrameRecord| Ok(()), None).unwrap()
     };
     for path in [TrackerPath::Cpu, TrackerPath::Gpu] {
-        let mut c = sc.controller();
-        let mut s = RenderedSensor::new(
-            &gpu,
-            sc.camera().size,
-            sc.arm(),
-            sc.noise.image_sigma,
-            sc.seed,
-            sc.tracker_config(),
-            path,
-            FullFrames::Never,
-        )
-        .unwrap();
+        let m = sc.model().unwrap();
+        let mut c = m.controller;
+        let cfg = RenderedConfig { path, ..RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never) };
+        let mut s = RenderedSensor::new(&gpu, cfg).unwrap();
         let (mut sq, mut n, mut bad) = (0.0, 0usize, Vec::new());
         let mut obs = |r: &FrameRecord| {
             if r.control.e_norm > r.control.phi_m {
-                bad.push(r.scene.t);
+                bad.push(r.sample.t);
             }
-            if let Some(y) = r.measurement.y {
-                sq += (y - r.scene.disc_px).norm_squared();
+            if let Some(y) = &r.measurement.y {
+                sq += (y - &r.sample.truth.y).norm_squared();
                 n += 1;
             }
             assert!(r.measurement.y.is_some() || r.measurement.status == TrackStatus::Lost);
             Ok(())
         };
-        let res = sim::run(&cfg, &mut c, &mut s, &mut obs, None).unwrap();
+        let res = sim::run(&m.timing, m.plant.as_plant(), &mut c, &mut s, &mut obs, None).unwrap();
         assert!(bad.is_empty(), "{path:?}: (16) violated at {bad:?}");
         let seq: Vec<usize> = std::iter::once(res.switches.first().map_or(0, |s| s.from))
             .chain(res.switches.iter().map(|s| s.to))
             .collect();
         assert_eq!(seq, vec![0, 1, 2, 3, 0], "{path:?}");
         let track_rms = (sq / n as f64).sqrt();
-        let (rms, _) = res.residual(10.0);
-        let (ideal_rms, _) = ideal.residual(10.0);
+        let rms = res.residual().rms;
+        let ideal_rms = ideal.residual().rms;
         eprintln!(
             "{path:?}: residual {rms:.3} px (ideal {ideal_rms:.3}), tracking rms {track_rms:.4} px, {} lost",
             res.lost_frames
@@ -76,10 +69,10 @@ fn paper_rendered_matches_the_ideal_run() {
     }
 }
 
-fn skip_without_gpu(o: &Output) -> bool {
+fn skip_without_gpu(test: &str, o: &Output) -> bool {
     if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
-        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter");
-        eprintln!("SKIPPED: no GPU adapter");
+        assert!(!common::in_ci(), "CI requires a GPU adapter");
+        common::report_skip(test, "no GPU adapter");
         return true;
     }
     false
@@ -91,7 +84,7 @@ fn dump_frames_does_not_change_the_run_and_outputs_decode() {
     let d = tmp("dump");
     let (a, b) = (d.join("plain"), d.join("dumped"));
     let o = run(&["run", "--duration", "4", "--out", a.to_str().unwrap()]);
-    if skip_without_gpu(&o) {
+    if skip_without_gpu("dump_frames_does_not_change_the_run_and_outputs_decode", &o) {
         return;
     }
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

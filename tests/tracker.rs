@@ -3,14 +3,21 @@
 
 use image::{Rgba, RgbaImage};
 use nalgebra::Vector2;
-use smc_servo::gpu::{self, BackendChoice, Gpu};
-use smc_servo::render::{FrameSpec, Rect, Renderer};
+mod common;
+
+use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::rect::Rect;
+use smc_servo::render::{FrameSpec, Renderer};
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
 use smc_servo::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
 
-fn backends() -> Vec<(BackendChoice, Gpu)> {
-    [BackendChoice::Vulkan, BackendChoice::Gl].iter().filter_map(|&b| gpu::for_tests(b).map(|g| (b, g))).collect()
+/// The adapters of both drivers; each one missing is reported as a skip of `test`.
+fn backends(test: &str) -> Vec<(BackendChoice, Gpu)> {
+    [BackendChoice::Vulkan, BackendChoice::Gl]
+        .iter()
+        .filter_map(|&b| common::gpu_for(test, b).map(|g| (b, g)))
+        .collect()
 }
 
 /// A random state whose disc lies well inside the frame.
@@ -30,7 +37,7 @@ fn random_spec(rng: &mut Rng) -> FrameSpec {
 
 #[test]
 fn gpu_and_cpu_moments_are_bit_identical() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("gpu_and_cpu_moments_are_bit_identical") {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut g = GpuMoments::new(&gpu, r.texture()).unwrap();
         let mut rng = Rng::new(3, 3);
@@ -98,7 +105,7 @@ fn accuracy(gpu: &Gpu, sigma: f64, n: usize) -> (f64, f64) {
 
 #[test]
 fn centroid_accuracy_against_the_analytic_truth() {
-    for (backend, gpu) in backends() {
+    for (backend, gpu) in backends("centroid_accuracy_against_the_analytic_truth") {
         let (rms0, max0) = accuracy(&gpu, 0.0, 50);
         let (rms8, max8) = accuracy(&gpu, 8.0, 50);
         eprintln!("{backend:?}: noise-free rms {rms0:.4} max {max0:.4} px; σ = 8: rms {rms8:.4} max {max8:.4} px");
@@ -212,7 +219,7 @@ fn empty_frame_is_lost_without_nan() {
     let w = t.track_cpu(&img).unwrap();
     assert_eq!((w.status, w.m00), (Status::Lost, 0));
     let m = moments_cpu(&img, (0, 0), Rect { x: 0, y: 0, w: 100, h: 100 }, 40);
-    assert!(m.centroid().is_none() && m.central(Rect { x: 0, y: 0, w: 100, h: 100 }).is_none());
+    assert!(m.centroid().is_none());
 }
 
 #[test]

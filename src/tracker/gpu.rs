@@ -7,9 +7,11 @@ use bytemuck::{Pod, Zeroable};
 use super::Moments;
 use crate::Error;
 use crate::gpu::Gpu;
-use crate::render::Rect;
+use crate::rect::Rect;
 
 const TILE: u32 = 16;
+/// Words per tile: m00, Σw·x, Σw·y, border weight.
+const WORDS: u32 = 4;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -53,7 +55,7 @@ impl GpuMoments {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let size = max_tiles as u64 * 7 * 4;
+        let size = max_tiles as u64 * WORDS as u64 * 4;
         let out = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("moments out"),
             size,
@@ -95,7 +97,7 @@ impl GpuMoments {
             pass.set_bind_group(0, &self.bind_group, &[]);
             pass.dispatch_workgroups(tx, ty, 1);
         }
-        let bytes = (tx * ty * 7 * 4) as u64;
+        let bytes = (tx * ty * WORDS * 4) as u64;
         enc.copy_buffer_to_buffer(&self.out, 0, &self.readback, 0, bytes);
         gpu.queue.submit([enc.finish()]);
         gpu.read_buffer(&self.readback, bytes, &mut self.scratch)?;
@@ -106,19 +108,16 @@ impl GpuMoments {
 
 /// Shift each tile's local sums by its offset and add them up (exact, u64).
 fn combine(words: &[u32], tiles_x: u32, rect: Rect) -> Moments {
-    let (mut m00, mut lx1, mut ly1, mut m20, mut m11, mut m02, mut border) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
-    for (t, s) in words.chunks_exact(7).enumerate() {
+    let (mut m00, mut lx1, mut ly1, mut border) = (0u64, 0u64, 0u64, 0u64);
+    for (t, s) in words.chunks_exact(WORDS as usize).enumerate() {
         let t = t as u32;
         let ox = ((t % tiles_x) * TILE) as u64;
         let oy = ((t / tiles_x) * TILE) as u64;
-        let [a, sx, sy, sxx, sxy, syy, b] = [s[0], s[1], s[2], s[3], s[4], s[5], s[6]].map(u64::from);
+        let [a, sx, sy, b] = [s[0], s[1], s[2], s[3]].map(u64::from);
         m00 += a;
         lx1 += sx + 2 * ox * a;
         ly1 += sy + 2 * oy * a;
-        m20 += sxx + 4 * ox * sx + 4 * ox * ox * a;
-        m02 += syy + 4 * oy * sy + 4 * oy * oy * a;
-        m11 += sxy + 2 * ox * sy + 2 * oy * sx + 4 * ox * oy * a;
         border += b;
     }
-    Moments { m00, m10: lx1 + 2 * rect.x as u64 * m00, m01: ly1 + 2 * rect.y as u64 * m00, m20, m11, m02, border }
+    Moments { m00, m10: lx1 + 2 * rect.x as u64 * m00, m01: ly1 + 2 * rect.y as u64 * m00, border }
 }

@@ -29,7 +29,7 @@ use image::RgbaImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 
 use crate::Error;
-use crate::render::Rect;
+use crate::rect::Rect;
 
 /// Tracker settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,10 +83,20 @@ pub struct Track {
     pub status: Status,
     /// Mass Σ w of what was measured (window, or chosen blob).
     pub m00: u64,
-    /// Where it was measured (the window, or the whole frame for acquisition).
-    pub region: Rect,
     /// Why it was lost.
     pub reason: Option<&'static str>,
+}
+
+/// Whether an N×N window is allowed (8..=8192 px) and fits the frame (when its size is known);
+/// the reason if not. The one check of the window size, for scenarios, flags and the tracker.
+pub fn check_window(n: u32, frame: Option<(u32, u32)>) -> Result<(), String> {
+    match frame {
+        _ if !(8..=8192).contains(&n) => Err(format!("must be in 8..=8192 px (got {n})")),
+        Some((w, h)) if n > w.min(h) => {
+            Err(format!("{n} px does not fit the {w}×{h} frame (at most its smaller side, {} px)", w.min(h)))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// The tracking state machine. It does not own frames: the caller asks [`Tracker::next_window`]
@@ -104,12 +114,7 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for `width`×`height` frames; the window must fit.
     pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
-        if cfg.window < 8 || cfg.window > 8192 {
-            return Err(Error::Input(format!("window: must be in 8..=8192 px (got {})", cfg.window)));
-        }
-        if cfg.window > width || cfg.window > height {
-            return Err(Error::Input(format!("window {0}×{0} does not fit in the {width}×{height} frame", cfg.window)));
-        }
+        check_window(cfg.window, Some((width, height))).map_err(|m| Error::Input(format!("window: {m}")))?;
         Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None })
     }
 
@@ -155,41 +160,41 @@ impl Tracker {
         Rect { x: clamp(x, self.width), y: clamp(y, self.height), w: n, h: n }
     }
 
-    fn lose(&mut self, m00: u64, region: Rect, reason: &'static str) -> Track {
+    fn lose(&mut self, m00: u64, reason: &'static str) -> Track {
         self.history.clear();
-        Track { centroid: None, status: Status::Lost, m00, region, reason: Some(reason) }
+        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason) }
     }
 
-    fn found(&mut self, c: (f64, f64), m00: u64, region: Rect, status: Status) -> Track {
+    fn found(&mut self, c: (f64, f64), m00: u64, status: Status) -> Track {
         self.history.push(c);
         if self.history.len() > 2 {
             self.history.remove(0);
         }
-        Track { centroid: Some(c), status, m00, region, reason: None }
+        Track { centroid: Some(c), status, m00, reason: None }
     }
 
     /// Judge the moments measured in `rect` (the window returned by `next_window`).
-    pub fn accept_window(&mut self, rect: Rect, m: &Moments) -> Track {
+    pub fn accept_window(&mut self, m: &Moments) -> Track {
         if m.m00 == 0 {
-            return self.lose(0, rect, "no red weight in the window");
+            return self.lose(0, "no red weight in the window");
         }
         if m.border * 200 > m.m00 {
-            return self.lose(m.m00, rect, "the blob touches the window border");
+            return self.lose(m.m00, "the blob touches the window border");
         }
         match self.expected_mass {
             Some(e) if (m.m00 as f64) < self.cfg.mass_low * e as f64 => {
-                return self.lose(m.m00, rect, "too little red weight in the window");
+                return self.lose(m.m00, "too little red weight in the window");
             }
             Some(e) if (m.m00 as f64) > self.cfg.mass_high * e as f64 => {
-                return self.lose(m.m00, rect, "too much red weight in the window (another red object?)");
+                return self.lose(m.m00, "too much red weight in the window (another red object?)");
             }
-            None if m.m00 < self.cfg.min_mass => return self.lose(m.m00, rect, "too little red weight in the window"),
+            None if m.m00 < self.cfg.min_mass => return self.lose(m.m00, "too little red weight in the window"),
             None => self.expected_mass = Some(m.m00),
             _ => {}
         }
         // m00 > 0 here, so the centroid exists.
         let c = m.centroid().unwrap_or_default();
-        self.found(c, m.m00, rect, Status::Ok)
+        self.found(c, m.m00, Status::Ok)
     }
 
     /// Moments of the next window of `frame` (a whole frame in memory) and its verdict, or a
@@ -207,7 +212,7 @@ impl Tracker {
         Ok(match self.next_window() {
             Some(rect) => {
                 let m = moments_cpu(frame, (0, 0), rect, self.cfg.threshold);
-                self.accept_window(rect, &m)
+                self.accept_window(&m)
             }
             None => self.acquire(frame),
         })
@@ -215,7 +220,6 @@ impl Tracker {
 
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
     pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
-        let full = Rect { x: 0, y: 0, w: self.width, h: self.height };
         let blobs = blobs(frame, self.cfg.threshold);
         let candidates: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
         let chosen = match self.expected_mass {
@@ -237,15 +241,15 @@ impl Tracker {
             None => candidates.iter().max_by_key(|b| b.mass).copied(),
         };
         let Some(b) = chosen else {
-            return self.lose(0, full, "no red blob in the frame");
+            return self.lose(0, "no red blob in the frame");
         };
         if b.touches_edge {
-            return self.lose(b.mass, full, "the blob is cut by the frame's edge");
+            return self.lose(b.mass, "the blob is cut by the frame's edge");
         }
         self.expected_mass = Some(b.mass);
         self.history.clear();
         let c = (b.m10 as f64 / (2.0 * b.mass as f64), b.m01 as f64 / (2.0 * b.mass as f64));
-        self.found(c, b.mass, full, Status::Acquired)
+        self.found(c, b.mass, Status::Acquired)
     }
 }
 
@@ -258,8 +262,6 @@ pub struct Blob {
     pub m10: u64,
     /// Σ w Y (full-frame doubled coordinates).
     pub m01: u64,
-    /// Number of pixels with positive weight.
-    pub pixels: u32,
     /// Some pixel of the blob lies on the frame's outermost rows or columns.
     pub touches_edge: bool,
 }
@@ -298,7 +300,7 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
             continue;
         }
         if out.len() < l {
-            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, pixels: 0, touches_edge: false });
+            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false });
         }
         let (fx, fy) = (x0 + x, y0 + y);
         let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
@@ -306,7 +308,6 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
         b.mass += wt;
         b.m10 += wt * (2 * fx as u64 + 1);
         b.m01 += wt * (2 * fy as u64 + 1);
-        b.pixels += 1;
         b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
     }
     out

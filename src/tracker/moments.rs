@@ -1,17 +1,16 @@
 //! Exact integer image moments of the redness weight, in half-pixel units.
 //!
 //! Pixel (i, j) has centre (i + ½, j + ½); coordinates are doubled so they are the odd integers
-//! X = 2i + 1, Y = 2j + 1 and every sum is an exact integer. First moments use full-frame
-//! coordinates; second moments use coordinates local to the window's top-left corner (what
-//! the shape checks need, and it keeps the sums small).
+//! X = 2i + 1, Y = 2j + 1 and every sum is an exact integer, in full-frame coordinates. Only
+//! what the tracker uses is summed: the mass, the first moments (the centroid) and the weight
+//! on the window's border (the "cut blob" test).
 //!
-//! Overflow bound: for an N×N window, w ≤ 255 and local X ≤ 2N, so the largest sum
-//! m20 ≤ N²·255·(2N)² = 1020 N⁴, which fits in u64 for N ≤ 11 500; first moments with frames up
-//! to 8192 px are ≤ N²·255·16384. Frames and windows are limited to 8192 px.
+//! Overflow bound: for an N×N window in a frame of up to 8192 px, w ≤ 255 and X ≤ 16384, so
+//! m10 ≤ N²·255·16384 < 2⁶⁴ for every N ≤ 8192. Frames and windows are limited to 8192 px.
 
 use image::RgbaImage;
 
-use crate::render::Rect;
+use crate::rect::Rect;
 
 /// Moments of w = max(0, R − max(G, B) − τ) over a window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
@@ -22,12 +21,6 @@ pub struct Moments {
     pub m10: u64,
     /// Σ w Y, Y = 2j + 1 in full-frame rows.
     pub m01: u64,
-    /// Σ w x², x = 2(i − window x) + 1.
-    pub m20: u64,
-    /// Σ w x y (window-local, doubled).
-    pub m11: u64,
-    /// Σ w y² (window-local, doubled).
-    pub m02: u64,
     /// Σ w over the window's border pixels (a blob that touches the border is cut).
     pub border: u64,
 }
@@ -36,21 +29,6 @@ impl Moments {
     /// Centroid in full-frame pixel coordinates, None if there is no weight.
     pub fn centroid(&self) -> Option<(f64, f64)> {
         (self.m00 > 0).then(|| (self.m10 as f64 / (2.0 * self.m00 as f64), self.m01 as f64 / (2.0 * self.m00 as f64)))
-    }
-
-    /// Central second moments (μ20, μ11, μ02) in px², from the window-local sums.
-    pub fn central(&self, window: Rect) -> Option<(f64, f64, f64)> {
-        let n = self.m00 as f64;
-        if n == 0.0 {
-            return None;
-        }
-        let (cx, cy) = self.centroid()?;
-        // Local doubled coordinates of the centroid.
-        let (lx, ly) = (2.0 * (cx - window.x as f64), 2.0 * (cy - window.y as f64));
-        let mu20 = self.m20 as f64 / n - lx * lx;
-        let mu02 = self.m02 as f64 / n - ly * ly;
-        let mu11 = self.m11 as f64 / n - lx * ly;
-        Some((mu20 / 4.0, mu11 / 4.0, mu02 / 4.0))
     }
 }
 
@@ -74,21 +52,16 @@ pub fn moments_cpu(img: &RgbaImage, origin: (u32, u32), rect: Rect, tau: u8) -> 
     let raw = img.as_raw();
     let (ox, oy) = ((rect.x - origin.0) as usize, (rect.y - origin.1) as usize);
     let w = rect.w as usize;
-    let mut m = Moments::default();
-    let (mut s0, mut s1, mut s2, mut s1y, mut sy, mut sy2) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let (mut s0, mut s1, mut sy) = (0u64, 0u64, 0u64);
     let mut border = 0u64;
     let kernel = RowKernel::new(w);
     for r in 0..rect.h as usize {
         let start = (oy + r) * stride + ox * 4;
         let row = &raw[start..start + w * 4];
-        let (a0, a1, a2) = kernel.sums(row, tau);
-        let y = 2 * r as u64 + 1;
+        let (a0, a1) = kernel.sums(row, tau);
         s0 += a0;
         s1 += a1;
-        s2 += a2;
-        sy += a0 * y;
-        sy2 += a0 * y * y;
-        s1y += a1 * y;
+        sy += a0 * (2 * r as u64 + 1);
         if r == 0 || r + 1 == rect.h as usize {
             border += a0;
         } else if w > 0 {
@@ -98,20 +71,13 @@ pub fn moments_cpu(img: &RgbaImage, origin: (u32, u32), rect: Rect, tau: u8) -> 
             }
         }
     }
-    m.m00 = s0;
     // Local → full frame: X = x + 2·rect.x.
-    m.m10 = s1 + 2 * rect.x as u64 * s0;
-    m.m01 = sy + 2 * rect.y as u64 * s0;
-    m.m20 = s2;
-    m.m11 = s1y;
-    m.m02 = sy2;
-    m.border = border;
-    m
+    Moments { m00: s0, m10: s1 + 2 * rect.x as u64 * s0, m01: sy + 2 * rect.y as u64 * s0, border }
 }
 
-/// (Σ w, Σ w x, Σ w x²) over one row of RGBA pixels, x = 2i + 1 (row-local, doubled).
+/// (Σ w, Σ w x) over one row of RGBA pixels, x = 2i + 1 (row-local, doubled).
 #[cfg(test)]
-fn row_sums(row: &[u8], tau: u8) -> (u64, u64, u64) {
+fn row_sums(row: &[u8], tau: u8) -> (u64, u64) {
     RowKernel::new(row.len() / 4).sums(row, tau)
 }
 
@@ -119,28 +85,26 @@ fn row_sums(row: &[u8], tau: u8) -> (u64, u64, u64) {
 pub struct RowKernel {
     n: usize,
     #[cfg(target_arch = "x86_64")]
-    coords: Vec<[std::arch::x86_64::__m128i; 2]>,
+    coords: Vec<std::arch::x86_64::__m128i>,
     /// AVX2 coordinates per block of 16, in the lane order of `_mm256_packs_epi32`; empty when
     /// the processor has no AVX2 (detected at run time).
     #[cfg(target_arch = "x86_64")]
-    coords256: Vec<[std::arch::x86_64::__m256i; 2]>,
+    coords256: Vec<std::arch::x86_64::__m256i>,
 }
 
 impl RowKernel {
+    /// The kernel for rows of n pixels.
     pub fn new(n: usize) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::x86_64::*;
             let mut coords = Vec::new();
             if n <= SIMD_MAX_WIDTH {
-                // x' = 2i + 1 − n and x'² for each block of 8 (and a last block of 4) pixels.
+                // x' = 2i + 1 − n for each block of 8 (and a last block of 4) pixels.
                 for b in 0..n.div_ceil(8) {
                     let x: [i16; 8] = std::array::from_fn(|k| (2 * (b * 8 + k) as i64 + 1 - n as i64) as i16);
-                    let x2: [i16; 8] = x.map(|v| (v as i32 * v as i32) as i16);
-                    // SAFETY: SSE2 is part of the x86_64 baseline; the arrays are 16 bytes.
-                    coords.push(unsafe {
-                        [_mm_loadu_si128(x.as_ptr() as *const __m128i), _mm_loadu_si128(x2.as_ptr() as *const __m128i)]
-                    });
+                    // SAFETY: SSE2 is part of the x86_64 baseline; the array is 16 bytes.
+                    coords.push(unsafe { _mm_loadu_si128(x.as_ptr() as *const __m128i) });
                 }
             }
             let mut coords256 = Vec::new();
@@ -150,14 +114,8 @@ impl RowKernel {
                 const ORDER: [usize; 16] = [0, 1, 2, 3, 8, 9, 10, 11, 4, 5, 6, 7, 12, 13, 14, 15];
                 for b in 0..n / 16 {
                     let x: [i16; 16] = std::array::from_fn(|k| (2 * (b * 16 + ORDER[k]) as i64 + 1 - n as i64) as i16);
-                    let x2: [i16; 16] = x.map(|v| (v as i32 * v as i32) as i16);
-                    // SAFETY: AVX2 was detected; the arrays are 32 bytes.
-                    coords256.push(unsafe {
-                        [
-                            _mm256_loadu_si256(x.as_ptr() as *const __m256i),
-                            _mm256_loadu_si256(x2.as_ptr() as *const __m256i),
-                        ]
-                    });
+                    // SAFETY: AVX2 was detected; the array is 32 bytes.
+                    coords256.push(unsafe { _mm256_loadu_si256(x.as_ptr() as *const __m256i) });
                 }
             }
             RowKernel { n, coords, coords256 }
@@ -166,9 +124,9 @@ impl RowKernel {
         RowKernel { n }
     }
 
-    /// (Σ w, Σ w x, Σ w x²) over `row` (exactly `n` RGBA pixels).
+    /// (Σ w, Σ w x) over `row` (exactly `n` RGBA pixels).
     #[inline]
-    pub fn sums(&self, row: &[u8], tau: u8) -> (u64, u64, u64) {
+    pub fn sums(&self, row: &[u8], tau: u8) -> (u64, u64) {
         debug_assert_eq!(row.len(), self.n * 4);
         #[cfg(target_arch = "x86_64")]
         {
@@ -187,19 +145,18 @@ impl RowKernel {
 }
 
 /// The reference implementation (any width up to 8192 px).
-pub fn row_sums_scalar(row: &[u8], tau: u8) -> (u64, u64, u64) {
-    let (mut a0, mut a1, mut a2) = (0u64, 0u64, 0u64);
+pub fn row_sums_scalar(row: &[u8], tau: u8) -> (u64, u64) {
+    let (mut a0, mut a1) = (0u64, 0u64);
     for (i, p) in row.chunks_exact(4).enumerate() {
         let wt = weight(p, tau) as u64;
-        let x = 2 * i as u64 + 1;
         a0 += wt;
-        a1 += wt * x;
-        a2 += wt * x * x;
+        a1 += wt * (2 * i as u64 + 1);
     }
-    (a0, a1, a2)
+    (a0, a1)
 }
 
-/// Widest row for the SSE2 kernel: centred coordinates x' = x − n must satisfy x'² < 2¹⁵.
+/// Widest row for the SIMD kernels (the bound of the second moments they once summed, kept:
+/// the window is 100 px; wider rows take the scalar kernel).
 #[cfg(target_arch = "x86_64")]
 const SIMD_MAX_WIDTH: usize = 181;
 
@@ -208,16 +165,16 @@ const SIMD_MAX_WIDTH: usize = 181;
 /// row-centred coordinates x' = x − n ∈ [−(n − 1), n − 1], then shift back exactly.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "sse2")]
-unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[[std::arch::x86_64::__m128i; 2]]) -> (u64, u64, u64) {
+unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[std::arch::x86_64::__m128i]) -> (u64, u64) {
     use std::arch::x86_64::*;
     let n = row.len() / 4;
     let blocks = n / 8;
     let tauv = _mm_set1_epi8(tau as i8);
     let low = _mm_set1_epi32(0xFF);
     let ones = _mm_set1_epi16(1);
-    let (mut v0, mut v1, mut v2) = (_mm_setzero_si128(), _mm_setzero_si128(), _mm_setzero_si128());
+    let (mut v0, mut v1) = (_mm_setzero_si128(), _mm_setzero_si128());
     let ptr = row.as_ptr();
-    for (b, &[xv, x2]) in coords.iter().enumerate().take(blocks) {
+    for (b, &xv) in coords.iter().enumerate().take(blocks) {
         let weights = |off: usize| {
             // SAFETY: b·32 + off + 16 ≤ blocks·32 ≤ row.len().
             let v = unsafe { _mm_loadu_si128(ptr.add(b * 32 + off) as *const __m128i) };
@@ -227,7 +184,6 @@ unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[[std::arch::x86_64::__m12
         let w16 = _mm_packs_epi32(weights(0), weights(16));
         v0 = _mm_add_epi32(v0, _mm_madd_epi16(w16, ones));
         v1 = _mm_add_epi32(v1, _mm_madd_epi16(w16, xv));
-        v2 = _mm_add_epi32(v2, _mm_madd_epi16(w16, x2));
     }
     // A last block of 4 pixels, if there is one, through the same kernel (the upper half zero).
     let mut done = blocks * 8;
@@ -237,39 +193,31 @@ unsafe fn row_sums_sse2(row: &[u8], tau: u8, coords: &[[std::arch::x86_64::__m12
         let mx = _mm_max_epu8(_mm_srli_epi32(v, 8), _mm_srli_epi32(v, 16));
         let w4 = _mm_and_si128(_mm_subs_epu8(_mm_subs_epu8(v, mx), tauv), low);
         let w16 = _mm_packs_epi32(w4, _mm_setzero_si128());
-        let [xv, x2] = coords[blocks];
+        let xv = coords[blocks];
         v0 = _mm_add_epi32(v0, _mm_madd_epi16(w16, ones));
         v1 = _mm_add_epi32(v1, _mm_madd_epi16(w16, xv));
-        v2 = _mm_add_epi32(v2, _mm_madd_epi16(w16, x2));
         done += 4;
     }
-    // Horizontal sums; a row's sums fit i32 (≤ 181·255·181²).
+    // Horizontal sums; a row's sums fit i32 (≤ 181·255·181).
     let hsum = |v: __m128i| -> i64 {
         let v = _mm_add_epi32(v, _mm_shuffle_epi32(v, 0b01_00_11_10));
         let v = _mm_add_epi32(v, _mm_shuffle_epi32(v, 0b10_11_00_01));
         _mm_cvtsi128_si32(v) as i64
     };
-    let (c0, c1, c2) = (hsum(v0), hsum(v1), hsum(v2));
-    finish_centred(row, tau, done, (c0, c1, c2))
+    finish_centred(row, tau, done, (hsum(v0), hsum(v1)))
 }
 
 /// The SIMD kernels' last pixels (from `done`) in scalar code, then the exact shift from the
-/// centred coordinates x' = x − n back to x: Σ w x = Σ w x' + n Σ w,
-/// Σ w x² = Σ w x'² + 2n Σ w x' + n² Σ w.
+/// centred coordinates x' = x − n back to x: Σ w x = Σ w x' + n Σ w.
 #[cfg(target_arch = "x86_64")]
-fn finish_centred(row: &[u8], tau: u8, done: usize, (mut c0, mut c1, mut c2): (i64, i64, i64)) -> (u64, u64, u64) {
+fn finish_centred(row: &[u8], tau: u8, done: usize, (mut c0, mut c1): (i64, i64)) -> (u64, u64) {
     let n = row.len() / 4;
     for i in done..n {
         let wt = weight(&row[i * 4..i * 4 + 4], tau) as i64;
-        let xc = 2 * i as i64 + 1 - n as i64;
         c0 += wt;
-        c1 += wt * xc;
-        c2 += wt * xc * xc;
+        c1 += wt * (2 * i as i64 + 1 - n as i64);
     }
-    let nn = n as i64;
-    let a1 = c1 + nn * c0;
-    let a2 = c2 + 2 * nn * c1 + nn * nn * c0;
-    (c0 as u64, a1 as u64, a2 as u64)
+    (c0 as u64, (c1 + n as i64 * c0) as u64)
 }
 
 /// AVX2 kernel: the SSE2 kernel's steps on 16 pixels at a time, then blocks of 8 and 4 with
@@ -279,18 +227,18 @@ fn finish_centred(row: &[u8], tau: u8, done: usize, (mut c0, mut c1, mut c2): (i
 unsafe fn row_sums_avx2(
     row: &[u8],
     tau: u8,
-    coords: &[[std::arch::x86_64::__m256i; 2]],
-    coords128: &[[std::arch::x86_64::__m128i; 2]],
-) -> (u64, u64, u64) {
+    coords: &[std::arch::x86_64::__m256i],
+    coords128: &[std::arch::x86_64::__m128i],
+) -> (u64, u64) {
     use std::arch::x86_64::*;
     let n = row.len() / 4;
     let blocks = coords.len().min(n / 16);
     let tauv = _mm256_set1_epi8(tau as i8);
     let low = _mm256_set1_epi32(0xFF);
     let ones = _mm256_set1_epi16(1);
-    let (mut v0, mut v1, mut v2) = (_mm256_setzero_si256(), _mm256_setzero_si256(), _mm256_setzero_si256());
+    let (mut v0, mut v1) = (_mm256_setzero_si256(), _mm256_setzero_si256());
     let ptr = row.as_ptr();
-    for (b, &[xv, x2]) in coords.iter().enumerate().take(blocks) {
+    for (b, &xv) in coords.iter().enumerate().take(blocks) {
         let weights = |off: usize| {
             // SAFETY: b·64 + off + 32 ≤ blocks·64 ≤ row.len().
             let v = unsafe { _mm256_loadu_si256(ptr.add(b * 64 + off) as *const __m256i) };
@@ -300,7 +248,6 @@ unsafe fn row_sums_avx2(
         let w16 = _mm256_packs_epi32(weights(0), weights(32));
         v0 = _mm256_add_epi32(v0, _mm256_madd_epi16(w16, ones));
         v1 = _mm256_add_epi32(v1, _mm256_madd_epi16(w16, xv));
-        v2 = _mm256_add_epi32(v2, _mm256_madd_epi16(w16, x2));
     }
     let hsum = |v: __m256i| -> i64 {
         let v = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256(v, 1));
@@ -308,7 +255,7 @@ unsafe fn row_sums_avx2(
         let v = _mm_add_epi32(v, _mm_shuffle_epi32(v, 0b10_11_00_01));
         _mm_cvtsi128_si32(v) as i64
     };
-    let (mut c0, mut c1, mut c2) = (hsum(v0), hsum(v1), hsum(v2));
+    let (mut c0, mut c1) = (hsum(v0), hsum(v1));
     let mut done = blocks * 16;
     // 128-bit steps for a remaining block of 8 and one of 4 pixels.
     let t128 = _mm_set1_epi8(tau as i8);
@@ -320,7 +267,7 @@ unsafe fn row_sums_avx2(
         _mm_and_si128(_mm_subs_epu8(_mm_subs_epu8(v, mx), t128), low128)
     };
     let mut tail = |w16: __m128i, b: usize| {
-        let [xv, x2] = coords128[b];
+        let xv = coords128[b];
         let o = _mm_set1_epi16(1);
         let s = |v: __m128i| {
             let v = _mm_add_epi32(v, _mm_shuffle_epi32(v, 0b01_00_11_10));
@@ -329,7 +276,6 @@ unsafe fn row_sums_avx2(
         };
         c0 += s(_mm_madd_epi16(w16, o));
         c1 += s(_mm_madd_epi16(w16, xv));
-        c2 += s(_mm_madd_epi16(w16, x2));
     };
     if n - done >= 8 {
         tail(_mm_packs_epi32(w4(done * 4), w4(done * 4 + 16)), done / 8);
@@ -339,13 +285,13 @@ unsafe fn row_sums_avx2(
         tail(_mm_packs_epi32(w4(done * 4), _mm_setzero_si128()), done / 8);
         done += 4;
     }
-    finish_centred(row, tau, done, (c0, c1, c2))
+    finish_centred(row, tau, done, (c0, c1))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use smc_control::rng::Rng;
 
     proptest::proptest! {
         /// Any row, any τ: the SIMD kernels give the scalar kernel's integers.

@@ -3,11 +3,11 @@
 //!   η̇ = φ₀(η, y, t),   ẏ = K_p u + φ₁(η, y, t),
 //!
 //! with y measured and η not; the controller sees only y (output feedback). [`Plant`] is the
-//! simulation's view of any plant (a state, its derivative under an input, its output);
-//! [`NormalForm`] builds one from K_p, φ₀ and φ₁; [`PlantBounds`] is what the plant's author
-//! tells the controller: the norm observer (5) (λ_o, φ_o) of (A2) and the bounds α₁, φ₁ of
-//! (A3). The visual servo is a plant too ([`ArmCameraPlant`]: state θ, input the Cartesian
-//! velocity u, output the disc's image).
+//! closed loop's view of any plant (a state, its derivative under an input, what can be
+//! observed of it); [`NormalForm`] builds one from K_p, φ₀ and φ₁, and the built-ins return it
+//! with the [`Bounds`] its author gives the controller. The visual servo is a plant too
+//! ([`VisualServo`]: state θ, input the Cartesian velocity u, output the disc's image through
+//! the camera at ψ(t)).
 //!
 //! Pure: no GPU, no I/O.
 
@@ -16,93 +16,63 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector, Vector2};
 
+use crate::camera::{Camera, Projection, PsiSchedule};
+use crate::control::Bounds;
 use crate::kinematics::Arm;
 
-/// A plant the loop can integrate: ẋ = f(t, x, u), y = h(t, x).
+/// What had to be done to follow the input during one derivative evaluation (the arm's joint
+/// limits); logged per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Flags {
+    /// The joint-speed limit scaled the joint velocities down.
+    pub saturated: bool,
+    /// Damped least squares replaced J⁻¹ near a singularity.
+    pub damped: bool,
+}
+
+impl std::ops::BitOrAssign for Flags {
+    fn bitor_assign(&mut self, o: Flags) {
+        self.saturated |= o.saturated;
+        self.damped |= o.damped;
+    }
+}
+
+/// What the world looks like at one sample, from outside the plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// The true output y (for the visual servo: the analytic disc centroid K_p x + y₀, px).
+    pub y: DVector<f64>,
+    /// |η| of the unmeasured inverse system (0 when there is none), for logs.
+    pub eta_norm: f64,
+    /// The camera's view, for plants seen by a camera (the rendered sensor draws it).
+    pub camera: Option<CameraView>,
+}
+
+/// The visual servo's scene at one sample: what a renderer needs to draw the frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraView {
+    /// Joint angles θ, rad.
+    pub theta: Vector2<f64>,
+    /// Camera angle ψ, rad.
+    pub psi: f64,
+    /// The camera map at ψ.
+    pub projection: Projection,
+    /// Disc centre (wrist) in world mm.
+    pub disc_world: Vector2<f64>,
+}
+
+/// A plant the closed loop can integrate: ẋ = f(t, x, u), and what is seen of it at time t.
 pub trait Plant: Send + Sync {
     /// Output (and input) dimension l.
     fn dim(&self) -> usize;
     /// The state at t = 0.
     fn initial_state(&self) -> DVector<f64>;
-    /// ẋ = f(t, x, u).
-    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64>;
-    /// The measured output y = h(t, x).
-    fn output(&self, t: f64, x: &DVector<f64>) -> DVector<f64>;
-    /// |η| of the unmeasured inverse system, for logs (0 when there is none).
-    fn eta_norm(&self, _x: &DVector<f64>) -> f64 {
-        0.0
-    }
-}
-
-/// What the controller knows about a plant, per (A2)–(A3): a norm observer
-/// η̄̇ = −λ_o η̄ + φ_o(y, t) for the inverse system (5), and |φ₁(η, y, t)| ≤ α₁(|η|) + φ₁(y, t).
-pub trait PlantBounds: Send + Sync {
-    /// λ_o > 0 of (5).
-    fn lambda_o(&self) -> f64;
-    /// φ_o(y, t) ≥ 0 of (5).
-    fn phi_o(&self, y: &DVector<f64>, t: f64) -> f64;
-    /// α₁ of (A3), class 𝒦∞.
-    fn alpha1(&self, s: f64) -> f64;
-    /// The known bound φ₁(y, t) ≥ 0 of (A3) (not the plant's φ₁ itself).
-    fn phi1_bound(&self, y: &DVector<f64>, t: f64) -> f64;
-}
-
-/// A known function of (y, t), as (A2)–(A3) ask of φ_o and φ₁.
-pub type OutputFn = Box<dyn Fn(&DVector<f64>, f64) -> f64 + Send + Sync>;
-
-/// [`PlantBounds`] from closures.
-pub struct Bounds {
-    /// λ_o of (5).
-    pub lambda_o: f64,
-    /// φ_o(y, t) of (5).
-    pub phi_o: OutputFn,
-    /// α₁ of (A3).
-    pub alpha1: Box<dyn Fn(f64) -> f64 + Send + Sync>,
-    /// φ₁(y, t) of (A3).
-    pub phi1_bound: OutputFn,
-}
-
-impl PlantBounds for Bounds {
-    fn lambda_o(&self) -> f64 {
-        self.lambda_o
-    }
-    fn phi_o(&self, y: &DVector<f64>, t: f64) -> f64 {
-        (self.phi_o)(y, t)
-    }
-    fn alpha1(&self, s: f64) -> f64 {
-        (self.alpha1)(s)
-    }
-    fn phi1_bound(&self, y: &DVector<f64>, t: f64) -> f64 {
-        (self.phi1_bound)(y, t)
-    }
-}
-
-/// The norm observer (5): η̄̇ = −λ_o η̄ + φ_o(y, t), η̄(0) = 0. Between samples φ_o is held, and
-/// the linear equation is solved exactly.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NormObserver {
-    /// η̄, the observer's output.
-    pub eta_bar: f64,
-    t: Option<f64>,
-}
-
-impl Default for NormObserver {
-    fn default() -> Self {
-        NormObserver { eta_bar: 0.0, t: None }
-    }
-}
-
-impl NormObserver {
-    /// Advance to time t with input φ_o held since the last update; returns η̄(t).
-    pub fn advance(&mut self, t: f64, lambda_o: f64, phi_o: f64) -> f64 {
-        if let Some(t0) = self.t {
-            let h = (t - t0).max(0.0);
-            let a = (-lambda_o * h).exp();
-            self.eta_bar = a * self.eta_bar + (1.0 - a) / lambda_o * phi_o.max(0.0);
-        }
-        self.t = Some(t);
-        self.eta_bar
-    }
+    /// Write ẋ = f(t, x, u) into `dx` (of x's length); report what limited the input.
+    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags;
+    /// The true output and the rest of what can be observed at time t. `switch_times` are the
+    /// times of the controller's switches so far: an experiment may tie its schedule to them
+    /// (the paper's camera turns a delay after the second switch).
+    fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation;
 }
 
 type Field = dyn Fn(&DVector<f64>, &DVector<f64>, f64) -> DVector<f64> + Send + Sync;
@@ -139,21 +109,18 @@ impl Plant for NormalForm {
         x.rows_mut(self.eta0.len(), self.y0.len()).copy_from(&self.y0);
         x
     }
-    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
+    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
         let (eta, y) = self.split(x);
         let (eta, y) = (eta.into_owned(), y.into_owned());
         let deta = (self.phi0)(&eta, &y, t);
         let dy = &self.kp * u + (self.phi1)(&eta, &y, t);
-        let mut dx = DVector::zeros(x.len());
         dx.rows_mut(0, eta.len()).copy_from(&deta);
         dx.rows_mut(eta.len(), y.len()).copy_from(&dy);
-        dx
+        Flags::default()
     }
-    fn output(&self, _t: f64, x: &DVector<f64>) -> DVector<f64> {
-        self.split(x).1.into_owned()
-    }
-    fn eta_norm(&self, x: &DVector<f64>) -> f64 {
-        self.split(x).0.norm()
+    fn observe(&self, _t: f64, x: &DVector<f64>, _switch_times: &[f64]) -> Observation {
+        let (eta, y) = self.split(x);
+        Observation { y: y.into_owned(), eta_norm: eta.norm(), camera: None }
     }
 }
 
@@ -226,32 +193,53 @@ pub fn siso(kp: f64, eta0: f64, y0: f64) -> (NormalForm, Bounds) {
     (plant, bounds)
 }
 
-/// The visual servo as a plant (at a fixed camera angle): state θ, input the Cartesian velocity
-/// u, θ̇ = J(θ)⁻¹u (19) with the joint-speed limit, output y = K_p f(θ) + y₀ (21). Here
-/// ẏ = K_p u (22): the normal form with no inverse system and φ₁ = 0, as the paper notes.
-pub struct ArmCameraPlant {
+/// The visual servo as a plant: state θ, input the Cartesian velocity u, θ̇ = J(θ)⁻¹u (19)
+/// with the joint-speed limit, output y = K_p(ψ(t)) f(θ) + y₀(ψ(t)) (21) through the camera at
+/// its scheduled angle. Here ẏ = K_p u (22): the normal form with no inverse system and φ₁ = 0,
+/// as the paper notes. With ideal measurement the sensor reads y; the rendered sensor draws the
+/// [`CameraView`] and tracks the disc in the image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisualServo {
     /// The arm.
     pub arm: Arm,
+    /// The camera (its angle comes from `psi`).
+    pub camera: Camera,
+    /// The schedule of the camera angle ψ.
+    pub psi: PsiSchedule,
     /// θ(0), rad.
     pub theta0: Vector2<f64>,
-    /// The camera map.
-    pub projection: crate::camera::Projection,
 }
 
-impl Plant for ArmCameraPlant {
+impl VisualServo {
+    /// The camera's view at time t with the arm at θ.
+    pub fn view(&self, t: f64, theta: Vector2<f64>, switch_times: &[f64]) -> CameraView {
+        let psi = self.psi.at(t, switch_times);
+        CameraView { theta, psi, projection: self.camera.projection(psi), disc_world: self.arm.forward(theta) }
+    }
+}
+
+impl Plant for VisualServo {
     fn dim(&self) -> usize {
         2
     }
     fn initial_state(&self) -> DVector<f64> {
         DVector::from_row_slice(self.theta0.as_slice())
     }
-    fn derivative(&self, _t: f64, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
-        let v = self.arm.cartesian_to_joint(Vector2::new(x[0], x[1]), Vector2::new(u[0], u[1])).v;
-        DVector::from_row_slice(v.as_slice())
+    fn derivative(&self, _t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+        if u.iter().all(|v| *v == 0.0) {
+            // No command, no motion: nothing was limited (and nothing to compute).
+            dx.fill(0.0);
+            return Flags::default();
+        }
+        let c = self.arm.cartesian_to_joint(Vector2::new(x[0], x[1]), Vector2::new(u[0], u[1]));
+        dx[0] = c.v[0];
+        dx[1] = c.v[1];
+        Flags { saturated: c.saturated, damped: c.damped }
     }
-    fn output(&self, _t: f64, x: &DVector<f64>) -> DVector<f64> {
-        let y = self.projection.project(self.arm.forward(Vector2::new(x[0], x[1])));
-        DVector::from_row_slice(y.as_slice())
+    fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
+        let view = self.view(t, Vector2::new(x[0], x[1]), switch_times);
+        let y = view.projection.project(view.disc_world);
+        Observation { y: DVector::from_row_slice(y.as_slice()), eta_norm: 0.0, camera: Some(view) }
     }
 }
 
@@ -261,6 +249,7 @@ pub const IMAGE_PLANE_ANGLES: [f64; 4] = [-PI / 2.0, 0.0, PI / 2.0, PI];
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::{NormObserver, PlantBounds};
 
     #[test]
     fn norm_observer_bounds_eta_for_the_nonlinear_plant() {

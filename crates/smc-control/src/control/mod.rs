@@ -5,6 +5,7 @@
 //! Pure: no GPU, no I/O, no globals. Signals are `nalgebra::DVector<f64>` of length l.
 //! Other controllers (baselines) implement [`Controller`] beside [`SmcMonitor`].
 
+mod bounds;
 mod modulation;
 mod monitor;
 mod precomp;
@@ -12,6 +13,7 @@ mod reference;
 mod smc;
 mod uvc;
 
+pub use bounds::{Bounds, NormObserver, OutputFn, PlantBounds};
 pub use modulation::Modulation;
 pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};

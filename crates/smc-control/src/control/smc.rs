@@ -2,10 +2,9 @@ use std::sync::Arc;
 
 use nalgebra::DVector;
 
-use crate::plant::{NormObserver, PlantBounds};
-
 use super::{
-    ControlStep, Controller, Modulation, MonitoringFunction, PreCompensators, ReferenceModel, Switch, UnitVectorControl,
+    ControlStep, Controller, Modulation, MonitoringFunction, NormObserver, PlantBounds, PreCompensators,
+    ReferenceModel, Switch, UnitVectorControl,
 };
 
 /// The paper's controller: unit vector control (12) with modulation (8)/(10), the pre-compensator

@@ -1,0 +1,459 @@
+//! The closed loop, one iteration per sample (camera frame): the plant is observed → the
+//! [`Sensor`] measures → the [`Controller`] computes u → the plant is integrated to the next
+//! sample. Samples are at t_n = n/fps; the command computed from sample n acts from t_n + L
+//! until the next command acts; between command changes the plant is integrated with the
+//! fixed-step [`Rk4`] at the inner step. One loop for every plant: the visual servo is the
+//! [`VisualServo`](crate::plant::VisualServo) plant with a sensor (ideal here, rendered in
+//! smc-servo), the normal-form plants the same with the ideal sensor. Deterministic for a seed.
+//!
+//! Memory does not grow with the duration: the loop keeps the pending commands (at most
+//! L·fps + 1), the switches, and the last 10 s of |e| for the residual ([`TailWindow`]).
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::DVector;
+
+use crate::Error;
+use crate::control::{ControlStep, Controller, Switch};
+use crate::integrate::Rk4;
+use crate::plant::{Flags, Observation, Plant};
+use crate::rng::Rng;
+
+/// When samples are taken and commands act.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    /// Sample (frame) rate, 1/s.
+    pub fps: f64,
+    /// Command latency L, s: the command computed from sample n acts from t_n + L.
+    pub latency: f64,
+    /// Fixed integration step between command changes, s (at most 1/fps).
+    pub inner_step: f64,
+    /// Simulated time, s.
+    pub duration: f64,
+}
+
+impl Timing {
+    /// The sample period T = 1/fps, s.
+    pub fn period(&self) -> f64 {
+        1.0 / self.fps
+    }
+
+    /// Samples at t = 0, T, … ≤ duration.
+    pub fn frames(&self) -> u64 {
+        (self.duration * self.fps + 1e-9).floor() as u64 + 1
+    }
+}
+
+/// The world at one sample, as the sensor may look at it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Time, s.
+    pub t: f64,
+    /// Sample (frame) index.
+    pub frame: u64,
+    /// The plant's state (for the visual servo: θ).
+    pub state: DVector<f64>,
+    /// The true output and what else the plant shows (the camera's view).
+    pub truth: Observation,
+}
+
+/// How a measurement was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrackStatus {
+    /// Exact output (+ noise), no image.
+    Ideal,
+    /// Found by a search over the whole frame.
+    Acquired,
+    /// Found in the tracking window.
+    Ok,
+    /// No trustworthy measurement this frame.
+    Lost,
+}
+
+impl std::str::FromStr for TrackStatus {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        [TrackStatus::Ideal, TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost]
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| format!("unknown track status '{s}'"))
+    }
+}
+
+impl TrackStatus {
+    /// As written in `log.csv`.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            TrackStatus::Ideal => "ideal",
+            TrackStatus::Acquired => "acquired",
+            TrackStatus::Ok => "ok",
+            TrackStatus::Lost => "lost",
+        }
+    }
+}
+
+/// A sensor's output for one sample: the measured y (None when lost) and how it was obtained.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// The measured output (None when lost).
+    pub y: Option<DVector<f64>>,
+    /// How it was measured.
+    pub status: TrackStatus,
+}
+
+/// Produces the measured output y at a sample.
+pub trait Sensor {
+    /// "ideal", "rendered", … (goes into the summary).
+    fn name(&self) -> &str;
+    /// Measure y at this sample.
+    fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error>;
+}
+
+/// The true output plus independent Gaussian noise of σ per component (px for the visual
+/// servo), from the seed's stream 1.
+#[derive(Debug, Clone)]
+pub struct IdealSensor {
+    sigma: f64,
+    rng: Rng,
+}
+
+impl IdealSensor {
+    /// Noise of σ from the stream of `seed`.
+    pub fn new(sigma: f64, seed: u64) -> Self {
+        IdealSensor { sigma, rng: Rng::new(seed, 1) }
+    }
+}
+
+impl Sensor for IdealSensor {
+    fn name(&self) -> &str {
+        "ideal"
+    }
+    fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error> {
+        let mut y = sample.truth.y.clone();
+        if self.sigma > 0.0 {
+            y.iter_mut().for_each(|v| *v += self.rng.gaussian() * self.sigma);
+        }
+        Ok(Measurement { y: Some(y), status: TrackStatus::Ideal })
+    }
+}
+
+/// One sample of the loop, as observers see it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// The world at this sample.
+    pub sample: Sample,
+    /// What the sensor reported (y is None when the target was lost).
+    pub measurement: Measurement,
+    /// What the controller computed.
+    pub control: ControlStep,
+    /// What limited the input during the integration that followed this sample.
+    pub flags: Flags,
+}
+
+/// Receives every sample as the loop runs (log writer, progress, checks).
+pub trait Observer {
+    /// Called once per sample, in order.
+    fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error>;
+}
+
+impl<F: FnMut(&FrameRecord) -> Result<(), Error>> Observer for F {
+    fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error> {
+        self(rec)
+    }
+}
+
+/// Length of the window of the residual figures, s.
+pub const RESIDUAL_WINDOW_S: f64 = 10.0;
+
+/// RMS and largest |e| over the last [`RESIDUAL_WINDOW_S`] of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Residual {
+    /// RMS of |e|.
+    pub rms: f64,
+    /// Largest |e|.
+    pub max: f64,
+}
+
+/// The last `window` seconds of (t, value), in a ring whose size is fixed by the sample rate,
+/// not by the duration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TailWindow {
+    window: f64,
+    ring: VecDeque<(f64, f64)>,
+    cap: usize,
+}
+
+impl TailWindow {
+    /// Room for every sample of `window` seconds at `fps` (and no more than `frames`).
+    pub fn new(window: f64, fps: f64, frames: u64) -> Self {
+        let cap = ((window * fps).ceil() as u64 + 2).min(frames.max(1)) as usize;
+        TailWindow { window, ring: VecDeque::with_capacity(cap), cap }
+    }
+
+    /// Add the value at time t (t non-decreasing).
+    pub fn push(&mut self, t: f64, v: f64) {
+        if self.ring.len() == self.cap {
+            self.ring.pop_front();
+        }
+        self.ring.push_back((t, v));
+    }
+
+    /// RMS and max of the values with t ≥ t_last − window (zeros when empty).
+    pub fn residual(&self) -> Residual {
+        let Some(&(t_end, _)) = self.ring.back() else { return Residual::default() };
+        let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
+        for &(_, v) in self.ring.iter().filter(|(t, _)| *t >= t_end - self.window) {
+            sq += v * v;
+            n += 1;
+            max = max.max(v);
+        }
+        Residual { rms: (sq / n.max(1) as f64).sqrt(), max }
+    }
+}
+
+/// What a run produced, beyond the per-sample records.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunResult {
+    /// Samples run.
+    pub frames: u64,
+    /// Every switch of the pre-compensator.
+    pub switches: Vec<Switch>,
+    /// Index of the pre-compensator at the end.
+    pub final_q: usize,
+    /// Stopped by the stop flag before the end.
+    pub interrupted: bool,
+    /// Samples in which the joint-speed limit was hit.
+    pub saturated_frames: u64,
+    /// Samples in which damped least squares was used.
+    pub damped_frames: u64,
+    /// Samples without a measurement.
+    pub lost_frames: u64,
+    /// |e| over the last 10 s.
+    pub tail: TailWindow,
+}
+
+impl RunResult {
+    /// RMS and largest |e| over the last 10 s of the run.
+    pub fn residual(&self) -> Residual {
+        self.tail.residual()
+    }
+}
+
+/// The loop's state between samples: the plant's state, the pending commands and the switch
+/// times. [`run`] drives it; it is public so that callers who step runs themselves (in lock
+/// step, or from an agent's actions) use the same timing and integration.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop<'p> {
+    plant: &'p dyn Plant,
+    timing: Timing,
+    x: DVector<f64>,
+    pending: VecDeque<(f64, DVector<f64>)>,
+    u_now: DVector<f64>,
+    n: u64,
+    switch_times: Vec<f64>,
+    rk4: Rk4,
+}
+
+impl std::fmt::Debug for dyn Plant + '_ {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Plant(l = {})", self.dim())
+    }
+}
+
+impl<'p> ClosedLoop<'p> {
+    /// The plant at its initial state, at sample 0.
+    pub fn new(plant: &'p dyn Plant, timing: Timing) -> Self {
+        let x = plant.initial_state();
+        let n = x.len();
+        ClosedLoop {
+            plant,
+            timing,
+            x,
+            pending: VecDeque::new(),
+            u_now: DVector::zeros(plant.dim()),
+            n: 0,
+            switch_times: Vec::new(),
+            rk4: Rk4::new(n),
+        }
+    }
+
+    /// Index of the current sample.
+    pub fn frame(&self) -> u64 {
+        self.n
+    }
+
+    /// Time of the current sample, s.
+    pub fn t(&self) -> f64 {
+        self.n as f64 * self.timing.period()
+    }
+
+    /// Whether every sample of the duration has been taken.
+    pub fn done(&self) -> bool {
+        self.n >= self.timing.frames()
+    }
+
+    /// The world at the current sample.
+    pub fn sample(&self) -> Sample {
+        let t = self.t();
+        Sample { t, frame: self.n, state: self.x.clone(), truth: self.plant.observe(t, &self.x, &self.switch_times) }
+    }
+
+    /// Record a switch of the controller (the plant's schedule may follow it).
+    pub fn switched(&mut self, t: f64) {
+        self.switch_times.push(t);
+    }
+
+    /// Queue the command u computed at the current sample (it acts from t + L) and integrate
+    /// the plant to the next sample, holding each command from its activation time. Fails if
+    /// the state leaves the finite numbers (a finite escape), so no NaN reaches the outputs.
+    pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
+        const EPS: f64 = 1e-12;
+        let t0 = self.t();
+        let t1 = t0 + self.timing.period();
+        self.pending.push_back((t0 + self.timing.latency, u));
+        let mut flags = Flags::default();
+        let mut t = t0;
+        let ClosedLoop { plant, timing, x, pending, u_now, rk4, .. } = self;
+        while t < t1 - EPS {
+            while pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
+                if let Some((_, u)) = pending.pop_front() {
+                    *u_now = u;
+                }
+            }
+            let seg_end = pending.front().map_or(t1, |(ta, _)| ta.min(t1));
+            let steps = ((seg_end - t) / timing.inner_step - EPS).ceil().max(1.0) as usize;
+            let h = (seg_end - t) / steps as f64;
+            for i in 0..steps {
+                rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
+            }
+            t = seg_end;
+        }
+        self.n += 1;
+        if self.x.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Runtime(format!(
+                "the plant's state left the finite numbers at t = {t1:.4} s (finite escape)"
+            )));
+        }
+        Ok(flags)
+    }
+}
+
+/// Run the closed loop for the timing's duration. `stop`, when set, ends the run cleanly after
+/// the current sample (the result says `interrupted`).
+///
+/// Lost-target policy: a sample without a measurement gives u = 0 and no switching decision
+/// ([`Controller::hold`] on the last good y); before the first good measurement the loop waits
+/// with u = 0 and the reference model not started.
+pub fn run(
+    timing: &Timing,
+    plant: &dyn Plant,
+    controller: &mut dyn Controller,
+    sensor: &mut dyn Sensor,
+    observer: &mut dyn Observer,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult, Error> {
+    let frames = timing.frames();
+    let mut lp = ClosedLoop::new(plant, *timing);
+    let mut res = RunResult {
+        frames: 0,
+        switches: Vec::new(),
+        final_q: 0,
+        interrupted: false,
+        saturated_frames: 0,
+        damped_frames: 0,
+        lost_frames: 0,
+        tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+    };
+    let mut last_y: Option<DVector<f64>> = None;
+    while !lp.done() {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            res.interrupted = true;
+            break;
+        }
+        let sample = lp.sample();
+        let t = sample.t;
+        let measurement = sensor.measure(&sample)?;
+        let control = match (&measurement.y, &last_y) {
+            (Some(y), _) => controller.step(t, y),
+            (None, Some(prev)) => controller.hold(t, prev),
+            (None, None) => blind_step(controller.dim()),
+        };
+        match &measurement.y {
+            Some(y) => last_y = Some(y.clone()),
+            None => res.lost_frames += 1,
+        }
+        if let Some(sw) = control.switch {
+            lp.switched(sw.t);
+            res.switches.push(sw);
+        }
+        let advanced = lp.advance(control.u.clone());
+        let flags = advanced.as_ref().copied().unwrap_or_default();
+        res.saturated_frames += flags.saturated as u64;
+        res.damped_frames += flags.damped as u64;
+        res.final_q = control.q;
+        res.tail.push(t, control.e_norm);
+        res.frames += 1;
+        observer.frame(&FrameRecord { sample, measurement, control, flags })?;
+        advanced?;
+    }
+    Ok(res)
+}
+
+/// Lost before the first good measurement: nothing to hold on to.
+fn blind_step(l: usize) -> ControlStep {
+    ControlStep {
+        u: DVector::zeros(l),
+        ym: DVector::zeros(l),
+        e: DVector::zeros(l),
+        e_norm: 0.0,
+        phi_m: 0.0,
+        q: 0,
+        k: 0,
+        rho: 0.0,
+        eta_bar: 0.0,
+        switch: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::NormalForm;
+    use std::sync::Arc;
+
+    /// ẏ = u with u = 1 held from t = L: y(t) = max(0, t − L) exactly (the pending commands
+    /// take over at their activation times, in the middle of a sample period).
+    #[test]
+    fn commands_act_after_the_latency() {
+        let plant = NormalForm {
+            kp: nalgebra::DMatrix::identity(1, 1),
+            eta0: DVector::zeros(0),
+            y0: DVector::zeros(1),
+            phi0: Arc::new(|_, _, _| DVector::zeros(0)),
+            phi1: Arc::new(|_, _, _| DVector::zeros(1)),
+        };
+        let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0 };
+        let mut lp = ClosedLoop::new(&plant, timing);
+        while !lp.done() {
+            let s = lp.sample();
+            let want = (s.t - 0.035).max(0.0);
+            assert!((s.truth.y[0] - want).abs() < 1e-12, "t = {}: y = {}", s.t, s.truth.y[0]);
+            lp.advance(DVector::from_element(1, 1.0)).unwrap();
+        }
+        assert_eq!(lp.frame(), 11);
+    }
+
+    #[test]
+    fn tail_window_keeps_the_last_seconds_only() {
+        let mut w = TailWindow::new(1.0, 10.0, 1_000_000);
+        for n in 0..1000 {
+            w.push(n as f64 / 10.0, if n >= 990 { 2.0 } else { 100.0 });
+        }
+        // t ≥ 99.9 − 1 = 98.9: samples 989..=999, one of them 100.
+        let r = w.residual();
+        assert_eq!(r.max, 100.0);
+        assert!((r.rms - ((10.0 * 4.0 + 1e4) / 11.0f64).sqrt()).abs() < 1e-12);
+        assert!(w.ring.len() <= 12);
+    }
+}

@@ -1,0 +1,180 @@
+//! Files at the edge: the run folder, `log.csv` ([`log`]), `summary.json` written atomically,
+//! frame dumps and the animation ([`media`]). Nothing here knows how frames are produced.
+
+pub mod log;
+pub mod media;
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::Error;
+use crate::control::Switch;
+
+pub use log::{LOG_HEADER, LogKind, LogRow, LogWriter};
+pub use media::{Animation, FrameDumper, write_png_fast};
+
+/// Prepare the output folder: `dir` if given (refusing a non-empty one without `force`), else a
+/// new `runs/<scenario>-NNNN`. Fails before anything is written if the folder is unusable.
+pub fn prepare_dir(dir: Option<&Path>, scenario: &str, force: bool) -> Result<PathBuf, Error> {
+    let dir = match dir {
+        Some(d) => d.to_path_buf(),
+        None => {
+            let base = Path::new("runs");
+            let safe: String = scenario
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+                .collect();
+            (1..10_000)
+                .map(|i| base.join(format!("{safe}-{i:04}")))
+                .find(|p| !p.exists())
+                .ok_or_else(|| Error::Input("runs/: no free run folder name left".into()))?
+        }
+    };
+    let show = dir.display();
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(Error::Input(format!("output {show}: exists and is not a folder")));
+        }
+        let non_empty = fs::read_dir(&dir)
+            .map_err(|e| Error::Input(format!("output {show}: {}", crate::io_reason(&e))))?
+            .next()
+            .is_some();
+        if non_empty && !force {
+            return Err(Error::Input(format!("output {show}: folder is not empty (use --force to overwrite)")));
+        }
+    }
+    fs::create_dir_all(&dir).map_err(|e| Error::Input(format!("output {show}: {}", crate::io_reason(&e))))?;
+    // Probe writability now, so a read-only folder is an input error and not a half-run.
+    probe_writable(&dir).map_err(|why| Error::Input(format!("output {show}: not writable: {why}")))?;
+    Ok(dir)
+}
+
+/// Whether a file can be created in `dir` (creates one and removes it); the reason if not.
+pub fn probe_writable(dir: &Path) -> Result<(), String> {
+    let probe = dir.join(format!(".smc-servo-probe-{}", std::process::id()));
+    File::create(&probe).map_err(|e| crate::io_reason(&e))?;
+    let _ = fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Residual figures of |e| over the last 10 s, px.
+#[derive(Debug, Clone, Serialize)]
+pub struct Residual {
+    /// RMS of |e| over the last 10 s.
+    pub rms_last_10s: f64,
+    /// Largest |e| over the last 10 s.
+    pub max_last_10s: f64,
+}
+
+/// Contents of `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed of the noise streams.
+    pub seed: u64,
+    /// `rendered` or `ideal`.
+    pub measurement: String,
+    /// The controller's name.
+    pub controller: String,
+    /// Frames (samples) run.
+    pub frames: u64,
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Wall-clock time of the loop, s.
+    pub wall_s: f64,
+    /// Frames per wall-clock second.
+    pub fps: f64,
+    /// Every switch of the pre-compensator.
+    pub switches: Vec<Switch>,
+    /// Index of the pre-compensator at the end.
+    pub final_q: usize,
+    /// Residual |e| over the last 10 s.
+    pub residual: Residual,
+    /// Stopped early (Ctrl-C).
+    pub interrupted: bool,
+    /// Frames in which the joint-speed limit was hit.
+    pub saturated_frames: u64,
+    /// Frames in which damped least squares replaced J⁻¹.
+    pub damped_frames: u64,
+    /// Frames without a centroid.
+    pub lost_frames: u64,
+    /// Extra keys from later stages (adapter, tracker, …).
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Who ran what, for the summary's first keys.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunLabel {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seed of the noise streams.
+    pub seed: u64,
+    /// `rendered` or `ideal`.
+    pub measurement: String,
+    /// The controller's name.
+    pub controller: String,
+}
+
+impl Summary {
+    /// The summary of a finished (or interrupted) run: `period` is the frame period, `wall_s`
+    /// the loop's wall time, `extra` the stage-specific keys.
+    pub fn from_run(
+        label: RunLabel,
+        res: &crate::sim::RunResult,
+        period: f64,
+        wall_s: f64,
+        extra: serde_json::Map<String, serde_json::Value>,
+    ) -> Self {
+        let r = res.residual();
+        Summary {
+            scenario: label.scenario,
+            seed: label.seed,
+            measurement: label.measurement,
+            controller: label.controller,
+            frames: res.frames,
+            duration_s: res.frames.saturating_sub(1) as f64 * period,
+            wall_s,
+            fps: res.frames as f64 / wall_s.max(1e-9),
+            switches: res.switches.clone(),
+            final_q: res.final_q,
+            residual: Residual { rms_last_10s: r.rms, max_last_10s: r.max },
+            interrupted: res.interrupted,
+            saturated_frames: res.saturated_frames,
+            damped_frames: res.damped_frames,
+            lost_frames: res.lost_frames,
+            extra,
+        }
+    }
+}
+
+/// Write `value` as pretty JSON to `path` atomically.
+pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<(), Error> {
+    let mut text =
+        serde_json::to_string_pretty(value).map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))?;
+    text.push('\n');
+    write_atomic(path, text.as_bytes())
+}
+
+/// Write bytes so that a reader never sees half a file, nor an empty one after a crash: a
+/// uniquely named temporary file in the same folder, synced to disk, then renamed over `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Error> {
+    let fail = |e: std::io::Error| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e)));
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".smc-servo-").suffix(".tmp");
+    // Like a file made by `fs::write` (0666 less the umask), not tempfile's private 0600.
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let mut tmp = builder.tempfile_in(dir).map_err(fail)?;
+    tmp.write_all(bytes).and_then(|_| tmp.as_file().sync_all()).map_err(fail)?;
+    tmp.persist(path).map_err(|e| fail(e.error))?;
+    Ok(())
+}

@@ -1,0 +1,34 @@
+//! What the integration tests share: the rule for tests that need a GPU adapter.
+//!
+//! Without an adapter a GPU test skips, and says so where the test summary shows it (written
+//! straight to the terminal's stderr, which the test harness does not capture); in CI
+//! (`CI=true`) a missing adapter is a failure, so the GPU paths really run there.
+
+#![allow(dead_code)] // each test binary uses part of this
+
+use std::io::Write;
+
+use smc_servo::gpu::{BackendChoice, Gpu};
+
+/// Whether this is CI, where GPU tests must run.
+pub fn in_ci() -> bool {
+    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
+}
+
+/// Report a skipped GPU test on the real stderr (not the captured one).
+pub fn report_skip(test: &str, why: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "SKIPPED {test}: {why} (set CI=true to make this a failure)");
+}
+
+/// Open the adapter for a test: `None` (reported as skipped) when there is none, except in CI,
+/// where a missing adapter is a failure.
+pub fn gpu_for(test: &str, choice: BackendChoice) -> Option<Gpu> {
+    match Gpu::open(choice) {
+        Ok(g) => Some(g),
+        Err(e) => {
+            assert!(!in_ci(), "CI requires a GPU adapter for {choice:?}: {e}");
+            report_skip(test, &format!("no {choice:?} adapter ({e})"));
+            None
+        }
+    }
+}
