@@ -189,3 +189,13 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     }
     Ok(m)
 }
+
+/// The figures as a table, one per line (what `smc-servo bench` prints without `--json`).
+pub fn table(m: &Map<String, Value>) -> String {
+    m.iter()
+        .map(|(k, v)| match v.as_f64() {
+            Some(x) => format!("{k:<28} {x:>12.2}\n"),
+            None => format!("{k:<28} {v}\n"),
+        })
+        .collect()
+}

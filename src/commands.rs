@@ -59,6 +59,29 @@ impl MeasurementKind {
     }
 }
 
+/// The scenario overrides that `run`'s own flags stand for (`--seed`, `--duration`,
+/// `--tracker`), after the user's `--set`s, checked.
+pub fn run_overrides(
+    set: &[String],
+    seed: Option<u64>,
+    duration: Option<f64>,
+    tracker: Option<&str>,
+) -> Result<Vec<String>, Error> {
+    let mut overrides = set.to_vec();
+    overrides.extend(seed.map(|s| format!("seed={s}")));
+    if let Some(d) = duration {
+        if !d.is_finite() || d <= 0.0 {
+            return Err(Error::Input(format!("--duration: must be a positive number of seconds (got {d})")));
+        }
+        overrides.push(format!("duration={d:?}"));
+    }
+    if let Some(t) = tracker {
+        t.parse::<crate::scenario::TrackerPathChoice>().map_err(|m| Error::Input(format!("--tracker {t}: {m}")))?;
+        overrides.push(format!("tracker.path=\"{t}\""));
+    }
+    Ok(overrides)
+}
+
 /// One run: what to run and where its files go.
 #[derive(Debug, Clone)]
 pub struct RunRequest {
@@ -265,9 +288,18 @@ impl Observer for RunObserver<'_> {
     }
 }
 
+/// What [`plot_dir`] drew.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plotted {
+    /// The figures written.
+    pub files: Vec<PathBuf>,
+    /// A note for the user when the log ended in a partial or malformed row.
+    pub note: Option<String>,
+}
+
 /// Draw a run folder's plots from its `log.csv` (frame size from `summary.json`, else
-/// 640×480). Returns the files written and, when the log ended in a partial row, its line.
-pub fn plot_dir(dir: &Path) -> Result<(Vec<PathBuf>, Option<usize>), Error> {
+/// 640×480).
+pub fn plot_dir(dir: &Path) -> Result<Plotted, Error> {
     let log_path = dir.join("log.csv");
     if !log_path.is_file() {
         return Err(Error::Input(format!("{}: no log.csv in this folder", dir.display())));
@@ -282,7 +314,42 @@ pub fn plot_dir(dir: &Path) -> Result<(Vec<PathBuf>, Option<usize>), Error> {
         .and_then(|v| Some((v["frame_size"][0].as_u64()? as u32, v["frame_size"][1].as_u64()? as u32)))
         .unwrap_or((640, 480));
     let files = crate::plot::draw_all(&log.series, &dir.join("plots"), size)?;
-    Ok((files, log.truncated_at))
+    let note = log.truncated_at.map(|line| {
+        format!(
+            "note: {}: ends in a partial or malformed row at line {line}: plotted the {} rows before it",
+            log_path.display(),
+            log.rows
+        )
+    });
+    Ok(Plotted { files, note })
+}
+
+/// A finite number from a flag's text (a clap value parser).
+pub fn number(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err("must be finite".into()),
+        Err(_) => Err("not a number".into()),
+    }
+}
+
+/// Two finite numbers `A,B` from a flag's text (a clap value parser).
+pub fn pair(text: &str) -> Result<(f64, f64), String> {
+    match text.split(',').collect::<Vec<_>>()[..] {
+        [a, b] => Ok((number(a)?, number(b)?)),
+        _ => Err("expected two numbers A,B".into()),
+    }
+}
+
+/// A multi-line error message (clap's) as one line: its first line, joined with the next when
+/// the first ends in ':' (the flag is named there).
+pub fn one_line(text: &str) -> String {
+    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("error: bad command line");
+    match (first.ends_with(':'), lines.next()) {
+        (true, Some(next)) => format!("{first} {next}"),
+        _ => first.to_string(),
+    }
 }
 
 /// What `run` prints: the switch sequence and times, the residual, the rendering facts.
@@ -379,6 +446,23 @@ pub struct Rendered {
     pub size: [u32; 2],
     /// The adapter, in words.
     pub adapter: String,
+}
+
+impl std::fmt::Display for Rendered {
+    /// What `render` prints.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let ([w, h], d) = (self.size, self.disc_px);
+        write!(
+            f,
+            "wrote {} ({w}×{h}, ψ = {:.4}, disc at ({:.3}, {:.3}) px) and {} on {}",
+            self.png.display(),
+            self.psi,
+            d[0],
+            d[1],
+            self.sidecar.display(),
+            self.adapter
+        )
+    }
 }
 
 /// Render one frame to a PNG with a JSON sidecar of its ground truth (K_p, y₀, the disc's

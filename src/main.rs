@@ -9,17 +9,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use smc_servo::commands::{self, MeasurementKind, RenderRequest, RunRequest, TrackRequest};
+use smc_servo::commands::{self, MeasurementKind, RenderRequest, RunRequest, TrackRequest, number, pair};
 use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::scenario::{self, TrackerPathChoice};
-use smc_servo::{Error, tracker::TrackerConfig};
+use smc_servo::{Error, scenario, tracker::TrackerConfig};
 
 #[derive(Parser)]
-#[command(
-    name = "smc-servo",
-    version,
-    about = "Uncalibrated visual servoing with sliding mode control and a monitoring function"
-)]
+#[command(version, about)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -81,8 +76,7 @@ struct RunArgs {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     force: bool,
-    /// How y is measured: `rendered` (render + track each frame; the default for the visual
-    /// servo) or `ideal` (exact output plus Gaussian noise; the only one for other plants).
+    /// How y is measured: rendered (the visual servo's default) or ideal (exact output + noise).
     #[arg(long)]
     measurement: Option<String>,
     /// GPU backend for rendered measurement: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
@@ -114,8 +108,8 @@ struct TrackArgs {
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Start with the window centred at X,Y px instead of searching the first frame.
-    #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
-    init: Option<String>,
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, value_parser = pair)]
+    init: Option<(f64, f64)>,
     /// Window side, px.
     #[arg(long, default_value_t = 100)]
     window: u32,
@@ -130,14 +124,14 @@ struct RenderArgs {
     #[arg(long, default_value = "paper")]
     scenario: String,
     /// Joint angles θ₁,θ₂ in rad (default: the scenario's θ(0)).
-    #[arg(long, value_name = "A,B", allow_hyphen_values = true)]
-    theta: Option<String>,
+    #[arg(long, value_name = "A,B", allow_hyphen_values = true, value_parser = pair)]
+    theta: Option<(f64, f64)>,
     /// Camera angle ψ in rad (default: the scenario's ψ(0)).
-    #[arg(long, allow_hyphen_values = true)]
-    psi: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = number)]
+    psi: Option<f64>,
     /// Image noise σ in grey levels (default: the scenario's noise.image_sigma).
-    #[arg(long, allow_hyphen_values = true)]
-    noise: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = number)]
+    noise: Option<f64>,
     /// Noise seed (default: the scenario's).
     #[arg(long)]
     seed: Option<u64>,
@@ -161,14 +155,7 @@ fn main() -> ExitCode {
                 let _ = e.print();
                 return ExitCode::from(if e.kind() == DisplayHelpOnMissingArgumentOrSubcommand { 2 } else { 0 });
             }
-            // One line: clap's first line names the problem; when it ends in ':' the flag is on the next.
-            let text = e.render().to_string();
-            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
-            let first = lines.next().unwrap_or("error: bad command line");
-            match (first.ends_with(':'), lines.next()) {
-                (true, Some(next)) => eprintln!("{first} {next}"),
-                _ => eprintln!("{first}"),
-            }
+            eprintln!("{}", commands::one_line(&e.render().to_string()));
             return ExitCode::from(2);
         }
     };
@@ -185,59 +172,37 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
     match cli.command {
         Command::Run(a) => cmd_run(a),
         Command::Render(a) => {
-            let theta = a.theta.as_deref().map(|t| pair("--theta", "two angles A,B in rad", t)).transpose()?;
             let req = RenderRequest {
                 scenario: scenario::load(&a.scenario, &[])?,
-                theta: theta.map(|(x, y)| nalgebra::Vector2::new(x, y)),
-                psi: a.psi.as_deref().map(|p| number("--psi", p)).transpose()?,
-                noise: a.noise.as_deref().map(|n| number("--noise", n)).transpose()?,
+                theta: a.theta.map(|(x, y)| nalgebra::Vector2::new(x, y)),
+                psi: a.psi,
+                noise: a.noise,
                 seed: a.seed,
                 frame: a.frame,
                 backend: BackendChoice::resolve(a.backend.as_deref())?,
                 out: a.out,
             };
-            let r = commands::render_frame(&req)?;
-            let (p, d) = (r.png.display(), r.disc_px);
-            let (w, h) = (r.size[0], r.size[1]);
-            println!(
-                "wrote {p} ({w}×{h}, ψ = {:.4}, disc at ({:.3}, {:.3}) px) and {} on {}",
-                r.psi,
-                d[0],
-                d[1],
-                r.sidecar.display(),
-                r.adapter
-            );
+            println!("{}", commands::render_frame(&req)?);
             Ok(())
         }
         Command::Track(a) => {
-            let init = a.init.as_deref().map(|t| pair("--init", "X,Y in px", t)).transpose()?;
+            let init = a.init;
             let tracker = TrackerConfig { window: a.window, threshold: a.threshold, ..TrackerConfig::default() };
             let req = TrackRequest { files: a.files, init, tracker };
             commands::track_files(&req, &mut std::io::stdout().lock(), &mut |line| eprintln!("{line}"))
         }
         Command::Plot { dir } => {
-            let (files, truncated) = commands::plot_dir(&dir)?;
-            if let Some(line) = truncated {
-                eprintln!(
-                    "note: {}: ends in a partial or malformed row at line {line}: plotted the rows before it",
-                    dir.join("log.csv").display()
-                );
-            }
-            files.iter().for_each(|f| println!("wrote {}", f.display()));
+            let plotted = commands::plot_dir(&dir)?;
+            plotted.note.iter().for_each(|n| eprintln!("{n}"));
+            plotted.files.iter().for_each(|f| println!("wrote {}", f.display()));
             Ok(())
         }
         Command::Bench { json, quick, backend } => {
             let gpu = Gpu::open(BackendChoice::resolve(backend.as_deref())?)?;
             let m = smc_servo::bench::all_figures(&gpu, quick)?;
-            if json {
-                println!("{}", serde_json::Value::Object(m));
-            } else {
-                for (k, v) in &m {
-                    match v.as_f64() {
-                        Some(x) => println!("{k:<28} {x:>12.2}"),
-                        None => println!("{k:<28} {v}"),
-                    }
-                }
+            match json {
+                true => println!("{}", serde_json::Value::Object(m)),
+                false => print!("{}", smc_servo::bench::table(&m)),
             }
             Ok(())
         }
@@ -253,18 +218,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
 }
 
 fn cmd_run(a: RunArgs) -> Result<(), Error> {
-    let mut overrides = a.set.clone();
-    overrides.extend(a.seed.map(|s| format!("seed={s}")));
-    if let Some(d) = a.duration {
-        if !d.is_finite() || d <= 0.0 {
-            return Err(Error::Input(format!("--duration: must be a positive number of seconds (got {d})")));
-        }
-        overrides.push(format!("duration={d:?}"));
-    }
-    if let Some(t) = &a.tracker {
-        t.parse::<TrackerPathChoice>().map_err(|m| Error::Input(format!("--tracker {t}: {m}")))?;
-        overrides.push(format!("tracker.path=\"{t}\""));
-    }
+    let overrides = commands::run_overrides(&a.set, a.seed, a.duration, a.tracker.as_deref())?;
     let sc = scenario::load(&a.scenario, &overrides)?;
     let req = RunRequest {
         measurement: MeasurementKind::resolve(a.measurement.as_deref(), &sc)?,
@@ -277,8 +231,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
-    // If a handler cannot be installed (already set), Ctrl-C simply kills the process; the log
-    // is still valid up to the last row.
+    // Without a handler (one already set) Ctrl-C kills the process; the log stays valid.
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
     let bar = ProgressBar::new(req.scenario.timing().frames());
     bar.set_style(
@@ -293,21 +246,4 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
     let out = out?;
     print!("{}", commands::summary_text(&out.summary, &out.dir));
     Ok(())
-}
-
-/// A finite number from a flag's text.
-fn number(flag: &str, text: &str) -> Result<f64, Error> {
-    let v: f64 = text.trim().parse().map_err(|_| Error::Input(format!("{flag}: '{text}' is not a number")))?;
-    if !v.is_finite() {
-        return Err(Error::Input(format!("{flag}: must be finite (got {text})")));
-    }
-    Ok(v)
-}
-
-/// Two finite numbers `A,B` from a flag's text.
-fn pair(flag: &str, what: &str, text: &str) -> Result<(f64, f64), Error> {
-    match text.split(',').collect::<Vec<_>>()[..] {
-        [a, b] => Ok((number(flag, a)?, number(flag, b)?)),
-        _ => Err(Error::Input(format!("{flag}: expected {what} (got '{text}')"))),
-    }
 }
