@@ -22,7 +22,7 @@ use crate::control::{
     Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
 };
 use crate::kinematics::Arm;
-use crate::plant::{NormalForm, Plant, VisualServo};
+use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
 use crate::sim::Timing;
 use crate::tracker::TrackerConfig;
 
@@ -1098,12 +1098,33 @@ pub enum PlantModel {
 }
 
 impl PlantModel {
-    /// As the loop sees it.
+    /// As a trait object.
     pub fn as_plant(&self) -> &dyn Plant {
         match self {
             PlantModel::VisualServo(p) => p,
             PlantModel::NormalForm(p) => p,
         }
+    }
+}
+
+/// The loop takes the model's plant directly: a `match` per call instead of a virtual one, so
+/// the arm's kinematics inline into the integrator.
+impl Plant for PlantModel {
+    fn dim(&self) -> usize {
+        self.as_plant().dim()
+    }
+    fn initial_state(&self) -> DVector<f64> {
+        self.as_plant().initial_state()
+    }
+    #[inline]
+    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+        match self {
+            PlantModel::VisualServo(p) => p.derivative(t, x, u, dx),
+            PlantModel::NormalForm(p) => p.derivative(t, x, u, dx),
+        }
+    }
+    fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
+        self.as_plant().observe(t, x, switch_times)
     }
 }
 

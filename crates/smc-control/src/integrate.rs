@@ -26,6 +26,7 @@ impl Rk4 {
     ///
     /// x ← x + h/6 (k₁ + 2k₂ + 2k₃ + k₄), component by component in that order, so the result
     /// does not depend on how the state is stored.
+    #[inline]
     pub fn step(
         &mut self,
         t: f64,
@@ -38,21 +39,22 @@ impl Rk4 {
             *self = Rk4::new(n);
         }
         let Rk4 { k1, k2, k3, k4, tmp } = self;
+        // Slices and zips: no bounds checks in the inner loops (this runs 132 times a frame).
+        let stage = |tmp: &mut DVector<f64>, x: &DVector<f64>, k: &DVector<f64>, c: f64| {
+            for ((t, x), k) in tmp.as_mut_slice().iter_mut().zip(x.as_slice()).zip(k.as_slice()) {
+                *t = x + k * c;
+            }
+        };
         f(t, x, k1);
-        for i in 0..n {
-            tmp[i] = x[i] + k1[i] * (h / 2.0);
-        }
+        stage(tmp, x, k1, h / 2.0);
         f(t + h / 2.0, tmp, k2);
-        for i in 0..n {
-            tmp[i] = x[i] + k2[i] * (h / 2.0);
-        }
+        stage(tmp, x, k2, h / 2.0);
         f(t + h / 2.0, tmp, k3);
-        for i in 0..n {
-            tmp[i] = x[i] + k3[i] * h;
-        }
+        stage(tmp, x, k3, h);
         f(t + h, tmp, k4);
-        for i in 0..n {
-            x[i] += (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0);
+        let ks = k1.as_slice().iter().zip(k2.as_slice()).zip(k3.as_slice()).zip(k4.as_slice());
+        for (x, (((a, b), c), d)) in x.as_mut_slice().iter_mut().zip(ks) {
+            *x += (a + b * 2.0 + c * 2.0 + d) * (h / 6.0);
         }
     }
 }

@@ -225,15 +225,17 @@ impl Plant for VisualServo {
     fn initial_state(&self) -> DVector<f64> {
         DVector::from_row_slice(self.theta0.as_slice())
     }
+    #[inline]
     fn derivative(&self, _t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
-        if u.iter().all(|v| *v == 0.0) {
+        let (x, u, dx) = (x.as_slice(), u.as_slice(), dx.as_mut_slice());
+        let ([x0, x1, ..], [u0, u1, ..], [d0, d1, ..]) = (x, u, dx) else { return Flags::default() };
+        if *u0 == 0.0 && *u1 == 0.0 {
             // No command, no motion: nothing was limited (and nothing to compute).
-            dx.fill(0.0);
+            (*d0, *d1) = (0.0, 0.0);
             return Flags::default();
         }
-        let c = self.arm.cartesian_to_joint(Vector2::new(x[0], x[1]), Vector2::new(u[0], u[1]));
-        dx[0] = c.v[0];
-        dx[1] = c.v[1];
+        let c = self.arm.cartesian_to_joint(Vector2::new(*x0, *x1), Vector2::new(*u0, *u1));
+        (*d0, *d1) = (c.v[0], c.v[1]);
         Flags { saturated: c.saturated, damped: c.damped }
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {

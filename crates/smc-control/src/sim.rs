@@ -244,8 +244,8 @@ impl RunResult {
 /// times. [`run`] drives it; it is public so that callers who step runs themselves (in lock
 /// step, or from an agent's actions) use the same timing and integration.
 #[derive(Debug, Clone)]
-pub struct ClosedLoop<'p> {
-    plant: &'p dyn Plant,
+pub struct ClosedLoop<'p, P: Plant + ?Sized> {
+    plant: &'p P,
     timing: Timing,
     x: DVector<f64>,
     pending: VecDeque<(f64, DVector<f64>)>,
@@ -261,9 +261,9 @@ impl std::fmt::Debug for dyn Plant + '_ {
     }
 }
 
-impl<'p> ClosedLoop<'p> {
+impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
     /// The plant at its initial state, at sample 0.
-    pub fn new(plant: &'p dyn Plant, timing: Timing) -> Self {
+    pub fn new(plant: &'p P, timing: Timing) -> Self {
         let x = plant.initial_state();
         let n = x.len();
         ClosedLoop {
@@ -339,15 +339,16 @@ impl<'p> ClosedLoop<'p> {
     }
 }
 
-/// Run the closed loop for the timing's duration. `stop`, when set, ends the run cleanly after
+/// Run the closed loop for the timing's duration. `plant` may be a concrete plant (its
+/// derivative then inlines into the integrator) or a `&dyn Plant`. `stop`, when set, ends the run cleanly after
 /// the current sample (the result says `interrupted`).
 ///
 /// Lost-target policy: a sample without a measurement gives u = 0 and no switching decision
 /// ([`Controller::hold`] on the last good y); before the first good measurement the loop waits
 /// with u = 0 and the reference model not started.
-pub fn run(
+pub fn run<P: Plant + ?Sized>(
     timing: &Timing,
-    plant: &dyn Plant,
+    plant: &P,
     controller: &mut dyn Controller,
     sensor: &mut dyn Sensor,
     observer: &mut dyn Observer,

@@ -102,11 +102,16 @@ impl ReferenceModel {
             let n = (span / MAX_STEP).ceil().max(1.0) as usize;
             let h = span / n as f64;
             let ReferenceModel { gamma, signal, y_init, ym, t: t_start, rk4, .. } = self;
+            let (gamma, y_init) = (gamma.as_slice(), y_init.as_slice());
             for i in 0..n {
                 let t0 = *t_start + i as f64 * h;
+                // ẏ_m = Γ w − Γ y_m, component by component (no allocation: this runs 28 times
+                // a frame at 30 fps).
                 rk4.step(t0, h, ym, |tt, y, dy| {
-                    let r = trajectory(signal, y_init, tt).component_mul(gamma);
-                    dy.copy_from(&(r - y.component_mul(gamma)));
+                    let off = offsets(signal, tt);
+                    for (j, (d, y)) in dy.as_mut_slice().iter_mut().zip(y.as_slice()).enumerate() {
+                        *d = (y_init[j] + off(j)) * gamma[j] - y * gamma[j];
+                    }
                 });
             }
             self.t = t;
@@ -122,15 +127,26 @@ impl ReferenceModel {
 
 /// w(t) of `signal` anchored at y(0) = `y0`.
 fn trajectory(signal: &ReferenceSignal, y0: &DVector<f64>, t: f64) -> DVector<f64> {
-    match *signal {
+    let off = offsets(signal, t);
+    DVector::from_iterator(y0.len(), y0.iter().enumerate().map(|(i, y)| y + off(i)))
+}
+
+/// w(t) − y(0) of `signal`, component by component (its sines computed once).
+fn offsets(signal: &ReferenceSignal, t: f64) -> impl Fn(usize) -> f64 {
+    let (first, second, rest) = match *signal {
         ReferenceSignal::Circle { radius, omega } => {
-            let mut w = y0.clone();
-            w[0] += radius * (1.0 - (omega * t).cos());
-            w[1] += radius * (omega * t).sin();
-            w
+            (radius * (1.0 - (omega * t).cos()), radius * (omega * t).sin(), 0.0)
         }
-        ReferenceSignal::Sine { amplitude, omega } => y0.add_scalar(amplitude * (omega * t).sin()),
-        ReferenceSignal::Hold => y0.clone(),
+        ReferenceSignal::Sine { amplitude, omega } => {
+            let s = amplitude * (omega * t).sin();
+            (s, s, s)
+        }
+        ReferenceSignal::Hold => (0.0, 0.0, 0.0),
+    };
+    move |i| match i {
+        0 => first,
+        1 => second,
+        _ => rest,
     }
 }
 

@@ -1,0 +1,97 @@
+//! The invariants of ARCHITECTURE.md that the compiler does not hold, checked on the sources:
+//! the root crate's modules import one another in one direction only (no two import each other,
+//! no cycle), and only the GPU modules name wgpu.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// Top-level module of the root crate → the top-level modules its files name as `crate::X`.
+fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut stack = vec![src.clone()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let rel = path.strip_prefix(&src).unwrap();
+            let top =
+                rel.components().next().unwrap().as_os_str().to_string_lossy().trim_end_matches(".rs").to_string();
+            if top == "main" || top == "lib" {
+                continue;
+            }
+            let text = std::fs::read_to_string(&path).unwrap();
+            let deps = graph.entry(top.clone()).or_default();
+            for (i, _) in text.match_indices("crate::") {
+                let name: String = text[i + 7..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                if name != top && name.chars().next().is_some_and(|c| c.is_lowercase()) {
+                    deps.insert(name);
+                }
+            }
+        }
+    }
+    graph
+}
+
+#[test]
+fn root_modules_import_each_other_in_one_direction_only() {
+    let graph = module_graph();
+    let local: BTreeSet<&String> = graph.keys().collect();
+    assert!(local.len() >= 10, "found modules {local:?}");
+    // Depth-first search for a cycle among the crate's own modules (re-exports of the core and
+    // the crate root's items are not modules of this crate).
+    fn visit<'a>(
+        m: &'a str,
+        graph: &'a BTreeMap<String, BTreeSet<String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut BTreeSet<&'a str>,
+    ) {
+        if done.contains(m) {
+            return;
+        }
+        if let Some(at) = path.iter().position(|p| *p == m) {
+            panic!("import cycle: {} → {m}", path[at..].join(" → "));
+        }
+        path.push(m);
+        for d in graph.get(m).into_iter().flatten() {
+            if graph.contains_key(d) {
+                visit(d, graph, path, done);
+            }
+        }
+        path.pop();
+        done.insert(m);
+    }
+    let mut done = BTreeSet::new();
+    for m in graph.keys() {
+        visit(m, &graph, &mut Vec::new(), &mut done);
+    }
+}
+
+#[test]
+fn only_the_gpu_modules_name_wgpu() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let allowed = ["gpu.rs", "render.rs", "tracker/gpu.rs"];
+    let mut stack = vec![src.clone()];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let rel = path.strip_prefix(&src).unwrap().to_string_lossy().replace('\\', "/");
+            let text = std::fs::read_to_string(&path).unwrap();
+            assert!(allowed.contains(&rel.as_str()) || !text.contains("wgpu::"), "{rel} names wgpu");
+        }
+    }
+    // The core crate cannot: wgpu is not among its dependencies.
+    let manifest =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("crates/smc-control/Cargo.toml")).unwrap();
+    let deps = manifest.split("[dependencies]").nth(1).unwrap().split("\n[").next().unwrap();
+    for forbidden in ["wgpu", "image", "clap", "plotters", "indicatif", "ctrlc"] {
+        assert!(!deps.lines().any(|l| l.trim_start().starts_with(forbidden)), "smc-control depends on {forbidden}");
+    }
+}
