@@ -1,6 +1,8 @@
 //! The binary end to end: every bad-input class gives exit code 2 and one line on stderr, the
 //! `scenario show` TOML reproduces the built-in run, outputs are complete.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -95,7 +97,8 @@ fn run_writes_log_and_summary_and_prints_switches() {
         assert!(!s[key].is_null(), "summary.json lacks {key}");
     }
     assert_eq!(s["switches"].as_array().unwrap().len(), 4);
-    assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 3.0);
+    // Measured 1.784 px (ideal measurement, seed 1); margin 18 %.
+    assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 2.1);
 
     // A non-empty folder is not overwritten without --force, and is with it.
     let again = run(&["run", "--measurement", "ideal", "--duration", "1", "--out", d.to_str().unwrap()]);
@@ -222,9 +225,7 @@ fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
     let d = tmp("render-ok");
     let png = d.join("f.png");
     let o = run(&["render", "--scenario", "paper", "--psi", "2.3", "--noise", "0", "--out", png.to_str().unwrap()]);
-    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
-        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter: {:?}", our_lines(&o));
-        eprintln!("SKIPPED: no GPU adapter");
+    if gpu_missing("render_writes_png_and_sidecar_whose_truth_matches_the_picture", &o) {
         return;
     }
     assert!(o.status.success(), "{:?}", our_lines(&o));
@@ -246,13 +247,16 @@ fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
     let t = &side["disc_px_true"];
     let (tx, ty) = (t[0].as_f64().unwrap(), t[1].as_f64().unwrap());
     let err = ((m10 / m00 - tx).powi(2) + (m01 / m00 - ty).powi(2)).sqrt();
-    assert!(err < 0.05, "centroid off by {err} px");
+    eprintln!("render: centroid off by {err:.4} px");
+    // Measured 0.005 px (noise-free, the sidecar's ground truth).
+    assert!(err < 0.02, "centroid off by {err} px");
 }
 
-fn gpu_missing(o: &Output) -> bool {
+/// The binary found no adapter: a failure in CI, a reported skip elsewhere.
+fn gpu_missing(test: &str, o: &Output) -> bool {
     if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
-        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter: {:?}", our_lines(o));
-        eprintln!("SKIPPED: no GPU adapter");
+        assert!(!common::in_ci(), "CI requires a GPU adapter: {:?}", our_lines(o));
+        common::report_skip(test, "no GPU adapter");
         return true;
     }
     false
@@ -279,7 +283,7 @@ fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
             "--out",
             f.to_str().unwrap(),
         ]);
-        if gpu_missing(&o) {
+        if gpu_missing("track_follows_a_rendered_sequence_and_survives_a_corrupt_file", &o) {
             return;
         }
         assert!(o.status.success(), "{:?}", our_lines(&o));
@@ -308,7 +312,9 @@ fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
         assert_eq!(row[4], if k == 0 { "acquired" } else { "ok" }, "row {k}: {row:?}");
         let (cx, cy): (f64, f64) = (row[1].parse().unwrap(), row[2].parse().unwrap());
         let e = ((cx - truth[k].0).powi(2) + (cy - truth[k].1).powi(2)).sqrt();
-        assert!(e < 0.5, "row {k}: error {e} px");
+        eprintln!("track row {k}: error {e:.4} px");
+        // Measured ≤ 0.038 px (σ = 8 grey levels).
+        assert!(e < 0.08, "row {k}: error {e} px");
     }
     // --init skips the search; a bad --init or --window is an input error.
     let o = run(&["track", "--init", &format!("{},{}", truth[0].0 + 3.0, truth[0].1 - 3.0), &files[0]]);

@@ -35,9 +35,9 @@ fn kp_dmatrix(sc: &Scenario, psi: f64) -> DMatrix<f64> {
     DMatrix::from_iterator(2, 2, sc.camera().kp(psi).iter().copied())
 }
 
-/// ψ on a 5° grid over [−π, π), zero latency, σ = 1 px, 40 s: the switching stops (≤ 4
-/// switches), the final S_q makes −K_p S_q Hurwitz, RMS |e| over the last 10 s < 10 px for every
-/// ψ and its median < 3 px. Where the final S_q is misaligned by nearly 90° (ψ ≈ 5°, 175°, …)
+/// ψ on a 5° grid over [−π, π), zero latency, σ = 1 px, 40 s: the switching stops (≤ 3
+/// switches), the final S_q makes −K_p S_q Hurwitz, RMS |e| over the last 10 s < 9 px for every
+/// ψ and its median < 2.6 px. Where the final S_q is misaligned by nearly 90° (ψ ≈ 5°, 175°, …)
 /// the residual is several px: with c_d = 1.5 the modulation (10) only dominates u* for an S_q
 /// within about 48° of alignment, and the monitor's 15 px offset lets a poorly aligned but
 /// Hurwitz S_q stay.
@@ -60,11 +60,13 @@ fn psi_grid_converges_with_ideal_measurement() {
         ];
         let sc = scenario::load("paper", &sets).expect("scenario");
         let res = run_checked(&sc);
-        assert!(res.switches.len() <= 4, "ψ = {deg}°: {} switches", res.switches.len());
+        // |𝒬| − 1 = 3 switches reach every S_q; measured at most 3.
+        assert!(res.switches.len() <= 3, "ψ = {deg}°: {} switches", res.switches.len());
         let s = sc.precompensators().unwrap().get(res.final_q).clone();
         assert!(is_hurwitz(&(-(kp_dmatrix(&sc, psi) * s))), "ψ = {deg}°: final S{} not stabilising", res.final_q);
         let rms = res.residual().rms;
-        assert!(rms < 10.0, "ψ = {deg}°: RMS |e| = {rms:.2} px");
+        // Measured worst 7.81 px (ψ = 175°); margin 15 %.
+        assert!(rms < 9.0, "ψ = {deg}°: RMS |e| = {rms:.2} px");
         let last = res.switches.last().map_or(0.0, |s| s.t);
         eprintln!(
             "ψ = {deg:4}°: {} switches, last at {last:6.2} s, final S{}, RMS {rms:.3} px",
@@ -79,7 +81,8 @@ fn psi_grid_converges_with_ideal_measurement() {
     rms_all.sort_by(f64::total_cmp);
     let median = rms_all[rms_all.len() / 2];
     eprintln!("ψ grid: median RMS {median:.3} px, worst {:.3} px at ψ = {}°", worst.0, worst.1);
-    assert!(median < 3.0, "median RMS {median:.3} px");
+    // Measured 2.27 px; margin 15 %.
+    assert!(median < 2.6, "median RMS {median:.3} px");
 }
 
 /// The paper's experiment: S0→S1→S2→S3→S0, over several noise seeds, and a small residual.
@@ -95,7 +98,8 @@ fn paper_switch_sequence_and_residual() {
         assert_eq!(seq, vec![0, 1, 2, 3, 0], "seed {seed}");
         let r = res.residual();
         let (rms, max) = (r.rms, r.max);
-        assert!(rms < 3.0 && max < 8.0, "seed {seed}: residual rms {rms:.2} max {max:.2}");
+        // Measured over the 8 seeds: rms ≤ 1.88 px, max ≤ 4.54 px.
+        assert!(rms < 2.2 && max < 5.5, "seed {seed}: residual rms {rms:.2} max {max:.2}");
     }
 }
 
@@ -106,7 +110,8 @@ fn aligned_needs_no_switch() {
         sc.seed = seed;
         let res = run_checked(&sc);
         assert!(res.switches.is_empty(), "seed {seed}: {:?}", res.switches);
-        assert!(res.residual().rms < 3.0);
+        // Measured ≤ 1.83 px over the 4 seeds.
+        assert!(res.residual().rms < 2.2);
     }
 }
 

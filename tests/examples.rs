@@ -1,5 +1,7 @@
 //! The examples build with `cargo test` and the quick ones run here.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -37,6 +39,7 @@ fn render_track_runs() {
     if !out.is_empty() {
         assert!(out.contains("acquired") && out.contains("ok"), "{out}");
     } else {
-        assert!(std::env::var("CI").is_err(), "CI requires a GPU adapter");
+        assert!(!common::in_ci(), "CI requires a GPU adapter");
+        common::report_skip("render_track_runs", "no GPU adapter");
     }
 }

@@ -63,6 +63,7 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
     ];
     let mut worst = (0.0f64, String::new());
     let mut most_switches = 0;
+    let (mut most_abs, mut most_eta) = (0.0f64, 0.0f64);
     let (mut aligned, mut poor) = (0, Vec::<String>::new());
     for scale in [[1.0, 0.5], [0.6, 1.4]] {
         for i in 0..12 {
@@ -75,7 +76,8 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
                 let o = run(&sc);
                 let n = o.res.switches.len();
                 most_switches = most_switches.max(n);
-                assert!(n <= 12, "{what}: {n} switches");
+                // Measured at most 3 (|𝒬| − 1); one more allowed.
+                assert!(n <= 4, "{what}: {n} switches");
                 assert!(
                     o.res.switches.iter().all(|s| s.t < sc.duration - 10.0),
                     "{what}: switching did not stop ({:?})",
@@ -84,7 +86,9 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
                 let kp = smc_servo::plant::rotated_gain(rot, scale);
                 let s = sc.precompensators().unwrap().get(o.res.final_q).clone();
                 assert!(is_hurwitz(&(-(&kp * s))), "{what}: final S{} not stabilising", o.res.final_q);
-                assert!(o.max_abs < 1e3 && o.max_eta < 1e3, "{what}: signals up to {} / η {}", o.max_abs, o.max_eta);
+                (most_abs, most_eta) = (most_abs.max(o.max_abs), most_eta.max(o.max_eta));
+                // Measured |y|, |u| ≤ 113.6 and |η| ≤ 10.0 = the largest |η(0)|.
+                assert!(o.max_abs < 150.0 && o.max_eta < 10.5, "{what}: signals up to {} / η {}", o.max_abs, o.max_eta);
                 let rms = o.res.residual().rms;
                 assert!(rms < sc.monitor.offset, "{what}: RMS |e| over the last 10 s = {rms} > offset");
                 let phi = rot + smc_servo::plant::IMAGE_PLANE_ANGLES[o.res.final_q];
@@ -103,7 +107,7 @@ fn nonlinear_mimo_converges_over_a_grid_of_unknown_gains() {
         }
     }
     eprintln!(
-        "nonlinear-mimo grid: {aligned} runs ended within 45° (worst RMS / band {:.3}: {}); {} ended poorly aligned:\n  {}\nat most {most_switches} switches",
+        "nonlinear-mimo grid: {aligned} runs ended within 45° (worst RMS / band {:.3}: {}); {} ended poorly aligned:\n  {}\nat most {most_switches} switches, |y|, |u| ≤ {most_abs:.1}, |η| ≤ {most_eta:.2}",
         worst.0,
         worst.1,
         poor.len(),
@@ -151,7 +155,8 @@ fn general_scenarios_run_from_the_command_line() {
         let s: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
         assert_eq!(s["switches"].as_array().unwrap().len(), switches, "{name}");
-        assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 0.05, "{name}: {}", s["residual"]);
+        // Measured 0.0111 (nonlinear-mimo) and 0.0026 (siso-unknown-sign).
+        assert!(s["residual"]["rms_last_10s"].as_f64().unwrap() < 0.015, "{name}: {}", s["residual"]);
         for plot in ["fig3_monitor.png", "fig4_error_control.png"] {
             let img = image::open(d.join("plots").join(plot)).unwrap();
             assert_eq!(img.width(), 1000, "{name} {plot}");
@@ -192,7 +197,8 @@ fn the_visual_servo_is_a_plant_in_normal_form() {
     let res = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None).unwrap();
     let seq: Vec<usize> = res.switches.iter().map(|s| s.to).collect();
     assert_eq!(seq, [1, 2, 3]);
-    assert!(checked > 500, "{checked} frames checked");
-    // RK4 at 1 ms on the arm: measured 1e-9 px per frame.
-    assert!(worst < 1e-6, "y moved off K_p u T by up to {worst} px");
+    assert!(checked >= 590, "{checked} frames checked");
+    // RK4 at 1 ms on the arm: measured 3.7e-13 px per frame.
+    eprintln!("visual servo as a plant: {checked} frames, y off K_p u T by at most {worst:.2e} px");
+    assert!(worst < 1e-9, "y moved off K_p u T by up to {worst} px");
 }

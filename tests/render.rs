@@ -157,8 +157,11 @@ fn noise_statistics_and_reproducibility() {
             assert!(region.clone().all(|(x, y)| clean.get_pixel(x, y)[c] as f64 == base), "region not flat");
             let mean = vals.iter().sum::<f64>() / vals.len() as f64;
             let sd = (vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64).sqrt();
-            assert!((mean - base).abs() <= 0.5, "{backend:?} channel {c}: mean {mean:.3} vs {base}");
-            assert!((sd - 8.0).abs() <= 0.8, "{backend:?} channel {c}: σ {sd:.3}");
+            eprintln!("{backend:?} channel {c}: mean {:+.3}, σ {sd:.3}", mean - base);
+            // 32 000 pixels: the standard errors of the mean and σ are 0.045 and 0.03 grey
+            // levels; measured |mean − base| ≤ 0.067, |σ − 8| ≤ 0.044.
+            assert!((mean - base).abs() <= 0.2, "{backend:?} channel {c}: mean {mean:.3} vs {base}");
+            assert!((sd - 8.0).abs() <= 0.2, "{backend:?} channel {c}: σ {sd:.3}");
         }
         assert_eq!(render_full(&gpu, &mut r, &s), noisy, "same seed and frame must give the same image");
         s.frame = 4;

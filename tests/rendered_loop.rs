@@ -64,8 +64,9 @@ fn paper_rendered_matches_the_ideal_run() {
             "{path:?}: residual {rms:.3} px (ideal {ideal_rms:.3}), tracking rms {track_rms:.4} px, {} lost",
             res.lost_frames
         );
-        assert!((rms - ideal_rms).abs() <= 1.0, "{path:?}: residual {rms} vs ideal {ideal_rms}");
-        assert!(track_rms <= 0.3, "{path:?}: tracking error rms {track_rms}");
+        // Measured: residual 1.541 px against 1.784 ideal, tracking error rms 0.0217 px.
+        assert!((rms - ideal_rms).abs() <= 0.5, "{path:?}: residual {rms} vs ideal {ideal_rms}");
+        assert!(track_rms <= 0.04, "{path:?}: tracking error rms {track_rms}");
     }
 }
 
@@ -175,4 +176,48 @@ fn interrupt_leaves_valid_files() {
     let rows = text.lines().count() - 1;
     assert_eq!(rows as u64, s["frames"].as_u64().unwrap());
     assert!(rows < 6_000_001);
+}
+
+/// A run of any valid duration keeps a flat resident set: the 10⁶ s run at 10 kHz (10¹⁰ frames,
+/// which once asked for a 160 GB buffer up front and aborted) runs, stays small, and stops on
+/// Ctrl-C with a whole log and `"interrupted": true`. Measured: 7.4 MB resident after 20 s.
+#[cfg(target_os = "linux")]
+#[test]
+fn memory_does_not_grow_with_the_duration() {
+    let d = tmp("long").join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["run", "--measurement", "ideal", "--duration", "1e6", "--out", d.to_str().unwrap()])
+        .args(["--set", "timing.fps=10000", "--set", "timing.inner_step=0.0001"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let status = format!("/proc/{}/status", child.id());
+    let rss_kb = |key: &str| -> u64 {
+        let text = std::fs::read_to_string(&status).unwrap_or_default();
+        let line = text.lines().find(|l| l.starts_with(key)).unwrap_or("");
+        line.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(0)
+    };
+    let log = d.join("log.csv");
+    let mut samples = Vec::new();
+    for _ in 0..40 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        samples.push(rss_kb("VmRSS:"));
+    }
+    let peak = rss_kb("VmHWM:");
+    let rows_then = std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0);
+    let ok = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(ok.success());
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    assert!(rows_then > 10_000, "the run had written {rows_then} rows in 2 s");
+    // Flat: the last samples are no larger than the early ones by more than a few MB.
+    let (early, late) = (samples[5], *samples.last().unwrap());
+    assert!(late < early + 4_000, "resident set grew from {early} kB to {late} kB in 2 s");
+    assert!(peak < 100_000, "peak resident set {peak} kB");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["interrupted"], serde_json::json!(true));
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.ends_with('\n'));
+    assert_eq!((text.lines().count() - 1) as u64, s["frames"].as_u64().unwrap());
 }

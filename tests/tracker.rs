@@ -109,8 +109,9 @@ fn centroid_accuracy_against_the_analytic_truth() {
         let (rms0, max0) = accuracy(&gpu, 0.0, 50);
         let (rms8, max8) = accuracy(&gpu, 8.0, 50);
         eprintln!("{backend:?}: noise-free rms {rms0:.4} max {max0:.4} px; σ = 8: rms {rms8:.4} max {max8:.4} px");
-        assert!(max0 <= 0.05, "{backend:?}: noise-free max error {max0}");
-        assert!(rms8 <= 0.2 && max8 <= 0.5, "{backend:?}: σ = 8 rms {rms8} max {max8}");
+        // Measured on both drivers: noise-free max 0.0216 px; σ = 8: rms 0.0376, max 0.0773 px.
+        assert!(max0 <= 0.03, "{backend:?}: noise-free max error {max0}");
+        assert!(rms8 <= 0.06 && max8 <= 0.12, "{backend:?}: σ = 8 rms {rms8} max {max8}");
     }
 }
 

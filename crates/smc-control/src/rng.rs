@@ -100,6 +100,29 @@ mod tests {
         assert!(t.iter().sum::<f64>().abs() < 1e-9 && (var - 1.0).abs() < 0.002, "var {var}");
     }
 
+    /// The streams every run's noise comes from, pinned: a change here changes every noisy run
+    /// (and the logs users compare), so it must be deliberate.
+    #[test]
+    fn known_values_of_the_streams() {
+        assert_eq!(mix(0), 0);
+        assert_eq!(mix(1), 6238072747940578789);
+        let mut r = Rng::new(1, 1); // the ideal sensor's stream for seed 1
+        assert_eq!(
+            [r.next_u64(), r.next_u64(), r.next_u64()],
+            [2424468580836592839, 16258676421218764626, 11529677723654165192]
+        );
+        // Box–Muller goes through ln, sqrt and sin_cos, whose last bit may differ between
+        // platforms' maths libraries: compared to 1e-12.
+        let mut g = Rng::new(1, 1);
+        let want = [1.4805109248489758, -1.366249775256194, 0.967719240837766];
+        for w in want {
+            let v = g.gaussian();
+            assert!((v - w).abs() < 1e-12, "gaussian {v} ≠ {w}");
+        }
+        assert_eq!(Rng::new(42, 2).uniform(), 0.7555890625544395);
+        assert_eq!(Rng::new(0, 0).next_u64(), 6235967106033911276);
+    }
+
     #[test]
     fn gaussian_moments() {
         let mut r = Rng::new(7, 0);

@@ -171,7 +171,9 @@ mod tests {
             let last = last.unwrap();
             let max_tail = tail.iter().cloned().fold(0.0, f64::max);
             // Discrete-time sliding: the error chatters in a band of about |k_p| ρ dt.
-            assert!(max_tail < 0.2, "k_p = {kp}: tail max |e| = {max_tail}");
+            eprintln!("k_p = {kp}: tail max |e| = {max_tail:.4}, {} switches", last.k);
+            // Measured 0.051 (|k_p| = 2) and 0.018 (|k_p| = 0.5).
+            assert!(max_tail < 0.08, "k_p = {kp}: tail max |e| = {max_tail}");
             assert!(last.k <= 1, "k_p = {kp}: {} switches", last.k);
             let s = c.precompensators.get(last.q)[(0, 0)];
             assert!(kp * s > 0.0, "final S_q must make −k_p S_q < 0");
