@@ -239,7 +239,10 @@ pub fn run(
     };
     let summary = Summary::from_run(label, &res, timing.period(), wall, extra);
     output::write_json_atomic(&dir.join("summary.json"), &summary)?;
-    plot_dir(&dir)?;
+    // A run stopped before its first frame has nothing to plot.
+    if res.frames > 0 {
+        plot_dir(&dir)?;
+    }
     Ok(RunOutcome { summary, dir })
 }
 

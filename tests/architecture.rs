@@ -5,31 +5,37 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
-/// Top-level module of the root crate → the top-level modules its files name as `crate::X`.
-fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
+/// Every source file of the root crate: its path below `src/` (with `/`) and its text.
+fn sources() -> Vec<(String, String)> {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    let mut stack = vec![src.clone()];
+    let (mut files, mut stack) = (Vec::new(), vec![src.clone()]);
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
             if path.is_dir() {
                 stack.push(path);
-                continue;
+            } else {
+                let rel = path.strip_prefix(&src).unwrap().to_string_lossy().replace('\\', "/");
+                files.push((rel, std::fs::read_to_string(&path).unwrap()));
             }
-            let rel = path.strip_prefix(&src).unwrap();
-            let top =
-                rel.components().next().unwrap().as_os_str().to_string_lossy().trim_end_matches(".rs").to_string();
-            if top == "main" || top == "lib" {
-                continue;
-            }
-            let text = std::fs::read_to_string(&path).unwrap();
-            let deps = graph.entry(top.clone()).or_default();
-            for (i, _) in text.match_indices("crate::") {
-                let name: String = text[i + 7..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
-                if name != top && name.chars().next().is_some_and(|c| c.is_lowercase()) {
-                    deps.insert(name);
-                }
+        }
+    }
+    files
+}
+
+/// Top-level module of the root crate → the top-level modules its files name as `crate::X`.
+fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (rel, text) in sources() {
+        let top = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
+        if top == "main" || top == "lib" {
+            continue;
+        }
+        let deps = graph.entry(top.clone()).or_default();
+        for (i, _) in text.match_indices("crate::") {
+            let name: String = text[i + 7..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            if name != top && name.chars().next().is_some_and(|c| c.is_lowercase()) {
+                deps.insert(name);
             }
         }
     }
@@ -72,20 +78,9 @@ fn root_modules_import_each_other_in_one_direction_only() {
 
 #[test]
 fn only_the_gpu_modules_name_wgpu() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let allowed = ["gpu.rs", "render.rs", "tracker/gpu.rs"];
-    let mut stack = vec![src.clone()];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            let rel = path.strip_prefix(&src).unwrap().to_string_lossy().replace('\\', "/");
-            let text = std::fs::read_to_string(&path).unwrap();
-            assert!(allowed.contains(&rel.as_str()) || !text.contains("wgpu::"), "{rel} names wgpu");
-        }
+    for (rel, text) in sources() {
+        assert!(allowed.contains(&rel.as_str()) || !text.contains("wgpu::"), "{rel} names wgpu");
     }
     // The core crate cannot: wgpu is not among its dependencies.
     let manifest =
