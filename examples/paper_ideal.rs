@@ -14,7 +14,7 @@ fn main() -> Result<(), smc_servo::Error> {
     // Watch every frame: (16) says |e| never exceeds the monitoring function.
     let mut worst_margin = f64::INFINITY;
     let mut watch = |r: &FrameRecord| {
-        worst_margin = worst_margin.min(r.control.phi_m - r.control.e_norm);
+        worst_margin = worst_margin.min(r.control.phi_m.unwrap_or(f64::INFINITY) - r.control.e_norm);
         Ok(())
     };
     let res = sim::run(&model.timing, model.plant.as_plant(), &mut controller, &mut sensor, &mut watch, None)?;

@@ -235,7 +235,7 @@ pub fn run(
         scenario: sc.name.clone(),
         seed: sc.seed,
         measurement: sensor.name().into(),
-        controller: "smc".into(),
+        controller: controller.name().into(),
     };
     let summary = Summary::from_run(label, &res, timing.period(), wall, extra);
     output::write_json_atomic(&dir.join("summary.json"), &summary)?;
@@ -377,6 +377,11 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
         s.residual.rms_last_10s,
         s.residual.max_last_10s,
         if s.interrupted { "  (interrupted)" } else { "" }
+    );
+    let _ = writeln!(
+        out,
+        "true error |y_true − y_m| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit} ({} controller)",
+        s.true_error.rms_last_10s, s.true_error.max_last_10s, s.controller
     );
     if let (Some(a), Some(p)) = (s.extra.get("adapter"), s.extra.get("tracker_path")) {
         let t = &s.extra["tracking_error_px"];

@@ -26,7 +26,7 @@
 //! let mut controller = model.controller;
 //! let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
 //! let mut check = |r: &FrameRecord| {
-//!     assert!(r.control.e_norm <= r.control.phi_m); // (16)
+//!     assert!(Some(r.control.e_norm) <= r.control.phi_m); // (16)
 //!     Ok(())
 //! };
 //! let res = sim::run(&model.timing, model.plant.as_plant(), &mut controller, &mut sensor, &mut check, None)?;

@@ -30,8 +30,8 @@ pub struct Series {
     pub u: Vec<Vec<f64>>,
     /// |e| per row.
     pub e_norm: Vec<f64>,
-    /// φ_m per row.
-    pub phi: Vec<f64>,
+    /// φ_m per row (None where the controller has no monitoring function).
+    pub phi: Vec<Option<f64>>,
     /// Pre-compensator index per row.
     pub q: Vec<f64>,
     /// Switch count per row.
@@ -188,7 +188,7 @@ fn fig3(s: &Series, path: &Path) -> Result<(), Error> {
     {
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
         let e = perr("fig3");
-        let top = s.phi.iter().chain(&s.e_norm).cloned().fold(1.0, f64::max) * 1.08;
+        let top = s.phi.iter().flatten().chain(&s.e_norm).cloned().fold(1.0, f64::max) * 1.08;
         let mut c = ChartBuilder::on(&root)
             .caption("Monitoring function φm and error norm |e|  (paper Fig. 3)", ("sans-serif", 24))
             .margin(15)
@@ -199,7 +199,8 @@ fn fig3(s: &Series, path: &Path) -> Result<(), Error> {
         let unit = if s.psi.is_some() { "[px]" } else { "" };
         c.configure_mesh().x_desc("t [s]").y_desc(unit).label_style(("sans-serif", 16)).draw().map_err(&e)?;
         let pts = |v: &[f64]| s.t.iter().cloned().zip(v.iter().cloned()).collect::<Vec<_>>();
-        c.draw_series(LineSeries::new(pts(&s.phi), RED.stroke_width(2)))
+        let phi: Vec<(f64, f64)> = s.t.iter().zip(&s.phi).filter_map(|(t, p)| Some((*t, (*p)?))).collect();
+        c.draw_series(LineSeries::new(phi, RED.stroke_width(2)))
             .map_err(&e)?
             .label("φm")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));

@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::camera::{Camera, PsiEvent, PsiSchedule};
 use crate::control::{
-    Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
+    Calibrated, Controller, Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal,
+    SmcMonitor, UnitVectorControl,
 };
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
@@ -168,12 +169,39 @@ pub struct HoldRef {
     pub gamma: Vec<f64>,
 }
 
-/// `[controller]`: which controller, with its constants.
+/// `[controller]`: which controller, with its constants. Every kind sees the same measurement,
+/// latency and limits, and none sees the true K_p or ψ.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
 pub enum ControllerSpec {
     /// The paper's unit vector control with the monitoring function (`[monitor]`).
     Smc(SmcSpec),
+    /// The same unit vector control with S_q fixed at `initial_q`, no monitor (baseline).
+    FixedS(SmcSpec),
+    /// The paper's calibrated law (23) with the nominal K̂_p (baseline).
+    Calibrated(CalibratedSpec),
+}
+
+/// `kind = "calibrated"`: u = K̂_p⁻¹ [ẏ_m + k (y_m − y)] (23).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibratedSpec {
+    /// k of K = k I, 1/s.
+    pub gain: f64,
+    /// The nominal camera angle ψ̂, rad: K̂_p is the camera model (21) with the scenario's
+    /// intrinsics at ψ̂ (visual servo).
+    pub psi_nominal: f64,
+    /// An explicit nominal K̂_p (l×l rows); required for the normal-form plants, which have no
+    /// camera model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kp_nominal: Option<Vec<Vec<f64>>>,
+}
+
+impl Default for CalibratedSpec {
+    /// k = 3/s; ψ̂ = π/2, the paper's nominal orientation (for which S₀ is right).
+    fn default() -> Self {
+        CalibratedSpec { gain: 3.0, psi_nominal: FRAC_PI_2, kp_nominal: None }
+    }
 }
 
 /// `kind = "smc"`: the unit vector control (12) and its modulation (8)/(10).
@@ -502,8 +530,12 @@ impl TryFrom<toml::Table> for ReferenceSpec {
 impl TryFrom<toml::Table> for ControllerSpec {
     type Error = String;
     fn try_from(mut t: toml::Table) -> Result<Self, String> {
-        take_kind(&mut t, &["smc"])?;
-        Ok(ControllerSpec::Smc(section(t)?))
+        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated"])?;
+        Ok(match kind.as_deref().unwrap_or("smc") {
+            "fixed-s" => ControllerSpec::FixedS(section(t)?),
+            "calibrated" => ControllerSpec::Calibrated(section(t)?),
+            _ => ControllerSpec::Smc(section(t)?),
+        })
     }
 }
 
@@ -907,7 +939,14 @@ impl Scenario {
     }
 
     fn validate_controller(&self) -> Result<(), String> {
-        let ControllerSpec::Smc(k) = &self.controller;
+        let k = match &self.controller {
+            ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => k,
+            ControllerSpec::Calibrated(c) => {
+                positive("controller.gain", c.gain)?;
+                finite("controller.psi_nominal", c.psi_nominal)?;
+                return self.kp_nominal().map(|_| ());
+            }
+        };
         positive("controller.c", k.c)?;
         positive("controller.c_d", k.c_d)?;
         non_negative("controller.delta", k.delta)?;
@@ -961,10 +1000,44 @@ impl Scenario {
         self.reference.gamma().len()
     }
 
+    /// The nominal K̂_p of the `calibrated` controller, checked.
+    pub fn kp_nominal(&self) -> Result<DMatrix<f64>, String> {
+        let key = "key `controller.kp_nominal`";
+        let ControllerSpec::Calibrated(c) = &self.controller else {
+            return Err("key `controller.kind`: only `calibrated` has a nominal K̂_p".into());
+        };
+        let m = match (&c.kp_nominal, &self.plant) {
+            (Some(rows), _) => {
+                let n = rows.len();
+                if n == 0 || rows.iter().any(|r| r.len() != n) {
+                    return Err(format!("{key}: not a square matrix"));
+                }
+                DMatrix::from_fn(n, n, |r, k| rows[r][k])
+            }
+            (None, PlantSpec::VisualServo(_)) => {
+                let kp = self.camera().kp(c.psi_nominal);
+                DMatrix::from_iterator(2, 2, kp.iter().copied())
+            }
+            (None, p) => return Err(format!("{key}: the {} plant has no camera model: give K̂_p", p.kind())),
+        };
+        if m.iter().any(|v| !v.is_finite()) {
+            return Err(format!("{key}: must be finite"));
+        }
+        if m.nrows() != self.dim() {
+            return Err(format!("{key}: {0}×{0} but the output dimension is {1}", m.nrows(), self.dim()));
+        }
+        if m.determinant().abs() < 1e-12 {
+            return Err(format!("{key}: singular"));
+        }
+        Ok(m)
+    }
+
     /// The pre-compensator set, checked.
     pub fn precompensators(&self) -> Result<PreCompensators, String> {
         let key = "key `controller.precompensators`";
-        let ControllerSpec::Smc(k) = &self.controller;
+        let (ControllerSpec::Smc(k) | ControllerSpec::FixedS(k)) = &self.controller else {
+            return Err("key `controller.kind`: only `smc` and `fixed-s` have pre-compensators".into());
+        };
         match &k.precompensators {
             PreCompSpec::Named(PreCompSet::ImagePlane) => Ok(PreCompensators::image_plane()),
             PreCompSpec::Named(PreCompSet::Sign) => Ok(PreCompensators::sign()),
@@ -1052,27 +1125,45 @@ impl Scenario {
             ReferenceSpec::Sine(s) => (ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega }, r.gamma()),
             ReferenceSpec::Hold(_) => (ReferenceSignal::Hold, r.gamma()),
         };
-        let ControllerSpec::Smc(k) = &self.controller;
-        let m = &self.monitor;
-        let controller = SmcMonitor::new(
-            ReferenceModel::new(DVector::from_row_slice(gamma), signal),
-            Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
-            UnitVectorControl { epsilon: k.epsilon },
-            self.precompensators().map_err(Error::Input)?,
-            MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
-            k.initial_q,
-        );
-        let (plant, controller) = match &self.plant {
-            PlantSpec::VisualServo(_) => (PlantModel::VisualServo(self.visual_servo()), controller),
+        let reference = ReferenceModel::new(DVector::from_row_slice(gamma), signal);
+        let (plant, bounds) = match &self.plant {
+            PlantSpec::VisualServo(_) => (PlantModel::VisualServo(self.visual_servo()), None),
             PlantSpec::NonlinearMimo(p) => {
                 let (plant, bounds) = crate::plant::nonlinear_mimo(p.kp_rotation, p.kp_scale, p.eta0, p.y0);
-                (PlantModel::NormalForm(plant), controller.with_bounds(Arc::new(bounds)))
+                (PlantModel::NormalForm(plant), Some(bounds))
             }
             PlantSpec::SisoUnknownSign(p) => {
                 let (plant, bounds) = crate::plant::siso(p.kp, p.eta0[0], p.y0[0]);
-                (PlantModel::NormalForm(plant), controller.with_bounds(Arc::new(bounds)))
+                (PlantModel::NormalForm(plant), Some(bounds))
             }
         };
+        let controller: Box<dyn Controller + Send> =
+            match &self.controller {
+                ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => {
+                    let m = &self.monitor;
+                    let mut c = SmcMonitor::new(
+                        reference,
+                        Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
+                        UnitVectorControl { epsilon: k.epsilon },
+                        self.precompensators().map_err(Error::Input)?,
+                        MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
+                        k.initial_q,
+                    );
+                    if let Some(b) = bounds {
+                        c = c.with_bounds(Arc::new(b));
+                    }
+                    match self.controller {
+                        ControllerSpec::FixedS(_) => Box::new(c.without_switching()),
+                        _ => Box::new(c),
+                    }
+                }
+                ControllerSpec::Calibrated(k) => {
+                    let kp = self.kp_nominal().map_err(Error::Input)?;
+                    Box::new(Calibrated::new(reference, k.gain, &kp).ok_or_else(|| {
+                        Error::Input("key `controller.kp_nominal`: singular or of the wrong size".into())
+                    })?)
+                }
+            };
         Ok(Model {
             timing: self.timing(),
             plant,
@@ -1135,8 +1226,9 @@ pub struct Model {
     pub timing: Timing,
     /// The plant.
     pub plant: PlantModel,
-    /// The controller (with the plant author's bounds for normal-form plants).
-    pub controller: SmcMonitor,
+    /// The controller (`smc` and `fixed-s` with the plant author's bounds for normal-form
+    /// plants).
+    pub controller: Box<dyn Controller + Send>,
     /// σ of the ideal sensor's noise.
     pub measurement_sigma: f64,
     /// Seed of every noise stream.
@@ -1170,6 +1262,13 @@ mod tests {
             ("[controller]\nprecompensators = [[[1.0, 0.0]]]", "precompensators"),
             ("[controller]\nprecompensators = \"diagonal\"", "controller.precompensators"),
             ("[controller]\nkind = \"pid\"", "controller.kind"),
+            ("[controller]\nkind = \"calibrated\"\nc = 2", "controller.c"),
+            ("[controller]\nkind = \"calibrated\"\ngain = -1", "controller.gain"),
+            ("[controller]\nkind = \"calibrated\"\nkp_nominal = [[1.0, 2.0], [2.0, 4.0]]", "controller.kp_nominal"),
+            (
+                "[plant]\nkind = \"siso-unknown-sign\"\n[reference]\nkind = \"hold\"\ngamma = [1.0]\n[controller]\nkind = \"calibrated\"",
+                "controller.kp_nominal",
+            ),
             ("[controller]\nc = \"x\"", "controller.c"),
             (
                 "[[camera.psi.events]]\nkind = \"step\"\nt = 5\nto = 1\n[[camera.psi.events]]\nkind = \"step\"\nt = 2\nto = 0",
@@ -1193,7 +1292,7 @@ mod tests {
     #[test]
     fn overrides_apply_and_are_validated() {
         let sc = load("paper", &["controller.c=3".into(), "camera.psi.initial=0.5".into()]).unwrap();
-        let ControllerSpec::Smc(k) = &sc.controller;
+        let ControllerSpec::Smc(k) = &sc.controller else { panic!("smc") };
         assert_eq!(k.c, 3.0);
         assert_eq!(sc.camera.psi.initial, 0.5);
         assert!(load("paper", &["controller.c=-3".into()]).is_err());

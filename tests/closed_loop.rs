@@ -20,8 +20,9 @@ fn run_with_norms(sc: &Scenario) -> (RunResult, Vec<f64>) {
     let (mut bad, mut norms) = (Vec::new(), Vec::new());
     let mut obs = |r: &FrameRecord| {
         let c = &r.control;
-        if c.e_norm > c.phi_m || !c.e_norm.is_finite() || c.u.iter().any(|u| !u.is_finite()) {
-            bad.push((r.sample.t, c.e_norm, c.phi_m));
+        let phi = c.phi_m.expect("smc has a monitoring function");
+        if c.e_norm > phi || !c.e_norm.is_finite() || c.u.iter().any(|u| !u.is_finite()) {
+            bad.push((r.sample.t, c.e_norm, phi));
         }
         norms.push(c.e_norm);
         Ok(())
@@ -124,4 +125,74 @@ fn same_seed_same_run_other_seed_other_noise() {
     let mut sc2 = sc.clone();
     sc2.seed += 1;
     assert_ne!(run_with_norms(&sc2).1, a.1);
+}
+
+/// Run a scenario (ideal measurement) and return the true-error residual RMS over the last 10 s.
+fn true_rms(sc: &Scenario) -> f64 {
+    let model = sc.model().expect("model");
+    let mut c = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
+    let res =
+        sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).expect("run");
+    res.true_residual().rms
+}
+
+fn grid_scenario(kind: &str, deg: i32) -> Scenario {
+    let psi = (deg as f64).to_radians();
+    scenario::load(
+        "paper",
+        &[
+            format!("controller.kind=\"{kind}\""),
+            format!("camera.psi.initial={psi:?}"),
+            "camera.psi.events=[]".into(),
+            "noise.measurement_px=1.0".into(),
+        ],
+    )
+    .expect("scenario")
+}
+
+/// The calibrated law (23) with the nominal ψ̂ = π/2, ψ on a 15° grid (paper latency, σ = 1 px):
+/// stable exactly where cos(ψ − ψ̂) > 0, diverging where it is < 0, and inside the stable half
+/// the tracking bias is the feedforward mismatch's: e = (k R(Δ))⁻¹ (I − R(Δ)) ẏ_m, so
+/// |e| = 2 |sin(Δ/2)| |ẏ_m| / k with |ẏ_m| = R ω / √(1 + ω²) for the filtered circle (γ = 1).
+/// Measured: 0.45 px at Δ = 0, 6.0–9.1 px at |Δ| = 60°, 7.3–11.3 px at |Δ| = 75° (the latency
+/// skews the two sides); predicted 0, 7.1 and 8.6 px.
+#[test]
+fn calibrated_law_is_stable_in_the_half_where_the_nominal_angle_is_right() {
+    let (radius, omega, k) = (40.0f64, std::f64::consts::PI / 5.0, 3.0);
+    let ym_dot = radius * omega / (1.0 + omega * omega).sqrt();
+    for deg in (-180..180).step_by(15) {
+        let delta = (deg as f64 - 90.0).to_radians();
+        let rms = true_rms(&grid_scenario("calibrated", deg));
+        if delta.cos() > 0.2 {
+            let predicted = 2.0 * (delta / 2.0).sin().abs() * ym_dot / k;
+            assert!(
+                (rms - predicted).abs() < 0.4 * predicted + 1.0,
+                "ψ = {deg}°: {rms:.2} px, predicted {predicted:.2}"
+            );
+        } else if delta.cos() < -0.2 {
+            assert!(rms > 100.0, "ψ = {deg}°: calibrated should fail, true-error RMS {rms:.1} px");
+        }
+    }
+}
+
+/// `fixed-s` (S₀ = R(−π/2), no monitor): converges exactly where −K_p S₀ is Hurwitz,
+/// cos(ψ − π/2) > 0, and fails elsewhere — the other half is what the monitor adds.
+#[test]
+fn fixed_s_works_only_where_its_pre_compensator_is_stabilising() {
+    for deg in (-180..180).step_by(15) {
+        let c = ((deg as f64) - 90.0).to_radians().cos();
+        let rms = true_rms(&grid_scenario("fixed-s", deg));
+        // Measured: ≤ 3.3 px for |ψ − 90°| ≤ 45°, 5.2–10.4 px at 60°–75° off; ≥ 229 px where
+        // cos < 0.
+        if c > 0.7 {
+            assert!(rms < 4.0, "ψ = {deg}°: fixed-s true-error RMS {rms:.2} px");
+        } else if c > 0.2 {
+            assert!(rms < 13.0, "ψ = {deg}°: fixed-s true-error RMS {rms:.2} px");
+        } else if c < -0.2 {
+            assert!(rms > 100.0, "ψ = {deg}°: fixed-s should fail, true-error RMS {rms:.1} px");
+        }
+        let smc = true_rms(&grid_scenario("smc", deg));
+        assert!(smc < 9.0, "ψ = {deg}°: smc true-error RMS {smc:.2} px");
+    }
 }

@@ -22,11 +22,12 @@ fn run(sc: &Scenario) -> Outcome {
     let tail_from = sc.duration - 10.0;
     let mut obs = |r: &FrameRecord| {
         let t = r.sample.t;
-        if r.control.e_norm > r.control.phi_m {
+        let phi = r.control.phi_m.expect("smc has a monitoring function");
+        if r.control.e_norm > phi {
             bad.push(t);
         }
         let y = r.measurement.y.as_ref().expect("the ideal sensor always measures");
-        let finite = y.iter().chain(r.control.u.iter()).all(|v| v.is_finite()) && r.control.phi_m.is_finite();
+        let finite = y.iter().chain(r.control.u.iter()).all(|v| v.is_finite()) && phi.is_finite();
         assert!(finite, "{}: non-finite signal at t = {t}", sc.name);
         max_abs = max_abs.max(r.sample.truth.y.amax()).max(r.control.u.amax());
         max_eta = max_eta.max(r.sample.truth.eta_norm);
@@ -123,7 +124,7 @@ fn siso_unknown_sign_both_signs() {
         let mut sc = base.clone();
         let PlantSpec::SisoUnknownSign(p) = &mut sc.plant else { panic!("siso") };
         p.kp = kp;
-        let scenario::ControllerSpec::Smc(k) = &mut sc.controller;
+        let scenario::ControllerSpec::Smc(k) = &mut sc.controller else { panic!("smc") };
         k.c = 1.0 / 0.7_f64.min(kp.abs());
         let o = run(&sc);
         let s = sc.precompensators().unwrap().get(o.res.final_q)[(0, 0)];

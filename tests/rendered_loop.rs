@@ -41,7 +41,7 @@ fn paper_rendered_matches_the_ideal_run() {
         let mut s = RenderedSensor::new(&gpu, cfg).unwrap();
         let (mut sq, mut n, mut bad) = (0.0, 0usize, Vec::new());
         let mut obs = |r: &FrameRecord| {
-            if r.control.e_norm > r.control.phi_m {
+            if Some(r.control.e_norm) > r.control.phi_m {
                 bad.push(r.sample.t);
             }
             if let Some(y) = &r.measurement.y {

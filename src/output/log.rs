@@ -121,8 +121,8 @@ pub struct LogRow {
     pub e: Vec<f64>,
     /// |e|.
     pub e_norm: f64,
-    /// φ_m.
-    pub phi_m: f64,
+    /// φ_m (None, an empty column, for a controller without a monitoring function).
+    pub phi_m: Option<f64>,
     /// Pre-compensator index.
     pub q: usize,
     /// Switches so far.
@@ -189,8 +189,14 @@ impl LogRow {
             }),
             None => (0..n).for_each(|_| l.push(',')),
         }
-        for v in self.ym.iter().chain(&self.e).chain([&self.e_norm, &self.phi_m]) {
+        for v in self.ym.iter().chain(&self.e).chain([&self.e_norm]) {
             let _ = write!(l, ",{v:.p$}");
+        }
+        match self.phi_m {
+            Some(v) => {
+                let _ = write!(l, ",{v:.p$}");
+            }
+            None => l.push(','),
         }
         let _ = write!(l, ",{},{}", self.q, self.k);
         for v in &self.u {
@@ -357,7 +363,7 @@ fn parse_row(r: &csv::StringRecord, kind: LogKind) -> Option<LogRow> {
         ym: nums(2 + l)?,
         e: nums(2 + 2 * l)?,
         e_norm: num(b)?,
-        phi_m: num(b + 1)?,
+        phi_m: if r.get(b + 1) == Some("") { None } else { Some(num(b + 1)?) },
         q: int(b + 2)? as usize,
         k: int(b + 3)? as usize,
         u: nums(b + 4)?,
@@ -385,7 +391,7 @@ mod tests {
             ym: vec![330.0, 275.25],
             e: vec![0.1234, 0.25],
             e_norm: 0.2788,
-            phi_m: 15.9,
+            phi_m: Some(15.9),
             q: 3,
             k: 2,
             u: vec![-1.5, 2.25],
@@ -418,7 +424,7 @@ mod tests {
                     ym: vec![0.125],
                     e: vec![0.125],
                     e_norm: 0.125,
-                    phi_m: 0.5,
+                    phi_m: None,
                     q: 1,
                     k: 1,
                     u: vec![-0.75],

@@ -92,8 +92,11 @@ pub struct Summary {
     pub switches: Vec<Switch>,
     /// Index of the pre-compensator at the end.
     pub final_q: usize,
-    /// Residual |e| over the last 10 s.
+    /// Residual |e| over the last 10 s (the measured error the controller saw).
     pub residual: Residual,
+    /// The true error |y_true − y_m| over the last 10 s (for the visual servo: the analytic
+    /// centroid against the reference, free of sensor noise and tracker error).
+    pub true_error: Residual,
     /// Stopped early (Ctrl-C).
     pub interrupted: bool,
     /// Frames in which the joint-speed limit was hit.
@@ -130,7 +133,7 @@ impl Summary {
         wall_s: f64,
         extra: serde_json::Map<String, serde_json::Value>,
     ) -> Self {
-        let r = res.residual();
+        let (r, tr) = (res.residual(), res.true_residual());
         Summary {
             scenario: label.scenario,
             seed: label.seed,
@@ -143,6 +146,7 @@ impl Summary {
             switches: res.switches.clone(),
             final_q: res.final_q,
             residual: Residual { rms_last_10s: r.rms, max_last_10s: r.max },
+            true_error: Residual { rms_last_10s: tr.rms, max_last_10s: tr.max },
             interrupted: res.interrupted,
             saturated_frames: res.saturated_frames,
             damped_frames: res.damped_frames,

@@ -50,7 +50,7 @@
 //! let timing = Timing { fps: 30.0, latency: 0.035, inner_step: 0.001, duration: 40.0 };
 //! let mut sensor = IdealSensor::new(0.3, 1);
 //! let mut check = |r: &FrameRecord| {
-//!     assert!(r.control.e_norm <= r.control.phi_m); // (16)
+//!     assert!(Some(r.control.e_norm) <= r.control.phi_m); // (16)
 //!     Ok(())
 //! };
 //! let res = sim::run(&timing, &plant, &mut controller, &mut sensor, &mut check, None)?;

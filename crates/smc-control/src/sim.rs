@@ -231,12 +231,20 @@ pub struct RunResult {
     pub lost_frames: u64,
     /// |e| over the last 10 s.
     pub tail: TailWindow,
+    /// The true error |y_true − y_m| (no sensor noise, no tracker) over the last 10 s.
+    pub true_tail: TailWindow,
 }
 
 impl RunResult {
-    /// RMS and largest |e| over the last 10 s of the run.
+    /// RMS and largest |e| (the measured error the controller saw) over the last 10 s.
     pub fn residual(&self) -> Residual {
         self.tail.residual()
+    }
+
+    /// RMS and largest true error |y_true − y_m| over the last 10 s: for the visual servo the
+    /// analytic centroid K_p x + y₀ against the reference, what a run is judged by.
+    pub fn true_residual(&self) -> Residual {
+        self.true_tail.residual()
     }
 }
 
@@ -365,6 +373,7 @@ pub fn run<P: Plant + ?Sized>(
         damped_frames: 0,
         lost_frames: 0,
         tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+        true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
     };
     let mut last_y: Option<DVector<f64>> = None;
     while !lp.done() {
@@ -375,10 +384,10 @@ pub fn run<P: Plant + ?Sized>(
         let sample = lp.sample();
         let t = sample.t;
         let measurement = sensor.measure(&sample)?;
-        let control = match (&measurement.y, &last_y) {
-            (Some(y), _) => controller.step(t, y),
-            (None, Some(prev)) => controller.hold(t, prev),
-            (None, None) => blind_step(controller.dim()),
+        let (control, started) = match (&measurement.y, &last_y) {
+            (Some(y), _) => (controller.step(t, y), true),
+            (None, Some(prev)) => (controller.hold(t, prev), true),
+            (None, None) => (blind_step(controller.dim()), false),
         };
         match &measurement.y {
             Some(y) => last_y = Some(y.clone()),
@@ -394,6 +403,9 @@ pub fn run<P: Plant + ?Sized>(
         res.damped_frames += flags.damped as u64;
         res.final_q = control.q;
         res.tail.push(t, control.e_norm);
+        // Before the reference model has started there is no y_m to be off from.
+        let true_error = if started { (&sample.truth.y - &control.ym).norm() } else { 0.0 };
+        res.true_tail.push(t, true_error);
         res.frames += 1;
         observer.frame(&FrameRecord { sample, measurement, control, flags })?;
         advanced?;
@@ -408,7 +420,7 @@ fn blind_step(l: usize) -> ControlStep {
         ym: DVector::zeros(l),
         e: DVector::zeros(l),
         e_norm: 0.0,
-        phi_m: 0.0,
+        phi_m: Some(0.0),
         q: 0,
         k: 0,
         rho: 0.0,

@@ -6,6 +6,7 @@
 //! Other controllers (baselines) implement [`Controller`] beside [`SmcMonitor`].
 
 mod bounds;
+mod calibrated;
 mod modulation;
 mod monitor;
 mod precomp;
@@ -14,6 +15,7 @@ mod smc;
 mod uvc;
 
 pub use bounds::{Bounds, NormObserver, OutputFn, PlantBounds};
+pub use calibrated::Calibrated;
 pub use modulation::Modulation;
 pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};
@@ -48,8 +50,9 @@ pub struct ControlStep {
     pub e: DVector<f64>,
     /// |e|.
     pub e_norm: f64,
-    /// Monitoring function φ_m(t) (14), after any switch at this sample.
-    pub phi_m: f64,
+    /// Monitoring function φ_m(t) (14), after any switch at this sample (None for a
+    /// controller without one).
+    pub phi_m: Option<f64>,
     /// Index q of the pre-compensator in use.
     pub q: usize,
     /// Number of switches so far (the k of (13)).
@@ -77,4 +80,21 @@ pub trait Controller {
     /// No measurement at time t (target lost): advance the internal state, command u = 0 and
     /// make no switching decision. `last_y` is the last good measurement, for the log.
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep;
+}
+
+/// A boxed controller is a controller (so `Box<dyn Controller + Send>` goes where
+/// `&mut dyn Controller` is asked).
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        (**self).step(t, y)
+    }
+    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+        (**self).hold(t, last_y)
+    }
 }

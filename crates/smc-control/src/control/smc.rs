@@ -24,6 +24,8 @@ pub struct SmcMonitor {
     /// The monitoring function (13)–(15).
     pub monitor: MonitoringFunction,
     q: usize,
+    /// Whether the monitor may switch S_q (false: `fixed-s`, S_q stays at the first one).
+    switching: bool,
     /// (A2)–(A3) knowledge of the plant and the norm observer (5) it drives; None for the visual
     /// servo (no inverse system, φ₁ = 0).
     bounds: Option<(Arc<dyn PlantBounds>, NormObserver)>,
@@ -53,7 +55,16 @@ impl SmcMonitor {
         initial_q: usize,
     ) -> Self {
         let q = initial_q % precompensators.len();
-        SmcMonitor { reference, modulation, uvc, precompensators, monitor, q, bounds: None }
+        SmcMonitor { reference, modulation, uvc, precompensators, monitor, q, switching: true, bounds: None }
+    }
+
+    /// The `fixed-s` baseline: the same unit vector control with S_q fixed at the first
+    /// pre-compensator and no monitoring function (φ_m is not reported, nothing switches). It
+    /// converges exactly when −K_p S_q is Hurwitz; the difference to `smc` is what the monitor
+    /// adds.
+    pub fn without_switching(mut self) -> Self {
+        self.switching = false;
+        self
     }
 
     /// Use the plant's bounds (A2)–(A3) in the modulation (8), with the norm observer (5).
@@ -92,7 +103,7 @@ impl Controller for SmcMonitor {
     }
 
     fn name(&self) -> &str {
-        "smc"
+        if self.switching { "smc" } else { "fixed-s" }
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
@@ -100,8 +111,11 @@ impl Controller for SmcMonitor {
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
         let e_norm = e.norm();
-        let mon = self.monitor.update(t, e_norm);
-        let switch = mon.switched.then(|| {
+        let mon = match self.switching {
+            true => Some(self.monitor.update(t, e_norm)),
+            false => None,
+        };
+        let switch = mon.filter(|m| m.switched).map(|_| {
             let from = self.q;
             self.q = self.precompensators.next(from);
             Switch { t, k: self.monitor.k(), from, to: self.q }
@@ -109,7 +123,18 @@ impl Controller for SmcMonitor {
         let (bound, eta_bar) = self.bound_terms(t, y);
         let rho = self.modulation.rho(self.reference.am_y_plus_r(y, t).norm(), bound);
         let u = self.uvc.apply(self.precompensators.get(self.q), rho, &e);
-        ControlStep { u, ym, e, e_norm, phi_m: mon.phi, q: self.q, k: self.monitor.k(), rho, eta_bar, switch }
+        ControlStep {
+            u,
+            ym,
+            e,
+            e_norm,
+            phi_m: mon.map(|m| m.phi),
+            q: self.q,
+            k: self.monitor.k(),
+            rho,
+            eta_bar,
+            switch,
+        }
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
@@ -123,7 +148,7 @@ impl Controller for SmcMonitor {
             e_norm: e.norm(),
             ym,
             e,
-            phi_m: self.monitor.phi(t),
+            phi_m: self.switching.then(|| self.monitor.phi(t)),
             q: self.q,
             k: self.monitor.k(),
             rho: 0.0,
@@ -161,7 +186,7 @@ mod tests {
             for n in 0..30_000 {
                 let t = n as f64 * dt;
                 let s = c.step(t, &y);
-                assert!(s.e_norm <= s.phi_m, "(16) violated at t = {t}");
+                assert!(Some(s.e_norm) <= s.phi_m, "(16) violated at t = {t}");
                 y += &s.u * (kp * dt);
                 if t > 20.0 {
                     tail.push(s.e_norm);
