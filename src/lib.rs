@@ -51,6 +51,7 @@ pub mod rect;
 pub mod render;
 pub mod scenario;
 pub mod sensor;
+pub mod sweep;
 pub mod tracker;
 
 /// A short reason for an I/O error, without the "(os error N)" noise.

@@ -699,17 +699,37 @@ pub fn builtin(name: &str) -> Result<Scenario, Error> {
 /// Load a scenario by built-in name or file path (a path is anything with a `/` or a `.toml`
 /// suffix, or an existing file), apply `KEY=VALUE` overrides, and validate.
 pub fn load(spec: &str, overrides: &[String]) -> Result<Scenario, Error> {
-    let (origin, table) = if spec.ends_with(".toml") || spec.contains('/') || Path::new(spec).is_file() {
-        let text = std::fs::read_to_string(spec)
-            .map_err(|e| Error::Input(format!("scenario file {spec}: {}", crate::io_reason(&e))))?;
-        let table: toml::Table = toml::from_str(&text).map_err(|e| toml_error(spec, &text, &e))?;
-        (spec.to_string(), table)
-    } else {
-        let sc = builtin(spec)?;
-        let table = toml::Table::try_from(&sc).map_err(|e| Error::Input(format!("scenario {spec}: {e}")))?;
-        (format!("scenario {spec}"), table)
-    };
-    from_table(&origin, table, overrides)
+    let base = Base::read(spec)?;
+    base.with(overrides)
+}
+
+/// A scenario's TOML tree before overrides: read once, then [`Base::with`] each set of
+/// overrides (what a sweep does for each of its runs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Base {
+    origin: String,
+    table: toml::Table,
+}
+
+impl Base {
+    /// A built-in name or a file (see [`load`]).
+    pub fn read(spec: &str) -> Result<Self, Error> {
+        if spec.ends_with(".toml") || spec.contains('/') || Path::new(spec).is_file() {
+            let text = std::fs::read_to_string(spec)
+                .map_err(|e| Error::Input(format!("scenario file {spec}: {}", crate::io_reason(&e))))?;
+            let table: toml::Table = toml::from_str(&text).map_err(|e| toml_error(spec, &text, &e))?;
+            Ok(Base { origin: spec.to_string(), table })
+        } else {
+            let sc = builtin(spec)?;
+            let table = toml::Table::try_from(&sc).map_err(|e| Error::Input(format!("scenario {spec}: {e}")))?;
+            Ok(Base { origin: format!("scenario {spec}"), table })
+        }
+    }
+
+    /// The scenario with `KEY=VALUE` overrides applied, validated.
+    pub fn with(&self, overrides: &[String]) -> Result<Scenario, Error> {
+        from_table(&self.origin, self.table.clone(), overrides)
+    }
 }
 
 /// Parse TOML text as a scenario (for tests and library users).

@@ -9,10 +9,9 @@
 //! Rows are flushed one whole line at a time, so the file is valid up to its last line even if
 //! the process dies; a reader stops at a partial or malformed last row and says where.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use super::LineFile;
 use crate::Error;
 use crate::sim::{FrameRecord, Observer, TrackStatus};
 
@@ -228,8 +227,7 @@ impl LogRow {
 /// (its columns follow the first row's kind), so a run that fails before its first sample
 /// leaves an empty file rather than a wrong header.
 pub struct LogWriter {
-    out: BufWriter<File>,
-    path: PathBuf,
+    file: LineFile,
     kind: Option<LogKind>,
     line: String,
 }
@@ -237,8 +235,7 @@ pub struct LogWriter {
 impl LogWriter {
     /// Create the file.
     pub fn create(path: &Path) -> Result<Self, Error> {
-        let f = File::create(path).map_err(|e| io_err(path, &e))?;
-        Ok(LogWriter { out: BufWriter::new(f), path: path.to_path_buf(), kind: None, line: String::new() })
+        Ok(LogWriter { file: LineFile::create(path)?, kind: None, line: String::new() })
     }
 
     /// Write one row (and the header before the first).
@@ -246,20 +243,17 @@ impl LogWriter {
         let kind = row.kind();
         match self.kind {
             None => {
-                self.line = kind.columns().join(",");
-                self.line.push('\n');
+                self.file.line(&kind.columns().join(","))?;
                 self.kind = Some(kind);
             }
             Some(k) if k != kind => {
-                return Err(Error::Runtime(format!("{}: a {kind:?} row in a {k:?} log", self.path.display())));
+                return Err(Error::Runtime(format!("{}: a {kind:?} row in a {k:?} log", self.file.path().display())));
             }
             Some(_) => {}
         }
-        row.write_csv(&mut self.line);
-        self.line.push('\n');
-        let r = self.out.write_all(self.line.as_bytes()).and_then(|_| self.out.flush());
         self.line.clear();
-        r.map_err(|e| io_err(&self.path, &e))
+        row.write_csv(&mut self.line);
+        self.file.line(&self.line)
     }
 }
 
@@ -267,10 +261,6 @@ impl Observer for LogWriter {
     fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error> {
         self.row(&LogRow::from_record(rec))
     }
-}
-
-fn io_err(path: &Path, e: &std::io::Error) -> Error {
-    Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(e)))
 }
 
 /// What [`read`] found.

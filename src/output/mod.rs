@@ -110,6 +110,46 @@ pub struct Summary {
     pub extra: serde_json::Map<String, serde_json::Value>,
 }
 
+/// A text file written one whole line at a time, flushed per line, so it is valid up to its
+/// last line even if the process dies (`log.csv`, a sweep's `results.csv`).
+pub struct LineFile {
+    out: std::io::BufWriter<File>,
+    path: PathBuf,
+    buf: String,
+}
+
+impl LineFile {
+    /// Create the file (empty).
+    pub fn create(path: &Path) -> Result<Self, Error> {
+        let f = File::create(path).map_err(|e| io_err(path, &e))?;
+        Ok(LineFile { out: std::io::BufWriter::new(f), path: path.to_path_buf(), buf: String::new() })
+    }
+
+    /// Create the file with its first line.
+    pub fn with_header(path: &Path, header: &str) -> Result<Self, Error> {
+        let mut f = LineFile::create(path)?;
+        f.line(header)?;
+        Ok(f)
+    }
+
+    /// Append one line (without its newline) and flush.
+    pub fn line(&mut self, text: &str) -> Result<(), Error> {
+        self.buf.clear();
+        self.buf.push_str(text);
+        self.buf.push('\n');
+        self.out.write_all(self.buf.as_bytes()).and_then(|_| self.out.flush()).map_err(|e| io_err(&self.path, &e))
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn io_err(path: &Path, e: &std::io::Error) -> Error {
+    Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(e)))
+}
+
 /// Who ran what, for the summary's first keys.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunLabel {

@@ -1,0 +1,185 @@
+//! The command line's flags (clap), for `main.rs`.
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+use smc_servo::commands::{number, pair};
+use smc_servo::sweep::Shard;
+
+#[derive(Parser)]
+#[command(version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Run a scenario's closed loop; write log.csv, summary.json and plots/ (Figs. 3–5, ψ) into the output folder.
+    Run(RunArgs),
+    /// List the built-in scenarios.
+    Scenarios,
+    /// Render one frame of a scenario's scene to a PNG, with a JSON sidecar of its ground truth.
+    Render(RenderArgs),
+    /// Track the red disc through a sequence of image files (CPU path); CSV on stdout.
+    Track(TrackArgs),
+    /// Measure the pipeline's speed on this machine (medians, same run, so ratios compare).
+    Bench {
+        /// Print one JSON object on stdout instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Fewer repetitions (for a quick look).
+        #[arg(long)]
+        quick: bool,
+        /// GPU backend: vulkan, gl or auto.
+        #[arg(long)]
+        backend: Option<String>,
+    },
+    /// Redraw the plots of a run folder from its log.csv.
+    Plot {
+        /// The run folder (holding log.csv).
+        dir: PathBuf,
+    },
+    /// Run a sweep plan: many runs over the product of axes, in parallel, into one folder
+    /// (`sweep merge DIR... --out DIR` joins the folders of a sharded sweep).
+    Sweep(SweepArgs),
+    /// Scenario utilities.
+    Scenario {
+        #[command(subcommand)]
+        action: ScenarioAction,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum ScenarioAction {
+    /// Print the complete TOML of a scenario (built-in name or file).
+    Show {
+        name: String,
+        /// Override a key, e.g. --set camera.psi.initial=0.5 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Built-in scenario name or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Output folder (default: a new folder under runs/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite a non-empty output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// How y is measured: rendered (the visual servo's default) or ideal (exact output + noise).
+    #[arg(long)]
+    pub measurement: Option<String>,
+    /// GPU backend for rendered measurement: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Tracker path: cpu, gpu or auto (default: the scenario's tracker.path).
+    #[arg(long)]
+    pub tracker: Option<String>,
+    /// Write every camera frame to frames/NNNNNN.png (rendered measurement).
+    #[arg(long)]
+    pub dump_frames: bool,
+    /// Write animation.gif: the run at about 10 frames/s with the trajectories drawn over it.
+    #[arg(long)]
+    pub animation: bool,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Override the scenario's duration, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Override a scenario key, e.g. --set controller.c=3 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+#[derive(clap::Args)]
+pub struct TrackArgs {
+    /// Image files (PNG or JPEG), tracked in the order given.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Start with the window centred at X,Y px instead of searching the first frame.
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, value_parser = pair)]
+    pub init: Option<(f64, f64)>,
+    /// Window side, px.
+    #[arg(long, default_value_t = 100)]
+    pub window: u32,
+    /// Redness threshold τ, grey levels (w = max(0, R − max(G, B) − τ)).
+    #[arg(long, default_value_t = 40)]
+    pub threshold: u8,
+}
+
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// Built-in scenario name or a TOML file.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Joint angles θ₁,θ₂ in rad (default: the scenario's θ(0)).
+    #[arg(long, value_name = "A,B", allow_hyphen_values = true, value_parser = pair)]
+    pub theta: Option<(f64, f64)>,
+    /// Camera angle ψ in rad (default: the scenario's ψ(0)).
+    #[arg(long, allow_hyphen_values = true, value_parser = number)]
+    pub psi: Option<f64>,
+    /// Image noise σ in grey levels (default: the scenario's noise.image_sigma).
+    #[arg(long, allow_hyphen_values = true, value_parser = number)]
+    pub noise: Option<f64>,
+    /// Noise seed (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Frame index (selects the noise pattern).
+    #[arg(long, default_value_t = 0)]
+    pub frame: u64,
+    /// GPU backend: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Output PNG; the sidecar goes beside it with the extension .json.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SweepArgs {
+    #[command(subcommand)]
+    pub action: Option<SweepAction>,
+    /// The plan (TOML): scenario, measurement, duration, seeds, success_px, [set], [axes].
+    #[arg(required = true)]
+    pub plan: Option<PathBuf>,
+    /// Output folder (default: a new folder under runs/).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overwrite a non-empty output folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only shard I of N (every N-th run from the I-th) into a partial folder.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// GPU backend for rendered sweeps: vulkan, gl or auto.
+    #[arg(long)]
+    pub backend: Option<String>,
+}
+
+#[derive(Subcommand)]
+pub enum SweepAction {
+    /// Join the partial folders of a sharded sweep into one.
+    Merge {
+        /// The partial folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Overwrite a non-empty output folder.
+        #[arg(long)]
+        force: bool,
+    },
+}

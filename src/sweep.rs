@@ -1,0 +1,636 @@
+//! Sweeps: many runs of one base scenario over the cartesian product of axes (any scenario
+//! keys) and seeds, in parallel, into one folder: `results.csv` (a row per run, streamed in run
+//! order), `summary.csv` (success rate and true-error quantiles per group of categorical axis
+//! values), `plan.toml` (the plan as run). `--shard I/N` runs every N-th run from the I-th and
+//! writes a partial folder; [`merge`] joins partial folders into the folder the unsharded sweep
+//! would have written (wall times aside).
+//!
+//! A run's result depends only on the plan and its index — never on the number of threads,
+//! the order of execution or the shard split: the runs are independent, each deterministic for
+//! its seed.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use crate::Error;
+use crate::commands::MeasurementKind;
+use crate::gpu::{BackendChoice, Gpu};
+use crate::output;
+use crate::scenario::{Base, Scenario};
+use crate::sensor::{FullFrames, RenderedConfig, RenderedSensor};
+use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
+
+/// One axis: a scenario key and its values (TOML values, as `--set` takes them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Axis {
+    /// The dotted scenario key.
+    pub key: String,
+    /// Its values, in order.
+    pub values: Vec<toml::Value>,
+}
+
+impl Axis {
+    /// Whether every value is a number (a numeric axis; otherwise the axis groups the summary).
+    pub fn numeric(&self) -> bool {
+        self.values.iter().all(|v| v.is_float() || v.is_integer())
+    }
+}
+
+/// A sweep plan (`PLAN.toml`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// Built-in scenario name or file.
+    pub scenario: String,
+    /// How y is measured.
+    pub measurement: MeasurementKind,
+    /// Simulated time of each run, s (default: the scenario's).
+    pub duration: Option<f64>,
+    /// The seeds each point of the grid runs with.
+    pub seeds: Vec<u64>,
+    /// A run succeeds when its true-error RMS over the last 10 s is below this, px.
+    pub success_px: f64,
+    /// Overrides for every run, in the plan's order.
+    pub set: Vec<(String, toml::Value)>,
+    /// The axes, first the slowest-varying.
+    pub axes: Vec<Axis>,
+}
+
+fn bad(origin: &str, what: String) -> Error {
+    Error::Input(format!("{origin}: {what}"))
+}
+
+impl Plan {
+    /// Parse a plan; every key is checked, and every run's scenario is validated (so a bad
+    /// value is found before any run starts).
+    pub fn parse(origin: &str, text: &str) -> Result<Self, Error> {
+        let mut t: toml::Table = toml::from_str(text).map_err(|e| {
+            let msg = e.message().lines().next().unwrap_or("invalid TOML").trim().to_string();
+            bad(origin, msg)
+        })?;
+        let scenario = match t.remove("scenario") {
+            Some(toml::Value::String(s)) => s,
+            None => "paper".into(),
+            Some(v) => {
+                return Err(bad(origin, format!("key `scenario`: expected a name or file, got {}", v.type_str())));
+            }
+        };
+        let measurement = match t.remove("measurement") {
+            Some(toml::Value::String(s)) if s == "ideal" => MeasurementKind::Ideal,
+            Some(toml::Value::String(s)) if s == "rendered" => MeasurementKind::Rendered,
+            None => MeasurementKind::Ideal,
+            Some(v) => {
+                return Err(bad(origin, format!("key `measurement`: expected \"ideal\" or \"rendered\", got {v}")));
+            }
+        };
+        let number = |v: &toml::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+        let duration = match t.remove("duration") {
+            None => None,
+            Some(v) => match number(&v) {
+                Some(d) if d.is_finite() && d > 0.0 => Some(d),
+                _ => {
+                    return Err(bad(origin, format!("key `duration`: must be a positive number of seconds (got {v})")));
+                }
+            },
+        };
+        let seeds = match t.remove("seeds") {
+            None => vec![1],
+            Some(toml::Value::Integer(n)) if n >= 1 => (1..=n as u64).collect(),
+            Some(toml::Value::Array(a)) if !a.is_empty() => a
+                .iter()
+                .map(|v| v.as_integer().filter(|i| *i >= 0).map(|i| i as u64))
+                .collect::<Option<Vec<u64>>>()
+                .ok_or_else(|| bad(origin, "key `seeds`: a list of non-negative integers".into()))?,
+            Some(v) => return Err(bad(origin, format!("key `seeds`: a count ≥ 1 or a non-empty list (got {v})"))),
+        };
+        let success_px = match t.remove("success_px") {
+            None => 5.0,
+            Some(v) => match number(&v) {
+                Some(s) if s.is_finite() && s > 0.0 => s,
+                _ => return Err(bad(origin, format!("key `success_px`: must be > 0 (got {v})"))),
+            },
+        };
+        let set = match t.remove("set") {
+            None => Vec::new(),
+            Some(toml::Value::Table(s)) => s.into_iter().collect(),
+            Some(_) => return Err(bad(origin, "key `set`: must be a table of scenario keys".into())),
+        };
+        let axes = match t.remove("axes") {
+            None => Vec::new(),
+            Some(toml::Value::Table(a)) => {
+                a.into_iter().map(|(key, v)| axis(origin, key, v)).collect::<Result<Vec<Axis>, Error>>()?
+            }
+            Some(_) => return Err(bad(origin, "key `axes`: must be a table of scenario keys".into())),
+        };
+        if let Some(k) = t.keys().next() {
+            return Err(bad(
+                origin,
+                format!("unknown key `{k}` (scenario, measurement, duration, seeds, success_px, set, axes)"),
+            ));
+        }
+        for key in ["seed", "duration"] {
+            if axes.iter().any(|a| a.key == key) || set.iter().any(|(k, _)| k == key) {
+                return Err(bad(origin, format!("key `{key}`: set it with the plan's own `{key}s`/`duration`")));
+            }
+        }
+        let plan = Plan { scenario, measurement, duration, seeds, success_px, set, axes };
+        let base = Base::read(&plan.scenario)?;
+        for i in 0..plan.runs() {
+            let sc =
+                base.with(&plan.overrides(i)).map_err(|e| bad(origin, format!("run {i} ({}): {e}", plan.label(i))))?;
+            MeasurementKind::resolve(Some(plan.measurement.as_str()), &sc)
+                .map_err(|e| bad(origin, format!("run {i}: {e}")))?;
+        }
+        Ok(plan)
+    }
+
+    /// Number of runs: the product of the axes' lengths times the seeds.
+    pub fn runs(&self) -> u64 {
+        self.axes.iter().map(|a| a.values.len() as u64).product::<u64>() * self.seeds.len() as u64
+    }
+
+    /// Run i's index into each axis and its seed (the last axis varies fastest, seeds fastest
+    /// of all).
+    pub fn point(&self, mut i: u64) -> (Vec<usize>, u64) {
+        let seed = self.seeds[(i % self.seeds.len() as u64) as usize];
+        i /= self.seeds.len() as u64;
+        let mut idx = vec![0; self.axes.len()];
+        for (k, a) in self.axes.iter().enumerate().rev() {
+            idx[k] = (i % a.values.len() as u64) as usize;
+            i /= a.values.len() as u64;
+        }
+        (idx, seed)
+    }
+
+    /// The `KEY=VALUE` overrides of run i: the plan's `set`, its axis values, duration and seed.
+    /// `kind` keys go first, since setting a section's kind starts that section afresh.
+    pub fn overrides(&self, i: u64) -> Vec<String> {
+        let (idx, seed) = self.point(i);
+        let pairs = self
+            .set
+            .iter()
+            .map(|(k, v)| (k, v))
+            .chain(self.axes.iter().zip(&idx).map(|(a, &j)| (&a.key, &a.values[j])));
+        let (kinds, rest): (Vec<_>, Vec<_>) = pairs.partition(|(k, _)| k.ends_with(".kind"));
+        let mut o: Vec<String> = kinds.into_iter().chain(rest).map(|(k, v)| format!("{k}={v}")).collect();
+        o.extend(self.duration.map(|d| format!("duration={d:?}")));
+        o.push(format!("seed={seed}"));
+        o
+    }
+
+    fn label(&self, i: u64) -> String {
+        let (idx, seed) = self.point(i);
+        let mut s: Vec<String> =
+            self.axes.iter().zip(&idx).map(|(a, &j)| format!("{} = {}", a.key, a.values[j])).collect();
+        s.push(format!("seed = {seed}"));
+        s.join(", ")
+    }
+
+    /// The plan as TOML (what `plan.toml` holds; parsing it gives this plan back).
+    pub fn to_toml(&self) -> String {
+        let mut t = toml::Table::new();
+        t.insert("scenario".into(), self.scenario.clone().into());
+        t.insert("measurement".into(), self.measurement.as_str().into());
+        if let Some(d) = self.duration {
+            t.insert("duration".into(), d.into());
+        }
+        t.insert("seeds".into(), toml::Value::Array(self.seeds.iter().map(|s| (*s as i64).into()).collect()));
+        t.insert("success_px".into(), self.success_px.into());
+        t.insert("set".into(), toml::Value::Table(self.set.iter().cloned().collect()));
+        let axes: toml::Table =
+            self.axes.iter().map(|a| (a.key.clone(), toml::Value::Array(a.values.clone()))).collect();
+        t.insert("axes".into(), toml::Value::Table(axes));
+        toml::to_string_pretty(&t).unwrap_or_default()
+    }
+}
+
+/// An axis from its TOML: a list of values, or `{ from, to, steps, endpoint }`.
+fn axis(origin: &str, key: String, v: toml::Value) -> Result<Axis, Error> {
+    let values = match v {
+        toml::Value::Array(a) if !a.is_empty() => a,
+        toml::Value::Array(_) => return Err(bad(origin, format!("axis `{key}`: empty"))),
+        toml::Value::Table(r) => {
+            let num = |k: &str| r.get(k).and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
+            let (Some(from), Some(to)) = (num("from"), num("to")) else {
+                return Err(bad(origin, format!("axis `{key}`: a range needs numbers `from` and `to`")));
+            };
+            let steps = r.get("steps").and_then(|s| s.as_integer()).filter(|s| *s >= 1);
+            let Some(steps) = steps else {
+                return Err(bad(origin, format!("axis `{key}`: a range needs an integer `steps` ≥ 1")));
+            };
+            let endpoint = r.get("endpoint").and_then(|e| e.as_bool()).unwrap_or(true);
+            if let Some(k) = r.keys().find(|k| !["from", "to", "steps", "endpoint"].contains(&k.as_str())) {
+                return Err(bad(origin, format!("axis `{key}`: unknown key `{k}` (from, to, steps, endpoint)")));
+            }
+            if !from.is_finite() || !to.is_finite() {
+                return Err(bad(origin, format!("axis `{key}`: `from` and `to` must be finite")));
+            }
+            let n = steps as usize;
+            let div = if endpoint { (n.max(2) - 1) as f64 } else { n as f64 };
+            (0..n)
+                .map(|k| toml::Value::Float(if n == 1 { from } else { from + (to - from) * k as f64 / div }))
+                .collect()
+        }
+        other => return Err(bad(origin, format!("axis `{key}`: a list or a range table, got {}", other.type_str()))),
+    };
+    Ok(Axis { key, values })
+}
+
+/// What one run gave (a failed run is a row too, with its error).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunRow {
+    /// Run index in the plan.
+    pub index: u64,
+    /// The seed.
+    pub seed: u64,
+    /// The axis values (as in `plan.toml`).
+    pub values: Vec<String>,
+    /// Switches, final q, measured-|e| RMS and max, true-error RMS and max, lost frames.
+    pub outcome: Option<Outcome>,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+    /// Why the run failed.
+    pub error: Option<String>,
+}
+
+/// The figures of a run that finished.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Switches of the pre-compensator.
+    pub switches: usize,
+    /// Index of the pre-compensator at the end.
+    pub final_q: usize,
+    /// RMS / max of the measured |e| over the last 10 s.
+    pub residual: (f64, f64),
+    /// RMS / max of the true error |y_true − y_m| over the last 10 s.
+    pub true_error: (f64, f64),
+    /// Frames without a measurement.
+    pub lost_frames: u64,
+}
+
+impl RunRow {
+    /// Whether the run ended normally with a true-error RMS below `success_px`.
+    pub fn success(&self, success_px: f64) -> bool {
+        self.error.is_none() && self.outcome.is_some_and(|o| o.true_error.0 < success_px)
+    }
+
+    fn csv_line(&self, success_px: f64) -> String {
+        let mut l = format!("{}", self.index);
+        for v in &self.values {
+            let _ = write!(l, ",{}", csv_field(v));
+        }
+        let _ = write!(l, ",{}", self.seed);
+        match &self.outcome {
+            Some(o) => {
+                let _ = write!(
+                    l,
+                    ",{},{},{:.6},{:.6},{:.6},{:.6},{}",
+                    o.switches, o.final_q, o.residual.0, o.residual.1, o.true_error.0, o.true_error.1, o.lost_frames
+                );
+            }
+            None => l.push_str(",,,,,,,"),
+        }
+        let _ = write!(
+            l,
+            ",{},{:.4},{}",
+            self.success(success_px) as u8,
+            self.wall_s,
+            csv_field(self.error.as_deref().unwrap_or(""))
+        );
+        l
+    }
+}
+
+/// An axis value as written in `results.csv`: strings bare, other values as TOML writes them.
+fn show(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+/// The header of `results.csv` for a plan.
+pub fn results_header(plan: &Plan) -> String {
+    let mut cols = vec!["run".to_string()];
+    cols.extend(plan.axes.iter().map(|a| a.key.clone()));
+    cols.extend(
+        [
+            "seed",
+            "switches",
+            "final_q",
+            "residual_rms",
+            "residual_max",
+            "true_rms",
+            "true_max",
+            "lost_frames",
+            "success",
+            "wall_s",
+            "error",
+        ]
+        .map(String::from),
+    );
+    cols.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",")
+}
+
+/// Run plan run `i`.
+fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
+    let (idx, seed) = plan.point(i);
+    let values = plan.axes.iter().zip(&idx).map(|(a, &j)| show(&a.values[j])).collect();
+    let started = Instant::now();
+    let result = (|| -> Result<Outcome, Error> {
+        let sc: Scenario = base.with(&plan.overrides(i))?;
+        let model = sc.model()?;
+        let mut sensor: Box<dyn Sensor + '_> = match gpu {
+            Some(gpu) => {
+                Box::new(RenderedSensor::new(gpu, RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?)
+            }
+            None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
+        };
+        let mut c = model.controller;
+        let res = sim::run(&model.timing, &model.plant, &mut c, sensor.as_mut(), &mut |_: &FrameRecord| Ok(()), None)?;
+        let (r, t) = (res.residual(), res.true_residual());
+        Ok(Outcome {
+            switches: res.switches.len(),
+            final_q: res.final_q,
+            residual: (r.rms, r.max),
+            true_error: (t.rms, t.max),
+            lost_frames: res.lost_frames,
+        })
+    })();
+    let wall_s = started.elapsed().as_secs_f64();
+    match result {
+        Ok(o) => RunRow { index: i, seed, values, outcome: Some(o), wall_s, error: None },
+        Err(e) => RunRow { index: i, seed, values, outcome: None, wall_s, error: Some(e.to_string()) },
+    }
+}
+
+/// Which runs a shard does: I of N (I counts from 1), every N-th run from the I-th.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// I, 1..=N.
+    pub index: u64,
+    /// N.
+    pub count: u64,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (i, n) = s.split_once('/').ok_or("expected I/N, e.g. 2/8")?;
+        let (i, n): (u64, u64) =
+            (i.trim().parse().map_err(|_| "I is not a number")?, n.trim().parse().map_err(|_| "N is not a number")?);
+        if n == 0 || i == 0 || i > n {
+            return Err(format!("{i}/{n}: need 1 ≤ I ≤ N"));
+        }
+        Ok(Shard { index: i, count: n })
+    }
+}
+
+/// A sweep to run.
+#[derive(Debug, Clone)]
+pub struct SweepRequest {
+    /// The plan.
+    pub plan: Plan,
+    /// The output folder (default: a new `runs/sweep-NNNN`).
+    pub out: Option<PathBuf>,
+    /// Overwrite a non-empty output folder.
+    pub force: bool,
+    /// Worker threads (default: all cores).
+    pub jobs: Option<usize>,
+    /// Only this shard's runs.
+    pub shard: Option<Shard>,
+    /// GPU backend (rendered sweeps).
+    pub backend: BackendChoice,
+}
+
+/// Where a sweep stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepProgress {
+    /// Runs done.
+    pub done: u64,
+    /// Runs in this sweep (or shard).
+    pub runs: u64,
+    /// Runs that failed so far.
+    pub failed: u64,
+}
+
+/// What a sweep wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepOutcome {
+    /// Runs done.
+    pub done: u64,
+    /// Runs that succeeded.
+    pub succeeded: u64,
+    /// Runs that failed (error).
+    pub failed: u64,
+    /// Stopped early.
+    pub interrupted: bool,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// The folder written.
+    pub dir: PathBuf,
+}
+
+/// Run a sweep (or one shard of it) into its folder. Results are written in run order as
+/// batches finish, so memory stays bounded by the batch, not the sweep.
+pub fn run(
+    req: &SweepRequest,
+    stop: Option<&AtomicBool>,
+    progress: &mut dyn FnMut(&SweepProgress),
+) -> Result<SweepOutcome, Error> {
+    let plan = &req.plan;
+    let base = Base::read(&plan.scenario)?;
+    let existed = req.out.as_ref().is_some_and(|d| d.exists());
+    let dir = output::prepare_dir(req.out.as_deref(), "sweep", req.force)?;
+    let gpu = match plan.measurement {
+        MeasurementKind::Rendered => match Gpu::open(req.backend) {
+            Ok(g) => Some(g),
+            Err(e) => {
+                // No adapter: leave nothing behind (the folder is still empty).
+                if !existed {
+                    let _ = std::fs::remove_dir(&dir);
+                }
+                return Err(e);
+            }
+        },
+        MeasurementKind::Ideal => None,
+    };
+    let indices: Vec<u64> = match req.shard {
+        Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
+        None => (0..plan.runs()).collect(),
+    };
+    let jobs = req.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| Error::Runtime(format!("thread pool: {e}")))?;
+    output::write_atomic(&dir.join("plan.toml"), plan.to_toml().as_bytes())?;
+    if let Some(s) = req.shard {
+        output::write_atomic(&dir.join("shard"), format!("{}/{}\n", s.index, s.count).as_bytes())?;
+    }
+    let mut results = output::LineFile::with_header(&dir.join("results.csv"), &results_header(plan))?;
+    let started = Instant::now();
+    let (mut done, mut succeeded, mut failed, mut interrupted) = (0u64, 0u64, 0u64, false);
+    let mut groups = Groups::new(plan);
+    for batch in indices.chunks(jobs * 4) {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            interrupted = true;
+            break;
+        }
+        let rows: Vec<RunRow> =
+            pool.install(|| batch.par_iter().map(|&i| run_one(plan, &base, gpu.as_ref(), i)).collect());
+        for row in rows {
+            results.line(&row.csv_line(plan.success_px))?;
+            done += 1;
+            failed += row.error.is_some() as u64;
+            succeeded += row.success(plan.success_px) as u64;
+            groups.add(&row, plan.success_px);
+        }
+        progress(&SweepProgress { done, runs: indices.len() as u64, failed });
+    }
+    output::write_atomic(&dir.join("summary.csv"), groups.csv().as_bytes())?;
+    Ok(SweepOutcome { done, succeeded, failed, interrupted, wall_s: started.elapsed().as_secs_f64(), dir })
+}
+
+/// Success rates and true-error quantiles grouped by the categorical axes' values.
+struct Groups {
+    keys: Vec<usize>,
+    names: Vec<String>,
+    groups: BTreeMap<Vec<String>, (u64, u64, Vec<f64>)>,
+}
+
+impl Groups {
+    fn new(plan: &Plan) -> Self {
+        let keys: Vec<usize> = (0..plan.axes.len()).filter(|&k| !plan.axes[k].numeric()).collect();
+        let names = keys.iter().map(|&k| plan.axes[k].key.clone()).collect();
+        Groups { keys, names, groups: BTreeMap::new() }
+    }
+
+    fn add(&mut self, row: &RunRow, success_px: f64) {
+        let key: Vec<String> = self.keys.iter().map(|&k| row.values[k].clone()).collect();
+        let g = self.groups.entry(key).or_default();
+        g.0 += 1;
+        g.1 += row.success(success_px) as u64;
+        if let Some(o) = row.outcome {
+            g.2.push(o.true_error.0);
+        }
+    }
+
+    fn csv(&mut self) -> String {
+        let mut s = self.names.iter().map(|n| csv_field(n)).collect::<Vec<_>>().join(",");
+        if !s.is_empty() {
+            s.push(',');
+        }
+        s.push_str("runs,succeeded,success_rate,true_rms_p50,true_rms_p90,true_rms_max\n");
+        for (key, (n, ok, v)) in &mut self.groups {
+            v.sort_by(f64::total_cmp);
+            let q = |p: f64| {
+                if v.is_empty() {
+                    String::new()
+                } else {
+                    format!("{:.6}", v[((v.len() - 1) as f64 * p).round() as usize])
+                }
+            };
+            for k in key.iter() {
+                let _ = write!(s, "{},", csv_field(k));
+            }
+            let _ = writeln!(s, "{n},{ok},{:.4},{},{},{}", *ok as f64 / (*n).max(1) as f64, q(0.5), q(0.9), q(1.0));
+        }
+        s
+    }
+}
+
+/// Join the partial folders of a sharded sweep (the same plan, every run exactly once) into
+/// `out`: `results.csv` in run order (as the unsharded sweep writes it), `summary.csv`,
+/// `plan.toml`.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<u64, Error> {
+    let mut plan_text: Option<(String, &Path)> = None;
+    let mut rows: BTreeMap<u64, String> = BTreeMap::new();
+    let mut header = String::new();
+    for d in dirs {
+        let read = |name: &str| {
+            std::fs::read_to_string(d.join(name))
+                .map_err(|e| Error::Input(format!("{}: {}", d.join(name).display(), crate::io_reason(&e))))
+        };
+        let p = read("plan.toml")?;
+        match &plan_text {
+            Some((first, from)) if *first != p => {
+                return Err(Error::Input(format!(
+                    "{}: a different plan from {} (merge only shards of one sweep)",
+                    d.display(),
+                    from.display()
+                )));
+            }
+            Some(_) => {}
+            None => plan_text = Some((p, d)),
+        }
+        let text = read("results.csv")?;
+        let mut lines = text.lines();
+        header = lines.next().unwrap_or("").to_string();
+        for l in lines {
+            let i: u64 = l.split(',').next().and_then(|v| v.parse().ok()).ok_or_else(|| {
+                Error::Input(format!("{}: a row without a run index", d.join("results.csv").display()))
+            })?;
+            if rows.insert(i, l.to_string()).is_some() {
+                return Err(Error::Input(format!("{}: run {i} is in more than one folder", d.display())));
+            }
+        }
+    }
+    let Some((plan_text, _)) = plan_text else { return Err(Error::Input("merge: no folders given".into())) };
+    let plan = Plan::parse("plan.toml", &plan_text)?;
+    if let Some(missing) = (0..plan.runs()).find(|i| !rows.contains_key(i)) {
+        return Err(Error::Input(format!("merge: run {missing} of {} is in none of the folders", plan.runs())));
+    }
+    let dir = output::prepare_dir(Some(out), "sweep", force)?;
+    let mut groups = Groups::new(&plan);
+    let mut text = header.clone();
+    text.push('\n');
+    for (i, l) in &rows {
+        text.push_str(l);
+        text.push('\n');
+        groups.add(&parse_row(&plan, *i, l)?, plan.success_px);
+    }
+    output::write_atomic(&dir.join("plan.toml"), plan_text.as_bytes())?;
+    output::write_atomic(&dir.join("results.csv"), text.as_bytes())?;
+    output::write_atomic(&dir.join("summary.csv"), groups.csv().as_bytes())?;
+    Ok(rows.len() as u64)
+}
+
+/// A `results.csv` row back (for the summary of a merge).
+fn parse_row(plan: &Plan, index: u64, line: &str) -> Result<RunRow, Error> {
+    let rec = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_reader(line.as_bytes())
+        .records()
+        .next()
+        .and_then(|r| r.ok())
+        .ok_or_else(|| Error::Input(format!("results.csv: run {index}: not a CSV row")))?;
+    let a = plan.axes.len();
+    let get = |k: usize| rec.get(k).unwrap_or("");
+    let f = |k: usize| get(k).parse::<f64>().ok();
+    let values = (1..=a).map(|k| get(k).to_string()).collect();
+    let outcome = f(a + 6).map(|true_rms| Outcome {
+        switches: get(a + 2).parse().unwrap_or(0),
+        final_q: get(a + 3).parse().unwrap_or(0),
+        residual: (f(a + 4).unwrap_or(0.0), f(a + 5).unwrap_or(0.0)),
+        true_error: (true_rms, f(a + 7).unwrap_or(0.0)),
+        lost_frames: get(a + 8).parse().unwrap_or(0),
+    });
+    let error = Some(get(a + 11).to_string()).filter(|e| !e.is_empty());
+    Ok(RunRow {
+        index,
+        seed: get(a + 1).parse().unwrap_or(0),
+        values,
+        outcome,
+        wall_s: f(a + 10).unwrap_or(0.0),
+        error,
+    })
+}

@@ -1,0 +1,132 @@
+//! `smc-servo sweep`: results that do not depend on the thread count or on the shard split,
+//! merge, and bad plans refused before any run starts.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("sweep").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_smc-servo")).args(args).output().expect("spawn")
+}
+
+fn ok(o: &Output) {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// `results.csv` without the wall-time column (the one column allowed to differ).
+fn results(dir: &Path) -> String {
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let wall = header.iter().position(|h| *h == "wall_s").unwrap();
+    std::iter::once(header.clone())
+        .chain(lines.map(|l| l.split(',').collect()))
+        .map(|cols: Vec<&str>| {
+            cols.iter().enumerate().filter(|(i, _)| *i != wall).map(|(_, c)| *c).collect::<Vec<_>>().join(",")
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+const PLAN: &str = r#"
+scenario = "paper"
+measurement = "ideal"
+duration = 12.0
+seeds = [1, 7]
+success_px = 5.0
+[set]
+"camera.psi.events" = []
+[axes]
+"camera.psi.initial" = { from = -3.141592653589793, to = 3.141592653589793, steps = 8, endpoint = false }
+"controller.kind" = ["smc", "calibrated", "fixed-s"]
+"#;
+
+#[test]
+fn results_do_not_depend_on_jobs_or_shards() {
+    let d = tmp("same");
+    let plan = d.join("plan.toml");
+    std::fs::write(&plan, PLAN).unwrap();
+    let p = plan.to_str().unwrap();
+    let out = |n: &str| d.join(n).to_str().unwrap().to_string();
+    ok(&run(&["sweep", p, "--out", &out("j1"), "--jobs", "1"]));
+    ok(&run(&["sweep", p, "--out", &out("j2"), "--jobs", "2"]));
+    let one = results(&d.join("j1"));
+    assert_eq!(one.lines().count(), 1 + 8 * 3 * 2);
+    assert_eq!(one, results(&d.join("j2")), "--jobs 1 and --jobs 2 differ");
+    for i in 1..=3 {
+        ok(&run(&["sweep", p, "--out", &out(&format!("s{i}")), "--shard", &format!("{i}/3")]));
+    }
+    // A shard holds every third run from its own.
+    let s2 = results(&d.join("s2"));
+    assert!(s2.lines().skip(1).all(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() % 3 == 1), "{s2}");
+    ok(&run(&["sweep", "merge", &out("s3"), &out("s1"), &out("s2"), "--out", &out("merged")]));
+    assert_eq!(one, results(&d.join("merged")), "merged shards differ from the unsharded sweep");
+    let summary = std::fs::read_to_string(d.join("j1/summary.csv")).unwrap();
+    assert_eq!(summary, std::fs::read_to_string(d.join("merged/summary.csv")).unwrap());
+    // One group per controller; the monitor's success is the highest.
+    let rate = |kind: &str| -> f64 {
+        let line = summary.lines().find(|l| l.starts_with(&format!("{kind},"))).unwrap();
+        line.split(',').nth(3).unwrap().parse().unwrap()
+    };
+    assert!(rate("smc") > rate("calibrated") && rate("smc") > rate("fixed-s"), "{summary}");
+    assert_eq!(
+        std::fs::read_to_string(d.join("j1/plan.toml")).unwrap(),
+        std::fs::read_to_string(d.join("merged/plan.toml")).unwrap()
+    );
+}
+
+/// A plan, a shard or a merge that cannot be right: one line naming it, exit 2, no folder.
+#[test]
+fn bad_plans_are_refused_before_any_run() {
+    let d = tmp("bad");
+    let cases = [
+        ("unknown.toml", "scenario = \"paper\"\nbogus = 1\n", "bogus"),
+        ("empty.toml", "[axes]\n\"camera.psi.initial\" = []\n", "empty"),
+        ("refused.toml", "[axes]\n\"controller.c\" = [1.0, -1.0]\n", "controller.c"),
+        ("key.toml", "[axes]\n\"controller.nokey\" = [1.0]\n", "nokey"),
+        ("range.toml", "[axes]\n\"controller.c\" = { from = 1.0, to = 2.0 }\n", "steps"),
+        ("seeds.toml", "seeds = 0\n", "seeds"),
+        ("measure.toml", "measurement = \"telepathy\"\n", "measurement"),
+        ("rendered.toml", "measurement = \"rendered\"\nscenario = \"siso-unknown-sign\"\n", "rendered"),
+    ];
+    for (name, text, want) in cases {
+        let plan = d.join(name);
+        std::fs::write(&plan, text).unwrap();
+        let out = d.join("never");
+        let o = run(&["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let lines: Vec<&str> = err.lines().filter(|l| !l.contains("XDG_RUNTIME_DIR")).collect();
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert_eq!(lines.len(), 1, "{name}: {lines:?}");
+        assert!(lines[0].contains(want), "{name}: {:?} does not name {want}", lines[0]);
+        assert!(!out.exists(), "{name}: wrote a folder");
+    }
+    let plan = d.join("plan.toml");
+    std::fs::write(&plan, "duration = 2.0\n[axes]\n\"controller.c\" = [2.0, 3.0]\n").unwrap();
+    let p = plan.to_str().unwrap();
+    for shard in ["0/3", "4/3", "1/0", "x"] {
+        let o = run(&["sweep", p, "--shard", shard, "--out", d.join("never").to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "--shard {shard}");
+    }
+    // Merging shards of different plans, or an incomplete set, is refused.
+    let other = d.join("other.toml");
+    std::fs::write(&other, "duration = 2.0\n[axes]\n\"controller.c\" = [2.0, 4.0]\n").unwrap();
+    let a = d.join("a");
+    let b = d.join("b");
+    ok(&run(&["sweep", p, "--shard", "1/2", "--out", a.to_str().unwrap()]));
+    ok(&run(&["sweep", other.to_str().unwrap(), "--shard", "2/2", "--out", b.to_str().unwrap()]));
+    let m = d.join("m");
+    let o = run(&["sweep", "merge", a.to_str().unwrap(), b.to_str().unwrap(), "--out", m.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("different plan"));
+    let o = run(&["sweep", "merge", a.to_str().unwrap(), "--out", m.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("in none of the folders"));
+    assert!(!m.exists());
+}
