@@ -1,0 +1,92 @@
+//! A sweep through a real one-node Slurm cluster (`scripts/slurm/cluster.sh`): the job array
+//! of `scripts/slurm/submit.sh` (one shard a task) and its dependent merge give the local
+//! sweep's `results.csv` and `summary.csv`. Needs Debian's slurmctld, slurmd, slurm-client and
+//! munge and root (what `.ci/run` installs); elsewhere, without them, it says it skipped.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Stops the cluster however the test ends.
+struct Cluster(PathBuf);
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = Command::new(repo().join("scripts/slurm/cluster.sh")).arg("stop").arg(&self.0).status();
+    }
+}
+
+fn results_without_wall(dir: &Path) -> String {
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let wall = header.iter().position(|h| *h == "wall_s").unwrap();
+    text.lines()
+        .map(|l| l.split(',').enumerate().filter(|(i, _)| *i != wall).map(|(_, c)| c).collect::<Vec<_>>().join(","))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn sweep_through_a_slurm_job_array_equals_the_local_sweep() {
+    let have = |cmd: &str| {
+        Command::new("sh").args(["-c", &format!("command -v {cmd}")]).output().is_ok_and(|o| o.status.success())
+    };
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    if !(root && ["sbatch", "slurmctld", "slurmd", "munged"].iter().all(|c| have(c))) {
+        assert!(!common::in_ci(), "CI needs Slurm (slurmctld, slurmd, slurm-client, munge) and root");
+        common::report_skip("sweep_through_a_slurm_job_array_equals_the_local_sweep", "no Slurm or not root");
+        return;
+    }
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("slurm");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let cluster = Cluster(d.join("cluster"));
+    let started = Command::new(repo().join("scripts/slurm/cluster.sh")).arg("start").arg(&cluster.0).output().unwrap();
+    assert!(started.status.success(), "cluster: {}", String::from_utf8_lossy(&started.stderr));
+    let plan = d.join("plan.toml");
+    std::fs::write(
+        &plan,
+        r#"
+scenario = "paper"
+measurement = "ideal"
+duration = 12.0
+seeds = 2
+[set]
+"camera.psi.events" = []
+[axes]
+"camera.psi.initial" = { from = -3.141592653589793, to = 3.141592653589793, steps = 6, endpoint = false }
+"controller.kind" = ["smc", "calibrated"]
+"#,
+    )
+    .unwrap();
+    let bin = env!("CARGO_BIN_EXE_smc-servo");
+    let local = d.join("local");
+    let o = Command::new(bin).arg("sweep").arg(&plan).arg("--out").arg(&local).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = d.join("slurm-out");
+    let o = Command::new("timeout")
+        .arg("180")
+        .arg(repo().join("scripts/slurm/submit.sh"))
+        .arg(&plan)
+        .arg(&out)
+        .args(["4", "--wait"])
+        .env("SLURM_CONF", cluster.0.join("slurm.conf"))
+        .env("SMC_SERVO", bin)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "submit: {}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    for i in 1..=4 {
+        assert!(out.join(format!("shard-{i}/results.csv")).is_file(), "shard {i} missing");
+    }
+    let merged = out.join("merged");
+    assert_eq!(results_without_wall(&local), results_without_wall(&merged));
+    assert_eq!(
+        std::fs::read_to_string(local.join("summary.csv")).unwrap(),
+        std::fs::read_to_string(merged.join("summary.csv")).unwrap()
+    );
+}
