@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::camera::{Camera, PsiEvent, PsiSchedule};
 use crate::control::{
-    Calibrated, Controller, Modulation, MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal,
-    SmcMonitor, UnitVectorControl,
+    Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction, PreCompensators,
+    ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
 };
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
@@ -180,6 +180,58 @@ pub enum ControllerSpec {
     FixedS(SmcSpec),
     /// The paper's calibrated law (23) with the nominal K̂_p (baseline).
     Calibrated(CalibratedSpec),
+    /// Model-free: Ĵ from probing, Broyden's update, u = Ĵ⁺ [ẏ_m + λ (y_m − y)] (baseline).
+    Broyden(BroydenSpec),
+    /// Model-free: Ĵ from probing, a Kalman filter on its entries, the same law (baseline).
+    Kalman(KalmanSpec),
+}
+
+/// `kind = "broyden"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BroydenSpec {
+    /// λ, 1/s (a public implementation's 0.15 per step at 30 fps).
+    pub gain: f64,
+    /// α of the rank-one update.
+    pub alpha: f64,
+    /// Smallest commanded displacement that updates Ĵ, mm.
+    pub min_step: f64,
+    /// Largest condition number of Ĵ accepted.
+    pub cond_cap: f64,
+    /// Speed of the probing motions along each axis, mm/s.
+    pub probe_speed: f64,
+    /// Samples each probing motion lasts.
+    pub probe_frames: usize,
+}
+
+impl Default for BroydenSpec {
+    fn default() -> Self {
+        BroydenSpec { gain: 4.5, alpha: 0.2, min_step: 1.0, cond_cap: 5e4, probe_speed: 100.0, probe_frames: 4 }
+    }
+}
+
+/// `kind = "kalman"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KalmanSpec {
+    /// λ, 1/s.
+    pub gain: f64,
+    /// Process noise of Ĵ's entries per sample, (px/mm)².
+    pub q: f64,
+    /// Measurement noise of Δy, px².
+    pub r: f64,
+    /// Initial covariance of the entries after probing, (px/mm)².
+    pub p0: f64,
+    /// Speed of the probing motions along each axis, mm/s.
+    pub probe_speed: f64,
+    /// Samples each probing motion lasts.
+    pub probe_frames: usize,
+}
+
+impl Default for KalmanSpec {
+    fn default() -> Self {
+        KalmanSpec { gain: 4.5, q: 1e-4, r: 2.0, p0: 0.1, probe_speed: 100.0, probe_frames: 4 }
+    }
 }
 
 /// `kind = "calibrated"`: u = K̂_p⁻¹ [ẏ_m + k (y_m − y)] (23).
@@ -530,10 +582,12 @@ impl TryFrom<toml::Table> for ReferenceSpec {
 impl TryFrom<toml::Table> for ControllerSpec {
     type Error = String;
     fn try_from(mut t: toml::Table) -> Result<Self, String> {
-        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated"])?;
+        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated", "broyden", "kalman"])?;
         Ok(match kind.as_deref().unwrap_or("smc") {
             "fixed-s" => ControllerSpec::FixedS(section(t)?),
             "calibrated" => ControllerSpec::Calibrated(section(t)?),
+            "broyden" => ControllerSpec::Broyden(section(t)?),
+            "kalman" => ControllerSpec::Kalman(section(t)?),
             _ => ControllerSpec::Smc(section(t)?),
         })
     }
@@ -814,6 +868,13 @@ fn non_negative(key: &str, v: f64) -> Result<(), String> {
     finite(key, v)?;
     if v >= 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be ≥ 0 (got {v})")) }
 }
+fn probing(speed: f64, frames: usize) -> Result<(), String> {
+    positive("controller.probe_speed", speed)?;
+    if frames == 0 {
+        return Err("key `controller.probe_frames`: must be ≥ 1".into());
+    }
+    Ok(())
+}
 fn all_finite(key: &str, vs: &[f64]) -> Result<(), String> {
     vs.iter().enumerate().try_for_each(|(i, v)| finite(&format!("{key}[{i}]"), *v))
 }
@@ -966,6 +1027,20 @@ impl Scenario {
                 finite("controller.psi_nominal", c.psi_nominal)?;
                 return self.kp_nominal().map(|_| ());
             }
+            ControllerSpec::Broyden(b) => {
+                positive("controller.gain", b.gain)?;
+                positive("controller.alpha", b.alpha)?;
+                non_negative("controller.min_step", b.min_step)?;
+                positive("controller.cond_cap", b.cond_cap)?;
+                return probing(b.probe_speed, b.probe_frames);
+            }
+            ControllerSpec::Kalman(k) => {
+                positive("controller.gain", k.gain)?;
+                non_negative("controller.q", k.q)?;
+                positive("controller.r", k.r)?;
+                positive("controller.p0", k.p0)?;
+                return probing(k.probe_speed, k.probe_frames);
+            }
         };
         positive("controller.c", k.c)?;
         positive("controller.c_d", k.c_d)?;
@@ -1018,6 +1093,12 @@ impl Scenario {
     /// Output dimension l (length of `reference.gamma`).
     pub fn dim(&self) -> usize {
         self.reference.gamma().len()
+    }
+
+    /// Whole frames of command latency, floor(L · fps): what a model-free estimator assumes to
+    /// pair each Δy with the command that moved it (the controller knows its own delay).
+    pub fn delay_frames(&self) -> usize {
+        (self.timing.latency * self.timing.fps + 1e-9).floor() as usize
     }
 
     /// The nominal K̂_p of the `calibrated` controller, checked.
@@ -1177,6 +1258,24 @@ impl Scenario {
                         _ => Box::new(c),
                     }
                 }
+                ControllerSpec::Broyden(b) => Box::new(EstimatedJacobian::new(
+                    reference,
+                    b.gain,
+                    JacobianEstimator::Broyden { alpha: b.alpha, min_step: b.min_step, cond_cap: b.cond_cap },
+                    b.probe_speed,
+                    b.probe_frames,
+                    1.0 / self.timing.fps,
+                    self.delay_frames(),
+                )),
+                ControllerSpec::Kalman(k) => Box::new(EstimatedJacobian::new(
+                    reference,
+                    k.gain,
+                    JacobianEstimator::Kalman { q: k.q, r: k.r, p0: k.p0 },
+                    k.probe_speed,
+                    k.probe_frames,
+                    1.0 / self.timing.fps,
+                    self.delay_frames(),
+                )),
                 ControllerSpec::Calibrated(k) => {
                     let kp = self.kp_nominal().map_err(Error::Input)?;
                     Box::new(Calibrated::new(reference, k.gain, &kp).ok_or_else(|| {

@@ -196,3 +196,18 @@ fn fixed_s_works_only_where_its_pre_compensator_is_stabilising() {
         assert!(smc < 9.0, "ψ = {deg}°: smc true-error RMS {smc:.2} px");
     }
 }
+
+/// The model-free baselines (Ĵ from probing motions, then Broyden's update or a Kalman filter on
+/// its entries) need no sign or angle information, so they track at every ψ — in this linear
+/// setting with a fixed camera. Measured on the 5° grid × 3 seeds (paper latency, σ = 1 px):
+/// true-error RMS 0.52–0.60 px for `kalman`, 2.0–6.1 px for `broyden` (its rank-one updates
+/// follow the noise of Δy).
+#[test]
+fn model_free_baselines_track_at_every_angle() {
+    for deg in (-180..180).step_by(30) {
+        let k = true_rms(&grid_scenario("kalman", deg));
+        assert!(k < 0.8, "ψ = {deg}°: kalman true-error RMS {k:.3} px");
+        let b = true_rms(&grid_scenario("broyden", deg));
+        assert!(b < 7.0, "ψ = {deg}°: broyden true-error RMS {b:.3} px");
+    }
+}

@@ -7,6 +7,7 @@
 
 mod bounds;
 mod calibrated;
+mod estimated;
 mod modulation;
 mod monitor;
 mod precomp;
@@ -16,6 +17,7 @@ mod uvc;
 
 pub use bounds::{Bounds, NormObserver, OutputFn, PlantBounds};
 pub use calibrated::Calibrated;
+pub use estimated::{EstimatedJacobian, JacobianEstimator};
 pub use modulation::Modulation;
 pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};
