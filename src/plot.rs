@@ -359,3 +359,103 @@ fn fig5(s: &Series, path: &Path, (fw, fh): (u32, u32)) -> Result<(), Error> {
     }
     save(&buf, pw, ph, path)
 }
+
+/// A sweep's true-error RMS against a numeric axis (the median over seeds and the other
+/// axes), one line per group of categorical values, on a log scale (a failing controller is
+/// hundreds of px off, a good one below one). `threshold` (px) is drawn as the success line.
+pub fn sweep_lines(
+    series: &[(String, Vec<(f64, f64)>)],
+    x_label: &str,
+    threshold: f64,
+    path: &Path,
+) -> Result<(), Error> {
+    register_font()?;
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = perr("sweep");
+        let xs = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
+        let (x0, x1) = range(xs);
+        let ys: Vec<f64> = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1.max(1e-3))).collect();
+        let (lo, hi) =
+            (ys.iter().cloned().fold(f64::MAX, f64::min).min(threshold), ys.iter().cloned().fold(1.0, f64::max));
+        let mut c = ChartBuilder::on(&root)
+            .caption("True-error RMS over the last 10 s (median over seeds)", ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, (lo * 0.8..hi * 1.25).log_scale())
+            .map_err(&e)?;
+        c.configure_mesh().x_desc(x_label).y_desc("[px]").label_style(("sans-serif", 16)).draw().map_err(&e)?;
+        c.draw_series(LineSeries::new([(x0, threshold), (x1, threshold)], BLACK.mix(0.4).stroke_width(1)))
+            .map_err(&e)?
+            .label(format!("success < {threshold} px"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+        let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, RGBColor(230, 140, 0), BLACK];
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let colour = palette[i % palette.len()];
+            let pts: Vec<(f64, f64)> = pts.iter().map(|&(x, y)| (x, y.max(1e-3))).collect();
+            c.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                .map_err(&e)?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+            c.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled()))).map_err(&e)?;
+        }
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    save(&buf, W, H, path)
+}
+
+/// A sweep's success rate per group of categorical values, as bars.
+pub fn sweep_bars(groups: &[(String, f64)], path: &Path) -> Result<(), Error> {
+    register_font()?;
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = perr("sweep");
+        let n = groups.len().max(1);
+        let mut c = ChartBuilder::on(&root)
+            .caption("Success rate", ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(60)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..n as f64, 0.0..100.0)
+            .map_err(&e)?;
+        let names: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
+        c.configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                if (x - i as f64 - 0.5).abs() < 0.26 {
+                    names.get(i).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("[% of runs]")
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(&e)?;
+        c.draw_series(groups.iter().enumerate().map(|(i, (_, rate))| {
+            Rectangle::new([(i as f64 + 0.15, 0.0), (i as f64 + 0.85, rate * 100.0)], BLUE.mix(0.7).filled())
+        }))
+        .map_err(&e)?;
+        c.draw_series(groups.iter().enumerate().map(|(i, (_, rate))| {
+            Text::new(
+                format!("{:.1} %", rate * 100.0),
+                (i as f64 + 0.35, (rate * 100.0 + 3.0).min(96.0)),
+                ("sans-serif", 16),
+            )
+        }))
+        .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    save(&buf, W, H, path)
+}

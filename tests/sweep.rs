@@ -79,6 +79,17 @@ fn results_do_not_depend_on_jobs_or_shards() {
         std::fs::read_to_string(d.join("j1/plan.toml")).unwrap(),
         std::fs::read_to_string(d.join("merged/plan.toml")).unwrap()
     );
+    // The figures and the self-contained report, for the sweep and for the merge.
+    for dir in ["j1", "merged"] {
+        for png in ["true_rms.png", "success.png"] {
+            let img = image::open(d.join(dir).join("plots").join(png)).unwrap();
+            assert_eq!(img.width(), 1000, "{dir} {png}");
+        }
+        let html = std::fs::read_to_string(d.join(dir).join("report.html")).unwrap();
+        assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 2, "{dir}: two inline plots");
+        assert!(html.contains("<table>") && html.contains("<td>smc</td>") && html.contains("camera.psi.initial"));
+        assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "{dir}: nothing external");
+    }
 }
 
 /// A plan, a shard or a merge that cannot be right: one line naming it, exit 2, no folder.
