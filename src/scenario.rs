@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::camera::{Camera, PsiEvent, PsiSchedule};
 use crate::control::{
-    Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction, PreCompensators,
-    ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
+    Adaptive, Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction,
+    PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
 };
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
@@ -180,10 +180,33 @@ pub enum ControllerSpec {
     FixedS(SmcSpec),
     /// The paper's calibrated law (23) with the nominal K̂_p (baseline).
     Calibrated(CalibratedSpec),
+    /// A gradient adaptive law for K_p⁻¹ from the nominal camera (baseline).
+    Adaptive(AdaptiveSpec),
     /// Model-free: Ĵ from probing, Broyden's update, u = Ĵ⁺ [ẏ_m + λ (y_m − y)] (baseline).
     Broyden(BroydenSpec),
     /// Model-free: Ĵ from probing, a Kalman filter on its entries, the same law (baseline).
     Kalman(KalmanSpec),
+}
+
+/// `kind = "adaptive"`: u = Θ̂ (ẏ_m − λ e), Θ̂(0) = K̂_p⁻¹, Θ̂̇ = −γ K̂_pᵀ e vᵀ / (1 + |v|²).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptiveSpec {
+    /// λ, 1/s.
+    pub gain: f64,
+    /// γ, the adaptation gain.
+    pub gamma: f64,
+    /// The nominal camera angle ψ̂, rad (K̂_p as for `calibrated`).
+    pub psi_nominal: f64,
+    /// An explicit nominal K̂_p (l×l rows); required for the normal-form plants.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kp_nominal: Option<Vec<Vec<f64>>>,
+}
+
+impl Default for AdaptiveSpec {
+    fn default() -> Self {
+        AdaptiveSpec { gain: 3.0, gamma: 2.0, psi_nominal: FRAC_PI_2, kp_nominal: None }
+    }
 }
 
 /// `kind = "broyden"`.
@@ -582,10 +605,11 @@ impl TryFrom<toml::Table> for ReferenceSpec {
 impl TryFrom<toml::Table> for ControllerSpec {
     type Error = String;
     fn try_from(mut t: toml::Table) -> Result<Self, String> {
-        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated", "broyden", "kalman"])?;
+        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated", "adaptive", "broyden", "kalman"])?;
         Ok(match kind.as_deref().unwrap_or("smc") {
             "fixed-s" => ControllerSpec::FixedS(section(t)?),
             "calibrated" => ControllerSpec::Calibrated(section(t)?),
+            "adaptive" => ControllerSpec::Adaptive(section(t)?),
             "broyden" => ControllerSpec::Broyden(section(t)?),
             "kalman" => ControllerSpec::Kalman(section(t)?),
             _ => ControllerSpec::Smc(section(t)?),
@@ -1027,6 +1051,12 @@ impl Scenario {
                 finite("controller.psi_nominal", c.psi_nominal)?;
                 return self.kp_nominal().map(|_| ());
             }
+            ControllerSpec::Adaptive(a) => {
+                positive("controller.gain", a.gain)?;
+                positive("controller.gamma", a.gamma)?;
+                finite("controller.psi_nominal", a.psi_nominal)?;
+                return self.kp_nominal().map(|_| ());
+            }
             ControllerSpec::Broyden(b) => {
                 positive("controller.gain", b.gain)?;
                 positive("controller.alpha", b.alpha)?;
@@ -1104,10 +1134,12 @@ impl Scenario {
     /// The nominal K̂_p of the `calibrated` controller, checked.
     pub fn kp_nominal(&self) -> Result<DMatrix<f64>, String> {
         let key = "key `controller.kp_nominal`";
-        let ControllerSpec::Calibrated(c) = &self.controller else {
-            return Err("key `controller.kind`: only `calibrated` has a nominal K̂_p".into());
+        let (kp_nominal, psi_nominal) = match &self.controller {
+            ControllerSpec::Calibrated(c) => (&c.kp_nominal, c.psi_nominal),
+            ControllerSpec::Adaptive(a) => (&a.kp_nominal, a.psi_nominal),
+            _ => return Err("key `controller.kind`: only `calibrated` and `adaptive` have a nominal K̂_p".into()),
         };
-        let m = match (&c.kp_nominal, &self.plant) {
+        let m = match (kp_nominal, &self.plant) {
             (Some(rows), _) => {
                 let n = rows.len();
                 if n == 0 || rows.iter().any(|r| r.len() != n) {
@@ -1116,7 +1148,7 @@ impl Scenario {
                 DMatrix::from_fn(n, n, |r, k| rows[r][k])
             }
             (None, PlantSpec::VisualServo(_)) => {
-                let kp = self.camera().kp(c.psi_nominal);
+                let kp = self.camera().kp(psi_nominal);
                 DMatrix::from_iterator(2, 2, kp.iter().copied())
             }
             (None, p) => return Err(format!("{key}: the {} plant has no camera model: give K̂_p", p.kind())),
@@ -1257,6 +1289,12 @@ impl Scenario {
                         ControllerSpec::FixedS(_) => Box::new(c.without_switching()),
                         _ => Box::new(c),
                     }
+                }
+                ControllerSpec::Adaptive(a) => {
+                    let kp = self.kp_nominal().map_err(Error::Input)?;
+                    Box::new(Adaptive::new(reference, a.gain, a.gamma, &kp).ok_or_else(|| {
+                        Error::Input("key `controller.kp_nominal`: singular or of the wrong size".into())
+                    })?)
                 }
                 ControllerSpec::Broyden(b) => Box::new(EstimatedJacobian::new(
                     reference,

@@ -211,3 +211,23 @@ fn model_free_baselines_track_at_every_angle() {
         assert!(b < 7.0, "ψ = {deg}°: broyden true-error RMS {b:.3} px");
     }
 }
+
+/// The gradient adaptive law from the nominal camera (ψ̂ = π/2): it converges where
+/// cos(ψ − ψ̂) > 0 — inside that half it adapts the feedforward too and leaves less than the
+/// calibrated law — and fails where cos < 0, the restriction the paper sets out to remove.
+/// Measured (15° grid): 0.39–0.46 px for |ψ − ψ̂| ≤ 45°, 0.62 and 2.04 px at 60°, 1.50 px at
+/// 75° (ψ = 15°) but 248 px at 75° on the other side (ψ = 165°), ≥ 227 px where cos < 0.
+#[test]
+fn adaptive_law_converges_only_where_the_nominal_angle_is_within_ninety_degrees() {
+    for deg in (-180..180).step_by(15) {
+        let c = ((deg as f64) - 90.0).to_radians().cos();
+        let rms = true_rms(&grid_scenario("adaptive", deg));
+        if c > 0.7 {
+            assert!(rms < 0.6, "ψ = {deg}°: adaptive true-error RMS {rms:.3} px");
+        } else if c > 0.45 {
+            assert!(rms < 3.0, "ψ = {deg}°: adaptive true-error RMS {rms:.3} px");
+        } else if c < -0.2 {
+            assert!(rms > 100.0, "ψ = {deg}°: adaptive should fail, true-error RMS {rms:.1} px");
+        }
+    }
+}

@@ -5,6 +5,7 @@
 //! Pure: no GPU, no I/O, no globals. Signals are `nalgebra::DVector<f64>` of length l.
 //! Other controllers (baselines) implement [`Controller`] beside [`SmcMonitor`].
 
+mod adaptive;
 mod bounds;
 mod calibrated;
 mod estimated;
@@ -15,6 +16,7 @@ mod reference;
 mod smc;
 mod uvc;
 
+pub use adaptive::Adaptive;
 pub use bounds::{Bounds, NormObserver, OutputFn, PlantBounds};
 pub use calibrated::Calibrated;
 pub use estimated::{EstimatedJacobian, JacobianEstimator};
