@@ -1,6 +1,6 @@
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, ReferenceModel};
+use super::{ControlStep, Controller, ReferenceModel, hold_reference};
 
 /// A gradient adaptive law for the inverse image Jacobian, of the kind the paper cites as
 /// limited to |ψ − ψ̂| < π/2 (MIMO model-reference adaptive control with a sign condition, e.g.
@@ -39,10 +39,6 @@ impl Adaptive {
             last_t: None,
         })
     }
-
-    fn report(&self, u: DVector<f64>, ym: DVector<f64>, e: DVector<f64>) -> ControlStep {
-        ControlStep { u, e_norm: e.norm(), ym, e, phi_m: None, q: 0, k: 0, rho: 0.0, eta_bar: 0.0, switch: None }
-    }
 }
 
 impl Controller for Adaptive {
@@ -70,17 +66,12 @@ impl Controller for Adaptive {
         }
         self.last_t = Some(t);
         let u = &self.theta * v;
-        self.report(u, ym, e)
+        ControlStep::plain(u, ym, e)
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        if !self.reference.started() {
-            self.reference.start(t, last_y);
-        }
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
         // No measurement: no command and no adaptation (the next sample adapts from here).
         self.last_t = Some(t);
-        self.report(DVector::zeros(self.dim()), ym, e)
+        hold_reference(&mut self.reference, t, last_y)
     }
 }

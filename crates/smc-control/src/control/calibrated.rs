@@ -1,6 +1,6 @@
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, ReferenceModel};
+use super::{ControlStep, Controller, ReferenceModel, hold_reference};
 
 /// The paper's calibrated law (23), the baseline the monitoring function is measured against:
 /// u = K̂_p⁻¹ [ẏ_m + K (y_m − y)], K = k I, with K̂_p the *nominal* high-frequency gain (for the
@@ -32,10 +32,6 @@ impl Calibrated {
             self.reference.start(t, y);
         }
     }
-
-    fn report(&self, u: DVector<f64>, ym: DVector<f64>, e: DVector<f64>) -> ControlStep {
-        ControlStep { u, e_norm: e.norm(), ym, e, phi_m: None, q: 0, k: 0, rho: 0.0, eta_bar: 0.0, switch: None }
-    }
 }
 
 impl Controller for Calibrated {
@@ -53,14 +49,11 @@ impl Controller for Calibrated {
         let ym_dot = self.reference.am_y_plus_r(&ym, t);
         let e = y - &ym;
         let u = &self.kp_inv * (ym_dot - &e * self.gain);
-        self.report(u, ym, e)
+        ControlStep::plain(u, ym, e)
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        self.start(t, last_y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
-        self.report(DVector::zeros(self.dim()), ym, e)
+        hold_reference(&mut self.reference, t, last_y)
     }
 }
 

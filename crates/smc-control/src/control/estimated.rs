@@ -2,7 +2,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, ReferenceModel};
+use super::{ControlStep, Controller, ReferenceModel, hold_reference};
 
 /// How the image Jacobian Ĵ (Δy ≈ Ĵ Δx, Δx = u T the commanded displacement) is estimated on
 /// line.
@@ -87,10 +87,6 @@ impl EstimatedJacobian {
             n: 0,
             probe_y: Vec::new(),
         }
-    }
-
-    fn report(&self, u: DVector<f64>, ym: DVector<f64>, e: DVector<f64>) -> ControlStep {
-        ControlStep { u, e_norm: e.norm(), ym, e, phi_m: None, q: 0, k: 0, rho: 0.0, eta_bar: 0.0, switch: None }
     }
 
     /// The probing command at sample n (None once the probes are over).
@@ -205,18 +201,13 @@ impl Controller for EstimatedJacobian {
         while self.history.len() > self.offset + 1 {
             self.history.pop_front();
         }
-        self.report(u, ym, e)
+        ControlStep::plain(u, ym, e)
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        if !self.reference.started() {
-            self.reference.start(t, last_y);
-        }
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
         // No measurement: no command, and no Δy to pair with the commands before it.
         self.history.clear();
-        self.report(DVector::zeros(self.dim()), ym, e)
+        hold_reference(&mut self.reference, t, last_y)
     }
 }
 

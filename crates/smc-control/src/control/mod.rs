@@ -69,6 +69,25 @@ pub struct ControlStep {
     pub switch: Option<Switch>,
 }
 
+impl ControlStep {
+    /// A step of a controller with no monitoring function, modulation or switching (the
+    /// baselines): φ_m is None, ρ and η̄ are 0.
+    pub fn plain(u: DVector<f64>, ym: DVector<f64>, e: DVector<f64>) -> Self {
+        ControlStep { u, e_norm: e.norm(), ym, e, phi_m: None, q: 0, k: 0, rho: 0.0, eta_bar: 0.0, switch: None }
+    }
+}
+
+/// `Controller::hold` of a baseline that follows a reference model: start the model at the
+/// first sample if needed, advance it, command nothing.
+fn hold_reference(reference: &mut ReferenceModel, t: f64, last_y: &DVector<f64>) -> ControlStep {
+    if !reference.started() {
+        reference.start(t, last_y);
+    }
+    let ym = reference.advance_to(t).clone();
+    let e = last_y - &ym;
+    ControlStep::plain(DVector::zeros(reference.dim()), ym, e)
+}
+
 /// An output-feedback controller: sees the measured output y at sample times, returns u.
 ///
 /// The closed loop ([`crate::sim`]) only knows this trait, so baselines plug in beside the
