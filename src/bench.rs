@@ -77,7 +77,8 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
 /// moments over a 100×100 RGBA window already in memory, weight included),
 /// `tracker_gpu_window_us` (compute dispatch + read-back of the moments),
 /// `tracker_cpu_readback_us` (window copy from the GPU + CPU moments), `acquire_full_frame_us`
-/// (whole-frame blob search on a frame in memory).
+/// (whole-frame blob search on a frame in memory), `cpu_noise_window_us` (the sensor noise added
+/// on the CPU to a 100×100 window, copy included).
 pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<String, Value>, Error> {
     let cam = sc.camera();
     let mut r = Renderer::new(gpu, cam.size[0], cam.size[1])?;
@@ -105,6 +106,18 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
         std::hint::black_box(moments_cpu(&w, (rect.x, rect.y), rect, tau));
         Ok(())
     })?;
+    // The CPU copy of the sensor noise on the window (what the window-only CPU path adds to the
+    // clean window it reads back), batches of 10.
+    let win0 = r.read_rect(gpu, rect)?;
+    let noisy_spec = FrameSpec { noise_sigma: sc.noise.image_sigma.max(1.0), ..spec };
+    let noise_window = median_us(iters, || {
+        for _ in 0..10 {
+            let mut w = win0.clone();
+            crate::render::add_noise(&mut w, (rect.x, rect.y), &noisy_spec);
+            std::hint::black_box(w);
+        }
+        Ok(())
+    })? / 10.0;
     let acquire = median_us(iters.min(100), || {
         let mut t = Tracker::new(cfg, cam.size[0], cam.size[1])?;
         std::hint::black_box(t.acquire(&frame));
@@ -115,6 +128,7 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     m.insert("tracker_gpu_window_us".into(), json!(gpu_window));
     m.insert("tracker_cpu_readback_us".into(), json!(cpu_readback));
     m.insert("acquire_full_frame_us".into(), json!(acquire));
+    m.insert("cpu_noise_window_us".into(), json!(noise_window));
     Ok(m)
 }
 

@@ -713,22 +713,123 @@ pub fn add_noise(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec) {
     let table = normal_table();
     let key = spec.noise_key();
     let sigma = spec.noise_sigma as f32;
-    // Round half to even in f32, like WGSL's round(): adding and subtracting 1.5·2²³ leaves the
-    // nearest integer (ties to even) for |v| < 2²² (here |v| ≤ 3.5·σ); exact IEEE arithmetic,
-    // and much faster than `round_ties_even` without SSE4.1.
-    const MAGIC: f32 = 12_582_912.0;
-    let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
     let w = img.width() as usize;
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
     for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
         let y = origin.1 + r as u32;
-        for (i, p) in row.chunks_exact_mut(4).enumerate() {
-            let x = origin.0 + i as u32;
-            let h1 = pcg(key ^ pcg(x ^ (y << 16)));
-            let h2 = pcg(h1 ^ 0x9e37_79b9);
-            let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
-            for c in 0..3 {
-                p[c] = (p[c] as i32 + round(z[c] * sigma)).clamp(0, 255) as u8;
-            }
+        #[allow(unused_mut)]
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: AVX2 was detected.
+            done = unsafe { noise_row_avx2(row, origin.0, y, key, sigma, table) };
+        }
+        noise_row_scalar(&mut row[done * 4..], origin.0 + done as u32, y, key, sigma, table);
+    }
+}
+
+/// Round half to even in f32, like WGSL's round(): adding and subtracting 1.5·2²³ leaves the
+/// nearest integer (ties to even) for |v| < 2²² (here |v| ≤ 3.5·σ); exact IEEE arithmetic,
+/// and much faster than `round_ties_even` without SSE4.1.
+const MAGIC: f32 = 12_582_912.0;
+
+/// The noise of one row of pixels starting at column `x0` (the reference the AVX2 kernel is
+/// tested against).
+fn noise_row_scalar(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, table: &[f32; 4096]) {
+    let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
+    for (i, p) in row.chunks_exact_mut(4).enumerate() {
+        let x = x0 + i as u32;
+        let h1 = pcg(key ^ pcg(x ^ (y << 16)));
+        let h2 = pcg(h1 ^ 0x9e37_79b9);
+        let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
+        for c in 0..3 {
+            p[c] = (p[c] as i32 + round(z[c] * sigma)).clamp(0, 255) as u8;
+        }
+    }
+}
+
+/// The scalar kernel's steps on 8 pixels at a time (u32 lanes: the same wrapping multiplies
+/// and per-lane shifts of the hash, gathers from the table, the same f32 rounding), so the
+/// bytes are the same; returns how many pixels it did (a multiple of 8).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn noise_row_avx2(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, table: &[f32; 4096]) -> usize {
+    use std::arch::x86_64::*;
+    let n = row.len() / 4 / 8 * 8;
+    let pcg8 = |v: __m256i| {
+        let state = _mm256_add_epi32(
+            _mm256_mullo_epi32(v, _mm256_set1_epi32(747796405)),
+            _mm256_set1_epi32(2891336453u32 as i32),
+        );
+        let shift = _mm256_add_epi32(_mm256_srli_epi32(state, 28), _mm256_set1_epi32(4));
+        let word =
+            _mm256_mullo_epi32(_mm256_xor_si256(_mm256_srlv_epi32(state, shift), state), _mm256_set1_epi32(277803737));
+        _mm256_xor_si256(_mm256_srli_epi32(word, 22), word)
+    };
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let (keyv, golden, mask) =
+        (_mm256_set1_epi32(key as i32), _mm256_set1_epi32(0x9e37_79b9u32 as i32), _mm256_set1_epi32(4095));
+    let (sig, magic) = (_mm256_set1_ps(sigma), _mm256_set1_ps(MAGIC));
+    let (zero, max, byte) = (_mm256_setzero_si256(), _mm256_set1_epi32(255), _mm256_set1_epi32(0xFF));
+    let yv = _mm256_set1_epi32((y << 16) as i32);
+    let tp = table.as_ptr();
+    for b in (0..n).step_by(8) {
+        let xs = _mm256_add_epi32(_mm256_set1_epi32((x0 + b as u32) as i32), lanes);
+        let h1 = pcg8(_mm256_xor_si256(keyv, pcg8(_mm256_xor_si256(xs, yv))));
+        let h2 = pcg8(_mm256_xor_si256(h1, golden));
+        let idx =
+            [_mm256_and_si256(h1, mask), _mm256_and_si256(_mm256_srli_epi32(h1, 12), mask), _mm256_and_si256(h2, mask)];
+        // SAFETY: b·4 + 32 ≤ n·4 ≤ row.len(); the indices are < 4096, the table's length.
+        let ptr = unsafe { row.as_mut_ptr().add(b * 4) } as *mut __m256i;
+        let px = unsafe { _mm256_loadu_si256(ptr) };
+        let mut out = _mm256_andnot_si256(_mm256_set1_epi32(0x00FF_FFFF), px);
+        for (c, ix) in idx.into_iter().enumerate() {
+            let z = unsafe { _mm256_i32gather_ps::<4>(tp, ix) };
+            let v = _mm256_sub_ps(_mm256_add_ps(_mm256_mul_ps(z, sig), magic), magic);
+            let ch = _mm256_and_si256(_mm256_srlv_epi32(px, _mm256_set1_epi32(8 * c as i32)), byte);
+            let sum = _mm256_min_epi32(_mm256_max_epi32(_mm256_add_epi32(ch, _mm256_cvttps_epi32(v)), zero), max);
+            out = _mm256_or_si256(out, _mm256_sllv_epi32(sum, _mm256_set1_epi32(8 * c as i32)));
+        }
+        unsafe { _mm256_storeu_si256(ptr, out) };
+    }
+    n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use smc_control::rng::Rng;
+
+    /// The AVX2 noise kernel gives the scalar kernel's bytes: random rows (saturated channels
+    /// included, so the clamp is exercised), widths, origins, keys and σ up to the 128 allowed.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_noise_equals_scalar_noise() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let table = normal_table();
+        let mut rng = Rng::new(5, 5);
+        for case in 0..400 {
+            let n = 1 + (rng.next_u64() % 140) as usize;
+            let row: Vec<u8> = (0..n * 4)
+                .map(|_| match rng.next_u64() % 8 {
+                    0 => 0,
+                    1 => 255,
+                    _ => (rng.next_u64() & 0xff) as u8,
+                })
+                .collect();
+            let (x0, y) = ((rng.next_u64() % 8000) as u32, (rng.next_u64() % 8000) as u32);
+            let key = rng.next_u64() as u32;
+            let sigma = [0.5f32, 4.0, 8.0, 30.0, 128.0][case % 5];
+            let mut a = row.clone();
+            noise_row_scalar(&mut a, x0, y, key, sigma, table);
+            let mut b = row.clone();
+            // SAFETY: AVX2 was detected.
+            let done = unsafe { noise_row_avx2(&mut b, x0, y, key, sigma, table) };
+            noise_row_scalar(&mut b[done * 4..], x0 + done as u32, y, key, sigma, table);
+            assert_eq!(a, b, "case {case}: n = {n}, x0 = {x0}, y = {y}, σ = {sigma}");
         }
     }
 }
