@@ -53,6 +53,18 @@ impl BackendChoice {
     }
 }
 
+/// Mesa's llvmpipe (behind lavapipe and GL) hands each draw to a thread pool. For runs that
+/// render only the 100×100 tracking window the hand-offs cost more than they give: measured on
+/// 2 cores, the paper run goes from 2 230–2 650 to 2 850–3 410 fps with `LP_NUM_THREADS=0`
+/// (GPU tracker path: 1 130–1 310 → 1 400–1 515; a rendered sweep on 2 threads 0.95 → 0.74–0.80
+/// s), while whole frames get slower (frame render
+/// 439 → 709 µs, frame dumps 235–259 → 201–248 fps). So: 0 for window-only work, Mesa's default
+/// otherwise — and never over the user's own setting. Returns the value to set, if any; it must
+/// be set before the first instance is created, while the process has one thread.
+pub fn llvmpipe_threads(window_only: bool) -> Option<&'static str> {
+    (window_only && std::env::var_os("LP_NUM_THREADS").is_none()).then_some("0")
+}
+
 /// What adapter is in use, for logs, summaries and sidecars.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct AdapterReport {

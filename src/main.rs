@@ -99,6 +99,11 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         dump_frames: a.dump_frames,
         animation: a.animation,
     };
+    let window_only = req.measurement == MeasurementKind::Rendered && !req.dump_frames && !req.animation;
+    if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {
+        // SAFETY: no other thread exists yet (the Ctrl-C handler's starts below).
+        unsafe { std::env::set_var("LP_NUM_THREADS", v) };
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     // Without a handler (one already set) Ctrl-C kills the process; the log stays valid.
@@ -132,6 +137,10 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     let jobs = a.jobs.filter(|j| *j > 0);
     let backend = BackendChoice::resolve(a.backend.as_deref())?;
     let req = smc_servo::sweep::SweepRequest { plan, out: a.out, force: a.force, jobs, shard: a.shard, backend };
+    if let Some(v) = smc_servo::gpu::llvmpipe_threads(req.plan.measurement == MeasurementKind::Rendered) {
+        // SAFETY: no other thread exists yet (the Ctrl-C handler's and the pool start below).
+        unsafe { std::env::set_var("LP_NUM_THREADS", v) };
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));

@@ -141,6 +141,8 @@ impl<'g> RenderedSensor<'g> {
         m.insert("tracker_window".into(), json!(self.cfg.tracker.window));
         m.insert("tracker_threshold".into(), json!(self.cfg.tracker.threshold));
         m.insert("image_noise_sigma".into(), json!(self.cfg.noise_sigma));
+        // Mesa's thread-pool setting in force (set by `run`/`sweep` or by the user).
+        m.insert("lp_num_threads".into(), json!(std::env::var("LP_NUM_THREADS").ok()));
         m
     }
 }
