@@ -141,3 +141,36 @@ fn bad_plans_are_refused_before_any_run() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("in none of the folders"));
     assert!(!m.exists());
 }
+
+/// Ctrl-C stops a sweep between batches: exit 0, a whole `results.csv` of the runs done, the
+/// summary and report written for them.
+#[test]
+fn interrupt_stops_between_batches() {
+    let d = tmp("interrupt");
+    let plan = d.join("plan.toml");
+    std::fs::write(&plan, "duration = 40.0\nseeds = 400\n[set]\n\"camera.psi.events\" = []\n").unwrap();
+    let out = d.join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let results = out.join("results.csv");
+    for _ in 0..100 {
+        if std::fs::read_to_string(&results).map(|t| t.lines().count() > 5).unwrap_or(false) {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let text = std::fs::read_to_string(&results).unwrap();
+    let rows = text.lines().count() - 1;
+    assert!(rows > 0 && rows < 400, "{rows} rows");
+    assert!(text.ends_with('\n'));
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert!(summary.lines().nth(1).unwrap().starts_with(&format!("{rows},")), "{summary}");
+    assert!(out.join("report.html").is_file());
+}
