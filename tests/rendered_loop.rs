@@ -1,7 +1,7 @@
 //! The loop closed image by image (render → track → control → arm). Needs a GPU adapter
 //! (lavapipe in CI); elsewhere, without one, each test says it skipped.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
 mod common;
@@ -12,10 +12,7 @@ use smc_servo::sensor::{FullFrames, RenderedConfig, RenderedSensor, TrackerPath}
 use smc_servo::sim::{self, FrameRecord, IdealSensor, TrackStatus};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("loop").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::fresh_dir("loop", name)
 }
 
 fn run(args: &[&str]) -> Output {

@@ -21,16 +21,6 @@ impl Drop for Cluster {
     }
 }
 
-fn results_without_wall(dir: &Path) -> String {
-    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
-    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let wall = header.iter().position(|h| *h == "wall_s").unwrap();
-    text.lines()
-        .map(|l| l.split(',').enumerate().filter(|(i, _)| *i != wall).map(|(_, c)| c).collect::<Vec<_>>().join(","))
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 #[test]
 fn sweep_through_a_slurm_job_array_equals_the_local_sweep() {
     let have = |cmd: &str| {
@@ -84,7 +74,7 @@ seeds = 2
         assert!(out.join(format!("shard-{i}/results.csv")).is_file(), "shard {i} missing");
     }
     let merged = out.join("merged");
-    assert_eq!(results_without_wall(&local), results_without_wall(&merged));
+    assert_eq!(common::results_without_wall(&local), common::results_without_wall(&merged));
     assert_eq!(
         std::fs::read_to_string(local.join("summary.csv")).unwrap(),
         std::fs::read_to_string(merged.join("summary.csv")).unwrap()

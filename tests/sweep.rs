@@ -1,14 +1,13 @@
 //! `smc-servo sweep`: results that do not depend on the thread count or on the shard split,
 //! merge, and bad plans refused before any run starts.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("sweep").join(name);
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::fresh_dir("sweep", name)
 }
 
 fn run(args: &[&str]) -> Output {
@@ -17,21 +16,6 @@ fn run(args: &[&str]) -> Output {
 
 fn ok(o: &Output) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
-/// `results.csv` without the wall-time column (the one column allowed to differ).
-fn results(dir: &Path) -> String {
-    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let wall = header.iter().position(|h| *h == "wall_s").unwrap();
-    std::iter::once(header.clone())
-        .chain(lines.map(|l| l.split(',').collect()))
-        .map(|cols: Vec<&str>| {
-            cols.iter().enumerate().filter(|(i, _)| *i != wall).map(|(_, c)| *c).collect::<Vec<_>>().join(",")
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
 }
 
 const PLAN: &str = r#"
@@ -56,17 +40,17 @@ fn results_do_not_depend_on_jobs_or_shards() {
     let out = |n: &str| d.join(n).to_str().unwrap().to_string();
     ok(&run(&["sweep", p, "--out", &out("j1"), "--jobs", "1"]));
     ok(&run(&["sweep", p, "--out", &out("j2"), "--jobs", "2"]));
-    let one = results(&d.join("j1"));
+    let one = common::results_without_wall(&d.join("j1"));
     assert_eq!(one.lines().count(), 1 + 8 * 3 * 2);
-    assert_eq!(one, results(&d.join("j2")), "--jobs 1 and --jobs 2 differ");
+    assert_eq!(one, common::results_without_wall(&d.join("j2")), "--jobs 1 and --jobs 2 differ");
     for i in 1..=3 {
         ok(&run(&["sweep", p, "--out", &out(&format!("s{i}")), "--shard", &format!("{i}/3")]));
     }
     // A shard holds every third run from its own.
-    let s2 = results(&d.join("s2"));
+    let s2 = common::results_without_wall(&d.join("s2"));
     assert!(s2.lines().skip(1).all(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() % 3 == 1), "{s2}");
     ok(&run(&["sweep", "merge", &out("s3"), &out("s1"), &out("s2"), "--out", &out("merged")]));
-    assert_eq!(one, results(&d.join("merged")), "merged shards differ from the unsharded sweep");
+    assert_eq!(one, common::results_without_wall(&d.join("merged")), "merged shards differ from the unsharded sweep");
     let summary = std::fs::read_to_string(d.join("j1/summary.csv")).unwrap();
     assert_eq!(summary, std::fs::read_to_string(d.join("merged/summary.csv")).unwrap());
     // One group per controller; the monitor's success is the highest.

@@ -7,6 +7,7 @@
 #![allow(dead_code)] // each test binary uses part of this
 
 use std::io::Write;
+use std::path::{Path, PathBuf};
 
 use smc_servo::gpu::{BackendChoice, Gpu};
 
@@ -31,4 +32,24 @@ pub fn gpu_for(test: &str, choice: BackendChoice) -> Option<Gpu> {
             None
         }
     }
+}
+
+/// An empty folder for one test: `target/tmp/<group>/<name>`.
+pub fn fresh_dir(group: &str, name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(group).join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A sweep folder's `results.csv` without its wall-time column (the one column allowed to
+/// differ between runs of the same plan).
+pub fn results_without_wall(dir: &Path) -> String {
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let wall = header.iter().position(|h| *h == "wall_s").unwrap();
+    text.lines()
+        .map(|l| l.split(',').enumerate().filter(|(i, _)| *i != wall).map(|(_, c)| c).collect::<Vec<_>>().join(","))
+        .collect::<Vec<_>>()
+        .join("\n")
 }

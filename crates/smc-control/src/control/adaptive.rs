@@ -51,9 +51,7 @@ impl Controller for Adaptive {
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        if !self.reference.started() {
-            self.reference.start(t, y);
-        }
+        self.reference.ensure_started(t, y);
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
         let v = self.reference.am_y_plus_r(&ym, t) - &e * self.gain;

@@ -26,12 +26,6 @@ impl Calibrated {
         let kp_inv = kp_nominal.clone().try_inverse()?;
         (kp_inv.nrows() == reference.dim()).then_some(Calibrated { reference, gain, kp_inv })
     }
-
-    fn start(&mut self, t: f64, y: &DVector<f64>) {
-        if !self.reference.started() {
-            self.reference.start(t, y);
-        }
-    }
 }
 
 impl Controller for Calibrated {
@@ -44,7 +38,7 @@ impl Controller for Calibrated {
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        self.start(t, y);
+        self.reference.ensure_started(t, y);
         let ym = self.reference.advance_to(t).clone();
         let ym_dot = self.reference.am_y_plus_r(&ym, t);
         let e = y - &ym;

@@ -153,9 +153,7 @@ impl Controller for EstimatedJacobian {
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        if !self.reference.started() {
-            self.reference.start(t, y);
-        }
+        self.reference.ensure_started(t, y);
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
         let l = self.dim();

@@ -80,9 +80,7 @@ impl ControlStep {
 /// `Controller::hold` of a baseline that follows a reference model: start the model at the
 /// first sample if needed, advance it, command nothing.
 fn hold_reference(reference: &mut ReferenceModel, t: f64, last_y: &DVector<f64>) -> ControlStep {
-    if !reference.started() {
-        reference.start(t, last_y);
-    }
+    reference.ensure_started(t, last_y);
     let ym = reference.advance_to(t).clone();
     let e = last_y - &ym;
     ControlStep::plain(DVector::zeros(reference.dim()), ym, e)

@@ -72,6 +72,14 @@ impl ReferenceModel {
         self.started
     }
 
+    /// [`start`](Self::start) at the first measurement, nothing after (what every controller
+    /// does with each y).
+    pub fn ensure_started(&mut self, t0: f64, y0: &DVector<f64>) {
+        if !self.started {
+            self.start(t0, y0);
+        }
+    }
+
     /// Set t₀ and y_m(t₀) = y(t₀) (the circle is anchored at y(0), (24)–(25)).
     pub fn start(&mut self, t0: f64, y0: &DVector<f64>) {
         self.y_init = y0.clone();
