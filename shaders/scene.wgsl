@@ -1,4 +1,4 @@
-// The robot scene seen by the camera, owned by `src/render.rs`.
+// The robot scene seen by the camera, owned by `src/render/` (`mod.rs`: one frame; `batch.rs`: many windows in one atlas).
 //
 // Pass 1 (`vs_shape`/`fs_shape`): every shape is a capsule in the workspace plane (segment a→b,
 // radius r; a circle has a = b), drawn as one instanced quad that just covers it, in painter's
@@ -17,8 +17,8 @@
 struct Camera {
     kp: vec4<f32>,        // K_p row-major (k00, k01, k10, k11), px/mm
     inv_kp: vec4<f32>,    // K_p^{-1} row-major
-    y0_size: vec4<f32>,   // y0 (px) in xy, frame width and height in zw
-    misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), unused, unused
+    y0_size: vec4<f32>,   // y0 (px) in xy, the render target's width and height in zw
+    misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), pixel offset (x, y)
     noise: vec4<u32>,     // hash of (seed, frame), unused x3
 };
 
@@ -69,7 +69,9 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
         x = s.b + d * ext;
     }
     x = x + n * (ext * v[vi]);
-    let p = kp() * x + cam.y0_size.xy;
+    // Frame pixels → target pixels: the target is the frame itself (offset 0) or an atlas slot
+    // whose pixel (i, j) is the frame's (i, j) + offset (integers: exact in f32).
+    let p = kp() * x + cam.y0_size.xy - cam.misc.zw;
     let clip = vec2<f32>(p.x / cam.y0_size.z * 2.0 - 1.0, 1.0 - p.y / cam.y0_size.w * 2.0);
     var out: ShapeOut;
     out.pos = vec4<f32>(clip, 0.0, 1.0);
@@ -82,7 +84,10 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
 
 @fragment
 fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
-    let x = inv_kp() * (in.pos.xy - cam.y0_size.xy);
+    // The frame pixel's centre (pos + 0 in the frame; exact integer shifts in an atlas), so a
+    // window rendered into an atlas has the very bytes of the same window of the frame.
+    let frame_px = in.pos.xy + cam.misc.zw;
+    let x = inv_kp() * (frame_px - cam.y0_size.xy);
     let ab = in.b - in.a;
     let h = clamp(dot(x - in.a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0);
     let q = x - (in.a + h * ab);

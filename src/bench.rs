@@ -189,17 +189,71 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
     Ok(m)
 }
 
+/// A rendered sweep's figure: `sweep_rendered_fps`, frames per wall-clock second summed over
+/// `runs` runs of `paper` (10 s simulated each, ψ spread over the circle, no ψ step), stepped in
+/// lock step in batches of `batch` ([`crate::lockstep`]), scenario set-up included, on `jobs`
+/// CPU threads.
+pub fn sweep_figures(
+    gpu: &Gpu,
+    sc: &Scenario,
+    runs: usize,
+    batch: usize,
+    jobs: usize,
+) -> Result<Map<String, Value>, Error> {
+    use crate::lockstep::{Batcher, Lane};
+    use crate::sensor::{FullFrames, RenderedConfig, Tracking};
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .build()
+        .map_err(|e| Error::Runtime(format!("thread pool: {e}")))?;
+    let mut batcher = Batcher::new(gpu, batch)?;
+    let start = Instant::now();
+    let mut frames = 0u64;
+    for chunk in (0..runs).collect::<Vec<_>>().chunks(batch) {
+        let mut models = chunk
+            .iter()
+            .map(|&k| {
+                let mut sc = sc.clone();
+                sc.duration = 10.0;
+                sc.camera.psi.initial = -std::f64::consts::PI + std::f64::consts::TAU * k as f64 / runs as f64;
+                sc.camera.psi.events.clear();
+                let t = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
+                Ok((sc.model()?, t))
+            })
+            .collect::<Result<Vec<_>, Error>>()?;
+        let mut lanes: Vec<_> =
+            models.iter_mut().map(|(m, t)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone())).collect();
+        batcher.run(&mut lanes, &pool)?;
+        for lane in lanes {
+            frames += lane.finish().0?.frames;
+        }
+    }
+    let mut m = Map::new();
+    m.insert("sweep_rendered_fps".into(), json!(frames as f64 / start.elapsed().as_secs_f64()));
+    m.insert("sweep_rendered_runs".into(), json!(runs));
+    m.insert("sweep_rendered_batch".into(), json!(batch));
+    Ok(m)
+}
+
 /// Every figure of `smc-servo bench` on the `paper` scenario, measured in this process: the
 /// renderer's, the tracker's and the loop's, and `loop_frame_over_bare`, a rendered loop frame
-/// against the naive full-frame round trip (target ≤ 0.5). `quick`: fewer repetitions.
+/// against the naive full-frame round trip (target ≤ 0.5), the batched rendered sweep and its
+/// ratio to the single run (`sweep_rendered_over_loop`). `quick`: fewer repetitions.
 pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> {
     let sc = crate::scenario::builtin("paper")?;
     let iters = if quick { 30 } else { 300 };
     let mut m = render_figures(gpu, &sc, iters)?;
     m.extend(tracker_figures(gpu, &sc, iters)?);
     m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
+    let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+    m.extend(sweep_figures(gpu, &sc, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
     if let (Some(fps), Some(bare)) = (m["loop_rendered_fps"].as_f64(), m["bare_roundtrip_us"].as_f64()) {
         m.insert("loop_frame_over_bare".into(), json!(1e6 / fps / bare));
+        // The round trips a single run's loop makes per bare round trip's time (target ≥ 2).
+        m.insert("loop_over_bare_rate".into(), json!(fps * bare / 1e6));
+    }
+    if let (Some(sweep), Some(fps)) = (m["sweep_rendered_fps"].as_f64(), m["loop_rendered_fps"].as_f64()) {
+        m.insert("sweep_rendered_over_loop".into(), json!(sweep / fps));
     }
     Ok(m)
 }

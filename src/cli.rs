@@ -166,6 +166,10 @@ pub struct SweepArgs {
     /// GPU backend for rendered sweeps: vulkan, gl or auto.
     #[arg(long)]
     pub backend: Option<String>,
+    /// Rendered sweeps: runs stepped in lock step, their tracking windows rendered in one GPU
+    /// submission a frame (1 to 256; default 64; 1: each run on its own). Results do not depend on it.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub batch: Option<u16>,
 }
 
 #[derive(Subcommand)]

@@ -45,6 +45,7 @@ pub use smc_control::{Error, camera, control, integrate, kinematics, plant, rng,
 pub mod bench;
 pub mod commands;
 pub mod gpu;
+pub mod lockstep;
 pub mod output;
 pub mod plot;
 pub mod rect;

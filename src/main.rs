@@ -136,7 +136,8 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     let plan = smc_servo::sweep::Plan::parse(&origin, &text)?;
     let jobs = a.jobs.filter(|j| *j > 0);
     let backend = BackendChoice::resolve(a.backend.as_deref())?;
-    let req = smc_servo::sweep::SweepRequest { plan, out: a.out, force: a.force, jobs, shard: a.shard, backend };
+    let batch = a.batch.map(usize::from);
+    let req = smc_servo::sweep::SweepRequest { plan, out: a.out, force: a.force, jobs, shard: a.shard, backend, batch };
     if let Some(v) = smc_servo::gpu::llvmpipe_threads(req.plan.measurement == MeasurementKind::Rendered) {
         // SAFETY: no other thread exists yet (the Ctrl-C handler's and the pool start below).
         unsafe { std::env::set_var("LP_NUM_THREADS", v) };

@@ -14,10 +14,11 @@ use serde_json::{Map, Value, json};
 use crate::Error;
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
+use crate::rect::Rect;
 use crate::render::{FrameSpec, Renderer, SceneLook};
 use crate::scenario::TrackerPathChoice;
 use crate::sim::{Measurement, Sample, Sensor, TrackStatus};
-use crate::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
+use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig, moments_cpu};
 
 /// Where the window's moments are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,60 +100,58 @@ impl RenderedConfig {
     }
 }
 
-/// Render + track as a [`Sensor`].
-pub struct RenderedSensor<'g> {
-    gpu: &'g Gpu,
+/// What the next frame must be for the tracker, decided before anything is rendered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FramePlan {
+    /// Only the tracking window `rect` (the frame's noise included in `spec`).
+    Window {
+        /// The frame, noise included.
+        spec: FrameSpec,
+        /// The tracking window.
+        rect: Rect,
+    },
+    /// The whole frame: for acquisition, or because it is wanted (`keep`: hand it on).
+    Full {
+        /// The frame, noise included.
+        spec: FrameSpec,
+        /// Whether the frame goes on to the [`FrameSlot`].
+        keep: bool,
+    },
+}
+
+/// The GPU-free half of the rendered sensor: the tracker, and what it asks the renderer for at
+/// each sample. [`RenderedSensor`] pairs it with one renderer; a batch of runs pairs many with
+/// one atlas ([`crate::render::WindowBatch`]). Either way the same calls turn the same pixels
+/// into the same measurement.
+#[derive(Debug, Clone)]
+pub struct Tracking {
     cfg: RenderedConfig,
-    renderer: Renderer,
-    gpu_moments: Option<GpuMoments>,
     tracker: Tracker,
     look: SceneLook,
-    frames: Option<FrameSlot>,
+    /// [`crate::render::noise_bound`] of the image noise.
+    noise_bound: i32,
 }
 
-impl<'g> RenderedSensor<'g> {
-    /// A renderer and tracker for `cfg`.
-    pub fn new(gpu: &'g Gpu, cfg: RenderedConfig) -> Result<Self, Error> {
-        let renderer = Renderer::new(gpu, cfg.size[0], cfg.size[1])?;
-        let gpu_moments = match cfg.path {
-            TrackerPath::Gpu => Some(GpuMoments::new(gpu, renderer.texture())?),
-            TrackerPath::Cpu => None,
-        };
+impl Tracking {
+    /// A tracker for `cfg`.
+    pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
-        Ok(RenderedSensor { gpu, cfg, renderer, gpu_moments, tracker, look: SceneLook::default(), frames: None })
+        Ok(Tracking {
+            cfg,
+            tracker,
+            look: SceneLook::default(),
+            noise_bound: crate::render::noise_bound(cfg.noise_sigma),
+        })
     }
 
-    /// Leave the whole frames in `slot` (see [`FullFrames`]).
-    pub fn with_frame_slot(mut self, slot: FrameSlot) -> Self {
-        self.frames = Some(slot);
-        self
+    /// The configuration.
+    pub fn config(&self) -> &RenderedConfig {
+        &self.cfg
     }
 
-    /// The tracker path in use.
-    pub fn path(&self) -> TrackerPath {
-        self.cfg.path
-    }
-
-    /// Facts for the summary: adapter, tracker path and settings, image noise.
-    pub fn report(&self) -> Map<String, Value> {
-        let mut m = Map::new();
-        m.insert("adapter".into(), json!(self.gpu.report));
-        m.insert("tracker_path".into(), json!(self.cfg.path.as_str()));
-        m.insert("tracker_window".into(), json!(self.cfg.tracker.window));
-        m.insert("tracker_threshold".into(), json!(self.cfg.tracker.threshold));
-        m.insert("image_noise_sigma".into(), json!(self.cfg.noise_sigma));
-        // Mesa's thread-pool setting in force (set by `run`/`sweep` or by the user).
-        m.insert("lp_num_threads".into(), json!(std::env::var("LP_NUM_THREADS").ok()));
-        m
-    }
-}
-
-impl Sensor for RenderedSensor<'_> {
-    fn name(&self) -> &str {
-        "rendered"
-    }
-
-    fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error> {
+    /// What to render for `sample`: the window when the tracker has one and nobody wants the
+    /// whole frame, else the whole frame.
+    pub fn plan(&self, sample: &Sample) -> Result<FramePlan, Error> {
         let Some(view) = sample.truth.camera else {
             return Err(Error::Input("rendered measurement needs a plant seen by a camera (the visual servo)".into()));
         };
@@ -165,41 +164,124 @@ impl Sensor for RenderedSensor<'_> {
             FullFrames::Never => false,
             FullFrames::Every(k) => sample.frame.is_multiple_of(k.max(1)),
         };
+        Ok(match self.tracker.next_window() {
+            Some(rect) if !want_full => FramePlan::Window { spec, rect },
+            _ => FramePlan::Full { spec, keep: want_full },
+        })
+    }
+
+    /// The measurement from the window of a [`FramePlan::Window`] rendered without noise:
+    /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
+    /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
+    /// those of the noisy frame's window.
+    pub fn clean_window(&mut self, spec: &FrameSpec, rect: Rect, win: &mut RgbaImage) -> Measurement {
         let tau = self.tracker.config().threshold;
-        let track = match self.tracker.next_window() {
-            Some(rect) if !want_full => {
-                let m = match self.gpu_moments.as_mut() {
-                    Some(g) => {
-                        self.renderer.render(self.gpu, &spec, Some(rect))?;
-                        g.moments(self.gpu, rect, tau)?
-                    }
-                    None => {
-                        // Clean window from the GPU, the same noise added here (bit-identical).
-                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
-                        let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
-                        crate::render::add_noise(&mut win, (rect.x, rect.y), &spec);
-                        moments_cpu(&win, (rect.x, rect.y), rect, tau)
-                    }
-                };
-                self.tracker.accept_window(&m)
-            }
-            _ => {
+        crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound);
+        let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
+        measurement(self.tracker.accept_window(&m))
+    }
+
+    /// The measurement from a window's moments (the GPU path).
+    pub fn moments(&mut self, m: &Moments) -> Measurement {
+        measurement(self.tracker.accept_window(m))
+    }
+
+    /// The measurement from a whole frame (noise included).
+    pub fn full(&mut self, img: &RgbaImage) -> Result<Measurement, Error> {
+        Ok(measurement(self.tracker.track_cpu(img)?))
+    }
+}
+
+fn measurement(track: Track) -> Measurement {
+    let status = match track.status {
+        Status::Acquired => TrackStatus::Acquired,
+        Status::Ok => TrackStatus::Ok,
+        Status::Lost => TrackStatus::Lost,
+    };
+    let y = track.centroid.map(|(x, y)| DVector::from_row_slice(&[x, y]));
+    Measurement { y, status }
+}
+
+/// Render + track as a [`Sensor`].
+pub struct RenderedSensor<'g> {
+    gpu: &'g Gpu,
+    tracking: Tracking,
+    renderer: Renderer,
+    gpu_moments: Option<GpuMoments>,
+    frames: Option<FrameSlot>,
+}
+
+impl<'g> RenderedSensor<'g> {
+    /// A renderer and tracker for `cfg`.
+    pub fn new(gpu: &'g Gpu, cfg: RenderedConfig) -> Result<Self, Error> {
+        let renderer = Renderer::new(gpu, cfg.size[0], cfg.size[1])?;
+        let gpu_moments = match cfg.path {
+            TrackerPath::Gpu => Some(GpuMoments::new(gpu, renderer.texture())?),
+            TrackerPath::Cpu => None,
+        };
+        Ok(RenderedSensor { gpu, tracking: Tracking::new(cfg)?, renderer, gpu_moments, frames: None })
+    }
+
+    /// Leave the whole frames in `slot` (see [`FullFrames`]).
+    pub fn with_frame_slot(mut self, slot: FrameSlot) -> Self {
+        self.frames = Some(slot);
+        self
+    }
+
+    /// The tracker path in use.
+    pub fn path(&self) -> TrackerPath {
+        self.tracking.cfg.path
+    }
+
+    /// Facts for the summary: adapter, tracker path and settings, image noise.
+    pub fn report(&self) -> Map<String, Value> {
+        report(self.gpu, &self.tracking.cfg)
+    }
+}
+
+/// Facts for the summary: adapter, tracker path and settings, image noise, Mesa's threads.
+pub fn report(gpu: &Gpu, cfg: &RenderedConfig) -> Map<String, Value> {
+    let mut m = Map::new();
+    m.insert("adapter".into(), json!(gpu.report));
+    m.insert("tracker_path".into(), json!(cfg.path.as_str()));
+    m.insert("tracker_window".into(), json!(cfg.tracker.window));
+    m.insert("tracker_threshold".into(), json!(cfg.tracker.threshold));
+    m.insert("image_noise_sigma".into(), json!(cfg.noise_sigma));
+    // Mesa's thread-pool setting in force (set by `run`/`sweep` or by the user).
+    m.insert("lp_num_threads".into(), json!(std::env::var("LP_NUM_THREADS").ok()));
+    m
+}
+
+impl Sensor for RenderedSensor<'_> {
+    fn name(&self) -> &str {
+        "rendered"
+    }
+
+    fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error> {
+        match self.tracking.plan(sample)? {
+            FramePlan::Window { spec, rect } => match self.gpu_moments.as_mut() {
+                Some(g) => {
+                    self.renderer.render(self.gpu, &spec, Some(rect))?;
+                    let m = g.moments(self.gpu, rect, self.tracking.tracker.config().threshold)?;
+                    Ok(self.tracking.moments(&m))
+                }
+                None => {
+                    // Clean window from the GPU, the same noise added on the CPU (bit-identical).
+                    let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                    let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
+                    Ok(self.tracking.clean_window(&spec, rect, &mut win))
+                }
+            },
+            FramePlan::Full { spec, keep } => {
                 let full = self.renderer.full_rect();
                 let img = self.renderer.render_read(self.gpu, &spec, full)?;
-                let track = self.tracker.track_cpu(&img)?;
-                if let (true, Some(slot)) = (want_full, &self.frames) {
+                let m = self.tracking.full(&img)?;
+                if let (true, Some(slot)) = (keep, &self.frames) {
                     let mut s = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?;
                     *s = Some((sample.frame, Arc::new(img)));
                 }
-                track
+                Ok(m)
             }
-        };
-        let status = match track.status {
-            Status::Acquired => TrackStatus::Acquired,
-            Status::Ok => TrackStatus::Ok,
-            Status::Lost => TrackStatus::Lost,
-        };
-        let y = track.centroid.map(|(x, y)| DVector::from_row_slice(&[x, y]));
-        Ok(Measurement { y, status })
+        }
     }
 }

@@ -20,9 +20,11 @@ use rayon::prelude::*;
 use crate::Error;
 use crate::commands::MeasurementKind;
 use crate::gpu::{BackendChoice, Gpu};
+use crate::lockstep::{Batcher, Lane};
 use crate::output;
+use crate::scenario::Model;
 use crate::scenario::{Base, Scenario};
-use crate::sensor::{FullFrames, RenderedConfig, RenderedSensor};
+use crate::sensor::{FullFrames, RenderedConfig, RenderedSensor, Tracking};
 use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
 
 /// One axis: a scenario key and its values (TOML values, as `--set` takes them).
@@ -340,10 +342,28 @@ pub fn results_header(plan: &Plan) -> String {
     cols.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",")
 }
 
-/// Run plan run `i`.
-fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
+fn outcome(res: &sim::RunResult) -> Outcome {
+    let (r, t) = (res.residual(), res.true_residual());
+    Outcome {
+        switches: res.switches.len(),
+        final_q: res.final_q,
+        residual: (r.rms, r.max),
+        true_error: (t.rms, t.max),
+        lost_frames: res.lost_frames,
+    }
+}
+
+fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunRow {
     let (idx, seed) = plan.point(i);
     let values = plan.axes.iter().zip(&idx).map(|(a, &j)| show(&a.values[j])).collect();
+    match result {
+        Ok(o) => RunRow { index: i, seed, values, outcome: Some(o), wall_s, error: None },
+        Err(e) => RunRow { index: i, seed, values, outcome: None, wall_s, error: Some(e.to_string()) },
+    }
+}
+
+/// Run plan run `i` on its own.
+fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
     let started = Instant::now();
     let result = (|| -> Result<Outcome, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
@@ -356,20 +376,66 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
         };
         let mut c = model.controller;
         let res = sim::run(&model.timing, &model.plant, &mut c, sensor.as_mut(), &mut |_: &FrameRecord| Ok(()), None)?;
-        let (r, t) = (res.residual(), res.true_residual());
-        Ok(Outcome {
-            switches: res.switches.len(),
-            final_q: res.final_q,
-            residual: (r.rms, r.max),
-            true_error: (t.rms, t.max),
-            lost_frames: res.lost_frames,
-        })
+        Ok(outcome(&res))
     })();
-    let wall_s = started.elapsed().as_secs_f64();
-    match result {
-        Ok(o) => RunRow { index: i, seed, values, outcome: Some(o), wall_s, error: None },
-        Err(e) => RunRow { index: i, seed, values, outcome: None, wall_s, error: Some(e.to_string()) },
+    row(plan, i, result, started.elapsed().as_secs_f64())
+}
+
+/// Run plan runs `batch` (rendered) in lock step, their windows in one GPU submission a frame
+/// ([`crate::lockstep`]); the rows are the ones [`run_one`] gives, but for the wall time (the
+/// time from the batch's start to the run's end).
+fn run_batched(
+    plan: &Plan,
+    base: &Base,
+    batcher: &mut Batcher<'_>,
+    pool: &rayon::ThreadPool,
+    batch: &[u64],
+) -> Vec<RunRow> {
+    let started = Instant::now();
+    let gpu = batcher.gpu();
+    let prepared: Vec<Result<(Model, Tracking), Error>> = batch
+        .iter()
+        .map(|&i| {
+            let sc: Scenario = base.with(&plan.overrides(i))?;
+            let model = sc.model()?;
+            let tracking = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
+            Ok((model, tracking))
+        })
+        .collect();
+    let mut results: Vec<Option<(Result<Outcome, Error>, f64)>> = Vec::with_capacity(batch.len());
+    let mut models = Vec::new();
+    for p in prepared {
+        match p {
+            Ok(m) => {
+                models.push(m);
+                results.push(None);
+            }
+            Err(e) => results.push(Some((Err(e), started.elapsed().as_secs_f64()))),
+        }
     }
+    let mut lanes: Vec<Lane<'_, _>> = models
+        .iter_mut()
+        .map(|(m, tracking)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
+        .collect();
+    let gpu_error = batcher.run(&mut lanes, pool).err();
+    let mut ended = lanes.into_iter().map(Lane::finish);
+    for r in results.iter_mut().filter(|r| r.is_none()) {
+        let (res, wall) =
+            ended.next().unwrap_or((Err(Error::Runtime("batch: run missing".into())), Default::default()));
+        let res = match (&gpu_error, res) {
+            (Some(e), _) => Err(Error::Runtime(e.to_string())),
+            (None, r) => r.map(|r| outcome(&r)),
+        };
+        *r = Some((res, wall.as_secs_f64()));
+    }
+    batch
+        .iter()
+        .zip(results)
+        .map(|(&i, r)| {
+            let (res, wall) = r.unwrap_or((Err(Error::Runtime("batch: run missing".into())), 0.0));
+            row(plan, i, res, wall)
+        })
+        .collect()
 }
 
 /// Which runs a shard does: I of N (I counts from 1), every N-th run from the I-th.
@@ -409,6 +475,22 @@ pub struct SweepRequest {
     pub shard: Option<Shard>,
     /// GPU backend (rendered sweeps).
     pub backend: BackendChoice,
+    /// Rendered runs stepped in lock step, their windows in one GPU submission (default:
+    /// [`default_batch`] for the adapter; 1: each run on its own, on its own thread).
+    pub batch: Option<usize>,
+}
+
+/// Most runs in one batch: the atlas keeps a background layer of a whole frame per run
+/// (1.2 MB at 640×480), and adapters allow 256 array layers at least.
+pub const MAX_BATCH: usize = 256;
+
+/// Runs per batch when the user does not say (see [`default_batch`]).
+pub const DEFAULT_BATCH: usize = 64;
+
+/// Runs per batch when the user does not say: [`DEFAULT_BATCH`] on every adapter (measured on
+/// lavapipe, 2 cores: see the README's table; a hardware adapter renders the atlas for less).
+pub fn default_batch(_gpu: &Gpu) -> usize {
+    DEFAULT_BATCH
 }
 
 /// Where a sweep stands.
@@ -480,13 +562,25 @@ pub fn run(
     let started = Instant::now();
     let (mut done, mut succeeded, mut failed, mut interrupted) = (0u64, 0u64, 0u64, false);
     let mut groups = Groups::new(plan);
-    for batch in indices.chunks(jobs * 4) {
+    let lanes = match (&gpu, req.batch) {
+        (None, _) => 1,
+        (Some(_), Some(b)) => b,
+        (Some(g), None) => default_batch(g),
+    };
+    let mut batcher = match &gpu {
+        Some(g) if lanes > 1 => Some(Batcher::new(g, lanes)?),
+        _ => None,
+    };
+    let chunk = if batcher.is_some() { lanes } else { jobs * 4 };
+    for batch in indices.chunks(chunk) {
         if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
             interrupted = true;
             break;
         }
-        let rows: Vec<RunRow> =
-            pool.install(|| batch.par_iter().map(|&i| run_one(plan, &base, gpu.as_ref(), i)).collect());
+        let rows: Vec<RunRow> = match batcher.as_mut() {
+            Some(b) => run_batched(plan, &base, b, &pool, batch),
+            None => pool.install(|| batch.par_iter().map(|&i| run_one(plan, &base, gpu.as_ref(), i)).collect()),
+        };
         for row in rows {
             results.line(&row.csv_line(plan.success_px))?;
             done += 1;
@@ -500,6 +594,7 @@ pub fn run(
     let wall_s = started.elapsed().as_secs_f64();
     let outcome = SweepOutcome { done, succeeded, failed, interrupted, wall_s, dir };
     let machine = match &gpu {
+        Some(g) if lanes > 1 => format!("{jobs} threads, batches of {lanes} runs, adapter {}", g.report),
         Some(g) => format!("{} threads, adapter {}", jobs, g.report),
         None => format!("{jobs} threads, ideal measurement (no GPU)"),
     };

@@ -78,7 +78,7 @@ fn root_modules_import_each_other_in_one_direction_only() {
 
 #[test]
 fn only_the_gpu_modules_name_wgpu() {
-    let allowed = ["gpu.rs", "render.rs", "tracker/gpu.rs"];
+    let allowed = ["gpu.rs", "render/mod.rs", "render/batch.rs", "tracker/gpu.rs"];
     for (rel, text) in sources() {
         assert!(allowed.contains(&rel.as_str()) || !text.contains("wgpu::"), "{rel} names wgpu");
     }

@@ -244,3 +244,61 @@ fn cpu_noise_equals_gpu_noise_byte_for_byte() {
         }
     }
 }
+
+/// A window rendered in a batch (any slot, any neighbours, cameras at different ψ, windows cut
+/// by the frame's border, whole frames and windows larger than a slot, a camera changing between
+/// batches) has the bytes of the same window of a full render of its frame.
+#[test]
+fn batched_windows_equal_full_renders() {
+    use smc_servo::render::{WindowBatch, WindowJob};
+    for (backend, gpu) in backends("batched_windows_equal_full_renders") {
+        let mut single = Renderer::new(&gpu, 640, 480).unwrap();
+        let slots = 13; // not a multiple of the atlas's columns
+        let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), slots).unwrap();
+        let mut rng = Rng::new(77, 3);
+        let psis: Vec<f64> = (0..slots).map(|_| (rng.uniform() - 0.5) * std::f64::consts::TAU).collect();
+        for round in 0..4 {
+            let mut jobs = Vec::new();
+            for (slot, &psi0) in psis.iter().enumerate() {
+                // Some slots sit a round out; slot 2's camera turns every round.
+                if (slot + round) % 5 == 4 {
+                    continue;
+                }
+                let psi = if slot == 2 { psi0 + 0.3 * round as f64 } else { psi0 };
+                let s = spec([rng.uniform() * 1.2, 1.2 + rng.uniform() * 1.2], psi);
+                let c = s.disc_px();
+                let rect = Rect {
+                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+                    w: 100,
+                    h: 100,
+                };
+                // A window cut by the border, a whole frame (acquisition), one larger than a slot.
+                let rect = match slot {
+                    5 => Rect { x: 600, y: 0, w: 40, h: 71 },
+                    7 => Rect { x: 0, y: 0, w: 640, h: 480 },
+                    9 => Rect { x: 200, y: 150, w: 150, h: 120 },
+                    _ => rect,
+                };
+                jobs.push(WindowJob { slot, spec: s, rect });
+            }
+            batch.render(&gpu, &jobs).unwrap();
+            for job in &jobs {
+                let full = render_full(&gpu, &mut single, &job.spec);
+                let r = job.rect;
+                let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
+                let got = batch.window(job).unwrap();
+                let diff = got.pixels().zip(want.pixels()).filter(|(a, b)| a != b).count();
+                assert_eq!(diff, 0, "{backend:?} round {round} slot {}: {diff} pixels differ", job.slot);
+            }
+        }
+        // Bad jobs are errors, not panics.
+        let s = spec([0.6, 2.2], 0.0);
+        assert!(
+            batch.render(&gpu, &[WindowJob { slot: slots, spec: s, rect: Rect { x: 0, y: 0, w: 10, h: 10 } }]).is_err()
+        );
+        assert!(
+            batch.render(&gpu, &[WindowJob { slot: 0, spec: s, rect: Rect { x: 600, y: 0, w: 100, h: 10 } }]).is_err()
+        );
+    }
+}

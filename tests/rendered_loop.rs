@@ -218,3 +218,103 @@ fn memory_does_not_grow_with_the_duration() {
     assert!(text.ends_with('\n'));
     assert_eq!((text.lines().count() - 1) as u64, s["frames"].as_u64().unwrap());
 }
+
+/// A run's log is the same bytes whether it runs alone or in lock step with others (a batch of 1
+/// or of 64, at the first, the last and both middle places, next to runs that lose the target
+/// and re-acquire it every frame, end early, or fail), on both drivers.
+#[test]
+fn batched_runs_log_the_bytes_of_lone_runs() {
+    use smc_servo::lockstep::{Batcher, Lane};
+    use smc_servo::output::LogRow;
+    use smc_servo::sensor::Tracking;
+    use std::sync::{Arc, Mutex};
+    let base = scenario::Base::read("paper").unwrap();
+    let paper = ["duration=8".to_string()];
+    let neighbour = |k: usize| -> Vec<String> {
+        let psi = -3.0 + 0.1 * k as f64;
+        let mut o = vec![format!("camera.psi.initial={psi}"), "camera.psi.events=[]".into(), "duration=8".into()];
+        match k % 4 {
+            0 => o.push("controller.kind=\"fixed-s\"".into()), // diverges where S₀ is not stabilising
+            1 => o[2] = "duration=3".into(),                   // ends early
+            _ => {}
+        }
+        o
+    };
+    for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
+        let Some(gpu) = common::gpu_for("batched_runs_log_the_bytes_of_lone_runs", backend) else { continue };
+        let log_of = |rows: &[LogRow]| {
+            let mut s = String::new();
+            rows.iter().for_each(|r| {
+                r.write_csv(&mut s);
+                s.push('\n');
+            });
+            s
+        };
+        // Alone.
+        let sc = base.with(&paper).unwrap();
+        let m = sc.model().unwrap();
+        let mut c = m.controller;
+        let mut sensor =
+            RenderedSensor::new(&gpu, RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never)).unwrap();
+        let mut rows = Vec::new();
+        let alone = sim::run(
+            &m.timing,
+            &m.plant,
+            &mut c,
+            &mut sensor,
+            &mut |r: &FrameRecord| {
+                rows.push(LogRow::from_record(r));
+                Ok(())
+            },
+            None,
+        )
+        .unwrap();
+        let want = log_of(&rows);
+        assert!(
+            want.lines().count() == 241 && alone.lost_frames >= 1,
+            "the lone run re-acquires at least once ({} lines, {} lost)",
+            want.lines().count(),
+            alone.lost_frames
+        );
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        for (size, at) in [(1usize, vec![0usize]), (64, vec![0, 31, 32, 63])] {
+            let mut models: Vec<_> = (0..size)
+                .map(|k| {
+                    let sc = base.with(&if at.contains(&k) { paper.to_vec() } else { neighbour(k) }).unwrap();
+                    (
+                        sc.model().unwrap(),
+                        Tracking::new(RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never)).unwrap(),
+                    )
+                })
+                .collect();
+            let logs: Vec<Arc<Mutex<Vec<LogRow>>>> = (0..size).map(|_| Arc::default()).collect();
+            let mut lanes: Vec<_> = models
+                .iter_mut()
+                .zip(&logs)
+                .map(|((m, t), log)| {
+                    let log = log.clone();
+                    Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone()).observed_by(Box::new(
+                        move |r: &FrameRecord| {
+                            log.lock().unwrap().push(LogRow::from_record(r));
+                            Ok(())
+                        },
+                    ))
+                })
+                .collect();
+            let mut batcher = Batcher::new(&gpu, size).unwrap();
+            batcher.run(&mut lanes, &pool).unwrap();
+            let results: Vec<_> = lanes.into_iter().map(|l| l.finish().0).collect();
+            for &k in &at {
+                let got = log_of(&logs[k].lock().unwrap());
+                assert!(got == want, "{backend:?}: batch of {size}, place {k}: the log differs from the lone run's");
+                let r = results[k].as_ref().unwrap();
+                assert_eq!((r.switches.len(), r.lost_frames), (alone.switches.len(), alone.lost_frames));
+            }
+            if size == 64 {
+                let lost: u64 = results.iter().filter_map(|r| r.as_ref().ok()).map(|r| r.lost_frames).sum();
+                assert!(lost > 100, "{backend:?}: the neighbours should lose the target often (lost {lost})");
+                assert_eq!(logs[1].lock().unwrap().len(), 91, "a 3 s neighbour ends early");
+            }
+        }
+    }
+}

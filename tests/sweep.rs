@@ -76,6 +76,54 @@ fn results_do_not_depend_on_jobs_or_shards() {
     }
 }
 
+/// A rendered sweep's results.csv is the same (wall times aside) run by run (`--batch 1`), in
+/// lock step in batches of 64 (the default) and of 7 (runs at other places), on both drivers;
+/// the plan has runs that lose the target (fixed-s at bad angles).
+#[test]
+fn batched_rendered_sweep_equals_the_unbatched_one() {
+    let d = tmp("batched");
+    let plan = d.join("plan.toml");
+    std::fs::write(
+        &plan,
+        r#"
+scenario = "paper"
+measurement = "rendered"
+duration = 8.0
+seeds = [1, 2]
+[set]
+"camera.psi.events" = []
+[axes]
+"camera.psi.initial" = { from = -3.141592653589793, to = 3.141592653589793, steps = 6, endpoint = false }
+"controller.kind" = ["smc", "fixed-s"]
+"#,
+    )
+    .unwrap();
+    let p = plan.to_str().unwrap();
+    for backend in ["vulkan", "gl"] {
+        if smc_servo::gpu::Gpu::open(smc_servo::gpu::BackendChoice::resolve(Some(backend)).unwrap()).is_err() {
+            assert!(!common::in_ci(), "CI requires the {backend} adapter");
+            common::report_skip("batched_rendered_sweep_equals_the_unbatched_one", &format!("no {backend} adapter"));
+            continue;
+        }
+        let out = |n: &str| d.join(format!("{backend}-{n}")).to_str().unwrap().to_string();
+        ok(&run(&["sweep", p, "--out", &out("b1"), "--batch", "1", "--backend", backend]));
+        ok(&run(&["sweep", p, "--out", &out("b64"), "--backend", backend]));
+        ok(&run(&["sweep", p, "--out", &out("b7"), "--batch", "7", "--backend", backend]));
+        let one = common::results_without_wall(&d.join(format!("{backend}-b1")));
+        assert_eq!(one.lines().count(), 1 + 6 * 2 * 2);
+        let lost: u64 = one.lines().skip(1).map(|l| l.split(',').nth(10).unwrap().parse::<u64>().unwrap()).sum();
+        assert!(lost > 50, "some runs should lose the target ({lost} lost frames)\n{one}");
+        for b in ["b64", "b7"] {
+            let other = common::results_without_wall(&d.join(format!("{backend}-{b}")));
+            assert_eq!(one, other, "{backend}: --batch 1 and {b} differ");
+        }
+    }
+    // Out of range: clap's one line, exit 2, no folder.
+    let o = run(&["sweep", p, "--out", d.join("bad").to_str().unwrap(), "--batch", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!d.join("bad").exists());
+}
+
 /// A plan, a shard or a merge that cannot be right: one line naming it, exit 2, no folder.
 #[test]
 fn bad_plans_are_refused_before_any_run() {

@@ -347,57 +347,89 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
     }
 }
 
-/// Run the closed loop for the timing's duration. `plant` may be a concrete plant (its
-/// derivative then inlines into the integrator) or a `&dyn Plant`. `stop`, when set, ends the run cleanly after
-/// the current sample (the result says `interrupted`).
+/// One run of the closed loop, taken a sample at a time: [`Stepper::sample`] gives the world at
+/// the current sample, the caller measures it however it likes, and [`Stepper::complete`] turns
+/// the measurement into a command and advances the plant. [`run`] is this with one sensor; a
+/// batched sweep drives many steppers in lock step (their renders in one GPU submission), and
+/// since every run goes through the same two calls, a run's results do not depend on how it
+/// was driven.
 ///
 /// Lost-target policy: a sample without a measurement gives u = 0 and no switching decision
 /// ([`Controller::hold`] on the last good y); before the first good measurement the loop waits
 /// with u = 0 and the reference model not started.
-pub fn run<P: Plant + ?Sized>(
-    timing: &Timing,
-    plant: &P,
-    controller: &mut dyn Controller,
-    sensor: &mut dyn Sensor,
-    observer: &mut dyn Observer,
-    stop: Option<&AtomicBool>,
-) -> Result<RunResult, Error> {
-    let frames = timing.frames();
-    let mut lp = ClosedLoop::new(plant, *timing);
-    let mut res = RunResult {
-        frames: 0,
-        switches: Vec::new(),
-        final_q: 0,
-        interrupted: false,
-        saturated_frames: 0,
-        damped_frames: 0,
-        lost_frames: 0,
-        tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
-        true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
-    };
-    let mut last_y: Option<DVector<f64>> = None;
-    while !lp.done() {
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            res.interrupted = true;
-            break;
+pub struct Stepper<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized = dyn Controller> {
+    lp: ClosedLoop<'p, P>,
+    controller: &'c mut C,
+    res: RunResult,
+    last_y: Option<DVector<f64>>,
+    failed: bool,
+}
+
+impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
+    /// A run of `plant` under `controller` at sample 0. (`C` is a concrete controller or a
+    /// trait object, `dyn Controller + Send` for steppers spread over threads.)
+    pub fn new(timing: &Timing, plant: &'p P, controller: &'c mut C) -> Self {
+        let frames = timing.frames();
+        Stepper {
+            lp: ClosedLoop::new(plant, *timing),
+            controller,
+            res: RunResult {
+                frames: 0,
+                switches: Vec::new(),
+                final_q: 0,
+                interrupted: false,
+                saturated_frames: 0,
+                damped_frames: 0,
+                lost_frames: 0,
+                tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+                true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+            },
+            last_y: None,
+            failed: false,
         }
-        let sample = lp.sample();
+    }
+
+    /// Whether the run is over: every sample taken, or a step failed.
+    pub fn done(&self) -> bool {
+        self.failed || self.lp.done()
+    }
+
+    /// The world at the current sample, to be measured (None when the run is over).
+    pub fn sample(&self) -> Option<Sample> {
+        (!self.done()).then(|| self.lp.sample())
+    }
+
+    /// The controller's step on `measurement` of `sample` (the one [`Stepper::sample`] gave),
+    /// the plant integrated to the next sample, and the record handed to `observer`. An error
+    /// (a finite escape, the observer's) ends the run.
+    pub fn complete(
+        &mut self,
+        sample: Sample,
+        measurement: Measurement,
+        observer: &mut dyn Observer,
+    ) -> Result<(), Error> {
+        let r = self.step(sample, measurement, observer);
+        self.failed |= r.is_err();
+        r
+    }
+
+    fn step(&mut self, sample: Sample, measurement: Measurement, observer: &mut dyn Observer) -> Result<(), Error> {
         let t = sample.t;
-        let measurement = sensor.measure(&sample)?;
-        let (control, started) = match (&measurement.y, &last_y) {
-            (Some(y), _) => (controller.step(t, y), true),
-            (None, Some(prev)) => (controller.hold(t, prev), true),
-            (None, None) => (blind_step(controller.dim()), false),
+        let (control, started) = match (&measurement.y, &self.last_y) {
+            (Some(y), _) => (self.controller.step(t, y), true),
+            (None, Some(prev)) => (self.controller.hold(t, prev), true),
+            (None, None) => (blind_step(self.controller.dim()), false),
         };
+        let res = &mut self.res;
         match &measurement.y {
-            Some(y) => last_y = Some(y.clone()),
+            Some(y) => self.last_y = Some(y.clone()),
             None => res.lost_frames += 1,
         }
         if let Some(sw) = control.switch {
-            lp.switched(sw.t);
+            self.lp.switched(sw.t);
             res.switches.push(sw);
         }
-        let advanced = lp.advance(control.u.clone());
+        let advanced = self.lp.advance(control.u.clone());
         let flags = advanced.as_ref().copied().unwrap_or_default();
         res.saturated_frames += flags.saturated as u64;
         res.damped_frames += flags.damped as u64;
@@ -408,9 +440,46 @@ pub fn run<P: Plant + ?Sized>(
         res.true_tail.push(t, true_error);
         res.frames += 1;
         observer.frame(&FrameRecord { sample, measurement, control, flags })?;
-        advanced?;
+        advanced.map(|_| ())
     }
-    Ok(res)
+
+    /// Mark the run as stopped early (the result says `interrupted`).
+    pub fn interrupt(&mut self) {
+        self.res.interrupted = true;
+    }
+
+    /// What the run produced so far.
+    pub fn result(&self) -> &RunResult {
+        &self.res
+    }
+
+    /// What the run produced.
+    pub fn finish(self) -> RunResult {
+        self.res
+    }
+}
+
+/// Run the closed loop for the timing's duration. `plant` may be a concrete plant (its
+/// derivative then inlines into the integrator) or a `&dyn Plant`. `stop`, when set, ends the run cleanly after
+/// the current sample (the result says `interrupted`). The lost-target policy is [`Stepper`]'s.
+pub fn run<P: Plant + ?Sized>(
+    timing: &Timing,
+    plant: &P,
+    controller: &mut dyn Controller,
+    sensor: &mut dyn Sensor,
+    observer: &mut dyn Observer,
+    stop: Option<&AtomicBool>,
+) -> Result<RunResult, Error> {
+    let mut st = Stepper::new(timing, plant, controller);
+    while let Some(sample) = st.sample() {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            st.interrupt();
+            break;
+        }
+        let measurement = sensor.measure(&sample)?;
+        st.complete(sample, measurement, observer)?;
+    }
+    Ok(st.finish())
 }
 
 /// Lost before the first good measurement: nothing to hold on to.

@@ -21,6 +21,9 @@ use crate::gpu::Gpu;
 use crate::kinematics::Arm;
 use crate::rect::Rect;
 
+mod batch;
+pub use batch::{WindowBatch, WindowJob};
+
 /// Texture format of frames: 8 bits per channel, linear (no sRGB curve), so grey levels are
 /// what the shader computed.
 pub const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
@@ -235,16 +238,18 @@ impl FrameSpec {
         smc_control::rng::mix(self.seed ^ smc_control::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
     }
 
-    fn uniforms(&self, w: u32, h: u32) -> Result<Uniforms, Error> {
+    /// The shader's uniforms for a render target of `target` (width, height) px whose pixel
+    /// (i, j) is the frame's (i, j) + `offset` (the frame itself: offset 0).
+    fn uniforms(&self, target: (u32, u32), offset: (i32, i32)) -> Result<Uniforms, Error> {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::Input("camera: K_p is singular".into()))?;
         let f = |v: f64| v as f32;
         Ok(Uniforms {
             kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
             inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
-            y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), w as f32, h as f32],
+            y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), target.0 as f32, target.1 as f32],
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
-            misc: [f(2.0 * inv.norm()), f(self.noise_sigma), 0.0, 0.0],
+            misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
             // One key per (seed, frame); the shader mixes in the pixel.
             noise: [self.noise_key(), 0, 0, 0],
         })
@@ -298,6 +303,7 @@ fn begin_pass<'a>(
     load: wgpu::LoadOp<wgpu::Color>,
     rect: Rect,
     bind_group: &'a wgpu::BindGroup,
+    dynamic: bool,
 ) -> wgpu::RenderPass<'a> {
     let mut p = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
         label: Some("scene"),
@@ -313,7 +319,10 @@ fn begin_pass<'a>(
         multiview_mask: None,
     });
     p.set_scissor_rect(rect.x, rect.y, rect.w, rect.h);
-    p.set_bind_group(0, bind_group, &[]);
+    // A dynamic camera is bound per draw, at its offset.
+    if !dynamic {
+        p.set_bind_group(0, bind_group, &[]);
+    }
     p
 }
 
@@ -338,13 +347,20 @@ fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) ->
     })
 }
 
-impl Renderer {
-    /// Pipelines and textures for `width`×`height` frames.
-    pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
-        let device = &gpu.device;
+/// The scene's two pipelines and their bind-group layouts. `dynamic`: the camera uniforms are
+/// bound at a dynamic offset (one buffer of many cameras, for a batch of windows).
+struct Pipelines {
+    shape: wgpu::RenderPipeline,
+    noise: wgpu::RenderPipeline,
+    layout: wgpu::BindGroupLayout,
+    texture_layout: wgpu::BindGroupLayout,
+}
+
+impl Pipelines {
+    fn new(device: &wgpu::Device, dynamic: bool) -> Self {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("scene.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("../shaders/scene.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/scene.wgsl").into()),
         });
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("scene"),
@@ -353,7 +369,7 @@ impl Renderer {
                 visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
                 ty: wgpu::BindingType::Buffer {
                     ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
+                    has_dynamic_offset: dynamic,
                     min_binding_size: None,
                 },
                 count: None,
@@ -446,6 +462,16 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout }
+    }
+}
+
+impl Renderer {
+    /// Pipelines and textures for `width`×`height` frames.
+    pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
+        let device = &gpu.device;
+        let Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout } =
+            Pipelines::new(device, false);
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scene uniforms"),
             size: std::mem::size_of::<Uniforms>() as u64,
@@ -563,7 +589,11 @@ impl Renderer {
 
     fn encode(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Rect, enc: &mut wgpu::CommandEncoder) -> Result<(), Error> {
         self.check_rect(rect)?;
-        gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&spec.uniforms(self.width, self.height)?));
+        gpu.queue.write_buffer(
+            &self.uniforms,
+            0,
+            bytemuck::bytes_of(&spec.uniforms((self.width, self.height), (0, 0))?),
+        );
         let key = spec.background_key();
         let arm = spec.arm_shapes();
         // Instance buffer: the arm first (offset 0), then the background's shapes if needed.
@@ -575,7 +605,7 @@ impl Renderer {
             gpu.queue.write_buffer(&self.shapes, arm_bytes.len() as u64, bytemuck::cast_slice(&bg));
             let plate = PLATE as f64;
             let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
-            let mut p = begin_pass(enc, &self.background_view, clear, self.full_rect(), &self.bind_group);
+            let mut p = begin_pass(enc, &self.background_view, clear, self.full_rect(), &self.bind_group, false);
             p.set_pipeline(&self.shape_pipeline);
             p.set_vertex_buffer(0, self.shapes.slice(arm_bytes.len() as u64..));
             p.draw(0..6, 0..bg.len() as u32);
@@ -596,13 +626,13 @@ impl Renderer {
             wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
         );
         {
-            let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group, false);
             p.set_pipeline(&self.shape_pipeline);
             p.set_vertex_buffer(0, self.shapes.slice(..arm_bytes.len() as u64));
             p.draw(0..6, 0..arm.len() as u32);
         }
         if noisy {
-            let mut p = begin_pass(enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group);
+            let mut p = begin_pass(enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group, false);
             p.set_pipeline(&self.noise_pipeline);
             p.set_bind_group(1, &self.clean_group, &[]);
             p.draw(0..3, 0..1);
@@ -729,6 +759,49 @@ pub fn add_noise(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec) {
     }
 }
 
+/// The largest |noise| in grey levels that σ can give a channel: max over the quantile table
+/// of |round(z·σ)| (15 at σ = 4). Noise moves R − max(G, B) by at most twice this.
+pub fn noise_bound(sigma: f64) -> i32 {
+    if sigma <= 0.0 {
+        return 0;
+    }
+    let s = sigma as f32;
+    normal_table().iter().map(|z| (((z * s) + MAGIC) - MAGIC).abs() as i32).max().unwrap_or(0)
+}
+
+/// [`add_noise`] only where it can matter to a tracker with threshold τ: a pixel whose clean
+/// redness R − max(G, B) is at most τ − 2·[`noise_bound`] has weight 0 with any noise (clamping
+/// to 0–255 can only shrink differences), so it is left clean. The redness weights — and so the
+/// moments — are exactly those of the fully noisy window; the other pixels' bytes are not.
+/// Noise is added over each row's span from its first to its last pixel that may count.
+pub fn add_noise_for_tracking(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec, tau: u8, bound: i32) {
+    if spec.noise_sigma <= 0.0 {
+        return;
+    }
+    let floor = tau as i32 - 2 * bound;
+    let table = normal_table();
+    let key = spec.noise_key();
+    let sigma = spec.noise_sigma as f32;
+    let w = img.width() as usize;
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    let may_count = |p: &[u8]| p[0] as i32 - (p[1].max(p[2]) as i32) > floor;
+    for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
+        let Some(first) = row.chunks_exact(4).position(may_count) else { continue };
+        let last = row.chunks_exact(4).rposition(may_count).unwrap_or(first);
+        let span = &mut row[first * 4..(last + 1) * 4];
+        let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
+        #[allow(unused_mut)]
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: AVX2 was detected.
+            done = unsafe { noise_row_avx2(span, x0, y, key, sigma, table) };
+        }
+        noise_row_scalar(&mut span[done * 4..], x0 + done as u32, y, key, sigma, table);
+    }
+}
+
 /// Round half to even in f32, like WGSL's round(): adding and subtracting 1.5·2²³ leaves the
 /// nearest integer (ties to even) for |v| < 2²² (here |v| ≤ 3.5·σ); exact IEEE arithmetic,
 /// and much faster than `round_ties_even` without SSE4.1.
@@ -831,5 +904,46 @@ mod tests {
             noise_row_scalar(&mut b[done * 4..], x0 + done as u32, y, key, sigma, table);
             assert_eq!(a, b, "case {case}: n = {n}, x0 = {x0}, y = {y}, σ = {sigma}");
         }
+    }
+
+    /// Noise added only where it can count gives every pixel the redness weight the fully noisy
+    /// image gives it (so the moments are the same): random windows whose pixels are grey, red,
+    /// saturated or near the threshold, random σ, τ, origins and frames.
+    #[test]
+    fn noise_for_tracking_keeps_every_weight() {
+        use crate::camera::Camera;
+        let mut rng = Rng::new(9, 1);
+        let arm = crate::kinematics::Arm { l1: 600.0, l2: 500.0, max_joint_speed: 1.0, singular_threshold: 0.05 };
+        let cam = Camera::default();
+        for case in 0..300 {
+            let (w, h) = (1 + (rng.next_u64() % 120) as u32, 1 + (rng.next_u64() % 60) as u32);
+            let tau = [0u8, 10, 28, 40, 60, 90][case % 6];
+            let mut spec = FrameSpec::new(&arm, nalgebra::Vector2::new(0.5, 1.5), cam.projection(0.3));
+            spec.noise_sigma = [0.5, 2.0, 4.0, 8.0, 30.0][case % 5];
+            spec.seed = rng.next_u64();
+            spec.frame = rng.next_u64() % 5000;
+            let img = RgbaImage::from_fn(w, h, |_, _| {
+                let g = (rng.next_u64() % 256) as u8;
+                let red = (rng.next_u64() % 120) as u8;
+                match rng.next_u64() % 4 {
+                    0 => image::Rgba([g, g, g, 255]),
+                    1 => image::Rgba([g.saturating_add(red), g, g.saturating_sub(3), 255]),
+                    2 => image::Rgba([255, 255 - red, 0, 255]),
+                    _ => image::Rgba([g, g.saturating_add(red), g, 255]),
+                }
+            });
+            let origin = ((rng.next_u64() % 500) as u32, (rng.next_u64() % 400) as u32);
+            let (mut full, mut part) = (img.clone(), img);
+            add_noise(&mut full, origin, &spec);
+            add_noise_for_tracking(&mut part, origin, &spec, tau, noise_bound(spec.noise_sigma));
+            for (i, (a, b)) in full.pixels().zip(part.pixels()).enumerate() {
+                // The tracker's weight (tracker::weight; render does not import the tracker).
+                let weight = |p: &[u8; 4]| (p[0] as i32 - p[1].max(p[2]) as i32 - tau as i32).max(0);
+                let (wa, wb) = (weight(&a.0), weight(&b.0));
+                assert_eq!(wa, wb, "case {case}: pixel {i}, σ = {}, τ = {tau}", spec.noise_sigma);
+            }
+        }
+        assert_eq!(noise_bound(4.0), 15); // round(3.67·4): the table reaches 3.67σ
+        assert_eq!(noise_bound(0.0), 0);
     }
 }
