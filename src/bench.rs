@@ -163,7 +163,7 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
         let mut obs = |_: &FrameRecord| -> Result<(), Error> {
             let frame = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
             match (&dumper, frame) {
-                (Some(d), Some((n, img))) => d.push(n, img),
+                (Some(d), Some(f)) => d.push(f),
                 _ => Ok(()),
             }
         };

@@ -273,13 +273,15 @@ impl Observer for RunObserver<'_> {
             self.tracking.2 += 1;
         }
         let frame = self.slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
-        if let (Some((n, img)), Some(d)) = (&frame, &self.dumper) {
-            d.push(*n, img.clone())?;
+        if let (Some(f), Some(d)) = (&frame, &self.dumper) {
+            d.push(f.clone())?;
         }
         if let Some((anim, every)) = &mut self.animation {
             anim.track((r.control.ym[0], r.control.ym[1]), y.map(|y| (y[0], y[1])));
-            if let Some((_, img)) = frame.filter(|(n, _)| n.is_multiple_of(*every)) {
-                anim.push(img)?;
+            // The animation shows the scene without the sensor noise (where the frame came
+            // clean): what a person watching wants to see, and 4× smaller as a GIF.
+            if let Some(f) = frame.filter(|f| f.index.is_multiple_of(*every)) {
+                anim.push(f.image)?;
             }
         }
         let n = r.sample.frame;

@@ -15,7 +15,7 @@ use crate::Error;
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
 use crate::rect::Rect;
-use crate::render::{FrameSpec, Renderer, SceneLook};
+use crate::render::{FrameSpec, Renderer, SceneLook, WholeFrame};
 use crate::scenario::TrackerPathChoice;
 use crate::sim::{Measurement, Sample, Sensor, TrackStatus};
 use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig, moments_cpu};
@@ -61,10 +61,10 @@ pub enum FullFrames {
     Every(u64),
 }
 
-/// Where the rendered sensor leaves each whole frame that was asked for ([`FullFrames`]), with
-/// its index, for whoever writes frames (dumps, animation). Holds at most one frame: the
-/// observer of the same sample takes it.
-pub type FrameSlot = Arc<Mutex<Option<(u64, Arc<RgbaImage>)>>>;
+/// Where the rendered sensor leaves each whole frame that was asked for ([`FullFrames`]), for
+/// whoever writes frames (dumps, animation). Holds at most one frame: the observer of the same
+/// sample takes it.
+pub type FrameSlot = Arc<Mutex<Option<WholeFrame>>>;
 
 /// What the rendered sensor is made of, besides the GPU.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,6 +116,8 @@ pub enum FramePlan {
         spec: FrameSpec,
         /// Whether the frame goes on to the [`FrameSlot`].
         keep: bool,
+        /// The tracker's window, if it has one (then the frame is only wanted, not needed).
+        window: Option<Rect>,
     },
 }
 
@@ -166,7 +168,7 @@ impl Tracking {
         };
         Ok(match self.tracker.next_window() {
             Some(rect) if !want_full => FramePlan::Window { spec, rect },
-            _ => FramePlan::Full { spec, keep: want_full },
+            window => FramePlan::Full { spec, keep: want_full, window },
         })
     }
 
@@ -272,13 +274,27 @@ impl Sensor for RenderedSensor<'_> {
                     Ok(self.tracking.clean_window(&spec, rect, &mut win))
                 }
             },
-            FramePlan::Full { spec, keep } => {
+            FramePlan::Full { spec, keep, window } => {
                 let full = self.renderer.full_rect();
-                let img = self.renderer.render_read(self.gpu, &spec, full)?;
-                let m = self.tracking.full(&img)?;
+                let (m, frame) = match (window, self.gpu_moments.is_some()) {
+                    // Wanted, not needed (CPU path): clean, tracked in its window as a window
+                    // render would be; the frame's noise travels with it.
+                    (Some(rect), false) => {
+                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                        let img = self.renderer.render_read(self.gpu, &clean, full)?;
+                        let mut win = image::imageops::crop_imm(&img, rect.x, rect.y, rect.w, rect.h).to_image();
+                        let m = self.tracking.clean_window(&spec, rect, &mut win);
+                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: Some(spec) })
+                    }
+                    _ => {
+                        let img = self.renderer.render_read(self.gpu, &spec, full)?;
+                        let m = self.tracking.full(&img)?;
+                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
+                    }
+                };
                 if let (true, Some(slot)) = (keep, &self.frames) {
                     let mut s = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?;
-                    *s = Some((sample.frame, Arc::new(img)));
+                    *s = Some(frame);
                 }
                 Ok(m)
             }

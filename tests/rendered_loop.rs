@@ -98,6 +98,11 @@ fn dump_frames_does_not_change_the_run_and_outputs_decode() {
     assert_eq!((f0.width(), f0.height()), (640, 480));
     let last = image::open(b.join(format!("frames/{:06}.png", frames - 1))).unwrap();
     assert_eq!(last.width(), 640);
+    // Dumped frames carry the camera's noise (added by the encoder threads): each channel its
+    // own, so most grey pixels have R ≠ G (a clean frame: only the disc's edge and inside).
+    let rgb = last.to_rgb8();
+    let coloured = rgb.pixels().filter(|p| p[0] != p[1]).count() as f64 / rgb.pixels().len() as f64;
+    assert!(coloured > 0.7, "dumped frame looks noise-free: {coloured:.3} of pixels with R ≠ G");
     // Animation: a GIF with about 10 frames per simulated second, downscaled to 480 px wide.
     let gif = std::fs::File::open(b.join("animation.gif")).unwrap();
     let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).unwrap();
@@ -105,6 +110,9 @@ fn dump_frames_does_not_change_the_run_and_outputs_decode() {
     let anim: Vec<_> = dec.into_frames().collect::<Result<_, _>>().unwrap();
     assert!(anim.len() >= 40 && anim.len() <= 42, "{} animation frames", anim.len());
     assert_eq!(anim[0].buffer().dimensions(), (480, 360));
+    // Noise-free frames, each only where it changed: the paper run's 401 frames stay near 1.7 MB.
+    let gif_bytes = std::fs::metadata(b.join("animation.gif")).unwrap().len();
+    assert!(gif_bytes < 500_000, "animation.gif is {gif_bytes} bytes for {} frames", anim.len());
     for (name, size) in [
         ("fig3_monitor.png", (1000, 700)),
         ("fig4_error_control.png", (1000, 700)),

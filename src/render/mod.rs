@@ -12,6 +12,8 @@
 //! since every pixel is computed from its own position only.
 
 use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
 use image::RgbaImage;
 use nalgebra::Vector2;
 
@@ -717,6 +719,34 @@ impl Renderer {
         }
         gpu.queue.submit([enc.finish()]);
         self.read_full(gpu)
+    }
+}
+
+/// A whole frame that was asked for (`sensor::FullFrames`). When the tracker had a window, the frame
+/// is rendered clean and its sensor noise is left to whoever wants it noisy ([`WholeFrame::noisy`],
+/// the GPU pass's very bytes): the frame writers add it on their own threads, off the loop's,
+/// and the animation shows the clean frame.
+#[derive(Debug, Clone)]
+pub struct WholeFrame {
+    /// Frame index.
+    pub index: u64,
+    /// The pixels as rendered.
+    pub image: Arc<RgbaImage>,
+    /// The noise still to be added (None: `image` is the camera's frame already).
+    pub noise: Option<FrameSpec>,
+}
+
+impl WholeFrame {
+    /// The camera's frame, noise included.
+    pub fn noisy(&self) -> Arc<RgbaImage> {
+        match &self.noise {
+            Some(spec) if spec.noise_sigma > 0.0 => {
+                let mut img = (*self.image).clone();
+                add_noise(&mut img, (0, 0), spec);
+                Arc::new(img)
+            }
+            _ => self.image.clone(),
+        }
     }
 }
 
