@@ -13,3 +13,39 @@ pub struct Rect {
     /// Height, px.
     pub h: u32,
 }
+
+impl Rect {
+    /// The pixels in both, if any.
+    pub fn intersect(&self, o: &Rect) -> Option<Rect> {
+        let (x0, y0) = (self.x.max(o.x), self.y.max(o.y));
+        let (x1, y1) = ((self.x + self.w).min(o.x + o.w), (self.y + self.h).min(o.y + o.h));
+        (x1 > x0 && y1 > y0).then(|| Rect { x: x0, y: y0, w: x1 - x0, h: y1 - y0 })
+    }
+
+    /// The smallest rectangle holding both.
+    pub fn union(&self, o: &Rect) -> Rect {
+        let (x0, y0) = (self.x.min(o.x), self.y.min(o.y));
+        let (x1, y1) = ((self.x + self.w).max(o.x + o.w), (self.y + self.h).max(o.y + o.h));
+        Rect { x: x0, y: y0, w: x1 - x0, h: y1 - y0 }
+    }
+
+    /// Whether every pixel of `o` is in this one.
+    pub fn contains(&self, o: &Rect) -> bool {
+        o.x >= self.x && o.y >= self.y && o.x + o.w <= self.x + self.w && o.y + o.h <= self.y + self.h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Rect;
+
+    #[test]
+    fn intersect_union_contains() {
+        let a = Rect { x: 10, y: 10, w: 20, h: 10 };
+        let b = Rect { x: 25, y: 5, w: 10, h: 10 };
+        assert_eq!(a.intersect(&b), Some(Rect { x: 25, y: 10, w: 5, h: 5 }));
+        assert_eq!(a.union(&b), Rect { x: 10, y: 5, w: 25, h: 15 });
+        assert_eq!(a.intersect(&Rect { x: 30, y: 10, w: 5, h: 5 }), None);
+        assert!(a.contains(&Rect { x: 12, y: 12, w: 3, h: 3 }) && !a.contains(&b));
+    }
+}

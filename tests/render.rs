@@ -302,3 +302,40 @@ fn batched_windows_equal_full_renders() {
         );
     }
 }
+
+/// A renderer that has drawn other frames (other poses, windows, noise on and off, the camera
+/// turned) gives the bytes of a fresh one: it restores the background only where an arm was,
+/// and that must be everywhere an arm was.
+#[test]
+fn a_used_renderer_renders_like_a_fresh_one() {
+    for (backend, gpu) in backends("a_used_renderer_renders_like_a_fresh_one") {
+        let mut used = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut rng = Rng::new(31, 2);
+        for step in 0..40 {
+            let psi = if step % 13 == 12 { 1.0 + rng.uniform() } else { 0.4 };
+            let mut s = spec([rng.uniform() * 1.5, 0.6 + rng.uniform() * 2.0], psi);
+            if rng.uniform() < 0.5 {
+                s.noise_sigma = 4.0;
+                s.seed = 2;
+                s.frame = step;
+            }
+            let c = s.disc_px();
+            let rect = match step % 3 {
+                0 => used.full_rect(),
+                _ => Rect {
+                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+                    w: 100,
+                    h: 100,
+                },
+            };
+            used.render(&gpu, &s, Some(rect)).unwrap();
+            let got = used.read_rect(&gpu, rect).unwrap();
+            let mut fresh = Renderer::new(&gpu, 640, 480).unwrap();
+            let full = render_full(&gpu, &mut fresh, &s);
+            let want = image::imageops::crop_imm(&full, rect.x, rect.y, rect.w, rect.h).to_image();
+            let diff = got.pixels().zip(want.pixels()).filter(|(a, b)| a != b).count();
+            assert_eq!(diff, 0, "{backend:?} step {step}: {diff} pixels differ");
+        }
+    }
+}

@@ -210,6 +210,28 @@ impl FrameSpec {
         ]
     }
 
+    /// The pixels the arm's quads can touch in a `w`×`h` frame (None: none in the frame): each
+    /// shape's segment, projected, grown by its radius and the quads' 2 px margin in pixels
+    /// (|K_p| bounds how far a mm goes), and one more pixel for rounding.
+    pub fn arm_px_bounds(&self, w: u32, h: u32) -> Option<Rect> {
+        let kp = self.projection.kp;
+        let scale = kp.norm();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for s in self.arm_shapes() {
+            let ext = s.radius[0] as f64 * scale + 3.0;
+            for p in [s.a, s.b] {
+                let q = self.projection.project(Vector2::new(p[0] as f64, p[1] as f64));
+                (x0, y0, x1, y1) = (x0.min(q[0] - ext), y0.min(q[1] - ext), x1.max(q[0] + ext), y1.max(q[1] + ext));
+            }
+        }
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return Some(Rect { x: 0, y: 0, w, h });
+        }
+        let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
+        let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
+        (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
     /// What the cached background depends on.
     fn background_key(&self) -> BackgroundKey {
         let p = &self.projection;
@@ -290,6 +312,10 @@ pub struct Renderer {
     background: wgpu::Texture,
     background_view: wgpu::TextureView,
     background_for: Option<BackgroundKey>,
+    /// Where `texture` and `clean` may differ from the background (None: nowhere): only that
+    /// part of a frame's rectangle is restored from the background before the arm is drawn,
+    /// rather than the whole rectangle (a whole frame's copy costs as much as its read-back).
+    dirty: [Option<Rect>; 2],
     /// The frame: what the tracker and read-backs see.
     texture: wgpu::Texture,
     view: wgpu::TextureView,
@@ -532,6 +558,7 @@ impl Renderer {
             background,
             background_view,
             background_for: None,
+            dirty: [Some(Rect { x: 0, y: 0, w: width, h: height }); 2],
             texture,
             view,
             readback,
@@ -613,20 +640,37 @@ impl Renderer {
             p.draw(0..6, 0..bg.len() as u32);
             drop(p);
             self.background_for = Some(key);
+            self.dirty = [Some(self.full_rect()); 2];
         }
         let noisy = spec.noise_sigma > 0.0;
+        let t = noisy as usize; // 0: the frame itself, 1: the clean frame under the noise pass
         let (target, target_view) = if noisy { (&self.clean, &self.clean_view) } else { (&self.texture, &self.view) };
-        let at = |texture| wgpu::TexelCopyTextureInfo {
-            texture,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: rect.x, y: rect.y, z: 0 },
-            aspect: wgpu::TextureAspect::All,
+        // Restore the background where the target may differ from it, inside the rectangle.
+        if let Some(r) = self.dirty[t].and_then(|d| d.intersect(&rect)) {
+            let at = |texture| wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: r.x, y: r.y, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            };
+            enc.copy_texture_to_texture(
+                at(&self.background),
+                at(target),
+                wgpu::Extent3d { width: r.w, height: r.h, depth_or_array_layers: 1 },
+            );
+        }
+        // Now the target is the background in `rect` except where this arm is drawn; outside
+        // `rect` it is as before (a superset is kept when the rectangle does not cover it all).
+        let drawn = spec.arm_px_bounds(self.width, self.height).and_then(|a| a.intersect(&rect));
+        let before = self.dirty[t].filter(|d| !rect.contains(d));
+        self.dirty[t] = match (before, drawn) {
+            (Some(a), Some(b)) => Some(a.union(&b)),
+            (a, b) => a.or(b),
         };
-        enc.copy_texture_to_texture(
-            at(&self.background),
-            at(target),
-            wgpu::Extent3d { width: rect.w, height: rect.h, depth_or_array_layers: 1 },
-        );
+        if noisy {
+            // The noise pass overwrites the frame inside `rect`.
+            self.dirty[0] = Some(self.dirty[0].map_or(rect, |d| d.union(&rect)));
+        }
         {
             let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group, false);
             p.set_pipeline(&self.shape_pipeline);
@@ -645,6 +689,7 @@ impl Renderer {
     /// Forget the cached background (for benchmarks of the cold path).
     pub fn invalidate_background(&mut self) {
         self.background_for = None;
+        self.dirty = [Some(self.full_rect()); 2];
     }
 
     /// Copy `rect` of the frame texture back to the CPU (rows padded to 256 bytes on the GPU
@@ -698,6 +743,7 @@ impl Renderer {
     /// Render a bare clear of the whole texture (no scene) and read it back: the yardstick round
     /// trip for benchmarks.
     pub fn bare_roundtrip(&mut self, gpu: &Gpu) -> Result<RgbaImage, Error> {
+        self.dirty[0] = Some(self.full_rect());
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("clear") });
         {
             let _pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
