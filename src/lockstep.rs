@@ -6,8 +6,9 @@
 //!
 //! Each run goes through the same calls as alone — [`Stepper`] for the loop, [`Tracking`] for
 //! the tracker — and gets the same pixels (the atlas's windows are the frame's bytes; whole
-//! frames for acquisition go through a [`Renderer`] as alone), so a run's results do not depend
-//! on the batch, its size, or its place in it. A run that ends (its duration, or an error)
+//! frames for acquisition come from the batch's frame texture in the same submission, their
+//! noise added on the CPU, the GPU pass's very bytes), so a run's results do not depend on the
+//! batch, its size, or its place in it. A run that ends (its duration, or an error)
 //! leaves the batch; the others go on.
 
 use std::time::{Duration, Instant};
