@@ -190,42 +190,37 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
 }
 
 /// A rendered sweep's figure: `sweep_rendered_fps`, frames per wall-clock second summed over
-/// `runs` runs of `paper` (10 s simulated each, ψ spread over the circle, no ψ step), stepped in
-/// lock step in batches of `batch` ([`crate::lockstep`]), scenario set-up included, on `jobs`
-/// CPU threads.
-pub fn sweep_figures(
-    gpu: &Gpu,
-    sc: &Scenario,
-    runs: usize,
-    batch: usize,
-    jobs: usize,
-) -> Result<Map<String, Value>, Error> {
-    use crate::lockstep::{Batcher, Lane};
-    use crate::sensor::{FullFrames, RenderedConfig, Tracking};
+/// `runs` runs of `paper` (10 s simulated each, ψ spread over the circle, no ψ step), run as
+/// `sweep` runs them — in lock step, batches of `batch` ([`crate::lockstep`]), scenario set-up
+/// included — on `jobs` CPU threads (no files written).
+pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Result<Map<String, Value>, Error> {
+    use crate::sweep::{Plan, run_batched};
+    let plan = Plan::parse(
+        "bench",
+        &format!(
+            "scenario = \"paper\"\nmeasurement = \"rendered\"\nduration = 10.0\nseeds = 1\n[set]\n\
+             \"camera.psi.events\" = []\n[axes]\n\"camera.psi.initial\" = {{ from = {pi:?}, to = {tau:?}, \
+             steps = {runs}, endpoint = false }}\n",
+            pi = -std::f64::consts::PI,
+            tau = std::f64::consts::PI,
+        ),
+    )?;
+    let base = crate::scenario::Base::read(&plan.scenario)?;
+    let frames_per_run = base.with(&plan.overrides(0))?.timing().frames();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))
         .build()
         .map_err(|e| Error::Runtime(format!("thread pool: {e}")))?;
-    let mut batcher = Batcher::new(gpu, batch)?;
+    let mut batcher = crate::lockstep::Batcher::new(gpu, batch)?;
+    let indices: Vec<u64> = (0..plan.runs()).collect();
     let start = Instant::now();
     let mut frames = 0u64;
-    for chunk in (0..runs).collect::<Vec<_>>().chunks(batch) {
-        let mut models = chunk
-            .iter()
-            .map(|&k| {
-                let mut sc = sc.clone();
-                sc.duration = 10.0;
-                sc.camera.psi.initial = -std::f64::consts::PI + std::f64::consts::TAU * k as f64 / runs as f64;
-                sc.camera.psi.events.clear();
-                let t = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
-                Ok((sc.model()?, t))
-            })
-            .collect::<Result<Vec<_>, Error>>()?;
-        let mut lanes: Vec<_> =
-            models.iter_mut().map(|(m, t)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone())).collect();
-        batcher.run(&mut lanes, &pool)?;
-        for lane in lanes {
-            frames += lane.finish().0?.frames;
+    for chunk in indices.chunks(batch) {
+        for row in run_batched(&plan, &base, &mut batcher, &pool, chunk) {
+            if let Some(e) = row.error {
+                return Err(Error::Runtime(format!("bench sweep, run {}: {e}", row.index)));
+            }
+            frames += frames_per_run;
         }
     }
     let mut m = Map::new();
@@ -246,7 +241,7 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     m.extend(tracker_figures(gpu, &sc, iters)?);
     m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
-    m.extend(sweep_figures(gpu, &sc, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
+    m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
     if let (Some(fps), Some(bare)) = (m["loop_rendered_fps"].as_f64(), m["bare_roundtrip_us"].as_f64()) {
         m.insert("loop_frame_over_bare".into(), json!(1e6 / fps / bare));
         // The round trips a single run's loop makes per bare round trip's time (target ≥ 2).

@@ -179,12 +179,18 @@ impl Gpu {
             Ok(Ok(())) => {}
             _ => return Err(Error::Runtime("GPU buffer mapping failed".into())),
         }
-        {
-            let view = slice.get_mapped_range().map_err(|e| Error::Runtime(format!("GPU buffer mapping: {e}")))?;
-            out.clear();
-            out.extend_from_slice(&view);
-        }
-        buffer.unmap();
-        Ok(())
+        take_mapped(buffer, size, out)
     }
+}
+
+/// Copy the first `size` bytes of a mapped buffer into `out` and unmap it.
+pub fn take_mapped(buffer: &wgpu::Buffer, size: u64, out: &mut Vec<u8>) -> Result<(), Error> {
+    {
+        let view =
+            buffer.slice(..size).get_mapped_range().map_err(|e| Error::Runtime(format!("GPU buffer mapping: {e}")))?;
+        out.clear();
+        out.extend_from_slice(&view);
+    }
+    buffer.unmap();
+    Ok(())
 }

@@ -80,23 +80,24 @@ pub struct Batcher<'g> {
     slots: usize,
 }
 
-/// What a lane does this frame: the sample, and what is rendered for it (without noise).
+/// What a lane does this frame: the sample, what is rendered for it (without noise), and
+/// whether that is a whole frame to acquire in (else the tracker's window, which may be as
+/// large as a small frame).
 struct Work {
     sample: Sample,
     job: WindowJob,
+    whole: bool,
 }
 
-/// The render of a plan, without its noise (added on the CPU, the GPU pass's very bytes).
-fn job(slot: usize, plan: &FramePlan, size: [u32; 2]) -> WindowJob {
-    let (spec, rect) = match *plan {
-        FramePlan::Window { spec, rect } => (spec, rect),
-        FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w: size[0], h: size[1] }),
-    };
-    WindowJob { slot, spec: FrameSpec { noise_sigma: 0.0, ..spec }, rect }
-}
-
-fn whole(job: &WindowJob, size: [u32; 2]) -> bool {
-    job.rect.x == 0 && job.rect.y == 0 && job.rect.w == size[0] && job.rect.h == size[1]
+impl Work {
+    /// The render of `plan`, without its noise (added on the CPU, the GPU pass's very bytes).
+    fn new(sample: Sample, slot: usize, plan: &FramePlan, size: [u32; 2]) -> Self {
+        let (spec, rect, whole) = match *plan {
+            FramePlan::Window { spec, rect } => (spec, rect, false),
+            FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w: size[0], h: size[1] }, true),
+        };
+        Work { sample, job: WindowJob { slot, spec: FrameSpec { noise_sigma: 0.0, ..spec }, rect }, whole }
+    }
 }
 
 /// Half of the lanes of one frame size and their atlas.
@@ -124,9 +125,9 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
             };
             match lane.tracking.plan(&sample) {
                 Ok(plan) => {
-                    let job = job(slot, &plan, self.size);
-                    jobs.push(job);
-                    *w = Some(Work { sample, job });
+                    let work = Work::new(sample, slot, &plan, self.size);
+                    jobs.push(work.job);
+                    *w = Some(work);
                 }
                 Err(e) => lane.end(started, Some(e)),
             }
@@ -146,13 +147,13 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
             return Ok(());
         }
         self.atlas.wait(gpu)?;
-        let (atlas, size) = (&*self.atlas, self.size);
+        let atlas = &*self.atlas;
         pool.install(|| {
             self.lanes.par_iter_mut().zip(self.work.par_iter_mut()).for_each(|(lane, w)| {
-                let Some(Work { sample, job }) = w.take() else { return };
+                let Some(Work { sample, job, whole }) = w.take() else { return };
                 let measured = atlas.window(&job).and_then(|mut px| {
                     let noisy = FrameSpec { noise_sigma: lane.tracking.config().noise_sigma, ..job.spec };
-                    if whole(&job, size) {
+                    if whole {
                         crate::render::add_noise(&mut px, (0, 0), &noisy);
                         lane.tracking.full(&px)
                     } else {
@@ -206,13 +207,10 @@ impl<'g> Batcher<'g> {
             let make = || WindowBatch::new(self.gpu, frame, (window, window), half);
             self.atlases = Some((frame, window, [make()?, make()?]));
         }
+        // A slot's cached background is keyed by everything it depends on, so a new run in
+        // the slot re-renders it only if its camera differs.
         match &mut self.atlases {
-            Some((_, _, a)) => {
-                for b in a.iter_mut() {
-                    (0..b.slots()).for_each(|s| b.release(s));
-                }
-                Ok(a)
-            }
+            Some((_, _, a)) => Ok(a),
             None => Err(Error::Runtime("batch: no atlas".into())),
         }
     }

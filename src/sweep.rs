@@ -381,59 +381,46 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
     row(plan, i, result, started.elapsed().as_secs_f64())
 }
 
-/// Run plan runs `batch` (rendered) in lock step, their windows in one GPU submission a frame
-/// ([`crate::lockstep`]); the rows are the ones [`run_one`] gives, but for the wall time (the
+/// Run plan runs `batch` (rendered; at most the batcher's slots) in lock step, their windows in one GPU submission a frame
+/// ([`crate::lockstep`]); the rows are the ones a run on its own gives, but for the wall time (the
 /// time from the batch's start to the run's end).
-fn run_batched(
+pub fn run_batched(
     plan: &Plan,
     base: &Base,
     batcher: &mut Batcher<'_>,
     pool: &rayon::ThreadPool,
     batch: &[u64],
 ) -> Vec<RunRow> {
-    let started = Instant::now();
     let gpu = batcher.gpu();
-    let prepared: Vec<Result<(Model, Tracking), Error>> = batch
+    let mut prepared: Vec<Result<(Model, Tracking), Error>> = batch
         .iter()
         .map(|&i| {
             let sc: Scenario = base.with(&plan.overrides(i))?;
-            let model = sc.model()?;
             let tracking = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
-            Ok((model, tracking))
+            Ok((sc.model()?, tracking))
         })
         .collect();
-    let mut results: Vec<Option<(Result<Outcome, Error>, f64)>> = Vec::with_capacity(batch.len());
-    let mut models = Vec::new();
-    for p in prepared {
-        match p {
-            Ok(m) => {
-                models.push(m);
-                results.push(None);
-            }
-            Err(e) => results.push(Some((Err(e), started.elapsed().as_secs_f64()))),
-        }
-    }
-    let mut lanes: Vec<Lane<'_, _>> = models
+    let mut lanes: Vec<Lane<'_, _>> = prepared
         .iter_mut()
+        .filter_map(|p| p.as_mut().ok())
         .map(|(m, tracking)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
         .collect();
-    let gpu_error = batcher.run(&mut lanes, pool).err();
-    let mut ended = lanes.into_iter().map(Lane::finish);
-    for r in results.iter_mut().filter(|r| r.is_none()) {
-        let (res, wall) =
-            ended.next().unwrap_or((Err(Error::Runtime("batch: run missing".into())), Default::default()));
-        let res = match (&gpu_error, res) {
-            (Some(e), _) => Err(Error::Runtime(e.to_string())),
-            (None, r) => r.map(|r| outcome(&r)),
-        };
-        *r = Some((res, wall.as_secs_f64()));
-    }
+    let gpu_error = batcher.run(&mut lanes, pool).err().map(|e| e.to_string());
+    // The lanes' ends, in the order of the runs that became lanes.
+    let mut ended = lanes.into_iter().map(Lane::finish).collect::<Vec<_>>().into_iter();
     batch
         .iter()
-        .zip(results)
-        .map(|(&i, r)| {
-            let (res, wall) = r.unwrap_or((Err(Error::Runtime("batch: run missing".into())), 0.0));
-            row(plan, i, res, wall)
+        .zip(prepared)
+        .map(|(&i, p)| {
+            let (res, wall) = match p.map(|_| ended.next()) {
+                Err(e) => (Err(e), Default::default()),
+                Ok(None) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
+                Ok(Some((r, wall))) => match &gpu_error {
+                    Some(e) => (Err(Error::Runtime(e.clone())), wall),
+                    None => (r.map(|r| outcome(&r)), wall),
+                },
+            };
+            row(plan, i, res, wall.as_secs_f64())
         })
         .collect()
 }

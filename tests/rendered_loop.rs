@@ -326,3 +326,56 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
         }
     }
 }
+
+/// The tracker's window may be as large as the frame (a square frame, window = its side): the
+/// batched run's log is still the lone run's.
+#[test]
+fn batched_window_as_large_as_the_frame() {
+    use smc_servo::lockstep::{Batcher, Lane};
+    use smc_servo::output::LogRow;
+    use smc_servo::sensor::Tracking;
+    use std::sync::{Arc, Mutex};
+    let Some(gpu) = common::gpu_for("batched_window_as_large_as_the_frame", BackendChoice::Auto) else { return };
+    let o: Vec<String> =
+        ["duration=3", "camera.width=480", "camera.height=480", "tracker.window=480"].map(String::from).to_vec();
+    let sc = scenario::Base::read("paper").unwrap().with(&o).unwrap();
+    let csv = |rows: &[LogRow]| {
+        let mut s = String::new();
+        rows.iter().for_each(|r| {
+            r.write_csv(&mut s);
+            s.push('\n');
+        });
+        s
+    };
+    let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
+    let m = sc.model().unwrap();
+    let mut c = m.controller;
+    let (mut rows, mut statuses) = (Vec::new(), Vec::new());
+    let mut sensor = RenderedSensor::new(&gpu, cfg).unwrap();
+    sim::run(
+        &m.timing,
+        &m.plant,
+        &mut c,
+        &mut sensor,
+        &mut |r: &FrameRecord| {
+            rows.push(LogRow::from_record(r));
+            statuses.push(r.measurement.status);
+            Ok(())
+        },
+        None,
+    )
+    .unwrap();
+    assert!(statuses.iter().skip(1).all(|s| *s == TrackStatus::Ok), "the lone run tracks in its window: {statuses:?}");
+    let mut m = sc.model().unwrap();
+    let log: Arc<Mutex<Vec<LogRow>>> = Arc::default();
+    let l2 = log.clone();
+    let lane = Lane::new(&m.timing, &m.plant, m.controller.as_mut(), Tracking::new(cfg).unwrap()).observed_by(
+        Box::new(move |r: &FrameRecord| {
+            l2.lock().unwrap().push(LogRow::from_record(r));
+            Ok(())
+        }),
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    Batcher::new(&gpu, 2).unwrap().run(&mut [lane], &pool).unwrap();
+    assert!(csv(&log.lock().unwrap()) == csv(&rows), "the batched log differs from the lone run's");
+}

@@ -10,7 +10,9 @@
 
 use image::RgbaImage;
 
-use super::{BackgroundKey, FrameSpec, MAX_SHAPES, PLATE, Pipelines, Shape, Uniforms, begin_pass, padded_row_bytes};
+use super::{
+    BackgroundKey, FrameSpec, MAX_SHAPES, Pipelines, Shape, Uniforms, background_pass, begin_pass, padded_row_bytes,
+};
 use crate::Error;
 use crate::gpu::Gpu;
 use crate::rect::Rect;
@@ -195,13 +197,6 @@ impl WindowBatch {
         ((s % self.cols) * self.slot_size.0, (s / self.cols) * self.slot_size.1)
     }
 
-    /// Forget slot `slot`'s background (a new run takes the slot).
-    pub fn release(&mut self, slot: usize) {
-        if let Some(b) = self.background_for.get_mut(slot) {
-            *b = None;
-        }
-    }
-
     fn check(&self, job: &WindowJob) -> Result<(), Error> {
         let r = job.rect;
         let (fw, fh) = self.frame;
@@ -248,11 +243,9 @@ impl WindowBatch {
             let mut enc =
                 gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch bg") });
             {
-                let plate = PLATE as f64;
-                let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
                 let full = Rect { x: 0, y: 0, w: self.frame.0, h: self.frame.1 };
-                let mut p = begin_pass(&mut enc, &self.background_views[job.slot], clear, full, &self.group, true);
-                p.set_bind_group(0, &self.group, &[u_at as u32]);
+                let view = &self.background_views[job.slot];
+                let mut p = background_pass(&mut enc, view, full, &self.group, Some(u_at as u32));
                 p.set_pipeline(&self.pipelines.shape);
                 p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
                 p.draw(0..6, 0..bg.len() as u32);
@@ -413,14 +406,7 @@ impl WindowBatch {
             (self.large_readback.as_ref(), p.large_bytes, &mut self.large_scratch),
         ] {
             if let (Some(buf), true) = (buf, bytes > 0) {
-                let slice = buf.slice(..bytes);
-                {
-                    let view =
-                        slice.get_mapped_range().map_err(|e| Error::Runtime(format!("GPU buffer mapping: {e}")))?;
-                    out.clear();
-                    out.extend_from_slice(&view);
-                }
-                buf.unmap();
+                crate::gpu::take_mapped(buf, bytes, out)?;
             }
         }
         Ok(())

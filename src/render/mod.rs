@@ -354,6 +354,24 @@ fn begin_pass<'a>(
     p
 }
 
+/// A pass that clears `view` (inside `rect`) to the plate's grey, for the background's shapes;
+/// `dynamic`: the camera's offset in a dynamic uniform buffer.
+fn background_pass<'a>(
+    enc: &'a mut wgpu::CommandEncoder,
+    view: &'a wgpu::TextureView,
+    rect: Rect,
+    bind_group: &'a wgpu::BindGroup,
+    dynamic: Option<u32>,
+) -> wgpu::RenderPass<'a> {
+    let plate = PLATE as f64;
+    let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
+    let mut p = begin_pass(enc, view, clear, rect, bind_group, dynamic.is_some());
+    if let Some(offset) = dynamic {
+        p.set_bind_group(0, bind_group, &[offset]);
+    }
+    p
+}
+
 /// Bytes per row of a `width`-pixel RGBA8 copy, padded to wgpu's 256-byte alignment.
 pub fn padded_row_bytes(width: u32) -> u32 {
     (width * 4).div_ceil(ROW_ALIGN) * ROW_ALIGN
@@ -444,52 +462,43 @@ impl Pipelines {
             step_mode: wgpu::VertexStepMode::Instance,
             attributes: &attributes,
         };
-        let target =
-            |blend| [Some(wgpu::ColorTargetState { format: FORMAT, blend, write_mask: wgpu::ColorWrites::ALL })];
-        let shape_targets = target(Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING));
-        let shape_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("shapes"),
-            layout: Some(&pipeline_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_shape"),
-                compilation_options: Default::default(),
-                buffers: &[Some(instance_layout)],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_shape"),
-                compilation_options: Default::default(),
-                targets: &shape_targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let noise_targets = target(None);
-        let noise_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("noise"),
-            layout: Some(&noise_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_fullscreen"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_noise"),
-                compilation_options: Default::default(),
-                targets: &noise_targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        // The two pipelines differ in their entry points, vertex input, layout and blending.
+        let pipeline = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some(vs),
+                    compilation_options: Default::default(),
+                    buffers,
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: None,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: FORMAT,
+                        blend,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let shape_pipeline = pipeline(
+            "shapes",
+            &pipeline_layout,
+            "vs_shape",
+            "fs_shape",
+            &[Some(instance_layout)],
+            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+        );
+        let noise_pipeline = pipeline("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None);
         Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout }
     }
 }
@@ -632,11 +641,10 @@ impl Renderer {
             let mut bg = spec.background_shapes(self.width, self.height)?;
             bg.truncate(MAX_SHAPES - arm.len());
             gpu.queue.write_buffer(&self.shapes, arm_bytes.len() as u64, bytemuck::cast_slice(&bg));
-            let plate = PLATE as f64;
-            let clear = wgpu::LoadOp::Clear(wgpu::Color { r: plate, g: plate, b: plate, a: 1.0 });
-            let mut p = begin_pass(enc, &self.background_view, clear, self.full_rect(), &self.bind_group, false);
+            let shapes = self.shapes.slice(arm_bytes.len() as u64..);
+            let mut p = background_pass(enc, &self.background_view, self.full_rect(), &self.bind_group, None);
             p.set_pipeline(&self.shape_pipeline);
-            p.set_vertex_buffer(0, self.shapes.slice(arm_bytes.len() as u64..));
+            p.set_vertex_buffer(0, shapes);
             p.draw(0..6, 0..bg.len() as u32);
             drop(p);
             self.background_for = Some(key);
@@ -813,26 +821,7 @@ fn pcg(v: u32) -> u32 {
 /// can be rendered clean, read back and made noisy on the CPU (cheaper than a GPU pass over a
 /// small window on CPU drivers).
 pub fn add_noise(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec) {
-    if spec.noise_sigma <= 0.0 {
-        return;
-    }
-    let table = normal_table();
-    let key = spec.noise_key();
-    let sigma = spec.noise_sigma as f32;
-    let w = img.width() as usize;
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2");
-    for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
-        let y = origin.1 + r as u32;
-        #[allow(unused_mut)]
-        let mut done = 0;
-        #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: AVX2 was detected.
-            done = unsafe { noise_row_avx2(row, origin.0, y, key, sigma, table) };
-        }
-        noise_row_scalar(&mut row[done * 4..], origin.0 + done as u32, y, key, sigma, table);
-    }
+    add_noise_rows(img, origin, spec, |row| Some((0, row.len() / 4)));
 }
 
 /// The largest |noise| in grey levels that σ can give a channel: max over the quantile table
@@ -851,30 +840,43 @@ pub fn noise_bound(sigma: f64) -> i32 {
 /// moments — are exactly those of the fully noisy window; the other pixels' bytes are not.
 /// Noise is added over each row's span from its first to its last pixel that may count.
 pub fn add_noise_for_tracking(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec, tau: u8, bound: i32) {
+    let floor = tau as i32 - 2 * bound;
+    let may_count = |p: &[u8]| p[0] as i32 - (p[1].max(p[2]) as i32) > floor;
+    add_noise_rows(img, origin, spec, |row| {
+        let first = row.chunks_exact(4).position(may_count)?;
+        Some((first, row.chunks_exact(4).rposition(may_count).unwrap_or(first) + 1))
+    });
+}
+
+/// The noise of `spec` on each row's pixel span `span(row)` (start, end; None: none), AVX2
+/// where the CPU has it, the scalar kernel for the rest.
+fn add_noise_rows(
+    img: &mut RgbaImage,
+    origin: (u32, u32),
+    spec: &FrameSpec,
+    span: impl Fn(&[u8]) -> Option<(usize, usize)>,
+) {
     if spec.noise_sigma <= 0.0 {
         return;
     }
-    let floor = tau as i32 - 2 * bound;
     let table = normal_table();
     let key = spec.noise_key();
     let sigma = spec.noise_sigma as f32;
     let w = img.width() as usize;
     #[cfg(target_arch = "x86_64")]
     let avx2 = std::arch::is_x86_feature_detected!("avx2");
-    let may_count = |p: &[u8]| p[0] as i32 - (p[1].max(p[2]) as i32) > floor;
     for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
-        let Some(first) = row.chunks_exact(4).position(may_count) else { continue };
-        let last = row.chunks_exact(4).rposition(may_count).unwrap_or(first);
-        let span = &mut row[first * 4..(last + 1) * 4];
+        let Some((first, end)) = span(row) else { continue };
+        let part = &mut row[first * 4..end * 4];
         let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
         #[allow(unused_mut)]
         let mut done = 0;
         #[cfg(target_arch = "x86_64")]
         if avx2 {
             // SAFETY: AVX2 was detected.
-            done = unsafe { noise_row_avx2(span, x0, y, key, sigma, table) };
+            done = unsafe { noise_row_avx2(part, x0, y, key, sigma, table) };
         }
-        noise_row_scalar(&mut span[done * 4..], x0 + done as u32, y, key, sigma, table);
+        noise_row_scalar(&mut part[done * 4..], x0 + done as u32, y, key, sigma, table);
     }
 }
 
