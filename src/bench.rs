@@ -132,19 +132,24 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     Ok(m)
 }
 
-/// The whole loop's figures on the `paper` scenario (10 s simulated, 301 frames, median of
-/// `runs`): `loop_rendered_fps` (render window + track + control, no dump), `loop_dump_fps`
+/// The whole loop's figures on the `paper` scenario (its 40 s, 1 201 frames — 10 s for the
+/// dump —, median of `runs`): `loop_rendered_fps` (render window + track + control, no dump), `loop_dump_fps`
 /// (whole frames rendered, read back and written as PNG by the encoder threads),
+/// `loop_pipelined_fps` (as `loop_rendered_fps`, the next frame rendered while this one is
+/// tracked and controlled: what `run` does),
 /// `loop_ideal_fps` (ideal measurement). Frames per wall-clock second.
 pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String, Value>, Error> {
     use crate::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor};
     use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
-    let mut sc = sc.clone();
-    sc.duration = 10.0;
-    let timing = sc.timing();
-    let frames = timing.frames() as f64;
     let tmp = std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()));
     let once = |mode: u8| -> Result<f64, Error> {
+        let mut sc = sc.clone();
+        // (A dump of 10 s already takes seconds.)
+        if mode == 2 {
+            sc.duration = 10.0;
+        }
+        let timing = sc.timing();
+        let frames = timing.frames() as f64;
         let model = sc.model()?;
         let mut c = model.controller;
         let slot: FrameSlot = Default::default();
@@ -154,7 +159,8 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
                 let full = if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never };
                 Box::new(
                     RenderedSensor::new(gpu, RenderedConfig::from_scenario(&sc, gpu, full))?
-                        .with_frame_slot(slot.clone()),
+                        .with_frame_slot(slot.clone())
+                        .with_look_ahead(mode == 3)?,
                 )
             }
         };
@@ -180,11 +186,13 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
     };
     let ideal = median(0)?;
     let rendered = median(1)?;
+    let pipelined = median(3)?;
     let dump = median(2);
     let _ = std::fs::remove_dir_all(&tmp);
     let mut m = Map::new();
     m.insert("loop_ideal_fps".into(), json!(ideal));
     m.insert("loop_rendered_fps".into(), json!(rendered));
+    m.insert("loop_pipelined_fps".into(), json!(pipelined));
     m.insert("loop_dump_fps".into(), json!(dump?));
     Ok(m)
 }
@@ -231,9 +239,11 @@ pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Resul
 }
 
 /// Every figure of `smc-servo bench` on the `paper` scenario, measured in this process: the
-/// renderer's, the tracker's and the loop's, and `loop_frame_over_bare`, a rendered loop frame
-/// against the naive full-frame round trip (target ≤ 0.5), the batched rendered sweep and its
-/// ratio to the single run (`sweep_rendered_over_loop`). `quick`: fewer repetitions.
+/// renderer's, the tracker's and the loop's, and their ratios measured in the same run:
+/// `loop_frame_over_bare` (a rendered loop frame against the naive full-frame round trip),
+/// `loop_over_bare_rate` (pipelined loop frames per bare round trip), `pipelined_over_loop`,
+/// the batched rendered sweep against the single run unpipelined and pipelined
+/// (`sweep_rendered_over_loop`, `sweep_rendered_over_pipelined`). `quick`: fewer repetitions.
 pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> {
     let sc = crate::scenario::builtin("paper")?;
     let iters = if quick { 30 } else { 300 };
@@ -242,14 +252,24 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
-    if let (Some(fps), Some(bare)) = (m["loop_rendered_fps"].as_f64(), m["bare_roundtrip_us"].as_f64()) {
-        m.insert("loop_frame_over_bare".into(), json!(1e6 / fps / bare));
-        // The round trips a single run's loop makes per bare round trip's time (target ≥ 2).
-        m.insert("loop_over_bare_rate".into(), json!(fps * bare / 1e6));
+    let fig = |k: &str| m.get(k).and_then(Value::as_f64);
+    let mut ratios = Map::new();
+    if let (Some(fps), Some(piped), Some(bare)) =
+        (fig("loop_rendered_fps"), fig("loop_pipelined_fps"), fig("bare_roundtrip_us"))
+    {
+        ratios.insert("loop_frame_over_bare".into(), json!(1e6 / fps / bare));
+        // The frames the single run (as `run` makes it: pipelined) renders, tracks and
+        // controls per bare round trip's time (target ≥ 2).
+        ratios.insert("loop_over_bare_rate".into(), json!(piped * bare / 1e6));
+        ratios.insert("pipelined_over_loop".into(), json!(piped / fps));
     }
-    if let (Some(sweep), Some(fps)) = (m["sweep_rendered_fps"].as_f64(), m["loop_rendered_fps"].as_f64()) {
-        m.insert("sweep_rendered_over_loop".into(), json!(sweep / fps));
+    if let (Some(sweep), Some(fps), Some(piped)) =
+        (fig("sweep_rendered_fps"), fig("loop_rendered_fps"), fig("loop_pipelined_fps"))
+    {
+        ratios.insert("sweep_rendered_over_loop".into(), json!(sweep / fps));
+        ratios.insert("sweep_rendered_over_pipelined".into(), json!(sweep / piped));
     }
+    m.extend(ratios);
     Ok(m)
 }
 

@@ -88,6 +88,10 @@ pub struct RunArgs {
     /// Write animation.gif: the run at about 10 frames/s with the trajectories drawn over it.
     #[arg(long)]
     pub animation: bool,
+    /// Render each frame only after the one before is tracked (by default the next frame's
+    /// render starts first when the latency is at least one frame; the results are the same).
+    #[arg(long)]
+    pub no_look_ahead: bool,
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,

@@ -99,6 +99,9 @@ pub struct RunRequest {
     pub dump_frames: bool,
     /// Write `animation.gif`.
     pub animation: bool,
+    /// Render the next frame while this one is tracked, where the latency allows
+    /// ([`RenderedSensor::with_look_ahead`]; the same results either way).
+    pub look_ahead: bool,
 }
 
 impl RunRequest {
@@ -113,6 +116,7 @@ impl RunRequest {
             backend: BackendChoice::Auto,
             dump_frames: false,
             animation: false,
+            look_ahead: true,
         })
     }
 }
@@ -175,7 +179,7 @@ pub fn run(
     let anim_every = ((timing.fps / 10.0).round() as u64).max(1);
     let slot: FrameSlot = Arc::new(Mutex::new(None));
     let mut extra = serde_json::Map::new();
-    let mut sensor: Box<dyn Sensor + '_> = match &gpu {
+    let (mut rendered, mut ideal) = match &gpu {
         Some(gpu) => {
             let full = match (req.dump_frames, req.animation) {
                 (true, _) => FullFrames::Every(1),
@@ -184,9 +188,14 @@ pub fn run(
             };
             let s = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, full))?;
             extra.extend(s.report());
-            Box::new(s.with_frame_slot(slot.clone()))
+            (Some(s.with_frame_slot(slot.clone()).with_look_ahead(req.look_ahead)?), None)
         }
-        None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
+        None => (None, Some(IdealSensor::new(model.measurement_sigma, model.seed))),
+    };
+    let sensor: &mut dyn Sensor = match (&mut rendered, &mut ideal) {
+        (Some(r), _) => r,
+        (None, Some(i)) => i,
+        (None, None) => return Err(Error::Runtime("no sensor".into())),
     };
     let size = [sc.camera.width, sc.camera.height];
     let mut obs = RunObserver {
@@ -208,7 +217,8 @@ pub fn run(
     };
     let mut controller = model.controller;
     let started = Instant::now();
-    let result = sim::run(&timing, model.plant.as_plant(), &mut controller, sensor.as_mut(), &mut obs, stop);
+    let sensor_name = sensor.name().to_string();
+    let result = sim::run(&timing, model.plant.as_plant(), &mut controller, sensor, &mut obs, stop);
     // Finish the writers whatever happened, so files are whole.
     let dumped = obs.dumper.take().map(|d| d.finish()).transpose();
     let anim_frames = obs.animation.take().map(|(a, _)| a.finish()).transpose();
@@ -225,6 +235,10 @@ pub fn run(
             extra.insert("plant".into(), json!(sc.plant.kind()));
         }
     }
+    if let Some((hits, misses)) = rendered.as_ref().and_then(|r| r.look_ahead_counts()) {
+        // Frames whose render was started while the one before was tracked, and the others.
+        extra.insert("look_ahead".into(), json!({ "frames": hits, "missed": misses }));
+    }
     if let Some(d) = dumped? {
         extra.insert("frames_dumped".into(), json!(d));
     }
@@ -234,7 +248,7 @@ pub fn run(
     let label = RunLabel {
         scenario: sc.name.clone(),
         seed: sc.seed,
-        measurement: sensor.name().into(),
+        measurement: sensor_name,
         controller: controller.name().into(),
     };
     let summary = Summary::from_run(label, &res, timing.period(), wall, extra);

@@ -98,6 +98,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
         backend: BackendChoice::resolve(a.backend.as_deref())?,
         dump_frames: a.dump_frames,
         animation: a.animation,
+        look_ahead: !a.no_look_ahead,
     };
     let window_only = req.measurement == MeasurementKind::Rendered && !req.dump_frames && !req.animation;
     if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {

@@ -29,6 +29,13 @@ impl Rect {
         Rect { x: x0, y: y0, w: x1 - x0, h: y1 - y0 }
     }
 
+    /// This rectangle with `m` more pixels on each side, cut to a `w`×`h` frame.
+    pub fn grown_within(&self, m: u32, w: u32, h: u32) -> Rect {
+        let (x0, y0) = (self.x.saturating_sub(m), self.y.saturating_sub(m));
+        let (x1, y1) = ((self.x + self.w + m).min(w), (self.y + self.h + m).min(h));
+        Rect { x: x0, y: y0, w: x1.saturating_sub(x0), h: y1.saturating_sub(y0) }
+    }
+
     /// Whether every pixel of `o` is in this one.
     pub fn contains(&self, o: &Rect) -> bool {
         o.x >= self.x && o.y >= self.y && o.x + o.w <= self.x + self.w && o.y + o.h <= self.y + self.h
@@ -47,5 +54,7 @@ mod tests {
         assert_eq!(a.union(&b), Rect { x: 10, y: 5, w: 25, h: 15 });
         assert_eq!(a.intersect(&Rect { x: 30, y: 10, w: 5, h: 5 }), None);
         assert!(a.contains(&Rect { x: 12, y: 12, w: 3, h: 3 }) && !a.contains(&b));
+        assert_eq!(a.grown_within(4, 100, 100), Rect { x: 6, y: 6, w: 28, h: 18 });
+        assert_eq!(a.grown_within(15, 40, 22), Rect { x: 0, y: 0, w: 40, h: 22 });
     }
 }

@@ -15,7 +15,7 @@ use crate::Error;
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
 use crate::rect::Rect;
-use crate::render::{FrameSpec, Renderer, SceneLook, WholeFrame};
+use crate::render::{FrameSpec, Renderer, SceneLook, WholeFrame, WindowBatch, WindowJob};
 use crate::scenario::TrackerPathChoice;
 use crate::sim::{Measurement, Sample, Sensor, TrackStatus};
 use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig, moments_cpu};
@@ -151,9 +151,8 @@ impl Tracking {
         &self.cfg
     }
 
-    /// What to render for `sample`: the window when the tracker has one and nobody wants the
-    /// whole frame, else the whole frame.
-    pub fn plan(&self, sample: &Sample) -> Result<FramePlan, Error> {
+    /// The frame to render for `sample`, noise included.
+    pub fn spec(&self, sample: &Sample) -> Result<FrameSpec, Error> {
         let Some(view) = sample.truth.camera else {
             return Err(Error::Input("rendered measurement needs a plant seen by a camera (the visual servo)".into()));
         };
@@ -162,6 +161,13 @@ impl Tracking {
         spec.noise_sigma = self.cfg.noise_sigma;
         spec.seed = self.cfg.seed;
         spec.frame = sample.frame;
+        Ok(spec)
+    }
+
+    /// What to render for `sample`: the window when the tracker has one and nobody wants the
+    /// whole frame, else the whole frame.
+    pub fn plan(&self, sample: &Sample) -> Result<FramePlan, Error> {
+        let spec = self.spec(sample)?;
         let want_full = match self.cfg.full {
             FullFrames::Never => false,
             FullFrames::Every(k) => sample.frame.is_multiple_of(k.max(1)),
@@ -211,6 +217,24 @@ pub struct RenderedSensor<'g> {
     renderer: Renderer,
     gpu_moments: Option<GpuMoments>,
     frames: Option<FrameSlot>,
+    ahead: Option<LookAhead>,
+}
+
+/// Pixels the look-ahead window extends past this frame's window on each side: the next
+/// window (centred on this frame's centroid) must fall inside it, so this bounds the disc's
+/// image motion per frame that the look-ahead covers (the paper's runs move ≤ 3 px a frame).
+pub const LOOK_AHEAD_MARGIN: u32 = 16;
+
+/// The next frame's window, rendered while this frame is tracked and controlled: two one-slot
+/// batches taking turns, so that one renders while the other's pixels are read.
+struct LookAhead {
+    batches: [WindowBatch; 2],
+    /// What the batch `turn` is rendering: its job (the frame, noise-free, and the grown window).
+    in_flight: Option<(usize, WindowJob)>,
+    turn: usize,
+    /// Frames measured from a look-ahead render, and frames it missed (rendered anew).
+    hits: u64,
+    misses: u64,
 }
 
 impl<'g> RenderedSensor<'g> {
@@ -221,7 +245,47 @@ impl<'g> RenderedSensor<'g> {
             TrackerPath::Gpu => Some(GpuMoments::new(gpu, renderer.texture())?),
             TrackerPath::Cpu => None,
         };
-        Ok(RenderedSensor { gpu, tracking: Tracking::new(cfg)?, renderer, gpu_moments, frames: None })
+        Ok(RenderedSensor { gpu, tracking: Tracking::new(cfg)?, renderer, gpu_moments, frames: None, ahead: None })
+    }
+
+    /// Render the next frame's window while this one is tracked ([`Sensor::measure_ahead`]),
+    /// when the loop can say what the next sample is (latency ≥ one period), the CPU moments
+    /// are in use and no whole frames are wanted. The measurements are those without it: a
+    /// look-ahead render is used only if its frame is the real next frame and its window
+    /// holds the real next window; otherwise that frame is rendered as usual.
+    pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
+        let cfg = &self.tracking.cfg;
+        self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never {
+            let frame = (cfg.size[0], cfg.size[1]);
+            let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;
+            let slot = (n.min(frame.0), n.min(frame.1));
+            let batch = || WindowBatch::new(self.gpu, frame, slot, 1);
+            Some(LookAhead { batches: [batch()?, batch()?], in_flight: None, turn: 0, hits: 0, misses: 0 })
+        } else {
+            None
+        };
+        Ok(self)
+    }
+
+    /// Frames measured from a look-ahead render and frames it missed, if it is on.
+    pub fn look_ahead_counts(&self) -> Option<(u64, u64)> {
+        self.ahead.as_ref().map(|a| (a.hits, a.misses))
+    }
+
+    /// Start rendering `next`'s frame, noise-free, over `around` grown by the margin.
+    fn start_ahead(&mut self, next: &Sample, around: Rect) -> Result<(), Error> {
+        let Some(a) = self.ahead.as_mut() else { return Ok(()) };
+        let spec = self.tracking.spec(next)?;
+        let [w, h] = self.tracking.cfg.size;
+        let job = WindowJob {
+            slot: 0,
+            spec: FrameSpec { noise_sigma: 0.0, ..spec },
+            rect: around.grown_within(LOOK_AHEAD_MARGIN, w, h),
+        };
+        a.turn = 1 - a.turn;
+        a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
+        a.in_flight = Some((a.turn, job));
+        Ok(())
     }
 
     /// Leave the whole frames in `slot` (see [`FullFrames`]).
@@ -260,7 +324,60 @@ impl Sensor for RenderedSensor<'_> {
     }
 
     fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error> {
-        match self.tracking.plan(sample)? {
+        let plan = self.tracking.plan(sample)?;
+        self.measure_planned(sample, plan)
+    }
+
+    fn looks_ahead(&self) -> bool {
+        self.ahead.is_some()
+    }
+
+    fn measure_ahead(&mut self, sample: &Sample, next: Option<&Sample>) -> Result<Measurement, Error> {
+        let plan = self.tracking.plan(sample)?;
+        let Some(a) = self.ahead.as_mut() else { return self.measure_planned(sample, plan) };
+        // The look-ahead render is this frame's if it drew this very frame over a window that
+        // holds this frame's window.
+        let hit = match (a.in_flight.take(), &plan) {
+            (Some((b, job)), FramePlan::Window { spec, rect })
+                if job.spec == FrameSpec { noise_sigma: 0.0, ..*spec } && job.rect.contains(rect) =>
+            {
+                Some((b, job, *spec, *rect))
+            }
+            _ => None,
+        };
+        match hit {
+            Some((b, job, spec, rect)) => {
+                a.hits += 1;
+                // The next frame goes in before this one is waited for, so that it renders
+                // while this one is read back, tracked and controlled.
+                if let Some(n) = next {
+                    self.start_ahead(n, rect)?;
+                }
+                let a = self.ahead.as_mut().ok_or_else(|| Error::Runtime("look-ahead dropped".into()))?;
+                a.batches[b].wait(self.gpu)?;
+                let grown = a.batches[b].window(&job)?;
+                let mut win =
+                    image::imageops::crop_imm(&grown, rect.x - job.rect.x, rect.y - job.rect.y, rect.w, rect.h)
+                        .to_image();
+                Ok(self.tracking.clean_window(&spec, rect, &mut win))
+            }
+            None => {
+                a.misses += 1;
+                let m = self.measure_planned(sample, plan)?;
+                // The next window is now known exactly.
+                if let (Some(n), Some(rect)) = (next, self.tracking.tracker.next_window()) {
+                    self.start_ahead(n, rect)?;
+                }
+                Ok(m)
+            }
+        }
+    }
+}
+
+impl RenderedSensor<'_> {
+    /// Measure `sample` as `plan` says, synchronously.
+    fn measure_planned(&mut self, sample: &Sample, plan: FramePlan) -> Result<Measurement, Error> {
+        match plan {
             FramePlan::Window { spec, rect } => match self.gpu_moments.as_mut() {
                 Some(g) => {
                     self.renderer.render(self.gpu, &spec, Some(rect))?;

@@ -379,3 +379,67 @@ fn batched_window_as_large_as_the_frame() {
     Batcher::new(&gpu, 2).unwrap().run(&mut [lane], &pool).unwrap();
     assert!(csv(&log.lock().unwrap()) == csv(&rows), "the batched log differs from the lone run's");
 }
+
+/// Rendering the next frame while this one is tracked (the look-ahead, latency ≥ one period)
+/// changes no byte of the log, on both drivers: in the paper run (a loss and re-acquisition),
+/// with a ψ step at the very time of a switch (so the look-ahead, made before the switch, drew
+/// the old camera), in a fast circle whose disc outruns the look-ahead's margin, and at L < T
+/// (no look-ahead at all).
+#[test]
+fn look_ahead_logs_the_bytes_of_a_plain_run() {
+    use smc_servo::output::LogRow;
+    let base = scenario::Base::read("paper").unwrap();
+    let cases: [(&str, &[&str]); 4] = [
+        ("paper", &["duration=8"]),
+        (
+            "step at a switch",
+            &["duration=6", "camera.psi.events=[{kind=\"after-switch\", switch=1, delay=0.0, to=1.2}]"],
+        ),
+        ("fast", &["duration=4", "reference.radius=110", "reference.omega=9", "camera.psi.events=[]"]),
+        ("short latency", &["duration=3", "timing.latency=0.02"]),
+    ];
+    for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
+        let Some(gpu) = common::gpu_for("look_ahead_logs_the_bytes_of_a_plain_run", backend) else { continue };
+        for (name, o) in cases {
+            let sc = base.with(&o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
+            let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
+            let cfg = RenderedConfig { path: TrackerPath::Cpu, ..cfg };
+            let log = |ahead: bool| {
+                let m = sc.model().unwrap();
+                let mut c = m.controller;
+                let mut sensor = RenderedSensor::new(&gpu, cfg).unwrap().with_look_ahead(ahead).unwrap();
+                let mut csv = String::new();
+                let res = sim::run(
+                    &m.timing,
+                    &m.plant,
+                    &mut c,
+                    &mut sensor,
+                    &mut |r: &FrameRecord| {
+                        LogRow::from_record(r).write_csv(&mut csv);
+                        csv.push('\n');
+                        Ok(())
+                    },
+                    None,
+                )
+                .unwrap();
+                (csv, res.lost_frames, sensor.look_ahead_counts())
+            };
+            let (plain, lost, none) = log(false);
+            let (ahead, _, counts) = log(true);
+            assert_eq!(none, None);
+            assert!(ahead == plain, "{backend:?}, {name}: the look-ahead changed the log");
+            let (hits, misses) = counts.unwrap();
+            let frames = plain.lines().count() as u64;
+            assert_eq!(hits + misses, frames);
+            match name {
+                // Frame 0 and the re-acquisition have no look-ahead.
+                "paper" | "step at a switch" => assert!(
+                    lost >= 1 && misses >= 2 && hits > frames * 9 / 10,
+                    "{backend:?}: {name}: {hits} hits, {misses} misses, {lost} lost"
+                ),
+                "fast" => assert!(misses >= 10 && hits >= 10, "{backend:?}: fast: {hits} hits, {misses} misses"),
+                _ => assert_eq!(hits, 0, "{backend:?}: L < T must not look ahead"),
+            }
+        }
+    }
+}

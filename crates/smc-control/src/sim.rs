@@ -108,6 +108,18 @@ pub trait Sensor {
     fn name(&self) -> &str;
     /// Measure y at this sample.
     fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error>;
+    /// Whether the sensor can use a look-ahead: the next sample before this one is measured
+    /// ([`Sensor::measure_ahead`]). The loop computes it only for sensors that say so.
+    fn looks_ahead(&self) -> bool {
+        false
+    }
+    /// Measure y at `sample`, told what the next sample will probably be (`next`, from
+    /// [`Stepper::peek_next`]) so that work on it may start now. The measurement must be the
+    /// one [`Sensor::measure`] gives: `next` is a hint, to be checked against the real sample.
+    fn measure_ahead(&mut self, sample: &Sample, next: Option<&Sample>) -> Result<Measurement, Error> {
+        let _ = next;
+        self.measure(sample)
+    }
 }
 
 /// The true output plus independent Gaussian noise of σ per component (px for the visual
@@ -316,27 +328,11 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
     /// the plant to the next sample, holding each command from its activation time. Fails if
     /// the state leaves the finite numbers (a finite escape), so no NaN reaches the outputs.
     pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
-        const EPS: f64 = 1e-12;
         let t0 = self.t();
         let t1 = t0 + self.timing.period();
         self.pending.push_back((t0 + self.timing.latency, u));
-        let mut flags = Flags::default();
-        let mut t = t0;
         let ClosedLoop { plant, timing, x, pending, u_now, rk4, .. } = self;
-        while t < t1 - EPS {
-            while pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
-                if let Some((_, u)) = pending.pop_front() {
-                    *u_now = u;
-                }
-            }
-            let seg_end = pending.front().map_or(t1, |(ta, _)| ta.min(t1));
-            let steps = ((seg_end - t) / timing.inner_step - EPS).ceil().max(1.0) as usize;
-            let h = (seg_end - t) / steps as f64;
-            for i in 0..steps {
-                rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
-            }
-            t = seg_end;
-        }
+        let flags = integrate(*plant, timing, x, pending, u_now, rk4, t0, t1);
         self.n += 1;
         if self.x.iter().any(|v| !v.is_finite()) {
             return Err(Error::Runtime(format!(
@@ -345,6 +341,63 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
         }
         Ok(flags)
     }
+
+    /// The next sample as it will be whatever command the current sample produces — when that
+    /// command cannot act before the next sample (latency L ≥ period T), so that a renderer
+    /// may start on the next frame while this one is tracked. The integration is the one
+    /// [`ClosedLoop::advance`] will make (a command activated at or after t₁ never enters
+    /// it), but what the plant *shows* may still follow a switch made at this sample, so a
+    /// user of the look-ahead compares it with the real next sample before trusting it.
+    /// None when L < T, at the last sample, or when the state would not be finite.
+    pub fn peek_next(&self) -> Option<Sample> {
+        if self.timing.latency < self.timing.period() || self.n + 1 >= self.timing.frames() {
+            return None;
+        }
+        let t0 = self.t();
+        let t1 = t0 + self.timing.period();
+        let (mut x, mut pending, mut u_now, mut rk4) =
+            (self.x.clone(), self.pending.clone(), self.u_now.clone(), self.rk4.clone());
+        integrate(self.plant, &self.timing, &mut x, &mut pending, &mut u_now, &mut rk4, t0, t1);
+        if x.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let t = (self.n + 1) as f64 * self.timing.period();
+        let truth = self.plant.observe(t, &x, &self.switch_times);
+        Some(Sample { t, frame: self.n + 1, state: x, truth })
+    }
+}
+
+/// The plant from t0 to t1 under the held command `u_now` and the `pending` ones, each from
+/// its activation time (the step size is chosen per segment between activations).
+#[allow(clippy::too_many_arguments)]
+fn integrate<P: Plant + ?Sized>(
+    plant: &P,
+    timing: &Timing,
+    x: &mut DVector<f64>,
+    pending: &mut VecDeque<(f64, DVector<f64>)>,
+    u_now: &mut DVector<f64>,
+    rk4: &mut Rk4,
+    t0: f64,
+    t1: f64,
+) -> Flags {
+    const EPS: f64 = 1e-12;
+    let mut flags = Flags::default();
+    let mut t = t0;
+    while t < t1 - EPS {
+        while pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
+            if let Some((_, u)) = pending.pop_front() {
+                *u_now = u;
+            }
+        }
+        let seg_end = pending.front().map_or(t1, |(ta, _)| ta.min(t1));
+        let steps = ((seg_end - t) / timing.inner_step - EPS).ceil().max(1.0) as usize;
+        let h = (seg_end - t) / steps as f64;
+        for i in 0..steps {
+            rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
+        }
+        t = seg_end;
+    }
+    flags
 }
 
 /// One run of the closed loop, taken a sample at a time: [`Stepper::sample`] gives the world at
@@ -443,6 +496,12 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         advanced.map(|_| ())
     }
 
+    /// The next sample, if it cannot depend on the command the current one will produce
+    /// ([`ClosedLoop::peek_next`]).
+    pub fn peek_next(&self) -> Option<Sample> {
+        if self.done() { None } else { self.lp.peek_next() }
+    }
+
     /// Mark the run as stopped early (the result says `interrupted`).
     pub fn interrupt(&mut self) {
         self.res.interrupted = true;
@@ -476,7 +535,8 @@ pub fn run<P: Plant + ?Sized>(
             st.interrupt();
             break;
         }
-        let measurement = sensor.measure(&sample)?;
+        let next = if sensor.looks_ahead() { st.peek_next() } else { None };
+        let measurement = sensor.measure_ahead(&sample, next.as_ref())?;
         st.complete(sample, measurement, observer)?;
     }
     Ok(st.finish())
@@ -524,6 +584,37 @@ mod tests {
             lp.advance(DVector::from_element(1, 1.0)).unwrap();
         }
         assert_eq!(lp.frame(), 11);
+    }
+
+    /// With L ≥ T the look-ahead is the next sample bit for bit, whatever command follows; with
+    /// L < T there is none.
+    #[test]
+    fn peek_next_is_the_next_sample_when_the_latency_covers_a_period() {
+        let plant = NormalForm {
+            kp: nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 0.3, -0.2, 0.8]),
+            eta0: DVector::from_element(1, 0.5),
+            y0: DVector::from_row_slice(&[1.0, -2.0]),
+            phi0: Arc::new(|eta, y, _| DVector::from_element(1, -eta[0] + 0.1 * y[0])),
+            phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
+        };
+        for (latency, peeks) in [(0.035, true), (1.0 / 30.0, true), (0.1, true), (0.02, false)] {
+            let timing = Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0 };
+            let mut lp = ClosedLoop::new(&plant, timing);
+            let mut k = 0.0;
+            while !lp.done() {
+                let peek = lp.peek_next();
+                k += 1.0;
+                lp.advance(DVector::from_row_slice(&[(k * 0.7_f64).sin() * 5.0, k.cos()])).unwrap();
+                match (peek, lp.done()) {
+                    (Some(p), false) => {
+                        assert!(peeks, "L = {latency}: a look-ahead although the command acts before the next sample");
+                        assert_eq!(p, lp.sample(), "L = {latency}, frame {}", lp.frame());
+                    }
+                    (None, false) => assert!(!peeks, "L = {latency}: no look-ahead at frame {}", lp.frame()),
+                    (p, true) => assert!(p.is_none(), "a look-ahead past the last sample"),
+                }
+            }
+        }
     }
 
     #[test]
