@@ -16,6 +16,7 @@ use nalgebra::Vector2;
 use serde_json::json;
 
 use crate::Error;
+use crate::faults::FaultStats;
 use crate::gpu::{BackendChoice, Gpu};
 use crate::output::{self, Animation, FrameDumper, LogWriter, RunLabel, Summary};
 use crate::render::{FrameSpec, Renderer};
@@ -162,6 +163,9 @@ pub fn run(
             "--dump-frames and --animation need --measurement rendered (ideal has no images)".into(),
         ));
     }
+    if !rendered && !sc.faults.is_empty() {
+        return Err(Error::Input("faults act on the camera's frames: they need --measurement rendered".into()));
+    }
     let existed = req.out.as_ref().is_some_and(|d| d.exists());
     let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
     let gpu = match rendered.then(|| Gpu::open(req.backend)).transpose() {
@@ -206,6 +210,7 @@ pub fn run(
         started: Instant::now(),
         tracking: (0.0, 0.0, 0),
         slot,
+        faults: (!sc.faults.is_empty()).then(|| FaultStats::new(&sc.faults)),
         dumper: if req.dump_frames { Some(FrameDumper::new(&dir)?) } else { None },
         animation: match req.animation {
             true => {
@@ -239,6 +244,9 @@ pub fn run(
         // Frames whose render was started while the one before was tracked, and the others.
         extra.insert("look_ahead".into(), json!({ "frames": hits, "missed": misses }));
     }
+    if let Some(f) = &obs.faults {
+        extra.insert("faults".into(), f.report());
+    }
     if let Some(d) = dumped? {
         extra.insert("frames_dumped".into(), json!(d));
     }
@@ -271,6 +279,7 @@ struct RunObserver<'a> {
     /// (Σ err², max err, n) of |y − K_p x − y₀|, px.
     tracking: (f64, f64, u64),
     slot: FrameSlot,
+    faults: Option<FaultStats>,
     dumper: Option<FrameDumper>,
     animation: Option<(Animation, u64)>,
 }
@@ -279,6 +288,9 @@ impl Observer for RunObserver<'_> {
     fn frame(&mut self, r: &FrameRecord) -> Result<(), Error> {
         self.log.frame(r)?;
         self.switches += r.control.switch.is_some() as usize;
+        if let Some(f) = &mut self.faults {
+            f.frame(r);
+        }
         let y = r.measurement.y.as_ref();
         if let Some(y) = y.filter(|_| r.sample.truth.camera.is_some()) {
             let err = (y - &r.sample.truth.y).norm();

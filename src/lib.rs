@@ -12,7 +12,7 @@
 //! and their one conversion into the core's types), the GPU stages ([`gpu`] opens the device,
 //! [`render`] draws the camera's frames, [`tracker`] finds the disc in them, [`sensor`] is the
 //! two as the loop's rendered measurement, [`rect`] the pixel rectangle they share),
-//! [`output`] (log, summary, frames), [`plot`] (the paper's figures), [`bench`](mod@bench) and
+//! [`faults`] (faults in the loop: occlusion, dropped frames, distractors, light), [`output`] (log, summary, frames), [`plot`] (the paper's figures), [`bench`](mod@bench) and
 //! [`commands`] (what the command line does, as functions).
 //!
 //! The paper's experiment with ideal measurement (no GPU), from the built-in scenario:
@@ -44,6 +44,7 @@ pub use smc_control::{Error, camera, control, integrate, kinematics, plant, rng,
 
 pub mod bench;
 pub mod commands;
+pub mod faults;
 pub mod gpu;
 pub mod lockstep;
 pub mod output;

@@ -85,7 +85,8 @@ pub struct Batcher<'g> {
 /// large as a small frame).
 struct Work {
     sample: Sample,
-    job: WindowJob,
+    /// None: the frame is dropped (a fault), nothing to render.
+    job: Option<WindowJob>,
     whole: bool,
 }
 
@@ -95,8 +96,9 @@ impl Work {
         let (spec, rect, whole) = match *plan {
             FramePlan::Window { spec, rect } => (spec, rect, false),
             FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w: size[0], h: size[1] }, true),
+            FramePlan::Dropped => return Work { sample, job: None, whole: false },
         };
-        Work { sample, job: WindowJob { slot, spec: FrameSpec { noise_sigma: 0.0, ..spec }, rect }, whole }
+        Work { sample, job: Some(WindowJob { slot, spec: FrameSpec { noise_sigma: 0.0, ..spec }, rect }), whole }
     }
 }
 
@@ -113,7 +115,7 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
     /// Take each running lane's sample and plan its render; submit them all. False when no
     /// lane is left running.
     fn submit(&mut self, gpu: &Gpu, started: Instant) -> Result<bool, Error> {
-        let mut jobs = Vec::new();
+        let (mut jobs, mut any) = (Vec::new(), false);
         for (slot, (lane, w)) in self.lanes.iter_mut().zip(self.work.iter_mut()).enumerate() {
             *w = None;
             if !lane.running() || lane.tracking.config().size != self.size {
@@ -126,15 +128,17 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
             match lane.tracking.plan(&sample) {
                 Ok(plan) => {
                     let work = Work::new(sample, slot, &plan, self.size);
-                    jobs.push(work.job);
+                    jobs.extend(work.job);
                     *w = Some(work);
+                    any = true;
                 }
                 Err(e) => lane.end(started, Some(e)),
             }
         }
-        if jobs.is_empty() {
+        if !any {
             return Ok(false);
         }
+        // (Every lane's frame may be dropped: then nothing is rendered, but they all step.)
         self.atlas.submit(gpu, &jobs)?;
         self.in_flight = true;
         Ok(true)
@@ -151,15 +155,17 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
         pool.install(|| {
             self.lanes.par_iter_mut().zip(self.work.par_iter_mut()).for_each(|(lane, w)| {
                 let Some(Work { sample, job, whole }) = w.take() else { return };
-                let measured = atlas.window(&job).and_then(|mut px| {
-                    let noisy = FrameSpec { noise_sigma: lane.tracking.config().noise_sigma, ..job.spec };
-                    if whole {
-                        crate::render::add_noise(&mut px, (0, 0), &noisy);
-                        lane.tracking.full(&px)
-                    } else {
-                        Ok(lane.tracking.clean_window(&noisy, job.rect, &mut px))
-                    }
-                });
+                let measured = match job {
+                    None => Ok(lane.tracking.dropped()),
+                    Some(job) => atlas.window(&job).and_then(|mut px| {
+                        let noisy = FrameSpec { noise_sigma: lane.tracking.config().noise_sigma, ..job.spec };
+                        if whole {
+                            lane.tracking.clean_full(&noisy, sample.t, &mut px)
+                        } else {
+                            Ok(lane.tracking.clean_window(&noisy, sample.t, job.rect, &mut px))
+                        }
+                    }),
+                };
                 let done = measured.and_then(|m| match lane.observer.as_mut() {
                     Some(o) => lane.stepper.complete(sample, m, o.as_mut()),
                     None => lane.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(())),

@@ -22,6 +22,7 @@ use crate::control::{
     Adaptive, Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction,
     PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
 };
+use crate::faults::Fault;
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
 use crate::sim::Timing;
@@ -57,6 +58,9 @@ pub struct Scenario {
     pub tracker: TrackerSpec,
     /// Which plant the loop drives.
     pub plant: PlantSpec,
+    /// Faults in the loop (`[[faults]]`, rendered measurement): see [`crate::faults`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<Fault>,
 }
 
 /// `[timing]`: when frames are taken and commands act.
@@ -686,6 +690,33 @@ fn paper() -> Scenario {
         noise: NoiseSpec::default(),
         tracker: TrackerSpec::default(),
         plant: PlantSpec::default(),
+        faults: Vec::new(),
+    }
+}
+
+/// The built-in `faults` scenario: the paper's experiment with a mix of faults after the
+/// monitor has settled (the last switch is at about 3.9 s): a full occlusion for 0.5 s, a
+/// half occlusion for 1 s, 20 % of the frames dropped for 4 s, a red distractor crossing
+/// below the disc through the tracking window, and the light dimmed to 60 % for 2 s.
+fn faults() -> Scenario {
+    Scenario {
+        name: "faults".into(),
+        description: "The paper's run with faults: occlusions, dropped frames, a red distractor, dim light".into(),
+        faults: vec![
+            Fault::Occlusion { t0: 12.0, t1: 12.5, fraction: 1.0, rect: None },
+            Fault::Occlusion { t0: 16.0, t1: 17.0, fraction: 0.5, rect: None },
+            Fault::Drop { t0: 20.0, t1: Some(24.0), probability: 0.2 },
+            Fault::Distractor {
+                t0: 26.0,
+                t1: 30.0,
+                image_px: [250.0, 300.0],
+                radius: 10.0,
+                velocity: [60.0, 0.0],
+                colour: [220, 30, 30],
+            },
+            Fault::Illumination { t0: 33.0, t1: 35.0, gain: 0.6, offset: 0.0, ramp: 0.5 },
+        ],
+        ..paper()
     }
 }
 
@@ -755,6 +786,7 @@ const BUILTINS: &[Builtin] = &[
         camera: CameraSpec { psi: PsiSpec { initial: FRAC_PI_2, events: vec![] }, ..CameraSpec::default() },
         ..paper()
     }),
+    ("faults", faults),
     ("nonlinear-mimo", nonlinear_mimo),
     ("siso-unknown-sign", siso_unknown_sign),
 ];
@@ -916,6 +948,12 @@ impl Scenario {
         }
         self.validate_timing()?;
         self.validate_arm_and_camera()?;
+        for (i, f) in self.faults.iter().enumerate() {
+            f.validate(&format!("faults[{i}]"))?;
+        }
+        if !self.faults.is_empty() && !matches!(self.plant, PlantSpec::VisualServo(_)) {
+            return Err("key `faults`: faults act on the camera's images (plant.kind = \"visual-servo\")".into());
+        }
         self.validate_reference()?;
         self.validate_controller()?;
         let m = &self.monitor;

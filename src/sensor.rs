@@ -12,6 +12,7 @@ use nalgebra::DVector;
 use serde_json::{Map, Value, json};
 
 use crate::Error;
+use crate::faults::{DiscImage, Fault};
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
 use crate::rect::Rect;
@@ -67,7 +68,7 @@ pub enum FullFrames {
 pub type FrameSlot = Arc<Mutex<Option<WholeFrame>>>;
 
 /// What the rendered sensor is made of, besides the GPU.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RenderedConfig {
     /// Frame size (width, height), px.
     pub size: [u32; 2],
@@ -83,6 +84,8 @@ pub struct RenderedConfig {
     pub path: TrackerPath,
     /// Which frames to render whole.
     pub full: FullFrames,
+    /// The scenario's faults ([`crate::faults`]).
+    pub faults: Arc<[Fault]>,
 }
 
 impl RenderedConfig {
@@ -94,8 +97,13 @@ impl RenderedConfig {
             noise_sigma: sc.noise.image_sigma,
             seed: sc.seed,
             tracker: sc.tracker_config(),
-            path: TrackerPath::choose(sc.tracker.path, gpu),
+            // Faults are painted on the CPU, so their frames are tracked there.
+            path: match sc.faults.iter().any(Fault::paints) {
+                true => TrackerPath::Cpu,
+                false => TrackerPath::choose(sc.tracker.path, gpu),
+            },
             full,
+            faults: sc.faults.clone().into(),
         }
     }
 }
@@ -110,6 +118,8 @@ pub enum FramePlan {
         /// The tracking window.
         rect: Rect,
     },
+    /// Nothing: the frame never arrives (a `drop` fault).
+    Dropped,
     /// The whole frame: for acquisition, or because it is wanted (`keep`: hand it on).
     Full {
         /// The frame, noise included.
@@ -138,12 +148,8 @@ impl Tracking {
     /// A tracker for `cfg`.
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
-        Ok(Tracking {
-            cfg,
-            tracker,
-            look: SceneLook::default(),
-            noise_bound: crate::render::noise_bound(cfg.noise_sigma),
-        })
+        let noise_bound = crate::render::noise_bound(cfg.noise_sigma);
+        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound })
     }
 
     /// The configuration.
@@ -168,6 +174,9 @@ impl Tracking {
     /// whole frame, else the whole frame.
     pub fn plan(&self, sample: &Sample) -> Result<FramePlan, Error> {
         let spec = self.spec(sample)?;
+        if crate::faults::dropped(&self.cfg.faults, self.cfg.seed, sample.frame, sample.t) {
+            return Ok(FramePlan::Dropped);
+        }
         let want_full = match self.cfg.full {
             FullFrames::Never => false,
             FullFrames::Every(k) => sample.frame.is_multiple_of(k.max(1)),
@@ -182,8 +191,27 @@ impl Tracking {
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
     /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
-    pub fn clean_window(&mut self, spec: &FrameSpec, rect: Rect, win: &mut RgbaImage) -> Measurement {
+    pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
+        let painted = crate::faults::paint(&self.cfg.faults, win, (rect.x, rect.y), t, disc_image(spec));
+        self.track_clean_window(spec, rect, win, painted)
+    }
+
+    /// [`Tracking::clean_window`] for the window `rect` of a whole noise-free frame, the faults
+    /// painted on the frame itself (so that whoever keeps the frame sees them too).
+    pub fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
+        let painted = crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc_image(spec));
+        let mut win = image::imageops::crop_imm(img, rect.x, rect.y, rect.w, rect.h).to_image();
+        self.track_clean_window(spec, rect, &mut win, painted)
+    }
+
+    fn track_clean_window(&mut self, spec: &FrameSpec, rect: Rect, win: &mut RgbaImage, painted: bool) -> Measurement {
         let tau = self.tracker.config().threshold;
+        if painted {
+            // Painted pixels may weigh anywhere: the noise goes everywhere.
+            crate::render::add_noise(win, (rect.x, rect.y), spec);
+            let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
+            return measurement(self.tracker.accept_window(&m));
+        }
         crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
         measurement(self.tracker.accept_window(&m))
@@ -198,6 +226,32 @@ impl Tracking {
     pub fn full(&mut self, img: &RgbaImage) -> Result<Measurement, Error> {
         Ok(measurement(self.tracker.track_cpu(img)?))
     }
+
+    /// The measurement from a whole frame rendered without noise: the faults painted at t,
+    /// the frame's noise added (the GPU pass's bytes), then tracked.
+    pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
+        crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc_image(spec));
+        crate::render::add_noise(img, (0, 0), spec);
+        self.full(img)
+    }
+
+    /// Whether any fault paints pixels.
+    pub fn paints(&self) -> bool {
+        self.cfg.faults.iter().any(Fault::paints)
+    }
+
+    /// The measurement of a frame that never came.
+    pub fn dropped(&self) -> Measurement {
+        Measurement { y: None, status: TrackStatus::Dropped }
+    }
+}
+
+/// Where the disc is in `spec`'s image and how large (its largest image radius).
+fn disc_image(spec: &FrameSpec) -> DiscImage {
+    let kp = spec.projection.kp;
+    let scale = kp.column(0).norm().max(kp.column(1).norm());
+    let c = spec.disc_px();
+    DiscImage { centre: [c[0], c[1]], radius: spec.look.disc_radius * scale }
 }
 
 fn measurement(track: Track) -> Measurement {
@@ -359,7 +413,7 @@ impl Sensor for RenderedSensor<'_> {
                 let mut win =
                     image::imageops::crop_imm(&grown, rect.x - job.rect.x, rect.y - job.rect.y, rect.w, rect.h)
                         .to_image();
-                Ok(self.tracking.clean_window(&spec, rect, &mut win))
+                Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
             }
             None => {
                 a.misses += 1;
@@ -388,9 +442,10 @@ impl RenderedSensor<'_> {
                     // Clean window from the GPU, the same noise added on the CPU (bit-identical).
                     let clean = FrameSpec { noise_sigma: 0.0, ..spec };
                     let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
-                    Ok(self.tracking.clean_window(&spec, rect, &mut win))
+                    Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
                 }
             },
+            FramePlan::Dropped => Ok(self.tracking.dropped()),
             FramePlan::Full { spec, keep, window } => {
                 let full = self.renderer.full_rect();
                 let (m, frame) = match (window, self.gpu_moments.is_some()) {
@@ -398,10 +453,16 @@ impl RenderedSensor<'_> {
                     // render would be; the frame's noise travels with it.
                     (Some(rect), false) => {
                         let clean = FrameSpec { noise_sigma: 0.0, ..spec };
-                        let img = self.renderer.render_read(self.gpu, &clean, full)?;
-                        let mut win = image::imageops::crop_imm(&img, rect.x, rect.y, rect.w, rect.h).to_image();
-                        let m = self.tracking.clean_window(&spec, rect, &mut win);
+                        let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
+                        let m = self.tracking.clean_frame_window(&spec, sample.t, &mut img, rect);
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: Some(spec) })
+                    }
+                    // Faults are painted before the noise, so the frame comes clean.
+                    _ if self.tracking.paints() => {
+                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                        let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
+                        let m = self.tracking.clean_full(&spec, sample.t, &mut img)?;
+                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
                     }
                     _ => {
                         let img = self.renderer.render_read(self.gpu, &spec, full)?;

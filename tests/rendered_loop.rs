@@ -351,7 +351,7 @@ fn batched_window_as_large_as_the_frame() {
     let m = sc.model().unwrap();
     let mut c = m.controller;
     let (mut rows, mut statuses) = (Vec::new(), Vec::new());
-    let mut sensor = RenderedSensor::new(&gpu, cfg).unwrap();
+    let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap();
     sim::run(
         &m.timing,
         &m.plant,
@@ -407,7 +407,7 @@ fn look_ahead_logs_the_bytes_of_a_plain_run() {
             let log = |ahead: bool| {
                 let m = sc.model().unwrap();
                 let mut c = m.controller;
-                let mut sensor = RenderedSensor::new(&gpu, cfg).unwrap().with_look_ahead(ahead).unwrap();
+                let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap().with_look_ahead(ahead).unwrap();
                 let mut csv = String::new();
                 let res = sim::run(
                     &m.timing,

@@ -103,8 +103,11 @@ pub struct Summary {
     pub saturated_frames: u64,
     /// Frames in which damped least squares replaced J⁻¹.
     pub damped_frames: u64,
-    /// Frames without a centroid.
+    /// Frames that came without a centroid (the target lost).
     pub lost_frames: u64,
+    /// Frames that never came (a `drop` fault).
+    #[serde(default)]
+    pub dropped_frames: u64,
     /// Extra keys from later stages (adapter, tracker, …).
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -191,6 +194,7 @@ impl Summary {
             saturated_frames: res.saturated_frames,
             damped_frames: res.damped_frames,
             lost_frames: res.lost_frames,
+            dropped_frames: res.dropped_frames,
             extra,
         }
     }

@@ -108,6 +108,7 @@ pub struct Tracker {
     height: u32,
     /// The last (at most two) centroids, oldest first.
     history: Vec<(f64, f64)>,
+    /// The target's mass as first acquired (or first seen in a window after `start_at`).
     expected_mass: Option<u64>,
 }
 
@@ -246,7 +247,9 @@ impl Tracker {
         if b.touches_edge {
             return self.lose(b.mass, "the blob is cut by the frame's edge");
         }
-        self.expected_mass = Some(b.mass);
+        // The target's mass is the one first acquired: a re-acquisition (maybe of a partly
+        // occluded disc) does not replace it, or a later search would prefer a smaller blob.
+        self.expected_mass.get_or_insert(b.mass);
         self.history.clear();
         let c = (b.m10 as f64 / (2.0 * b.mass as f64), b.m01 as f64 / (2.0 * b.mass as f64));
         self.found(c, b.mass, Status::Acquired)

@@ -69,12 +69,14 @@ pub enum TrackStatus {
     Ok,
     /// No trustworthy measurement this frame.
     Lost,
+    /// The frame never arrived (a fault): no image, no measurement.
+    Dropped,
 }
 
 impl std::str::FromStr for TrackStatus {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        [TrackStatus::Ideal, TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost]
+        [TrackStatus::Ideal, TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost, TrackStatus::Dropped]
             .into_iter()
             .find(|k| k.as_str() == s)
             .ok_or_else(|| format!("unknown track status '{s}'"))
@@ -89,6 +91,7 @@ impl TrackStatus {
             TrackStatus::Acquired => "acquired",
             TrackStatus::Ok => "ok",
             TrackStatus::Lost => "lost",
+            TrackStatus::Dropped => "dropped",
         }
     }
 }
@@ -239,8 +242,10 @@ pub struct RunResult {
     pub saturated_frames: u64,
     /// Samples in which damped least squares was used.
     pub damped_frames: u64,
-    /// Samples without a measurement.
+    /// Samples whose frame came but gave no measurement (the target lost).
     pub lost_frames: u64,
+    /// Samples whose frame never came (a dropped frame).
+    pub dropped_frames: u64,
     /// |e| over the last 10 s.
     pub tail: TailWindow,
     /// The true error |y_true − y_m| (no sensor noise, no tracker) over the last 10 s.
@@ -434,6 +439,7 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
                 saturated_frames: 0,
                 damped_frames: 0,
                 lost_frames: 0,
+                dropped_frames: 0,
                 tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
                 true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
             },
@@ -476,6 +482,7 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         let res = &mut self.res;
         match &measurement.y {
             Some(y) => self.last_y = Some(y.clone()),
+            None if measurement.status == TrackStatus::Dropped => res.dropped_frames += 1,
             None => res.lost_frames += 1,
         }
         if let Some(sw) = control.switch {

@@ -1,0 +1,476 @@
+//! Faults in the loop: what a real camera does to the tracker, put into a scenario as a
+//! `[[faults]]` list (`kind` and its keys, times in s, image positions in px of the full
+//! frame) and measured per run.
+//!
+//! - `occlusion {t0, t1, fraction = 1 | rect = [x, y, w, h]}`: a neutral grey occluder in front
+//!   of everything. With `fraction` it covers that part of the disc's image diameter from the
+//!   disc's left edge (in image x; 1 = the whole disc, with 2 px to spare for its soft edge),
+//!   following the disc; with `rect` it stands still in the image.
+//! - `drop {t0 = 0, t1 = end, probability = 1}`: frames that never arrive — no image, no
+//!   measurement (logged `dropped`, not `lost`; the tracker keeps its window). Each frame in
+//!   [t0, t1) is dropped with the probability, drawn from (seed, frame), so a run drops the same
+//!   frames however it is driven.
+//! - `distractor {t0, t1, image_px, radius = 10, velocity = [0, 0], colour = [220, 30, 30]}`: a
+//!   second red disc (hard-edged) at `image_px + velocity (t − t0)`, drawn behind occluders.
+//! - `illumination {t0, t1, gain = 1, offset = 0, ramp = 0}`: every channel becomes
+//!   round(gain·v + offset), clamped to 0..=255, reached over `ramp` s from t0 and left over
+//!   `ramp` s before t1 (0: steps). The tracker's threshold τ is absolute, so a dark enough
+//!   frame has too little red weight and the target is lost until the light returns (the
+//!   lost-target policy holds u = 0); it does not adapt τ.
+//!
+//! Pixel faults are painted on the noise-free frame (or window) before the sensor noise is
+//! added, so the noise is a camera's, on top of what it sees. A fault is active at the samples
+//! t with t0 ≤ t < t1.
+
+use image::RgbaImage;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use crate::sim::{FrameRecord, TrackStatus};
+
+/// One fault of a scenario's `[[faults]]` list (see the module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Fault {
+    /// A grey occluder over the disc (or a fixed image rectangle).
+    Occlusion {
+        /// Start, s.
+        t0: f64,
+        /// End, s.
+        t1: f64,
+        /// Part of the disc's diameter covered, from its left edge, 0..=1.
+        #[serde(default = "one")]
+        fraction: f64,
+        /// A fixed rectangle [x, y, w, h] in image px instead.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        rect: Option<[f64; 4]>,
+    },
+    /// Frames that never arrive.
+    Drop {
+        /// Start, s.
+        #[serde(default)]
+        t0: f64,
+        /// End, s (default: the end of the run).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        t1: Option<f64>,
+        /// Chance that a frame in [t0, t1) is dropped.
+        #[serde(default = "one")]
+        probability: f64,
+    },
+    /// A second red disc in the image.
+    Distractor {
+        /// Start, s.
+        t0: f64,
+        /// End, s.
+        t1: f64,
+        /// Its centre at t0, image px.
+        image_px: [f64; 2],
+        /// Radius, px.
+        #[serde(default = "ten")]
+        radius: f64,
+        /// Image velocity, px/s.
+        #[serde(default)]
+        velocity: [f64; 2],
+        /// RGB.
+        #[serde(default = "red")]
+        colour: [u8; 3],
+    },
+    /// The image's gain and offset.
+    Illumination {
+        /// Start, s.
+        t0: f64,
+        /// End, s.
+        t1: f64,
+        /// Gain on every channel.
+        #[serde(default = "one")]
+        gain: f64,
+        /// Offset, grey levels.
+        #[serde(default)]
+        offset: f64,
+        /// Time to reach the gain and offset, and to leave them, s.
+        #[serde(default)]
+        ramp: f64,
+    },
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn ten() -> f64 {
+    10.0
+}
+fn red() -> [u8; 3] {
+    [220, 30, 30]
+}
+
+/// The occluder's grey (R = G = B: it weighs nothing for the tracker).
+pub const OCCLUDER_GREY: u8 = 128;
+
+impl Fault {
+    /// The scenario's name for the kind.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Fault::Occlusion { .. } => "occlusion",
+            Fault::Drop { .. } => "drop",
+            Fault::Distractor { .. } => "distractor",
+            Fault::Illumination { .. } => "illumination",
+        }
+    }
+
+    /// [t0, t1) (t1 = ∞ for a drop to the end of the run).
+    pub fn span(&self) -> (f64, f64) {
+        match *self {
+            Fault::Occlusion { t0, t1, .. } | Fault::Distractor { t0, t1, .. } | Fault::Illumination { t0, t1, .. } => {
+                (t0, t1)
+            }
+            Fault::Drop { t0, t1, .. } => (t0, t1.unwrap_or(f64::INFINITY)),
+        }
+    }
+
+    /// Whether it is active at the sample t.
+    pub fn active(&self, t: f64) -> bool {
+        let (t0, t1) = self.span();
+        t >= t0 && t < t1
+    }
+
+    /// Whether it changes pixels (and so needs the rendered measurement's CPU path).
+    pub fn paints(&self) -> bool {
+        !matches!(self, Fault::Drop { .. })
+    }
+
+    /// Check the keys; `key` is the entry's name (`faults[2]`).
+    pub fn validate(&self, key: &str) -> Result<(), String> {
+        let finite = |k: &str, v: f64| {
+            if v.is_finite() { Ok(()) } else { Err(format!("key `{key}.{k}`: must be a finite number (got {v})")) }
+        };
+        let span = |t0: f64, t1: f64| -> Result<(), String> {
+            finite("t0", t0)?;
+            finite("t1", t1)?;
+            if t0 < 0.0 {
+                return Err(format!("key `{key}.t0`: must be ≥ 0 (got {t0})"));
+            }
+            if t1 <= t0 {
+                return Err(format!("key `{key}.t1`: must be > t0 ({t1} ≤ {t0})"));
+            }
+            Ok(())
+        };
+        match *self {
+            Fault::Occlusion { t0, t1, fraction, rect } => {
+                span(t0, t1)?;
+                finite("fraction", fraction)?;
+                if !(0.0..=1.0).contains(&fraction) {
+                    return Err(format!("key `{key}.fraction`: must be in 0..=1 (got {fraction})"));
+                }
+                if let Some(r) = rect {
+                    r.iter().try_for_each(|v| finite("rect", *v))?;
+                    if r[2] <= 0.0 || r[3] <= 0.0 {
+                        return Err(format!("key `{key}.rect`: width and height must be > 0"));
+                    }
+                }
+            }
+            Fault::Drop { t0, t1, probability } => {
+                span(t0, t1.unwrap_or(t0 + 1.0))?;
+                finite("probability", probability)?;
+                if !(0.0..=1.0).contains(&probability) {
+                    return Err(format!("key `{key}.probability`: must be in 0..=1 (got {probability})"));
+                }
+            }
+            Fault::Distractor { t0, t1, image_px, radius, velocity, .. } => {
+                span(t0, t1)?;
+                image_px.iter().try_for_each(|v| finite("image_px", *v))?;
+                velocity.iter().try_for_each(|v| finite("velocity", *v))?;
+                finite("radius", radius)?;
+                if !(radius > 0.0 && radius <= 1000.0) {
+                    return Err(format!("key `{key}.radius`: must be in (0, 1000] px (got {radius})"));
+                }
+            }
+            Fault::Illumination { t0, t1, gain, offset, ramp } => {
+                span(t0, t1)?;
+                finite("gain", gain)?;
+                finite("offset", offset)?;
+                finite("ramp", ramp)?;
+                if !(0.0..=100.0).contains(&gain) {
+                    return Err(format!("key `{key}.gain`: must be in 0..=100 (got {gain})"));
+                }
+                if ramp < 0.0 || 2.0 * ramp > t1 - t0 {
+                    return Err(format!("key `{key}.ramp`: must be in 0..=(t1 − t0)/2 (got {ramp})"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Whether the frame at sample `frame` (time t) never arrives.
+pub fn dropped(faults: &[Fault], seed: u64, frame: u64, t: f64) -> bool {
+    faults.iter().enumerate().any(|(i, f)| match *f {
+        Fault::Drop { probability, .. } if f.active(t) => {
+            probability >= 1.0 || unit(seed, frame, i as u64) < probability
+        }
+        _ => false,
+    })
+}
+
+/// A uniform number in [0, 1) from (seed, frame, fault): splitmix64 of the three.
+fn unit(seed: u64, frame: u64, fault: u64) -> f64 {
+    let mut z = seed ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ fault.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// The disc's image where the faults need it: centre and radius, px.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiscImage {
+    /// Centre, px.
+    pub centre: [f64; 2],
+    /// Radius, px.
+    pub radius: f64,
+}
+
+/// Paint the faults active at `t` on `img`, a noise-free part of the frame whose top-left pixel
+/// is `origin` in the frame: distractors, then occluders (in front), then illumination.
+/// Returns whether anything was painted.
+pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, disc: DiscImage) -> bool {
+    let mut painted = false;
+    let (ox, oy) = (origin.0 as f64, origin.1 as f64);
+    let (w, h) = img.dimensions();
+    // Pixels whose centre lies in [x0, x1) × [y0, y1) (frame px), cut to the image.
+    let cols = |x0: f64, x1: f64| -> (u32, u32) {
+        let a = (x0 - ox - 0.5).ceil().clamp(0.0, w as f64) as u32;
+        let b = (x1 - ox - 0.5).ceil().clamp(0.0, w as f64) as u32;
+        (a, b.max(a))
+    };
+    let rows = |y0: f64, y1: f64| -> (u32, u32) {
+        let a = (y0 - oy - 0.5).ceil().clamp(0.0, h as f64) as u32;
+        let b = (y1 - oy - 0.5).ceil().clamp(0.0, h as f64) as u32;
+        (a, b.max(a))
+    };
+    for f in faults.iter().filter(|f| f.active(t)) {
+        if let Fault::Distractor { t0, image_px, radius, velocity, colour, .. } = *f {
+            let c = [image_px[0] + velocity[0] * (t - t0), image_px[1] + velocity[1] * (t - t0)];
+            let (x0, x1) = cols(c[0] - radius, c[0] + radius + 1.0);
+            let (y0, y1) = rows(c[1] - radius, c[1] + radius + 1.0);
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let (dx, dy) = (ox + x as f64 + 0.5 - c[0], oy + y as f64 + 0.5 - c[1]);
+                    if dx * dx + dy * dy <= radius * radius {
+                        img.put_pixel(x, y, image::Rgba([colour[0], colour[1], colour[2], 255]));
+                        painted = true;
+                    }
+                }
+            }
+        }
+    }
+    for f in faults.iter().filter(|f| f.active(t)) {
+        if let Fault::Occlusion { fraction, rect, .. } = *f {
+            let [x0, y0, x1, y1] = match rect {
+                Some([x, y, rw, rh]) => [x, y, x + rw, y + rh],
+                None if fraction <= 0.0 => continue,
+                None => {
+                    let r = disc.radius + 2.0;
+                    let [cx, cy] = disc.centre;
+                    let right = if fraction >= 1.0 { cx + r } else { cx - disc.radius + 2.0 * disc.radius * fraction };
+                    [cx - r, cy - r, right, cy + r]
+                }
+            };
+            let (a, b) = cols(x0, x1);
+            let (c, d) = rows(y0, y1);
+            for y in c..d {
+                for x in a..b {
+                    img.put_pixel(x, y, image::Rgba([OCCLUDER_GREY, OCCLUDER_GREY, OCCLUDER_GREY, 255]));
+                    painted = true;
+                }
+            }
+        }
+    }
+    for f in faults.iter().filter(|f| f.active(t)) {
+        if let Fault::Illumination { t0, t1, gain, offset, ramp } = *f {
+            // 0 → 1 over the ramp after t0, 1 → 0 over the ramp before t1.
+            let k = if ramp > 0.0 { ((t - t0) / ramp).min((t1 - t) / ramp).clamp(0.0, 1.0) } else { 1.0 };
+            let (g, o) = (1.0 + k * (gain - 1.0), k * offset);
+            for p in img.pixels_mut() {
+                for v in &mut p.0[..3] {
+                    *v = (g * *v as f64 + o).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            painted = true;
+        }
+    }
+    painted
+}
+
+/// Per-fault figures of a run, gathered frame by frame: for each fault, the frames in its span,
+/// the lost and dropped ones, the switches in it, `recovery_frames` (from the first frame at or
+/// after t1 to the first frame with a measurement; 0 when that first frame has one) and the
+/// true error's peak over the 5 s after t1 (`peak_true_error_after_px`).
+#[derive(Debug, Clone)]
+pub struct FaultStats {
+    faults: Vec<Fault>,
+    per: Vec<PerFault>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct PerFault {
+    frames: u64,
+    lost: u64,
+    dropped: u64,
+    switches: u64,
+    /// Frames at or after t1 so far without a measurement, until one comes.
+    waiting: Option<u64>,
+    recovery: Option<u64>,
+    peak_after: f64,
+}
+
+/// Seconds after a fault's end over which its true-error peak is taken.
+pub const PEAK_WINDOW_S: f64 = 5.0;
+
+impl FaultStats {
+    /// Figures for `faults`, none seen yet.
+    pub fn new(faults: &[Fault]) -> Self {
+        FaultStats { faults: faults.to_vec(), per: vec![PerFault::default(); faults.len()] }
+    }
+
+    /// Take one frame's record into account.
+    pub fn frame(&mut self, r: &FrameRecord) {
+        let t = r.sample.t;
+        let measured = r.measurement.y.is_some();
+        let true_error = (&r.sample.truth.y - &r.control.ym).norm();
+        for (f, p) in self.faults.iter().zip(&mut self.per) {
+            let (_, t1) = f.span();
+            if f.active(t) {
+                p.frames += 1;
+                match r.measurement.status {
+                    TrackStatus::Lost => p.lost += 1,
+                    TrackStatus::Dropped => p.dropped += 1,
+                    _ => {}
+                }
+                p.switches += r.control.switch.is_some() as u64;
+            } else if t >= t1 {
+                if p.recovery.is_none() {
+                    let n = p.waiting.get_or_insert(0);
+                    if measured {
+                        p.recovery = Some(*n);
+                    } else {
+                        *n += 1;
+                    }
+                }
+                if t < t1 + PEAK_WINDOW_S && true_error.is_finite() {
+                    p.peak_after = p.peak_after.max(true_error);
+                }
+            }
+        }
+    }
+
+    /// The `faults` section of the summary: one object per fault, in the scenario's order.
+    pub fn report(&self) -> Value {
+        Value::Array(
+            self.faults
+                .iter()
+                .zip(&self.per)
+                .map(|(f, p)| {
+                    let (t0, t1) = f.span();
+                    json!({
+                        "kind": f.kind(),
+                        "t0": t0,
+                        "t1": t1.is_finite().then_some(t1),
+                        "frames": p.frames,
+                        "lost_frames": p.lost,
+                        "dropped_frames": p.dropped,
+                        "switches": p.switches,
+                        "recovery_frames": p.recovery,
+                        "peak_true_error_after_px": p.waiting.map(|_| p.peak_after),
+                    })
+                })
+                .collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grey(w: u32, h: u32) -> RgbaImage {
+        RgbaImage::from_pixel(w, h, image::Rgba([100, 100, 100, 255]))
+    }
+
+    #[test]
+    fn a_full_occlusion_covers_the_disc_and_a_half_one_its_left_half() {
+        let disc = DiscImage { centre: [50.0, 40.0], radius: 10.0 };
+        let occ = |fraction| vec![Fault::Occlusion { t0: 1.0, t1: 2.0, fraction, rect: None }];
+        let mut img = grey(100, 80);
+        assert!(!paint(&occ(1.0), &mut img, (0, 0), 0.5, disc), "inactive before t0");
+        assert!(paint(&occ(1.0), &mut img, (0, 0), 1.0, disc));
+        for (x, y) in [(40, 30), (59, 49), (50, 40), (38, 28), (61, 51)] {
+            assert_eq!(img.get_pixel(x, y).0[0], OCCLUDER_GREY, "({x}, {y})");
+        }
+        assert_eq!(img.get_pixel(62, 40).0[0], 100);
+        // Half: pixel centres left of x = 50 only; the same in a window at an offset.
+        let mut win = grey(30, 30);
+        paint(&occ(0.5), &mut win, (35, 25), 1.5, disc);
+        assert_eq!(win.get_pixel(49 - 35, 40 - 25).0[0], OCCLUDER_GREY);
+        assert_eq!(win.get_pixel(50 - 35, 40 - 25).0[0], 100);
+    }
+
+    #[test]
+    fn distractor_moves_and_illumination_ramps() {
+        let d = vec![Fault::Distractor {
+            t0: 0.0,
+            t1: 10.0,
+            image_px: [20.0, 20.0],
+            radius: 3.0,
+            velocity: [10.0, 0.0],
+            colour: [200, 0, 0],
+        }];
+        let disc = DiscImage { centre: [0.0, 0.0], radius: 1.0 };
+        let mut img = grey(60, 40);
+        paint(&d, &mut img, (0, 0), 2.0, disc);
+        assert_eq!(img.get_pixel(40, 20).0, [200, 0, 0, 255]);
+        assert_eq!(img.get_pixel(20, 20).0[0], 100);
+        let l = vec![Fault::Illumination { t0: 0.0, t1: 4.0, gain: 0.5, offset: 10.0, ramp: 1.0 }];
+        let mut img = grey(2, 2);
+        paint(&l, &mut img, (0, 0), 0.5, disc); // halfway up the ramp: 0.75·100 + 5
+        assert_eq!(img.get_pixel(0, 0).0, [80, 80, 80, 255]);
+        let mut img = grey(2, 2);
+        paint(&l, &mut img, (0, 0), 2.0, disc);
+        assert_eq!(img.get_pixel(1, 1).0, [60, 60, 60, 255]);
+    }
+
+    #[test]
+    fn drops_follow_the_probability_and_the_seed() {
+        let f = vec![Fault::Drop { t0: 0.0, t1: None, probability: 0.25 }];
+        let n = (0..20_000).filter(|&k| dropped(&f, 7, k, k as f64)).count();
+        assert!((4_600..5_400).contains(&n), "{n} of 20 000 dropped at p = 0.25");
+        let a: Vec<bool> = (0..100).map(|k| dropped(&f, 7, k, 0.0)).collect();
+        let b: Vec<bool> = (0..100).map(|k| dropped(&f, 8, k, 0.0)).collect();
+        assert_ne!(a, b, "another seed drops other frames");
+        assert!(!dropped(&[Fault::Drop { t0: 1.0, t1: Some(2.0), probability: 1.0 }], 7, 0, 2.0));
+    }
+
+    #[test]
+    fn validation_names_the_key() {
+        let bad = [
+            (Fault::Occlusion { t0: 2.0, t1: 1.0, fraction: 1.0, rect: None }, "faults[0].t1"),
+            (Fault::Occlusion { t0: 0.0, t1: 1.0, fraction: 1.5, rect: None }, "faults[0].fraction"),
+            (Fault::Drop { t0: 0.0, t1: None, probability: f64::NAN }, "faults[0].probability"),
+            (
+                Fault::Distractor {
+                    t0: 0.0,
+                    t1: 1.0,
+                    image_px: [f64::INFINITY, 0.0],
+                    radius: 5.0,
+                    velocity: [0.0; 2],
+                    colour: [0; 3],
+                },
+                "faults[0].image_px",
+            ),
+            (Fault::Illumination { t0: 0.0, t1: 1.0, gain: 0.5, offset: 0.0, ramp: 0.6 }, "faults[0].ramp"),
+        ];
+        for (f, key) in bad {
+            let e = f.validate("faults[0]").unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
+    }
+}

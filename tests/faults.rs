@@ -1,0 +1,167 @@
+//! Faults in the loop: the scenario's `[[faults]]`, what the tracker and the controller do
+//! under them, and that a run's results do not depend on how it is driven.
+
+mod common;
+
+use smc_servo::commands::{self, RunRequest};
+use smc_servo::gpu::BackendChoice;
+use smc_servo::scenario;
+use smc_servo::sensor::{FullFrames, RenderedConfig, RenderedSensor, Tracking};
+use smc_servo::sim::{self, FrameRecord};
+
+#[test]
+fn faults_parse_and_bad_keys_are_named() {
+    let sc = scenario::from_toml(
+        "t.toml",
+        "name = \"t\"\n[[faults]]\nkind = \"occlusion\"\nt0 = 1.0\nt1 = 2.0\nfraction = 0.5\n\
+         [[faults]]\nkind = \"drop\"\nprobability = 0.1\n",
+    )
+    .unwrap();
+    assert_eq!(sc.faults.len(), 2);
+    for (text, key) in [
+        ("[[faults]]\nkind = \"occlusion\"\nt0 = 2.0\nt1 = 1.0\n", "faults[0].t1"),
+        ("[[faults]]\nkind = \"drop\"\nprobability = 1.5\n", "faults[0].probability"),
+        ("[[faults]]\nkind = \"distractor\"\nt0 = 0.0\nt1 = 1.0\nimage_px = [1.0, 2.0]\nradus = 3.0\n", "radus"),
+        ("[[faults]]\nkind = \"smoke\"\nt0 = 0.0\n", "smoke"),
+        ("[[faults]]\nkind = \"illumination\"\nt0 = 0.0\nt1 = 1.0\ngain = nan\n", "faults[0].gain"),
+    ] {
+        let e = scenario::from_toml("t.toml", &format!("name = \"t\"\n{text}")).unwrap_err().to_string();
+        assert!(e.contains(key) && !e.contains('\n'), "{key}: {e}");
+    }
+    let e = scenario::load("siso-unknown-sign", &["faults=[{kind=\"drop\"}]".into()]).unwrap_err().to_string();
+    assert!(e.contains("faults"), "{e}");
+}
+
+#[test]
+fn faults_with_the_ideal_measurement_are_refused() {
+    let mut req = RunRequest::new(scenario::builtin("faults").unwrap()).unwrap();
+    req.measurement = commands::MeasurementKind::Ideal;
+    let dir = common::fresh_dir("faults", "ideal");
+    req.out = Some(dir.clone());
+    let e = commands::run(&req, None, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("faults") && e.contains("rendered"), "{e}");
+    assert!(!dir.join("log.csv").exists(), "nothing written");
+}
+
+/// The built-in `faults` run (rendered, the default GPU): no switch during an occlusion and
+/// u = 0 on every frame without a measurement; a measurement again within 2 frames of each
+/// occlusion's end; the distractor never moves a centroid off the disc by more than 1 px; the
+/// dropped frames are logged as such; and the run ends with the residual of the run without
+/// faults, within 20 %.
+#[test]
+fn the_paper_controller_survives_the_faults_scenario() {
+    if common::gpu_for("the_paper_controller_survives_the_faults_scenario", BackendChoice::Auto).is_none() {
+        return;
+    }
+    let run = |name: &str| {
+        let mut req = RunRequest::new(scenario::builtin(name).unwrap()).unwrap();
+        let dir = common::fresh_dir("faults", name);
+        req.out = Some(dir.clone());
+        req.force = true;
+        let out = commands::run(&req, None, &mut |_| {}).unwrap();
+        let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        (serde_json::to_value(&out.summary).unwrap(), log)
+    };
+    let (clean, _) = run("paper");
+    let (s, log) = run("faults");
+    let mut lines = log.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |k: &str| head.iter().position(|h| *h == k).unwrap();
+    let (t, y1, y2, u1, u2, st, cx, cy) =
+        (col("t"), col("y1"), col("y2"), col("u1"), col("u2"), col("track_status"), col("cx_true"), col("cy_true"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let f = |r: &Vec<&str>, i: usize| r[i].parse::<f64>().unwrap();
+    let (mut unmeasured, mut dropped, mut distractor_frames) = (0, 0, 0);
+    for r in &rows {
+        if r[y1].is_empty() {
+            unmeasured += 1;
+            dropped += (r[st] == "dropped") as u32;
+            assert!(f(r, u1) == 0.0 && f(r, u2) == 0.0, "u ≠ 0 without a measurement at t = {}", r[t]);
+        } else if (26.0..30.0).contains(&f(r, t)) {
+            distractor_frames += 1;
+            let e = (f(r, y1) - f(r, cx)).hypot(f(r, y2) - f(r, cy));
+            assert!(e <= 1.0, "the distractor pulled the centroid {e:.2} px off the disc at t = {}", r[t]);
+        }
+    }
+    assert!(unmeasured > 30 && dropped > 10 && distractor_frames > 60, "{unmeasured} {dropped} {distractor_frames}");
+    assert_eq!(s["dropped_frames"].as_u64().unwrap(), dropped as u64);
+    let faults = s["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 5);
+    for fault in faults {
+        if fault["kind"] == "occlusion" {
+            assert_eq!(fault["switches"], 0, "{fault}");
+            assert!(fault["recovery_frames"].as_u64().unwrap() <= 2, "{fault}");
+        }
+    }
+    assert!(faults[0]["lost_frames"].as_u64().unwrap() >= 14, "a full occlusion hides the disc: {}", faults[0]);
+    let rms = |s: &serde_json::Value| s["true_error"]["rms_last_10s"].as_f64().unwrap();
+    assert!(rms(&s) <= 1.2 * rms(&clean), "residual {:.3} px against {:.3} px without faults", rms(&s), rms(&clean));
+    assert_eq!(s["switches"].as_array().unwrap().len(), clean["switches"].as_array().unwrap().len());
+}
+
+/// With faults (drawn and dropped), a run's log is the same bytes alone, with and without the
+/// look-ahead, and in lock step in a batch; on both drivers.
+#[test]
+fn faulty_runs_log_the_same_bytes_however_driven() {
+    use smc_servo::lockstep::{Batcher, Lane};
+    use smc_servo::output::LogRow;
+    use std::sync::{Arc, Mutex};
+    let sc = scenario::from_toml(
+        "t.toml",
+        "name = \"t\"\nduration = 5.0\n[camera.psi]\nevents = []\n\
+         [[faults]]\nkind = \"occlusion\"\nt0 = 2.0\nt1 = 2.4\n\
+         [[faults]]\nkind = \"drop\"\nt0 = 2.5\nt1 = 3.5\nprobability = 0.3\n\
+         [[faults]]\nkind = \"distractor\"\nt0 = 3.0\nt1 = 4.0\nimage_px = [300.0, 250.0]\nvelocity = [40.0, 10.0]\n\
+         [[faults]]\nkind = \"illumination\"\nt0 = 4.0\nt1 = 5.0\ngain = 0.5\noffset = 20.0\nramp = 0.2\n",
+    )
+    .unwrap();
+    for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
+        let Some(gpu) = common::gpu_for("faulty_runs_log_the_same_bytes_however_driven", backend) else { continue };
+        let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
+        let alone = |ahead: bool| {
+            let m = sc.model().unwrap();
+            let mut c = m.controller;
+            let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap().with_look_ahead(ahead).unwrap();
+            let mut csv = String::new();
+            sim::run(
+                &m.timing,
+                &m.plant,
+                &mut c,
+                &mut sensor,
+                &mut |r: &FrameRecord| {
+                    LogRow::from_record(r).write_csv(&mut csv);
+                    csv.push('\n');
+                    Ok(())
+                },
+                None,
+            )
+            .unwrap();
+            csv
+        };
+        let want = alone(false);
+        assert!(want.contains(",dropped,") && want.contains(",lost,"), "{backend:?}: the faults should show");
+        assert!(alone(true) == want, "{backend:?}: the look-ahead changed a faulty run's log");
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let mut models: Vec<_> = (0..3).map(|_| (sc.model().unwrap(), Tracking::new(cfg.clone()).unwrap())).collect();
+        let logs: Vec<Arc<Mutex<String>>> = (0..3).map(|_| Arc::default()).collect();
+        let mut lanes: Vec<_> = models
+            .iter_mut()
+            .zip(&logs)
+            .map(|((m, t), log)| {
+                let log = log.clone();
+                Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone()).observed_by(Box::new(
+                    move |r: &FrameRecord| {
+                        let mut s = log.lock().unwrap();
+                        LogRow::from_record(r).write_csv(&mut s);
+                        s.push('\n');
+                        Ok(())
+                    },
+                ))
+            })
+            .collect();
+        Batcher::new(&gpu, 3).unwrap().run(&mut lanes, &pool).unwrap();
+        for (k, log) in logs.iter().enumerate() {
+            assert!(*log.lock().unwrap() == want, "{backend:?}: place {k} of a batch logs other bytes");
+        }
+    }
+}
