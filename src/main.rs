@@ -16,6 +16,13 @@ use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::{Error, scenario, tracker::TrackerConfig};
 
 fn main() -> ExitCode {
+    // A file-size limit (`ulimit -f`) would kill the process with SIGXFSZ mid-write; ignored,
+    // the write fails with EFBIG instead and the error names the file, like a full disk.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to SIG_IGN before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
