@@ -80,3 +80,46 @@ fn a_full_disk_is_one_line_naming_the_file() {
     let o = bin().args(["plot", d.to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "plot: {}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// A long rendered run with the faults scenario (1 200 s, 36 001 frames; the note has the
+/// 1-hour figures): resident memory flat between a quarter and nine tenths of the run, every
+/// row whole.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_long_faulty_rendered_run_keeps_its_memory_flat() {
+    if common::gpu_for("a_long_faulty_rendered_run_keeps_its_memory_flat", smc_servo::gpu::BackendChoice::Auto)
+        .is_none()
+    {
+        return;
+    }
+    let d = common::fresh_dir("hardening", "soak").join("out");
+    let mut child = bin()
+        .args(["run", "--scenario", "faults", "--duration", "1200", "--out", d.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let rss = |pid: u32| -> Option<u64> {
+        let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+        s.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()
+    };
+    let log = d.join("log.csv");
+    let rows = |bytes: u64| bytes / 170; // about 168 bytes a row
+    let (mut early, mut late) = (None, None);
+    while child.try_wait().unwrap().is_none() {
+        let n = std::fs::metadata(&log).map(|m| rows(m.len())).unwrap_or(0);
+        if early.is_none() && n > 9_000 {
+            early = rss(child.id());
+        }
+        if late.is_none() && n > 30_000 {
+            late = rss(child.id());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(child.wait().unwrap().success());
+    let (early, late) = (early.expect("sampled at a quarter"), late.expect("sampled at nine tenths"));
+    assert!(late <= early + 8_192, "resident memory grew from {early} kB to {late} kB");
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(text.lines().count(), 36_002);
+    assert!(text.ends_with('\n'));
+}

@@ -290,10 +290,13 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
     if x0 == u32::MAX {
         return Vec::new();
     }
-    let (cw, ch) = (x1 - x0 + 1, y1 - y0 + 1);
+    // One pixel of background around the box: imageproc 0.27's labelling panics on a 1×1
+    // mask (its label 1 overruns a forest of one), i.e. on a frame with one weighted pixel.
+    let (cw, ch) = (x1 - x0 + 3, y1 - y0 + 3);
     let mask = image::GrayImage::from_fn(cw, ch, |x, y| {
-        let p = frame.get_pixel(x0 + x, y0 + y);
-        image::Luma([if weight(&p.0, tau) > 0 { 255 } else { 0 }])
+        let inside = x >= 1 && y >= 1 && x < cw - 1 && y < ch - 1;
+        let on = inside && weight(&frame.get_pixel(x0 + x - 1, y0 + y - 1).0, tau) > 0;
+        image::Luma([if on { 255 } else { 0 }])
     });
     let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
     let mut out: Vec<Blob> = Vec::new();
@@ -305,7 +308,7 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
         if out.len() < l {
             out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false });
         }
-        let (fx, fy) = (x0 + x, y0 + y);
+        let (fx, fy) = (x0 + x - 1, y0 + y - 1);
         let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
         let b = &mut out[l - 1];
         b.mass += wt;
