@@ -304,7 +304,8 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
 /// Per-fault figures of a run, gathered frame by frame: for each fault, the frames in its span,
 /// the lost and dropped ones, the switches in it, `recovery_frames` (from the first frame at or
 /// after t1 to the first frame with a measurement; 0 when that first frame has one) and the
-/// true error's peak over the 5 s after t1 (`peak_true_error_after_px`).
+/// true error's peak over the 5 s after t1, or until the next fault starts
+/// (`peak_true_error_after_px`).
 #[derive(Debug, Clone)]
 pub struct FaultStats {
     faults: Vec<Fault>,
@@ -321,6 +322,8 @@ struct PerFault {
     waiting: Option<u64>,
     recovery: Option<u64>,
     peak_after: f64,
+    /// The peak is taken for t1 ≤ t < this.
+    peak_until: f64,
 }
 
 /// Seconds after a fault's end over which its true-error peak is taken.
@@ -329,7 +332,15 @@ pub const PEAK_WINDOW_S: f64 = 5.0;
 impl FaultStats {
     /// Figures for `faults`, none seen yet.
     pub fn new(faults: &[Fault]) -> Self {
-        FaultStats { faults: faults.to_vec(), per: vec![PerFault::default(); faults.len()] }
+        let per = faults
+            .iter()
+            .map(|f| {
+                let t1 = f.span().1;
+                let next = faults.iter().map(|g| g.span().0).filter(|&t0| t0 >= t1).fold(f64::INFINITY, f64::min);
+                PerFault { peak_until: (t1 + PEAK_WINDOW_S).min(next), ..PerFault::default() }
+            })
+            .collect();
+        FaultStats { faults: faults.to_vec(), per }
     }
 
     /// Take one frame's record into account.
@@ -356,7 +367,7 @@ impl FaultStats {
                         *n += 1;
                     }
                 }
-                if t < t1 + PEAK_WINDOW_S && true_error.is_finite() {
+                if t < p.peak_until && true_error.is_finite() {
                     p.peak_after = p.peak_after.max(true_error);
                 }
             }

@@ -884,6 +884,7 @@ fn from_table(origin: &str, mut table: toml::Table, overrides: &[String]) -> Res
 }
 
 /// `a.b.c=VALUE`: VALUE is read as a TOML value (number, bool, array, …), else as a string.
+/// A list of tables is indexed by a number: `faults.0.t1=2.5` (the entry must exist).
 /// Setting a section's `kind` to another kind starts that section afresh (the old kind's keys
 /// would not belong to the new one); later `--set`s fill it in.
 fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
@@ -897,10 +898,31 @@ fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
         Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.trim().to_string()),
     };
+    // Walk to the parent of the last part: table keys, and after a list of tables an index
+    // into it (`faults.1.t1`).
     let mut cur = table;
-    for p in &parts[..parts.len() - 1] {
+    let mut i = 0;
+    while i + 1 < parts.len() {
+        let p = parts[i];
         let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        cur = entry.as_table_mut().ok_or_else(|| Error::Input(format!("--set {o}: `{p}` is not a table")))?;
+        cur = match entry {
+            toml::Value::Array(a) => {
+                let n = a.len();
+                if i + 2 >= parts.len() {
+                    return Err(Error::Input(format!("--set {o}: `{p}` is a list: set a key of one entry")));
+                }
+                let at = parts[i + 1].parse::<usize>().map_err(|_| {
+                    Error::Input(format!("--set {o}: `{p}` is a list: give an index below {n} after it"))
+                })?;
+                i += 1;
+                let t = a
+                    .get_mut(at)
+                    .ok_or_else(|| Error::Input(format!("--set {o}: `{p}` has {n} entries, there is no entry {at}")))?;
+                t.as_table_mut().ok_or_else(|| Error::Input(format!("--set {o}: `{p}.{at}` is not a table")))?
+            }
+            v => v.as_table_mut().ok_or_else(|| Error::Input(format!("--set {o}: `{p}` is not a table")))?,
+        };
+        i += 1;
     }
     let last = parts[parts.len() - 1];
     if last == "kind" && parts.len() > 1 && cur.get("kind") != Some(&value) {

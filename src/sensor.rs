@@ -210,11 +210,11 @@ impl Tracking {
             // Painted pixels may weigh anywhere: the noise goes everywhere.
             crate::render::add_noise(win, (rect.x, rect.y), spec);
             let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
-            return measurement(self.tracker.accept_window(&m));
+            return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
         }
         crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
-        measurement(self.tracker.accept_window(&m))
+        measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
     }
 
     /// The measurement from a window's moments (the GPU path).

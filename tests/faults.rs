@@ -45,9 +45,10 @@ fn faults_with_the_ideal_measurement_are_refused() {
 
 /// The built-in `faults` run (rendered, the default GPU): no switch during an occlusion and
 /// u = 0 on every frame without a measurement; a measurement again within 2 frames of each
-/// occlusion's end; the distractor never moves a centroid off the disc by more than 1 px; the
-/// dropped frames are logged as such; and the run ends with the residual of the run without
-/// faults, within 20 %.
+/// occlusion's end; the distractor never moves a centroid off the disc by more than 1 px (nor
+/// does anything else: every measured frame is within 0.2 px of the truth); the dropped frames
+/// are logged as such; and the run ends with the residual of the run without faults, within
+/// 20 %.
 #[test]
 fn the_paper_controller_survives_the_faults_scenario() {
     if common::gpu_for("the_paper_controller_survives_the_faults_scenario", BackendChoice::Auto).is_none() {
@@ -77,10 +78,13 @@ fn the_paper_controller_survives_the_faults_scenario() {
             unmeasured += 1;
             dropped += (r[st] == "dropped") as u32;
             assert!(f(r, u1) == 0.0 && f(r, u2) == 0.0, "u ≠ 0 without a measurement at t = {}", r[t]);
-        } else if (26.0..30.0).contains(&f(r, t)) {
-            distractor_frames += 1;
+        } else {
             let e = (f(r, y1) - f(r, cx)).hypot(f(r, y2) - f(r, cy));
-            assert!(e <= 1.0, "the distractor pulled the centroid {e:.2} px off the disc at t = {}", r[t]);
+            if (26.0..30.0).contains(&f(r, t)) {
+                distractor_frames += 1;
+                assert!(e <= 1.0, "the distractor pulled the centroid {e:.2} px off the disc at t = {}", r[t]);
+            }
+            assert!(e <= 0.2, "a centroid {e:.2} px off the disc at t = {} ({})", r[t], r[st]);
         }
     }
     assert!(unmeasured > 30 && dropped > 10 && distractor_frames > 60, "{unmeasured} {dropped} {distractor_frames}");
@@ -96,7 +100,10 @@ fn the_paper_controller_survives_the_faults_scenario() {
     assert!(faults[0]["lost_frames"].as_u64().unwrap() >= 14, "a full occlusion hides the disc: {}", faults[0]);
     let rms = |s: &serde_json::Value| s["true_error"]["rms_last_10s"].as_f64().unwrap();
     assert!(rms(&s) <= 1.2 * rms(&clean), "residual {:.3} px against {:.3} px without faults", rms(&s), rms(&clean));
-    assert_eq!(s["switches"].as_array().unwrap().len(), clean["switches"].as_array().unwrap().len());
+    // The half occlusion is lost for its second (the shape check), the error grows under u = 0
+    // and the monitor cycles once after it (measured: 4 more switches, none during a fault).
+    let (n, n0) = (s["switches"].as_array().unwrap().len(), clean["switches"].as_array().unwrap().len());
+    assert!(n >= n0 && n <= n0 + 4, "{n} switches against {n0} without faults");
 }
 
 /// With faults (drawn and dropped), a run's log is the same bytes alone, with and without the
@@ -164,4 +171,53 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
             assert!(*log.lock().unwrap() == want, "{backend:?}: place {k} of a batch logs other bytes");
         }
     }
+}
+
+/// The CPU tracker with a second red thing in its window: a separate blob leaves the disc's
+/// own centroid, exactly; a blob merged with the disc, or the disc half hidden, is lost.
+#[test]
+fn the_window_tracker_takes_the_disc_and_not_what_touches_it() {
+    use image::{Rgba, RgbaImage};
+    use smc_servo::tracker::{Tracker, TrackerConfig};
+    let paint = |img: &mut RgbaImage, cx: f64, cy: f64, r: f64| {
+        for y in 0..img.height() {
+            for x in 0..img.width() {
+                let (dx, dy) = (x as f64 + 0.5 - cx, y as f64 + 0.5 - cy);
+                if dx * dx + dy * dy <= r * r {
+                    img.put_pixel(x, y, Rgba([220, 30, 30, 255]));
+                }
+            }
+        }
+    };
+    let frame = |extra: &[(f64, f64, f64)], hide_left_of: Option<f64>| {
+        let mut img = RgbaImage::from_pixel(320, 240, Rgba([90, 90, 90, 255]));
+        paint(&mut img, 160.0, 120.0, 14.0);
+        for &(x, y, r) in extra {
+            paint(&mut img, x, y, r);
+        }
+        if let Some(x0) = hide_left_of {
+            for y in 0..240 {
+                for x in 0..(x0 as u32) {
+                    img.put_pixel(x, y, Rgba([128, 128, 128, 255]));
+                }
+            }
+        }
+        img
+    };
+    let mut t = Tracker::new(TrackerConfig { min_mass: 100, ..TrackerConfig::default() }, 320, 240).unwrap();
+    let first = t.track_cpu(&frame(&[], None)).unwrap();
+    assert_eq!(first.centroid, Some((160.0, 120.0)));
+    assert!(t.track_cpu(&frame(&[], None)).unwrap().centroid.is_some());
+    // Separate, inside the window: the disc's centroid, exactly.
+    let two = t.track_cpu(&frame(&[(190.0, 140.0, 6.0)], None)).unwrap();
+    assert_eq!(two.centroid, Some((160.0, 120.0)), "{:?}", two.reason);
+    // Merged with the disc: lost (the mass bounds alone would take it, 4 px off).
+    let merged = t.track_cpu(&frame(&[(172.0, 120.0, 8.0)], None)).unwrap();
+    assert!(merged.centroid.is_none(), "a merged blob was taken: {:?}", merged.centroid);
+    // Half hidden: lost; whole again (the tracker re-acquires): found.
+    let mut t2 = Tracker::new(TrackerConfig { min_mass: 100, ..TrackerConfig::default() }, 320, 240).unwrap();
+    t2.track_cpu(&frame(&[], None)).unwrap();
+    t2.track_cpu(&frame(&[], None)).unwrap();
+    assert!(t2.track_cpu(&frame(&[], Some(160.0))).unwrap().centroid.is_none());
+    assert_eq!(t2.track_cpu(&frame(&[], None)).unwrap().centroid, Some((160.0, 120.0)));
 }

@@ -196,13 +196,20 @@ fn distractors_are_handled_as_documented() {
     let w = t.track_cpu(&img).unwrap();
     assert_eq!(w.status, Status::Ok);
     assert!((w.centroid.unwrap().0 - 300.0).abs() < 0.05);
-    // A larger red blob entering the window: that frame is lost (too much weight, never a
-    // blended centroid), and the next frame re-acquires the blob whose mass matches the disc.
-    let img2 = synthetic(&[disc, ((330.0, 250.0), 9.0), ((500.0, 300.0), 25.0)]);
+    // A larger red blob entering the window (CPU path: the window's pixels are at hand): the
+    // disc's own blob is taken, its centroid exact — never a blended one.
     let img2b = synthetic(&[disc, ((340.0, 280.0), 22.0)]);
     let l = t.track_cpu(&img2b).unwrap();
-    assert_eq!(l.status, Status::Lost, "{:?}", l.reason);
+    assert_eq!(l.status, Status::Ok, "{:?}", l.reason);
+    let c = l.centroid.unwrap();
+    assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "{c:?}");
+    // Merged with the disc: lost; the next frame re-acquires the blob whose mass and shape
+    // match the disc's.
+    let merged = synthetic(&[disc, ((318.0, 240.0), 9.0)]);
+    let l = t.track_cpu(&merged).unwrap();
+    assert_eq!(l.status, Status::Lost, "{:?}", l.centroid);
     assert!(l.centroid.is_none());
+    let img2 = synthetic(&[disc, ((330.0, 250.0), 9.0), ((500.0, 300.0), 25.0)]);
     let again = t.track_cpu(&img2).unwrap();
     assert_eq!(again.status, Status::Acquired);
     let c = again.centroid.unwrap();

@@ -15,7 +15,10 @@
 //!   largest, so a smaller red distractor elsewhere is not taken.
 //! - Lost: no weight in the window, mass outside [0.5, 2]× the expected mass (a larger red
 //!   object entering the window, or the disc leaving it), or more than 0.5 % of the mass on the
-//!   window's border (the blob is cut, so its centroid would be biased); at acquisition, a
+//!   window's border (the blob is cut, so its centroid would be biased), or (CPU path, where
+//!   the window's pixels are at hand) a second red blob in the window with more than 1 % of its
+//!   weight, or a spread of the weight unlike the disc's (merged with something red, or partly
+//!   hidden): either would pull the centroid (the GPU path sees only sums); at acquisition, a
 //!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
 //!   re-acquires over the whole frame.
 
@@ -110,13 +113,35 @@ pub struct Tracker {
     history: Vec<(f64, f64)>,
     /// The target's mass as first acquired (or first seen in a window after `start_at`).
     expected_mass: Option<u64>,
+    /// The target's spread Σ w r² / Σ w as first seen in a window (CPU path), px².
+    expected_spread: Option<f64>,
+}
+
+/// How far (relative) a window's spread may be from the disc's before it is lost: a disc
+/// with 10 % of it hidden or a red blob a tenth its size merged with it changes the spread by
+/// about 10–40 %; noise by well under 1 %.
+pub const SPREAD_TOLERANCE: f64 = 0.08;
+
+/// Σ w r² / Σ w about the moments' centroid, over `win` (the frame from `origin`), px².
+fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
+    let Some((cx, cy)) = m.centroid() else { return 0.0 };
+    let (mut s, mut w) = (0.0, 0.0);
+    for (x, y, p) in win.enumerate_pixels() {
+        let wt = weight(&p.0, tau) as f64;
+        if wt > 0.0 {
+            let (dx, dy) = ((origin.0 + x) as f64 + 0.5 - cx, (origin.1 + y) as f64 + 0.5 - cy);
+            s += wt * (dx * dx + dy * dy);
+            w += wt;
+        }
+    }
+    if w > 0.0 { s / w } else { 0.0 }
 }
 
 impl Tracker {
     /// A tracker for `width`×`height` frames; the window must fit.
     pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
         check_window(cfg.window, Some((width, height))).map_err(|m| Error::Input(format!("window: {m}")))?;
-        Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None })
+        Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None, expected_spread: None })
     }
 
     /// Its settings.
@@ -133,6 +158,7 @@ impl Tracker {
     pub fn start_at(&mut self, x: f64, y: f64) {
         self.history = vec![(x, y)];
         self.expected_mass = None;
+        self.expected_spread = None;
     }
 
     /// The predicted centroid: constant velocity from the last two, else the last one.
@@ -198,6 +224,61 @@ impl Tracker {
         self.found(c, m.m00, Status::Ok)
     }
 
+    /// [`Tracker::accept_window`] with the window's pixels at hand (the CPU path; `win` holds
+    /// the frame from `origin`). Other than that:
+    /// - when a second red blob in the window holds more than 1 % of its red weight (a small
+    ///   red object beside the disc passes the mass bounds and would pull the centroid; below
+    ///   1 % it moves it by < 1 % of its distance, < 1 px in a 100 px window), the one blob of
+    ///   the disc's mass and spread not cut by the window is taken, its own centroid; if there
+    ///   is none, or more than one, the frame is lost;
+    /// - lost when
+    /// - the weight's spread about its centroid, Σ w r² / Σ w, is off the disc's (as first
+    ///   seen) by more than `SPREAD_TOLERANCE`: a red object merged with the disc, or the disc
+    ///   partly hidden — either biases the centroid.
+    pub fn accept_window_pixels(&mut self, m: &Moments, win: &RgbaImage, origin: (u32, u32)) -> Track {
+        if m.m00 > 0 {
+            let found = blobs(win, self.cfg.threshold);
+            let second = {
+                let mut masses: Vec<u64> = found.iter().map(|b| b.mass).collect();
+                masses.sort_unstable_by(|a, b| b.cmp(a));
+                masses.get(1).copied().unwrap_or(0)
+            };
+            if second * 100 > m.m00 {
+                // Separate blobs: the one of the disc's mass and shape, whole in the window, is
+                // the disc (its own pixels, so its centroid is exact); none or two: lost.
+                let disc: Vec<&Blob> = found.iter().filter(|b| !b.touches_edge && self.is_disc(b)).collect();
+                return match disc[..] {
+                    [b] => {
+                        let c = (
+                            origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
+                            origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
+                        );
+                        self.found(c, b.mass, Status::Ok)
+                    }
+                    _ => self.lose(m.m00, "another red blob in the window, and no one blob like the disc"),
+                };
+            }
+            let spread = spread(win, origin, m, self.cfg.threshold);
+            match self.expected_spread {
+                Some(e) if (spread / e - 1.0).abs() > SPREAD_TOLERANCE => {
+                    return self.lose(m.m00, "the blob is not the disc's shape (merged or partly hidden)");
+                }
+                Some(_) => {}
+                None => self.expected_spread = Some(spread),
+            }
+        }
+        self.accept_window(m)
+    }
+
+    /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
+    fn is_disc(&self, b: &Blob) -> bool {
+        let mass_ok = self.expected_mass.is_none_or(|e| {
+            let r = b.mass as f64 / e as f64;
+            r >= self.cfg.mass_low && r <= self.cfg.mass_high
+        });
+        mass_ok && self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE)
+    }
+
     /// Moments of the next window of `frame` (a whole frame in memory) and its verdict, or a
     /// whole-frame acquisition when there is no window: one frame of CPU tracking.
     pub fn track_cpu(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
@@ -213,7 +294,8 @@ impl Tracker {
         Ok(match self.next_window() {
             Some(rect) => {
                 let m = moments_cpu(frame, (0, 0), rect, self.cfg.threshold);
-                self.accept_window(&m)
+                let win = image::imageops::crop_imm(frame, rect.x, rect.y, rect.w, rect.h).to_image();
+                self.accept_window_pixels(&m, &win, (rect.x, rect.y))
             }
             None => self.acquire(frame),
         })
@@ -222,7 +304,10 @@ impl Tracker {
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
     pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
         let blobs = blobs(frame, self.cfg.threshold);
-        let candidates: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
+        // Once the disc's spread is known, a blob of another shape (the disc merged with a red
+        // object, or partly hidden) is not taken for it.
+        let shaped = |b: &&Blob| self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE);
+        let candidates: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).filter(shaped).collect();
         let chosen = match self.expected_mass {
             Some(e) => {
                 let ok: Vec<&&Blob> = candidates
@@ -250,6 +335,7 @@ impl Tracker {
         // The target's mass is the one first acquired: a re-acquisition (maybe of a partly
         // occluded disc) does not replace it, or a later search would prefer a smaller blob.
         self.expected_mass.get_or_insert(b.mass);
+        self.expected_spread.get_or_insert(b.spread());
         self.history.clear();
         let c = (b.m10 as f64 / (2.0 * b.mass as f64), b.m01 as f64 / (2.0 * b.mass as f64));
         self.found(c, b.mass, Status::Acquired)
@@ -257,7 +343,7 @@ impl Tracker {
 }
 
 /// A connected red blob of a frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Blob {
     /// Σ w over the blob.
     pub mass: u64,
@@ -267,6 +353,19 @@ pub struct Blob {
     pub m01: u64,
     /// Some pixel of the blob lies on the frame's outermost rows or columns.
     pub touches_edge: bool,
+    /// Σ w |p|² over the pixel centres p, px² (for the spread).
+    pub m2: f64,
+}
+
+impl Blob {
+    /// Σ w r² / Σ w about the blob's centroid, px² (see [`Tracker::accept_window_pixels`]).
+    pub fn spread(&self) -> f64 {
+        if self.mass == 0 {
+            return 0.0;
+        }
+        let (cx, cy) = (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64));
+        (self.m2 / self.mass as f64 - cx * cx - cy * cy).max(0.0)
+    }
 }
 
 /// The 8-connected blobs of positive weight in `frame`.
@@ -306,7 +405,7 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
             continue;
         }
         if out.len() < l {
-            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false });
+            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0 });
         }
         let (fx, fy) = (x0 + x - 1, y0 + y - 1);
         let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
@@ -315,6 +414,8 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
         b.m10 += wt * (2 * fx as u64 + 1);
         b.m01 += wt * (2 * fy as u64 + 1);
         b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
+        let (px, py) = (fx as f64 + 0.5, fy as f64 + 0.5);
+        b.m2 += wt as f64 * (px * px + py * py);
     }
     out
 }
