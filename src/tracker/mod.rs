@@ -16,9 +16,10 @@
 //! - Lost: no weight in the window, mass outside [0.5, 2]× the expected mass (a larger red
 //!   object entering the window, or the disc leaving it), or more than 0.5 % of the mass on the
 //!   window's border (the blob is cut, so its centroid would be biased), or (CPU path, where
-//!   the window's pixels are at hand) a second red blob in the window with more than 1 % of its
-//!   weight, or a spread of the weight unlike the disc's (merged with something red, or partly
-//!   hidden): either would pull the centroid (the GPU path sees only sums); at acquisition, a
+//!   the window's pixels are at hand) a spread of the weight unlike the disc's, unless the
+//!   window's blobs hold one like the disc, whole (then that blob's own centroid is taken):
+//!   something red beside the disc, or the disc partly hidden, would pull the centroid (the GPU
+//!   path sees only sums); at acquisition, a
 //!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
 //!   re-acquires over the whole frame.
 
@@ -123,18 +124,30 @@ pub struct Tracker {
 pub const SPREAD_TOLERANCE: f64 = 0.08;
 
 /// Σ w r² / Σ w about the moments' centroid, over `win` (the frame from `origin`), px².
+/// Sums of w X² and w Y² in the moments' doubled coordinates X = 2x + 1, exact in u64.
 fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
     let Some((cx, cy)) = m.centroid() else { return 0.0 };
-    let (mut s, mut w) = (0.0, 0.0);
-    for (x, y, p) in win.enumerate_pixels() {
-        let wt = weight(&p.0, tau) as f64;
-        if wt > 0.0 {
-            let (dx, dy) = ((origin.0 + x) as f64 + 0.5 - cx, (origin.1 + y) as f64 + 0.5 - cy);
-            s += wt * (dx * dx + dy * dy);
-            w += wt;
+    let w = win.width() as usize;
+    let (mut sw, mut sxx, mut syy) = (0u64, 0u64, 0u64);
+    for (j, row) in win.as_raw().chunks_exact(w * 4).enumerate() {
+        let big_y = 2 * (origin.1 as u64 + j as u64) + 1;
+        let mut row_w = 0u64;
+        for (i, p) in row.chunks_exact(4).enumerate() {
+            let wt = weight(p, tau) as u64;
+            if wt > 0 {
+                let big_x = 2 * (origin.0 as u64 + i as u64) + 1;
+                row_w += wt;
+                sxx += wt * big_x * big_x;
+            }
         }
+        sw += row_w;
+        syy += row_w * big_y * big_y;
     }
-    if w > 0.0 { s / w } else { 0.0 }
+    if sw == 0 {
+        return 0.0;
+    }
+    let n = sw as f64;
+    ((sxx as f64 / n + syy as f64 / n) / 4.0 - cx * cx - cy * cy).max(0.0)
 }
 
 impl Tracker {
@@ -225,49 +238,41 @@ impl Tracker {
     }
 
     /// [`Tracker::accept_window`] with the window's pixels at hand (the CPU path; `win` holds
-    /// the frame from `origin`). Other than that:
-    /// - when a second red blob in the window holds more than 1 % of its red weight (a small
-    ///   red object beside the disc passes the mass bounds and would pull the centroid; below
-    ///   1 % it moves it by < 1 % of its distance, < 1 px in a 100 px window), the one blob of
-    ///   the disc's mass and spread not cut by the window is taken, its own centroid; if there
-    ///   is none, or more than one, the frame is lost;
-    /// - lost when
-    /// - the weight's spread about its centroid, Σ w r² / Σ w, is off the disc's (as first
-    ///   seen) by more than `SPREAD_TOLERANCE`: a red object merged with the disc, or the disc
-    ///   partly hidden — either biases the centroid.
+    /// the frame from `origin`), checking also the weight's spread about its centroid,
+    /// s = Σ w r² / Σ w, against the disc's (as first seen). Anything red beside the disc in
+    /// the window raises it: a share f of the weight at a distance d adds about f d², so
+    /// within `SPREAD_TOLERANCE` (8 %) of the disc's s₀ it pulls the centroid by f d ≤ 0.08 s₀/d
+    /// (s₀ ≈ 98 px² for the paper's disc: ≤ 0.5 px for a separate blob, d ≥ 15 px). When the
+    /// spread is off, the window's blobs are separated: the one blob with the disc's mass and
+    /// spread, not cut by the window, is the disc (its own centroid, exact); if there is none
+    /// (the disc merged with something red, or partly hidden) the frame is lost.
     pub fn accept_window_pixels(&mut self, m: &Moments, win: &RgbaImage, origin: (u32, u32)) -> Track {
-        if m.m00 > 0 {
-            let found = blobs(win, self.cfg.threshold);
-            let second = {
-                let mut masses: Vec<u64> = found.iter().map(|b| b.mass).collect();
-                masses.sort_unstable_by(|a, b| b.cmp(a));
-                masses.get(1).copied().unwrap_or(0)
-            };
-            if second * 100 > m.m00 {
-                // Separate blobs: the one of the disc's mass and shape, whole in the window, is
-                // the disc (its own pixels, so its centroid is exact); none or two: lost.
-                let disc: Vec<&Blob> = found.iter().filter(|b| !b.touches_edge && self.is_disc(b)).collect();
-                return match disc[..] {
-                    [b] => {
-                        let c = (
-                            origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
-                            origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
-                        );
-                        self.found(c, b.mass, Status::Ok)
-                    }
-                    _ => self.lose(m.m00, "another red blob in the window, and no one blob like the disc"),
-                };
-            }
-            let spread = spread(win, origin, m, self.cfg.threshold);
-            match self.expected_spread {
-                Some(e) if (spread / e - 1.0).abs() > SPREAD_TOLERANCE => {
-                    return self.lose(m.m00, "the blob is not the disc's shape (merged or partly hidden)");
-                }
-                Some(_) => {}
-                None => self.expected_spread = Some(spread),
-            }
+        if m.m00 == 0 {
+            return self.accept_window(m);
         }
-        self.accept_window(m)
+        let spread = spread(win, origin, m, self.cfg.threshold);
+        let Some(e) = self.expected_spread else {
+            let t = self.accept_window(m);
+            if t.centroid.is_some() {
+                self.expected_spread = Some(spread);
+            }
+            return t;
+        };
+        if (spread / e - 1.0).abs() <= SPREAD_TOLERANCE {
+            return self.accept_window(m);
+        }
+        let found = blobs(win, self.cfg.threshold);
+        let disc: Vec<&Blob> = found.iter().filter(|b| !b.touches_edge && self.is_disc(b)).collect();
+        match disc[..] {
+            [b] if found.len() > 1 => {
+                let c = (
+                    origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
+                    origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
+                );
+                self.found(c, b.mass, Status::Ok)
+            }
+            _ => self.lose(m.m00, "the red weight in the window is not the disc's shape (merged or partly hidden)"),
+        }
     }
 
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
