@@ -16,7 +16,7 @@ use nalgebra::Vector2;
 use serde_json::json;
 
 use crate::Error;
-use crate::faults::FaultStats;
+use crate::faults::{Fault, FaultStats};
 use crate::gpu::{BackendChoice, Gpu};
 use crate::output::{self, Animation, FrameDumper, LogWriter, RunLabel, Summary};
 use crate::render::{FrameSpec, Renderer};
@@ -163,7 +163,7 @@ pub fn run(
             "--dump-frames and --animation need --measurement rendered (ideal has no images)".into(),
         ));
     }
-    if !rendered && !sc.faults.is_empty() {
+    if !rendered && sc.faults.iter().any(Fault::needs_frames) {
         return Err(Error::Input("faults act on the camera's frames: they need --measurement rendered".into()));
     }
     let existed = req.out.as_ref().is_some_and(|d| d.exists());

@@ -12,6 +12,12 @@
 //!   frames however it is driven.
 //! - `distractor {t0, t1, image_px, radius = 10, velocity = [0, 0], colour = [220, 30, 30]}`: a
 //!   second red disc (hard-edged) at `image_px + velocity (t − t0)`, drawn behind occluders.
+//! - `blur {t0 = 0, t1 = end, exposure}`: motion blur — each pixel the mean of the image along
+//!   the disc's image velocity (from the last frame) over `exposure` s, as if the whole image
+//!   moved with the disc; samples beyond a window's edge repeat its edge pixels.
+//! - `latency-jitter {t0 = 0, t1 = end, sigma}`: each command computed in [t0, t1) acts |δ| s
+//!   later than the latency L, δ Gaussian of σ, drawn from (seed, sample); never before the
+//!   command computed before it. Works with either measurement.
 //! - `illumination {t0, t1, gain = 1, offset = 0, ramp = 0}`: every channel becomes
 //!   round(gain·v + offset), clamped to 0..=255, reached over `ramp` s from t0 and left over
 //!   `ramp` s before t1 (0: steps). The tracker's threshold τ is absolute, so a dark enough
@@ -75,6 +81,28 @@ pub enum Fault {
         #[serde(default = "red")]
         colour: [u8; 3],
     },
+    /// Motion blur along the disc's image velocity.
+    Blur {
+        /// Start, s.
+        #[serde(default)]
+        t0: f64,
+        /// End, s (default: the end of the run).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        t1: Option<f64>,
+        /// Exposure time, s.
+        exposure: f64,
+    },
+    /// Commands that act late by a random amount (see [`crate::sim::LatencyJitter`]).
+    LatencyJitter {
+        /// Start, s.
+        #[serde(default)]
+        t0: f64,
+        /// End, s (default: the end of the run).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        t1: Option<f64>,
+        /// σ of the extra delay, s.
+        sigma: f64,
+    },
     /// The image's gain and offset.
     Illumination {
         /// Start, s.
@@ -114,6 +142,8 @@ impl Fault {
             Fault::Drop { .. } => "drop",
             Fault::Distractor { .. } => "distractor",
             Fault::Illumination { .. } => "illumination",
+            Fault::LatencyJitter { .. } => "latency-jitter",
+            Fault::Blur { .. } => "blur",
         }
     }
 
@@ -123,7 +153,9 @@ impl Fault {
             Fault::Occlusion { t0, t1, .. } | Fault::Distractor { t0, t1, .. } | Fault::Illumination { t0, t1, .. } => {
                 (t0, t1)
             }
-            Fault::Drop { t0, t1, .. } => (t0, t1.unwrap_or(f64::INFINITY)),
+            Fault::Drop { t0, t1, .. } | Fault::LatencyJitter { t0, t1, .. } | Fault::Blur { t0, t1, .. } => {
+                (t0, t1.unwrap_or(f64::INFINITY))
+            }
         }
     }
 
@@ -135,7 +167,12 @@ impl Fault {
 
     /// Whether it changes pixels (and so needs the rendered measurement's CPU path).
     pub fn paints(&self) -> bool {
-        !matches!(self, Fault::Drop { .. })
+        !matches!(self, Fault::Drop { .. } | Fault::LatencyJitter { .. })
+    }
+
+    /// Whether it acts on camera frames (and so needs the rendered measurement).
+    pub fn needs_frames(&self) -> bool {
+        !matches!(self, Fault::LatencyJitter { .. })
     }
 
     /// Check the keys; `key` is the entry's name (`faults[2]`).
@@ -184,6 +221,20 @@ impl Fault {
                     return Err(format!("key `{key}.radius`: must be in (0, 1000] px (got {radius})"));
                 }
             }
+            Fault::Blur { t0, t1, exposure } => {
+                span(t0, t1.unwrap_or(t0 + 1.0))?;
+                finite("exposure", exposure)?;
+                if !(0.0..=1.0).contains(&exposure) {
+                    return Err(format!("key `{key}.exposure`: must be in 0..=1 s (got {exposure})"));
+                }
+            }
+            Fault::LatencyJitter { t0, t1, sigma } => {
+                span(t0, t1.unwrap_or(t0 + 1.0))?;
+                finite("sigma", sigma)?;
+                if !(0.0..=1.0).contains(&sigma) {
+                    return Err(format!("key `{key}.sigma`: must be in 0..=1 s (got {sigma})"));
+                }
+            }
             Fault::Illumination { t0, t1, gain, offset, ramp } => {
                 span(t0, t1)?;
                 finite("gain", gain)?;
@@ -220,17 +271,23 @@ fn unit(seed: u64, frame: u64, fault: u64) -> f64 {
     (z >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// The disc's image where the faults need it: centre and radius, px.
+/// The disc's image where the faults need it: centre and radius, px, and image velocity, px/s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DiscImage {
     /// Centre, px.
     pub centre: [f64; 2],
     /// Radius, px.
     pub radius: f64,
+    /// Image velocity, px/s (from the last frame; 0 at the first).
+    pub velocity: [f64; 2],
 }
 
+/// Longest blur kernel, samples (a streak of up to 63 px).
+pub const MAX_BLUR_SAMPLES: usize = 64;
+
 /// Paint the faults active at `t` on `img`, a noise-free part of the frame whose top-left pixel
-/// is `origin` in the frame: distractors, then occluders (in front), then illumination.
+/// is `origin` in the frame: distractors, then occluders (in front), then blur, then
+/// illumination.
 /// Returns whether anything was painted.
 pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, disc: DiscImage) -> bool {
     let mut painted = false;
@@ -283,6 +340,44 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
                     painted = true;
                 }
             }
+        }
+    }
+    for f in faults.iter().filter(|f| f.active(t)) {
+        if let Fault::Blur { exposure, .. } = *f {
+            // The mean of the image over the exposure, as if everything moved with the disc:
+            // at a time a·exposure earlier the scene stood v·a·exposure behind, so pixel x
+            // sees the frame's x + v·a·exposure (nearest pixel, cut to the image).
+            let [vx, vy] = disc.velocity;
+            let len = vx.hypot(vy) * exposure;
+            if len < 0.5 {
+                continue;
+            }
+            let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
+            let src = img.clone();
+            let offsets: Vec<(f64, f64)> = (0..k)
+                .map(|s| {
+                    let a = s as f64 / (k - 1) as f64;
+                    (vx * exposure * a, vy * exposure * a)
+                })
+                .collect();
+            for y in 0..h {
+                for x in 0..w {
+                    let mut acc = [0u32; 3];
+                    for &(dx, dy) in &offsets {
+                        let sx = (x as f64 + dx).round().clamp(0.0, (w - 1) as f64) as u32;
+                        let sy = (y as f64 + dy).round().clamp(0.0, (h - 1) as f64) as u32;
+                        let p = src.get_pixel(sx, sy).0;
+                        for (a, v) in acc.iter_mut().zip(p) {
+                            *a += v as u32;
+                        }
+                    }
+                    let p = img.get_pixel_mut(x, y);
+                    for (v, a) in p.0.iter_mut().zip(acc) {
+                        *v = ((a + k as u32 / 2) / k as u32) as u8;
+                    }
+                }
+            }
+            painted = true;
         }
     }
     for f in faults.iter().filter(|f| f.active(t)) {
@@ -409,7 +504,7 @@ mod tests {
 
     #[test]
     fn a_full_occlusion_covers_the_disc_and_a_half_one_its_left_half() {
-        let disc = DiscImage { centre: [50.0, 40.0], radius: 10.0 };
+        let disc = DiscImage { centre: [50.0, 40.0], radius: 10.0, velocity: [0.0; 2] };
         let occ = |fraction| vec![Fault::Occlusion { t0: 1.0, t1: 2.0, fraction, rect: None }];
         let mut img = grey(100, 80);
         assert!(!paint(&occ(1.0), &mut img, (0, 0), 0.5, disc), "inactive before t0");
@@ -435,7 +530,7 @@ mod tests {
             velocity: [10.0, 0.0],
             colour: [200, 0, 0],
         }];
-        let disc = DiscImage { centre: [0.0, 0.0], radius: 1.0 };
+        let disc = DiscImage { centre: [0.0, 0.0], radius: 1.0, velocity: [0.0; 2] };
         let mut img = grey(60, 40);
         paint(&d, &mut img, (0, 0), 2.0, disc);
         assert_eq!(img.get_pixel(40, 20).0, [200, 0, 0, 255]);
@@ -447,6 +542,38 @@ mod tests {
         let mut img = grey(2, 2);
         paint(&l, &mut img, (0, 0), 2.0, disc);
         assert_eq!(img.get_pixel(1, 1).0, [60, 60, 60, 255]);
+    }
+
+    /// A streak over the exposure: the blurred disc's weighted centroid is the disc's position
+    /// at mid-exposure (v·exposure/2 behind), its mass kept.
+    #[test]
+    fn blur_centres_the_disc_at_mid_exposure() {
+        let mut img = grey(120, 60);
+        for y in 0..60u32 {
+            for x in 0..120u32 {
+                let (dx, dy) = (x as f64 + 0.5 - 70.0, y as f64 + 0.5 - 30.0);
+                if dx * dx + dy * dy <= 100.0 {
+                    img.put_pixel(x, y, image::Rgba([230, 20, 20, 255]));
+                }
+            }
+        }
+        let centroid = |img: &RgbaImage| {
+            let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+            for (x, y, p) in img.enumerate_pixels() {
+                let w = (p.0[0] as f64 - p.0[1].max(p.0[2]) as f64).max(0.0);
+                m += w;
+                mx += w * (x as f64 + 0.5);
+                my += w * (y as f64 + 0.5);
+            }
+            (m, mx / m, my / m)
+        };
+        let (m0, x0, y0) = centroid(&img);
+        let f = vec![Fault::Blur { t0: 0.0, t1: None, exposure: 0.1 }];
+        let disc = DiscImage { centre: [70.0, 30.0], radius: 10.0, velocity: [120.0, 0.0] };
+        assert!(paint(&f, &mut img, (0, 0), 1.0, disc));
+        let (m1, x1, y1) = centroid(&img);
+        assert!((x1 - (x0 - 6.0)).abs() < 0.2 && (y1 - y0).abs() < 0.05, "({x0}, {y0}) → ({x1}, {y1})");
+        assert!((m1 / m0 - 1.0).abs() < 0.01, "mass {m0} → {m1}");
     }
 
     #[test]

@@ -25,7 +25,7 @@ use crate::control::{
 use crate::faults::Fault;
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
-use crate::sim::Timing;
+use crate::sim::{LatencyJitter, Timing};
 use crate::tracker::TrackerConfig;
 
 /// A complete scenario. `Scenario::default()` is the `paper` scenario.
@@ -973,6 +973,9 @@ impl Scenario {
         for (i, f) in self.faults.iter().enumerate() {
             f.validate(&format!("faults[{i}]"))?;
         }
+        if self.faults.iter().filter(|f| matches!(f, Fault::LatencyJitter { .. })).count() > 1 {
+            return Err("key `faults`: at most one `latency-jitter`".into());
+        }
         if !self.faults.is_empty() && !matches!(self.plant, PlantSpec::VisualServo(_)) {
             return Err("key `faults`: faults act on the camera's images (plant.kind = \"visual-servo\")".into());
         }
@@ -1300,6 +1303,12 @@ impl Scenario {
             latency: self.timing.latency,
             inner_step: self.timing.inner_step,
             duration: self.duration,
+            jitter: self.faults.iter().find_map(|f| match *f {
+                Fault::LatencyJitter { t0, t1, sigma } => {
+                    Some(LatencyJitter { sigma, t0, t1: t1.unwrap_or(f64::INFINITY), seed: self.seed })
+                }
+                _ => None,
+            }),
         }
     }
 

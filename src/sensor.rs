@@ -142,6 +142,8 @@ pub struct Tracking {
     look: SceneLook,
     /// [`crate::render::noise_bound`] of the image noise.
     noise_bound: i32,
+    /// The disc's image centre at the last frame painted on, and its time (for the blur).
+    last_disc: Option<(f64, [f64; 2])>,
 }
 
 impl Tracking {
@@ -149,7 +151,7 @@ impl Tracking {
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
         let noise_bound = crate::render::noise_bound(cfg.noise_sigma);
-        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound })
+        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, last_disc: None })
     }
 
     /// The configuration.
@@ -192,14 +194,20 @@ impl Tracking {
     /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
     pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
-        let painted = crate::faults::paint(&self.cfg.faults, win, (rect.x, rect.y), t, disc_image(spec));
+        let painted = {
+            let disc = self.disc_at(spec, t);
+            crate::faults::paint(&self.cfg.faults, win, (rect.x, rect.y), t, disc)
+        };
         self.track_clean_window(spec, rect, win, painted)
     }
 
     /// [`Tracking::clean_window`] for the window `rect` of a whole noise-free frame, the faults
     /// painted on the frame itself (so that whoever keeps the frame sees them too).
     pub fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
-        let painted = crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc_image(spec));
+        let painted = {
+            let disc = self.disc_at(spec, t);
+            crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc)
+        };
         let mut win = image::imageops::crop_imm(img, rect.x, rect.y, rect.w, rect.h).to_image();
         self.track_clean_window(spec, rect, &mut win, painted)
     }
@@ -230,9 +238,22 @@ impl Tracking {
     /// The measurement from a whole frame rendered without noise: the faults painted at t,
     /// the frame's noise added (the GPU pass's bytes), then tracked.
     pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
-        crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc_image(spec));
+        {
+            let disc = self.disc_at(spec, t);
+            crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc)
+        };
         crate::render::add_noise(img, (0, 0), spec);
         self.full(img)
+    }
+
+    /// The disc's image at t (velocity from the last frame painted on), remembered for the next.
+    fn disc_at(&mut self, spec: &FrameSpec, t: f64) -> DiscImage {
+        let mut d = disc_image(spec);
+        if let Some((t0, c0)) = self.last_disc.filter(|(t0, _)| t > *t0) {
+            d.velocity = [(d.centre[0] - c0[0]) / (t - t0), (d.centre[1] - c0[1]) / (t - t0)];
+        }
+        self.last_disc = Some((t, d.centre));
+        d
     }
 
     /// Whether any fault paints pixels.
@@ -251,7 +272,7 @@ fn disc_image(spec: &FrameSpec) -> DiscImage {
     let kp = spec.projection.kp;
     let scale = kp.column(0).norm().max(kp.column(1).norm());
     let c = spec.disc_px();
-    DiscImage { centre: [c[0], c[1]], radius: spec.look.disc_radius * scale }
+    DiscImage { centre: [c[0], c[1]], radius: spec.look.disc_radius * scale, velocity: [0.0; 2] }
 }
 
 fn measurement(track: Track) -> Measurement {

@@ -367,7 +367,7 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
     let started = Instant::now();
     let result = (|| -> Result<Outcome, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
-        if gpu.is_none() && !sc.faults.is_empty() {
+        if gpu.is_none() && sc.faults.iter().any(crate::faults::Fault::needs_frames) {
             return Err(Error::Input("faults act on the camera's frames: they need measurement = \"rendered\"".into()));
         }
         let model = sc.model()?;

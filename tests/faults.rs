@@ -106,8 +106,8 @@ fn the_paper_controller_survives_the_faults_scenario() {
     assert!(n >= n0 && n <= n0 + 4, "{n} switches against {n0} without faults");
 }
 
-/// With faults (drawn and dropped), a run's log is the same bytes alone, with and without the
-/// look-ahead, and in lock step in a batch; on both drivers.
+/// With faults (drawn, blurred, dropped, commands late by a random amount), a run's log is the same
+/// bytes alone, with and without the look-ahead, and in lock step in a batch; on both drivers.
 #[test]
 fn faulty_runs_log_the_same_bytes_however_driven() {
     use smc_servo::lockstep::{Batcher, Lane};
@@ -119,7 +119,9 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
          [[faults]]\nkind = \"occlusion\"\nt0 = 2.0\nt1 = 2.4\n\
          [[faults]]\nkind = \"drop\"\nt0 = 2.5\nt1 = 3.5\nprobability = 0.3\n\
          [[faults]]\nkind = \"distractor\"\nt0 = 3.0\nt1 = 4.0\nimage_px = [300.0, 250.0]\nvelocity = [40.0, 10.0]\n\
-         [[faults]]\nkind = \"illumination\"\nt0 = 4.0\nt1 = 5.0\ngain = 0.5\noffset = 20.0\nramp = 0.2\n",
+         [[faults]]\nkind = \"illumination\"\nt0 = 4.0\nt1 = 5.0\ngain = 0.5\noffset = 20.0\nramp = 0.2\n\
+         [[faults]]\nkind = \"latency-jitter\"\nt0 = 1.0\nsigma = 0.02\n\
+         [[faults]]\nkind = \"blur\"\nt0 = 1.0\nt1 = 2.0\nexposure = 0.1\n",
     )
     .unwrap();
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
@@ -220,4 +222,70 @@ fn the_window_tracker_takes_the_disc_and_not_what_touches_it() {
     t2.track_cpu(&frame(&[], None)).unwrap();
     assert!(t2.track_cpu(&frame(&[], Some(160.0))).unwrap().centroid.is_none());
     assert_eq!(t2.track_cpu(&frame(&[], None)).unwrap().centroid, Some((160.0, 120.0)));
+}
+
+/// The target leaving the view (a reference far outside the image), the arm started at its
+/// singularity (θ₂ ≈ 0, stretched) and a tight joint-speed limit: the runs end normally, lose
+/// the target or saturate as they must, and no NaN or infinity reaches the log or the summary.
+#[test]
+fn leaving_the_view_and_the_singularity_are_survived() {
+    if common::gpu_for("leaving_the_view_and_the_singularity_are_survived", BackendChoice::Auto).is_none() {
+        return;
+    }
+    let cases: [(&str, &[&str]); 3] = [
+        ("leaves the view", &["reference.radius=600", "duration=20"]),
+        ("singular start", &["arm.theta0=[0.3, 0.0]", "duration=10"]),
+        ("joint-speed limit", &["arm.max_joint_speed=0.05", "duration=10"]),
+    ];
+    for (name, o) in cases {
+        let sc = scenario::load("aligned", &o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
+        let mut req = RunRequest::new(sc).unwrap();
+        let dir = common::fresh_dir("faults", &name.replace(' ', "-"));
+        req.out = Some(dir.clone());
+        req.force = true;
+        let out = commands::run(&req, None, &mut |_| {}).unwrap();
+        let s = serde_json::to_value(&out.summary).unwrap();
+        let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        let text = format!("{log}{s}").to_lowercase();
+        assert!(!text.contains("nan") && !text.contains("inf"), "{name}: a NaN or infinity in the outputs");
+        assert_eq!(log.lines().count() as u64 - 1, s["frames"].as_u64().unwrap());
+        let (lost, damped, saturated) = (
+            s["lost_frames"].as_u64().unwrap(),
+            s["damped_frames"].as_u64().unwrap(),
+            s["saturated_frames"].as_u64().unwrap(),
+        );
+        match name {
+            "leaves the view" => {
+                assert!(lost > 100, "{name}: the disc left the frame but only {lost} frames were lost")
+            }
+            "singular start" => assert!(damped > 0, "{name}: damped least squares never used"),
+            _ => assert!(saturated > 100, "{name}: only {saturated} saturated frames"),
+        }
+    }
+}
+
+/// Latency jitter (ideal measurement): the run differs from the plain one, is the same bytes
+/// when repeated, and with σ = 0 is the plain run; the paper's controller still settles.
+#[test]
+fn latency_jitter_delays_commands_reproducibly() {
+    let run = |o: &[&str]| {
+        let sc = scenario::load("paper-fixed", &o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
+        let mut req = RunRequest::new(sc).unwrap();
+        req.measurement = commands::MeasurementKind::Ideal;
+        let dir = common::fresh_dir("faults", &format!("jitter-{}", o.len()));
+        req.out = Some(dir.clone());
+        req.force = true;
+        let out = commands::run(&req, None, &mut |_| {}).unwrap();
+        (std::fs::read_to_string(dir.join("log.csv")).unwrap(), serde_json::to_value(&out.summary).unwrap())
+    };
+    let (plain, _) = run(&[]);
+    let j = ["faults=[{kind=\"latency-jitter\", sigma=0.03}]"];
+    let (a, s) = run(&j);
+    let (b, _) = run(&j);
+    assert!(a == b, "the same jitter twice gave two logs");
+    assert!(a != plain, "a jitter of 30 ms changed nothing");
+    let (zero, _) = run(&["faults=[{kind=\"latency-jitter\", sigma=0.0}]", "seed=1"]);
+    assert!(zero == plain, "σ = 0 must be the plain run");
+    let rms = s["true_error"]["rms_last_10s"].as_f64().unwrap();
+    assert!(rms < 5.0, "with 30 ms of jitter the residual is {rms} px");
 }

@@ -31,6 +31,33 @@ pub struct Timing {
     pub inner_step: f64,
     /// Simulated time, s.
     pub duration: f64,
+    /// Commands acting late by a random amount (None: always exactly L).
+    pub jitter: Option<LatencyJitter>,
+}
+
+/// Extra command latency: a command computed at a sample t in [t0, t1) acts |δ| later, δ
+/// Gaussian of σ, drawn from (seed, sample) so any driver draws the same. A command never acts
+/// before the one computed before it (commands keep their order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LatencyJitter {
+    /// σ of δ, s.
+    pub sigma: f64,
+    /// Start, s.
+    pub t0: f64,
+    /// End, s.
+    pub t1: f64,
+    /// Seed of the draws.
+    pub seed: u64,
+}
+
+impl LatencyJitter {
+    /// The extra delay of the command computed at sample `n` (time t), s.
+    pub fn delay(&self, n: u64, t: f64) -> f64 {
+        if t < self.t0 || t >= self.t1 || self.sigma <= 0.0 {
+            return 0.0;
+        }
+        (Rng::new(self.seed ^ crate::rng::mix(n), 0x1a7e).gaussian() * self.sigma).abs()
+    }
 }
 
 impl Timing {
@@ -335,7 +362,13 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
     pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
         let t0 = self.t();
         let t1 = t0 + self.timing.period();
-        self.pending.push_back((t0 + self.timing.latency, u));
+        let jitter = self.timing.jitter.map_or(0.0, |j| j.delay(self.n, t0));
+        // (Never before the command queued before it.)
+        let ta = self
+            .pending
+            .back()
+            .map_or(t0 + self.timing.latency + jitter, |(tb, _)| tb.max(t0 + self.timing.latency + jitter));
+        self.pending.push_back((ta, u));
         let ClosedLoop { plant, timing, x, pending, u_now, rk4, .. } = self;
         let flags = integrate(*plant, timing, x, pending, u_now, rk4, t0, t1);
         self.n += 1;
@@ -582,7 +615,7 @@ mod tests {
             phi0: Arc::new(|_, _, _| DVector::zeros(0)),
             phi1: Arc::new(|_, _, _| DVector::zeros(1)),
         };
-        let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0 };
+        let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0, jitter: None };
         let mut lp = ClosedLoop::new(&plant, timing);
         while !lp.done() {
             let s = lp.sample();
@@ -605,7 +638,7 @@ mod tests {
             phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
         };
         for (latency, peeks) in [(0.035, true), (1.0 / 30.0, true), (0.1, true), (0.02, false)] {
-            let timing = Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0 };
+            let timing = Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0, jitter: None };
             let mut lp = ClosedLoop::new(&plant, timing);
             let mut k = 0.0;
             while !lp.done() {
@@ -621,6 +654,36 @@ mod tests {
                     (p, true) => assert!(p.is_none(), "a look-ahead past the last sample"),
                 }
             }
+        }
+    }
+
+    /// Jittered commands act later than L: with ẏ = u and u = 1 from the start, y(t) stays at
+    /// or below the plain loop's max(0, t − L), and σ = 0 is the plain loop.
+    #[test]
+    fn latency_jitter_only_delays() {
+        let plant = NormalForm {
+            kp: nalgebra::DMatrix::identity(1, 1),
+            eta0: DVector::zeros(0),
+            y0: DVector::zeros(1),
+            phi0: Arc::new(|_, _, _| DVector::zeros(0)),
+            phi1: Arc::new(|_, _, _| DVector::zeros(1)),
+        };
+        let jitter = |sigma| Some(LatencyJitter { sigma, t0: 0.0, t1: f64::INFINITY, seed: 3 });
+        let run = |j: Option<LatencyJitter>| {
+            let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 3.0, jitter: j };
+            let mut lp = ClosedLoop::new(&plant, timing);
+            let mut ys = Vec::new();
+            while !lp.done() {
+                ys.push((lp.sample().t, lp.sample().truth.y[0]));
+                lp.advance(DVector::from_element(1, 1.0)).unwrap();
+            }
+            ys
+        };
+        assert_eq!(run(None), run(jitter(0.0)));
+        let (plain, late) = (run(None), run(jitter(0.05)));
+        assert_ne!(plain, late);
+        for ((t, y0), (_, y1)) in plain.iter().zip(&late) {
+            assert!(*y1 <= y0 + 1e-12, "t = {t}: jittered {y1} ahead of plain {y0}");
         }
     }
 
