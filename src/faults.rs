@@ -18,6 +18,9 @@
 //! - `latency-jitter {t0 = 0, t1 = end, sigma}`: each command computed in [t0, t1) acts |δ| s
 //!   later than the latency L, δ Gaussian of σ, drawn from (seed, sample); never before the
 //!   command computed before it. Works with either measurement.
+//! - `frame-jitter {t0 = 0, t1 = end, sigma}`: frame n, nominally at n/fps, is taken at
+//!   n/fps + δ, δ Gaussian of σ cut to ±0.45 of a period (frames keep their order), drawn from
+//!   (seed, n); the controller is told the true time. Works with either measurement.
 //! - `illumination {t0, t1, gain = 1, offset = 0, ramp = 0}`: every channel becomes
 //!   round(gain·v + offset), clamped to 0..=255, reached over `ramp` s from t0 and left over
 //!   `ramp` s before t1 (0: steps). The tracker's threshold τ is absolute, so a dark enough
@@ -103,6 +106,17 @@ pub enum Fault {
         /// σ of the extra delay, s.
         sigma: f64,
     },
+    /// Frames taken at uneven times (see [`crate::sim::FrameJitter`]).
+    FrameJitter {
+        /// Start, s.
+        #[serde(default)]
+        t0: f64,
+        /// End, s (default: the end of the run).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        t1: Option<f64>,
+        /// σ of a frame's time offset, s.
+        sigma: f64,
+    },
     /// The image's gain and offset.
     Illumination {
         /// Start, s.
@@ -144,6 +158,7 @@ impl Fault {
             Fault::Illumination { .. } => "illumination",
             Fault::LatencyJitter { .. } => "latency-jitter",
             Fault::Blur { .. } => "blur",
+            Fault::FrameJitter { .. } => "frame-jitter",
         }
     }
 
@@ -153,9 +168,10 @@ impl Fault {
             Fault::Occlusion { t0, t1, .. } | Fault::Distractor { t0, t1, .. } | Fault::Illumination { t0, t1, .. } => {
                 (t0, t1)
             }
-            Fault::Drop { t0, t1, .. } | Fault::LatencyJitter { t0, t1, .. } | Fault::Blur { t0, t1, .. } => {
-                (t0, t1.unwrap_or(f64::INFINITY))
-            }
+            Fault::Drop { t0, t1, .. }
+            | Fault::LatencyJitter { t0, t1, .. }
+            | Fault::FrameJitter { t0, t1, .. }
+            | Fault::Blur { t0, t1, .. } => (t0, t1.unwrap_or(f64::INFINITY)),
         }
     }
 
@@ -167,12 +183,12 @@ impl Fault {
 
     /// Whether it changes pixels (and so needs the rendered measurement's CPU path).
     pub fn paints(&self) -> bool {
-        !matches!(self, Fault::Drop { .. } | Fault::LatencyJitter { .. })
+        !matches!(self, Fault::Drop { .. } | Fault::LatencyJitter { .. } | Fault::FrameJitter { .. })
     }
 
     /// Whether it acts on camera frames (and so needs the rendered measurement).
     pub fn needs_frames(&self) -> bool {
-        !matches!(self, Fault::LatencyJitter { .. })
+        !matches!(self, Fault::LatencyJitter { .. } | Fault::FrameJitter { .. })
     }
 
     /// Check the keys; `key` is the entry's name (`faults[2]`).
@@ -228,7 +244,7 @@ impl Fault {
                     return Err(format!("key `{key}.exposure`: must be in 0..=1 s (got {exposure})"));
                 }
             }
-            Fault::LatencyJitter { t0, t1, sigma } => {
+            Fault::LatencyJitter { t0, t1, sigma } | Fault::FrameJitter { t0, t1, sigma } => {
                 span(t0, t1.unwrap_or(t0 + 1.0))?;
                 finite("sigma", sigma)?;
                 if !(0.0..=1.0).contains(&sigma) {

@@ -25,7 +25,7 @@ use crate::control::{
 use crate::faults::Fault;
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
-use crate::sim::{LatencyJitter, Timing};
+use crate::sim::{FrameJitter, LatencyJitter, Timing};
 use crate::tracker::TrackerConfig;
 
 /// A complete scenario. `Scenario::default()` is the `paper` scenario.
@@ -884,7 +884,8 @@ fn from_table(origin: &str, mut table: toml::Table, overrides: &[String]) -> Res
 }
 
 /// `a.b.c=VALUE`: VALUE is read as a TOML value (number, bool, array, …), else as a string.
-/// A list of tables is indexed by a number: `faults.0.t1=2.5` (the entry must exist).
+/// A list is indexed by a number: `faults.0.t1=2.5`, `faults.0.image_px.1=237` (the entry must
+/// exist).
 /// Setting a section's `kind` to another kind starts that section afresh (the old kind's keys
 /// would not belong to the new one); later `--set`s fill it in.
 fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
@@ -909,7 +910,15 @@ fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), Error> {
             toml::Value::Array(a) => {
                 let n = a.len();
                 if i + 2 >= parts.len() {
-                    return Err(Error::Input(format!("--set {o}: `{p}` is a list: set a key of one entry")));
+                    // The last part indexes a list of values: `faults.0.image_px.1=237`.
+                    let at = parts[i + 1].parse::<usize>().ok().filter(|&k| k < n).ok_or_else(|| {
+                        Error::Input(format!("--set {o}: `{p}` has {n} entries: give an index below {n}"))
+                    })?;
+                    if a[at].is_table() {
+                        return Err(Error::Input(format!("--set {o}: `{p}.{at}` is a table: set one of its keys")));
+                    }
+                    a[at] = value;
+                    return Ok(());
                 }
                 let at = parts[i + 1].parse::<usize>().map_err(|_| {
                     Error::Input(format!("--set {o}: `{p}` is a list: give an index below {n} after it"))
@@ -973,8 +982,10 @@ impl Scenario {
         for (i, f) in self.faults.iter().enumerate() {
             f.validate(&format!("faults[{i}]"))?;
         }
-        if self.faults.iter().filter(|f| matches!(f, Fault::LatencyJitter { .. })).count() > 1 {
-            return Err("key `faults`: at most one `latency-jitter`".into());
+        for kind in ["latency-jitter", "frame-jitter"] {
+            if self.faults.iter().filter(|f| f.kind() == kind).count() > 1 {
+                return Err(format!("key `faults`: at most one `{kind}`"));
+            }
         }
         if !self.faults.is_empty() && !matches!(self.plant, PlantSpec::VisualServo(_)) {
             return Err("key `faults`: faults act on the camera's images (plant.kind = \"visual-servo\")".into());
@@ -1306,6 +1317,12 @@ impl Scenario {
             jitter: self.faults.iter().find_map(|f| match *f {
                 Fault::LatencyJitter { t0, t1, sigma } => {
                     Some(LatencyJitter { sigma, t0, t1: t1.unwrap_or(f64::INFINITY), seed: self.seed })
+                }
+                _ => None,
+            }),
+            frame_jitter: self.faults.iter().find_map(|f| match *f {
+                Fault::FrameJitter { t0, t1, sigma } => {
+                    Some(FrameJitter { sigma, t0, t1: t1.unwrap_or(f64::INFINITY), seed: self.seed })
                 }
                 _ => None,
             }),

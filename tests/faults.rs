@@ -121,7 +121,8 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
          [[faults]]\nkind = \"distractor\"\nt0 = 3.0\nt1 = 4.0\nimage_px = [300.0, 250.0]\nvelocity = [40.0, 10.0]\n\
          [[faults]]\nkind = \"illumination\"\nt0 = 4.0\nt1 = 5.0\ngain = 0.5\noffset = 20.0\nramp = 0.2\n\
          [[faults]]\nkind = \"latency-jitter\"\nt0 = 1.0\nsigma = 0.02\n\
-         [[faults]]\nkind = \"blur\"\nt0 = 1.0\nt1 = 2.0\nexposure = 0.1\n",
+         [[faults]]\nkind = \"blur\"\nt0 = 1.0\nt1 = 2.0\nexposure = 0.1\n\
+         [[faults]]\nkind = \"frame-jitter\"\nt0 = 0.5\nsigma = 0.008\n",
     )
     .unwrap();
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {

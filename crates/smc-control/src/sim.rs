@@ -33,6 +33,34 @@ pub struct Timing {
     pub duration: f64,
     /// Commands acting late by a random amount (None: always exactly L).
     pub jitter: Option<LatencyJitter>,
+    /// Frames taken at uneven times (None: exactly n/fps).
+    pub frame_jitter: Option<FrameJitter>,
+}
+
+/// Frame-time jitter: sample n, nominally at nT in [t0, t1), is taken at nT + δ, δ Gaussian of
+/// σ cut to ±0.45 T (so samples keep their order), drawn from (seed, n).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameJitter {
+    /// σ of δ, s.
+    pub sigma: f64,
+    /// Start, s.
+    pub t0: f64,
+    /// End, s.
+    pub t1: f64,
+    /// Seed of the draws.
+    pub seed: u64,
+}
+
+impl FrameJitter {
+    /// The time of sample `n` at period `period`, s.
+    pub fn time(&self, n: u64, period: f64) -> f64 {
+        let t = n as f64 * period;
+        if t < self.t0 || t >= self.t1 || self.sigma <= 0.0 || n == 0 {
+            return t;
+        }
+        let d = Rng::new(self.seed ^ crate::rng::mix(n), 0xf7a3).gaussian() * self.sigma;
+        t + d.clamp(-0.45 * period, 0.45 * period)
+    }
 }
 
 /// Extra command latency: a command computed at a sample t in [t0, t1) acts |δ| later, δ
@@ -337,7 +365,24 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
 
     /// Time of the current sample, s.
     pub fn t(&self) -> f64 {
-        self.n as f64 * self.timing.period()
+        self.time_of(self.n)
+    }
+
+    /// Where the integration from the current sample ends: the next sample's time (t + T
+    /// exactly without frame jitter, as it always was).
+    fn next_t(&self) -> f64 {
+        match self.timing.frame_jitter {
+            Some(_) => self.time_of(self.n + 1),
+            None => self.t() + self.timing.period(),
+        }
+    }
+
+    /// When sample `n` is taken.
+    fn time_of(&self, n: u64) -> f64 {
+        match self.timing.frame_jitter {
+            Some(j) => j.time(n, self.timing.period()),
+            None => n as f64 * self.timing.period(),
+        }
     }
 
     /// Whether every sample of the duration has been taken.
@@ -361,7 +406,7 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
     /// the state leaves the finite numbers (a finite escape), so no NaN reaches the outputs.
     pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
         let t0 = self.t();
-        let t1 = t0 + self.timing.period();
+        let t1 = self.next_t();
         let jitter = self.timing.jitter.map_or(0.0, |j| j.delay(self.n, t0));
         // (Never before the command queued before it.)
         let ta = self
@@ -392,14 +437,14 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
             return None;
         }
         let t0 = self.t();
-        let t1 = t0 + self.timing.period();
+        let t1 = self.next_t();
         let (mut x, mut pending, mut u_now, mut rk4) =
             (self.x.clone(), self.pending.clone(), self.u_now.clone(), self.rk4.clone());
         integrate(self.plant, &self.timing, &mut x, &mut pending, &mut u_now, &mut rk4, t0, t1);
         if x.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let t = (self.n + 1) as f64 * self.timing.period();
+        let t = self.time_of(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
         Some(Sample { t, frame: self.n + 1, state: x, truth })
     }
@@ -615,7 +660,8 @@ mod tests {
             phi0: Arc::new(|_, _, _| DVector::zeros(0)),
             phi1: Arc::new(|_, _, _| DVector::zeros(1)),
         };
-        let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0, jitter: None };
+        let timing =
+            Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0, jitter: None, frame_jitter: None };
         let mut lp = ClosedLoop::new(&plant, timing);
         while !lp.done() {
             let s = lp.sample();
@@ -638,7 +684,8 @@ mod tests {
             phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
         };
         for (latency, peeks) in [(0.035, true), (1.0 / 30.0, true), (0.1, true), (0.02, false)] {
-            let timing = Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0, jitter: None };
+            let timing =
+                Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0, jitter: None, frame_jitter: None };
             let mut lp = ClosedLoop::new(&plant, timing);
             let mut k = 0.0;
             while !lp.done() {
@@ -670,7 +717,8 @@ mod tests {
         };
         let jitter = |sigma| Some(LatencyJitter { sigma, t0: 0.0, t1: f64::INFINITY, seed: 3 });
         let run = |j: Option<LatencyJitter>| {
-            let timing = Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 3.0, jitter: j };
+            let timing =
+                Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 3.0, jitter: j, frame_jitter: None };
             let mut lp = ClosedLoop::new(&plant, timing);
             let mut ys = Vec::new();
             while !lp.done() {
@@ -685,6 +733,23 @@ mod tests {
         for ((t, y0), (_, y1)) in plain.iter().zip(&late) {
             assert!(*y1 <= y0 + 1e-12, "t = {t}: jittered {y1} ahead of plain {y0}");
         }
+    }
+
+    /// Jittered frame times keep their order and stay within ±0.45 T of n T; σ = 0 is n T.
+    #[test]
+    fn frame_jitter_keeps_frames_in_order() {
+        let j = FrameJitter { sigma: 0.02, t0: 0.0, t1: f64::INFINITY, seed: 5 };
+        let period = 1.0 / 30.0;
+        let mut last = -1.0;
+        let mut moved = 0;
+        for n in 0..3000u64 {
+            let t = j.time(n, period);
+            assert!(t > last && (t - n as f64 * period).abs() <= 0.45 * period + 1e-15, "n = {n}: {t}");
+            moved += (t != n as f64 * period) as u32;
+            last = t;
+        }
+        assert!(moved > 2900);
+        assert_eq!(FrameJitter { sigma: 0.0, ..j }.time(7, period), 7.0 * period);
     }
 
     #[test]
