@@ -41,11 +41,12 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
         r.render(gpu, &spec, None)?;
         gpu.wait()
     })?;
+    // Render and read back in one submission, as the loop and the dumps do.
+    let full = r.full_rect();
     let render_readback = median_us(iters, || {
         frame += 1;
         spec.frame = frame;
-        r.render(gpu, &spec, None)?;
-        r.read_full(gpu).map(|_| ())
+        r.render_read(gpu, &spec, full).map(|_| ())
     })?;
     let render_cold = median_us(iters, || {
         frame += 1;

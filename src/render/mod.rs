@@ -771,8 +771,11 @@ impl Renderer {
                 multiview_mask: None,
             });
         }
+        // The clear and the copy in one submission, as `render_read` does.
+        let full = self.full_rect();
+        self.encode_copy(full, &mut enc);
         gpu.queue.submit([enc.finish()]);
-        self.read_full(gpu)
+        self.map_rect(gpu, full)
     }
 }
 

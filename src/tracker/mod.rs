@@ -123,6 +123,10 @@ pub struct Tracker {
 /// about 10–40 %; noise by well under 1 %.
 pub const SPREAD_TOLERANCE: f64 = 0.08;
 
+/// A window whose mass is within this (relative) of the disc's is taken without the spread
+/// check (see [`Tracker::accept_window_pixels`]).
+pub const MASS_TOLERANCE: f64 = 0.01;
+
 /// Σ w r² / Σ w about the moments' centroid, over `win` (the frame from `origin`), px².
 /// Sums of w X² and w Y² in the moments' doubled coordinates X = 2x + 1, exact in u64.
 fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
@@ -238,7 +242,10 @@ impl Tracker {
     }
 
     /// [`Tracker::accept_window`] with the window's pixels at hand (the CPU path; `win` holds
-    /// the frame from `origin`), checking also the weight's spread about its centroid,
+    /// the frame from `origin`). A window whose mass is within `MASS_TOLERANCE` (1 %) of the
+    /// disc's is taken as [`Tracker::accept_window`] would: nothing else in it can hold more
+    /// than about 1 % of the weight, so it moves the centroid by < 1 % of its distance. Else
+    /// the weight's spread about its centroid is checked,
     /// s = Σ w r² / Σ w, against the disc's (as first seen). Anything red beside the disc in
     /// the window raises it: a share f of the weight at a distance d adds about f d², so
     /// within `SPREAD_TOLERANCE` (8 %) of the disc's s₀ it pulls the centroid by f d ≤ 0.08 s₀/d
@@ -248,6 +255,13 @@ impl Tracker {
     /// (the disc merged with something red, or partly hidden) the frame is lost.
     pub fn accept_window_pixels(&mut self, m: &Moments, win: &RgbaImage, origin: (u32, u32)) -> Track {
         if m.m00 == 0 {
+            return self.accept_window(m);
+        }
+        // Within 1 % of the disc's mass nothing else can weigh more than 1 % of the window:
+        // it would pull the centroid by < 1 % of its distance (< 1 px). No pass needed.
+        if let (Some(e), Some(_)) = (self.expected_mass, self.expected_spread)
+            && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE
+        {
             return self.accept_window(m);
         }
         let spread = spread(win, origin, m, self.cfg.threshold);
