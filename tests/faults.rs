@@ -6,8 +6,8 @@ mod common;
 use smc_servo::commands::{self, RunRequest};
 use smc_servo::gpu::BackendChoice;
 use smc_servo::scenario;
-use smc_servo::sensor::{FullFrames, RenderedConfig, RenderedSensor, Tracking};
-use smc_servo::sim::{self, FrameRecord};
+use smc_servo::sensor::{FullFrames, RenderedConfig, Tracking};
+use smc_servo::sim::FrameRecord;
 
 #[test]
 fn faults_parse_and_bad_keys_are_named() {
@@ -128,26 +128,7 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
         let Some(gpu) = common::gpu_for("faulty_runs_log_the_same_bytes_however_driven", backend) else { continue };
         let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
-        let alone = |ahead: bool| {
-            let m = sc.model().unwrap();
-            let mut c = m.controller;
-            let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap().with_look_ahead(ahead).unwrap();
-            let mut csv = String::new();
-            sim::run(
-                &m.timing,
-                &m.plant,
-                &mut c,
-                &mut sensor,
-                &mut |r: &FrameRecord| {
-                    LogRow::from_record(r).write_csv(&mut csv);
-                    csv.push('\n');
-                    Ok(())
-                },
-                None,
-            )
-            .unwrap();
-            csv
-        };
+        let alone = |ahead: bool| common::rendered_log(&gpu, &sc, &cfg, ahead).0;
         let want = alone(false);
         assert!(want.contains(",dropped,") && want.contains(",lost,"), "{backend:?}: the faults should show");
         assert!(alone(true) == want, "{backend:?}: the look-ahead changed a faulty run's log");

@@ -387,7 +387,6 @@ fn batched_window_as_large_as_the_frame() {
 /// (no look-ahead at all).
 #[test]
 fn look_ahead_logs_the_bytes_of_a_plain_run() {
-    use smc_servo::output::LogRow;
     let base = scenario::Base::read("paper").unwrap();
     let cases: [(&str, &[&str]); 4] = [
         ("paper", &["duration=8"]),
@@ -405,24 +404,8 @@ fn look_ahead_logs_the_bytes_of_a_plain_run() {
             let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
             let cfg = RenderedConfig { path: TrackerPath::Cpu, ..cfg };
             let log = |ahead: bool| {
-                let m = sc.model().unwrap();
-                let mut c = m.controller;
-                let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap().with_look_ahead(ahead).unwrap();
-                let mut csv = String::new();
-                let res = sim::run(
-                    &m.timing,
-                    &m.plant,
-                    &mut c,
-                    &mut sensor,
-                    &mut |r: &FrameRecord| {
-                        LogRow::from_record(r).write_csv(&mut csv);
-                        csv.push('\n');
-                        Ok(())
-                    },
-                    None,
-                )
-                .unwrap();
-                (csv, res.lost_frames, sensor.look_ahead_counts())
+                let (csv, res, counts) = common::rendered_log(&gpu, &sc, &cfg, ahead);
+                (csv, res.lost_frames, counts)
             };
             let (plain, lost, none) = log(false);
             let (ahead, _, counts) = log(true);

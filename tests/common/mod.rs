@@ -53,3 +53,35 @@ pub fn results_without_wall(dir: &Path) -> String {
         .collect::<Vec<_>>()
         .join("\n")
 }
+
+/// A lone rendered run of `sc` with the sensor `cfg`, the look-ahead on or off: its log as CSV
+/// text (what `log.csv` holds, without the header), the run's result, and the look-ahead's
+/// counts.
+pub fn rendered_log(
+    gpu: &Gpu,
+    sc: &smc_servo::scenario::Scenario,
+    cfg: &smc_servo::sensor::RenderedConfig,
+    look_ahead: bool,
+) -> (String, smc_servo::sim::RunResult, Option<(u64, u64)>) {
+    use smc_servo::output::LogRow;
+    use smc_servo::sim::FrameRecord;
+    let m = sc.model().unwrap();
+    let mut c = m.controller;
+    let mut sensor =
+        smc_servo::sensor::RenderedSensor::new(gpu, cfg.clone()).unwrap().with_look_ahead(look_ahead).unwrap();
+    let mut csv = String::new();
+    let res = smc_servo::sim::run(
+        &m.timing,
+        &m.plant,
+        &mut c,
+        &mut sensor,
+        &mut |r: &FrameRecord| {
+            LogRow::from_record(r).write_csv(&mut csv);
+            csv.push('\n');
+            Ok(())
+        },
+        None,
+    )
+    .unwrap();
+    (csv, res, sensor.look_ahead_counts())
+}

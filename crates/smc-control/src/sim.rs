@@ -649,17 +649,22 @@ mod tests {
     use crate::plant::NormalForm;
     use std::sync::Arc;
 
-    /// ẏ = u with u = 1 held from t = L: y(t) = max(0, t − L) exactly (the pending commands
-    /// take over at their activation times, in the middle of a sample period).
-    #[test]
-    fn commands_act_after_the_latency() {
-        let plant = NormalForm {
+    /// ẏ = u (l = 1, no η).
+    fn integrator() -> NormalForm {
+        NormalForm {
             kp: nalgebra::DMatrix::identity(1, 1),
             eta0: DVector::zeros(0),
             y0: DVector::zeros(1),
             phi0: Arc::new(|_, _, _| DVector::zeros(0)),
             phi1: Arc::new(|_, _, _| DVector::zeros(1)),
-        };
+        }
+    }
+
+    /// ẏ = u with u = 1 held from t = L: y(t) = max(0, t − L) exactly (the pending commands
+    /// take over at their activation times, in the middle of a sample period).
+    #[test]
+    fn commands_act_after_the_latency() {
+        let plant = integrator();
         let timing =
             Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0, jitter: None, frame_jitter: None };
         let mut lp = ClosedLoop::new(&plant, timing);
@@ -708,13 +713,7 @@ mod tests {
     /// or below the plain loop's max(0, t − L), and σ = 0 is the plain loop.
     #[test]
     fn latency_jitter_only_delays() {
-        let plant = NormalForm {
-            kp: nalgebra::DMatrix::identity(1, 1),
-            eta0: DVector::zeros(0),
-            y0: DVector::zeros(1),
-            phi0: Arc::new(|_, _, _| DVector::zeros(0)),
-            phi1: Arc::new(|_, _, _| DVector::zeros(1)),
-        };
+        let plant = integrator();
         let jitter = |sigma| Some(LatencyJitter { sigma, t0: 0.0, t1: f64::INFINITY, seed: 3 });
         let run = |j: Option<LatencyJitter>| {
             let timing =
