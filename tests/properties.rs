@@ -9,6 +9,17 @@ use proptest::prelude::*;
 use smc_servo::scenario;
 use smc_servo::tracker::{Tracker, TrackerConfig};
 
+/// `cases` cases from a fixed seed, so that CI runs the same cases every time (they passed 25
+/// runs from random seeds when written); `PROPTEST_RNG_SEED=N` explores others.
+fn config(cases: u32) -> ProptestConfig {
+    let default = ProptestConfig::default();
+    let rng_seed = match std::env::var_os("PROPTEST_RNG_SEED") {
+        Some(_) => default.rng_seed,
+        None => proptest::test_runner::RngSeed::Fixed(0x5EED_2026),
+    };
+    ProptestConfig { cases, rng_seed, ..default }
+}
+
 /// Paths to every leaf of a TOML tree (tables and arrays of tables walked into).
 fn leaves(v: &toml::Value, at: Vec<String>, out: &mut Vec<Vec<String>>) {
     match v {
@@ -98,7 +109,7 @@ fn all_finite(v: &toml::Value) -> bool {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+    #![proptest_config(config(2000))]
 
     /// 2 000 trees: a built-in with 1–4 leaves scaled (half the cases) or replaced by anything,
     /// maybe a key removed, an unknown key or section added, faults appended.
@@ -188,7 +199,7 @@ fn frame(w: u32, h: u32, fill: [u8; 3], discs: &[(f64, f64, f64, [u8; 3])], nois
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(config(400))]
 
     /// 400 image sequences: frames from the window's size up, any background (all red, all
     /// black, anything), 0–4 discs of any colour and size, noise up to ±60; three frames each,
