@@ -412,50 +412,51 @@ pub fn sweep_lines(
     save(&buf, W, H, path)
 }
 
-/// A sweep's success rate per group of categorical values, as bars.
+/// A sweep's success rate per group of categorical values: a horizontal bar per group, the
+/// group's name on its left, the image as tall as the groups need (readable with dozens).
 pub fn sweep_bars(groups: &[(String, f64)], path: &Path) -> Result<(), Error> {
     register_font()?;
-    let mut buf = vec![255u8; (W * H * 3) as usize];
+    let n = groups.len().max(1);
+    let h = H.max(90 + 26 * n as u32);
+    let longest = groups.iter().map(|g| g.0.chars().count()).max().unwrap_or(3) as u32;
+    let mut buf = vec![255u8; (W * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut buf, (W, h)).into_drawing_area();
         let e = perr("sweep");
-        let n = groups.len().max(1);
         let mut c = ChartBuilder::on(&root)
             .caption("Success rate", ("sans-serif", 24))
             .margin(15)
-            .x_label_area_size(60)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..n as f64, 0.0..100.0)
+            .x_label_area_size(50)
+            .y_label_area_size((9 * longest + 20).min(W / 2))
+            .build_cartesian_2d(0.0..112.0, 0.0..n as f64)
             .map_err(&e)?;
         let names: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
         c.configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n * 2 + 1)
-            .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
-                if (x - i as f64 - 0.5).abs() < 0.26 {
-                    names.get(i).cloned().unwrap_or_default()
+            .disable_y_mesh()
+            .y_labels(n * 2 + 1)
+            .y_label_formatter(&|y| {
+                // Row i (from the top) spans [n − 1 − i, n − i].
+                let k = y.floor() as usize;
+                if (y - k as f64 - 0.5).abs() < 0.26 && k < n {
+                    names.get(n - 1 - k).cloned().unwrap_or_default()
                 } else {
                     String::new()
                 }
             })
-            .y_desc("[% of runs]")
+            .x_desc("[% of runs]")
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(&e)?;
+        let row = |i: usize| (n - 1 - i) as f64;
         c.draw_series(groups.iter().enumerate().map(|(i, (_, rate))| {
-            Rectangle::new([(i as f64 + 0.15, 0.0), (i as f64 + 0.85, rate * 100.0)], BLUE.mix(0.7).filled())
+            Rectangle::new([(0.0, row(i) + 0.15), (rate * 100.0, row(i) + 0.85)], BLUE.mix(0.7).filled())
         }))
         .map_err(&e)?;
         c.draw_series(groups.iter().enumerate().map(|(i, (_, rate))| {
-            Text::new(
-                format!("{:.1} %", rate * 100.0),
-                (i as f64 + 0.35, (rate * 100.0 + 3.0).min(96.0)),
-                ("sans-serif", 16),
-            )
+            Text::new(format!("{:.1} %", rate * 100.0), (rate * 100.0 + 1.0, row(i) + 0.7), ("sans-serif", 15))
         }))
         .map_err(&e)?;
         root.present().map_err(&e)?;
     }
-    save(&buf, W, H, path)
+    save(&buf, W, h, path)
 }

@@ -243,7 +243,7 @@ impl Tracker {
 
     /// [`Tracker::accept_window`] with the window's pixels at hand (the CPU path; `win` holds
     /// the frame from `origin`). A window whose mass is within `MASS_TOLERANCE` (1 %) of the
-    /// disc's is taken as [`Tracker::accept_window`] would: nothing else in it can hold more
+    /// disc's, with no weight on its border, is taken as [`Tracker::accept_window`] would: nothing else in it can hold more
     /// than about 1 % of the weight, so it moves the centroid by < 1 % of its distance. Else
     /// the weight's spread about its centroid is checked,
     /// s = Σ w r² / Σ w, against the disc's (as first seen). Anything red beside the disc in
@@ -259,8 +259,11 @@ impl Tracker {
         }
         // Within 1 % of the disc's mass nothing else can weigh more than 1 % of the window:
         // it would pull the centroid by < 1 % of its distance (< 1 px). No pass needed.
+        // (Not when the border has weight: that may be something else cut by the window, which
+        // the blobs below can set apart from the disc instead of losing the frame.)
         if let (Some(e), Some(_)) = (self.expected_mass, self.expected_spread)
             && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE
+            && m.border == 0
         {
             return self.accept_window(m);
         }
