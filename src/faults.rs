@@ -309,17 +309,14 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
     let mut painted = false;
     let (ox, oy) = (origin.0 as f64, origin.1 as f64);
     let (w, h) = img.dimensions();
-    // Pixels whose centre lies in [x0, x1) × [y0, y1) (frame px), cut to the image.
-    let cols = |x0: f64, x1: f64| -> (u32, u32) {
-        let a = (x0 - ox - 0.5).ceil().clamp(0.0, w as f64) as u32;
-        let b = (x1 - ox - 0.5).ceil().clamp(0.0, w as f64) as u32;
+    // Pixels whose centre lies in [v0, v1) (frame px) along an axis of n pixels from o.
+    let range = |v0: f64, v1: f64, o: f64, n: u32| -> (u32, u32) {
+        let a = (v0 - o - 0.5).ceil().clamp(0.0, n as f64) as u32;
+        let b = (v1 - o - 0.5).ceil().clamp(0.0, n as f64) as u32;
         (a, b.max(a))
     };
-    let rows = |y0: f64, y1: f64| -> (u32, u32) {
-        let a = (y0 - oy - 0.5).ceil().clamp(0.0, h as f64) as u32;
-        let b = (y1 - oy - 0.5).ceil().clamp(0.0, h as f64) as u32;
-        (a, b.max(a))
-    };
+    let cols = |x0, x1| range(x0, x1, ox, w);
+    let rows = |y0, y1| range(y0, y1, oy, h);
     for f in faults.iter().filter(|f| f.active(t)) {
         if let Fault::Distractor { t0, image_px, radius, velocity, colour, .. } = *f {
             let c = [image_px[0] + velocity[0] * (t - t0), image_px[1] + velocity[1] * (t - t0)];

@@ -194,20 +194,14 @@ impl Tracking {
     /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
     pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
-        let painted = {
-            let disc = self.disc_at(spec, t);
-            crate::faults::paint(&self.cfg.faults, win, (rect.x, rect.y), t, disc)
-        };
+        let painted = self.paint_faults(spec, t, win, (rect.x, rect.y));
         self.track_clean_window(spec, rect, win, painted)
     }
 
     /// [`Tracking::clean_window`] for the window `rect` of a whole noise-free frame, the faults
     /// painted on the frame itself (so that whoever keeps the frame sees them too).
     pub fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
-        let painted = {
-            let disc = self.disc_at(spec, t);
-            crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc)
-        };
+        let painted = self.paint_faults(spec, t, img, (0, 0));
         let mut win = image::imageops::crop_imm(img, rect.x, rect.y, rect.w, rect.h).to_image();
         self.track_clean_window(spec, rect, &mut win, painted)
     }
@@ -238,12 +232,19 @@ impl Tracking {
     /// The measurement from a whole frame rendered without noise: the faults painted at t,
     /// the frame's noise added (the GPU pass's bytes), then tracked.
     pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
-        {
-            let disc = self.disc_at(spec, t);
-            crate::faults::paint(&self.cfg.faults, img, (0, 0), t, disc)
-        };
+        self.paint_faults(spec, t, img, (0, 0));
         crate::render::add_noise(img, (0, 0), spec);
         self.full(img)
+    }
+
+    /// Paint the faults active at t on `img` (the frame from `origin`); whether anything was.
+    /// Without painting faults, nothing is done (the per-frame path of a plain run).
+    fn paint_faults(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, origin: (u32, u32)) -> bool {
+        if !self.paints() {
+            return false;
+        }
+        let disc = self.disc_at(spec, t);
+        crate::faults::paint(&self.cfg.faults, img, origin, t, disc)
     }
 
     /// The disc's image at t (velocity from the last frame painted on), remembered for the next.

@@ -257,14 +257,7 @@ impl Tracker {
         if m.m00 == 0 {
             return self.accept_window(m);
         }
-        // Within 1 % of the disc's mass nothing else can weigh more than 1 % of the window:
-        // it would pull the centroid by < 1 % of its distance (< 1 px). No pass needed.
-        // (Not when the border has weight: that may be something else cut by the window, which
-        // the blobs below can set apart from the disc instead of losing the frame.)
-        if let (Some(e), Some(_)) = (self.expected_mass, self.expected_spread)
-            && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE
-            && m.border == 0
-        {
+        if self.is_plainly_the_disc(m) {
             return self.accept_window(m);
         }
         let spread = spread(win, origin, m, self.cfg.threshold);
@@ -292,6 +285,16 @@ impl Tracker {
         }
     }
 
+    /// Whether a window's moments alone say it holds the disc and nothing else that counts:
+    /// within 1 % of the disc's mass nothing else can weigh more than 1 % of the window, which
+    /// would pull the centroid by < 1 % of its distance (< 1 px); no pass over the pixels is
+    /// needed. (Not when the border has weight: that may be something else cut by the window,
+    /// which the blobs can set apart from the disc instead of losing the frame.)
+    fn is_plainly_the_disc(&self, m: &Moments) -> bool {
+        matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
+            if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
+    }
+
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
     fn is_disc(&self, b: &Blob) -> bool {
         let mass_ok = self.expected_mass.is_none_or(|e| {
@@ -316,6 +319,9 @@ impl Tracker {
         Ok(match self.next_window() {
             Some(rect) => {
                 let m = moments_cpu(frame, (0, 0), rect, self.cfg.threshold);
+                if self.is_plainly_the_disc(&m) {
+                    return Ok(self.accept_window(&m));
+                }
                 let win = image::imageops::crop_imm(frame, rect.x, rect.y, rect.w, rect.h).to_image();
                 self.accept_window_pixels(&m, &win, (rect.x, rect.y))
             }
