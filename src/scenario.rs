@@ -20,7 +20,7 @@ use crate::Error;
 use crate::camera::{Camera, PsiEvent, PsiSchedule};
 use crate::control::{
     Adaptive, Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction,
-    PreCompensators, ReferenceModel, ReferenceSignal, SmcMonitor, UnitVectorControl,
+    PreCompensators, ReferenceModel, ReferenceSignal, Refinement, SmcMonitor, SmcRefined, UnitVectorControl,
 };
 use crate::faults::Fault;
 use crate::kinematics::Arm;
@@ -182,6 +182,8 @@ pub enum ControllerSpec {
     Smc(SmcSpec),
     /// The same unit vector control with S_q fixed at `initial_q`, no monitor (baseline).
     FixedS(SmcSpec),
+    /// The paper's scheme with a refined law behind the monitor once K_p is estimated.
+    SmcRefined(SmcRefinedSpec),
     /// The paper's calibrated law (23) with the nominal K̂_p (baseline).
     Calibrated(CalibratedSpec),
     /// A gradient adaptive law for K_p⁻¹ from the nominal camera (baseline).
@@ -299,6 +301,88 @@ pub struct SmcSpec {
     pub initial_q: usize,
     /// `"image-plane"`, `"sign"`, or an explicit list of l×l matrices (rows).
     pub precompensators: PreCompSpec,
+}
+
+/// `kind = "smc-refined"`: `smc`'s keys (the same unit vector control, modulation and
+/// pre-compensators, with `[monitor]`), and the refinement's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmcRefinedSpec {
+    /// c ≥ |K_p⁻¹| of (A1), mm/px.
+    pub c: f64,
+    /// c_d of (10).
+    pub c_d: f64,
+    /// δ of (10), mm/s.
+    pub delta: f64,
+    /// Boundary layer ε of the unit vector control, px.
+    pub epsilon: f64,
+    /// Index of the first pre-compensator.
+    pub initial_q: usize,
+    /// The pre-compensator set, as for `smc`.
+    pub precompensators: PreCompSpec,
+    /// Seconds of data since the last switch or fallback before K̂_p is used.
+    pub settle: f64,
+    /// Time constant of the estimator's forgetting, s (`inf`: none).
+    pub memory: f64,
+    /// λ of the refined law, 1/s.
+    pub gain: f64,
+    /// κ: the refined law acts while |e| < κ φ_m.
+    pub fallback: f64,
+    /// Largest condition number of the regressor's Gram matrix.
+    pub max_cond: f64,
+    /// Smallest variance of the commanded displacement in its least spread direction, mm².
+    pub min_excitation: f64,
+    /// Fit and feed forward a drift of the image beside K_p.
+    pub drift: bool,
+}
+
+impl Default for SmcRefinedSpec {
+    fn default() -> Self {
+        let s = SmcSpec::default();
+        let r = Refinement::default();
+        SmcRefinedSpec {
+            c: s.c,
+            c_d: s.c_d,
+            delta: s.delta,
+            epsilon: s.epsilon,
+            initial_q: s.initial_q,
+            precompensators: s.precompensators,
+            settle: r.settle,
+            memory: r.memory,
+            gain: r.gain,
+            fallback: r.fallback,
+            max_cond: r.max_cond,
+            min_excitation: r.min_excitation,
+            drift: r.drift,
+        }
+    }
+}
+
+impl SmcRefinedSpec {
+    /// The unit vector control's part, as `smc` takes it.
+    pub fn smc(&self) -> SmcSpec {
+        SmcSpec {
+            c: self.c,
+            c_d: self.c_d,
+            delta: self.delta,
+            epsilon: self.epsilon,
+            initial_q: self.initial_q,
+            precompensators: self.precompensators.clone(),
+        }
+    }
+
+    /// The refinement's part.
+    pub fn refinement(&self) -> Refinement {
+        Refinement {
+            settle: self.settle,
+            memory: self.memory,
+            gain: self.gain,
+            fallback: self.fallback,
+            max_cond: self.max_cond,
+            min_excitation: self.min_excitation,
+            drift: self.drift,
+        }
+    }
 }
 
 /// The pre-compensator set: a named one or explicit matrices.
@@ -609,9 +693,11 @@ impl TryFrom<toml::Table> for ReferenceSpec {
 impl TryFrom<toml::Table> for ControllerSpec {
     type Error = String;
     fn try_from(mut t: toml::Table) -> Result<Self, String> {
-        let kind = take_kind(&mut t, &["smc", "fixed-s", "calibrated", "adaptive", "broyden", "kalman"])?;
+        let kind =
+            take_kind(&mut t, &["smc", "fixed-s", "smc-refined", "calibrated", "adaptive", "broyden", "kalman"])?;
         Ok(match kind.as_deref().unwrap_or("smc") {
             "fixed-s" => ControllerSpec::FixedS(section(t)?),
+            "smc-refined" => ControllerSpec::SmcRefined(section(t)?),
             "calibrated" => ControllerSpec::Calibrated(section(t)?),
             "adaptive" => ControllerSpec::Adaptive(section(t)?),
             "broyden" => ControllerSpec::Broyden(section(t)?),
@@ -1119,7 +1205,22 @@ impl Scenario {
 
     fn validate_controller(&self) -> Result<(), String> {
         let k = match &self.controller {
-            ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => k,
+            ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => k.clone(),
+            ControllerSpec::SmcRefined(r) => {
+                positive("controller.settle", r.settle)?;
+                if r.memory.is_nan() || r.memory <= 0.0 {
+                    return Err(format!("key `controller.memory`: must be > 0 s or inf (got {})", r.memory));
+                }
+                positive("controller.gain", r.gain)?;
+                if !(r.fallback > 0.0 && r.fallback < 1.0) {
+                    return Err(format!("key `controller.fallback`: must be in (0, 1) (got {})", r.fallback));
+                }
+                if !(r.max_cond.is_finite() && r.max_cond >= 1.0) {
+                    return Err(format!("key `controller.max_cond`: must be ≥ 1 (got {})", r.max_cond));
+                }
+                non_negative("controller.min_excitation", r.min_excitation)?;
+                r.smc()
+            }
             ControllerSpec::Calibrated(c) => {
                 positive("controller.gain", c.gain)?;
                 finite("controller.psi_nominal", c.psi_nominal)?;
@@ -1242,10 +1343,16 @@ impl Scenario {
     /// The pre-compensator set, checked.
     pub fn precompensators(&self) -> Result<PreCompensators, String> {
         let key = "key `controller.precompensators`";
-        let (ControllerSpec::Smc(k) | ControllerSpec::FixedS(k)) = &self.controller else {
-            return Err("key `controller.kind`: only `smc` and `fixed-s` have pre-compensators".into());
+        let spec = match &self.controller {
+            ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => &k.precompensators,
+            ControllerSpec::SmcRefined(r) => &r.precompensators,
+            _ => {
+                return Err(
+                    "key `controller.kind`: only `smc`, `fixed-s` and `smc-refined` have pre-compensators".into()
+                );
+            }
         };
-        match &k.precompensators {
+        match spec {
             PreCompSpec::Named(PreCompSet::ImagePlane) => Ok(PreCompensators::image_plane()),
             PreCompSpec::Named(PreCompSet::Sign) => Ok(PreCompensators::sign()),
             PreCompSpec::Explicit(list) => {
@@ -1358,19 +1465,13 @@ impl Scenario {
         };
         let controller: Box<dyn Controller + Send> =
             match &self.controller {
+                ControllerSpec::SmcRefined(r) => {
+                    let smc = self.smc_monitor(&r.smc(), reference, bounds)?;
+                    let t = &self.timing;
+                    Box::new(SmcRefined::new(smc, r.refinement(), 1.0 / t.fps, t.latency))
+                }
                 ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => {
-                    let m = &self.monitor;
-                    let mut c = SmcMonitor::new(
-                        reference,
-                        Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
-                        UnitVectorControl { epsilon: k.epsilon },
-                        self.precompensators().map_err(Error::Input)?,
-                        MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
-                        k.initial_q,
-                    );
-                    if let Some(b) = bounds {
-                        c = c.with_bounds(Arc::new(b));
-                    }
+                    let c = self.smc_monitor(k, reference, bounds)?;
                     match self.controller {
                         ControllerSpec::FixedS(_) => Box::new(c.without_switching()),
                         _ => Box::new(c),
@@ -1414,6 +1515,28 @@ impl Scenario {
             measurement_sigma: self.noise.measurement_px,
             seed: self.seed,
         })
+    }
+
+    /// The paper's controller from `smc`'s keys and `[monitor]`.
+    fn smc_monitor(
+        &self,
+        k: &SmcSpec,
+        reference: ReferenceModel,
+        bounds: Option<crate::control::Bounds>,
+    ) -> Result<SmcMonitor, Error> {
+        let m = &self.monitor;
+        let mut c = SmcMonitor::new(
+            reference,
+            Modulation { c: k.c, c_d: k.c_d, delta: k.delta },
+            UnitVectorControl { epsilon: k.epsilon },
+            self.precompensators().map_err(Error::Input)?,
+            MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
+            k.initial_q,
+        );
+        if let Some(b) = bounds {
+            c = c.with_bounds(Arc::new(b));
+        }
+        Ok(c)
     }
 
     /// The complete TOML of this scenario (what `scenario show` prints).
@@ -1524,6 +1647,14 @@ mod tests {
             ("[plant]\nkind = \"nonlinear-mimo\"\neta0 = [1.0]", "plant.eta0"),
             ("[plant]\nkind = \"nonlinear-mimo\"\nkp_rotation = nan", "plant.kp_rotation"),
             ("duration = = 3", "line 1"),
+            ("[controller]\nkind = \"smc-refined\"\nfallback = 1.0", "controller.fallback"),
+            ("[controller]\nkind = \"smc-refined\"\nmemory = -1", "controller.memory"),
+            ("[controller]\nkind = \"smc-refined\"\nmemory = nan", "controller.memory"),
+            ("[controller]\nkind = \"smc-refined\"\ngain = inf", "controller.gain"),
+            ("[controller]\nkind = \"smc-refined\"\nmax_cond = 0.5", "controller.max_cond"),
+            ("[controller]\nkind = \"smc-refined\"\nsettle = 0", "controller.settle"),
+            ("[controller]\nkind = \"smc-refined\"\nprobe_speed = 1", "probe_speed"),
+            ("[controller]\nkind = \"smc-refined\"\ninitial_q = 9", "controller.initial_q"),
         ];
         for (text, want) in cases {
             let e = from_toml("f.toml", text).unwrap_err().to_string();

@@ -231,3 +231,80 @@ fn adaptive_law_converges_only_where_the_nominal_angle_is_within_ninety_degrees(
         }
     }
 }
+
+/// A run of `sc` (ideal measurement): the true-error RMS over the last 10 s, the largest
+/// |e| / φ_m, the time of the last switch and the number of switches.
+fn monitored(sc: &Scenario) -> (f64, f64, f64, usize) {
+    let model = sc.model().expect("model");
+    let mut c = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
+    let res =
+        sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).expect("run");
+    let last = res.switches.last().map_or(0.0, |s| s.t);
+    (res.true_residual().rms, res.max_e_over_phi.expect("a monitor"), last, res.switches.len())
+}
+
+/// `smc-refined` keeps the paper's guarantee — |e| < φ_m at every sample, the switching over
+/// early — and cuts the residual: on a 15° grid (paper latency, σ = 1 px, 40 s) its true-error
+/// RMS stays below 0.6 px at every ψ and averages below 0.5 px, where `smc` leaves 2–8 px.
+/// Measured: 0.35–0.47 px (mean 0.41), last switch ≤ 3.6 s; `smc` 1.9–8.2 px.
+#[test]
+fn refined_variant_keeps_the_guarantee_and_cuts_the_residual_at_every_angle() {
+    let mut sum = 0.0;
+    for deg in (-180..180).step_by(15) {
+        let (rms, ratio, last, _) = monitored(&grid_scenario("smc-refined", deg));
+        assert!(ratio < 1.0, "ψ = {deg}°: |e| / φ_m reached {ratio}");
+        assert!(last < 10.0, "ψ = {deg}°: a switch at {last} s");
+        assert!(rms < 0.6, "ψ = {deg}°: smc-refined true-error RMS {rms:.3} px");
+        let smc = true_rms(&grid_scenario("smc", deg));
+        assert!(rms < smc / 3.0, "ψ = {deg}°: smc-refined {rms:.3} px against smc {smc:.3} px");
+        sum += rms;
+    }
+    assert!(sum / 24.0 < 0.5, "mean true-error RMS {:.3} px", sum / 24.0);
+}
+
+/// Without noise or latency the refined law's estimate is exact and it tracks to numerical
+/// precision; it is never worse than `smc`, whose sampled unit vector control chatters.
+/// Measured: below 1e-6 px at every ψ; `smc` 0.5–7.2 px.
+#[test]
+fn refined_variant_without_noise_or_latency_is_no_worse_than_smc() {
+    for deg in (-180..180).step_by(30) {
+        let clean = |kind: &str| {
+            let mut sc = grid_scenario(kind, deg);
+            sc.noise.measurement_px = 0.0;
+            sc.timing.latency = 0.0;
+            monitored(&sc)
+        };
+        let (refined, ratio, _, _) = clean("smc-refined");
+        let (smc, _, _, _) = clean("smc");
+        assert!(ratio < 1.0, "ψ = {deg}°");
+        assert!(refined <= smc && refined < 1e-3, "ψ = {deg}°: smc-refined {refined:.2e} px, smc {smc:.3} px");
+    }
+}
+
+/// The paper's experiment (ψ steps by π/2 after the second switch) and a camera turning at
+/// 0.05 rad/s for the whole run: the refined law hands back to the unit vector control when ψ
+/// moves, the monitor switches as in `smc`, and the refined residual is the smaller.
+/// Measured (σ = 1 px, 3 seeds): paper 0.36–0.47 px, 4 switches (smc 1.96–2.05 px, 4); ramp
+/// 0.68–0.83 px, 3 switches (smc 2.13–2.19 px, 6).
+#[test]
+fn refined_variant_follows_a_camera_that_turns() {
+    let ramp = "camera.psi.events=[{kind = \"ramp\", t0 = 0.0, t1 = 40.0, to = 5.141592653589793}]";
+    for seed in 1..=3 {
+        for (what, extra) in [("paper", None), ("ramp", Some(ramp))] {
+            let sc = |kind: &str| {
+                let mut sets = vec![format!("controller.kind=\"{kind}\""), "noise.measurement_px=1.0".into()];
+                sets.extend(extra.map(String::from));
+                let mut sc = scenario::load("paper", &sets).expect("scenario");
+                sc.seed = seed;
+                sc
+            };
+            let (refined, ratio, last, n) = monitored(&sc("smc-refined"));
+            let (smc, smc_ratio, _, n_smc) = monitored(&sc("smc"));
+            eprintln!("{what} seed {seed}: smc-refined {refined:.3} px, {n} switches; smc {smc:.3} px, {n_smc}");
+            assert!(ratio < 1.0 && smc_ratio < 1.0, "{what} seed {seed}");
+            assert!(last < 30.0, "{what} seed {seed}: a switch at {last} s");
+            assert!(refined < 1.0 && refined < smc / 2.0, "{what} seed {seed}: {refined:.3} px against smc's {smc:.3}");
+        }
+    }
+}

@@ -13,6 +13,7 @@ mod modulation;
 mod monitor;
 mod precomp;
 mod reference;
+mod refined;
 mod smc;
 mod uvc;
 
@@ -24,6 +25,7 @@ pub use modulation::Modulation;
 pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};
 pub use reference::{ReferenceModel, ReferenceSignal};
+pub use refined::{RefinedMode, Refinement, SmcRefined};
 pub use smc::SmcMonitor;
 pub use uvc::UnitVectorControl;
 
