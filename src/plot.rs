@@ -384,9 +384,16 @@ pub fn sweep_lines(
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, (lo * 0.8..hi * 1.25).log_scale())
+            .build_cartesian_2d(x0..x1, (decade_below(lo)..hi * 1.25).log_scale())
             .map_err(&e)?;
-        c.configure_mesh().x_desc(x_label).y_desc("[px]").label_style(("sans-serif", 16)).draw().map_err(&e)?;
+        c.configure_mesh()
+            .x_desc(x_label)
+            .y_desc("[px]")
+            .y_labels(20)
+            .y_label_formatter(&px_label)
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(&e)?;
         c.draw_series(LineSeries::new([(x0, threshold), (x1, threshold)], BLACK.mix(0.4).stroke_width(1)))
             .map_err(&e)?
             .label(format!("success < {threshold} px"))
@@ -402,6 +409,59 @@ pub fn sweep_lines(
             c.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled()))).map_err(&e)?;
         }
         c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(&e)?;
+        root.present().map_err(&e)?;
+    }
+    save(&buf, W, H, path)
+}
+
+/// A sweep's true-error RMS of every run against the misalignment of its final S_q (the angle
+/// of K_p S_q's eigenvalues, 0° aligned, 90° the edge of the Hurwitz cone), one colour per group
+/// of categorical values, log scale; the success threshold as a line.
+pub fn sweep_scatter(series: &[(String, Vec<(f64, f64)>)], threshold: f64, path: &Path) -> Result<(), Error> {
+    register_font()?;
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let e = perr("sweep");
+        let ys: Vec<f64> = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1.max(1e-3))).collect();
+        let (lo, hi) =
+            (ys.iter().cloned().fold(f64::MAX, f64::min).min(threshold), ys.iter().cloned().fold(1.0, f64::max));
+        let mut c = ChartBuilder::on(&root)
+            .caption("True-error RMS against the final S_q's misalignment", ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..180.0, (decade_below(lo)..hi * 1.25).log_scale())
+            .map_err(&e)?;
+        c.configure_mesh()
+            .x_desc("misalignment: |arg λ(K_p S_q)| at the end [°]")
+            .y_desc("[px]")
+            .y_labels(20)
+            .y_label_formatter(&px_label)
+            .label_style(("sans-serif", 16))
+            .draw()
+            .map_err(&e)?;
+        c.draw_series(LineSeries::new([(0.0, threshold), (180.0, threshold)], BLACK.mix(0.4).stroke_width(1)))
+            .map_err(&e)?
+            .label(format!("success < {threshold} px"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+        c.draw_series(LineSeries::new([(90.0, decade_below(lo)), (90.0, hi * 1.25)], BLACK.mix(0.25).stroke_width(1)))
+            .map_err(&e)?;
+        let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, RGBColor(230, 140, 0), BLACK];
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let colour = palette[i % palette.len()];
+            c.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y.max(1e-3)), 3, colour.mix(0.7).filled())))
+                .map_err(&e)?
+                .label(name.clone())
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, colour.filled()));
+        }
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .label_font(("sans-serif", 16))
@@ -459,4 +519,17 @@ pub fn sweep_bars(groups: &[(String, f64)], path: &Path) -> Result<(), Error> {
         root.present().map_err(&e)?;
     }
     save(&buf, W, h, path)
+}
+
+/// Just below the power of ten at or below 0.8·v: a log axis that starts there gets labels in
+/// every decade it shows (plotters labels from the first power of ten above the start, which
+/// rounding can put a decade too high when the start is one exactly).
+fn decade_below(v: f64) -> f64 {
+    10f64.powf((v * 0.8).log10().floor()) * 0.999
+}
+
+/// A log axis's label: two significant digits, no float noise (0.7, not 0.70000000001).
+fn px_label(v: &f64) -> String {
+    let digits = (1 - v.abs().max(1e-9).log10().floor() as i32).max(0) as usize;
+    format!("{v:.digits$}")
 }

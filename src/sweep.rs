@@ -41,6 +41,11 @@ impl Axis {
     pub fn numeric(&self) -> bool {
         self.values.iter().all(|v| v.is_float() || v.is_integer())
     }
+
+    /// Whether the axis can be the x axis of a plot: numeric, finite, more than one value.
+    fn plottable(&self) -> bool {
+        self.numeric() && self.values.len() > 1 && self.values.iter().all(|v| v.as_float().is_none_or(f64::is_finite))
+    }
 }
 
 /// A sweep plan (`PLAN.toml`).
@@ -272,6 +277,14 @@ pub struct Outcome {
     pub true_error: (f64, f64),
     /// Frames without a measurement.
     pub lost_frames: u64,
+    /// Time of the last switch, s (None: no switch).
+    pub last_switch_s: Option<f64>,
+    /// The largest |e| / φ_m over the run (None without a monitoring function).
+    pub max_e_over_phi: Option<f64>,
+    /// How far the final S_q is from K_p⁻¹'s direction: the largest |arg λ| over the
+    /// eigenvalues λ of K_p S_q at the end, degrees (0: aligned; −K_p S_q is Hurwitz below
+    /// 90°). Only for the visual servo with a pre-compensator set.
+    pub misalignment_deg: Option<f64>,
 }
 
 impl RunRow {
@@ -288,13 +301,23 @@ impl RunRow {
         let _ = write!(l, ",{}", self.seed);
         match &self.outcome {
             Some(o) => {
+                let opt = |v: Option<f64>, digits: usize| v.map(|v| format!("{v:.digits$}")).unwrap_or_default();
                 let _ = write!(
                     l,
-                    ",{},{},{:.6},{:.6},{:.6},{:.6},{}",
-                    o.switches, o.final_q, o.residual.0, o.residual.1, o.true_error.0, o.true_error.1, o.lost_frames
+                    ",{},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{}",
+                    o.switches,
+                    o.final_q,
+                    o.residual.0,
+                    o.residual.1,
+                    o.true_error.0,
+                    o.true_error.1,
+                    o.lost_frames,
+                    opt(o.last_switch_s, 4),
+                    opt(o.max_e_over_phi, 6),
+                    opt(o.misalignment_deg, 3),
                 );
             }
-            None => l.push_str(",,,,,,,"),
+            None => l.push_str(",,,,,,,,,,"),
         }
         let _ = write!(
             l,
@@ -333,6 +356,9 @@ pub fn results_header(plan: &Plan) -> String {
             "true_rms",
             "true_max",
             "lost_frames",
+            "last_switch_s",
+            "max_e_over_phi",
+            "misalignment_deg",
             "success",
             "wall_s",
             "error",
@@ -342,7 +368,7 @@ pub fn results_header(plan: &Plan) -> String {
     cols.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(",")
 }
 
-fn outcome(res: &sim::RunResult) -> Outcome {
+fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
     let (r, t) = (res.residual(), res.true_residual());
     Outcome {
         switches: res.switches.len(),
@@ -350,7 +376,25 @@ fn outcome(res: &sim::RunResult) -> Outcome {
         residual: (r.rms, r.max),
         true_error: (t.rms, t.max),
         lost_frames: res.lost_frames,
+        last_switch_s: res.switches.last().map(|s| s.t),
+        max_e_over_phi: res.max_e_over_phi,
+        misalignment_deg: misalignment_deg(sc, res),
     }
+}
+
+/// [`Outcome::misalignment_deg`]: K_p at the run's final ψ against the final S_q.
+fn misalignment_deg(sc: &Scenario, res: &sim::RunResult) -> Option<f64> {
+    if !matches!(sc.plant, crate::scenario::PlantSpec::VisualServo(_)) {
+        return None;
+    }
+    let set = sc.precompensators().ok()?;
+    let vs = sc.visual_servo();
+    let t_end = res.frames.saturating_sub(1) as f64 / sc.timing.fps;
+    let times: Vec<f64> = res.switches.iter().map(|s| s.t).collect();
+    let kp = vs.camera.kp(vs.psi.at(t_end, &times));
+    let kp = nalgebra::DMatrix::from_iterator(2, 2, kp.iter().copied());
+    let m = kp * set.get(res.final_q);
+    m.complex_eigenvalues().iter().map(|z| z.im.abs().atan2(z.re).to_degrees()).reduce(f64::max)
 }
 
 fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunRow {
@@ -379,7 +423,7 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
         };
         let mut c = model.controller;
         let res = sim::run(&model.timing, &model.plant, &mut c, sensor.as_mut(), &mut |_: &FrameRecord| Ok(()), None)?;
-        Ok(outcome(&res))
+        Ok(outcome(&sc, &res))
     })();
     row(plan, i, result, started.elapsed().as_secs_f64())
 }
@@ -395,18 +439,18 @@ pub fn run_batched(
     batch: &[u64],
 ) -> Vec<RunRow> {
     let gpu = batcher.gpu();
-    let mut prepared: Vec<Result<(Model, Tracking), Error>> = batch
+    let mut prepared: Vec<Result<(Model, Tracking, Scenario), Error>> = batch
         .iter()
         .map(|&i| {
             let sc: Scenario = base.with(&plan.overrides(i))?;
             let tracking = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
-            Ok((sc.model()?, tracking))
+            Ok((sc.model()?, tracking, sc))
         })
         .collect();
     let mut lanes: Vec<Lane<'_, _>> = prepared
         .iter_mut()
         .filter_map(|p| p.as_mut().ok())
-        .map(|(m, tracking)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
+        .map(|(m, tracking, _)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
         .collect();
     let gpu_error = batcher.run(&mut lanes, pool).err().map(|e| e.to_string());
     // The lanes' ends, in the order of the runs that became lanes.
@@ -415,12 +459,12 @@ pub fn run_batched(
         .iter()
         .zip(prepared)
         .map(|(&i, p)| {
-            let (res, wall) = match p.map(|_| ended.next()) {
+            let (res, wall) = match p.map(|(_, _, sc)| (ended.next(), sc)) {
                 Err(e) => (Err(e), Default::default()),
-                Ok(None) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
-                Ok(Some((r, wall))) => match &gpu_error {
+                Ok((None, _)) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
+                Ok((Some((r, wall)), sc)) => match &gpu_error {
                     Some(e) => (Err(Error::Runtime(e.clone())), wall),
-                    None => (r.map(|r| outcome(&r)), wall),
+                    None => (r.map(|r| outcome(&sc, &r)), wall),
                 },
             };
             row(plan, i, res, wall.as_secs_f64())
@@ -602,21 +646,28 @@ pub fn run(
 pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Error> {
     let text = std::fs::read_to_string(dir.join("results.csv"))
         .map_err(|e| Error::Runtime(format!("{}: {}", dir.join("results.csv").display(), crate::io_reason(&e))))?;
-    let x_axis = plan.axes.iter().position(|a| a.numeric() && a.values.len() > 1);
+    let x_axis = plan.axes.iter().position(Axis::plottable);
     let cats: Vec<usize> = (0..plan.axes.len()).filter(|&k| !plan.axes[k].numeric()).collect();
     let mut groups = Groups::new(plan);
     // (series, x) → true-error RMS values.
     let mut points: BTreeMap<(String, u64), (f64, Vec<f64>)> = BTreeMap::new();
+    // group → (misalignment, true-error RMS) of every run that has one.
+    let mut misaligned: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
     for line in text.lines().skip(1) {
         let index: u64 = line.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(0);
         let row = parse_row(plan, index, line)?;
         groups.add(&row, plan.success_px);
-        let (Some(ax), Some(o)) = (x_axis, row.outcome) else { continue };
         let name = if cats.is_empty() {
             "all".to_string()
         } else {
             cats.iter().map(|&k| row.values[k].clone()).collect::<Vec<_>>().join(" · ")
         };
+        if let Some(o) = row.outcome
+            && let Some(m) = o.misalignment_deg
+        {
+            misaligned.entry(name.clone()).or_default().push((m, o.true_error.0));
+        }
+        let (Some(ax), Some(o)) = (x_axis, row.outcome) else { continue };
         let (idx, _) = plan.point(index);
         let x = plan.axes[ax].values[idx[ax]]
             .as_float()
@@ -642,6 +693,12 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
         let path = plots.join("true_rms.png");
         crate::plot::sweep_lines(&series, &label, plan.success_px, &path)?;
         images.push(("True-error RMS against ".to_string() + key, path));
+    }
+    if !misaligned.is_empty() {
+        let series: Vec<(String, Vec<(f64, f64)>)> = misaligned.into_iter().collect();
+        let path = plots.join("true_rms_vs_misalignment.png");
+        crate::plot::sweep_scatter(&series, plan.success_px, &path)?;
+        images.push(("True-error RMS against the final S_q's misalignment".to_string(), path));
     }
     let rates: Vec<(String, f64)> = groups
         .groups
@@ -845,14 +902,17 @@ fn parse_row(plan: &Plan, index: u64, line: &str) -> Result<RunRow, Error> {
         residual: (f(a + 4).unwrap_or(0.0), f(a + 5).unwrap_or(0.0)),
         true_error: (true_rms, f(a + 7).unwrap_or(0.0)),
         lost_frames: get(a + 8).parse().unwrap_or(0),
+        last_switch_s: f(a + 9),
+        max_e_over_phi: f(a + 10),
+        misalignment_deg: f(a + 11),
     });
-    let error = Some(get(a + 11).to_string()).filter(|e| !e.is_empty());
+    let error = Some(get(a + 14).to_string()).filter(|e| !e.is_empty());
     Ok(RunRow {
         index,
         seed: get(a + 1).parse().unwrap_or(0),
         values,
         outcome,
-        wall_s: f(a + 10).unwrap_or(0.0),
+        wall_s: f(a + 13).unwrap_or(0.0),
         error,
     })
 }

@@ -65,12 +65,13 @@ fn results_do_not_depend_on_jobs_or_shards() {
     );
     // The figures and the self-contained report, for the sweep and for the merge.
     for dir in ["j1", "merged"] {
-        for png in ["true_rms.png", "success.png"] {
+        for png in ["true_rms.png", "success.png", "true_rms_vs_misalignment.png"] {
             let img = image::open(d.join(dir).join("plots").join(png)).unwrap();
             assert_eq!(img.width(), 1000, "{dir} {png}");
         }
         let html = std::fs::read_to_string(d.join(dir).join("report.html")).unwrap();
-        assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 2, "{dir}: two inline plots");
+        // The misalignment plot too: smc and fixed-s have pre-compensators.
+        assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 3, "{dir}: three inline plots");
         assert!(html.contains("<table>") && html.contains("<td>smc</td>") && html.contains("camera.psi.initial"));
         assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "{dir}: nothing external");
     }
@@ -205,4 +206,50 @@ fn interrupt_stops_between_batches() {
     let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert!(summary.lines().nth(1).unwrap().starts_with(&format!("{rows},")), "{summary}");
     assert!(out.join("report.html").is_file());
+}
+
+/// A numeric axis with an infinite value (`memory = inf` is a valid constant) is swept, and is
+/// not taken as the plot's x axis (an infinite range hung the plot once). The sweep runs in a
+/// child that is killed if it has not finished in a minute (it takes well under a second).
+/// The misalignment columns and plot come with `smc`-like controllers.
+#[test]
+fn an_infinite_axis_value_is_swept_and_not_plotted_against() {
+    let d = tmp("inf-axis");
+    let plan = d.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "scenario = \"paper\"\nmeasurement = \"ideal\"\nduration = 4.0\n[axes]\n\"controller.kind\" = [\"smc-refined\"]\n\"controller.memory\" = [1.0, inf]\n",
+    )
+    .unwrap();
+    let out = d.join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let started = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if started.elapsed().as_secs() > 60 {
+            child.kill().unwrap();
+            panic!("the sweep did not finish in 60 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert!(status.success());
+    let text = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |k: &str| head.iter().position(|h| *h == k).unwrap();
+    let rows: Vec<Vec<&str>> = text.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        let ratio: f64 = r[col("max_e_over_phi")].parse().unwrap();
+        let mis: f64 = r[col("misalignment_deg")].parse().unwrap();
+        assert!(ratio > 0.0 && ratio < 1.0 && (0.0..=180.0).contains(&mis), "{r:?}");
+    }
+    assert!(out.join("plots/true_rms_vs_misalignment.png").exists());
+    assert!(!out.join("plots/true_rms.png").exists(), "no numeric x axis to plot against");
 }

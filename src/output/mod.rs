@@ -108,6 +108,10 @@ pub struct Summary {
     /// Frames that never came (a `drop` fault).
     #[serde(default)]
     pub dropped_frames: u64,
+    /// The largest |e| / φ_m over the run (< 1 where (16) holds; absent for a controller
+    /// without a monitoring function).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_e_over_phi: Option<f64>,
     /// Extra keys from later stages (adapter, tracker, …).
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -195,6 +199,7 @@ impl Summary {
             damped_frames: res.damped_frames,
             lost_frames: res.lost_frames,
             dropped_frames: res.dropped_frames,
+            max_e_over_phi: res.max_e_over_phi,
             extra,
         }
     }

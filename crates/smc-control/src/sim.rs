@@ -305,6 +305,9 @@ pub struct RunResult {
     pub tail: TailWindow,
     /// The true error |y_true − y_m| (no sensor noise, no tracker) over the last 10 s.
     pub true_tail: TailWindow,
+    /// The largest |e| / φ_m over the samples (None for a controller without a monitoring
+    /// function): below 1 wherever (16) holds.
+    pub max_e_over_phi: Option<f64>,
 }
 
 impl RunResult {
@@ -520,6 +523,7 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
                 dropped_frames: 0,
                 tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
                 true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+                max_e_over_phi: None,
             },
             last_y: None,
             failed: false,
@@ -573,6 +577,10 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         res.damped_frames += flags.damped as u64;
         res.final_q = control.q;
         res.tail.push(t, control.e_norm);
+        if let Some(phi) = control.phi_m.filter(|p| *p > 0.0) {
+            let r = control.e_norm / phi;
+            res.max_e_over_phi = Some(res.max_e_over_phi.map_or(r, |m| m.max(r)));
+        }
         // Before the reference model has started there is no y_m to be off from.
         let true_error = if started { (&sample.truth.y - &control.ym).norm() } else { 0.0 };
         res.true_tail.push(t, true_error);
