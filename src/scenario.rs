@@ -1539,6 +1539,13 @@ impl Scenario {
         Ok(c)
     }
 
+    /// This scenario with `KEY=VALUE` overrides applied (TOML values, as `--set` takes them),
+    /// validated: what the command line's `--set` does, for library users.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Scenario, Error> {
+        let table = toml::Table::try_from(self).map_err(|e| Error::Input(format!("scenario {}: {e}", self.name)))?;
+        from_table(&format!("scenario {}", self.name), table, overrides)
+    }
+
     /// The complete TOML of this scenario (what `scenario show` prints).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()

@@ -67,6 +67,11 @@ pub enum FullFrames {
 /// sample takes it.
 pub type FrameSlot = Arc<Mutex<Option<WholeFrame>>>;
 
+/// Where a rendered sensor leaves the camera's pixels of the frame's tracking window (noise
+/// and faults included, the very bytes of the frame), with the window's rectangle: what an
+/// observer of the window (the Python environment's `obs="window"`) takes.
+pub type WindowSlot = Arc<Mutex<Option<(Rect, RgbaImage)>>>;
+
 /// What the rendered sensor is made of, besides the GPU.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RenderedConfig {
@@ -142,8 +147,10 @@ pub struct Tracking {
     look: SceneLook,
     /// [`crate::render::noise_bound`] of the image noise.
     noise_bound: i32,
-    /// The disc's image centre at the last frame painted on, and its time (for the blur).
-    last_disc: Option<(f64, [f64; 2])>,
+    /// The disc's image at the last frame painted on, and its time (the next frame's velocity,
+    /// for the blur, comes from it; a frame painted twice — its window kept for an observer,
+    /// then tracked — gets the same image).
+    painted: Option<(f64, DiscImage)>,
 }
 
 impl Tracking {
@@ -151,7 +158,7 @@ impl Tracking {
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
         let noise_bound = crate::render::noise_bound(cfg.noise_sigma);
-        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, last_disc: None })
+        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, painted: None })
     }
 
     /// The configuration.
@@ -239,7 +246,7 @@ impl Tracking {
 
     /// Paint the faults active at t on `img` (the frame from `origin`); whether anything was.
     /// Without painting faults, nothing is done (the per-frame path of a plain run).
-    fn paint_faults(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, origin: (u32, u32)) -> bool {
+    pub fn paint_faults(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, origin: (u32, u32)) -> bool {
         if !self.paints() {
             return false;
         }
@@ -250,10 +257,15 @@ impl Tracking {
     /// The disc's image at t (velocity from the last frame painted on), remembered for the next.
     fn disc_at(&mut self, spec: &FrameSpec, t: f64) -> DiscImage {
         let mut d = disc_image(spec);
-        if let Some((t0, c0)) = self.last_disc.filter(|(t0, _)| t > *t0) {
-            d.velocity = [(d.centre[0] - c0[0]) / (t - t0), (d.centre[1] - c0[1]) / (t - t0)];
+        match self.painted {
+            Some((t0, same)) if t0 == t => return same,
+            Some((t0, before)) if t > t0 => {
+                let c0 = before.centre;
+                d.velocity = [(d.centre[0] - c0[0]) / (t - t0), (d.centre[1] - c0[1]) / (t - t0)];
+            }
+            _ => {}
         }
-        self.last_disc = Some((t, d.centre));
+        self.painted = Some((t, d));
         d
     }
 
@@ -293,6 +305,7 @@ pub struct RenderedSensor<'g> {
     renderer: Renderer,
     gpu_moments: Option<GpuMoments>,
     frames: Option<FrameSlot>,
+    windows: Option<WindowSlot>,
     ahead: Option<LookAhead>,
 }
 
@@ -321,7 +334,15 @@ impl<'g> RenderedSensor<'g> {
             TrackerPath::Gpu => Some(GpuMoments::new(gpu, renderer.texture())?),
             TrackerPath::Cpu => None,
         };
-        Ok(RenderedSensor { gpu, tracking: Tracking::new(cfg)?, renderer, gpu_moments, frames: None, ahead: None })
+        Ok(RenderedSensor {
+            gpu,
+            tracking: Tracking::new(cfg)?,
+            renderer,
+            gpu_moments,
+            frames: None,
+            windows: None,
+            ahead: None,
+        })
     }
 
     /// Render the next frame's window while this one is tracked ([`Sensor::measure_ahead`]),
@@ -361,6 +382,29 @@ impl<'g> RenderedSensor<'g> {
         a.turn = 1 - a.turn;
         a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
         a.in_flight = Some((a.turn, job));
+        Ok(())
+    }
+
+    /// Leave each frame's tracking window in `slot` (a window render's rectangle; on a whole
+    /// frame, the window's size centred on the measured centroid). Needs the CPU moments (the
+    /// GPU path reads no pixels back) and turns the look-ahead off.
+    pub fn with_window_slot(mut self, slot: WindowSlot) -> Result<Self, Error> {
+        if self.gpu_moments.is_some() {
+            return Err(Error::Input("the tracking window's pixels need tracker.path = \"cpu\"".into()));
+        }
+        self.windows = Some(slot);
+        self.ahead = None;
+        Ok(self)
+    }
+
+    /// The noise-free window `clean` at `rect` as the camera sees it: the faults painted, the
+    /// frame's noise added (the same bytes as the noisy frame's there).
+    fn keep_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, clean: &RgbaImage) -> Result<(), Error> {
+        let Some(slot) = self.windows.clone() else { return Ok(()) };
+        let mut win = clean.clone();
+        self.tracking.paint_faults(spec, t, &mut win, (rect.x, rect.y));
+        crate::render::add_noise(&mut win, (rect.x, rect.y), spec);
+        *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));
         Ok(())
     }
 
@@ -464,6 +508,7 @@ impl RenderedSensor<'_> {
                     // Clean window from the GPU, the same noise added on the CPU (bit-identical).
                     let clean = FrameSpec { noise_sigma: 0.0, ..spec };
                     let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
+                    self.keep_window(&spec, sample.t, rect, &win)?;
                     Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
                 }
             },
@@ -492,6 +537,21 @@ impl RenderedSensor<'_> {
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
                     }
                 };
+                if self.windows.is_some() {
+                    // The window's size around the centroid just measured (or the frame's centre).
+                    let (w, h) = (full.w, full.h);
+                    let n = self.tracking.config().tracker.window.min(w).min(h);
+                    let (cx, cy) = m.y.as_ref().map_or((w as f64 / 2.0, h as f64 / 2.0), |y| (y[0], y[1]));
+                    let at = |c: f64, size: u32| ((c - n as f64 / 2.0).round().max(0.0) as u32).min(size - n);
+                    let rect = Rect { x: at(cx, w), y: at(cy, h), w: n, h: n };
+                    let mut win = image::imageops::crop_imm(&*frame.image, rect.x, rect.y, n, n).to_image();
+                    if let Some(noise) = &frame.noise {
+                        crate::render::add_noise(&mut win, (rect.x, rect.y), noise);
+                    }
+                    if let Some(slot) = &self.windows {
+                        *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));
+                    }
+                }
                 if let (true, Some(slot)) = (keep, &self.frames) {
                     let mut s = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?;
                     *s = Some(frame);
