@@ -1,0 +1,338 @@
+"""smc-servo from Python: the paper's visual servoing loop (render → track → control → arm).
+
+Oliveira, Peixoto, Leite and Hsu's unit vector sliding mode controller with a monitoring
+function drives a planar arm from a camera whose rotation ψ is unknown. Everything here calls
+the Rust library that the ``smc-servo`` command line uses: the same validation, the same
+messages (``ValueError`` naming the key) and the same results.
+
+>>> import smc_servo
+>>> r = smc_servo.run(smc_servo.Scenario.builtin("paper"), measurement="ideal")
+>>> r.switch_sequence
+[0, 1, 2, 3, 0]
+
+- :class:`Scenario`: built-ins, TOML text or files, ``set(key, value)``, ``to_toml()``;
+- :func:`run`: one closed-loop run → :class:`Run` (log as numpy arrays, summary, switches);
+- :func:`sweep`: a sweep plan → its results table;
+- :class:`Renderer` and :func:`track`: camera frames as numpy arrays, and the tracker on them;
+- ``smc_servo/VisualServo-v0``: a Gymnasium environment (registered when gymnasium is
+  installed; see :mod:`smc_servo.env`), and :class:`smc_servo.policies.SmcMonitor`, the paper's
+  controller as its policy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+# Mesa's CPU drivers (lavapipe, llvmpipe) hand each draw to a thread pool; for the window-sized
+# work of runs and the environment the hand-offs cost more than they save (the command line
+# sets the same for `run` and rendered sweeps). A value set before the import wins.
+os.environ.setdefault("LP_NUM_THREADS", "0")
+
+from . import _native  # noqa: E402
+
+__version__ = _native.__version__
+
+__all__ = ["Scenario", "Run", "run", "sweep", "Renderer", "track", "Sweep", "toml_value"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def toml_value(v: Any) -> str:
+    """A Python value as TOML (what ``--set KEY=VALUE`` takes): bool, int, float (nan and inf
+    included, which validation then names), str, lists and dicts of these."""
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        f = float(v)
+        if math.isnan(f):
+            return "nan"
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        return repr(f)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as a TOML value")
+
+
+class Scenario:
+    """A validated scenario. Every change is validated at once: a bad key or value raises
+    ``ValueError`` with the command line's one-line message."""
+
+    __slots__ = ("_inner",)
+
+    def __init__(self, native: "_native.Scenario"):
+        self._inner = native
+
+    @staticmethod
+    def builtin(name: str) -> "Scenario":
+        """The built-in scenario ``name`` (see :meth:`builtins`)."""
+        return Scenario(_native.Scenario.builtin(name))
+
+    @staticmethod
+    def builtins() -> Dict[str, str]:
+        """Built-in scenario names and their descriptions."""
+        return dict(_native.Scenario.builtins())
+
+    @staticmethod
+    def from_toml(text_or_path: PathLike) -> "Scenario":
+        """A scenario from TOML text or a ``.toml`` file."""
+        return Scenario(_native.Scenario.from_toml(os.fspath(text_or_path)))
+
+    def set(self, key: str, value: Any) -> "Scenario":
+        """Set a dotted key (``"camera.psi.initial"``, ``"controller.kind"``, ``"faults.0.t1"``)
+        to a value, validated; returns the scenario, so calls chain."""
+        self._inner = self._inner.with_overrides([f"{key}={toml_value(value)}"])
+        return self
+
+    def copy(self) -> "Scenario":
+        """An independent copy."""
+        return Scenario(self._inner.with_overrides([]))
+
+    def to_toml(self) -> str:
+        """The complete TOML of the scenario (what ``smc-servo scenario show`` prints)."""
+        return self._inner.to_toml()
+
+    @property
+    def name(self) -> str:
+        """The scenario's name."""
+        return self._inner.name
+
+    @property
+    def duration(self) -> float:
+        """Simulated duration, s."""
+        return self._inner.duration
+
+    @property
+    def seed(self) -> int:
+        """The noise seed."""
+        return self._inner.seed
+
+    @property
+    def fps(self) -> float:
+        """Camera frames (control samples) per second."""
+        return self._inner.fps
+
+    @property
+    def frame_size(self) -> Tuple[int, int]:
+        """The camera frame's (width, height), px."""
+        return self._inner.frame_size
+
+    @property
+    def max_speed(self) -> float:
+        """The largest Cartesian speed the arm reaches, mm/s (joint-speed limit × reach)."""
+        return self._inner.max_speed
+
+    def __repr__(self) -> str:
+        return repr(self._inner)
+
+
+def _scenario(s: Union[Scenario, str]) -> Scenario:
+    if isinstance(s, Scenario):
+        return s
+    if isinstance(s, str):
+        if "\n" in s or s.endswith(".toml") or os.path.isfile(s):
+            return Scenario.from_toml(s)
+        return Scenario.builtin(s)
+    raise TypeError(f"scenario: expected a Scenario or a name, got {type(s).__name__}")
+
+
+class Run:
+    """A finished run: ``log`` (column name → numpy array, or list of str for text columns),
+    ``summary`` (what ``summary.json`` says), ``switches``, and ``dir`` when it was written."""
+
+    def __init__(self, summary: Dict[str, Any], log: Dict[str, Any], dir: Optional[str]):
+        self.summary = summary
+        self.log = log
+        self.dir = dir
+
+    @property
+    def switches(self) -> List[Dict[str, Any]]:
+        """Every switch of the pre-compensator: ``{"t", "k", "from", "to"}``."""
+        return list(self.summary.get("switches", []))
+
+    @property
+    def switch_sequence(self) -> List[int]:
+        """The pre-compensator indices in the order used (``[0, 1, 2, 3, 0]`` in the paper)."""
+        sw = self.switches
+        first = sw[0]["from"] if sw else self.summary.get("final_q", 0)
+        return [first] + [s["to"] for s in sw]
+
+    @property
+    def residual_rms(self) -> float:
+        """RMS of the measured |e| over the last 10 s."""
+        return self.summary["residual"]["rms_last_10s"]
+
+    @property
+    def true_rms(self) -> float:
+        """RMS of the true error |y_true − y_m| over the last 10 s."""
+        return self.summary["true_error"]["rms_last_10s"]
+
+    def to_pandas(self):
+        """The log as a pandas DataFrame (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.log)
+
+    def __repr__(self) -> str:
+        return (
+            f"Run({self.summary['scenario']!r}, {self.summary['controller']}, {self.summary['measurement']}: "
+            f"switches {self.switch_sequence}, true-error RMS {self.true_rms:.3f})"
+        )
+
+
+def run(
+    scenario: Union[Scenario, str] = "paper",
+    measurement: Optional[str] = None,
+    out: Optional[PathLike] = None,
+    backend: str = "auto",
+    force: bool = False,
+) -> Run:
+    """Run a scenario's closed loop, as ``smc-servo run`` does.
+
+    ``measurement``: ``"rendered"`` (render and track every frame; the visual servo's default)
+    or ``"ideal"`` (the exact output plus the scenario's noise; no GPU). ``out``: a folder to
+    write ``log.csv``, ``summary.json`` and the figures into (default: none kept). The GIL is
+    released while it runs; Ctrl-C stops it cleanly and raises KeyboardInterrupt.
+    """
+    sc = _scenario(scenario)
+    summary, log, d = _native.run(
+        sc._inner, measurement, None if out is None else os.fspath(out), backend, force
+    )
+    return Run(json.loads(summary), log, None if d is None else str(d))
+
+
+class Sweep:
+    """A finished sweep: ``results`` and ``summary`` (column → array or list), ``dir``."""
+
+    def __init__(self, results: Dict[str, Any], summary: Dict[str, Any], dir: Optional[str]):
+        self.results = results
+        self.summary = summary
+        self.dir = dir
+
+    def to_pandas(self):
+        """``results`` as a pandas DataFrame (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.results)
+
+    def __len__(self) -> int:
+        return len(self.results.get("run", []))
+
+
+def sweep(
+    plan: PathLike,
+    out: Optional[PathLike] = None,
+    jobs: Optional[int] = None,
+    batch: Optional[int] = None,
+    backend: str = "auto",
+    force: bool = False,
+) -> Sweep:
+    """Run a sweep plan (TOML text or a file; the format of ``smc-servo sweep``) on all cores.
+    Returns its ``results.csv`` and ``summary.csv`` as columns."""
+    results, summary, d = _native.sweep(
+        os.fspath(plan), None if out is None else os.fspath(out), jobs, batch, backend, force
+    )
+    return Sweep(results, summary, None if d is None else str(d))
+
+
+class Renderer:
+    """The camera's frames of a scenario's scene (``with Renderer(sc) as r: ...``)."""
+
+    def __init__(self, scenario: Union[Scenario, str] = "paper", backend: str = "auto"):
+        self._inner = _native.Renderer(_scenario(scenario)._inner, backend)
+
+    def render(
+        self,
+        theta: Optional[Sequence[float]] = None,
+        psi: Optional[float] = None,
+        noise: Optional[float] = None,
+        seed: Optional[int] = None,
+        frame: int = 0,
+    ) -> np.ndarray:
+        """The frame at joint angles ``theta`` (rad) and camera angle ``psi`` (rad) — defaults:
+        the scenario's θ(0) and ψ(0) — with image noise σ ``noise`` (grey levels) drawn for
+        ``seed`` and ``frame``: a ``(height, width, 4)`` uint8 RGBA array."""
+        return self._inner.render(_pair(theta), psi, noise, seed, frame)
+
+    def truth(
+        self,
+        theta: Optional[Sequence[float]] = None,
+        psi: Optional[float] = None,
+        noise: Optional[float] = None,
+        seed: Optional[int] = None,
+        frame: int = 0,
+    ) -> Dict[str, Any]:
+        """The ground truth of that frame (the command line's sidecar): ``kp``, ``y0``,
+        ``disc_px_true`` (the analytic centroid K_p x + y₀), the pose and the noise."""
+        return json.loads(self._inner.truth(_pair(theta), psi, noise, seed, frame))
+
+    @property
+    def adapter(self) -> str:
+        """The GPU adapter, in words."""
+        return self._inner.adapter
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called."""
+        return self._inner.closed
+
+    def close(self) -> None:
+        """Release the GPU; later calls raise RuntimeError."""
+        self._inner.close()
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _pair(theta: Optional[Sequence[float]]) -> Optional[Tuple[float, float]]:
+    if theta is None:
+        return None
+    t = [float(x) for x in theta]
+    if len(t) != 2:
+        raise ValueError(f"theta: expected two joint angles, got {len(t)}")
+    return (t[0], t[1])
+
+
+def track(
+    images: Union[np.ndarray, Sequence[np.ndarray]],
+    init: Optional[Sequence[float]] = None,
+    window: int = 100,
+    threshold: Optional[int] = None,
+) -> Dict[str, Any]:
+    """Track the red disc through images in order (the tracker of ``smc-servo track``):
+    ``images`` is a sequence of ``(height, width, 3 or 4)`` uint8 arrays, or one array of
+    shape ``(n, height, width, channels)``. Returns ``cx``, ``cy`` (px; NaN where lost),
+    ``m00`` and ``status`` (``acquired``, ``ok`` or ``lost``) per image."""
+    if isinstance(images, np.ndarray) and images.ndim == 3:
+        images = [images]
+    arrays = []
+    for i, im in enumerate(images):
+        a = np.asarray(im)
+        if a.dtype != np.uint8:
+            raise ValueError(f"images[{i}]: expected uint8 pixels, got {a.dtype}")
+        arrays.append(a)
+    cx, cy, m00, status = _native.track(arrays, None if init is None else _pair(init), window, threshold)
+    return {"cx": np.asarray(cx), "cy": np.asarray(cy), "m00": np.asarray(m00, dtype=np.uint64), "status": status}
+
+
+import importlib.util as _util
+
+if _util.find_spec("gymnasium") is not None:  # The Gymnasium environment, when installed.
+    from .env import register as _register
+
+    _register()

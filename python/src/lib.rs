@@ -1,0 +1,925 @@
+//! `smc_servo._native`: the Rust side of the Python package. Thin: every call goes to the
+//! `smc-servo` library's own functions (the same validation, messages and results as the
+//! command line); this file only converts values and errors and releases the GIL.
+//!
+//! Errors: `Error::Input` (a bad scenario, key, value, shape) is `ValueError`, everything else
+//! `RuntimeError`; nothing a caller passes can panic the interpreter.
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+
+use nalgebra::{DVector, Vector2};
+use numpy::ndarray::Array3;
+use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use smc_servo::Error;
+use smc_servo::commands::{self, MeasurementKind, RunRequest};
+use smc_servo::control::{ControlStep, Controller, ReferenceModel, ReferenceSignal, Switch};
+use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::render::{FrameSpec, Renderer as FrameRenderer};
+use smc_servo::scenario::{self, PlantModel, ReferenceSpec, Scenario};
+use smc_servo::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor, WindowSlot};
+use smc_servo::sim::{FrameRecord, IdealSensor, Measurement, Sensor, Stepper};
+use smc_servo::tracker::{Tracker, TrackerConfig};
+
+/// A switch as Python sees it: (t, k, from, to).
+type SwitchTuple = (f64, usize, usize, usize);
+/// What `track` returns: cx, cy, m00 and status per image.
+type Tracked = (Vec<f64>, Vec<f64>, Vec<u64>, Vec<String>);
+/// A controller and the last measurement it was given.
+type HeldController = (Box<dyn Controller + Send>, Option<DVector<f64>>);
+/// An episode so far: residual rms, true-error rms (last 10 s), switches, lost frames.
+type EpisodeResult = (f64, f64, Vec<SwitchTuple>, u64);
+
+fn py_err(e: Error) -> PyErr {
+    match e {
+        Error::Input(m) => PyValueError::new_err(m),
+        Error::Runtime(m) => PyRuntimeError::new_err(m),
+    }
+}
+
+fn backend(name: &str) -> PyResult<BackendChoice> {
+    BackendChoice::resolve(Some(name)).map_err(|e| match e {
+        Error::Input(m) => PyValueError::new_err(m.replace("--backend", "backend")),
+        other => py_err(other),
+    })
+}
+
+fn measurement(name: Option<&str>, sc: &Scenario) -> PyResult<MeasurementKind> {
+    MeasurementKind::resolve(name, sc).map_err(|e| match e {
+        Error::Input(m) => PyValueError::new_err(m.replace("--measurement", "measurement")),
+        other => py_err(other),
+    })
+}
+
+// ---- scenarios ----------------------------------------------------------------------------
+
+/// A validated scenario (the TOML format of the command line).
+#[pyclass(name = "Scenario", module = "smc_servo._native", frozen)]
+#[derive(Clone)]
+struct PyScenario {
+    inner: Scenario,
+}
+
+#[pymethods]
+impl PyScenario {
+    /// The built-in scenario `name` ("paper", "aligned", "faults", ...).
+    #[staticmethod]
+    fn builtin(name: &str) -> PyResult<Self> {
+        Ok(PyScenario { inner: scenario::builtin(name).map_err(py_err)? })
+    }
+
+    /// Names and descriptions of the built-in scenarios.
+    #[staticmethod]
+    fn builtins() -> Vec<(String, String)> {
+        scenario::builtins()
+    }
+
+    /// A scenario from TOML text, or from a file when `text` is a path to one.
+    #[staticmethod]
+    fn from_toml(text: &str) -> PyResult<Self> {
+        let looks_like_path = !text.contains('\n') && (text.ends_with(".toml") || Path::new(text).is_file());
+        let inner = if looks_like_path {
+            scenario::load(text, &[]).map_err(py_err)?
+        } else {
+            scenario::from_toml("scenario text", text).map_err(py_err)?
+        };
+        Ok(PyScenario { inner })
+    }
+
+    /// A copy with `KEY=VALUE` overrides applied (TOML values), validated.
+    fn with_overrides(&self, overrides: Vec<String>) -> PyResult<Self> {
+        Ok(PyScenario { inner: self.inner.with_overrides(&overrides).map_err(py_err)? })
+    }
+
+    /// The complete TOML of the scenario.
+    fn to_toml(&self) -> String {
+        self.inner.to_toml()
+    }
+
+    /// The scenario's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    /// Simulated duration, s.
+    #[getter]
+    fn duration(&self) -> f64 {
+        self.inner.duration
+    }
+
+    /// The noise seed.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.seed
+    }
+
+    /// Frames per second.
+    #[getter]
+    fn fps(&self) -> f64 {
+        self.inner.timing.fps
+    }
+
+    /// The plant's kind ("visual-servo", ...).
+    #[getter]
+    fn plant(&self) -> &'static str {
+        self.inner.plant.kind()
+    }
+
+    /// The camera frame's (width, height), px.
+    #[getter]
+    fn frame_size(&self) -> (u32, u32) {
+        (self.inner.camera.width, self.inner.camera.height)
+    }
+
+    /// The tracker's window side N, px.
+    #[getter]
+    fn window(&self) -> u32 {
+        self.inner.tracker.window
+    }
+
+    /// The largest Cartesian speed the arm can reach, mm/s: the joint-speed limit times the
+    /// arm's reach (what bounds an action).
+    #[getter]
+    fn max_speed(&self) -> f64 {
+        let a = &self.inner.arm;
+        a.max_joint_speed * (a.l1 + a.l2)
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Scenario({:?}, duration={}, seed={})", self.inner.name, self.inner.duration, self.inner.seed)
+    }
+}
+
+// ---- runs and sweeps ----------------------------------------------------------------------
+
+/// A CSV file as columns: numbers as float64 arrays (empty cells NaN), others as lists of str.
+fn csv_columns<'py>(py: Python<'py>, path: &Path) -> PyResult<Bound<'py, PyDict>> {
+    let mut rd =
+        csv::Reader::from_path(path).map_err(|e| PyRuntimeError::new_err(format!("{}: {e}", path.display())))?;
+    let head: Vec<String> =
+        rd.headers().map_err(|e| PyRuntimeError::new_err(e.to_string()))?.iter().map(String::from).collect();
+    let mut cols: Vec<Vec<String>> = vec![Vec::new(); head.len()];
+    for rec in rd.records() {
+        let rec = rec.map_err(|e| PyRuntimeError::new_err(format!("{}: {e}", path.display())))?;
+        for (k, c) in cols.iter_mut().enumerate() {
+            c.push(rec.get(k).unwrap_or("").to_string());
+        }
+    }
+    let out = PyDict::new(py);
+    for (name, col) in head.iter().zip(cols) {
+        let numbers: Option<Vec<f64>> =
+            col.iter().map(|v| if v.is_empty() { Some(f64::NAN) } else { v.parse::<f64>().ok() }).collect();
+        match numbers {
+            Some(v) if col.iter().any(|s| !s.is_empty()) || col.is_empty() => {
+                out.set_item(name, PyArray1::from_vec(py, v))?
+            }
+            _ => out.set_item(name, PyList::new(py, col)?)?,
+        }
+    }
+    Ok(out)
+}
+
+/// Run `f` on another thread with the GIL released, checking for Ctrl-C every 20 ms: a
+/// KeyboardInterrupt sets `stop` (the run ends cleanly, its files whole) and is raised once
+/// the run has returned.
+fn interruptible<T: Send>(py: Python<'_>, f: impl FnOnce(&AtomicBool) -> T + Send) -> PyResult<T> {
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let h = s.spawn(|| f(&stop));
+        let mut interrupt = None;
+        while !h.is_finished() {
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(20)));
+            if let Err(e) = py.check_signals() {
+                stop.store(true, Ordering::SeqCst);
+                interrupt = Some(e);
+            }
+        }
+        let out = py.detach(|| h.join()).map_err(|_| PyRuntimeError::new_err("the run panicked"))?;
+        match interrupt {
+            Some(e) => Err(e),
+            None => Ok(out),
+        }
+    })
+}
+
+/// Run a scenario as `smc-servo run` does: returns (summary JSON, log columns, run folder or
+/// None). With `out` None the folder is temporary and removed.
+#[pyfunction]
+#[pyo3(signature = (scenario, measurement=None, out=None, backend="auto", force=false))]
+fn run<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    measurement: Option<&str>,
+    out: Option<PathBuf>,
+    backend: &str,
+    force: bool,
+) -> PyResult<(String, Bound<'py, PyDict>, Option<PathBuf>)> {
+    let sc = scenario.inner.clone();
+    let kind = self::measurement(measurement, &sc)?;
+    let choice = self::backend(backend)?;
+    // Without `out`, a temporary folder (removed when `_tmp` drops).
+    let (dir, _tmp) = match &out {
+        Some(d) => (d.clone(), None),
+        None => {
+            let t = tempfile::tempdir().map_err(|e| PyRuntimeError::new_err(format!("temporary folder: {e}")))?;
+            (t.path().join("run"), Some(t))
+        }
+    };
+    let mut req = RunRequest::new(sc).map_err(py_err)?;
+    req.measurement = kind;
+    req.out = Some(dir);
+    req.force = force;
+    req.backend = choice;
+    let outcome = interruptible(py, |stop| commands::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
+    let summary = serde_json::to_string(&outcome.summary).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let log = csv_columns(py, &outcome.dir.join("log.csv"))?;
+    Ok((summary, log, out.map(|_| outcome.dir)))
+}
+
+/// Run a sweep plan (TOML text or a file) as `smc-servo sweep` does: returns (results columns,
+/// summary columns, folder or None).
+#[pyfunction]
+#[pyo3(signature = (plan, out=None, jobs=None, batch=None, backend="auto", force=false))]
+fn sweep<'py>(
+    py: Python<'py>,
+    plan: &str,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    batch: Option<usize>,
+    backend: &str,
+    force: bool,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>, Option<PathBuf>)> {
+    let looks_like_path = !plan.contains('\n') && (plan.ends_with(".toml") || Path::new(plan).is_file());
+    let (origin, text) = if looks_like_path {
+        let text = std::fs::read_to_string(plan)
+            .map_err(|e| PyValueError::new_err(format!("{plan}: {}", smc_servo::io_reason(&e))))?;
+        (plan.to_string(), text)
+    } else {
+        ("plan".to_string(), plan.to_string())
+    };
+    let plan = smc_servo::sweep::Plan::parse(&origin, &text).map_err(py_err)?;
+    if batch == Some(0) || jobs == Some(0) {
+        return Err(PyValueError::new_err("batch and jobs must be ≥ 1"));
+    }
+    // Without `out`, a temporary folder (removed when `_tmp` drops).
+    let (dir, _tmp) = match &out {
+        Some(d) => (d.clone(), None),
+        None => {
+            let t = tempfile::tempdir().map_err(|e| PyRuntimeError::new_err(format!("temporary folder: {e}")))?;
+            (t.path().join("sweep"), Some(t))
+        }
+    };
+    let req = smc_servo::sweep::SweepRequest {
+        plan,
+        out: Some(dir),
+        force,
+        jobs,
+        shard: None,
+        backend: self::backend(backend)?,
+        batch,
+    };
+    let outcome = interruptible(py, |stop| smc_servo::sweep::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
+    let results = csv_columns(py, &outcome.dir.join("results.csv"))?;
+    let summary = csv_columns(py, &outcome.dir.join("summary.csv"))?;
+    Ok((results, summary, out.map(|_| outcome.dir)))
+}
+
+// ---- frames -------------------------------------------------------------------------------
+
+/// The GPU and a frame renderer for one scenario's scene.
+#[pyclass(name = "Renderer", module = "smc_servo._native", unsendable)]
+struct PyRenderer {
+    scenario: Scenario,
+    gpu: Option<(Gpu, FrameRenderer)>,
+}
+
+impl PyRenderer {
+    fn spec(
+        &self,
+        theta: Option<(f64, f64)>,
+        psi: Option<f64>,
+        noise: Option<f64>,
+        seed: Option<u64>,
+        frame: u64,
+    ) -> PyResult<FrameSpec> {
+        let sc = &self.scenario;
+        let theta = theta.map(|(a, b)| Vector2::new(a, b)).unwrap_or(sc.theta0());
+        let psi = psi.unwrap_or(sc.camera.psi.initial);
+        let sigma = noise.unwrap_or(sc.noise.image_sigma);
+        for (name, v) in [("theta", theta[0]), ("theta", theta[1]), ("psi", psi), ("noise", sigma)] {
+            if !v.is_finite() {
+                return Err(PyValueError::new_err(format!("{name}: must be finite (got {v})")));
+            }
+        }
+        if sigma < 0.0 {
+            return Err(PyValueError::new_err(format!("noise: σ must be ≥ 0 grey levels (got {sigma})")));
+        }
+        let vs = sc.visual_servo();
+        let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
+        spec.noise_sigma = sigma;
+        spec.seed = seed.unwrap_or(sc.seed);
+        spec.frame = frame;
+        Ok(spec)
+    }
+}
+
+#[pymethods]
+impl PyRenderer {
+    /// Open the GPU (`backend` "auto", "vulkan" or "gl") for `scenario`'s scene.
+    #[new]
+    #[pyo3(signature = (scenario, backend="auto"))]
+    fn new(scenario: &PyScenario, backend: &str) -> PyResult<Self> {
+        let sc = scenario.inner.clone();
+        if !matches!(sc.plant, scenario::PlantSpec::VisualServo(_)) {
+            return Err(PyValueError::new_err(format!("the {} plant has no camera", sc.plant.kind())));
+        }
+        let choice = self::backend(backend)?;
+        let gpu = Gpu::open(choice).map_err(py_err)?;
+        let r = FrameRenderer::new(&gpu, sc.camera.width, sc.camera.height).map_err(py_err)?;
+        Ok(PyRenderer { scenario: sc, gpu: Some((gpu, r)) })
+    }
+
+    /// The camera frame at joint angles θ and camera angle ψ as a (height, width, 4) uint8 RGBA
+    /// array (the pixels move into numpy, no copy).
+    #[pyo3(signature = (theta=None, psi=None, noise=None, seed=None, frame=0))]
+    fn render<'py>(
+        &mut self,
+        py: Python<'py>,
+        theta: Option<(f64, f64)>,
+        psi: Option<f64>,
+        noise: Option<f64>,
+        seed: Option<u64>,
+        frame: u64,
+    ) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let spec = self.spec(theta, psi, noise, seed, frame)?;
+        let (gpu, r) = self.gpu.as_mut().ok_or_else(|| PyRuntimeError::new_err("the renderer is closed"))?;
+        r.render(gpu, &spec, None).map_err(py_err)?;
+        let img = r.read_full(gpu).map_err(py_err)?;
+        let (w, h) = img.dimensions();
+        let arr = Array3::from_shape_vec((h as usize, w as usize, 4), img.into_raw())
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(arr.into_pyarray(py))
+    }
+
+    /// The ground truth of the frame `render` gives for the same arguments, as JSON: K_p, y₀, the
+    /// disc's analytic centroid, the pose, the noise.
+    #[pyo3(signature = (theta=None, psi=None, noise=None, seed=None, frame=0))]
+    fn truth(
+        &self,
+        theta: Option<(f64, f64)>,
+        psi: Option<f64>,
+        noise: Option<f64>,
+        seed: Option<u64>,
+        frame: u64,
+    ) -> PyResult<String> {
+        let spec = self.spec(theta, psi, noise, seed, frame)?;
+        let sc = &self.scenario;
+        let psi = psi.unwrap_or(sc.camera.psi.initial);
+        let p = sc.visual_servo().camera.projection(psi);
+        let (kp, d) = (p.kp, spec.disc_px());
+        let theta = theta.map(|(a, b)| [a, b]).unwrap_or([sc.theta0()[0], sc.theta0()[1]]);
+        Ok(serde_json::json!({
+            "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
+            "y0": [p.y0[0], p.y0[1]],
+            "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
+            "disc_px_true": [d[0], d[1]],
+            "disc_radius_mm": spec.look.disc_radius,
+            "psi": psi,
+            "theta": theta,
+            "noise_sigma": spec.noise_sigma,
+            "seed": spec.seed,
+            "frame": spec.frame,
+            "width": sc.camera.width,
+            "height": sc.camera.height,
+        })
+        .to_string())
+    }
+
+    /// The adapter, in words.
+    #[getter]
+    fn adapter(&self) -> PyResult<String> {
+        let (gpu, _) = self.gpu.as_ref().ok_or_else(|| PyRuntimeError::new_err("the renderer is closed"))?;
+        Ok(gpu.report.to_string())
+    }
+
+    /// Release the GPU; later calls raise RuntimeError.
+    fn close(&mut self) {
+        self.gpu = None;
+    }
+
+    /// Whether `close` was called.
+    #[getter]
+    fn closed(&self) -> bool {
+        self.gpu.is_none()
+    }
+}
+
+/// An image array as an RGBA image: (h, w, 4) or (h, w, 3) uint8, C-contiguous or not.
+fn rgba(arr: &PyReadonlyArrayDyn<'_, u8>, which: usize) -> PyResult<image::RgbaImage> {
+    let shape = arr.shape();
+    if shape.len() != 3 || !(shape[2] == 3 || shape[2] == 4) || shape[0] == 0 || shape[1] == 0 {
+        return Err(PyValueError::new_err(format!(
+            "images[{which}]: expected a (height, width, 3 or 4) uint8 array, got shape {shape:?}"
+        )));
+    }
+    let (h, w, c) = (shape[0], shape[1], shape[2]);
+    let view = arr.as_array();
+    let mut img = image::RgbaImage::new(w as u32, h as u32);
+    for (y, row) in img.rows_mut().enumerate() {
+        for (x, px) in row.enumerate() {
+            let a = if c == 4 { view[[y, x, 3]] } else { 255 };
+            *px = image::Rgba([view[[y, x, 0]], view[[y, x, 1]], view[[y, x, 2]], a]);
+        }
+    }
+    Ok(img)
+}
+
+/// Track the red disc through images in order (the CPU path of `smc-servo track`): returns
+/// (cx, cy, m00, status) lists; a lost frame has NaN centroids.
+#[pyfunction]
+#[pyo3(signature = (images, init=None, window=100, threshold=None))]
+fn track(
+    py: Python<'_>,
+    images: Vec<PyReadonlyArrayDyn<'_, u8>>,
+    init: Option<(f64, f64)>,
+    window: u32,
+    threshold: Option<u8>,
+) -> PyResult<Tracked> {
+    smc_servo::tracker::check_window(window, None).map_err(|m| PyValueError::new_err(format!("window: {m}")))?;
+    if let Some((x, y)) = init.filter(|(x, y)| !x.is_finite() || !y.is_finite()) {
+        return Err(PyValueError::new_err(format!("init: must be finite (got {x}, {y})")));
+    }
+    let mut cfg = TrackerConfig { window, ..Default::default() };
+    if let Some(t) = threshold {
+        cfg.threshold = t;
+    }
+    let frames: Vec<image::RgbaImage> = images.iter().enumerate().map(|(i, a)| rgba(a, i)).collect::<PyResult<_>>()?;
+    py.detach(|| {
+        let mut tracker: Option<Tracker> = None;
+        let mut out = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (i, img) in frames.iter().enumerate() {
+            let (w, h) = img.dimensions();
+            if tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
+                let first = tracker.is_none();
+                let mut t = Tracker::new(cfg, w, h).map_err(|e| match e {
+                    Error::Input(m) => PyValueError::new_err(format!("images[{i}]: {m}")),
+                    other => py_err(other),
+                })?;
+                if let (Some((x, y)), true) = (init, first) {
+                    t.start_at(x, y);
+                }
+                tracker = Some(t);
+            }
+            let Some(t) = tracker.as_mut() else { continue };
+            let tr = t.track_cpu(img).map_err(py_err)?;
+            let (cx, cy) = tr.centroid.unwrap_or((f64::NAN, f64::NAN));
+            out.0.push(cx);
+            out.1.push(cy);
+            out.2.push(tr.m00);
+            out.3.push(tr.status.as_str().to_string());
+        }
+        Ok(out)
+    })
+}
+
+// ---- the controller as a policy -----------------------------------------------------------
+
+/// A scenario's controller (the paper's `smc` by default) stepped from Python: what the
+/// Gymnasium policy `smc_servo.policies.SmcMonitor` calls.
+#[pyclass(name = "Controller", module = "smc_servo._native")]
+struct PyController {
+    inner: Mutex<HeldController>,
+}
+
+#[pymethods]
+impl PyController {
+    /// The controller of `scenario` (its `[controller]` and `[monitor]`).
+    #[new]
+    fn new(scenario: &PyScenario) -> PyResult<Self> {
+        let model = scenario.inner.model().map_err(py_err)?;
+        Ok(PyController { inner: Mutex::new((model.controller, None)) })
+    }
+
+    /// The command u for the measurement y at time t (None: no measurement — the controller
+    /// holds on the last one, or commands 0 before the first), and the switch it made as
+    /// (t, k, from, to) or None.
+    #[pyo3(signature = (t, y=None))]
+    fn act(&self, t: f64, y: Option<Vec<f64>>) -> PyResult<(Vec<f64>, Option<SwitchTuple>)> {
+        if !t.is_finite() {
+            return Err(PyValueError::new_err(format!("t: must be finite (got {t})")));
+        }
+        let mut guard = self.inner.lock().map_err(|_| PyRuntimeError::new_err("the controller is poisoned"))?;
+        let (inner, last_y) = &mut *guard;
+        let l = inner.dim();
+        let step = match y {
+            Some(y) => {
+                if y.len() != l || y.iter().any(|v| !v.is_finite()) {
+                    return Err(PyValueError::new_err(format!("y: expected {l} finite values, got {y:?}")));
+                }
+                let y = DVector::from_vec(y);
+                let s = inner.step(t, &y);
+                *last_y = Some(y);
+                s
+            }
+            None => match last_y {
+                Some(prev) => inner.hold(t, prev),
+                None => return Ok((vec![0.0; l], None)),
+            },
+        };
+        Ok((step.u.as_slice().to_vec(), step.switch.map(|s| (s.t, s.k, s.from, s.to))))
+    }
+
+    /// The controller's name ("smc", "smc-refined", ...).
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.lock().map(|g| g.0.name().to_string()).unwrap_or_default()
+    }
+}
+
+// ---- the environment's loop ---------------------------------------------------------------
+
+/// What an agent's step gives the loop: its command, and a switch to record (a policy with a
+/// monitoring function reports its switches, which the paper's camera schedule can follow).
+struct Action {
+    u: DVector<f64>,
+    switch: Option<Switch>,
+}
+
+/// The agent as the loop's controller: it returns the agent's action; its reference model
+/// gives y_m and e for the log and the reward.
+struct Agent {
+    reference: ReferenceModel,
+    action: Rc<RefCell<Action>>,
+}
+
+impl Controller for Agent {
+    fn dim(&self) -> usize {
+        self.reference.dim()
+    }
+    fn name(&self) -> &str {
+        "agent"
+    }
+    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        self.reference.ensure_started(t, y);
+        let ym = self.reference.advance_to(t).clone();
+        let e = y - &ym;
+        let a = self.action.borrow();
+        let mut s = ControlStep::plain(a.u.clone(), ym, e);
+        s.switch = a.switch;
+        if let Some(sw) = a.switch {
+            (s.q, s.k) = (sw.to, sw.k);
+        }
+        s
+    }
+    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+        self.reference.ensure_started(t, last_y);
+        let ym = self.reference.advance_to(t).clone();
+        let e = last_y - &ym;
+        ControlStep::plain(self.action.borrow().u.clone(), ym, e)
+    }
+}
+
+enum Request {
+    Reset { scenario: Box<Scenario>, rendered: bool, frames: bool, windows: bool },
+    Step { u: Vec<f64>, switch: Option<Switch> },
+    Close,
+}
+
+/// The loop's state after a reset or a step.
+#[derive(Clone, Default)]
+struct Observed {
+    t: f64,
+    frame: u64,
+    y: Option<[f64; 2]>,
+    ym: [f64; 2],
+    true_y: [f64; 2],
+    theta: [f64; 2],
+    psi: f64,
+    status: &'static str,
+    image: Option<Arc<image::RgbaImage>>,
+    /// The tracking window's pixels and its (x, y) in the frame.
+    window: Option<(image::RgbaImage, (u32, u32))>,
+    done: bool,
+    /// Of the episode so far: residual rms, true-error rms (last 10 s), switches, lost frames.
+    result: EpisodeResult,
+}
+
+type Reply = Result<Observed, Error>;
+
+/// The loop of one environment on its own thread: the plant, sensor and GPU live there, an
+/// episode at a time; `reset` and `step` are requests and replies over channels.
+#[pyclass(name = "Loop", module = "smc_servo._native")]
+struct PyLoop {
+    tx: Option<mpsc::Sender<Request>>,
+    rx: Mutex<mpsc::Receiver<Reply>>,
+    worker: Option<std::thread::JoinHandle<()>>,
+    backend: BackendChoice,
+}
+
+fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<Reply>) {
+    let mut gpu: Option<Gpu> = None;
+    let mut next = rx.recv().ok();
+    while let Some(req) = next.take() {
+        match req {
+            Request::Close => return,
+            Request::Step { .. } => {
+                let _ = tx.send(Err(Error::Input("step before reset".into())));
+                next = rx.recv().ok();
+            }
+            Request::Reset { scenario, rendered, frames, windows } => {
+                if rendered && gpu.is_none() {
+                    match Gpu::open(backend) {
+                        Ok(g) => gpu = Some(g),
+                        Err(e) => {
+                            let _ = tx.send(Err(e));
+                            next = rx.recv().ok();
+                            continue;
+                        }
+                    }
+                }
+                let g = if rendered { gpu.as_ref() } else { None };
+                next = episode(&scenario, g, frames, windows, &rx, &tx);
+            }
+        }
+    }
+}
+
+/// One episode: replies to the reset, then to each step, until the next reset or close (which
+/// it returns) or the channel closes.
+fn episode(
+    sc: &Scenario,
+    gpu: Option<&Gpu>,
+    frames: bool,
+    windows: bool,
+    rx: &mpsc::Receiver<Request>,
+    tx: &mpsc::Sender<Reply>,
+) -> Option<Request> {
+    let model = match sc.model() {
+        Ok(m) => m,
+        Err(e) => {
+            let _ = tx.send(Err(e));
+            return rx.recv().ok();
+        }
+    };
+    let slot: FrameSlot = Arc::new(Mutex::new(None));
+    let wslot: WindowSlot = Arc::new(Mutex::new(None));
+    let mut sensor: Box<dyn Sensor + '_> = match gpu {
+        Some(gpu) => {
+            let full = if frames { FullFrames::Every(1) } else { FullFrames::Never };
+            let made = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, full))
+                .map(|s| s.with_frame_slot(slot.clone()))
+                .and_then(|s| if windows { s.with_window_slot(wslot.clone()) } else { Ok(s) });
+            match made {
+                Ok(s) => Box::new(s),
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return rx.recv().ok();
+                }
+            }
+        }
+        None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
+    };
+    let l = sc.dim();
+    let gamma = DVector::from_row_slice(sc.reference.gamma());
+    let signal = match &sc.reference {
+        ReferenceSpec::Circle(c) => ReferenceSignal::Circle { radius: c.radius, omega: c.omega },
+        ReferenceSpec::Sine(s) => ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega },
+        ReferenceSpec::Hold(_) => ReferenceSignal::Hold,
+    };
+    let action = Rc::new(RefCell::new(Action { u: DVector::zeros(l), switch: None }));
+    // The observation's y_m: the same model as the agent's, started at the same sample.
+    let mut ref_obs = ReferenceModel::new(gamma.clone(), signal.clone());
+    let mut agent = Agent { reference: ReferenceModel::new(gamma, signal), action: action.clone() };
+    let mut stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
+    let mut last_y: Option<[f64; 2]> = None;
+    let observe = |stepper: &Stepper<'_, '_, dyn smc_servo::plant::Plant, Agent>,
+                   sensor: &mut Box<dyn Sensor + '_>,
+                   ref_obs: &mut ReferenceModel,
+                   last_y: &mut Option<[f64; 2]>|
+     -> Result<(Observed, Option<(smc_servo::sim::Sample, Measurement)>), Error> {
+        let res = stepper.result();
+        let summary = (
+            res.residual().rms,
+            res.true_residual().rms,
+            res.switches.iter().map(|s| (s.t, s.k, s.from, s.to)).collect(),
+            res.lost_frames,
+        );
+        let Some(sample) = stepper.sample() else {
+            return Ok((Observed { done: true, result: summary, ..Default::default() }, None));
+        };
+        let m = sensor.measure(&sample)?;
+        let image = slot.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
+        let window = wslot.lock().ok().and_then(|mut s| s.take()).map(|(r, img)| (img, (r.x, r.y)));
+        let y = m.y.as_ref().map(|y| [y[0], y[1.min(y.len() - 1)]]);
+        if let Some(y) = &m.y {
+            ref_obs.ensure_started(sample.t, y);
+        }
+        let ym = if ref_obs.started() { ref_obs.advance_to(sample.t).clone() } else { DVector::zeros(l) };
+        let ym = [ym[0], ym[1.min(l - 1)]];
+        if y.is_some() {
+            *last_y = y;
+        }
+        let ty = &sample.truth.y;
+        let (theta, psi) = match &sample.truth.camera {
+            Some(c) => ([c.theta[0], c.theta[1]], c.psi),
+            None => ([0.0, 0.0], 0.0),
+        };
+        let obs = Observed {
+            t: sample.t,
+            frame: sample.frame,
+            y,
+            ym: if ref_obs.started() { ym } else { last_y.unwrap_or([0.0, 0.0]) },
+            true_y: [ty[0], ty[1.min(ty.len() - 1)]],
+            theta,
+            psi,
+            status: m.status.as_str(),
+            image,
+            window,
+            done: false,
+            result: summary,
+        };
+        Ok((obs, Some((sample, m))))
+    };
+    let mut pending = match observe(&stepper, &mut sensor, &mut ref_obs, &mut last_y) {
+        Ok((obs, p)) => {
+            let _ = tx.send(Ok(obs));
+            p
+        }
+        Err(e) => {
+            let _ = tx.send(Err(e));
+            None
+        }
+    };
+    loop {
+        let req = rx.recv().ok()?;
+        let Request::Step { u, switch } = req else { return Some(req) };
+        let Some((sample, m)) = pending.take() else {
+            let _ = tx.send(Err(Error::Input("the episode is over: reset first".into())));
+            continue;
+        };
+        if u.len() != l || u.iter().any(|v| !v.is_finite()) {
+            let _ = tx.send(Err(Error::Input(format!("action: expected {l} finite values, got {u:?}"))));
+            pending = Some((sample, m));
+            continue;
+        }
+        *action.borrow_mut() = Action { u: DVector::from_vec(u), switch };
+        let mut ignore = |_: &FrameRecord| Ok(());
+        if let Err(e) = stepper.complete(sample, m, &mut ignore) {
+            let _ = tx.send(Err(e));
+            continue;
+        }
+        match observe(&stepper, &mut sensor, &mut ref_obs, &mut last_y) {
+            Ok((obs, p)) => {
+                pending = p;
+                let _ = tx.send(Ok(obs));
+            }
+            Err(e) => {
+                let _ = tx.send(Err(e));
+            }
+        }
+    }
+}
+
+impl PyLoop {
+    fn ask<'py>(&self, py: Python<'py>, req: Request) -> PyResult<Bound<'py, PyDict>> {
+        let tx = self.tx.as_ref().ok_or_else(|| PyRuntimeError::new_err("the environment is closed"))?;
+        tx.send(req).map_err(|_| PyRuntimeError::new_err("the environment's loop has stopped"))?;
+        let stopped = || PyRuntimeError::new_err("the environment's loop has stopped");
+        let reply = py.detach(|| self.rx.lock().ok().and_then(|rx| rx.recv().ok())).ok_or_else(stopped)?;
+        let o = reply.map_err(py_err)?;
+        let d = PyDict::new(py);
+        d.set_item("t", o.t)?;
+        d.set_item("frame", o.frame)?;
+        d.set_item("y", o.y.map(|y| y.to_vec()))?;
+        d.set_item("ym", o.ym.to_vec())?;
+        d.set_item("true_y", o.true_y.to_vec())?;
+        d.set_item("theta", o.theta.to_vec())?;
+        d.set_item("psi", o.psi)?;
+        d.set_item("status", o.status)?;
+        d.set_item("done", o.done)?;
+        d.set_item("residual_rms", o.result.0)?;
+        d.set_item("true_rms", o.result.1)?;
+        d.set_item("switches", o.result.2)?;
+        d.set_item("lost_frames", o.result.3)?;
+        if let Some((img, (x, y))) = o.window {
+            let (w, h) = img.dimensions();
+            let arr = Array3::from_shape_vec((h as usize, w as usize, 4), img.into_raw())
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            d.set_item("window", arr.into_pyarray(py))?;
+            d.set_item("window_origin", (x, y))?;
+        }
+        if let Some(img) = o.image {
+            let (w, h) = img.dimensions();
+            let raw = Arc::try_unwrap(img).map(|i| i.into_raw()).unwrap_or_else(|a| a.as_raw().clone());
+            let arr = Array3::from_shape_vec((h as usize, w as usize, 4), raw)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            d.set_item("image", arr.into_pyarray(py))?;
+        }
+        Ok(d)
+    }
+}
+
+#[pymethods]
+impl PyLoop {
+    /// A loop on its own thread (the GPU is opened at the first rendered reset).
+    #[new]
+    #[pyo3(signature = (backend="auto"))]
+    fn new(backend: &str) -> PyResult<Self> {
+        let backend = self::backend(backend)?;
+        let (tx, wrx) = mpsc::channel();
+        let (wtx, rx) = mpsc::channel();
+        let worker = std::thread::Builder::new()
+            .name("smc-servo-env".into())
+            .spawn(move || worker(backend, wrx, wtx))
+            .map_err(|e| PyRuntimeError::new_err(format!("cannot start the loop's thread: {e}")))?;
+        Ok(PyLoop { tx: Some(tx), rx: Mutex::new(rx), worker: Some(worker), backend })
+    }
+
+    /// Start an episode of `scenario` (rendered or ideal measurement; `frames`: the camera's
+    /// whole frame with each observation; `windows`: the tracking window's pixels, which needs
+    /// `tracker.path = "cpu"`). Returns the first observation.
+    #[pyo3(signature = (scenario, rendered, frames=false, windows=false))]
+    fn reset<'py>(
+        &self,
+        py: Python<'py>,
+        scenario: &PyScenario,
+        rendered: bool,
+        frames: bool,
+        windows: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let sc = scenario.inner.clone();
+        if rendered && !matches!(sc.plant, scenario::PlantSpec::VisualServo(_)) {
+            return Err(PyValueError::new_err(format!(
+                "rendered measurement: the {} plant has no camera",
+                sc.plant.kind()
+            )));
+        }
+        if !matches!(sc.model().map_err(py_err)?.plant, PlantModel::VisualServo(_)) {
+            return Err(PyValueError::new_err("the environment needs the visual servo plant"));
+        }
+        self.ask(py, Request::Reset { scenario: Box::new(sc), rendered, frames, windows })
+    }
+
+    /// Apply the command u (mm/s) for one period; `switch` = (t, k, from, to) records a switch
+    /// of the agent's monitoring function. Returns the next observation.
+    #[pyo3(signature = (u, switch=None))]
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        u: Vec<f64>,
+        switch: Option<(f64, usize, usize, usize)>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let switch = switch.map(|(t, k, from, to)| Switch { t, k, from, to });
+        self.ask(py, Request::Step { u, switch })
+    }
+
+    /// Stop the loop's thread and release the GPU.
+    fn close(&mut self, py: Python<'_>) {
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Request::Close);
+        }
+        if let Some(w) = self.worker.take() {
+            let _ = py.detach(|| w.join());
+        }
+    }
+
+    /// The backend asked for.
+    #[getter]
+    fn backend(&self) -> String {
+        format!("{:?}", self.backend).to_lowercase()
+    }
+}
+
+impl Drop for PyLoop {
+    fn drop(&mut self) {
+        if let Some(tx) = self.tx.take() {
+            let _ = tx.send(Request::Close);
+        }
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+    }
+}
+
+/// The native part of `smc_servo`.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScenario>()?;
+    m.add_class::<PyRenderer>()?;
+    m.add_class::<PyController>()?;
+    m.add_class::<PyLoop>()?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(track, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,34 @@
+"""Shared helpers: the GPU (a test that needs an adapter fails in CI without one, and skips
+elsewhere saying so) and the command-line binary to compare against."""
+
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+import smc_servo
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def gpu():
+    """Skip (or, with CI=true, fail) when no adapter can be opened."""
+    try:
+        r = smc_servo.Renderer("paper")
+    except RuntimeError as e:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI has no GPU adapter: {e}")
+        pytest.skip(f"SKIPPED: no GPU adapter ({e})")
+    r.close()
+    return True
+
+
+@pytest.fixture(scope="session")
+def cli():
+    """The smc-servo binary ($SMC_SERVO, else target/release/smc-servo, built if missing)."""
+    exe = os.environ.get("SMC_SERVO") or str(ROOT / "target" / "release" / "smc-servo")
+    if not os.path.exists(exe):
+        subprocess.run(["cargo", "build", "--release", "--bin", "smc-servo"], cwd=ROOT, check=True)
+    return exe
