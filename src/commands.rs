@@ -505,67 +505,100 @@ impl std::fmt::Display for Rendered {
     }
 }
 
+/// One frame of a scenario's scene, validated: what to render and its ground truth.
+#[derive(Debug, Clone)]
+pub struct SceneFrame {
+    /// The frame as the renderer takes it (pose, camera map, noise, seed, index).
+    pub spec: FrameSpec,
+    /// Joint angles, rad.
+    pub theta: Vector2<f64>,
+    /// Camera angle, rad.
+    pub psi: f64,
+}
+
+impl SceneFrame {
+    /// The frame at θ and ψ (defaults: θ(0), ψ(0)) with noise σ (default: the scenario's) for
+    /// `seed` (default: the scenario's) and `frame`. `flag` names an argument in messages
+    /// (`--theta` on the command line, `theta` in Python).
+    pub fn new(
+        sc: &Scenario,
+        theta: Option<Vector2<f64>>,
+        psi: Option<f64>,
+        noise: Option<f64>,
+        seed: Option<u64>,
+        frame: u64,
+        flag: fn(&str) -> String,
+    ) -> Result<Self, Error> {
+        let theta = theta.unwrap_or(sc.theta0());
+        let psi = psi.unwrap_or(sc.camera.psi.initial);
+        let sigma = noise.unwrap_or(sc.noise.image_sigma);
+        for (name, v) in [("theta", theta[0]), ("theta", theta[1]), ("psi", psi), ("noise", sigma)] {
+            if !v.is_finite() {
+                return Err(Error::Input(format!("{}: must be finite (got {v})", flag(name))));
+            }
+        }
+        if sigma < 0.0 {
+            return Err(Error::Input(format!("{}: σ must be ≥ 0 grey levels (got {sigma})", flag("noise"))));
+        }
+        let vs = sc.visual_servo();
+        let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
+        spec.noise_sigma = sigma;
+        spec.seed = seed.unwrap_or(sc.seed);
+        spec.frame = frame;
+        Ok(SceneFrame { spec, theta, psi })
+    }
+
+    /// The ground truth (the sidecar's keys but the adapter): K_p, y₀, the disc's world position
+    /// and analytic centroid, its radius, the pose, noise, seed, frame and size.
+    pub fn truth(&self, sc: &Scenario) -> serde_json::Value {
+        let (spec, theta) = (&self.spec, self.theta);
+        let (kp, y0, d) = (spec.projection.kp, spec.projection.y0, spec.disc_px());
+        json!({
+            "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
+            "y0": [y0[0], y0[1]],
+            "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
+            "disc_px_true": [d[0], d[1]],
+            "disc_radius_mm": spec.look.disc_radius,
+            "psi": self.psi,
+            "theta": [theta[0], theta[1]],
+            "noise_sigma": spec.noise_sigma,
+            "seed": spec.seed,
+            "frame": spec.frame,
+            "width": sc.camera.width,
+            "height": sc.camera.height,
+            "scenario": sc.name,
+        })
+    }
+}
+
 /// Render one frame to a PNG with a JSON sidecar of its ground truth (K_p, y₀, the disc's
 /// analytic centroid, the pose, noise and adapter).
 pub fn render_frame(req: &RenderRequest) -> Result<Rendered, Error> {
     let sc = &req.scenario;
-    let theta = req.theta.unwrap_or(sc.theta0());
-    let psi = req.psi.unwrap_or(sc.camera.psi.initial);
-    let sigma = req.noise.unwrap_or(sc.noise.image_sigma);
-    for (flag, v) in [("--theta", theta[0]), ("--theta", theta[1]), ("--psi", psi), ("--noise", sigma)] {
-        if !v.is_finite() {
-            return Err(Error::Input(format!("{flag}: must be finite (got {v})")));
-        }
-    }
-    if sigma < 0.0 {
-        return Err(Error::Input(format!("--noise: σ must be ≥ 0 grey levels (got {sigma})")));
-    }
+    let f = SceneFrame::new(sc, req.theta, req.psi, req.noise, req.seed, req.frame, |n| format!("--{n}"))?;
     let out = &req.out;
     if out.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()) != Some("png".into()) {
         return Err(Error::Input(format!("--out {}: must end in .png", out.display())));
     }
     check_writable("--out", out)?;
-    let vs = sc.visual_servo();
-    let cam = vs.camera;
-    let projection = cam.projection(psi);
-    let mut spec = FrameSpec::new(&vs.arm, theta, projection);
-    spec.noise_sigma = sigma;
-    spec.seed = req.seed.unwrap_or(sc.seed);
-    spec.frame = req.frame;
-
+    let cam = sc.camera();
     let gpu = Gpu::open(req.backend)?;
     let mut renderer = Renderer::new(&gpu, cam.size[0], cam.size[1])?;
-    renderer.render(&gpu, &spec, None)?;
+    renderer.render(&gpu, &f.spec, None)?;
     let img = renderer.read_full(&gpu)?;
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| Error::Runtime(format!("PNG encoding: {e}")))?;
-    let kp = projection.kp;
-    let truth = spec.disc_px();
-    let sidecar = json!({
-        "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
-        "y0": [projection.y0[0], projection.y0[1]],
-        "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
-        "disc_px_true": [truth[0], truth[1]],
-        "disc_radius_mm": spec.look.disc_radius,
-        "psi": psi,
-        "theta": [theta[0], theta[1]],
-        "noise_sigma": sigma,
-        "seed": spec.seed,
-        "frame": spec.frame,
-        "width": cam.size[0],
-        "height": cam.size[1],
-        "scenario": sc.name,
-        "adapter": gpu.report,
-    });
+    let mut sidecar = f.truth(sc);
+    sidecar["adapter"] = json!(gpu.report);
     let json_path = out.with_extension("json");
     output::write_atomic(out, &png)?;
     output::write_json_atomic(&json_path, &sidecar)?;
     Ok(Rendered {
         png: out.clone(),
         sidecar: json_path,
-        disc_px: truth,
-        psi,
+        disc_px: f.spec.disc_px(),
+        psi: f.psi,
         size: cam.size,
         adapter: gpu.report.to_string(),
     })

@@ -376,15 +376,13 @@ pub fn sweep_lines(
         let e = perr("sweep");
         let xs = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.0));
         let (x0, x1) = range(xs);
-        let ys: Vec<f64> = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1.max(1e-3))).collect();
-        let (lo, hi) =
-            (ys.iter().cloned().fold(f64::MAX, f64::min).min(threshold), ys.iter().cloned().fold(1.0, f64::max));
+        let (lo, hi) = px_range(series, threshold);
         let mut c = ChartBuilder::on(&root)
             .caption("True-error RMS over the last 10 s (median over seeds)", ("sans-serif", 24))
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, (decade_below(lo)..hi * 1.25).log_scale())
+            .build_cartesian_2d(x0..x1, (lo..hi).log_scale())
             .map_err(&e)?;
         c.configure_mesh()
             .x_desc(x_label)
@@ -428,15 +426,13 @@ pub fn sweep_scatter(series: &[(String, Vec<(f64, f64)>)], threshold: f64, path:
     {
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
         let e = perr("sweep");
-        let ys: Vec<f64> = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1.max(1e-3))).collect();
-        let (lo, hi) =
-            (ys.iter().cloned().fold(f64::MAX, f64::min).min(threshold), ys.iter().cloned().fold(1.0, f64::max));
+        let (lo, hi) = px_range(series, threshold);
         let mut c = ChartBuilder::on(&root)
             .caption("True-error RMS against the final S_q's misalignment", ("sans-serif", 24))
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..180.0, (decade_below(lo)..hi * 1.25).log_scale())
+            .build_cartesian_2d(0.0..180.0, (lo..hi).log_scale())
             .map_err(&e)?;
         c.configure_mesh()
             .x_desc("misalignment: |arg λ(K_p S_q)| at the end [°]")
@@ -450,8 +446,7 @@ pub fn sweep_scatter(series: &[(String, Vec<(f64, f64)>)], threshold: f64, path:
             .map_err(&e)?
             .label(format!("success < {threshold} px"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
-        c.draw_series(LineSeries::new([(90.0, decade_below(lo)), (90.0, hi * 1.25)], BLACK.mix(0.25).stroke_width(1)))
-            .map_err(&e)?;
+        c.draw_series(LineSeries::new([(90.0, lo), (90.0, hi)], BLACK.mix(0.25).stroke_width(1))).map_err(&e)?;
         let palette = [RED, BLUE, GREEN, MAGENTA, CYAN, RGBColor(230, 140, 0), BLACK];
         for (i, (name, pts)) in series.iter().enumerate() {
             let colour = palette[i % palette.len()];
@@ -521,11 +516,14 @@ pub fn sweep_bars(groups: &[(String, f64)], path: &Path) -> Result<(), Error> {
     save(&buf, W, h, path)
 }
 
-/// Just below the power of ten at or below 0.8·v: a log axis that starts there gets labels in
-/// every decade it shows (plotters labels from the first power of ten above the start, which
-/// rounding can put a decade too high when the start is one exactly).
-fn decade_below(v: f64) -> f64 {
-    10f64.powf((v * 0.8).log10().floor()) * 0.999
+/// The log-scale px axis of a sweep plot: from just below the power of ten under the smallest
+/// value (and the threshold), so that every decade shown gets labels (plotters labels from the
+/// first power of ten above the start, which rounding can put a decade too high when the
+/// start is one exactly), to a quarter above the largest (at least 1 px).
+fn px_range(series: &[(String, Vec<(f64, f64)>)], threshold: f64) -> (f64, f64) {
+    let ys = series.iter().flat_map(|(_, p)| p.iter().map(|q| q.1.max(1e-3)));
+    let (lo, hi) = ys.fold((threshold, 1.0f64), |(lo, hi), y| (lo.min(y), hi.max(y)));
+    (10f64.powf((lo * 0.8).log10().floor()) * 0.999, hi * 1.25)
 }
 
 /// A log axis's label: two significant digits, no float noise (0.7, not 0.70000000001).

@@ -129,12 +129,15 @@ fn same_seed_same_run_other_seed_other_noise() {
 
 /// Run a scenario (ideal measurement) and return the true-error residual RMS over the last 10 s.
 fn true_rms(sc: &Scenario) -> f64 {
+    ideal_run(sc).true_residual().rms
+}
+
+/// A run of `sc` with ideal measurement.
+fn ideal_run(sc: &Scenario) -> sim::RunResult {
     let model = sc.model().expect("model");
     let mut c = model.controller;
     let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
-    let res =
-        sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).expect("run");
-    res.true_residual().rms
+    sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).expect("run")
 }
 
 fn grid_scenario(kind: &str, deg: i32) -> Scenario {
@@ -235,11 +238,7 @@ fn adaptive_law_converges_only_where_the_nominal_angle_is_within_ninety_degrees(
 /// A run of `sc` (ideal measurement): the true-error RMS over the last 10 s, the largest
 /// |e| / φ_m, the time of the last switch and the number of switches.
 fn monitored(sc: &Scenario) -> (f64, f64, f64, usize) {
-    let model = sc.model().expect("model");
-    let mut c = model.controller;
-    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
-    let res =
-        sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).expect("run");
+    let res = ideal_run(sc);
     let last = res.switches.last().map_or(0.0, |s| s.t);
     (res.true_residual().rms, res.max_e_over_phi.expect("a monitor"), last, res.switches.len())
 }

@@ -20,10 +20,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use smc_servo::Error;
-use smc_servo::commands::{self, MeasurementKind, RunRequest};
+use smc_servo::commands::{self, MeasurementKind, RunRequest, SceneFrame};
 use smc_servo::control::{ControlStep, Controller, ReferenceModel, ReferenceSignal, Switch};
 use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::render::{FrameSpec, Renderer as FrameRenderer};
+use smc_servo::render::Renderer as FrameRenderer;
 use smc_servo::scenario::{self, PlantModel, ReferenceSpec, Scenario};
 use smc_servo::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor, WindowSlot};
 use smc_servo::sim::{FrameRecord, IdealSensor, Measurement, Sensor, Stepper};
@@ -85,8 +85,7 @@ impl PyScenario {
     /// A scenario from TOML text, or from a file when `text` is a path to one.
     #[staticmethod]
     fn from_toml(text: &str) -> PyResult<Self> {
-        let looks_like_path = !text.contains('\n') && (text.ends_with(".toml") || Path::new(text).is_file());
-        let inner = if looks_like_path {
+        let inner = if is_path(text) {
             scenario::load(text, &[]).map_err(py_err)?
         } else {
             scenario::from_toml("scenario text", text).map_err(py_err)?
@@ -188,6 +187,23 @@ fn csv_columns<'py>(py: Python<'py>, path: &Path) -> PyResult<Bound<'py, PyDict>
     Ok(out)
 }
 
+/// The folder a run or sweep writes: `out`, or without it one in a temporary folder that is
+/// removed when the returned guard drops.
+fn out_dir(out: Option<&Path>, name: &str) -> PyResult<(PathBuf, Option<tempfile::TempDir>)> {
+    match out {
+        Some(d) => Ok((d.to_path_buf(), None)),
+        None => {
+            let t = tempfile::tempdir().map_err(|e| PyRuntimeError::new_err(format!("temporary folder: {e}")))?;
+            Ok((t.path().join(name), Some(t)))
+        }
+    }
+}
+
+/// Whether a string argument names a file rather than holding TOML text.
+fn is_path(text: &str) -> bool {
+    !text.contains('\n') && (text.ends_with(".toml") || Path::new(text).is_file())
+}
+
 /// Run `f` on another thread with the GIL released, checking for Ctrl-C every 20 ms: a
 /// KeyboardInterrupt sets `stop` (the run ends cleanly, its files whole) and is raised once
 /// the run has returned.
@@ -226,14 +242,7 @@ fn run<'py>(
     let sc = scenario.inner.clone();
     let kind = self::measurement(measurement, &sc)?;
     let choice = self::backend(backend)?;
-    // Without `out`, a temporary folder (removed when `_tmp` drops).
-    let (dir, _tmp) = match &out {
-        Some(d) => (d.clone(), None),
-        None => {
-            let t = tempfile::tempdir().map_err(|e| PyRuntimeError::new_err(format!("temporary folder: {e}")))?;
-            (t.path().join("run"), Some(t))
-        }
-    };
+    let (dir, _tmp) = out_dir(out.as_deref(), "run")?;
     let mut req = RunRequest::new(sc).map_err(py_err)?;
     req.measurement = kind;
     req.out = Some(dir);
@@ -258,8 +267,7 @@ fn sweep<'py>(
     backend: &str,
     force: bool,
 ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>, Option<PathBuf>)> {
-    let looks_like_path = !plan.contains('\n') && (plan.ends_with(".toml") || Path::new(plan).is_file());
-    let (origin, text) = if looks_like_path {
+    let (origin, text) = if is_path(plan) {
         let text = std::fs::read_to_string(plan)
             .map_err(|e| PyValueError::new_err(format!("{plan}: {}", smc_servo::io_reason(&e))))?;
         (plan.to_string(), text)
@@ -270,14 +278,7 @@ fn sweep<'py>(
     if batch == Some(0) || jobs == Some(0) {
         return Err(PyValueError::new_err("batch and jobs must be ≥ 1"));
     }
-    // Without `out`, a temporary folder (removed when `_tmp` drops).
-    let (dir, _tmp) = match &out {
-        Some(d) => (d.clone(), None),
-        None => {
-            let t = tempfile::tempdir().map_err(|e| PyRuntimeError::new_err(format!("temporary folder: {e}")))?;
-            (t.path().join("sweep"), Some(t))
-        }
-    };
+    let (dir, _tmp) = out_dir(out.as_deref(), "sweep")?;
     let req = smc_servo::sweep::SweepRequest {
         plan,
         out: Some(dir),
@@ -303,32 +304,16 @@ struct PyRenderer {
 }
 
 impl PyRenderer {
-    fn spec(
+    fn frame(
         &self,
         theta: Option<(f64, f64)>,
         psi: Option<f64>,
         noise: Option<f64>,
         seed: Option<u64>,
         frame: u64,
-    ) -> PyResult<FrameSpec> {
-        let sc = &self.scenario;
-        let theta = theta.map(|(a, b)| Vector2::new(a, b)).unwrap_or(sc.theta0());
-        let psi = psi.unwrap_or(sc.camera.psi.initial);
-        let sigma = noise.unwrap_or(sc.noise.image_sigma);
-        for (name, v) in [("theta", theta[0]), ("theta", theta[1]), ("psi", psi), ("noise", sigma)] {
-            if !v.is_finite() {
-                return Err(PyValueError::new_err(format!("{name}: must be finite (got {v})")));
-            }
-        }
-        if sigma < 0.0 {
-            return Err(PyValueError::new_err(format!("noise: σ must be ≥ 0 grey levels (got {sigma})")));
-        }
-        let vs = sc.visual_servo();
-        let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
-        spec.noise_sigma = sigma;
-        spec.seed = seed.unwrap_or(sc.seed);
-        spec.frame = frame;
-        Ok(spec)
+    ) -> PyResult<SceneFrame> {
+        let theta = theta.map(|(a, b)| Vector2::new(a, b));
+        SceneFrame::new(&self.scenario, theta, psi, noise, seed, frame, |n| n.to_string()).map_err(py_err)
     }
 }
 
@@ -360,9 +345,9 @@ impl PyRenderer {
         seed: Option<u64>,
         frame: u64,
     ) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        let spec = self.spec(theta, psi, noise, seed, frame)?;
+        let f = self.frame(theta, psi, noise, seed, frame)?;
         let (gpu, r) = self.gpu.as_mut().ok_or_else(|| PyRuntimeError::new_err("the renderer is closed"))?;
-        r.render(gpu, &spec, None).map_err(py_err)?;
+        r.render(gpu, &f.spec, None).map_err(py_err)?;
         let img = r.read_full(gpu).map_err(py_err)?;
         let (w, h) = img.dimensions();
         let arr = Array3::from_shape_vec((h as usize, w as usize, 4), img.into_raw())
@@ -381,27 +366,7 @@ impl PyRenderer {
         seed: Option<u64>,
         frame: u64,
     ) -> PyResult<String> {
-        let spec = self.spec(theta, psi, noise, seed, frame)?;
-        let sc = &self.scenario;
-        let psi = psi.unwrap_or(sc.camera.psi.initial);
-        let p = sc.visual_servo().camera.projection(psi);
-        let (kp, d) = (p.kp, spec.disc_px());
-        let theta = theta.map(|(a, b)| [a, b]).unwrap_or([sc.theta0()[0], sc.theta0()[1]]);
-        Ok(serde_json::json!({
-            "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
-            "y0": [p.y0[0], p.y0[1]],
-            "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
-            "disc_px_true": [d[0], d[1]],
-            "disc_radius_mm": spec.look.disc_radius,
-            "psi": psi,
-            "theta": theta,
-            "noise_sigma": spec.noise_sigma,
-            "seed": spec.seed,
-            "frame": spec.frame,
-            "width": sc.camera.width,
-            "height": sc.camera.height,
-        })
-        .to_string())
+        Ok(self.frame(theta, psi, noise, seed, frame)?.truth(&self.scenario).to_string())
     }
 
     /// The adapter, in words.
