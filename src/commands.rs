@@ -399,7 +399,7 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
         let _ = writeln!(out, "  t = {:7.3} s  switch {}: S{} → S{}", w.t, w.k, w.from, w.to);
     }
     if let Some(r) = s.max_e_over_phi {
-        let holds = if r < 1.0 { "|e| < φ_m at every sample" } else { "|e| reached φ_m" };
+        let holds = if r < 1.0 { "|e| < φ_m at every measured sample" } else { "|e| reached φ_m" };
         let _ = writeln!(out, "monitor: {holds} (largest |e|/φ_m {r:.4})");
     }
     let unit = if s.extra.contains_key("plant") { "" } else { " px" };

@@ -279,7 +279,8 @@ pub struct Outcome {
     pub lost_frames: u64,
     /// Time of the last switch, s (None: no switch).
     pub last_switch_s: Option<f64>,
-    /// The largest |e| / φ_m over the run (None without a monitoring function).
+    /// The largest |e| / φ_m over the run's measured samples (None without a monitoring
+    /// function).
     pub max_e_over_phi: Option<f64>,
     /// How far the final S_q is from K_p⁻¹'s direction: the largest |arg λ| over the
     /// eigenvalues λ of K_p S_q at the end, degrees (0: aligned; −K_p S_q is Hurwitz below

@@ -46,7 +46,8 @@ fn faults_with_the_ideal_measurement_are_refused() {
 /// The built-in `faults` run (rendered, the default GPU): no switch during an occlusion and
 /// u = 0 on every frame without a measurement; a measurement again within 2 frames of each
 /// occlusion's end; the distractor never moves a centroid off the disc by more than 1 px (nor
-/// does anything else: every measured frame is within 0.2 px of the truth); the dropped frames
+/// does anything else: every measured frame is within 0.2 px of the truth); |e| < φ_m at every
+/// measured sample; the dropped frames
 /// are logged as such; and the run ends with the residual of the run without faults, within
 /// 20 %.
 #[test]
@@ -65,6 +66,9 @@ fn the_paper_controller_survives_the_faults_scenario() {
     };
     let (clean, _) = run("paper");
     let (s, log) = run("faults");
+    // (16) at every measured sample, through losses and drops (measured: 0.988).
+    let ratio = s["max_e_over_phi"].as_f64().unwrap();
+    assert!(ratio < 1.0, "|e|/φ_m reached {ratio}");
     let mut lines = log.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = |k: &str| head.iter().position(|h| *h == k).unwrap();

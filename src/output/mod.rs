@@ -108,8 +108,8 @@ pub struct Summary {
     /// Frames that never came (a `drop` fault).
     #[serde(default)]
     pub dropped_frames: u64,
-    /// The largest |e| / φ_m over the run (< 1 where (16) holds; absent for a controller
-    /// without a monitoring function).
+    /// The largest |e| / φ_m over the run's measured samples (< 1 where (16) holds; absent for
+    /// a controller without a monitoring function).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_e_over_phi: Option<f64>,
     /// Extra keys from later stages (adapter, tracker, …).

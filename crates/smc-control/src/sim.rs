@@ -305,8 +305,8 @@ pub struct RunResult {
     pub tail: TailWindow,
     /// The true error |y_true − y_m| (no sensor noise, no tracker) over the last 10 s.
     pub true_tail: TailWindow,
-    /// The largest |e| / φ_m over the samples (None for a controller without a monitoring
-    /// function): below 1 wherever (16) holds.
+    /// The largest |e| / φ_m over the samples with a measurement (None for a controller without
+    /// a monitoring function): below 1 wherever (16) holds.
     pub max_e_over_phi: Option<f64>,
 }
 
@@ -577,7 +577,9 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         res.damped_frames += flags.damped as u64;
         res.final_q = control.q;
         res.tail.push(t, control.e_norm);
-        if let Some(phi) = control.phi_m.filter(|p| *p > 0.0) {
+        // (16) is the monitor's at the samples it judges: those with a measurement (while the
+        // target is lost |e| is the last y's against a moving y_m, and nothing is decided).
+        if let Some(phi) = control.phi_m.filter(|p| *p > 0.0 && measurement.y.is_some()) {
             let r = control.e_norm / phi;
             res.max_e_over_phi = Some(res.max_e_over_phi.map_or(r, |m| m.max(r)));
         }
