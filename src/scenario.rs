@@ -1441,17 +1441,23 @@ impl Scenario {
         TrackerConfig { window: self.tracker.window, threshold: self.tracker.threshold, ..Default::default() }
     }
 
+    /// The reference model (4) of `[reference]`, not started (what every controller, and an
+    /// agent's observation of y_m, begins from).
+    pub fn reference_model(&self) -> ReferenceModel {
+        let r = &self.reference;
+        let signal = match r {
+            ReferenceSpec::Circle(c) => ReferenceSignal::Circle { radius: c.radius, omega: c.omega },
+            ReferenceSpec::Sine(s) => ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega },
+            ReferenceSpec::Hold(_) => ReferenceSignal::Hold,
+        };
+        ReferenceModel::new(DVector::from_row_slice(r.gamma()), signal)
+    }
+
     /// Everything a run needs, as the core's plain types. The one conversion from a scenario:
     /// it validates first, so nothing is defaulted silently.
     pub fn model(&self) -> Result<Model, Error> {
         self.validate().map_err(|m| Error::Input(format!("scenario {}: {m}", self.name)))?;
-        let r = &self.reference;
-        let (signal, gamma) = match r {
-            ReferenceSpec::Circle(c) => (ReferenceSignal::Circle { radius: c.radius, omega: c.omega }, r.gamma()),
-            ReferenceSpec::Sine(s) => (ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega }, r.gamma()),
-            ReferenceSpec::Hold(_) => (ReferenceSignal::Hold, r.gamma()),
-        };
-        let reference = ReferenceModel::new(DVector::from_row_slice(gamma), signal);
+        let reference = self.reference_model();
         let (plant, bounds) = match &self.plant {
             PlantSpec::VisualServo(_) => (PlantModel::VisualServo(self.visual_servo()), None),
             PlantSpec::NonlinearMimo(p) => {

@@ -21,10 +21,10 @@ use pyo3::types::{PyDict, PyList};
 
 use smc_servo::Error;
 use smc_servo::commands::{self, MeasurementKind, RunRequest, SceneFrame};
-use smc_servo::control::{ControlStep, Controller, ReferenceModel, ReferenceSignal, Switch};
+use smc_servo::control::{ControlStep, Controller, ReferenceModel, Switch};
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::render::Renderer as FrameRenderer;
-use smc_servo::scenario::{self, PlantModel, ReferenceSpec, Scenario};
+use smc_servo::scenario::{self, PlantModel, Scenario};
 use smc_servo::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor, WindowSlot};
 use smc_servo::sim::{FrameRecord, IdealSensor, Measurement, Sensor, Stepper};
 use smc_servo::tracker::{Tracker, TrackerConfig};
@@ -654,16 +654,10 @@ fn episode(
         None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
     };
     let l = sc.dim();
-    let gamma = DVector::from_row_slice(sc.reference.gamma());
-    let signal = match &sc.reference {
-        ReferenceSpec::Circle(c) => ReferenceSignal::Circle { radius: c.radius, omega: c.omega },
-        ReferenceSpec::Sine(s) => ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega },
-        ReferenceSpec::Hold(_) => ReferenceSignal::Hold,
-    };
     let action = Rc::new(RefCell::new(Action { u: DVector::zeros(l), switch: None }));
     // The observation's y_m: the same model as the agent's, started at the same sample.
-    let mut ref_obs = ReferenceModel::new(gamma.clone(), signal.clone());
-    let mut agent = Agent { reference: ReferenceModel::new(gamma, signal), action: action.clone() };
+    let mut ref_obs = sc.reference_model();
+    let mut agent = Agent { reference: sc.reference_model(), action: action.clone() };
     let mut stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
     let mut last_y: Option<[f64; 2]> = None;
     let observe = |stepper: &Stepper<'_, '_, dyn smc_servo::plant::Plant, Agent>,
