@@ -82,25 +82,101 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     return out;
 }
 
-@fragment
-fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
-    // The frame pixel's centre (pos + 0 in the frame; exact integer shifts in an atlas), so a
-    // window rendered into an atlas has the very bytes of the same window of the frame.
-    let frame_px = in.pos.xy + cam.misc.zw;
-    let x = inv_kp() * (frame_px - cam.y0_size.xy);
-    let ab = in.b - in.a;
-    let h = clamp(dot(x - in.a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0);
-    let q = x - (in.a + h * ab);
+// The colour of a shape at a frame pixel centre, premultiplied: one function for both the
+// frame's pass and the batch's (`fs_shape`, `fs_clipped`), so both compute the same bytes.
+fn shade(frame_px: vec2<f32>, inv: mat2x2<f32>, y0: vec2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32, colour: vec4<f32>) -> vec4<f32> {
+    let x = inv * (frame_px - y0);
+    let ab = b - a;
+    let h = clamp(dot(x - a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0);
+    let q = x - (a + h * ab);
     let l = length(q);
     var n = vec2<f32>(1.0, 0.0);
     if (l > 0.0) {
         n = q / l;
     }
     // Gradient of d with respect to the pixel position: (dx/dp)^T n = K_p^{-T} n.
-    let g = length(transpose(inv_kp()) * n);
-    let cov = clamp(0.5 - (l - in.radius) / max(g, 1e-9), 0.0, 1.0) * in.colour.a;
+    let g = length(transpose(inv) * n);
+    let cov = clamp(0.5 - (l - radius) / max(g, 1e-9), 0.0, 1.0) * colour.a;
     // Premultiplied: blended as cov * colour + (1 - cov) * under.
-    return vec4<f32>(in.colour.rgb * cov, cov);
+    return vec4<f32>(colour.rgb * cov, cov);
+}
+
+@fragment
+fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
+    // The frame pixel's centre (pos + 0 in the frame; exact integer shifts in an atlas), so a
+    // window rendered into an atlas has the very bytes of the same window of the frame.
+    return shade(in.pos.xy + cam.misc.zw, inv_kp(), cam.y0_size.xy, in.a, in.b, in.radius, in.colour);
+}
+
+// Batches (`src/render/batch.rs`): every shape of every window in a few draws (one per place in
+// painter's order), no state changed between windows. An instance is one shape of one window,
+// its quad already clipped on the CPU to the window's wanted pixels in the atlas: a convex
+// polygon of up to 16 corners (atlas pixels), fanned into triangles, those past its last corner
+// degenerate. The window's camera comes with the instance. Where the CPU's quad and the GPU's
+// own (`vs_shape`) differ by rounding changes nothing: the quads reach 2 px beyond the 1 px
+// ramp, and a pixel of coverage 0 blends to the colour under it.
+struct ClippedIn {
+    @location(0) a: vec2<f32>,
+    @location(1) b: vec2<f32>,
+    @location(2) radius: vec2<f32>,
+    @location(3) colour: vec4<f32>,
+    @location(4) inv_kp: vec4<f32>,     // K_p^{-1} row-major, as `Camera.inv_kp`
+    @location(5) y0_offset: vec4<f32>,  // y0 (px) in xy, the window's pixel offset in zw
+    @location(6) c0: vec4<f32>,         // corners 0 and 1 (atlas px), and so on
+    @location(7) c1: vec4<f32>,
+    @location(8) c2: vec4<f32>,
+    @location(9) c3: vec4<f32>,
+    @location(10) c4: vec4<f32>,
+    @location(11) c5: vec4<f32>,
+    @location(12) c6: vec4<f32>,
+    @location(13) c7: vec4<f32>,
+    @location(14) count_size: vec4<f32>, // corners, the atlas's width and height, unused
+};
+
+struct ClippedOut {
+    @builtin(position) pos: vec4<f32>,
+    @location(0) @interpolate(flat) a: vec2<f32>,
+    @location(1) @interpolate(flat) b: vec2<f32>,
+    @location(2) @interpolate(flat) radius: f32,
+    @location(3) @interpolate(flat) colour: vec4<f32>,
+    @location(4) @interpolate(flat) inv_kp: vec4<f32>,
+    @location(5) @interpolate(flat) y0_offset: vec4<f32>,
+};
+
+@vertex
+fn vs_clipped(@builtin(vertex_index) vi: u32, s: ClippedIn) -> ClippedOut {
+    var pairs = array<vec4<f32>, 8>(s.c0, s.c1, s.c2, s.c3, s.c4, s.c5, s.c6, s.c7);
+    // Triangle t of the fan is corners (0, t + 1, t + 2); past the polygon's last corner, all 0.
+    let t = vi / 3u;
+    var i = 0u;
+    if (vi % 3u == 1u) {
+        i = t + 1u;
+    } else if (vi % 3u == 2u) {
+        i = t + 2u;
+    }
+    if (f32(t + 2u) >= s.count_size.x) {
+        i = 0u;
+    }
+    let pair = pairs[i / 2u];
+    var p = pair.xy;
+    if (i % 2u == 1u) {
+        p = pair.zw;
+    }
+    var out: ClippedOut;
+    out.pos = vec4<f32>(p.x / s.count_size.y * 2.0 - 1.0, 1.0 - p.y / s.count_size.z * 2.0, 0.0, 1.0);
+    out.a = s.a;
+    out.b = s.b;
+    out.radius = s.radius.x;
+    out.colour = s.colour;
+    out.inv_kp = s.inv_kp;
+    out.y0_offset = s.y0_offset;
+    return out;
+}
+
+@fragment
+fn fs_clipped(in: ClippedOut) -> @location(0) vec4<f32> {
+    let inv = mat2x2<f32>(vec2<f32>(in.inv_kp.x, in.inv_kp.z), vec2<f32>(in.inv_kp.y, in.inv_kp.w));
+    return shade(in.pos.xy + in.y0_offset.zw, inv, in.y0_offset.xy, in.a, in.b, in.radius, in.colour);
 }
 
 @vertex

@@ -92,13 +92,17 @@ struct Work {
 
 impl Work {
     /// The render of `plan`, without its noise (added on the CPU, the GPU pass's very bytes).
-    fn new(sample: Sample, slot: usize, plan: &FramePlan, size: [u32; 2]) -> Self {
-        let (spec, rect, whole) = match *plan {
-            FramePlan::Window { spec, rect } => (spec, rect, false),
-            FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w: size[0], h: size[1] }, true),
+    /// Of a window, only what the disc colours when nothing else can weigh
+    /// ([`Tracking::only_the_disc_weighs`]).
+    fn new(sample: Sample, slot: usize, plan: &FramePlan, tracking: &Tracking) -> Self {
+        let [w, h] = tracking.config().size;
+        let (spec, rect, only_disc, whole) = match *plan {
+            FramePlan::Window { spec, rect } => (spec, rect, tracking.only_the_disc_weighs(), false),
+            FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w, h }, false, true),
             FramePlan::Dropped => return Work { sample, job: None, whole: false },
         };
-        Work { sample, job: Some(WindowJob { slot, spec: FrameSpec { noise_sigma: 0.0, ..spec }, rect }), whole }
+        let spec = FrameSpec { noise_sigma: 0.0, ..spec };
+        Work { sample, job: Some(WindowJob { slot, spec, rect, only_disc }), whole }
     }
 }
 
@@ -127,7 +131,7 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
             };
             match lane.tracking.plan(&sample) {
                 Ok(plan) => {
-                    let work = Work::new(sample, slot, &plan, self.size);
+                    let work = Work::new(sample, slot, &plan, &lane.tracking);
                     jobs.extend(work.job);
                     *w = Some(work);
                     any = true;

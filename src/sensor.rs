@@ -196,6 +196,16 @@ impl Tracking {
         })
     }
 
+    /// Whether only the pixels the disc colours can weigh in a measurement, so that a window may
+    /// be rendered only there ([`crate::render::WindowJob::only_disc`]). Every other shape is
+    /// neutral grey (R = G = B), so elsewhere a pixel's redness is 0, and with the noise bounded
+    /// so that 0 stays at most τ − 2·max|noise| it weighs 0 whatever its grey. Not with faults
+    /// that paint, nor with noise that can lift grey over τ.
+    pub fn only_the_disc_weighs(&self) -> bool {
+        let floor = self.tracker.config().threshold as i32 - 2 * self.noise_bound;
+        !self.paints() && floor >= 0
+    }
+
     /// The measurement from the window of a [`FramePlan::Window`] rendered without noise:
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
     /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
@@ -374,11 +384,8 @@ impl<'g> RenderedSensor<'g> {
         let Some(a) = self.ahead.as_mut() else { return Ok(()) };
         let spec = self.tracking.spec(next)?;
         let [w, h] = self.tracking.cfg.size;
-        let job = WindowJob {
-            slot: 0,
-            spec: FrameSpec { noise_sigma: 0.0, ..spec },
-            rect: around.grown_within(LOOK_AHEAD_MARGIN, w, h),
-        };
+        let job =
+            WindowJob::whole(0, FrameSpec { noise_sigma: 0.0, ..spec }, around.grown_within(LOOK_AHEAD_MARGIN, w, h));
         a.turn = 1 - a.turn;
         a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
         a.in_flight = Some((a.turn, job));
@@ -559,5 +566,33 @@ impl RenderedSensor<'_> {
                 Ok(m)
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(sc: &str, sigma: f64) -> RenderedConfig {
+        let sc = crate::scenario::builtin(sc).unwrap();
+        RenderedConfig {
+            size: [sc.camera.width, sc.camera.height],
+            arm: sc.arm(),
+            noise_sigma: sigma,
+            seed: 1,
+            tracker: sc.tracker_config(),
+            path: TrackerPath::Cpu,
+            full: FullFrames::Never,
+            faults: sc.faults.clone().into(),
+        }
+    }
+
+    /// Only the disc weighs when nothing else can: not when noise can lift grey over τ (τ = 40:
+    /// σ = 4 bounds the noise by 14, σ = 8 by 28) or when faults paint.
+    #[test]
+    fn only_the_disc_weighs_when_nothing_else_can() {
+        assert!(Tracking::new(config("paper", 4.0)).unwrap().only_the_disc_weighs());
+        assert!(!Tracking::new(config("paper", 8.0)).unwrap().only_the_disc_weighs());
+        assert!(!Tracking::new(config("faults", 4.0)).unwrap().only_the_disc_weighs());
     }
 }

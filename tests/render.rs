@@ -245,6 +245,52 @@ fn cpu_noise_equals_gpu_noise_byte_for_byte() {
     }
 }
 
+/// Whether the disc's image centre is outside `r`.
+fn s_outside(s: &FrameSpec, r: Rect) -> bool {
+    let c = s.disc_px();
+    c[0] < r.x as f64 || c[1] < r.y as f64 || c[0] > (r.x + r.w) as f64 || c[1] > (r.y + r.h) as f64
+}
+
+/// Only the disc is coloured: outside `FrameSpec::disc_px_bounds` every pixel is neutral grey
+/// (R = G = B, redness 0), whatever the pose, ψ, or a skewed, anisotropic K_p; inside, some
+/// pixel is red. (A batch renders a tracking window only there: `Tracking::weighing_part`.)
+#[test]
+fn colour_only_within_the_disc_reach() {
+    use nalgebra::Matrix2;
+    for (backend, gpu) in backends("colour_only_within_the_disc_reach") {
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut rng = Rng::new(9, 4);
+        for case in 0..24 {
+            let theta = [(rng.uniform() * 2.0 - 1.0) * std::f64::consts::PI, 0.4 + rng.uniform() * 2.4];
+            let mut s = spec(theta, (rng.uniform() * 2.0 - 1.0) * std::f64::consts::PI);
+            if case % 3 == 1 {
+                // Skewed and stretched: the bound must hold beyond a rotation and a scale.
+                let m =
+                    Matrix2::new(1.0 + rng.uniform(), rng.uniform() - 0.5, 0.3 * rng.uniform(), 0.5 + rng.uniform());
+                s.projection.kp *= m;
+            }
+            let img = render_full(&gpu, &mut r, &s);
+            let bounds = s.disc_px_bounds(640, 480);
+            let mut red = 0;
+            for (i, j, p) in img.enumerate_pixels() {
+                let inside = bounds.is_some_and(|b| b.contains(&Rect { x: i, y: j, w: 1, h: 1 }));
+                if !inside {
+                    assert!(
+                        p[0] == p[1] && p[1] == p[2],
+                        "{backend:?} case {case}: pixel ({i}, {j}) {p:?} outside {bounds:?}"
+                    );
+                } else if p[0] > p[1].max(p[2]) {
+                    red += 1;
+                }
+            }
+            let t = s.disc_px();
+            if (30.0..610.0).contains(&t[0]) && (30.0..450.0).contains(&t[1]) {
+                assert!(red > 0, "{backend:?} case {case}: no red inside {bounds:?}");
+            }
+        }
+    }
+}
+
 /// A window rendered in a batch (any slot, any neighbours, cameras at different ψ, windows cut
 /// by the frame's border, whole frames and windows larger than a slot, a camera changing between
 /// batches) has the bytes of the same window of a full render of its frame.
@@ -280,7 +326,10 @@ fn batched_windows_equal_full_renders() {
                     9 => Rect { x: 200, y: 150, w: 150, h: 120 },
                     _ => rect,
                 };
-                jobs.push(WindowJob { slot, spec: s, rect });
+                // Some windows want only what the disc colours (a tracker's, when nothing else
+                // is red).
+                let only_disc = (slot + round) % 3 == 1;
+                jobs.push(WindowJob { slot, spec: s, rect, only_disc });
             }
             batch.render(&gpu, &jobs).unwrap();
             for job in &jobs {
@@ -288,18 +337,28 @@ fn batched_windows_equal_full_renders() {
                 let r = job.rect;
                 let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
                 let got = batch.window(job).unwrap();
-                let diff = got.pixels().zip(want.pixels()).filter(|(a, b)| a != b).count();
+                assert_eq!(got.dimensions(), (r.w, r.h));
+                let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
+                // Only the disc: its pixels are the full render's, all others grey (so every
+                // redness is the full render's); else (and always for a whole frame or a window
+                // larger than a slot) every pixel.
+                let only_disc = job.only_disc && r.w <= 100 && r.h <= 100;
+                let diff = got
+                    .pixels()
+                    .zip(want.pixels())
+                    .filter(|(a, b)| if only_disc && grey(b) { !grey(a) } else { a != b })
+                    .count();
                 assert_eq!(diff, 0, "{backend:?} round {round} slot {}: {diff} pixels differ", job.slot);
+                if only_disc {
+                    let coloured = want.pixels().filter(|p| !grey(p)).count();
+                    assert!(coloured > 0 || s_outside(&job.spec, r), "{backend:?} slot {}: no disc", job.slot);
+                }
             }
         }
         // Bad jobs are errors, not panics.
         let s = spec([0.6, 2.2], 0.0);
-        assert!(
-            batch.render(&gpu, &[WindowJob { slot: slots, spec: s, rect: Rect { x: 0, y: 0, w: 10, h: 10 } }]).is_err()
-        );
-        assert!(
-            batch.render(&gpu, &[WindowJob { slot: 0, spec: s, rect: Rect { x: 600, y: 0, w: 100, h: 10 } }]).is_err()
-        );
+        assert!(batch.render(&gpu, &[WindowJob::whole(slots, s, Rect { x: 0, y: 0, w: 10, h: 10 })]).is_err());
+        assert!(batch.render(&gpu, &[WindowJob::whole(0, s, Rect { x: 600, y: 0, w: 100, h: 10 })]).is_err());
     }
 }
 

@@ -90,12 +90,15 @@ fn batched_rendered_sweep_equals_the_unbatched_one() {
 scenario = "paper"
 measurement = "rendered"
 duration = 8.0
-seeds = [1, 2]
+seeds = 1
 [set]
 "camera.psi.events" = []
 [axes]
 "camera.psi.initial" = { from = -3.141592653589793, to = 3.141592653589793, steps = 6, endpoint = false }
 "controller.kind" = ["smc", "fixed-s"]
+# σ = 4: a batch renders only where the disc can weigh; σ = 12: noise can lift grey over τ,
+# so the whole window.
+"noise.image_sigma" = [4.0, 12.0]
 "#,
     )
     .unwrap();
@@ -112,7 +115,8 @@ seeds = [1, 2]
         ok(&run(&["sweep", p, "--out", &out("b7"), "--batch", "7", "--backend", backend]));
         let one = common::results_without_wall(&d.join(format!("{backend}-b1")));
         assert_eq!(one.lines().count(), 1 + 6 * 2 * 2);
-        let lost: u64 = one.lines().skip(1).map(|l| l.split(',').nth(10).unwrap().parse::<u64>().unwrap()).sum();
+        let col = one.lines().next().unwrap().split(',').position(|c| c == "lost_frames").unwrap();
+        let lost: u64 = one.lines().skip(1).map(|l| l.split(',').nth(col).unwrap().parse::<u64>().unwrap()).sum();
         assert!(lost > 50, "some runs should lose the target ({lost} lost frames)\n{one}");
         for b in ["b64", "b7"] {
             let other = common::results_without_wall(&d.join(format!("{backend}-{b}")));

@@ -1,14 +1,21 @@
 //! Many runs' tracking windows in one GPU submission: B slots, each with its own camera and
 //! background (a layer of an array texture, re-rendered only when that slot's camera changes),
-//! drawn into one atlas in one render pass (a scissor per slot), copied back with one copy and
-//! one map. The same shader as a single frame (`shaders/scene.wgsl`), with the slot's pixel
-//! offset in the uniforms: every pixel is computed from its frame position only, so a window
-//! in the atlas has exactly the bytes of the same window of a full render.
+//! drawn into one atlas in one draw, read back with one map. Every shape of every window is an
+//! instance whose quad the CPU has clipped to the pixels of its window that are wanted (all, or
+//! only those the disc can colour: [`WindowJob::only_disc`]), its camera carried with it, so
+//! nothing changes between
+//! windows (on these drivers a bind-group change or a draw per window cost more than its
+//! pixels). The fragment's colour is computed as for a single frame (`shade` in
+//! `shaders/scene.wgsl`) from the frame position only, so a window in the atlas has exactly the
+//! bytes of the same window of a full render.
 //!
 //! Windows come back without noise; the caller adds the frame's noise on the CPU
 //! ([`super::add_noise`], the GPU noise pass's very bytes), as the single-run CPU path does.
 
 use image::RgbaImage;
+
+use bytemuck::{Pod, Zeroable};
+use nalgebra::Vector2;
 
 use super::{
     BackgroundKey, FrameSpec, MAX_SHAPES, Pipelines, Shape, Uniforms, background_pass, begin_pass, padded_row_bytes,
@@ -26,6 +33,125 @@ pub struct WindowJob {
     pub spec: FrameSpec,
     /// The window, inside the frame.
     pub rect: Rect,
+    /// Only the pixels the disc can colour are wanted (what a tracker can weigh, when nothing
+    /// else is red and the noise cannot make it so): only they are rendered
+    /// exactly, with everything under the disc; the others come back grey (the background, or
+    /// black). A window larger than a slot (a whole frame, for acquisition) is always whole.
+    pub only_disc: bool,
+}
+
+impl WindowJob {
+    /// A job that wants all of its window.
+    pub fn whole(slot: usize, spec: FrameSpec, rect: Rect) -> Self {
+        WindowJob { slot, spec, rect, only_disc: false }
+    }
+}
+
+/// One shape of one window for `vs_clipped`: its quad clipped to the window's wanted pixels
+/// in the atlas (a convex polygon of 3 to 8 corners; `vs_clipped` fans it), and the window's
+/// camera.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub(super) struct ClippedShape {
+    shape: Shape,
+    inv_kp: [f32; 4],
+    y0_offset: [f32; 4],
+    corners: [[f32; 2]; MAX_CORNERS],
+    count_size: [f32; 4],
+}
+
+/// Most corners of a clipped quad (4, cut by a rectangle and an octagon).
+const MAX_CORNERS: usize = 16;
+
+/// `ClippedShape`'s vertex attributes (`ClippedIn` in the shader).
+pub(super) const CLIPPED_ATTRIBUTES: [wgpu::VertexAttribute; 15] = wgpu::vertex_attr_array![
+    0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+    6 => Float32x4, 7 => Float32x4, 8 => Float32x4, 9 => Float32x4, 10 => Float32x4, 11 => Float32x4,
+    12 => Float32x4, 13 => Float32x4, 14 => Float32x4
+];
+
+/// A half-plane n·p ≥ c of target pixels.
+type HalfPlane = ([f64; 2], f64);
+
+/// The half-planes of the rectangle (x0, y0, x1, y1).
+fn rect_planes(r: [f64; 4]) -> [HalfPlane; 4] {
+    [([1.0, 0.0], r[0]), ([-1.0, 0.0], -r[2]), ([0.0, 1.0], r[1]), ([0.0, -1.0], -r[3])]
+}
+
+/// The half-planes of an octagon (in the pixels of a target whose pixel (i, j) is the frame's
+/// (i, j) − `offset`) holding every pixel centre that `spec`'s disc colours, by more than a
+/// pixel: the image of the world octagon around the disc's circle grown by 1.5 |K_p⁻¹| mm —
+/// coverage > 0 reaches at most ½ |K_p⁻¹| mm past the radius, and |K_p⁻¹| mm is at least a
+/// pixel (Frobenius norms). An octagon holds about half the pixels of the disc's bounding box.
+fn disc_octagon(spec: &FrameSpec, offset: (f64, f64)) -> Vec<HalfPlane> {
+    let inv_norm = spec.projection.kp.try_inverse().map_or(0.0, |i| i.norm());
+    let c = spec.wrist;
+    let r = (spec.look.disc_radius + 1.5 * inv_norm) / (std::f64::consts::PI / 8.0).cos();
+    let at = |k: usize| {
+        let a = (k as f64 + 0.5) * std::f64::consts::FRAC_PI_4;
+        let p = spec.projection.project(c + Vector2::new(r * a.cos(), r * a.sin()));
+        [p[0] - offset.0, p[1] - offset.1]
+    };
+    let centre = spec.projection.project(c);
+    let centre = [centre[0] - offset.0, centre[1] - offset.1];
+    (0..8)
+        .map(|k| {
+            let (p, q) = (at(k), at(k + 1));
+            let mut n = [p[1] - q[1], q[0] - p[0]];
+            if n[0] * (centre[0] - p[0]) + n[1] * (centre[1] - p[1]) < 0.0 {
+                n = [-n[0], -n[1]];
+            }
+            (n, n[0] * p[0] + n[1] * p[1])
+        })
+        .collect()
+}
+
+/// `shape`'s quad as `vs_shape` builds it (a world rectangle around the capsule, grown by
+/// `margin` mm), in the pixels of a target whose pixel (i, j) is the frame's (i, j) − `offset`,
+/// clipped to the convex region `clip` there; None when nothing is left. The corners are
+/// computed here in f64 and the GPU's own in f32: it does not matter, the quads reach 2 px past
+/// any pixel the shape colours, and a pixel of coverage 0 blends to the colour under it.
+fn clip_quad(
+    spec: &FrameSpec,
+    s: &Shape,
+    margin: f64,
+    offset: (f64, f64),
+    clip: &[HalfPlane],
+) -> Option<Vec<[f64; 2]>> {
+    let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+    let ab = b - a;
+    let len = ab.norm();
+    let d = if len > 1e-6 { ab / len } else { Vector2::new(1.0, 0.0) };
+    let n = Vector2::new(-d[1], d[0]);
+    let ext = s.radius[0] as f64 + margin;
+    let corner = |u: f64, v: f64| {
+        let x = if u > 0.0 { b + d * ext } else { a - d * ext } + n * (ext * v);
+        let p = spec.projection.project(x);
+        [p[0] - offset.0, p[1] - offset.1]
+    };
+    let mut poly = vec![corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0)];
+    // Sutherland–Hodgman, one half-plane at a time.
+    for &(normal, at) in clip {
+        let inside = |p: &[f64; 2]| normal[0] * p[0] + normal[1] * p[1] - at;
+        let mut out = Vec::with_capacity(poly.len() + 1);
+        for (i, p) in poly.iter().enumerate() {
+            let q = &poly[(i + 1) % poly.len()];
+            let (dp, dq) = (inside(p), inside(q));
+            if dp >= 0.0 {
+                out.push(*p);
+            }
+            if (dp >= 0.0) != (dq >= 0.0) {
+                let t = dp / (dp - dq);
+                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+            }
+        }
+        poly = out;
+        if poly.len() < 3 {
+            return None;
+        }
+    }
+    // (4 corners cut by 4 + 8 half-planes: at most 16, `vs_clipped`'s room.)
+    Some(poly)
 }
 
 /// The batch renderer: pipelines with the camera at a dynamic offset, a background layer per
@@ -37,6 +163,8 @@ pub struct WindowBatch {
     /// Bytes between two slots' uniforms (the device's dynamic-offset alignment).
     stride: u64,
     shapes: wgpu::Buffer,
+    /// The windows' clipped shapes, for the one draw.
+    instances: wgpu::Buffer,
     backgrounds: wgpu::Texture,
     background_views: Vec<wgpu::TextureView>,
     background_for: Vec<Option<BackgroundKey>>,
@@ -71,8 +199,15 @@ struct Pending {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Placed {
-    Atlas,
-    Large { offset: usize },
+    /// In the atlas: the wanted part, read back from a byte offset of the read-back (rows
+    /// padded to wgpu's alignment).
+    Atlas {
+        wanted: Option<Rect>,
+        offset: usize,
+    },
+    Large {
+        offset: usize,
+    },
 }
 
 /// Arm shapes per slot (base, link 1, elbow, link 2, disc).
@@ -126,6 +261,12 @@ impl WindowBatch {
             usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        let instances = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("batch clipped shapes"),
+            size: (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
             | wgpu::TextureUsages::COPY_SRC
             | wgpu::TextureUsages::COPY_DST
@@ -154,9 +295,10 @@ impl WindowBatch {
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
         let frame_view = frame_texture.create_view(&wgpu::TextureViewDescriptor::default());
+        // Each slot's wanted part, one after another.
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("batch readback"),
-            size: padded_row_bytes(cols * w) as u64 * (rows * h) as u64,
+            size: padded_row_bytes(w) as u64 * h as u64 * slots as u64,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
@@ -166,6 +308,7 @@ impl WindowBatch {
             uniforms,
             stride,
             shapes,
+            instances,
             backgrounds,
             background_views,
             background_for: vec![None; slots],
@@ -253,16 +396,11 @@ impl WindowBatch {
             gpu.queue.submit([enc.finish()]);
             self.background_for[job.slot] = Some(key);
         }
-        // Each slot's camera (shifted into its atlas place, or the frame itself) and arm.
+        // Large windows' cameras (the frame itself) and arms, for their own draws.
         let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         let fits = |r: Rect| r.w <= self.slot_size.0 && r.h <= self.slot_size.1;
-        for job in jobs {
-            let u = if fits(job.rect) {
-                let (ox, oy) = self.origin(job.slot);
-                job.spec.uniforms(atlas_size, (job.rect.x as i32 - ox as i32, job.rect.y as i32 - oy as i32))?
-            } else {
-                job.spec.uniforms(self.frame, (0, 0))?
-            };
+        for job in jobs.iter().filter(|j| !fits(j.rect)) {
+            let u = job.spec.uniforms(self.frame, (0, 0))?;
             gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
             let arm = job.spec.arm_shapes();
             let at = (ARM * job.slot * std::mem::size_of::<Shape>()) as u64;
@@ -324,56 +462,103 @@ impl WindowBatch {
             self.placed[job.slot] = Some(Placed::Large { offset: offset as usize });
             offset += frame_pitch * r.h as u64;
         }
-        // Small windows: the background under each into its atlas place, then one pass.
+        // Small windows: the background under each wanted part into its atlas place; every
+        // window's shapes clipped to it, one draw per place in painter's order (windows do not
+        // overlap, so only a window's own order matters); each part copied to the read-back.
         let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j.rect)).collect();
+        let mut layers: [Vec<ClippedShape>; ARM] = Default::default();
+        let mut parts = Vec::with_capacity(small.len());
+        let (fw, fh) = self.frame;
         for job in &small {
+            let part = match job.only_disc {
+                true => job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)),
+                false => Some(job.rect),
+            };
+            let Some(w) = part else {
+                self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
+                continue;
+            };
             let (ox, oy) = self.origin(job.slot);
+            // The wanted part's place in the atlas.
+            let (px, py) = (ox + w.x - job.rect.x, oy + w.y - job.rect.y);
             let at = wgpu::TexelCopyTextureInfo {
                 texture: &self.atlas,
                 mip_level: 0,
-                origin: wgpu::Origin3d { x: ox, y: oy, z: 0 },
+                origin: wgpu::Origin3d { x: px, y: py, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(layer(job), at, extent(job.rect));
-            self.placed[job.slot] = Some(Placed::Atlas);
-        }
-        let width = self.cols * self.slot_size.0;
-        let rows_px = small.iter().map(|j| j.slot as u32 / self.cols + 1).max().unwrap_or(0) * self.slot_size.1;
-        if !small.is_empty() {
-            let first = Rect { x: 0, y: 0, w: 1, h: 1 };
-            let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, first, &self.group, true);
-            p.set_pipeline(&self.pipelines.shape);
-            p.set_vertex_buffer(0, self.shapes.slice(..));
-            for job in &small {
-                let (ox, oy) = self.origin(job.slot);
-                p.set_scissor_rect(ox, oy, job.rect.w, job.rect.h);
-                p.set_bind_group(0, &self.group, &[(self.stride * 2 * job.slot as u64) as u32]);
-                let first = (ARM * job.slot) as u32;
-                p.draw(0..6, first..first + ARM as u32);
+            enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..**job }), at, extent(w));
+            let offset = (job.rect.x as i32 - ox as i32, job.rect.y as i32 - oy as i32);
+            let shift = (offset.0 as f64, offset.1 as f64);
+            let u = job.spec.uniforms(atlas_size, offset)?;
+            let margin = 2.0 * job.spec.projection.kp.try_inverse().unwrap_or_default().norm();
+            let mut clip = rect_planes([px as f64, py as f64, (px + w.w) as f64, (py + w.h) as f64]).to_vec();
+            if job.only_disc {
+                clip.extend(disc_octagon(&job.spec, shift));
             }
-            drop(p);
-            // Only the atlas rows that hold a window.
-            enc.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &self.atlas,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &self.readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: 0,
-                        bytes_per_row: Some(padded_row_bytes(width)),
-                        rows_per_image: None,
+            for (layer, shape) in layers.iter_mut().zip(job.spec.arm_shapes()) {
+                let Some(poly) = clip_quad(&job.spec, &shape, margin, shift, &clip) else { continue };
+                let mut corners = [[0f32; 2]; MAX_CORNERS];
+                for (c, p) in corners.iter_mut().zip(&poly) {
+                    *c = [p[0] as f32, p[1] as f32];
+                }
+                layer.push(ClippedShape {
+                    shape,
+                    inv_kp: u.inv_kp,
+                    y0_offset: [u.y0_size[0], u.y0_size[1], u.misc[2], u.misc[3]],
+                    corners,
+                    count_size: [poly.len().min(MAX_CORNERS) as f32, atlas_size.0 as f32, atlas_size.1 as f32, 0.0],
+                });
+            }
+            parts.push((job.slot, w, (px, py)));
+        }
+        let mut small_bytes = 0u64;
+        if !parts.is_empty() {
+            let instances: Vec<ClippedShape> = layers.concat();
+            if !instances.is_empty() {
+                gpu.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&instances));
+                let all = Rect { x: 0, y: 0, w: atlas_size.0, h: atlas_size.1 };
+                let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, all, &self.group, true);
+                if let Some(clipped) = &self.pipelines.clipped {
+                    p.set_pipeline(clipped);
+                }
+                p.set_vertex_buffer(0, self.instances.slice(..));
+                let mut first = 0u32;
+                for layer in &layers {
+                    // Enough of the fan for the layer's largest polygon.
+                    let corners = layer.iter().map(|c| c.count_size[0] as u32).max().unwrap_or(3);
+                    let n = layer.len() as u32;
+                    if n > 0 {
+                        p.draw(0..3 * (corners - 2), first..first + n);
+                    }
+                    first += n;
+                }
+            }
+            for (slot, w, (px, py)) in parts {
+                let pitch = padded_row_bytes(w.w);
+                enc.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &self.atlas,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d { x: px, y: py, z: 0 },
+                        aspect: wgpu::TextureAspect::All,
                     },
-                },
-                wgpu::Extent3d { width, height: rows_px, depth_or_array_layers: 1 },
-            );
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: &self.readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: small_bytes,
+                            bytes_per_row: Some(pitch),
+                            rows_per_image: None,
+                        },
+                    },
+                    extent(w),
+                );
+                self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset: small_bytes as usize });
+                small_bytes += pitch as u64 * w.h as u64;
+            }
         }
         let index = gpu.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
-        let small_bytes = if small.is_empty() { 0 } else { padded_row_bytes(width) as u64 * rows_px as u64 };
         for (buf, bytes) in [(Some(&self.readback), small_bytes), (self.large_readback.as_ref(), offset)] {
             if let (Some(buf), true) = (buf, bytes > 0) {
                 let tx = tx.clone();
@@ -418,27 +603,43 @@ impl WindowBatch {
         self.wait(gpu)
     }
 
-    /// The pixels of `job`'s window from the last [`WindowBatch::render`] (noise-free).
+    /// The pixels of `job`'s window from the last [`WindowBatch::render`] (noise-free; black
+    /// outside its wanted part).
     pub fn window(&self, job: &WindowJob) -> Result<RgbaImage, Error> {
         let r = job.rect;
-        let (data, pitch, x0, y0) = match self.placed.get(job.slot).copied().flatten() {
-            Some(Placed::Atlas) => {
-                let (ox, oy) = self.origin(job.slot);
-                (&self.scratch[..], padded_row_bytes(self.cols * self.slot_size.0) as usize, ox as usize, oy as usize)
+        // (The bytes, their row pitch, the part of the window they hold.)
+        let (data, pitch, part) = match self.placed.get(job.slot).copied().flatten() {
+            Some(Placed::Atlas { wanted: None, .. }) => return Ok(RgbaImage::new(r.w, r.h)),
+            Some(Placed::Atlas { wanted: Some(w), offset }) => {
+                (self.scratch.get(offset..).unwrap_or_default(), padded_row_bytes(w.w) as usize, w)
             }
             // The window's part of the large read-back starts at its first row and column.
             Some(Placed::Large { offset }) => {
-                (self.large_scratch.get(offset..).unwrap_or_default(), padded_row_bytes(self.frame.0) as usize, 0, 0)
+                (self.large_scratch.get(offset..).unwrap_or_default(), padded_row_bytes(self.frame.0) as usize, r)
             }
             None => return Err(Error::Runtime(format!("batch: slot {} was not rendered", job.slot))),
         };
-        let row = (r.w * 4) as usize;
-        let mut px = Vec::with_capacity(row * r.h as usize);
-        for y in y0..y0 + r.h as usize {
-            let at = y * pitch + x0 * 4;
-            let line = data.get(at..at + row).ok_or_else(|| Error::Runtime("batch read-back too short".into()))?;
-            px.extend_from_slice(line);
+        if part == r {
+            let row = (r.w * 4) as usize;
+            let mut px = Vec::with_capacity(row * r.h as usize);
+            for y in 0..r.h as usize {
+                let line = data.get(y * pitch..y * pitch + row).ok_or_else(short)?;
+                px.extend_from_slice(line);
+            }
+            return RgbaImage::from_raw(r.w, r.h, px)
+                .ok_or_else(|| Error::Runtime("batch read-back size mismatch".into()));
         }
-        RgbaImage::from_raw(r.w, r.h, px).ok_or_else(|| Error::Runtime("batch read-back size mismatch".into()))
+        let mut img = RgbaImage::new(r.w, r.h);
+        let (row, x0) = ((part.w * 4) as usize, ((part.x - r.x) * 4) as usize);
+        for y in 0..part.h as usize {
+            let line = data.get(y * pitch..y * pitch + row).ok_or_else(short)?;
+            let at = (part.y - r.y) as usize * (r.w * 4) as usize + y * (r.w * 4) as usize + x0;
+            img.get_mut(at..at + row).ok_or_else(short)?.copy_from_slice(line);
+        }
+        Ok(img)
     }
+}
+
+fn short() -> Error {
+    Error::Runtime("batch read-back too short".into())
 }

@@ -210,18 +210,33 @@ impl FrameSpec {
         ]
     }
 
-    /// The pixels the arm's quads can touch in a `w`×`h` frame (None: none in the frame): each
-    /// shape's segment, projected, grown by its radius and the quads' 2 px margin in pixels
-    /// (|K_p| bounds how far a mm goes), and one more pixel for rounding.
+    /// The pixels the arm's quads can touch in a `w`×`h` frame (None: none in the frame).
     pub fn arm_px_bounds(&self, w: u32, h: u32) -> Option<Rect> {
+        self.px_bounds(&self.arm_shapes(), w, h)
+    }
+
+    /// The pixels the disc's quad can touch in a `w`×`h` frame (None: none in the frame). Every
+    /// other shape is neutral grey, so outside these a pixel's redness R − max(G, B) is 0.
+    pub fn disc_px_bounds(&self, w: u32, h: u32) -> Option<Rect> {
+        self.px_bounds(&self.arm_shapes()[4..], w, h)
+    }
+
+    /// Where `shapes` can colour a pixel: coverage > 0 reaches less than ½ |K_p⁻¹ᵀ n| mm past a
+    /// shape's radius (the ramp's half pixel), at most ½ |K_p⁻¹| mm (Frobenius). A world point
+    /// within ρ of a segment's end e projects within ρ·|row i of K_p| of K_p e + y₀ along image
+    /// axis i, so each end is grown by that (the capsule's box is its two ends' boxes), and
+    /// one more pixel for rounding.
+    fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
         let kp = self.projection.kp;
-        let scale = kp.norm();
+        let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
+        let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for s in self.arm_shapes() {
-            let ext = s.radius[0] as f64 * scale + 3.0;
+        for s in shapes {
+            let reach = s.radius[0] as f64 + ramp;
+            let (ex, ey) = (rx * reach + 1.0, ry * reach + 1.0);
             for p in [s.a, s.b] {
                 let q = self.projection.project(Vector2::new(p[0] as f64, p[1] as f64));
-                (x0, y0, x1, y1) = (x0.min(q[0] - ext), y0.min(q[1] - ext), x1.max(q[0] + ext), y1.max(q[1] + ext));
+                (x0, y0, x1, y1) = (x0.min(q[0] - ex), y0.min(q[1] - ey), x1.max(q[0] + ex), y1.max(q[1] + ey));
             }
         }
         if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
@@ -398,6 +413,9 @@ fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) ->
 struct Pipelines {
     shape: wgpu::RenderPipeline,
     noise: wgpu::RenderPipeline,
+    /// A batch's: every window's shapes in one draw, pre-clipped (`vs_clipped`/`fs_clipped`);
+    /// built only with `dynamic`.
+    clipped: Option<wgpu::RenderPipeline>,
     layout: wgpu::BindGroupLayout,
     texture_layout: wgpu::BindGroupLayout,
 }
@@ -456,6 +474,12 @@ impl Pipelines {
             bind_group_layouts: &[Some(&layout), Some(&texture_layout)],
             immediate_size: 0,
         });
+        // (The clipped shapes carry their camera: no bind group.)
+        let empty = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("clipped"),
+            bind_group_layouts: &[],
+            immediate_size: 0,
+        });
         let attributes = wgpu::vertex_attr_array![0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32x4];
         let instance_layout = wgpu::VertexBufferLayout {
             array_stride: std::mem::size_of::<Shape>() as u64,
@@ -499,7 +523,23 @@ impl Pipelines {
             Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
         );
         let noise_pipeline = pipeline("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None);
-        Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout }
+        let clipped = dynamic.then(|| {
+            let attributes = batch::CLIPPED_ATTRIBUTES;
+            let layout = wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<batch::ClippedShape>() as u64,
+                step_mode: wgpu::VertexStepMode::Instance,
+                attributes: &attributes,
+            };
+            pipeline(
+                "clipped shapes",
+                &empty,
+                "vs_clipped",
+                "fs_clipped",
+                &[Some(layout)],
+                Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+            )
+        });
+        Pipelines { shape: shape_pipeline, noise: noise_pipeline, clipped, layout, texture_layout }
     }
 }
 
@@ -507,7 +547,7 @@ impl Renderer {
     /// Pipelines and textures for `width`×`height` frames.
     pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
         let device = &gpu.device;
-        let Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout } =
+        let Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout, .. } =
             Pipelines::new(device, false);
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scene uniforms"),
