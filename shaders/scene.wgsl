@@ -108,13 +108,11 @@ fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
     return shade(in.pos.xy + cam.misc.zw, inv_kp(), cam.y0_size.xy, in.a, in.b, in.radius, in.colour);
 }
 
-// Batches (`src/render/batch.rs`): every shape of every window in a few draws (one per place in
-// painter's order), no state changed between windows. An instance is one shape of one window,
-// its quad already clipped on the CPU to the window's wanted pixels in the atlas: a convex
-// polygon of up to 16 corners (atlas pixels), fanned into triangles, those past its last corner
-// degenerate. The window's camera comes with the instance. Where the CPU's quad and the GPU's
-// own (`vs_shape`) differ by rounding changes nothing: the quads reach 2 px beyond the 1 px
-// ramp, and a pixel of coverage 0 blends to the colour under it.
+// Batches (`src/render/batch.rs`): every shape of every window in one instanced draw, no state
+// changed between windows. An instance is one shape of one window, drawn over the rectangle of
+// atlas pixels where it can colour (two triangles), with the window's camera. A pixel of the
+// rectangle outside the shape has coverage 0 and keeps the colour under it, as one under the
+// margin of `vs_shape`'s quad does: the same bytes.
 struct ClippedIn {
     @location(0) a: vec2<f32>,
     @location(1) b: vec2<f32>,
@@ -122,15 +120,8 @@ struct ClippedIn {
     @location(3) colour: vec4<f32>,
     @location(4) inv_kp: vec4<f32>,     // K_p^{-1} row-major, as `Camera.inv_kp`
     @location(5) y0_offset: vec4<f32>,  // y0 (px) in xy, the window's pixel offset in zw
-    @location(6) c0: vec4<f32>,         // corners 0 and 1 (atlas px), and so on
-    @location(7) c1: vec4<f32>,
-    @location(8) c2: vec4<f32>,
-    @location(9) c3: vec4<f32>,
-    @location(10) c4: vec4<f32>,
-    @location(11) c5: vec4<f32>,
-    @location(12) c6: vec4<f32>,
-    @location(13) c7: vec4<f32>,
-    @location(14) count_size: vec4<f32>, // corners, the atlas's width and height, unused
+    @location(6) rect: vec4<f32>,       // x0, y0, x1, y1 (atlas px)
+    @location(7) size: vec4<f32>,       // the atlas's width and height, unused x2
 };
 
 struct ClippedOut {
@@ -145,25 +136,12 @@ struct ClippedOut {
 
 @vertex
 fn vs_clipped(@builtin(vertex_index) vi: u32, s: ClippedIn) -> ClippedOut {
-    var pairs = array<vec4<f32>, 8>(s.c0, s.c1, s.c2, s.c3, s.c4, s.c5, s.c6, s.c7);
-    // Triangle t of the fan is corners (0, t + 1, t + 2); past the polygon's last corner, all 0.
-    let t = vi / 3u;
-    var i = 0u;
-    if (vi % 3u == 1u) {
-        i = t + 1u;
-    } else if (vi % 3u == 2u) {
-        i = t + 2u;
-    }
-    if (f32(t + 2u) >= s.count_size.x) {
-        i = 0u;
-    }
-    let pair = pairs[i / 2u];
-    var p = pair.xy;
-    if (i % 2u == 1u) {
-        p = pair.zw;
-    }
+    // Two triangles: corners (u, v) in {0, 1}^2.
+    var u = array<f32, 6>(0.0, 1.0, 1.0, 0.0, 1.0, 0.0);
+    var v = array<f32, 6>(0.0, 0.0, 1.0, 0.0, 1.0, 1.0);
+    let p = mix(s.rect.xy, s.rect.zw, vec2<f32>(u[vi], v[vi]));
     var out: ClippedOut;
-    out.pos = vec4<f32>(p.x / s.count_size.y * 2.0 - 1.0, 1.0 - p.y / s.count_size.z * 2.0, 0.0, 1.0);
+    out.pos = vec4<f32>(p.x / s.size.x * 2.0 - 1.0, 1.0 - p.y / s.size.y * 2.0, 0.0, 1.0);
     out.a = s.a;
     out.b = s.b;
     out.radius = s.radius.x;

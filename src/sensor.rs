@@ -231,7 +231,11 @@ impl Tracking {
             let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
             return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
         }
-        crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound);
+        // Only the disc can weigh: look for its pixels only where it can be.
+        let [w, h] = self.cfg.size;
+        let only =
+            self.only_the_disc_weighs().then(|| spec.disc_px_bounds(w, h).unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+        crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
         measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
     }

@@ -1,13 +1,14 @@
 //! Many runs' tracking windows in one GPU submission: B slots, each with its own camera and
 //! background (a layer of an array texture, re-rendered only when that slot's camera changes),
-//! drawn into one atlas in one draw, read back with one map. Every shape of every window is an
-//! instance whose quad the CPU has clipped to the pixels of its window that are wanted (all, or
-//! only those the disc can colour: [`WindowJob::only_disc`]), its camera carried with it, so
-//! nothing changes between
+//! drawn into one atlas in one instanced draw, read back with one map. Each instance is one
+//! shape of one window, drawn over the rectangle where it can colour a pixel
+//! ([`FrameSpec::px_bounds`]) cut to the window's wanted pixels (all, or only those the disc can
+//! colour: [`WindowJob::only_disc`]), its camera carried with it, so nothing changes between
 //! windows (on these drivers a bind-group change or a draw per window cost more than its
 //! pixels). The fragment's colour is computed as for a single frame (`shade` in
 //! `shaders/scene.wgsl`) from the frame position only, so a window in the atlas has exactly the
-//! bytes of the same window of a full render.
+//! bytes of the same window of a full render: a pixel of the rectangle outside the shape has
+//! coverage 0 and keeps the colour under it, as one under the margin of a frame's quad does.
 //!
 //! Windows come back without noise; the caller adds the frame's noise on the CPU
 //! ([`super::add_noise`], the GPU noise pass's very bytes), as the single-run CPU path does.
@@ -15,7 +16,6 @@
 use image::RgbaImage;
 
 use bytemuck::{Pod, Zeroable};
-use nalgebra::Vector2;
 
 use super::{
     BackgroundKey, FrameSpec, MAX_SHAPES, Pipelines, Shape, Uniforms, background_pass, begin_pass, padded_row_bytes,
@@ -47,112 +47,25 @@ impl WindowJob {
     }
 }
 
-/// One shape of one window for `vs_clipped`: its quad clipped to the window's wanted pixels
-/// in the atlas (a convex polygon of 3 to 8 corners; `vs_clipped` fans it), and the window's
-/// camera.
+/// One shape of one window for `vs_clipped`: the rectangle of atlas pixels it is drawn over,
+/// and the window's camera.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub(super) struct ClippedShape {
     shape: Shape,
     inv_kp: [f32; 4],
     y0_offset: [f32; 4],
-    corners: [[f32; 2]; MAX_CORNERS],
-    count_size: [f32; 4],
+    /// x0, y0, x1, y1 (atlas pixels).
+    rect: [f32; 4],
+    /// The atlas's width and height, unused ×2.
+    size: [f32; 4],
 }
-
-/// Most corners of a clipped quad (4, cut by a rectangle and an octagon).
-const MAX_CORNERS: usize = 16;
 
 /// `ClippedShape`'s vertex attributes (`ClippedIn` in the shader).
-pub(super) const CLIPPED_ATTRIBUTES: [wgpu::VertexAttribute; 15] = wgpu::vertex_attr_array![
-    0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-    6 => Float32x4, 7 => Float32x4, 8 => Float32x4, 9 => Float32x4, 10 => Float32x4, 11 => Float32x4,
-    12 => Float32x4, 13 => Float32x4, 14 => Float32x4
+pub(super) const CLIPPED_ATTRIBUTES: [wgpu::VertexAttribute; 8] = wgpu::vertex_attr_array![
+    0 => Float32x2, 1 => Float32x2, 2 => Float32x2, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4, 6 => Float32x4,
+    7 => Float32x4
 ];
-
-/// A half-plane n·p ≥ c of target pixels.
-type HalfPlane = ([f64; 2], f64);
-
-/// The half-planes of the rectangle (x0, y0, x1, y1).
-fn rect_planes(r: [f64; 4]) -> [HalfPlane; 4] {
-    [([1.0, 0.0], r[0]), ([-1.0, 0.0], -r[2]), ([0.0, 1.0], r[1]), ([0.0, -1.0], -r[3])]
-}
-
-/// The half-planes of an octagon (in the pixels of a target whose pixel (i, j) is the frame's
-/// (i, j) − `offset`) holding every pixel centre that `spec`'s disc colours, by more than a
-/// pixel: the image of the world octagon around the disc's circle grown by 1.5 |K_p⁻¹| mm —
-/// coverage > 0 reaches at most ½ |K_p⁻¹| mm past the radius, and |K_p⁻¹| mm is at least a
-/// pixel (Frobenius norms). An octagon holds about half the pixels of the disc's bounding box.
-fn disc_octagon(spec: &FrameSpec, offset: (f64, f64)) -> Vec<HalfPlane> {
-    let inv_norm = spec.projection.kp.try_inverse().map_or(0.0, |i| i.norm());
-    let c = spec.wrist;
-    let r = (spec.look.disc_radius + 1.5 * inv_norm) / (std::f64::consts::PI / 8.0).cos();
-    let at = |k: usize| {
-        let a = (k as f64 + 0.5) * std::f64::consts::FRAC_PI_4;
-        let p = spec.projection.project(c + Vector2::new(r * a.cos(), r * a.sin()));
-        [p[0] - offset.0, p[1] - offset.1]
-    };
-    let centre = spec.projection.project(c);
-    let centre = [centre[0] - offset.0, centre[1] - offset.1];
-    (0..8)
-        .map(|k| {
-            let (p, q) = (at(k), at(k + 1));
-            let mut n = [p[1] - q[1], q[0] - p[0]];
-            if n[0] * (centre[0] - p[0]) + n[1] * (centre[1] - p[1]) < 0.0 {
-                n = [-n[0], -n[1]];
-            }
-            (n, n[0] * p[0] + n[1] * p[1])
-        })
-        .collect()
-}
-
-/// `shape`'s quad as `vs_shape` builds it (a world rectangle around the capsule, grown by
-/// `margin` mm), in the pixels of a target whose pixel (i, j) is the frame's (i, j) − `offset`,
-/// clipped to the convex region `clip` there; None when nothing is left. The corners are
-/// computed here in f64 and the GPU's own in f32: it does not matter, the quads reach 2 px past
-/// any pixel the shape colours, and a pixel of coverage 0 blends to the colour under it.
-fn clip_quad(
-    spec: &FrameSpec,
-    s: &Shape,
-    margin: f64,
-    offset: (f64, f64),
-    clip: &[HalfPlane],
-) -> Option<Vec<[f64; 2]>> {
-    let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
-    let ab = b - a;
-    let len = ab.norm();
-    let d = if len > 1e-6 { ab / len } else { Vector2::new(1.0, 0.0) };
-    let n = Vector2::new(-d[1], d[0]);
-    let ext = s.radius[0] as f64 + margin;
-    let corner = |u: f64, v: f64| {
-        let x = if u > 0.0 { b + d * ext } else { a - d * ext } + n * (ext * v);
-        let p = spec.projection.project(x);
-        [p[0] - offset.0, p[1] - offset.1]
-    };
-    let mut poly = vec![corner(-1.0, -1.0), corner(1.0, -1.0), corner(1.0, 1.0), corner(-1.0, 1.0)];
-    // Sutherland–Hodgman, one half-plane at a time.
-    for &(normal, at) in clip {
-        let inside = |p: &[f64; 2]| normal[0] * p[0] + normal[1] * p[1] - at;
-        let mut out = Vec::with_capacity(poly.len() + 1);
-        for (i, p) in poly.iter().enumerate() {
-            let q = &poly[(i + 1) % poly.len()];
-            let (dp, dq) = (inside(p), inside(q));
-            if dp >= 0.0 {
-                out.push(*p);
-            }
-            if (dp >= 0.0) != (dq >= 0.0) {
-                let t = dp / (dp - dq);
-                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
-            }
-        }
-        poly = out;
-        if poly.len() < 3 {
-            return None;
-        }
-    }
-    // (4 corners cut by 4 + 8 half-planes: at most 16, `vs_clipped`'s room.)
-    Some(poly)
-}
 
 /// The batch renderer: pipelines with the camera at a dynamic offset, a background layer per
 /// slot, the atlas and its read-back buffer.
@@ -466,7 +379,7 @@ impl WindowBatch {
         // window's shapes clipped to it, one draw per place in painter's order (windows do not
         // overlap, so only a window's own order matters); each part copied to the read-back.
         let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j.rect)).collect();
-        let mut layers: [Vec<ClippedShape>; ARM] = Default::default();
+        let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
         let (fw, fh) = self.frame;
         for job in &small {
@@ -489,32 +402,24 @@ impl WindowBatch {
             };
             enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..**job }), at, extent(w));
             let offset = (job.rect.x as i32 - ox as i32, job.rect.y as i32 - oy as i32);
-            let shift = (offset.0 as f64, offset.1 as f64);
             let u = job.spec.uniforms(atlas_size, offset)?;
-            let margin = 2.0 * job.spec.projection.kp.try_inverse().unwrap_or_default().norm();
-            let mut clip = rect_planes([px as f64, py as f64, (px + w.w) as f64, (py + w.h) as f64]).to_vec();
-            if job.only_disc {
-                clip.extend(disc_octagon(&job.spec, shift));
-            }
-            for (layer, shape) in layers.iter_mut().zip(job.spec.arm_shapes()) {
-                let Some(poly) = clip_quad(&job.spec, &shape, margin, shift, &clip) else { continue };
-                let mut corners = [[0f32; 2]; MAX_CORNERS];
-                for (c, p) in corners.iter_mut().zip(&poly) {
-                    *c = [p[0] as f32, p[1] as f32];
-                }
-                layer.push(ClippedShape {
+            // In painter's order: instances are drawn in the order given.
+            for shape in job.spec.arm_shapes() {
+                let Some(r) = job.spec.px_bounds(&[shape], fw, fh).and_then(|r| r.intersect(&w)) else { continue };
+                // Frame pixels to atlas pixels (integers: exact in f32).
+                let (x0, y0) = ((r.x as i32 - offset.0) as f32, (r.y as i32 - offset.1) as f32);
+                instances.push(ClippedShape {
                     shape,
                     inv_kp: u.inv_kp,
                     y0_offset: [u.y0_size[0], u.y0_size[1], u.misc[2], u.misc[3]],
-                    corners,
-                    count_size: [poly.len().min(MAX_CORNERS) as f32, atlas_size.0 as f32, atlas_size.1 as f32, 0.0],
+                    rect: [x0, y0, x0 + r.w as f32, y0 + r.h as f32],
+                    size: [atlas_size.0 as f32, atlas_size.1 as f32, 0.0, 0.0],
                 });
             }
             parts.push((job.slot, w, (px, py)));
         }
         let mut small_bytes = 0u64;
         if !parts.is_empty() {
-            let instances: Vec<ClippedShape> = layers.concat();
             if !instances.is_empty() {
                 gpu.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&instances));
                 let all = Rect { x: 0, y: 0, w: atlas_size.0, h: atlas_size.1 };
@@ -523,16 +428,7 @@ impl WindowBatch {
                     p.set_pipeline(clipped);
                 }
                 p.set_vertex_buffer(0, self.instances.slice(..));
-                let mut first = 0u32;
-                for layer in &layers {
-                    // Enough of the fan for the layer's largest polygon.
-                    let corners = layer.iter().map(|c| c.count_size[0] as u32).max().unwrap_or(3);
-                    let n = layer.len() as u32;
-                    if n > 0 {
-                        p.draw(0..3 * (corners - 2), first..first + n);
-                    }
-                    first += n;
-                }
+                p.draw(0..6, 0..instances.len() as u32);
             }
             for (slot, w, (px, py)) in parts {
                 let pitch = padded_row_bytes(w.w);

@@ -226,7 +226,7 @@ impl FrameSpec {
     /// within ρ of a segment's end e projects within ρ·|row i of K_p| of K_p e + y₀ along image
     /// axis i, so each end is grown by that (the capsule's box is its two ends' boxes), and
     /// one more pixel for rounding.
-    fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+    pub(crate) fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
         let kp = self.projection.kp;
         let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
         let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
@@ -864,7 +864,7 @@ fn pcg(v: u32) -> u32 {
 /// can be rendered clean, read back and made noisy on the CPU (cheaper than a GPU pass over a
 /// small window on CPU drivers).
 pub fn add_noise(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec) {
-    add_noise_rows(img, origin, spec, |row| Some((0, row.len() / 4)));
+    add_noise_rows(img, origin, spec, |_, row| Some((0, row.len() / 4)));
 }
 
 /// The largest |noise| in grey levels that σ can give a channel: max over the quantile table
@@ -881,13 +881,36 @@ pub fn noise_bound(sigma: f64) -> i32 {
 /// redness R − max(G, B) is at most τ − 2·[`noise_bound`] has weight 0 with any noise (clamping
 /// to 0–255 can only shrink differences), so it is left clean. The redness weights — and so the
 /// moments — are exactly those of the fully noisy window; the other pixels' bytes are not.
-/// Noise is added over each row's span from its first to its last pixel that may count.
-pub fn add_noise_for_tracking(img: &mut RgbaImage, origin: (u32, u32), spec: &FrameSpec, tau: u8, bound: i32) {
+/// Noise is added over each row's span from its first to its last pixel that may count, looked
+/// for only inside `only` (frame pixels; None: everywhere) when the caller knows that no pixel
+/// outside it may (e.g. only the disc is red: [`FrameSpec::disc_px_bounds`]).
+pub fn add_noise_for_tracking(
+    img: &mut RgbaImage,
+    origin: (u32, u32),
+    spec: &FrameSpec,
+    tau: u8,
+    bound: i32,
+    only: Option<Rect>,
+) {
     let floor = tau as i32 - 2 * bound;
     let may_count = |p: &[u8]| p[0] as i32 - (p[1].max(p[2]) as i32) > floor;
-    add_noise_rows(img, origin, spec, |row| {
-        let first = row.chunks_exact(4).position(may_count)?;
-        Some((first, row.chunks_exact(4).rposition(may_count).unwrap_or(first) + 1))
+    // The columns and rows of `img` to look in.
+    let (w, h) = img.dimensions();
+    let (c0, c1, r0, r1) = match only {
+        None => (0, w as usize, 0, h as usize),
+        Some(o) => {
+            let (x0, y0) = (o.x.saturating_sub(origin.0).min(w), o.y.saturating_sub(origin.1).min(h));
+            let (x1, y1) = ((o.x + o.w).saturating_sub(origin.0).min(w), (o.y + o.h).saturating_sub(origin.1).min(h));
+            (x0 as usize, x1.max(x0) as usize, y0 as usize, y1.max(y0) as usize)
+        }
+    };
+    add_noise_rows(img, origin, spec, |r, row| {
+        if !(r0..r1).contains(&r) {
+            return None;
+        }
+        let cols = row.get(c0 * 4..c1 * 4)?;
+        let first = cols.chunks_exact(4).position(may_count)?;
+        Some((c0 + first, c0 + cols.chunks_exact(4).rposition(may_count).unwrap_or(first) + 1))
     });
 }
 
@@ -897,7 +920,7 @@ fn add_noise_rows(
     img: &mut RgbaImage,
     origin: (u32, u32),
     spec: &FrameSpec,
-    span: impl Fn(&[u8]) -> Option<(usize, usize)>,
+    span: impl Fn(usize, &[u8]) -> Option<(usize, usize)>,
 ) {
     if spec.noise_sigma <= 0.0 {
         return;
@@ -909,7 +932,7 @@ fn add_noise_rows(
     #[cfg(target_arch = "x86_64")]
     let avx2 = std::arch::is_x86_feature_detected!("avx2");
     for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
-        let Some((first, end)) = span(row) else { continue };
+        let Some((first, end)) = span(r, row) else { continue };
         let part = &mut row[first * 4..end * 4];
         let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
         #[allow(unused_mut)]
@@ -1056,7 +1079,7 @@ mod tests {
             let origin = ((rng.next_u64() % 500) as u32, (rng.next_u64() % 400) as u32);
             let (mut full, mut part) = (img.clone(), img);
             add_noise(&mut full, origin, &spec);
-            add_noise_for_tracking(&mut part, origin, &spec, tau, noise_bound(spec.noise_sigma));
+            add_noise_for_tracking(&mut part, origin, &spec, tau, noise_bound(spec.noise_sigma), None);
             for (i, (a, b)) in full.pixels().zip(part.pixels()).enumerate() {
                 // The tracker's weight (tracker::weight; render does not import the tracker).
                 let weight = |p: &[u8; 4]| (p[0] as i32 - p[1].max(p[2]) as i32 - tau as i32).max(0);
@@ -1066,5 +1089,39 @@ mod tests {
         }
         assert_eq!(noise_bound(4.0), 15); // round(3.67·4): the table reaches 3.67σ
         assert_eq!(noise_bound(0.0), 0);
+    }
+
+    /// Told where the only pixels that may count are (red only inside a rectangle), it gives the
+    /// very bytes of looking everywhere; a rectangle cut by the window or outside it too.
+    #[test]
+    fn noise_looked_for_only_where_pixels_may_count_is_the_same() {
+        let (arm, cam) = (crate::kinematics::Arm::default(), crate::camera::Camera::default());
+        let mut rng = crate::rng::Rng::new(5, 2);
+        for case in 0..60 {
+            let (w, h) = (100, 100);
+            let mut spec = FrameSpec::new(&arm, nalgebra::Vector2::new(0.5, 1.5), cam.projection(0.3));
+            spec.noise_sigma = 4.0;
+            spec.seed = rng.next_u64();
+            let origin = (200 + (rng.next_u64() % 50) as u32, 150 + (rng.next_u64() % 50) as u32);
+            let red = Rect {
+                x: origin.0 + (rng.next_u64() % 120) as u32 - 10,
+                y: origin.1 + (rng.next_u64() % 120) as u32 - 10,
+                w: 1 + (rng.next_u64() % 40) as u32,
+                h: 1 + (rng.next_u64() % 40) as u32,
+            };
+            let img = RgbaImage::from_fn(w, h, |i, j| {
+                let g = (rng.next_u64() % 256) as u8;
+                let at = Rect { x: origin.0 + i, y: origin.1 + j, w: 1, h: 1 };
+                match red.contains(&at) {
+                    true => image::Rgba([g.saturating_add((rng.next_u64() % 200) as u8), g, g, 255]),
+                    false => image::Rgba([g, g, g, 255]),
+                }
+            });
+            let (mut all, mut only) = (img.clone(), img);
+            let b = noise_bound(spec.noise_sigma);
+            add_noise_for_tracking(&mut all, origin, &spec, 40, b, None);
+            add_noise_for_tracking(&mut only, origin, &spec, 40, b, Some(red));
+            assert!(all == only, "case {case}: {red:?} from {origin:?}");
+        }
     }
 }
