@@ -92,13 +92,14 @@ struct Work {
 
 impl Work {
     /// The render of `plan`, without its noise (added on the CPU, the GPU pass's very bytes).
-    /// Of a window, only what the disc colours when nothing else can weigh
-    /// ([`Tracking::only_the_disc_weighs`]).
+    /// Of a window or a whole frame (nobody keeps a lane's frames), only what the disc colours
+    /// when nothing else can weigh ([`Tracking::only_the_disc_weighs`]).
     fn new(sample: Sample, slot: usize, plan: &FramePlan, tracking: &Tracking) -> Self {
         let [w, h] = tracking.config().size;
-        let (spec, rect, only_disc, whole) = match *plan {
-            FramePlan::Window { spec, rect } => (spec, rect, tracking.only_the_disc_weighs(), false),
-            FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w, h }, false, true),
+        let only_disc = tracking.only_the_disc_weighs();
+        let (spec, rect, whole) = match *plan {
+            FramePlan::Window { spec, rect } => (spec, rect, false),
+            FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w, h }, true),
             FramePlan::Dropped => return Work { sample, job: None, whole: false },
         };
         let spec = FrameSpec { noise_sigma: 0.0, ..spec };
@@ -164,7 +165,7 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
                     Some(job) => atlas.window(&job).and_then(|mut px| {
                         let noisy = FrameSpec { noise_sigma: lane.tracking.config().noise_sigma, ..job.spec };
                         if whole {
-                            lane.tracking.clean_full(&noisy, sample.t, &mut px)
+                            lane.tracking.clean_full_for_tracking(&noisy, sample.t, &mut px)
                         } else {
                             Ok(lane.tracking.clean_window(&noisy, sample.t, job.rect, &mut px))
                         }

@@ -258,6 +258,25 @@ impl Tracking {
         self.full(img)
     }
 
+    /// [`Tracking::clean_full`] for a frame nobody keeps: when only the disc weighs, the noise
+    /// only where it can change a weight ([`crate::render::add_noise_for_tracking`]), the
+    /// measurement exactly that of the noisy frame; its other pixels need not be right.
+    pub fn clean_full_for_tracking(
+        &mut self,
+        spec: &FrameSpec,
+        t: f64,
+        img: &mut RgbaImage,
+    ) -> Result<Measurement, Error> {
+        if !self.only_the_disc_weighs() {
+            return self.clean_full(spec, t, img);
+        }
+        let [w, h] = self.cfg.size;
+        let only = spec.disc_px_bounds(w, h).unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 });
+        let tau = self.tracker.config().threshold;
+        crate::render::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
+        self.full(img)
+    }
+
     /// Paint the faults active at t on `img` (the frame from `origin`); whether anything was.
     /// Without painting faults, nothing is done (the per-frame path of a plain run).
     pub fn paint_faults(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, origin: (u32, u32)) -> bool {

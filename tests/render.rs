@@ -293,7 +293,8 @@ fn colour_only_within_the_disc_reach() {
 
 /// A window rendered in a batch (any slot, any neighbours, cameras at different ψ, windows cut
 /// by the frame's border, whole frames and windows larger than a slot, a camera changing between
-/// batches) has the bytes of the same window of a full render of its frame.
+/// batches) has the bytes of the same window of a full render of its frame; one that wants only
+/// what the disc colours (a window or a whole frame), those bytes, the rest grey.
 #[test]
 fn batched_windows_equal_full_renders() {
     use smc_servo::render::{WindowBatch, WindowJob};
@@ -340,9 +341,10 @@ fn batched_windows_equal_full_renders() {
                 assert_eq!(got.dimensions(), (r.w, r.h));
                 let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
                 // Only the disc: its pixels are the full render's, all others grey (so every
-                // redness is the full render's); else (and always for a whole frame or a window
-                // larger than a slot) every pixel.
-                let only_disc = job.only_disc && r.w <= 100 && r.h <= 100;
+                // redness is the full render's); else (and always when what the disc can colour
+                // is larger than a slot) every pixel.
+                let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
+                let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
                 let diff = got
                     .pixels()
                     .zip(want.pixels())

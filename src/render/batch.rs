@@ -311,8 +311,14 @@ impl WindowBatch {
         }
         // Large windows' cameras (the frame itself) and arms, for their own draws.
         let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
-        let fits = |r: Rect| r.w <= self.slot_size.0 && r.h <= self.slot_size.1;
-        for job in jobs.iter().filter(|j| !fits(j.rect)) {
+        // What each job wants rendered (None: nothing), and whether that fits a slot.
+        let (fw, fh) = self.frame;
+        let part = |j: &WindowJob| match j.only_disc {
+            true => j.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&j.rect)),
+            false => Some(j.rect),
+        };
+        let fits = |j: &WindowJob| part(j).is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1);
+        for job in jobs.iter().filter(|j| !fits(j)) {
             let u = job.spec.uniforms(self.frame, (0, 0))?;
             gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
             let arm = job.spec.arm_shapes();
@@ -321,7 +327,7 @@ impl WindowBatch {
         }
         // Large windows: each through the frame texture, to its part of the large read-back.
         let frame_pitch = padded_row_bytes(self.frame.0) as u64;
-        let large: Vec<&WindowJob> = jobs.iter().filter(|j| !fits(j.rect)).collect();
+        let large: Vec<&WindowJob> = jobs.iter().filter(|j| !fits(j)).collect();
         let large_bytes = large.iter().map(|j| frame_pitch * j.rect.h as u64).sum::<u64>();
         if large_bytes > self.large_readback.as_ref().map_or(0, |b| b.size()) {
             self.large_readback = Some(gpu.device.create_buffer(&wgpu::BufferDescriptor {
@@ -378,22 +384,16 @@ impl WindowBatch {
         // Small windows: the background under each wanted part into its atlas place; every
         // window's shapes clipped to it, one draw per place in painter's order (windows do not
         // overlap, so only a window's own order matters); each part copied to the read-back.
-        let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j.rect)).collect();
+        let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j)).collect();
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
-        let (fw, fh) = self.frame;
         for job in &small {
-            let part = match job.only_disc {
-                true => job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)),
-                false => Some(job.rect),
-            };
-            let Some(w) = part else {
+            let Some(w) = part(job) else {
                 self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
                 continue;
             };
-            let (ox, oy) = self.origin(job.slot);
-            // The wanted part's place in the atlas.
-            let (px, py) = (ox + w.x - job.rect.x, oy + w.y - job.rect.y);
+            // The wanted part goes to the slot's corner.
+            let (px, py) = self.origin(job.slot);
             let at = wgpu::TexelCopyTextureInfo {
                 texture: &self.atlas,
                 mip_level: 0,
@@ -401,7 +401,7 @@ impl WindowBatch {
                 aspect: wgpu::TextureAspect::All,
             };
             enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..**job }), at, extent(w));
-            let offset = (job.rect.x as i32 - ox as i32, job.rect.y as i32 - oy as i32);
+            let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
             let u = job.spec.uniforms(atlas_size, offset)?;
             // In painter's order: instances are drawn in the order given.
             for shape in job.spec.arm_shapes() {
