@@ -26,6 +26,33 @@ pub fn median_us(iters: usize, mut f: impl FnMut() -> Result<(), Error>) -> Resu
     Ok(t[t.len() / 2])
 }
 
+/// Medians of `a` and `b` timed in alternating blocks of `block` calls (the first of each block
+/// not counted: it may pay for the other's leftovers), `rounds` rounds, so that the machine's
+/// drift — other load, clocks — falls on both alike: for a ratio of the two.
+pub fn paired_medians_us(
+    rounds: usize,
+    block: usize,
+    mut a: impl FnMut() -> Result<(), Error>,
+    mut b: impl FnMut() -> Result<(), Error>,
+) -> Result<(f64, f64), Error> {
+    let (mut ta, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        for (f, t) in [(&mut a as &mut dyn FnMut() -> Result<(), Error>, &mut ta), (&mut b, &mut tb)] {
+            f()?;
+            for _ in 1..block.max(2) {
+                let s = Instant::now();
+                f()?;
+                t.push(s.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+    }
+    let median = |t: &mut Vec<f64>| {
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    };
+    Ok((median(&mut ta), median(&mut tb)))
+}
+
 /// The renderer's figures: `render_frame_us` (scene render, waited for), `render_readback_us`
 /// (render + full read-back), both noise-free with the background cached as in a run at
 /// constant ψ; `render_frame_cold_us` (the background re-rendered, as when ψ changes); `render_noisy_readback_us` (the same with the
@@ -41,13 +68,21 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
         r.render(gpu, &spec, None)?;
         gpu.wait()
     })?;
-    // Render and read back in one submission, as the loop and the dumps do.
+    // Render and read back in one submission, as the loop and the dumps do; against the bare
+    // round trip in alternating blocks (their ratio is a target). The renderer is shared, so a
+    // block's calls share one cell.
     let full = r.full_rect();
-    let render_readback = median_us(iters, || {
-        frame += 1;
-        spec.frame = frame;
-        r.render_read(gpu, &spec, full).map(|_| ())
-    })?;
+    let cell = std::cell::RefCell::new(&mut r);
+    let (render_readback, bare) = paired_medians_us(
+        10,
+        iters / 10 + 2,
+        || {
+            frame += 1;
+            spec.frame = frame;
+            cell.borrow_mut().render_read(gpu, &spec, full).map(|_| ())
+        },
+        || cell.borrow_mut().bare_roundtrip(gpu).map(|_| ()),
+    )?;
     let render_cold = median_us(iters, || {
         frame += 1;
         spec.frame = frame;
@@ -62,7 +97,6 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
         r.render(gpu, &spec, None)?;
         r.read_full(gpu).map(|_| ())
     })?;
-    let bare = median_us(iters, || r.bare_roundtrip(gpu).map(|_| ()))?;
     let mut m = Map::new();
     m.insert("adapter".into(), json!(gpu.report));
     m.insert("render_frame_us".into(), json!(render_frame));

@@ -611,7 +611,7 @@ mod tests {
     }
 
     /// Only the disc weighs when nothing else can: not when noise can lift grey over τ (τ = 40:
-    /// σ = 4 bounds the noise by 14, σ = 8 by 28) or when faults paint.
+    /// σ = 4 bounds the noise by 15, σ = 8 by 29) or when faults paint.
     #[test]
     fn only_the_disc_weighs_when_nothing_else_can() {
         assert!(Tracking::new(config("paper", 4.0)).unwrap().only_the_disc_weighs());
