@@ -206,6 +206,12 @@ impl Tracking {
         !self.paints() && floor >= 0
     }
 
+    /// When only the disc weighs, the frame pixels it can colour (empty: none in the frame).
+    fn disc_part(&self, spec: &FrameSpec) -> Option<Rect> {
+        let [w, h] = self.cfg.size;
+        self.only_the_disc_weighs().then(|| spec.disc_px_bounds(w, h).unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }))
+    }
+
     /// The measurement from the window of a [`FramePlan::Window`] rendered without noise:
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
     /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
@@ -231,10 +237,8 @@ impl Tracking {
             let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
             return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
         }
-        // Only the disc can weigh: look for its pixels only where it can be.
-        let [w, h] = self.cfg.size;
-        let only =
-            self.only_the_disc_weighs().then(|| spec.disc_px_bounds(w, h).unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+        // When only the disc can weigh, its pixels are looked for only where it can be.
+        let only = self.disc_part(spec);
         crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
         measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
@@ -267,11 +271,7 @@ impl Tracking {
         t: f64,
         img: &mut RgbaImage,
     ) -> Result<Measurement, Error> {
-        if !self.only_the_disc_weighs() {
-            return self.clean_full(spec, t, img);
-        }
-        let [w, h] = self.cfg.size;
-        let only = spec.disc_px_bounds(w, h).unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 });
+        let Some(only) = self.disc_part(spec) else { return self.clean_full(spec, t, img) };
         let tau = self.tracker.config().threshold;
         crate::render::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
         self.full(img)

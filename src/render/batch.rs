@@ -309,7 +309,6 @@ impl WindowBatch {
             gpu.queue.submit([enc.finish()]);
             self.background_for[job.slot] = Some(key);
         }
-        // Large windows' cameras (the frame itself) and arms, for their own draws.
         let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         // What each job wants rendered (None: nothing), and whether that fits a slot.
         let (fw, fh) = self.frame;
@@ -318,6 +317,7 @@ impl WindowBatch {
             false => Some(j.rect),
         };
         let fits = |j: &WindowJob| part(j).is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1);
+        // Large windows' cameras (the frame itself) and arms, for their own draws.
         for job in jobs.iter().filter(|j| !fits(j)) {
             let u = job.spec.uniforms(self.frame, (0, 0))?;
             gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
@@ -381,9 +381,10 @@ impl WindowBatch {
             self.placed[job.slot] = Some(Placed::Large { offset: offset as usize });
             offset += frame_pitch * r.h as u64;
         }
-        // Small windows: the background under each wanted part into its atlas place; every
-        // window's shapes clipped to it, one draw per place in painter's order (windows do not
-        // overlap, so only a window's own order matters); each part copied to the read-back.
+        // Small windows: the background under each wanted part into its slot's corner; every
+        // window's shapes, each over its rectangle within the part, in one instanced draw (a
+        // window's in painter's order; windows do not overlap); each part copied to the
+        // read-back.
         let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j)).collect();
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
