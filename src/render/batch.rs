@@ -312,13 +312,19 @@ impl WindowBatch {
         let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         // What each job wants rendered (None: nothing), and whether that fits a slot.
         let (fw, fh) = self.frame;
-        let part = |j: &WindowJob| match j.only_disc {
-            true => j.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&j.rect)),
-            false => Some(j.rect),
-        };
-        let fits = |j: &WindowJob| part(j).is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1);
+        let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
+        for j in jobs {
+            let part = match j.only_disc {
+                true => j.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&j.rect)),
+                false => Some(j.rect),
+            };
+            match part.is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1) {
+                true => small.push((j, part)),
+                false => large.push(j),
+            }
+        }
         // Large windows' cameras (the frame itself) and arms, for their own draws.
-        for job in jobs.iter().filter(|j| !fits(j)) {
+        for job in &large {
             let u = job.spec.uniforms(self.frame, (0, 0))?;
             gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
             let arm = job.spec.arm_shapes();
@@ -327,7 +333,6 @@ impl WindowBatch {
         }
         // Large windows: each through the frame texture, to its part of the large read-back.
         let frame_pitch = padded_row_bytes(self.frame.0) as u64;
-        let large: Vec<&WindowJob> = jobs.iter().filter(|j| !fits(j)).collect();
         let large_bytes = large.iter().map(|j| frame_pitch * j.rect.h as u64).sum::<u64>();
         if large_bytes > self.large_readback.as_ref().map_or(0, |b| b.size()) {
             self.large_readback = Some(gpu.device.create_buffer(&wgpu::BufferDescriptor {
@@ -385,11 +390,10 @@ impl WindowBatch {
         // window's shapes, each over its rectangle within the part, in one instanced draw (a
         // window's in painter's order; windows do not overlap); each part copied to the
         // read-back.
-        let small: Vec<&WindowJob> = jobs.iter().filter(|j| fits(j)).collect();
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
-        for job in &small {
-            let Some(w) = part(job) else {
+        for &(job, part) in &small {
+            let Some(w) = part else {
                 self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
                 continue;
             };
@@ -401,7 +405,7 @@ impl WindowBatch {
                 origin: wgpu::Origin3d { x: px, y: py, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..**job }), at, extent(w));
+            enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..*job }), at, extent(w));
             let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
             let u = job.spec.uniforms(atlas_size, offset)?;
             // In painter's order: instances are drawn in the order given.
