@@ -226,7 +226,7 @@ impl FrameSpec {
     /// within ρ of a segment's end e projects within ρ·|row i of K_p| of K_p e + y₀ along image
     /// axis i, so each end is grown by that (the capsule's box is its two ends' boxes), and
     /// one more pixel for rounding.
-    pub(crate) fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+    fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
         let kp = self.projection.kp;
         let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
         let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
