@@ -27,7 +27,8 @@ fn ideal_loop(c: &mut Criterion) {
 /// Renderer figures (skipped with a line on stderr when there is no GPU adapter).
 fn render(c: &mut Criterion) {
     use smc_servo::gpu::{BackendChoice, Gpu};
-    use smc_servo::render::{FrameSpec, Renderer};
+    use smc_servo::render::Renderer;
+    use smc_servo::scene::FrameSpec;
     let Ok(gpu) = Gpu::open(BackendChoice::resolve(None).unwrap_or(BackendChoice::Auto)) else {
         eprintln!("render benchmarks skipped: no GPU adapter");
         return;

@@ -46,7 +46,7 @@ fn main() -> Result<(), smc_servo::Error> {
         m(-1.0, 0.0, 0.0, -1.0),
         m(0.0, -1.0, -1.0, 0.0),
     ])
-    .map_err(smc_servo::Error::Input)?;
+    .map_err(smc_servo::Error::input)?;
     let reference =
         ReferenceModel::new(DVector::from_element(2, 1.0), ReferenceSignal::Sine { amplitude: 0.5, omega: 0.8 });
     let mut controller = SmcMonitor::new(

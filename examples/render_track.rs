@@ -5,8 +5,9 @@
 //! `apt-get install mesa-vulkan-drivers`)
 
 use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::render::{FrameSpec, Renderer};
+use smc_servo::render::Renderer;
 use smc_servo::scenario;
+use smc_servo::scene::FrameSpec;
 use smc_servo::tracker::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), smc_servo::Error> {

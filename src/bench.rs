@@ -7,8 +7,9 @@ use serde_json::{Map, Value, json};
 
 use crate::Error;
 use crate::gpu::Gpu;
-use crate::render::{FrameSpec, Renderer};
+use crate::render::Renderer;
 use crate::scenario::Scenario;
+use crate::scene::FrameSpec;
 use crate::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
 
 /// Median wall time of `f` in µs over `iters` runs, after `iters / 10 + 1` warm-up runs.
@@ -148,7 +149,7 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     let noise_window = median_us(iters, || {
         for _ in 0..10 {
             let mut w = win0.clone();
-            crate::render::add_noise(&mut w, (rect.x, rect.y), &noisy_spec);
+            crate::noise::add_noise(&mut w, (rect.x, rect.y), &noisy_spec);
             std::hint::black_box(w);
         }
         Ok(())
@@ -174,8 +175,9 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
 /// tracked and controlled: what `run` does),
 /// `loop_ideal_fps` (ideal measurement). Frames per wall-clock second.
 pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String, Value>, Error> {
-    use crate::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor};
-    use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
+    use crate::runner::{self, Assembled, MeasurementKind, Wants};
+    use crate::sensor::FullFrames;
+    use crate::sim::{self, FrameRecord};
     let tmp = std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()));
     let once = |mode: u8| -> Result<f64, Error> {
         let mut sc = sc.clone();
@@ -185,30 +187,24 @@ pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String,
         }
         let timing = sc.timing();
         let frames = timing.frames() as f64;
-        let model = sc.model()?;
-        let mut c = model.controller;
-        let slot: FrameSlot = Default::default();
-        let mut sensor: Box<dyn Sensor> = match mode {
-            0 => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
-            _ => {
-                let full = if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never };
-                Box::new(
-                    RenderedSensor::new(gpu, RenderedConfig::from_scenario(&sc, gpu, full))?
-                        .with_frame_slot(slot.clone())
-                        .with_look_ahead(mode == 3)?,
-                )
-            }
+        let kind = if mode == 0 { MeasurementKind::Ideal } else { MeasurementKind::Rendered };
+        let wants = Wants {
+            frames: if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never },
+            look_ahead: mode == 3,
+            ..Wants::default()
         };
+        let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), wants)?;
+        let mut c = model.controller;
         let dumper = if mode == 2 { Some(crate::output::FrameDumper::new(&tmp)?) } else { None };
         let start = Instant::now();
-        let mut obs = |_: &FrameRecord| -> Result<(), Error> {
+        let mut obs = |_: &FrameRecord| -> Result<(), smc_control::Error> {
             let frame = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
             match (&dumper, frame) {
-                (Some(d), Some(f)) => d.push(f),
+                (Some(d), Some(f)) => Ok(d.push(f)?),
                 _ => Ok(()),
             }
         };
-        sim::run(&timing, model.plant.as_plant(), &mut c, sensor.as_mut(), &mut obs, None)?;
+        sim::run(&timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None)?;
         if let Some(d) = dumper {
             d.finish()?;
         }

@@ -2,7 +2,11 @@
 
 use std::path::PathBuf;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
+
+use smc_servo::gpu::BackendChoice;
+use smc_servo::runner::MeasurementKind;
+use smc_servo::scenario::TrackerPathChoice;
 
 use smc_servo::commands::{number, pair};
 use smc_servo::sweep::Shard;
@@ -32,9 +36,9 @@ pub enum Command {
         /// Fewer repetitions (for a quick look).
         #[arg(long)]
         quick: bool,
-        /// GPU backend: vulkan, gl or auto.
-        #[arg(long)]
-        backend: Option<String>,
+        /// GPU backend (default: $SMC_SERVO_BACKEND, else auto).
+        #[arg(long, value_enum)]
+        backend: Option<Backend>,
     },
     /// Redraw the plots of a run folder from its log.csv.
     Plot {
@@ -74,14 +78,14 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// How y is measured: rendered (the visual servo's default) or ideal (exact output + noise).
-    #[arg(long)]
-    pub measurement: Option<String>,
-    /// GPU backend for rendered measurement: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
-    #[arg(long)]
-    pub backend: Option<String>,
-    /// Tracker path: cpu, gpu or auto (default: the scenario's tracker.path).
-    #[arg(long)]
-    pub tracker: Option<String>,
+    #[arg(long, value_enum)]
+    pub measurement: Option<Measurement>,
+    /// GPU backend for rendered measurement (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Tracker path (default: the scenario's tracker.path).
+    #[arg(long, value_enum)]
+    pub tracker: Option<TrackerPath>,
     /// Write every camera frame to frames/NNNNNN.png (rendered measurement).
     #[arg(long)]
     pub dump_frames: bool,
@@ -96,7 +100,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Override the scenario's duration, s.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = number)]
     pub duration: Option<f64>,
     /// Override a scenario key, e.g. --set controller.c=3 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -139,9 +143,9 @@ pub struct RenderArgs {
     /// Frame index (selects the noise pattern).
     #[arg(long, default_value_t = 0)]
     pub frame: u64,
-    /// GPU backend: vulkan, gl or auto (default: $SMC_SERVO_BACKEND, else auto).
-    #[arg(long)]
-    pub backend: Option<String>,
+    /// GPU backend (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
     /// Output PNG; the sidecar goes beside it with the extension .json.
     #[arg(long)]
     pub out: PathBuf,
@@ -167,9 +171,9 @@ pub struct SweepArgs {
     /// Run only shard I of N (every N-th run from the I-th) into a partial folder.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<Shard>,
-    /// GPU backend for rendered sweeps: vulkan, gl or auto.
-    #[arg(long)]
-    pub backend: Option<String>,
+    /// GPU backend for rendered sweeps (default: $SMC_SERVO_BACKEND, else auto).
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
     /// Rendered sweeps: runs stepped in lock step, their tracking windows rendered in one GPU
     /// submission a frame (1 to 256; default 64; 1: each run on its own). Results do not depend on it.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
@@ -190,4 +194,66 @@ pub enum SweepAction {
         #[arg(long)]
         force: bool,
     },
+}
+
+/// `--backend`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Backend {
+    /// The best adapter of any backend (hardware before software, Vulkan before GL).
+    Auto,
+    /// Vulkan only (lavapipe on CPU-only machines).
+    #[value(alias = "vk")]
+    Vulkan,
+    /// OpenGL through EGL only (llvmpipe on CPU-only machines).
+    #[value(alias = "gles", alias = "opengl")]
+    Gl,
+}
+
+impl From<Backend> for BackendChoice {
+    fn from(b: Backend) -> Self {
+        match b {
+            Backend::Auto => BackendChoice::Auto,
+            Backend::Vulkan => BackendChoice::Vulkan,
+            Backend::Gl => BackendChoice::Gl,
+        }
+    }
+}
+
+/// `--measurement`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Measurement {
+    /// Render each frame and track the disc in it (visual servo only).
+    Rendered,
+    /// The exact output plus Gaussian noise.
+    Ideal,
+}
+
+impl From<Measurement> for MeasurementKind {
+    fn from(m: Measurement) -> Self {
+        match m {
+            Measurement::Rendered => MeasurementKind::Rendered,
+            Measurement::Ideal => MeasurementKind::Ideal,
+        }
+    }
+}
+
+/// `--tracker`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum TrackerPath {
+    /// Read the window back and sum on the CPU.
+    Cpu,
+    /// Compute shader on the frame texture.
+    Gpu,
+    /// The faster for the adapter (the CPU path on software adapters).
+    Auto,
+}
+
+impl From<TrackerPath> for TrackerPathChoice {
+    fn from(t: TrackerPath) -> Self {
+        match t {
+            TrackerPath::Cpu => TrackerPathChoice::Cpu,
+            TrackerPath::Gpu => TrackerPathChoice::Gpu,
+            TrackerPath::Auto => TrackerPathChoice::Auto,
+        }
+    }
 }

@@ -2,86 +2,30 @@
 //! bindings) call in-process: run a scenario into a folder ([`run`]), track image files
 //! ([`track_files`]), render one frame with its ground-truth sidecar ([`render_frame`]), redraw
 //! a run's plots ([`plot_dir`]). Each checks everything the user gave before it touches the GPU
-//! or writes a file, so a bad input is one [`Error::Input`] and nothing half-written. The
+//! or writes a file, so a bad input is one [`Error::Input`](crate::Error::Input) and nothing half-written. The
 //! terminal (progress bar, Ctrl-C, printing) stays in `main.rs`: these report progress through
 //! a callback and stop when a flag is set.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use nalgebra::Vector2;
 use serde_json::json;
 
 use crate::Error;
-use crate::faults::{Fault, FaultStats};
+use crate::error::Param;
+use crate::faults::FaultStats;
 use crate::gpu::{BackendChoice, Gpu};
-use crate::output::{self, Animation, FrameDumper, LogWriter, RunLabel, Summary};
-use crate::render::{FrameSpec, Renderer};
-use crate::scenario::{PlantModel, Scenario};
-use crate::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor};
-use crate::sim::{self, FrameRecord, IdealSensor, Observer, Sensor};
-use crate::tracker::{Tracker, TrackerConfig};
-
-/// How y is measured.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MeasurementKind {
-    /// Render each frame and track the disc in it (visual servo only).
-    Rendered,
-    /// The exact output plus Gaussian noise.
-    Ideal,
-}
-
-impl MeasurementKind {
-    /// The `--measurement` flag for this scenario: `rendered` by default for the visual servo,
-    /// `ideal` for other plants (which have no camera).
-    pub fn resolve(flag: Option<&str>, sc: &Scenario) -> Result<Self, Error> {
-        let camera = sc.plant.kind() == "visual-servo";
-        match flag {
-            None if camera => Ok(MeasurementKind::Rendered),
-            None | Some("ideal") => Ok(MeasurementKind::Ideal),
-            Some("rendered") if camera => Ok(MeasurementKind::Rendered),
-            Some("rendered") => Err(Error::Input(format!(
-                "--measurement rendered: the {} plant has no camera; use --measurement ideal",
-                sc.plant.kind()
-            ))),
-            Some(m) => Err(Error::Input(format!("--measurement {m}: expected rendered or ideal"))),
-        }
-    }
-
-    /// As written in `summary.json`.
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            MeasurementKind::Rendered => "rendered",
-            MeasurementKind::Ideal => "ideal",
-        }
-    }
-}
-
-/// The scenario overrides that `run`'s own flags stand for (`--seed`, `--duration`,
-/// `--tracker`), after the user's `--set`s, checked.
-pub fn run_overrides(
-    set: &[String],
-    seed: Option<u64>,
-    duration: Option<f64>,
-    tracker: Option<&str>,
-) -> Result<Vec<String>, Error> {
-    let mut overrides = set.to_vec();
-    overrides.extend(seed.map(|s| format!("seed={s}")));
-    if let Some(d) = duration {
-        if !d.is_finite() || d <= 0.0 {
-            return Err(Error::Input(format!("--duration: must be a positive number of seconds (got {d})")));
-        }
-        overrides.push(format!("duration={d:?}"));
-    }
-    if let Some(t) = tracker {
-        t.parse::<crate::scenario::TrackerPathChoice>().map_err(|m| Error::Input(format!("--tracker {t}: {m}")))?;
-        overrides.push(format!("tracker.path=\"{t}\""));
-    }
-    Ok(overrides)
-}
+use crate::output::{self, Animation, FrameDumper, LogWriter, LookAheadCounts, RunLabel, Summary, TrackingError};
+use crate::render::Renderer;
+use crate::runner::{self, Assembled, MeasurementKind, Wants};
+use crate::scenario::Scenario;
+use crate::scene::FrameSpec;
+use crate::sensor::{FrameSlot, FullFrames};
+use crate::sim::{self, FrameRecord, Observer, Sensor};
+use crate::tracker::{SequenceTracker, Tracked, TrackerConfig};
 
 /// One run: what to run and where its files go.
 #[derive(Debug, Clone)]
@@ -108,7 +52,7 @@ pub struct RunRequest {
 impl RunRequest {
     /// The scenario with its default measurement, into a new folder under `runs/`.
     pub fn new(scenario: Scenario) -> Result<Self, Error> {
-        let measurement = MeasurementKind::resolve(None, &scenario)?;
+        let measurement = MeasurementKind::default_for(&scenario);
         Ok(RunRequest {
             scenario,
             measurement,
@@ -153,54 +97,25 @@ pub fn run(
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<RunOutcome, Error> {
     let sc = &req.scenario;
-    let model = sc.model()?;
-    let rendered = req.measurement == MeasurementKind::Rendered;
-    if rendered && !matches!(model.plant, PlantModel::VisualServo(_)) {
-        return Err(Error::Input(format!("--measurement rendered: the {} plant has no camera", sc.plant.kind())));
-    }
-    if !rendered && (req.dump_frames || req.animation) {
-        return Err(Error::Input(
-            "--dump-frames and --animation need --measurement rendered (ideal has no images)".into(),
-        ));
-    }
-    if !rendered && sc.faults.iter().any(Fault::needs_frames) {
-        return Err(Error::Input("faults act on the camera's frames: they need --measurement rendered".into()));
-    }
-    let existed = req.out.as_ref().is_some_and(|d| d.exists());
-    let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
-    let gpu = match rendered.then(|| Gpu::open(req.backend)).transpose() {
-        Ok(g) => g,
-        Err(e) => {
-            // No adapter: leave nothing behind (the folder is still empty).
-            if !existed {
-                let _ = std::fs::remove_dir(&dir);
-            }
-            return Err(e);
-        }
-    };
-    let timing = model.timing;
+    let timing = sc.timing();
     // The animation shows about 10 frames per simulated second.
     let anim_every = ((timing.fps / 10.0).round() as u64).max(1);
-    let slot: FrameSlot = Arc::new(Mutex::new(None));
-    let mut extra = serde_json::Map::new();
-    let (mut rendered, mut ideal) = match &gpu {
-        Some(gpu) => {
-            let full = match (req.dump_frames, req.animation) {
-                (true, _) => FullFrames::Every(1),
-                (false, true) => FullFrames::Every(anim_every),
-                (false, false) => FullFrames::Never,
-            };
-            let s = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, full))?;
-            extra.extend(s.report());
-            (Some(s.with_frame_slot(slot.clone()).with_look_ahead(req.look_ahead)?), None)
-        }
-        None => (None, Some(IdealSensor::new(model.measurement_sigma, model.seed))),
+    let wants = Wants {
+        frames: match (req.dump_frames, req.animation) {
+            (true, _) => FullFrames::Every(1),
+            (false, true) => FullFrames::Every(anim_every),
+            (false, false) => FullFrames::Never,
+        },
+        frames_by: if req.dump_frames { Param::DumpFrames } else { Param::Animation },
+        windows: false,
+        look_ahead: req.look_ahead,
     };
-    let sensor: &mut dyn Sensor = match (&mut rendered, &mut ideal) {
-        (Some(r), _) => r,
-        (None, Some(i)) => i,
-        (None, None) => return Err(Error::Runtime("no sensor".into())),
-    };
+    runner::check(sc, req.measurement, &wants)?;
+    let existed = req.out.as_ref().is_some_and(|d| d.exists());
+    let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
+    let gpu = runner::open_gpu_for_folder(req.measurement, req.backend, &dir, !existed)?;
+    let Assembled { model, mut sensor, frames: slot, report, .. } =
+        runner::assemble(sc, req.measurement, gpu.as_ref(), wants)?;
     let size = [sc.camera.width, sc.camera.height];
     let mut obs = RunObserver {
         log: LogWriter::create(&dir.join("log.csv"))?,
@@ -222,44 +137,35 @@ pub fn run(
     };
     let mut controller = model.controller;
     let started = Instant::now();
-    let sensor_name = sensor.name().to_string();
-    let result = sim::run(&timing, model.plant.as_plant(), &mut controller, sensor, &mut obs, stop);
+    let result = sim::run(&timing, model.plant.as_plant(), &mut controller, &mut sensor, &mut obs, stop);
     // Finish the writers whatever happened, so files are whole.
     let dumped = obs.dumper.take().map(|d| d.finish()).transpose();
     let anim_frames = obs.animation.take().map(|(a, _)| a.finish()).transpose();
     let res = result?;
     let wall = started.elapsed().as_secs_f64();
-    match &model.plant {
-        PlantModel::VisualServo(_) => {
-            let (sq, max, n) = obs.tracking;
-            let rms = (sq / n.max(1) as f64).sqrt();
-            extra.insert("tracking_error_px".into(), json!({ "rms": rms, "max": max }));
-            extra.insert("frame_size".into(), json!(size));
-        }
-        PlantModel::NormalForm(_) => {
-            extra.insert("plant".into(), json!(sc.plant.kind()));
-        }
-    }
-    if let Some((hits, misses)) = rendered.as_ref().and_then(|r| r.look_ahead_counts()) {
-        // Frames whose render was started while the one before was tracked, and the others.
-        extra.insert("look_ahead".into(), json!({ "frames": hits, "missed": misses }));
-    }
-    if let Some(f) = &obs.faults {
-        extra.insert("faults".into(), f.report());
-    }
-    if let Some(d) = dumped? {
-        extra.insert("frames_dumped".into(), json!(d));
-    }
-    if let Some(a) = anim_frames? {
-        extra.insert("animation_frames".into(), json!(a));
-    }
     let label = RunLabel {
         scenario: sc.name.clone(),
         seed: sc.seed,
-        measurement: sensor_name,
+        measurement: sensor.name().to_string(),
         controller: controller.name().into(),
     };
-    let summary = Summary::from_run(label, &res, timing.period(), wall, extra);
+    let mut summary = Summary::from_run(label, &res, timing.period(), wall);
+    summary.rendered = report;
+    if sc.has_camera() {
+        let (sq, max, n) = obs.tracking;
+        summary.tracking_error_px = Some(TrackingError { rms: (sq / n.max(1) as f64).sqrt(), max });
+        summary.frame_size = Some(size);
+    } else {
+        summary.plant = Some(sc.plant.kind().to_string());
+    }
+    // Frames whose render was started while the one before was tracked, and the others.
+    summary.look_ahead = sensor
+        .rendered()
+        .and_then(|r| r.look_ahead_counts())
+        .map(|(frames, missed)| LookAheadCounts { frames, missed });
+    summary.faults = obs.faults.as_ref().map(FaultStats::report);
+    summary.frames_dumped = dumped?;
+    summary.animation_frames = anim_frames?;
     output::write_json_atomic(&dir.join("summary.json"), &summary)?;
     // A run stopped before its first frame has nothing to plot.
     if res.frames > 0 {
@@ -285,7 +191,7 @@ struct RunObserver<'a> {
 }
 
 impl Observer for RunObserver<'_> {
-    fn frame(&mut self, r: &FrameRecord) -> Result<(), Error> {
+    fn frame(&mut self, r: &FrameRecord) -> Result<(), smc_control::Error> {
         self.log.frame(r)?;
         self.switches += r.control.switch.is_some() as usize;
         if let Some(f) = &mut self.faults {
@@ -333,11 +239,11 @@ pub struct Plotted {
 pub fn plot_dir(dir: &Path) -> Result<Plotted, Error> {
     let log_path = dir.join("log.csv");
     if !log_path.is_file() {
-        return Err(Error::Input(format!("{}: no log.csv in this folder", dir.display())));
+        return Err(Error::input(format!("{}: no log.csv in this folder", dir.display())));
     }
     let log = crate::plot::read_log(&log_path)?;
     if log.series.t.is_empty() {
-        return Err(Error::Input(format!("{}: no complete row to plot", log_path.display())));
+        return Err(Error::input(format!("{}: no complete row to plot", log_path.display())));
     }
     let size = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
@@ -377,10 +283,16 @@ pub fn pair(text: &str) -> Result<(f64, f64), String> {
 pub fn one_line(text: &str) -> String {
     let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
     let first = lines.next().unwrap_or("error: bad command line");
-    match (first.ends_with(':'), lines.next()) {
+    let rest: Vec<&str> = lines.collect();
+    let mut line = match (first.ends_with(':'), rest.first()) {
         (true, Some(next)) => format!("{first} {next}"),
         _ => first.to_string(),
+    };
+    // A value enum's choices: `[possible values: auto, vulkan, gl]`.
+    if let Some(values) = rest.iter().find_map(|l| l.strip_prefix("[possible values: ")) {
+        line.push_str(&format!(": expected one of {}", values.trim_end_matches(']')));
     }
+    line
 }
 
 /// What `run` prints: the switch sequence and times, the residual, the rendering facts.
@@ -402,29 +314,28 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
         let holds = if r < 1.0 { "|e| < φ_m at every measured sample" } else { "|e| reached φ_m" };
         let _ = writeln!(out, "monitor: {holds} (largest |e|/φ_m {r:.4})");
     }
-    let unit = if s.extra.contains_key("plant") { "" } else { " px" };
+    let unit = s.unit();
     let _ = writeln!(
         out,
         "residual |e| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit}{}",
-        s.residual.rms_last_10s,
-        s.residual.max_last_10s,
+        s.residual.rms,
+        s.residual.max,
         if s.interrupted { "  (interrupted)" } else { "" }
     );
     let _ = writeln!(
         out,
         "true error |y_true − y_m| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit} ({} controller)",
-        s.true_error.rms_last_10s, s.true_error.max_last_10s, s.controller
+        s.true_error.rms, s.true_error.max, s.controller
     );
-    if let (Some(a), Some(p)) = (s.extra.get("adapter"), s.extra.get("tracker_path")) {
-        let t = &s.extra["tracking_error_px"];
+    if let (Some(r), Some(t)) = (&s.rendered, &s.tracking_error_px) {
         let _ = writeln!(
             out,
             "rendered on {} ({}), tracker {}: tracking error rms {:.3} px, max {:.3} px, {} lost frames, {:.0} fps",
-            a["name"].as_str().unwrap_or("?"),
-            a["backend"].as_str().unwrap_or("?"),
-            p.as_str().unwrap_or("?"),
-            t["rms"].as_f64().unwrap_or(0.0),
-            t["max"].as_f64().unwrap_or(0.0),
+            r.adapter.name,
+            r.adapter.backend,
+            r.tracker_path.as_str(),
+            t.rms,
+            t.max,
             s.lost_frames,
             s.fps
         );
@@ -435,19 +346,19 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
 
 /// Check that `path` can be written (its folder exists and accepts a file) without leaving
 /// anything behind.
-fn check_writable(flag: &str, path: &Path) -> Result<(), Error> {
+fn check_writable(param: Param, path: &Path) -> Result<(), Error> {
+    let at = |what: String| Error::param(param, Some(path.display().to_string()), what);
     let parent = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     if path.is_dir() {
-        return Err(Error::Input(format!("{flag} {}: is a folder", path.display())));
+        return Err(at("is a folder".into()));
     }
     if !parent.is_dir() {
-        return Err(Error::Input(format!("{flag} {}: folder {} does not exist", path.display(), parent.display())));
+        return Err(at(format!("folder {} does not exist", parent.display())));
     }
-    output::probe_writable(&parent)
-        .map_err(|why| Error::Input(format!("{flag} {}: cannot write there ({why})", path.display())))
+    output::probe_writable(&parent).map_err(|why| at(format!("cannot write there ({why})")))
 }
 
 /// One frame of a scenario's scene to render.
@@ -518,8 +429,8 @@ pub struct SceneFrame {
 
 impl SceneFrame {
     /// The frame at θ and ψ (defaults: θ(0), ψ(0)) with noise σ (default: the scenario's) for
-    /// `seed` (default: the scenario's) and `frame`. `flag` names an argument in messages
-    /// (`--theta` on the command line, `theta` in Python).
+    /// `seed` (default: the scenario's) and `frame`; an error names the parameter
+    /// ([`Param::Theta`], [`Param::Psi`], [`Param::Noise`]).
     pub fn new(
         sc: &Scenario,
         theta: Option<Vector2<f64>>,
@@ -527,18 +438,18 @@ impl SceneFrame {
         noise: Option<f64>,
         seed: Option<u64>,
         frame: u64,
-        flag: fn(&str) -> String,
     ) -> Result<Self, Error> {
         let theta = theta.unwrap_or(sc.theta0());
         let psi = psi.unwrap_or(sc.camera.psi.initial);
         let sigma = noise.unwrap_or(sc.noise.image_sigma);
-        for (name, v) in [("theta", theta[0]), ("theta", theta[1]), ("psi", psi), ("noise", sigma)] {
+        for (param, v) in [(Param::Theta, theta[0]), (Param::Theta, theta[1]), (Param::Psi, psi), (Param::Noise, sigma)]
+        {
             if !v.is_finite() {
-                return Err(Error::Input(format!("{}: must be finite (got {v})", flag(name))));
+                return Err(Error::param(param, None, format!("must be finite (got {v})")));
             }
         }
         if sigma < 0.0 {
-            return Err(Error::Input(format!("{}: σ must be ≥ 0 grey levels (got {sigma})", flag("noise"))));
+            return Err(Error::param(Param::Noise, None, format!("σ must be ≥ 0 grey levels (got {sigma})")));
         }
         let vs = sc.visual_servo();
         let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
@@ -575,12 +486,12 @@ impl SceneFrame {
 /// analytic centroid, the pose, noise and adapter).
 pub fn render_frame(req: &RenderRequest) -> Result<Rendered, Error> {
     let sc = &req.scenario;
-    let f = SceneFrame::new(sc, req.theta, req.psi, req.noise, req.seed, req.frame, |n| format!("--{n}"))?;
+    let f = SceneFrame::new(sc, req.theta, req.psi, req.noise, req.seed, req.frame)?;
     let out = &req.out;
     if out.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()) != Some("png".into()) {
-        return Err(Error::Input(format!("--out {}: must end in .png", out.display())));
+        return Err(Error::param(Param::Out, Some(out.display().to_string()), "must end in .png"));
     }
-    check_writable("--out", out)?;
+    check_writable(Param::Out, out)?;
     let cam = sc.camera();
     let gpu = Gpu::open(req.backend)?;
     let mut renderer = Renderer::new(&gpu, cam.size[0], cam.size[1])?;
@@ -604,6 +515,16 @@ pub fn render_frame(req: &RenderRequest) -> Result<Rendered, Error> {
     })
 }
 
+/// Check a sequence tracker's settings (the window's side, a finite start).
+pub fn check_sequence(cfg: &TrackerConfig, init: Option<(f64, f64)>) -> Result<(), Error> {
+    crate::tracker::check_window(cfg.window, None)
+        .map_err(|m| Error::param(Param::Window, Some(cfg.window.to_string()), m))?;
+    if let Some((x, y)) = init.filter(|(x, y)| !x.is_finite() || !y.is_finite()) {
+        return Err(Error::param(Param::Init, None, format!("must be finite (got {x}, {y})")));
+    }
+    Ok(())
+}
+
 /// Image files to track, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackRequest {
@@ -619,14 +540,11 @@ pub struct TrackRequest {
 /// `out`. A file that cannot be read gets an `error` row and a line through `warn`, and the
 /// others are still tracked; the result is then an input error naming how many failed.
 pub fn track_files(req: &TrackRequest, out: &mut dyn Write, warn: &mut dyn FnMut(&str)) -> Result<(), Error> {
-    crate::tracker::check_window(req.tracker.window, None).map_err(|m| Error::Input(format!("--window: {m}")))?;
-    if let Some((x, y)) = req.init.filter(|(x, y)| !x.is_finite() || !y.is_finite()) {
-        return Err(Error::Input(format!("--init: must be finite (got {x},{y})")));
-    }
+    check_sequence(&req.tracker, req.init)?;
     let mut csv = csv::Writer::from_writer(out);
     let csv_err = |e: csv::Error| Error::Runtime(format!("output: {e}"));
     csv.write_record(["file", "cx", "cy", "m00", "status"]).map_err(csv_err)?;
-    let mut tracker: Option<Tracker> = None;
+    let mut tracker = SequenceTracker::new(req.tracker, req.init);
     let mut failed = 0usize;
     for file in &req.files {
         let name = file.display().to_string();
@@ -634,8 +552,12 @@ pub fn track_files(req: &TrackRequest, out: &mut dyn Write, warn: &mut dyn FnMut
             .map_err(|e| crate::io_reason(&e))
             .and_then(|r| r.with_guessed_format().map_err(|e| crate::io_reason(&e)))
             .and_then(|r| r.decode().map_err(|e| e.to_string()));
-        let img = match decoded {
-            Ok(img) => img.to_rgba8(),
+        let tracked = match decoded {
+            Ok(img) => tracker.track(&img.to_rgba8()).map_err(|e| e.to_string()),
+            Err(why) => Err(why),
+        };
+        let Tracked { track, resized, size: (w, h) } = match tracked {
+            Ok(t) => t,
             Err(why) => {
                 warn(&format!("error: {name}: {why}"));
                 csv.write_record([name.as_str(), "", "", "", "error"]).map_err(csv_err)?;
@@ -643,29 +565,9 @@ pub fn track_files(req: &TrackRequest, out: &mut dyn Write, warn: &mut dyn FnMut
                 continue;
             }
         };
-        let (w, h) = img.dimensions();
-        if tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
-            if tracker.is_some() {
-                warn(&format!("note: {name}: {w}×{h} differs from the previous frame's size; searching it whole"));
-            }
-            match Tracker::new(req.tracker, w, h) {
-                Ok(mut t) => {
-                    if let (Some((x, y)), None) = (req.init, &tracker) {
-                        t.start_at(x, y);
-                    }
-                    tracker = Some(t);
-                }
-                Err(e) => {
-                    warn(&format!("error: {name}: {e}"));
-                    csv.write_record([name.as_str(), "", "", "", "error"]).map_err(csv_err)?;
-                    failed += 1;
-                    tracker = None;
-                    continue;
-                }
-            }
+        if resized {
+            warn(&format!("note: {name}: {w}×{h} differs from the previous frame's size; searching it whole"));
         }
-        let Some(t) = tracker.as_mut() else { continue };
-        let track = t.track_cpu(&img)?;
         let (cx, cy) = match track.centroid {
             Some((x, y)) => (format!("{x:.4}"), format!("{y:.4}")),
             None => (String::new(), String::new()),
@@ -675,7 +577,7 @@ pub fn track_files(req: &TrackRequest, out: &mut dyn Write, warn: &mut dyn FnMut
     }
     csv.flush().map_err(|e| Error::Runtime(format!("output: {e}")))?;
     if failed > 0 {
-        return Err(Error::Input(format!("{failed} of {} files could not be read", req.files.len())));
+        return Err(Error::input(format!("{failed} of {} files could not be read", req.files.len())));
     }
     Ok(())
 }

@@ -33,7 +33,6 @@
 
 use image::RgbaImage;
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
 
 use crate::sim::{FrameRecord, TrackStatus};
 
@@ -482,29 +481,50 @@ impl FaultStats {
         }
     }
 
-    /// The `faults` section of the summary: one object per fault, in the scenario's order.
-    pub fn report(&self) -> Value {
-        Value::Array(
-            self.faults
-                .iter()
-                .zip(&self.per)
-                .map(|(f, p)| {
-                    let (t0, t1) = f.span();
-                    json!({
-                        "kind": f.kind(),
-                        "t0": t0,
-                        "t1": t1.is_finite().then_some(t1),
-                        "frames": p.frames,
-                        "lost_frames": p.lost,
-                        "dropped_frames": p.dropped,
-                        "switches": p.switches,
-                        "recovery_frames": p.recovery,
-                        "peak_true_error_after_px": p.waiting.map(|_| p.peak_after),
-                    })
-                })
-                .collect(),
-        )
+    /// The `faults` section of the summary: one entry per fault, in the scenario's order.
+    pub fn report(&self) -> Vec<FaultReport> {
+        self.faults
+            .iter()
+            .zip(&self.per)
+            .map(|(f, p)| {
+                let (t0, t1) = f.span();
+                FaultReport {
+                    kind: f.kind(),
+                    t0,
+                    t1: t1.is_finite().then_some(t1),
+                    frames: p.frames,
+                    lost_frames: p.lost,
+                    dropped_frames: p.dropped,
+                    switches: p.switches,
+                    recovery_frames: p.recovery,
+                    peak_true_error_after_px: p.waiting.map(|_| p.peak_after),
+                }
+            })
+            .collect()
     }
+}
+
+/// One fault's figures in the summary.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FaultReport {
+    /// The fault's kind.
+    pub kind: &'static str,
+    /// When it starts, s.
+    pub t0: f64,
+    /// When it ends, s (None: never).
+    pub t1: Option<f64>,
+    /// Frames while it was active.
+    pub frames: u64,
+    /// Of those, frames without a measurement.
+    pub lost_frames: u64,
+    /// Of those, frames that never came.
+    pub dropped_frames: u64,
+    /// Switches while it was active.
+    pub switches: u64,
+    /// Frames from its end to the next measurement.
+    pub recovery_frames: Option<u64>,
+    /// The largest true error in the seconds after it, px.
+    pub peak_true_error_after_px: Option<f64>,
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 use std::str::FromStr;
 
 use crate::Error;
+use crate::error::Param;
 
 /// Environment variable that picks the backend when no `--backend` flag is given.
 pub const BACKEND_ENV: &str = "SMC_SERVO_BACKEND";
@@ -27,18 +28,20 @@ impl FromStr for BackendChoice {
             "auto" | "" => Ok(BackendChoice::Auto),
             "vulkan" | "vk" => Ok(BackendChoice::Vulkan),
             "gl" | "gles" | "opengl" => Ok(BackendChoice::Gl),
-            other => Err(Error::Input(format!("backend '{other}': expected vulkan, gl or auto"))),
+            other => Err(Error::param(Param::Backend, Some(other.into()), "expected vulkan, gl or auto")),
         }
     }
 }
 
 impl BackendChoice {
-    /// The flag's value if given, else `SMC_SERVO_BACKEND`, else `auto`.
-    pub fn resolve(flag: Option<&str>) -> Result<Self, Error> {
-        match flag {
-            Some(f) => f.parse().map_err(|e: Error| Error::Input(format!("--backend: {e}"))),
+    /// The choice if given, else `SMC_SERVO_BACKEND`, else `auto`.
+    pub fn resolve(choice: Option<BackendChoice>) -> Result<Self, Error> {
+        match choice {
+            Some(c) => Ok(c),
             None => match std::env::var(BACKEND_ENV) {
-                Ok(v) => v.parse().map_err(|e: Error| Error::Input(format!("{BACKEND_ENV}: {e}"))),
+                Ok(v) => v.parse().map_err(|_| {
+                    Error::file(format!("{BACKEND_ENV}={v}"), "expected vulkan, gl or auto (the environment variable)")
+                }),
                 Err(_) => Ok(BackendChoice::Auto),
             },
         }

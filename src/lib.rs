@@ -40,18 +40,23 @@
 //! [`control::Bounds`] for what (A2)–(A3) let the controller know,
 //! [`control::SmcMonitor::with_bounds`] and [`sim::run`]; see `examples/custom_plant.rs`.
 
-pub use smc_control::{Error, camera, control, integrate, kinematics, plant, rng, sim};
+pub use error::Error;
+pub use smc_control::{camera, control, integrate, kinematics, plant, rng, sim};
 
 pub mod bench;
 pub mod commands;
+pub mod error;
 pub mod faults;
 pub mod gpu;
 pub mod lockstep;
+pub mod noise;
 pub mod output;
 pub mod plot;
 pub mod rect;
 pub mod render;
+pub mod runner;
 pub mod scenario;
+pub mod scene;
 pub mod sensor;
 pub mod sweep;
 pub mod tracker;

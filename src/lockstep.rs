@@ -20,7 +20,8 @@ use crate::control::Controller;
 use crate::gpu::Gpu;
 use crate::plant::Plant;
 use crate::rect::Rect;
-use crate::render::{FrameSpec, WindowBatch, WindowJob};
+use crate::render::{WindowBatch, WindowJob};
+use crate::scene::FrameSpec;
 use crate::sensor::{FramePlan, Tracking};
 use crate::sim::{FrameRecord, Observer, RunResult, Sample, Stepper, Timing};
 
@@ -171,9 +172,11 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
                         }
                     }),
                 };
-                let done = measured.and_then(|m| match lane.observer.as_mut() {
-                    Some(o) => lane.stepper.complete(sample, m, o.as_mut()),
-                    None => lane.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(())),
+                let done = measured.and_then(|m| {
+                    Ok(match lane.observer.as_mut() {
+                        Some(o) => lane.stepper.complete(sample, m, o.as_mut()),
+                        None => lane.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(())),
+                    }?)
                 });
                 if let Err(e) = done {
                     lane.end(started, Some(e));
@@ -194,7 +197,7 @@ impl<'g> Batcher<'g> {
     /// Up to `slots` runs at a time on `gpu`.
     pub fn new(gpu: &'g Gpu, slots: usize) -> Result<Self, Error> {
         if slots == 0 {
-            return Err(Error::Input("batch: at least 1 run at a time".into()));
+            return Err(Error::input("batch: at least 1 run at a time"));
         }
         Ok(Batcher { gpu, atlases: None, slots })
     }

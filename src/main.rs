@@ -11,8 +11,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 mod cli;
 use cli::{Cli, Command, RunArgs, ScenarioAction, SweepAction, SweepArgs};
 
-use smc_servo::commands::{self, MeasurementKind, RenderRequest, RunRequest, TrackRequest};
+use smc_servo::commands::{self, RenderRequest, RunRequest, TrackRequest};
+use smc_servo::error::Flags;
 use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::runner::MeasurementKind;
+use smc_servo::scenario::RunSettings;
 use smc_servo::{Error, scenario, tracker::TrackerConfig};
 
 fn main() -> ExitCode {
@@ -38,10 +41,33 @@ fn main() -> ExitCode {
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::from(e.exit_code() as u8)
+            eprintln!("error: {}", e.render(&Flags));
+            // The user's to fix: 2; a failure while running: 1.
+            ExitCode::from(if e.is_input() { 2 } else { 1 })
         }
     }
+}
+
+/// The backend flag, else `$SMC_SERVO_BACKEND`, else auto.
+fn backend(flag: Option<cli::Backend>) -> Result<BackendChoice, Error> {
+    BackendChoice::resolve(flag.map(BackendChoice::from))
+}
+
+/// What a long command needs of the terminal: Mesa's thread pool set while this is the only
+/// thread, the Ctrl-C handler that sets the returned stop flag, and a progress bar (hidden
+/// when stderr is not a terminal).
+fn terminal(window_only: bool, len: u64, template: &str) -> (Arc<AtomicBool>, ProgressBar) {
+    if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {
+        // SAFETY: no other thread exists yet (the Ctrl-C handler's starts below).
+        unsafe { std::env::set_var("LP_NUM_THREADS", v) };
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    // Without a handler (one already set) Ctrl-C kills the process; the files stay valid.
+    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
+    let bar = ProgressBar::new(len);
+    bar.set_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()));
+    (stop, bar)
 }
 
 fn dispatch(cli: Cli) -> Result<(), Error> {
@@ -55,7 +81,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
                 noise: a.noise,
                 seed: a.seed,
                 frame: a.frame,
-                backend: BackendChoice::resolve(a.backend.as_deref())?,
+                backend: backend(a.backend)?,
                 out: a.out,
             };
             println!("{}", commands::render_frame(&req)?);
@@ -74,7 +100,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             Ok(())
         }
         Command::Bench { json, quick, backend } => {
-            let gpu = Gpu::open(BackendChoice::resolve(backend.as_deref())?)?;
+            let gpu = Gpu::open(self::backend(backend)?)?;
             let m = smc_servo::bench::all_figures(&gpu, quick)?;
             match json {
                 true => println!("{}", serde_json::Value::Object(m)),
@@ -95,32 +121,20 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
 }
 
 fn cmd_run(a: RunArgs) -> Result<(), Error> {
-    let overrides = commands::run_overrides(&a.set, a.seed, a.duration, a.tracker.as_deref())?;
-    let sc = scenario::load(&a.scenario, &overrides)?;
+    let settings = RunSettings { seed: a.seed, duration: a.duration, tracker: a.tracker.map(Into::into) };
+    let sc = scenario::load(&a.scenario, &a.set)?.with_run_settings(&settings)?;
     let req = RunRequest {
-        measurement: MeasurementKind::resolve(a.measurement.as_deref(), &sc)?,
+        measurement: a.measurement.map_or_else(|| MeasurementKind::default_for(&sc), Into::into),
         scenario: sc,
         out: a.out,
         force: a.force,
-        backend: BackendChoice::resolve(a.backend.as_deref())?,
+        backend: backend(a.backend)?,
         dump_frames: a.dump_frames,
         animation: a.animation,
         look_ahead: !a.no_look_ahead,
     };
     let window_only = req.measurement == MeasurementKind::Rendered && !req.dump_frames && !req.animation;
-    if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {
-        // SAFETY: no other thread exists yet (the Ctrl-C handler's starts below).
-        unsafe { std::env::set_var("LP_NUM_THREADS", v) };
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    // Without a handler (one already set) Ctrl-C kills the process; the log stays valid.
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
-    let bar = ProgressBar::new(req.scenario.timing().frames());
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let (stop, bar) = terminal(window_only, req.scenario.timing().frames(), "{bar:40} {pos}/{len} frames  {msg}");
     let out = commands::run(&req, Some(&stop), &mut |p| {
         bar.set_position(p.done);
         bar.set_message(format!("{:.0} fps, {} switches", p.fps, p.switches));
@@ -140,24 +154,14 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     let path = a.plan.unwrap_or_default();
     let origin = path.display().to_string();
     let text =
-        std::fs::read_to_string(&path).map_err(|e| Error::Input(format!("{origin}: {}", smc_servo::io_reason(&e))))?;
+        std::fs::read_to_string(&path).map_err(|e| Error::input(format!("{origin}: {}", smc_servo::io_reason(&e))))?;
     let plan = smc_servo::sweep::Plan::parse(&origin, &text)?;
     let jobs = a.jobs.filter(|j| *j > 0);
-    let backend = BackendChoice::resolve(a.backend.as_deref())?;
+    let backend = backend(a.backend)?;
     let batch = a.batch.map(usize::from);
     let req = smc_servo::sweep::SweepRequest { plan, out: a.out, force: a.force, jobs, shard: a.shard, backend, batch };
-    if let Some(v) = smc_servo::gpu::llvmpipe_threads(req.plan.measurement == MeasurementKind::Rendered) {
-        // SAFETY: no other thread exists yet (the Ctrl-C handler's and the pool start below).
-        unsafe { std::env::set_var("LP_NUM_THREADS", v) };
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
-    let bar = ProgressBar::new(req.plan.runs());
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs  {msg}  ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let rendered = req.plan.measurement == MeasurementKind::Rendered;
+    let (stop, bar) = terminal(rendered, req.plan.runs(), "{bar:40} {pos}/{len} runs  {msg}  ETA {eta}");
     let o = smc_servo::sweep::run(&req, Some(&stop), &mut |p| {
         bar.set_length(p.runs);
         bar.set_position(p.done);

@@ -9,20 +9,21 @@ use std::sync::{Arc, Mutex};
 
 use image::RgbaImage;
 use nalgebra::DVector;
-use serde_json::{Map, Value, json};
 
 use crate::Error;
 use crate::faults::{DiscImage, Fault};
 use crate::gpu::Gpu;
 use crate::kinematics::Arm;
 use crate::rect::Rect;
-use crate::render::{FrameSpec, Renderer, SceneLook, WholeFrame, WindowBatch, WindowJob};
+use crate::render::{Renderer, WindowBatch, WindowJob};
 use crate::scenario::TrackerPathChoice;
+use crate::scene::{FrameSpec, SceneLook, WholeFrame};
 use crate::sim::{Measurement, Sample, Sensor, TrackStatus};
 use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig, moments_cpu};
 
 /// Where the window's moments are computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum TrackerPath {
     /// Read the window back and sum on the CPU.
     Cpu,
@@ -145,7 +146,7 @@ pub struct Tracking {
     cfg: RenderedConfig,
     tracker: Tracker,
     look: SceneLook,
-    /// [`crate::render::noise_bound`] of the image noise.
+    /// [`crate::noise::noise_bound`] of the image noise.
     noise_bound: i32,
     /// The disc's image at the last frame painted on, and its time (the next frame's velocity,
     /// for the blur, comes from it; a frame painted twice — its window kept for an observer,
@@ -157,7 +158,7 @@ impl Tracking {
     /// A tracker for `cfg`.
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
-        let noise_bound = crate::render::noise_bound(cfg.noise_sigma);
+        let noise_bound = crate::noise::noise_bound(cfg.noise_sigma);
         Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, painted: None })
     }
 
@@ -169,7 +170,7 @@ impl Tracking {
     /// The frame to render for `sample`, noise included.
     pub fn spec(&self, sample: &Sample) -> Result<FrameSpec, Error> {
         let Some(view) = sample.truth.camera else {
-            return Err(Error::Input("rendered measurement needs a plant seen by a camera (the visual servo)".into()));
+            return Err(Error::input("rendered measurement needs a plant seen by a camera (the visual servo)"));
         };
         let mut spec = FrameSpec::new(&self.cfg.arm, view.theta, view.projection);
         spec.look = self.look;
@@ -214,7 +215,7 @@ impl Tracking {
 
     /// The measurement from the window of a [`FramePlan::Window`] rendered without noise:
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
-    /// redness weight ([`crate::render::add_noise_for_tracking`]), then the moments — exactly
+    /// redness weight ([`crate::noise::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
     pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
         let painted = self.paint_faults(spec, t, win, (rect.x, rect.y));
@@ -233,13 +234,13 @@ impl Tracking {
         let tau = self.tracker.config().threshold;
         if painted {
             // Painted pixels may weigh anywhere: the noise goes everywhere.
-            crate::render::add_noise(win, (rect.x, rect.y), spec);
+            crate::noise::add_noise(win, (rect.x, rect.y), spec);
             let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
             return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
         }
         // When only the disc can weigh, its pixels are looked for only where it can be.
         let only = self.disc_part(spec);
-        crate::render::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
+        crate::noise::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
         measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
     }
@@ -258,12 +259,12 @@ impl Tracking {
     /// the frame's noise added (the GPU pass's bytes), then tracked.
     pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
         self.paint_faults(spec, t, img, (0, 0));
-        crate::render::add_noise(img, (0, 0), spec);
+        crate::noise::add_noise(img, (0, 0), spec);
         self.full(img)
     }
 
     /// [`Tracking::clean_full`] for a frame nobody keeps: when only the disc weighs, the noise
-    /// only where it can change a weight ([`crate::render::add_noise_for_tracking`]), the
+    /// only where it can change a weight ([`crate::noise::add_noise_for_tracking`]), the
     /// measurement exactly that of the noisy frame; its other pixels need not be right.
     pub fn clean_full_for_tracking(
         &mut self,
@@ -273,7 +274,7 @@ impl Tracking {
     ) -> Result<Measurement, Error> {
         let Some(only) = self.disc_part(spec) else { return self.clean_full(spec, t, img) };
         let tau = self.tracker.config().threshold;
-        crate::render::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
+        crate::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
         self.full(img)
     }
 
@@ -420,7 +421,7 @@ impl<'g> RenderedSensor<'g> {
     /// GPU path reads no pixels back) and turns the look-ahead off.
     pub fn with_window_slot(mut self, slot: WindowSlot) -> Result<Self, Error> {
         if self.gpu_moments.is_some() {
-            return Err(Error::Input("the tracking window's pixels need tracker.path = \"cpu\"".into()));
+            return Err(Error::input("the tracking window's pixels need tracker.path = \"cpu\""));
         }
         self.windows = Some(slot);
         self.ahead = None;
@@ -433,7 +434,7 @@ impl<'g> RenderedSensor<'g> {
         let Some(slot) = self.windows.clone() else { return Ok(()) };
         let mut win = clean.clone();
         self.tracking.paint_faults(spec, t, &mut win, (rect.x, rect.y));
-        crate::render::add_noise(&mut win, (rect.x, rect.y), spec);
+        crate::noise::add_noise(&mut win, (rect.x, rect.y), spec);
         *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));
         Ok(())
     }
@@ -450,22 +451,40 @@ impl<'g> RenderedSensor<'g> {
     }
 
     /// Facts for the summary: adapter, tracker path and settings, image noise.
-    pub fn report(&self) -> Map<String, Value> {
-        report(self.gpu, &self.tracking.cfg)
+    pub fn report(&self) -> SensorReport {
+        SensorReport::new(self.gpu, &self.tracking.cfg)
     }
 }
 
-/// Facts for the summary: adapter, tracker path and settings, image noise, Mesa's threads.
-pub fn report(gpu: &Gpu, cfg: &RenderedConfig) -> Map<String, Value> {
-    let mut m = Map::new();
-    m.insert("adapter".into(), json!(gpu.report));
-    m.insert("tracker_path".into(), json!(cfg.path.as_str()));
-    m.insert("tracker_window".into(), json!(cfg.tracker.window));
-    m.insert("tracker_threshold".into(), json!(cfg.tracker.threshold));
-    m.insert("image_noise_sigma".into(), json!(cfg.noise_sigma));
-    // Mesa's thread-pool setting in force (set by `run`/`sweep` or by the user).
-    m.insert("lp_num_threads".into(), json!(std::env::var("LP_NUM_THREADS").ok()));
-    m
+/// What the summary says of a rendered sensor.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SensorReport {
+    /// The adapter in use.
+    pub adapter: crate::gpu::AdapterReport,
+    /// `cpu` or `gpu` moments.
+    pub tracker_path: TrackerPath,
+    /// The window's side, px.
+    pub tracker_window: u32,
+    /// The redness threshold τ, grey levels.
+    pub tracker_threshold: u8,
+    /// Image noise σ, grey levels.
+    pub image_noise_sigma: f64,
+    /// Mesa's thread-pool setting in force (set by `run`/`sweep` or by the user).
+    pub lp_num_threads: Option<String>,
+}
+
+impl SensorReport {
+    /// The facts of `cfg` on `gpu`.
+    pub fn new(gpu: &Gpu, cfg: &RenderedConfig) -> Self {
+        SensorReport {
+            adapter: gpu.report.clone(),
+            tracker_path: cfg.path,
+            tracker_window: cfg.tracker.window,
+            tracker_threshold: cfg.tracker.threshold,
+            image_noise_sigma: cfg.noise_sigma,
+            lp_num_threads: std::env::var("LP_NUM_THREADS").ok(),
+        }
+    }
 }
 
 impl Sensor for RenderedSensor<'_> {
@@ -473,16 +492,24 @@ impl Sensor for RenderedSensor<'_> {
         "rendered"
     }
 
-    fn measure(&mut self, sample: &Sample) -> Result<Measurement, Error> {
+    fn measure(&mut self, sample: &Sample) -> Result<Measurement, smc_control::Error> {
         let plan = self.tracking.plan(sample)?;
-        self.measure_planned(sample, plan)
+        Ok(self.measure_planned(sample, plan)?)
     }
 
     fn looks_ahead(&self) -> bool {
         self.ahead.is_some()
     }
 
-    fn measure_ahead(&mut self, sample: &Sample, next: Option<&Sample>) -> Result<Measurement, Error> {
+    fn measure_ahead(&mut self, sample: &Sample, next: Option<&Sample>) -> Result<Measurement, smc_control::Error> {
+        Ok(self.measure_with_look_ahead(sample, next)?)
+    }
+}
+
+impl RenderedSensor<'_> {
+    /// [`Sensor::measure_ahead`]: this frame from the look-ahead render when it holds it, the
+    /// next frame's render started before this one is waited for.
+    fn measure_with_look_ahead(&mut self, sample: &Sample, next: Option<&Sample>) -> Result<Measurement, Error> {
         let plan = self.tracking.plan(sample)?;
         let Some(a) = self.ahead.as_mut() else { return self.measure_planned(sample, plan) };
         // The look-ahead render is this frame's if it drew this very frame over a window that
@@ -522,9 +549,7 @@ impl Sensor for RenderedSensor<'_> {
             }
         }
     }
-}
 
-impl RenderedSensor<'_> {
     /// Measure `sample` as `plan` says, synchronously.
     fn measure_planned(&mut self, sample: &Sample, plan: FramePlan) -> Result<Measurement, Error> {
         match plan {
@@ -576,7 +601,7 @@ impl RenderedSensor<'_> {
                     let rect = Rect { x: at(cx, w), y: at(cy, h), w: n, h: n };
                     let mut win = image::imageops::crop_imm(&*frame.image, rect.x, rect.y, n, n).to_image();
                     if let Some(noise) = &frame.noise {
-                        crate::render::add_noise(&mut win, (rect.x, rect.y), noise);
+                        crate::noise::add_noise(&mut win, (rect.x, rect.y), noise);
                     }
                     if let Some(slot) = &self.windows {
                         *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));

@@ -18,14 +18,15 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::Error;
-use crate::commands::MeasurementKind;
+use crate::error::{At, Param};
 use crate::gpu::{BackendChoice, Gpu};
 use crate::lockstep::{Batcher, Lane};
 use crate::output;
+use crate::runner::{self, Assembled, MeasurementKind, Wants};
 use crate::scenario::Model;
 use crate::scenario::{Base, Scenario};
-use crate::sensor::{FullFrames, RenderedConfig, RenderedSensor, Tracking};
-use crate::sim::{self, FrameRecord, IdealSensor, Sensor};
+use crate::sensor::Tracking;
+use crate::sim::{self, FrameRecord};
 
 /// One axis: a scenario key and its values (TOML values, as `--set` takes them).
 #[derive(Debug, Clone, PartialEq)]
@@ -68,7 +69,26 @@ pub struct Plan {
 }
 
 fn bad(origin: &str, what: String) -> Error {
-    Error::Input(format!("{origin}: {what}"))
+    Error::input(format!("{origin}: {what}"))
+}
+
+/// A message's parameter names (`⟦measurement=ideal⟧`) as a plan writes them.
+fn plan_words(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let (Some(i), Some(j)) = (rest.find('⟦'), rest.find('⟧')) {
+        if j < i {
+            break;
+        }
+        out.push_str(&rest[..i]);
+        match rest[i + '⟦'.len_utf8()..j].split_once('=') {
+            Some((k, v)) => out.push_str(&format!("{k} = \"{v}\"")),
+            None => out.push_str(&rest[i + '⟦'.len_utf8()..j]),
+        }
+        rest = &rest[j + '⟧'.len_utf8()..];
+    }
+    out.push_str(rest);
+    out
 }
 
 impl Plan {
@@ -147,12 +167,41 @@ impl Plan {
         let plan = Plan { scenario, measurement, duration, seeds, success_px, set, axes };
         let base = Base::read(&plan.scenario)?;
         for i in 0..plan.runs() {
-            let sc =
-                base.with(&plan.overrides(i)).map_err(|e| bad(origin, format!("run {i} ({}): {e}", plan.label(i))))?;
-            MeasurementKind::resolve(Some(plan.measurement.as_str()), &sc)
-                .map_err(|e| bad(origin, format!("run {i}: {e}")))?;
+            let sc = base.with(&plan.overrides(i)).map_err(|e| plan.blame(origin, i, e))?;
+            runner::check(&sc, plan.measurement, &Wants::default()).map_err(|e| plan.blame(origin, i, e))?;
         }
         Ok(plan)
+    }
+
+    /// An error of run i's scenario as the plan's: at the axis or `set` entry whose key it
+    /// names (`axes."camera.psi.initial"`), at `measurement` when the measurement does not fit.
+    fn blame(&self, origin: &str, i: u64, e: Error) -> Error {
+        let context = format!("run {i} ({})", self.label(i));
+        let Some(input) = e.as_input() else { return bad(origin, format!("{context}: {e}")) };
+        // Scenario paths write list entries as `faults[0]`, overrides as `faults.0`.
+        let dotted = |k: &str| k.replace('[', ".").replace(']', "");
+        let named = match &input.at {
+            Some(At::Key { key, .. }) => Some(dotted(key)),
+            Some(At::Override(o)) => Some(o.split('=').next().unwrap_or(o).trim().to_string()),
+            _ => None,
+        };
+        let plan_key = named.and_then(|k| {
+            let hit = |p: &str| k == p || k.starts_with(&format!("{p}."));
+            let axis = self.axes.iter().find(|a| hit(&a.key)).map(|a| format!("axes.\"{}\"", a.key));
+            axis.or_else(|| self.set.iter().find(|(p, _)| hit(p)).map(|(p, _)| format!("set.\"{p}\"")))
+        });
+        let what = plan_words(&input.what);
+        match (&input.at, plan_key) {
+            (Some(At::Key { key, .. }), Some(pk)) => {
+                Error::at(At::PlanKey { origin: origin.into(), key: pk }, format!("{context}: key `{key}`: {what}"))
+            }
+            (_, Some(pk)) => Error::at(At::PlanKey { origin: origin.into(), key: pk }, format!("{context}: {what}")),
+            (Some(At::Param { param: Param::Measurement, .. }), None) => Error::at(
+                At::PlanKey { origin: origin.into(), key: "measurement".into() },
+                format!("{context}: {what}"),
+            ),
+            _ => bad(origin, format!("{context}: {e}")),
+        }
     }
 
     /// Number of runs: the product of the axes' lengths times the seeds.
@@ -412,18 +461,9 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
     let started = Instant::now();
     let result = (|| -> Result<Outcome, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
-        if gpu.is_none() && sc.faults.iter().any(crate::faults::Fault::needs_frames) {
-            return Err(Error::Input("faults act on the camera's frames: they need measurement = \"rendered\"".into()));
-        }
-        let model = sc.model()?;
-        let mut sensor: Box<dyn Sensor + '_> = match gpu {
-            Some(gpu) => {
-                Box::new(RenderedSensor::new(gpu, RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?)
-            }
-            None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
-        };
+        let Assembled { model, mut sensor, .. } = runner::assemble(&sc, plan.measurement, gpu, Wants::default())?;
         let mut c = model.controller;
-        let res = sim::run(&model.timing, &model.plant, &mut c, sensor.as_mut(), &mut |_: &FrameRecord| Ok(()), None)?;
+        let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)?;
         Ok(outcome(&sc, &res))
     })();
     row(plan, i, result, started.elapsed().as_secs_f64())
@@ -444,8 +484,8 @@ pub fn run_batched(
         .iter()
         .map(|&i| {
             let sc: Scenario = base.with(&plan.overrides(i))?;
-            let tracking = Tracking::new(RenderedConfig::from_scenario(&sc, gpu, FullFrames::Never))?;
-            Ok((sc.model()?, tracking, sc))
+            let (model, tracking) = runner::lane(&sc, gpu)?;
+            Ok((model, tracking, sc))
         })
         .collect();
     let mut lanes: Vec<Lane<'_, _>> = prepared
@@ -567,19 +607,7 @@ pub fn run(
     let base = Base::read(&plan.scenario)?;
     let existed = req.out.as_ref().is_some_and(|d| d.exists());
     let dir = output::prepare_dir(req.out.as_deref(), "sweep", req.force)?;
-    let gpu = match plan.measurement {
-        MeasurementKind::Rendered => match Gpu::open(req.backend) {
-            Ok(g) => Some(g),
-            Err(e) => {
-                // No adapter: leave nothing behind (the folder is still empty).
-                if !existed {
-                    let _ = std::fs::remove_dir(&dir);
-                }
-                return Err(e);
-            }
-        },
-        MeasurementKind::Ideal => None,
-    };
+    let gpu = runner::open_gpu_for_folder(plan.measurement, req.backend, &dir, !existed)?;
     let indices: Vec<u64> = match req.shard {
         Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
         None => (0..plan.runs()).collect(),
@@ -837,12 +865,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<u64, Error> {
     for d in dirs {
         let read = |name: &str| {
             std::fs::read_to_string(d.join(name))
-                .map_err(|e| Error::Input(format!("{}: {}", d.join(name).display(), crate::io_reason(&e))))
+                .map_err(|e| Error::input(format!("{}: {}", d.join(name).display(), crate::io_reason(&e))))
         };
         let p = read("plan.toml")?;
         match &plan_text {
             Some((first, from)) if *first != p => {
-                return Err(Error::Input(format!(
+                return Err(Error::input(format!(
                     "{}: a different plan from {} (merge only shards of one sweep)",
                     d.display(),
                     from.display()
@@ -856,17 +884,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<u64, Error> {
         header = lines.next().unwrap_or("").to_string();
         for l in lines {
             let i: u64 = l.split(',').next().and_then(|v| v.parse().ok()).ok_or_else(|| {
-                Error::Input(format!("{}: a row without a run index", d.join("results.csv").display()))
+                Error::input(format!("{}: a row without a run index", d.join("results.csv").display()))
             })?;
             if rows.insert(i, l.to_string()).is_some() {
-                return Err(Error::Input(format!("{}: run {i} is in more than one folder", d.display())));
+                return Err(Error::input(format!("{}: run {i} is in more than one folder", d.display())));
             }
         }
     }
-    let Some((plan_text, _)) = plan_text else { return Err(Error::Input("merge: no folders given".into())) };
+    let Some((plan_text, _)) = plan_text else { return Err(Error::input("merge: no folders given")) };
     let plan = Plan::parse("plan.toml", &plan_text)?;
     if let Some(missing) = (0..plan.runs()).find(|i| !rows.contains_key(i)) {
-        return Err(Error::Input(format!("merge: run {missing} of {} is in none of the folders", plan.runs())));
+        return Err(Error::input(format!("merge: run {missing} of {} is in none of the folders", plan.runs())));
     }
     let dir = output::prepare_dir(Some(out), "sweep", force)?;
     let mut groups = Groups::new(&plan);
@@ -892,7 +920,7 @@ fn parse_row(plan: &Plan, index: u64, line: &str) -> Result<RunRow, Error> {
         .records()
         .next()
         .and_then(|r| r.ok())
-        .ok_or_else(|| Error::Input(format!("results.csv: run {index}: not a CSV row")))?;
+        .ok_or_else(|| Error::input(format!("results.csv: run {index}: not a CSV row")))?;
     let a = plan.axes.len();
     let get = |k: usize| rec.get(k).unwrap_or("");
     let f = |k: usize| get(k).parse::<f64>().ok();

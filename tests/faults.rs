@@ -35,7 +35,7 @@ fn faults_parse_and_bad_keys_are_named() {
 #[test]
 fn faults_with_the_ideal_measurement_are_refused() {
     let mut req = RunRequest::new(scenario::builtin("faults").unwrap()).unwrap();
-    req.measurement = commands::MeasurementKind::Ideal;
+    req.measurement = smc_servo::runner::MeasurementKind::Ideal;
     let dir = common::fresh_dir("faults", "ideal");
     req.out = Some(dir.clone());
     let e = commands::run(&req, None, &mut |_| {}).unwrap_err().to_string();
@@ -257,7 +257,7 @@ fn latency_jitter_delays_commands_reproducibly() {
     let run = |o: &[&str]| {
         let sc = scenario::load("paper-fixed", &o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
         let mut req = RunRequest::new(sc).unwrap();
-        req.measurement = commands::MeasurementKind::Ideal;
+        req.measurement = smc_servo::runner::MeasurementKind::Ideal;
         let dir = common::fresh_dir("faults", &format!("jitter-{}", o.len()));
         req.out = Some(dir.clone());
         req.force = true;

@@ -11,9 +11,10 @@ mod common;
 
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::rect::Rect;
-use smc_servo::render::{FrameSpec, Renderer};
+use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
+use smc_servo::scene::FrameSpec;
 
 /// The adapters of both drivers; each one missing is reported as a skip of `test`.
 fn backends(test: &str) -> Vec<(BackendChoice, Gpu)> {
@@ -215,7 +216,7 @@ fn plate_edges_and_outside_are_drawn_where_in_view() {
         let plate = img.get_pixel(p[0] as u32, p[1] as u32);
         assert!(plate[0] > 150, "{backend:?}: inside the plate should be light, got {plate:?}");
         // Changing only the plate must not reuse the cached background.
-        s.look.plate = smc_servo::render::SceneLook::default().plate;
+        s.look.plate = smc_servo::scene::SceneLook::default().plate;
         let img2 = render_full(&gpu, &mut r, &s);
         assert!(img2.get_pixel(2, 2)[0] > 150, "{backend:?}: stale background");
     }
@@ -233,13 +234,13 @@ fn cpu_noise_equals_gpu_noise_byte_for_byte() {
             s.seed = 12;
             s.frame = frame;
             let noisy = render_full(&gpu, &mut r, &s);
-            smc_servo::render::add_noise(&mut clean, (0, 0), &s);
+            smc_servo::noise::add_noise(&mut clean, (0, 0), &s);
             let diff = clean.pixels().zip(noisy.pixels()).filter(|(a, b)| a != b).count();
             assert_eq!(diff, 0, "{backend:?} σ = {sigma}: {diff} pixels differ");
             // A window made noisy on its own equals the same window of the noisy frame.
             let rect = Rect { x: 300, y: 200, w: 100, h: 100 };
             let mut win = r.render_read(&gpu, &FrameSpec { noise_sigma: 0.0, ..s }, rect).unwrap();
-            smc_servo::render::add_noise(&mut win, (rect.x, rect.y), &s);
+            smc_servo::noise::add_noise(&mut win, (rect.x, rect.y), &s);
             assert!(win == image::imageops::crop_imm(&noisy, 300, 200, 100, 100).to_image(), "{backend:?}");
         }
     }

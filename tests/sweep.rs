@@ -104,7 +104,7 @@ seeds = 1
     .unwrap();
     let p = plan.to_str().unwrap();
     for backend in ["vulkan", "gl"] {
-        if smc_servo::gpu::Gpu::open(smc_servo::gpu::BackendChoice::resolve(Some(backend)).unwrap()).is_err() {
+        if smc_servo::gpu::Gpu::open(backend.parse::<smc_servo::gpu::BackendChoice>().unwrap()).is_err() {
             assert!(!common::in_ci(), "CI requires the {backend} adapter");
             common::report_skip("batched_rendered_sweep_equals_the_unbatched_one", &format!("no {backend} adapter"));
             continue;

@@ -7,9 +7,10 @@ mod common;
 
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::rect::Rect;
-use smc_servo::render::{FrameSpec, Renderer};
+use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
+use smc_servo::scene::FrameSpec;
 use smc_servo::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
 
 /// The adapters of both drivers; each one missing is reported as a skip of `test`.

@@ -2,12 +2,11 @@
 //! `smc-servo` library's own functions (the same validation, messages and results as the
 //! command line); this file only converts values and errors and releases the GIL.
 //!
-//! Errors: `Error::Input` (a bad scenario, key, value, shape) is `ValueError`, everything else
-//! `RuntimeError`; nothing a caller passes can panic the interpreter.
+//! Errors: `Error::Input` (a bad scenario, key, value, shape) is `ValueError`, in Python's words
+//! (`backend='metal'`, not `--backend`); everything else `RuntimeError`; nothing a caller passes
+//! can panic the interpreter.
 
-use std::cell::RefCell;
 use std::path::{Path, PathBuf};
-use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -20,43 +19,46 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use smc_servo::Error;
-use smc_servo::commands::{self, MeasurementKind, RunRequest, SceneFrame};
-use smc_servo::control::{ControlStep, Controller, ReferenceModel, Switch};
+use smc_servo::commands::{self, RunRequest, SceneFrame};
+use smc_servo::control::{Controller, Switch};
+use smc_servo::error::{Keywords, Param};
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::render::Renderer as FrameRenderer;
-use smc_servo::scenario::{self, PlantModel, Scenario};
-use smc_servo::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor, WindowSlot};
-use smc_servo::sim::{FrameRecord, IdealSensor, Measurement, Sensor, Stepper};
-use smc_servo::tracker::{Tracker, TrackerConfig};
+use smc_servo::runner::episode::{self, Action, Observation};
+use smc_servo::runner::{MeasurementKind, Wants};
+use smc_servo::scenario::{self, Scenario};
+use smc_servo::sensor::FullFrames;
+use smc_servo::tracker::{SequenceTracker, TrackerConfig};
 
 /// A switch as Python sees it: (t, k, from, to).
 type SwitchTuple = (f64, usize, usize, usize);
 /// What `track` returns: cx, cy, m00 and status per image.
-type Tracked = (Vec<f64>, Vec<f64>, Vec<u64>, Vec<String>);
+type TrackedColumns = (Vec<f64>, Vec<f64>, Vec<u64>, Vec<String>);
 /// A controller and the last measurement it was given.
 type HeldController = (Box<dyn Controller + Send>, Option<DVector<f64>>);
-/// An episode so far: residual rms, true-error rms (last 10 s), switches, lost frames.
-type EpisodeResult = (f64, f64, Vec<SwitchTuple>, u64);
 
+/// An error as Python's exception, its message in Python's words.
 fn py_err(e: Error) -> PyErr {
-    match e {
-        Error::Input(m) => PyValueError::new_err(m),
-        Error::Runtime(m) => PyRuntimeError::new_err(m),
+    match e.is_input() {
+        true => PyValueError::new_err(e.render(&Keywords)),
+        false => PyRuntimeError::new_err(e.render(&Keywords)),
     }
 }
 
 fn backend(name: &str) -> PyResult<BackendChoice> {
-    BackendChoice::resolve(Some(name)).map_err(|e| match e {
-        Error::Input(m) => PyValueError::new_err(m.replace("--backend", "backend")),
-        other => py_err(other),
-    })
+    name.parse().map_err(py_err)
 }
 
+/// The measurement named (None: the scenario's default).
 fn measurement(name: Option<&str>, sc: &Scenario) -> PyResult<MeasurementKind> {
-    MeasurementKind::resolve(name, sc).map_err(|e| match e {
-        Error::Input(m) => PyValueError::new_err(m.replace("--measurement", "measurement")),
-        other => py_err(other),
-    })
+    match name {
+        Some(n) => n.parse().map_err(py_err),
+        None => Ok(MeasurementKind::default_for(sc)),
+    }
+}
+
+fn switch_tuple(s: &Switch) -> SwitchTuple {
+    (s.t, s.k, s.from, s.to)
 }
 
 // ---- scenarios ----------------------------------------------------------------------------
@@ -313,7 +315,7 @@ impl PyRenderer {
         frame: u64,
     ) -> PyResult<SceneFrame> {
         let theta = theta.map(|(a, b)| Vector2::new(a, b));
-        SceneFrame::new(&self.scenario, theta, psi, noise, seed, frame, |n| n.to_string()).map_err(py_err)
+        SceneFrame::new(&self.scenario, theta, psi, noise, seed, frame).map_err(py_err)
     }
 }
 
@@ -324,7 +326,7 @@ impl PyRenderer {
     #[pyo3(signature = (scenario, backend="auto"))]
     fn new(scenario: &PyScenario, backend: &str) -> PyResult<Self> {
         let sc = scenario.inner.clone();
-        if !matches!(sc.plant, scenario::PlantSpec::VisualServo(_)) {
+        if !sc.has_camera() {
             return Err(PyValueError::new_err(format!("the {} plant has no camera", sc.plant.kind())));
         }
         let choice = self::backend(backend)?;
@@ -418,34 +420,18 @@ fn track(
     init: Option<(f64, f64)>,
     window: u32,
     threshold: Option<u8>,
-) -> PyResult<Tracked> {
-    smc_servo::tracker::check_window(window, None).map_err(|m| PyValueError::new_err(format!("window: {m}")))?;
-    if let Some((x, y)) = init.filter(|(x, y)| !x.is_finite() || !y.is_finite()) {
-        return Err(PyValueError::new_err(format!("init: must be finite (got {x}, {y})")));
-    }
+) -> PyResult<TrackedColumns> {
     let mut cfg = TrackerConfig { window, ..Default::default() };
     if let Some(t) = threshold {
         cfg.threshold = t;
     }
+    commands::check_sequence(&cfg, init).map_err(py_err)?;
     let frames: Vec<image::RgbaImage> = images.iter().enumerate().map(|(i, a)| rgba(a, i)).collect::<PyResult<_>>()?;
     py.detach(|| {
-        let mut tracker: Option<Tracker> = None;
+        let mut tracker = SequenceTracker::new(cfg, init);
         let mut out = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for (i, img) in frames.iter().enumerate() {
-            let (w, h) = img.dimensions();
-            if tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
-                let first = tracker.is_none();
-                let mut t = Tracker::new(cfg, w, h).map_err(|e| match e {
-                    Error::Input(m) => PyValueError::new_err(format!("images[{i}]: {m}")),
-                    other => py_err(other),
-                })?;
-                if let (Some((x, y)), true) = (init, first) {
-                    t.start_at(x, y);
-                }
-                tracker = Some(t);
-            }
-            let Some(t) = tracker.as_mut() else { continue };
-            let tr = t.track_cpu(img).map_err(py_err)?;
+            let tr = tracker.track(img).map_err(|e| py_err(e.context(format!("images[{i}]"))))?.track;
             let (cx, cy) = tr.centroid.unwrap_or((f64::NAN, f64::NAN));
             out.0.push(cx);
             out.1.push(cy);
@@ -500,7 +486,7 @@ impl PyController {
                 None => return Ok((vec![0.0; l], None)),
             },
         };
-        Ok((step.u.as_slice().to_vec(), step.switch.map(|s| (s.t, s.k, s.from, s.to))))
+        Ok((step.u.as_slice().to_vec(), step.switch.as_ref().map(switch_tuple)))
     }
 
     /// The controller's name ("smc", "smc-refined", ...).
@@ -512,76 +498,17 @@ impl PyController {
 
 // ---- the environment's loop ---------------------------------------------------------------
 
-/// What an agent's step gives the loop: its command, and a switch to record (a policy with a
-/// monitoring function reports its switches, which the paper's camera schedule can follow).
-struct Action {
-    u: DVector<f64>,
-    switch: Option<Switch>,
-}
-
-/// The agent as the loop's controller: it returns the agent's action; its reference model
-/// gives y_m and e for the log and the reward.
-struct Agent {
-    reference: ReferenceModel,
-    action: Rc<RefCell<Action>>,
-}
-
-impl Controller for Agent {
-    fn dim(&self) -> usize {
-        self.reference.dim()
-    }
-    fn name(&self) -> &str {
-        "agent"
-    }
-    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        self.reference.ensure_started(t, y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = y - &ym;
-        let a = self.action.borrow();
-        let mut s = ControlStep::plain(a.u.clone(), ym, e);
-        s.switch = a.switch;
-        if let Some(sw) = a.switch {
-            (s.q, s.k) = (sw.to, sw.k);
-        }
-        s
-    }
-    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        self.reference.ensure_started(t, last_y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
-        ControlStep::plain(self.action.borrow().u.clone(), ym, e)
-    }
-}
-
 enum Request {
     Reset { scenario: Box<Scenario>, rendered: bool, frames: bool, windows: bool },
-    Step { u: Vec<f64>, switch: Option<Switch> },
+    Step(Action),
     Close,
 }
 
-/// The loop's state after a reset or a step.
-#[derive(Clone, Default)]
-struct Observed {
-    t: f64,
-    frame: u64,
-    y: Option<[f64; 2]>,
-    ym: [f64; 2],
-    true_y: [f64; 2],
-    theta: [f64; 2],
-    psi: f64,
-    status: &'static str,
-    image: Option<Arc<image::RgbaImage>>,
-    /// The tracking window's pixels and its (x, y) in the frame.
-    window: Option<(image::RgbaImage, (u32, u32))>,
-    done: bool,
-    /// Of the episode so far: residual rms, true-error rms (last 10 s), switches, lost frames.
-    result: EpisodeResult,
-}
+type Reply = Result<Observation, Error>;
 
-type Reply = Result<Observed, Error>;
-
-/// The loop of one environment on its own thread: the plant, sensor and GPU live there, an
-/// episode at a time; `reset` and `step` are requests and replies over channels.
+/// The loop of one environment on its own thread: the GPU and the library's episode
+/// ([`episode::with_episode`]) live there, an episode at a time; `reset` and `step` are
+/// requests and replies over channels.
 #[pyclass(name = "Loop", module = "smc_servo._native")]
 struct PyLoop {
     tx: Option<mpsc::Sender<Request>>,
@@ -596,8 +523,8 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
     while let Some(req) = next.take() {
         match req {
             Request::Close => return,
-            Request::Step { .. } => {
-                let _ = tx.send(Err(Error::Input("step before reset".into())));
+            Request::Step(_) => {
+                let _ = tx.send(Err(Error::input("step before reset")));
                 next = rx.recv().ok();
             }
             Request::Reset { scenario, rendered, frames, windows } => {
@@ -611,138 +538,35 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
                         }
                     }
                 }
-                let g = if rendered { gpu.as_ref() } else { None };
-                next = episode(&scenario, g, frames, windows, &rx, &tx);
-            }
-        }
-    }
-}
-
-/// One episode: replies to the reset, then to each step, until the next reset or close (which
-/// it returns) or the channel closes.
-fn episode(
-    sc: &Scenario,
-    gpu: Option<&Gpu>,
-    frames: bool,
-    windows: bool,
-    rx: &mpsc::Receiver<Request>,
-    tx: &mpsc::Sender<Reply>,
-) -> Option<Request> {
-    let model = match sc.model() {
-        Ok(m) => m,
-        Err(e) => {
-            let _ = tx.send(Err(e));
-            return rx.recv().ok();
-        }
-    };
-    let slot: FrameSlot = Arc::new(Mutex::new(None));
-    let wslot: WindowSlot = Arc::new(Mutex::new(None));
-    let mut sensor: Box<dyn Sensor + '_> = match gpu {
-        Some(gpu) => {
-            let full = if frames { FullFrames::Every(1) } else { FullFrames::Never };
-            let made = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, full))
-                .map(|s| s.with_frame_slot(slot.clone()))
-                .and_then(|s| if windows { s.with_window_slot(wslot.clone()) } else { Ok(s) });
-            match made {
-                Ok(s) => Box::new(s),
-                Err(e) => {
-                    let _ = tx.send(Err(e));
-                    return rx.recv().ok();
-                }
-            }
-        }
-        None => Box::new(IdealSensor::new(model.measurement_sigma, model.seed)),
-    };
-    let l = sc.dim();
-    let action = Rc::new(RefCell::new(Action { u: DVector::zeros(l), switch: None }));
-    // The observation's y_m: the same model as the agent's, started at the same sample.
-    let mut ref_obs = sc.reference_model();
-    let mut agent = Agent { reference: sc.reference_model(), action: action.clone() };
-    let mut stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
-    let mut last_y: Option<[f64; 2]> = None;
-    let observe = |stepper: &Stepper<'_, '_, dyn smc_servo::plant::Plant, Agent>,
-                   sensor: &mut Box<dyn Sensor + '_>,
-                   ref_obs: &mut ReferenceModel,
-                   last_y: &mut Option<[f64; 2]>|
-     -> Result<(Observed, Option<(smc_servo::sim::Sample, Measurement)>), Error> {
-        let res = stepper.result();
-        let summary = (
-            res.residual().rms,
-            res.true_residual().rms,
-            res.switches.iter().map(|s| (s.t, s.k, s.from, s.to)).collect(),
-            res.lost_frames,
-        );
-        let Some(sample) = stepper.sample() else {
-            return Ok((Observed { done: true, result: summary, ..Default::default() }, None));
-        };
-        let m = sensor.measure(&sample)?;
-        let image = slot.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
-        let window = wslot.lock().ok().and_then(|mut s| s.take()).map(|(r, img)| (img, (r.x, r.y)));
-        let y = m.y.as_ref().map(|y| [y[0], y[1.min(y.len() - 1)]]);
-        if let Some(y) = &m.y {
-            ref_obs.ensure_started(sample.t, y);
-        }
-        let ym = if ref_obs.started() { ref_obs.advance_to(sample.t).clone() } else { DVector::zeros(l) };
-        let ym = [ym[0], ym[1.min(l - 1)]];
-        if y.is_some() {
-            *last_y = y;
-        }
-        let ty = &sample.truth.y;
-        let (theta, psi) = match &sample.truth.camera {
-            Some(c) => ([c.theta[0], c.theta[1]], c.psi),
-            None => ([0.0, 0.0], 0.0),
-        };
-        let obs = Observed {
-            t: sample.t,
-            frame: sample.frame,
-            y,
-            ym: if ref_obs.started() { ym } else { last_y.unwrap_or([0.0, 0.0]) },
-            true_y: [ty[0], ty[1.min(ty.len() - 1)]],
-            theta,
-            psi,
-            status: m.status.as_str(),
-            image,
-            window,
-            done: false,
-            result: summary,
-        };
-        Ok((obs, Some((sample, m))))
-    };
-    let mut pending = match observe(&stepper, &mut sensor, &mut ref_obs, &mut last_y) {
-        Ok((obs, p)) => {
-            let _ = tx.send(Ok(obs));
-            p
-        }
-        Err(e) => {
-            let _ = tx.send(Err(e));
-            None
-        }
-    };
-    loop {
-        let req = rx.recv().ok()?;
-        let Request::Step { u, switch } = req else { return Some(req) };
-        let Some((sample, m)) = pending.take() else {
-            let _ = tx.send(Err(Error::Input("the episode is over: reset first".into())));
-            continue;
-        };
-        if u.len() != l || u.iter().any(|v| !v.is_finite()) {
-            let _ = tx.send(Err(Error::Input(format!("action: expected {l} finite values, got {u:?}"))));
-            pending = Some((sample, m));
-            continue;
-        }
-        *action.borrow_mut() = Action { u: DVector::from_vec(u), switch };
-        let mut ignore = |_: &FrameRecord| Ok(());
-        if let Err(e) = stepper.complete(sample, m, &mut ignore) {
-            let _ = tx.send(Err(e));
-            continue;
-        }
-        match observe(&stepper, &mut sensor, &mut ref_obs, &mut last_y) {
-            Ok((obs, p)) => {
-                pending = p;
-                let _ = tx.send(Ok(obs));
-            }
-            Err(e) => {
-                let _ = tx.send(Err(e));
+                let kind = if rendered { MeasurementKind::Rendered } else { MeasurementKind::Ideal };
+                let wants = Wants {
+                    frames: if frames { FullFrames::Every(1) } else { FullFrames::Never },
+                    frames_by: Param::Frames,
+                    windows,
+                    look_ahead: false,
+                };
+                // Reply to the reset, then to each step, until the next reset or close.
+                next = episode::with_episode(&scenario, kind, gpu.as_ref(), wants, |ep| {
+                    let mut ep = match ep {
+                        Ok(ep) => {
+                            let _ = tx.send(Ok(ep.observation().clone()));
+                            Some(ep)
+                        }
+                        Err(e) => {
+                            let _ = tx.send(Err(e));
+                            None
+                        }
+                    };
+                    loop {
+                        let req = rx.recv().ok()?;
+                        let Request::Step(action) = req else { return Some(req) };
+                        let reply = match ep.as_mut() {
+                            Some(ep) => ep.step(action).cloned(),
+                            None => Err(Error::input("the episode is over: reset first")),
+                        };
+                        let _ = tx.send(reply);
+                    }
+                });
             }
         }
     }
@@ -758,23 +582,23 @@ impl PyLoop {
         let d = PyDict::new(py);
         d.set_item("t", o.t)?;
         d.set_item("frame", o.frame)?;
-        d.set_item("y", o.y.map(|y| y.to_vec()))?;
-        d.set_item("ym", o.ym.to_vec())?;
-        d.set_item("true_y", o.true_y.to_vec())?;
+        d.set_item("y", o.y)?;
+        d.set_item("ym", if o.done { vec![0.0; 2] } else { o.ym })?;
+        d.set_item("true_y", if o.done { vec![0.0; 2] } else { o.true_y })?;
         d.set_item("theta", o.theta.to_vec())?;
         d.set_item("psi", o.psi)?;
         d.set_item("status", o.status)?;
         d.set_item("done", o.done)?;
-        d.set_item("residual_rms", o.result.0)?;
-        d.set_item("true_rms", o.result.1)?;
-        d.set_item("switches", o.result.2)?;
-        d.set_item("lost_frames", o.result.3)?;
-        if let Some((img, (x, y))) = o.window {
+        d.set_item("residual_rms", o.so_far.residual_rms)?;
+        d.set_item("true_rms", o.so_far.true_rms)?;
+        d.set_item("switches", o.so_far.switches.iter().map(switch_tuple).collect::<Vec<_>>())?;
+        d.set_item("lost_frames", o.so_far.lost_frames)?;
+        if let Some((r, img)) = o.window {
             let (w, h) = img.dimensions();
             let arr = Array3::from_shape_vec((h as usize, w as usize, 4), img.into_raw())
                 .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
             d.set_item("window", arr.into_pyarray(py))?;
-            d.set_item("window_origin", (x, y))?;
+            d.set_item("window_origin", (r.x, r.y))?;
         }
         if let Some(img) = o.image {
             let (w, h) = img.dimensions();
@@ -816,15 +640,6 @@ impl PyLoop {
         windows: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let sc = scenario.inner.clone();
-        if rendered && !matches!(sc.plant, scenario::PlantSpec::VisualServo(_)) {
-            return Err(PyValueError::new_err(format!(
-                "rendered measurement: the {} plant has no camera",
-                sc.plant.kind()
-            )));
-        }
-        if !matches!(sc.model().map_err(py_err)?.plant, PlantModel::VisualServo(_)) {
-            return Err(PyValueError::new_err("the environment needs the visual servo plant"));
-        }
         self.ask(py, Request::Reset { scenario: Box::new(sc), rendered, frames, windows })
     }
 
@@ -838,7 +653,7 @@ impl PyLoop {
         switch: Option<(f64, usize, usize, usize)>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let switch = switch.map(|(t, k, from, to)| Switch { t, k, from, to });
-        self.ask(py, Request::Step { u, switch })
+        self.ask(py, Request::Step(Action { u, switch }))
     }
 
     /// Stop the loop's thread and release the GPU.

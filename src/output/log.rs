@@ -258,8 +258,8 @@ impl LogWriter {
 }
 
 impl Observer for LogWriter {
-    fn frame(&mut self, rec: &FrameRecord) -> Result<(), Error> {
-        self.row(&LogRow::from_record(rec))
+    fn frame(&mut self, rec: &FrameRecord) -> Result<(), smc_control::Error> {
+        Ok(self.row(&LogRow::from_record(rec))?)
     }
 }
 
@@ -282,18 +282,18 @@ pub fn read(path: &Path, mut each: impl FnMut(LogRow)) -> Result<ReadReport, Err
     let mut rdr = csv::ReaderBuilder::new()
         .flexible(true)
         .from_path(path)
-        .map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?;
-    let headers = rdr.headers().map_err(|e| Error::Input(format!("{show}: {}", csv_reason(&e))))?.clone();
+        .map_err(|e| Error::input(format!("{show}: {}", csv_reason(&e))))?;
+    let headers = rdr.headers().map_err(|e| Error::input(format!("{show}: {}", csv_reason(&e))))?.clone();
     let find = |name: &str| headers.iter().position(|h| h == name);
     let l = (1..).take_while(|i| find(&format!("y{i}")).is_some()).count();
     if l == 0 {
-        return Err(Error::Input(format!("{show}: no column `y1`")));
+        return Err(Error::input(format!("{show}: no column `y1`")));
     }
     let kind = if find("psi").is_some() { LogKind::VisualServo } else { LogKind::Plant(l) };
     // The kind's columns lead, in order; columns a later version adds after them are skipped.
     let want = kind.columns();
     if let Some((i, c)) = want.iter().enumerate().find(|(i, c)| headers.get(*i) != Some(c.as_str())) {
-        return Err(Error::Input(match find(c) {
+        return Err(Error::input(match find(c) {
             None => format!("{show}: no column `{c}`"),
             Some(at) => format!("{show}: column `{c}` is column {} (expected {})", at + 1, i + 1),
         }));

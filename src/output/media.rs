@@ -6,7 +6,7 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use crate::Error;
-use crate::render::WholeFrame;
+use crate::scene::WholeFrame;
 
 /// Writes `frames/NNNNNN.png` off the loop's thread: a bounded queue (so memory stays bounded
 /// when encoding is slower than the loop, which then waits) feeding one encoder thread per core.

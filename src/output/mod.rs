@@ -12,6 +12,8 @@ use serde::Serialize;
 
 use crate::Error;
 use crate::control::Switch;
+use crate::sensor::SensorReport;
+use crate::sim::Residual;
 
 pub use log::{LOG_HEADER, LogKind, LogRow, LogWriter};
 pub use media::{Animation, FrameDumper, write_png_fast};
@@ -30,25 +32,25 @@ pub fn prepare_dir(dir: Option<&Path>, scenario: &str, force: bool) -> Result<Pa
             (1..10_000)
                 .map(|i| base.join(format!("{safe}-{i:04}")))
                 .find(|p| !p.exists())
-                .ok_or_else(|| Error::Input("runs/: no free run folder name left".into()))?
+                .ok_or_else(|| Error::input("runs/: no free run folder name left"))?
         }
     };
     let show = dir.display();
     if dir.exists() {
         if !dir.is_dir() {
-            return Err(Error::Input(format!("output {show}: exists and is not a folder")));
+            return Err(Error::input(format!("output {show}: exists and is not a folder")));
         }
         let non_empty = fs::read_dir(&dir)
-            .map_err(|e| Error::Input(format!("output {show}: {}", crate::io_reason(&e))))?
+            .map_err(|e| Error::input(format!("output {show}: {}", crate::io_reason(&e))))?
             .next()
             .is_some();
         if non_empty && !force {
-            return Err(Error::Input(format!("output {show}: folder is not empty (use --force to overwrite)")));
+            return Err(Error::file(format!("output {show}"), "folder is not empty (use ⟦force⟧ to overwrite)"));
         }
     }
-    fs::create_dir_all(&dir).map_err(|e| Error::Input(format!("output {show}: {}", crate::io_reason(&e))))?;
+    fs::create_dir_all(&dir).map_err(|e| Error::input(format!("output {show}: {}", crate::io_reason(&e))))?;
     // Probe writability now, so a read-only folder is an input error and not a half-run.
-    probe_writable(&dir).map_err(|why| Error::Input(format!("output {show}: not writable: {why}")))?;
+    probe_writable(&dir).map_err(|why| Error::input(format!("output {show}: not writable: {why}")))?;
     Ok(dir)
 }
 
@@ -60,13 +62,22 @@ pub fn probe_writable(dir: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// Residual figures of |e| over the last 10 s, px.
-#[derive(Debug, Clone, Serialize)]
-pub struct Residual {
-    /// RMS of |e| over the last 10 s.
-    pub rms_last_10s: f64,
-    /// Largest |e| over the last 10 s.
-    pub max_last_10s: f64,
+/// The tracker's error against the true centroid over the measured frames, px.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TrackingError {
+    /// RMS of |y − y_true|.
+    pub rms: f64,
+    /// Largest |y − y_true|.
+    pub max: f64,
+}
+
+/// How often the look-ahead render was used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct LookAheadCounts {
+    /// Frames measured from a render started while the one before was tracked.
+    pub frames: u64,
+    /// Frames rendered anew (the look-ahead missed them).
+    pub missed: u64,
 }
 
 /// Contents of `summary.json`.
@@ -106,15 +117,42 @@ pub struct Summary {
     /// Frames that came without a centroid (the target lost).
     pub lost_frames: u64,
     /// Frames that never came (a `drop` fault).
-    #[serde(default)]
     pub dropped_frames: u64,
     /// The largest |e| / φ_m over the run's measured samples (< 1 where (16) holds; absent for
     /// a controller without a monitoring function).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_e_over_phi: Option<f64>,
-    /// Extra keys from later stages (adapter, tracker, …).
-    #[serde(flatten)]
-    pub extra: serde_json::Map<String, serde_json::Value>,
+    /// The rendered sensor: adapter, tracker path and settings, image noise.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub rendered: Option<SensorReport>,
+    /// The visual servo's camera frame (width, height), px.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_size: Option<[u32; 2]>,
+    /// The visual servo's tracking error against the true centroid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking_error_px: Option<TrackingError>,
+    /// A plant without a camera: its kind (its outputs have no unit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plant: Option<String>,
+    /// The look-ahead's use, when it was on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub look_ahead: Option<LookAheadCounts>,
+    /// Each fault's figures ([`crate::faults::FaultStats::report`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults: Option<Vec<crate::faults::FaultReport>>,
+    /// Frames written to `frames/`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frames_dumped: Option<u64>,
+    /// Frames in `animation.gif`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub animation_frames: Option<u64>,
+}
+
+impl Summary {
+    /// The unit of the error figures: px for the visual servo, none for a normal-form plant.
+    pub fn unit(&self) -> &'static str {
+        if self.frame_size.is_some() { " px" } else { "" }
+    }
 }
 
 /// A text file written one whole line at a time, flushed per line, so it is valid up to its
@@ -172,15 +210,8 @@ pub struct RunLabel {
 
 impl Summary {
     /// The summary of a finished (or interrupted) run: `period` is the frame period, `wall_s`
-    /// the loop's wall time, `extra` the stage-specific keys.
-    pub fn from_run(
-        label: RunLabel,
-        res: &crate::sim::RunResult,
-        period: f64,
-        wall_s: f64,
-        extra: serde_json::Map<String, serde_json::Value>,
-    ) -> Self {
-        let (r, tr) = (res.residual(), res.true_residual());
+    /// the loop's wall time; the stage-specific figures are `None` until set.
+    pub fn from_run(label: RunLabel, res: &crate::sim::RunResult, period: f64, wall_s: f64) -> Self {
         Summary {
             scenario: label.scenario,
             seed: label.seed,
@@ -192,15 +223,22 @@ impl Summary {
             fps: res.frames as f64 / wall_s.max(1e-9),
             switches: res.switches.clone(),
             final_q: res.final_q,
-            residual: Residual { rms_last_10s: r.rms, max_last_10s: r.max },
-            true_error: Residual { rms_last_10s: tr.rms, max_last_10s: tr.max },
+            residual: res.residual(),
+            true_error: res.true_residual(),
             interrupted: res.interrupted,
             saturated_frames: res.saturated_frames,
             damped_frames: res.damped_frames,
             lost_frames: res.lost_frames,
             dropped_frames: res.dropped_frames,
             max_e_over_phi: res.max_e_over_phi,
-            extra,
+            rendered: None,
+            frame_size: None,
+            tracking_error_px: None,
+            plant: None,
+            look_ahead: None,
+            faults: None,
+            frames_dumped: None,
+            animation_frames: None,
         }
     }
 }

@@ -17,12 +17,11 @@ use image::RgbaImage;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{
-    BackgroundKey, FrameSpec, MAX_SHAPES, Pipelines, Shape, Uniforms, background_pass, begin_pass, padded_row_bytes,
-};
+use super::{BackgroundKey, MAX_SHAPES, Pipelines, Uniforms, background_pass, begin_pass, padded_row_bytes};
 use crate::Error;
 use crate::gpu::Gpu;
 use crate::rect::Rect;
+use crate::scene::{FrameSpec, Shape};
 
 /// One window to render: the slot (the run's place in the batch), its frame and its window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -133,7 +132,7 @@ impl WindowBatch {
         let device = &gpu.device;
         let limits = device.limits();
         if slots == 0 || slots as u32 > limits.max_texture_array_layers {
-            return Err(Error::Input(format!(
+            return Err(Error::input(format!(
                 "batch: {slots} runs at a time; this adapter allows 1 to {}",
                 limits.max_texture_array_layers
             )));
@@ -143,7 +142,7 @@ impl WindowBatch {
         let cols = (max / w).clamp(1, slots as u32);
         let rows = (slots as u32).div_ceil(cols);
         if rows * h > max {
-            return Err(Error::Input(format!("batch: {slots} windows of {w}×{h} px do not fit a {max} px atlas")));
+            return Err(Error::input(format!("batch: {slots} windows of {w}×{h} px do not fit a {max} px atlas")));
         }
         let pipelines = Pipelines::new(device, true);
         let stride = (std::mem::size_of::<Uniforms>() as u64)
@@ -260,7 +259,7 @@ impl WindowBatch {
             return Err(Error::Runtime(format!("batch: slot {} of {}", job.slot, self.slots())));
         }
         if r.w == 0 || r.h == 0 || r.x + r.w > fw || r.y + r.h > fh {
-            return Err(Error::Input(format!(
+            return Err(Error::input(format!(
                 "batch: window {}×{} at ({}, {}) is not inside the {fw}×{fh} frame",
                 r.w, r.h, r.x, r.y
             )));

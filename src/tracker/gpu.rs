@@ -85,7 +85,7 @@ impl GpuMoments {
     pub fn moments(&mut self, gpu: &Gpu, rect: Rect, tau: u8) -> Result<Moments, Error> {
         let (tx, ty) = (rect.w.div_ceil(TILE), rect.h.div_ceil(TILE));
         if tx * ty > self.max_tiles || rect.w == 0 || rect.h == 0 {
-            return Err(Error::Input(format!("window {}×{} does not fit the frame texture", rect.w, rect.h)));
+            return Err(Error::input(format!("window {}×{} does not fit the frame texture", rect.w, rect.h)));
         }
         let p = Params { rect: [rect.x, rect.y, rect.w, rect.h], tiles: [tx, ty, tau as u32, 0] };
         gpu.queue.write_buffer(&self.params, 0, bytemuck::bytes_of(&p));

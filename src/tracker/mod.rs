@@ -157,7 +157,7 @@ fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
 impl Tracker {
     /// A tracker for `width`×`height` frames; the window must fit.
     pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
-        check_window(cfg.window, Some((width, height))).map_err(|m| Error::Input(format!("window: {m}")))?;
+        check_window(cfg.window, Some((width, height))).map_err(|m| Error::input(format!("window: {m}")))?;
         Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None, expected_spread: None })
     }
 
@@ -308,7 +308,7 @@ impl Tracker {
     /// whole-frame acquisition when there is no window: one frame of CPU tracking.
     pub fn track_cpu(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
         if frame.dimensions() != (self.width, self.height) {
-            return Err(Error::Input(format!(
+            return Err(Error::input(format!(
                 "frame is {}×{}, the tracker expects {}×{}",
                 frame.width(),
                 frame.height(),
@@ -446,4 +446,50 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
         b.m2 += wt as f64 * (px * px + py * py);
     }
     out
+}
+
+/// A tracker through a sequence of images (recorded frames, files): a new [`Tracker`] whenever
+/// the frame size changes (searching that frame whole), started at `init` on the first frame.
+/// What `smc-servo track` and Python's `track` share.
+pub struct SequenceTracker {
+    cfg: TrackerConfig,
+    init: Option<(f64, f64)>,
+    tracker: Option<Tracker>,
+}
+
+/// What [`SequenceTracker::track`] found in one image.
+pub struct Tracked {
+    /// The track.
+    pub track: Track,
+    /// The image's size differs from the previous one's (it was searched whole).
+    pub resized: bool,
+    /// The image's (width, height), px.
+    pub size: (u32, u32),
+}
+
+impl SequenceTracker {
+    /// A sequence tracker with `cfg`, its window centred at `init` on the first frame (None:
+    /// search the first frame).
+    pub fn new(cfg: TrackerConfig, init: Option<(f64, f64)>) -> Self {
+        SequenceTracker { cfg, init, tracker: None }
+    }
+
+    /// Track the disc in the next image. An image the window does not fit is an input error
+    /// (the next image of another size starts afresh).
+    pub fn track(&mut self, img: &RgbaImage) -> Result<Tracked, Error> {
+        let (w, h) = img.dimensions();
+        let mut resized = false;
+        if self.tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
+            // After an image that failed, the next starts as the first did.
+            let first = self.tracker.take().is_none();
+            resized = !first;
+            let mut t = Tracker::new(self.cfg, w, h)?;
+            if let (Some((x, y)), true) = (self.init, first) {
+                t.start_at(x, y);
+            }
+            self.tracker = Some(t);
+        }
+        let t = self.tracker.as_mut().ok_or_else(|| Error::runtime("no tracker"))?;
+        Ok(Tracked { track: t.track_cpu(img)?, resized, size: (w, h) })
+    }
 }

@@ -68,25 +68,15 @@ pub mod plant;
 pub mod rng;
 pub mod sim;
 
-/// Errors. `Input` is the user's to fix (exit code 2); `Runtime` is a failure while running
-/// (exit code 1).
+/// Errors of the core. `Input` is the caller's to fix (a bad value given to a constructor or a
+/// loop); `Runtime` is a failure while running (a sensor that failed, a finite escape). How a
+/// front end reports them (words, exit codes) is the front end's business.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Error {
-    /// A problem with what the user gave (scenario, flag, file): exit code 2.
+    /// A problem with what the caller gave.
     Input(String),
-    /// A failure while running (no GPU adapter, a write that failed, a finite escape): exit
-    /// code 1.
+    /// A failure while running.
     Runtime(String),
-}
-
-impl Error {
-    /// The process exit code for this error.
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            Error::Input(_) => 2,
-            Error::Runtime(_) => 1,
-        }
-    }
 }
 
 impl std::fmt::Display for Error {

@@ -236,12 +236,15 @@ impl<F: FnMut(&FrameRecord) -> Result<(), Error>> Observer for F {
 /// Length of the window of the residual figures, s.
 pub const RESIDUAL_WINDOW_S: f64 = 10.0;
 
-/// RMS and largest |e| over the last [`RESIDUAL_WINDOW_S`] of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// RMS and largest |e| over the last [`RESIDUAL_WINDOW_S`] of a run: the one residual type of
+/// every report (summaries write it as `rms_last_10s`, `max_last_10s`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Residual {
     /// RMS of |e|.
+    #[serde(rename = "rms_last_10s")]
     pub rms: f64,
     /// Largest |e|.
+    #[serde(rename = "max_last_10s")]
     pub max: f64,
 }
 

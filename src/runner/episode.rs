@@ -1,0 +1,242 @@
+//! An episode: a run stepped by an external policy, one sample at a time — what a Gymnasium
+//! environment drives. The loop, the plant and the sensor are the ones [`super::assemble`]
+//! builds for every other run; the controller is the policy's action, so a policy that computes
+//! what `smc` computes gets the run `smc` gets, bit for bit.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+use std::sync::Arc;
+
+use image::RgbaImage;
+use nalgebra::DVector;
+
+use super::{Assembled, MeasurementKind, Wants, assemble};
+use crate::Error;
+use crate::control::{ControlStep, Controller, ReferenceModel, Switch};
+use crate::gpu::Gpu;
+use crate::plant::Plant;
+use crate::rect::Rect;
+use crate::scenario::Scenario;
+use crate::sim::{FrameRecord, Measurement, Sample, Sensor, Stepper};
+
+/// What a policy gives the loop for one sample: its command, and a switch to record (a policy
+/// with a monitoring function reports its switches, which the paper's camera schedule follows).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Action {
+    /// The command u (for the visual servo: mm/s).
+    pub u: Vec<f64>,
+    /// A switch of the policy's monitoring function at this sample.
+    pub switch: Option<Switch>,
+}
+
+/// An episode's figures so far.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SoFar {
+    /// RMS of the measured |e| over the last 10 s.
+    pub residual_rms: f64,
+    /// RMS of the true error |y_true − y_m| over the last 10 s.
+    pub true_rms: f64,
+    /// The switches recorded.
+    pub switches: Vec<Switch>,
+    /// Frames without a measurement.
+    pub lost_frames: u64,
+}
+
+/// The loop's state after a reset or a step: what an agent may observe, and the truth.
+#[derive(Debug, Clone, Default)]
+pub struct Observation {
+    /// Time, s.
+    pub t: f64,
+    /// Sample index.
+    pub frame: u64,
+    /// The measurement (None: lost or dropped).
+    pub y: Option<Vec<f64>>,
+    /// The reference y_m (before the first measurement: the last measured y, or 0).
+    pub ym: Vec<f64>,
+    /// The true output.
+    pub true_y: Vec<f64>,
+    /// Joint angles θ, rad (0 without a camera).
+    pub theta: [f64; 2],
+    /// Camera angle ψ, rad (0 without a camera).
+    pub psi: f64,
+    /// The tracker's status.
+    pub status: &'static str,
+    /// The camera's whole frame (with [`Wants::frames`]).
+    pub image: Option<Arc<RgbaImage>>,
+    /// The tracking window's pixels and rectangle (with [`Wants::windows`]).
+    pub window: Option<(Rect, RgbaImage)>,
+    /// The episode is over (its duration reached).
+    pub done: bool,
+    /// The figures so far.
+    pub so_far: SoFar,
+}
+
+/// The policy as the loop's controller: it returns the action; its reference model gives y_m
+/// and e for the records.
+struct Agent {
+    reference: ReferenceModel,
+    action: Rc<RefCell<Action>>,
+}
+
+impl Agent {
+    fn command(&self) -> DVector<f64> {
+        DVector::from_vec(self.action.borrow().u.clone())
+    }
+}
+
+impl Controller for Agent {
+    fn dim(&self) -> usize {
+        self.reference.dim()
+    }
+    fn name(&self) -> &str {
+        "agent"
+    }
+    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        self.reference.ensure_started(t, y);
+        let ym = self.reference.advance_to(t).clone();
+        let e = y - &ym;
+        let switch = self.action.borrow().switch;
+        let mut s = ControlStep::plain(self.command(), ym, e);
+        s.switch = switch;
+        if let Some(sw) = switch {
+            (s.q, s.k) = (sw.to, sw.k);
+        }
+        s
+    }
+    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+        self.reference.ensure_started(t, last_y);
+        let ym = self.reference.advance_to(t).clone();
+        let e = last_y - &ym;
+        ControlStep::plain(self.command(), ym, e)
+    }
+}
+
+/// A run stepped by a policy (see [`with_episode`]).
+pub struct Episode<'a, 'g> {
+    stepper: Stepper<'a, 'a, dyn Plant + 'a, Agent>,
+    sensor: &'a mut super::AnySensor<'g>,
+    frames: crate::sensor::FrameSlot,
+    windows: crate::sensor::WindowSlot,
+    action: Rc<RefCell<Action>>,
+    /// The observation's y_m: the same model as the agent's, started at the same sample.
+    ref_obs: ReferenceModel,
+    last_y: Option<Vec<f64>>,
+    /// The sample measured and waiting for the policy's action.
+    pending: Option<(Sample, Measurement)>,
+    obs: Observation,
+    dim: usize,
+}
+
+/// Assemble an episode of `sc` (as [`assemble`] does for every run) and hand it to `f`, with
+/// its first observation taken; or the error that stopped it.
+pub fn with_episode<R>(
+    sc: &Scenario,
+    kind: MeasurementKind,
+    gpu: Option<&Gpu>,
+    wants: Wants,
+    f: impl FnOnce(Result<&mut Episode<'_, '_>, Error>) -> R,
+) -> R {
+    if !sc.has_camera() {
+        return f(Err(Error::input("an episode needs the visual servo plant (plant.kind = \"visual-servo\")")));
+    }
+    let Assembled { model, mut sensor, frames, windows, .. } = match assemble(sc, kind, gpu, wants) {
+        Ok(a) => a,
+        Err(e) => return f(Err(e)),
+    };
+    let dim = sc.dim();
+    let action = Rc::new(RefCell::new(Action { u: vec![0.0; dim], switch: None }));
+    let mut agent = Agent { reference: sc.reference_model(), action: action.clone() };
+    let stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
+    let mut ep = Episode {
+        stepper,
+        sensor: &mut sensor,
+        frames,
+        windows,
+        action,
+        ref_obs: sc.reference_model(),
+        last_y: None,
+        pending: None,
+        obs: Observation::default(),
+        dim,
+    };
+    match ep.observe() {
+        Ok(()) => f(Ok(&mut ep)),
+        Err(e) => f(Err(e)),
+    }
+}
+
+impl Episode<'_, '_> {
+    /// The latest observation.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    /// The output dimension l (the length of an action).
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Apply `action` for one period and observe the next sample. A malformed action is an
+    /// input error and changes nothing (the same sample waits for a good one).
+    pub fn step(&mut self, action: Action) -> Result<&Observation, Error> {
+        let Some((sample, m)) = self.pending.take() else {
+            return Err(Error::input("the episode is over: reset first"));
+        };
+        if action.u.len() != self.dim || action.u.iter().any(|v| !v.is_finite()) {
+            let e = Error::input(format!("action: expected {} finite values, got {:?}", self.dim, action.u));
+            self.pending = Some((sample, m));
+            return Err(e);
+        }
+        *self.action.borrow_mut() = action;
+        self.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(()))?;
+        self.observe()?;
+        Ok(&self.obs)
+    }
+
+    /// Measure the next sample (leaving it pending) and describe it; at the end, say done.
+    fn observe(&mut self) -> Result<(), Error> {
+        let res = self.stepper.result();
+        let so_far = SoFar {
+            residual_rms: res.residual().rms,
+            true_rms: res.true_residual().rms,
+            switches: res.switches.clone(),
+            lost_frames: res.lost_frames,
+        };
+        let Some(sample) = self.stepper.sample() else {
+            self.obs = Observation { done: true, so_far, ..Default::default() };
+            return Ok(());
+        };
+        let m = self.sensor.measure(&sample)?;
+        let image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
+        let window = self.windows.lock().ok().and_then(|mut s| s.take());
+        let y = m.y.as_ref().map(|y| y.as_slice().to_vec());
+        if let Some(y) = &m.y {
+            self.ref_obs.ensure_started(sample.t, y);
+        }
+        let started = self.ref_obs.started();
+        let ym = if started { self.ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; self.dim] };
+        if y.is_some() {
+            self.last_y.clone_from(&y);
+        }
+        let (theta, psi) = match &sample.truth.camera {
+            Some(c) => ([c.theta[0], c.theta[1]], c.psi),
+            None => ([0.0, 0.0], 0.0),
+        };
+        self.obs = Observation {
+            t: sample.t,
+            frame: sample.frame,
+            y,
+            ym: if started { ym } else { self.last_y.clone().unwrap_or_else(|| vec![0.0; self.dim]) },
+            true_y: sample.truth.y.as_slice().to_vec(),
+            theta,
+            psi,
+            status: m.status.as_str(),
+            image,
+            window,
+            done: false,
+            so_far,
+        };
+        self.pending = Some((sample, m));
+        Ok(())
+    }
+}

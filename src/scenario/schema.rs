@@ -1,0 +1,618 @@
+//! The scenario's TOML schema: every section and key, with the `paper` values as defaults.
+
+use super::*;
+
+/// A complete scenario. `Scenario::default()` is the `paper` scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// Name, used for the default run folder.
+    pub name: String,
+    /// One line for `smc-servo scenarios`.
+    pub description: String,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Seed of every random stream (measurement and image noise).
+    pub seed: u64,
+    /// Frame rate, latency, integration step.
+    pub timing: TimingSpec,
+    /// The arm (visual servo).
+    pub arm: ArmSpec,
+    /// The camera and its ψ schedule (visual servo).
+    pub camera: CameraSpec,
+    /// The reference model (4).
+    pub reference: ReferenceSpec,
+    /// The controller and its constants.
+    pub controller: ControllerSpec,
+    /// The monitoring function's constants.
+    pub monitor: MonitorSpec,
+    /// Measurement and image noise.
+    pub noise: NoiseSpec,
+    /// The window tracker (rendered measurement).
+    pub tracker: TrackerSpec,
+    /// Which plant the loop drives.
+    pub plant: PlantSpec,
+    /// Faults in the loop (`[[faults]]`, rendered measurement): see [`crate::faults`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<Fault>,
+}
+
+/// `[timing]`: when frames are taken and commands act.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingSpec {
+    /// Camera frame rate, frames/s (the paper: 30).
+    pub fps: f64,
+    /// Command latency L, s: the command computed from frame n acts from t_n + L.
+    pub latency: f64,
+    /// Fixed step of the integration between command changes, s.
+    pub inner_step: f64,
+}
+
+/// `[arm]`: the planar two-link arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSpec {
+    /// Link 1 length, mm.
+    pub l1: f64,
+    /// Link 2 length, mm.
+    pub l2: f64,
+    /// Initial joint angles θ(0), rad.
+    pub theta0: [f64; 2],
+    /// Joint-speed limit, rad/s.
+    pub max_joint_speed: f64,
+    /// Manipulability |sin θ₂| below which damped least squares replaces J⁻¹.
+    pub singular_threshold: f64,
+}
+
+/// `[camera]`: the camera of (21).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSpec {
+    /// Focal length f₀, mm.
+    pub f0: f64,
+    /// Depth z₀, mm.
+    pub z0: f64,
+    /// Scaling factors (α₁, α₂), px/mm.
+    pub alpha: [f64; 2],
+    /// Image width, px.
+    pub width: u32,
+    /// Image height, px.
+    pub height: u32,
+    /// Principal point c, px (default: image centre).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub centre: Option<[f64; 2]>,
+    /// World point x_c on the optical axis, mm. Give this or `initial_image`, not both.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub axis_world: Option<[f64; 2]>,
+    /// Where the disc appears at t = 0 (at ψ(0)), px; x_c is derived from it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_image: Option<[f64; 2]>,
+    /// `[camera.psi]`: the schedule of ψ.
+    pub psi: PsiSpec,
+}
+
+/// `[camera.psi]`: ψ(0) and its changes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PsiSpec {
+    /// ψ(0), rad.
+    pub initial: f64,
+    /// Changes of ψ, in time order.
+    pub events: Vec<PsiEvent>,
+}
+
+/// `[reference]`: the reference model (4) and the trajectory it follows; `gamma` (γ of
+/// A_m = −diag(γ)) gives the output dimension l.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum ReferenceSpec {
+    /// The paper's circle (24)–(25), l = 2.
+    Circle(CircleRef),
+    /// y(0) + A sin(ω t) in every component (any l).
+    Sine(SineRef),
+    /// y(0): regulation (any l).
+    Hold(HoldRef),
+}
+
+/// `kind = "circle"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CircleRef {
+    /// γ of A_m = −diag(γ) (4).
+    pub gamma: [f64; 2],
+    /// R, px.
+    pub radius: f64,
+    /// ω_r, rad/s.
+    pub omega: f64,
+}
+
+/// `kind = "sine"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SineRef {
+    /// γ of A_m = −diag(γ) (4); its length is l.
+    pub gamma: Vec<f64>,
+    /// A.
+    pub amplitude: f64,
+    /// ω, rad/s.
+    pub omega: f64,
+}
+
+/// `kind = "hold"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HoldRef {
+    /// γ of A_m = −diag(γ) (4); its length is l.
+    pub gamma: Vec<f64>,
+}
+
+/// `[controller]`: which controller, with its constants. Every kind sees the same measurement,
+/// latency and limits, and none sees the true K_p or ψ.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum ControllerSpec {
+    /// The paper's unit vector control with the monitoring function (`[monitor]`).
+    Smc(SmcSpec),
+    /// The same unit vector control with S_q fixed at `initial_q`, no monitor (baseline).
+    FixedS(SmcSpec),
+    /// The paper's scheme with a refined law behind the monitor once K_p is estimated.
+    SmcRefined(SmcRefinedSpec),
+    /// The paper's calibrated law (23) with the nominal K̂_p (baseline).
+    Calibrated(CalibratedSpec),
+    /// A gradient adaptive law for K_p⁻¹ from the nominal camera (baseline).
+    Adaptive(AdaptiveSpec),
+    /// Model-free: Ĵ from probing, Broyden's update, u = Ĵ⁺ [ẏ_m + λ (y_m − y)] (baseline).
+    Broyden(BroydenSpec),
+    /// Model-free: Ĵ from probing, a Kalman filter on its entries, the same law (baseline).
+    Kalman(KalmanSpec),
+}
+
+/// `kind = "adaptive"`: u = Θ̂ (ẏ_m − λ e), Θ̂(0) = K̂_p⁻¹, Θ̂̇ = −γ K̂_pᵀ e vᵀ / (1 + |v|²).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptiveSpec {
+    /// λ, 1/s.
+    pub gain: f64,
+    /// γ, the adaptation gain.
+    pub gamma: f64,
+    /// The nominal camera angle ψ̂, rad (K̂_p as for `calibrated`).
+    pub psi_nominal: f64,
+    /// An explicit nominal K̂_p (l×l rows); required for the normal-form plants.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kp_nominal: Option<Vec<Vec<f64>>>,
+}
+
+impl Default for AdaptiveSpec {
+    fn default() -> Self {
+        AdaptiveSpec { gain: 3.0, gamma: 2.0, psi_nominal: FRAC_PI_2, kp_nominal: None }
+    }
+}
+
+/// `kind = "broyden"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BroydenSpec {
+    /// λ, 1/s (a public implementation's 0.15 per step at 30 fps).
+    pub gain: f64,
+    /// α of the rank-one update.
+    pub alpha: f64,
+    /// Smallest commanded displacement that updates Ĵ, mm.
+    pub min_step: f64,
+    /// Largest condition number of Ĵ accepted.
+    pub cond_cap: f64,
+    /// Speed of the probing motions along each axis, mm/s.
+    pub probe_speed: f64,
+    /// Samples each probing motion lasts.
+    pub probe_frames: usize,
+}
+
+impl Default for BroydenSpec {
+    fn default() -> Self {
+        BroydenSpec { gain: 4.5, alpha: 0.2, min_step: 1.0, cond_cap: 5e4, probe_speed: 100.0, probe_frames: 4 }
+    }
+}
+
+/// `kind = "kalman"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KalmanSpec {
+    /// λ, 1/s.
+    pub gain: f64,
+    /// Process noise of Ĵ's entries per sample, (px/mm)².
+    pub q: f64,
+    /// Measurement noise of Δy, px².
+    pub r: f64,
+    /// Initial covariance of the entries after probing, (px/mm)².
+    pub p0: f64,
+    /// Speed of the probing motions along each axis, mm/s.
+    pub probe_speed: f64,
+    /// Samples each probing motion lasts.
+    pub probe_frames: usize,
+}
+
+impl Default for KalmanSpec {
+    fn default() -> Self {
+        KalmanSpec { gain: 4.5, q: 1e-4, r: 2.0, p0: 0.1, probe_speed: 100.0, probe_frames: 4 }
+    }
+}
+
+/// `kind = "calibrated"`: u = K̂_p⁻¹ [ẏ_m + k (y_m − y)] (23).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibratedSpec {
+    /// k of K = k I, 1/s.
+    pub gain: f64,
+    /// The nominal camera angle ψ̂, rad: K̂_p is the camera model (21) with the scenario's
+    /// intrinsics at ψ̂ (visual servo).
+    pub psi_nominal: f64,
+    /// An explicit nominal K̂_p (l×l rows); required for the normal-form plants, which have no
+    /// camera model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kp_nominal: Option<Vec<Vec<f64>>>,
+}
+
+impl Default for CalibratedSpec {
+    /// k = 3/s; ψ̂ = π/2, the paper's nominal orientation (for which S₀ is right).
+    fn default() -> Self {
+        CalibratedSpec { gain: 3.0, psi_nominal: FRAC_PI_2, kp_nominal: None }
+    }
+}
+
+/// `kind = "smc"`: the unit vector control (12) and its modulation (8)/(10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmcSpec {
+    /// c ≥ |K_p⁻¹| of (A1), mm/px.
+    pub c: f64,
+    /// c_d of (10).
+    pub c_d: f64,
+    /// δ of (10), mm/s.
+    pub delta: f64,
+    /// Boundary layer ε of u = −S_q ρ e/(|e| + ε), px (0: pure unit vector).
+    pub epsilon: f64,
+    /// Index of the first pre-compensator.
+    pub initial_q: usize,
+    /// `"image-plane"`, `"sign"`, or an explicit list of l×l matrices (rows).
+    pub precompensators: PreCompSpec,
+}
+
+/// `kind = "smc-refined"`: `smc`'s keys (the same unit vector control, modulation and
+/// pre-compensators, with `[monitor]`), and the refinement's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmcRefinedSpec {
+    /// c ≥ |K_p⁻¹| of (A1), mm/px.
+    pub c: f64,
+    /// c_d of (10).
+    pub c_d: f64,
+    /// δ of (10), mm/s.
+    pub delta: f64,
+    /// Boundary layer ε of the unit vector control, px.
+    pub epsilon: f64,
+    /// Index of the first pre-compensator.
+    pub initial_q: usize,
+    /// The pre-compensator set, as for `smc`.
+    pub precompensators: PreCompSpec,
+    /// Seconds of data since the last switch or fallback before K̂_p is used.
+    pub settle: f64,
+    /// Time constant of the estimator's forgetting, s (`inf`: none).
+    pub memory: f64,
+    /// λ of the refined law, 1/s.
+    pub gain: f64,
+    /// κ: the refined law acts while |e| < κ φ_m.
+    pub fallback: f64,
+    /// Largest condition number of the regressor's Gram matrix.
+    pub max_cond: f64,
+    /// Smallest variance of the commanded displacement in its least spread direction, mm².
+    pub min_excitation: f64,
+    /// Fit and feed forward a drift of the image beside K_p.
+    pub drift: bool,
+}
+
+impl Default for SmcRefinedSpec {
+    fn default() -> Self {
+        let s = SmcSpec::default();
+        let r = Refinement::default();
+        SmcRefinedSpec {
+            c: s.c,
+            c_d: s.c_d,
+            delta: s.delta,
+            epsilon: s.epsilon,
+            initial_q: s.initial_q,
+            precompensators: s.precompensators,
+            settle: r.settle,
+            memory: r.memory,
+            gain: r.gain,
+            fallback: r.fallback,
+            max_cond: r.max_cond,
+            min_excitation: r.min_excitation,
+            drift: r.drift,
+        }
+    }
+}
+
+impl SmcRefinedSpec {
+    /// The unit vector control's part, as `smc` takes it.
+    pub fn smc(&self) -> SmcSpec {
+        SmcSpec {
+            c: self.c,
+            c_d: self.c_d,
+            delta: self.delta,
+            epsilon: self.epsilon,
+            initial_q: self.initial_q,
+            precompensators: self.precompensators.clone(),
+        }
+    }
+
+    /// The refinement's part.
+    pub fn refinement(&self) -> Refinement {
+        Refinement {
+            settle: self.settle,
+            memory: self.memory,
+            gain: self.gain,
+            fallback: self.fallback,
+            max_cond: self.max_cond,
+            min_excitation: self.min_excitation,
+            drift: self.drift,
+        }
+    }
+}
+
+/// The pre-compensator set: a named one or explicit matrices.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged, try_from = "toml::Value")]
+pub enum PreCompSpec {
+    /// A named set.
+    Named(PreCompSet),
+    /// A list of l×l matrices, each a list of rows.
+    Explicit(Vec<Vec<Vec<f64>>>),
+}
+
+/// The named pre-compensator sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PreCompSet {
+    /// S_q = R(θ_q), θ_q = −π/2, 0, π/2, π (the paper's, l = 2).
+    ImagePlane,
+    /// S = −1, +1 (l = 1).
+    Sign,
+}
+
+/// `[monitor]`: the monitoring function (13)–(15).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorSpec {
+    /// λ_m of (13).
+    pub lambda_m: f64,
+    /// λ_c of (13).
+    pub lambda_c: f64,
+    /// Constant added to φ_m against noise, px (the paper: 15).
+    pub offset: f64,
+    /// a(k) = a0 + a1·k (the paper: k + 1).
+    pub a0: f64,
+    /// a(k) = a0 + a1·k: a1.
+    pub a1: f64,
+}
+
+/// `[noise]`: measurement and image noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseSpec {
+    /// σ of Gaussian noise added to the ideal measurement, px per coordinate.
+    pub measurement_px: f64,
+    /// σ of per-pixel image noise for rendered measurement, grey levels.
+    pub image_sigma: f64,
+}
+
+/// `[tracker]`: the window tracker (rendered measurement).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerSpec {
+    /// Window side N, px (the paper: 100).
+    pub window: u32,
+    /// Redness threshold τ, grey levels.
+    pub threshold: u8,
+    /// Where the window's moments are computed.
+    pub path: TrackerPathChoice,
+}
+
+/// `tracker.path` (and `--tracker`): where the window's moments are computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrackerPathChoice {
+    /// Read the window back and sum on the CPU.
+    Cpu,
+    /// Compute shader on the frame texture.
+    Gpu,
+    /// The faster for the adapter (the CPU path on software adapters).
+    Auto,
+}
+
+impl std::str::FromStr for TrackerPathChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "cpu" => Ok(TrackerPathChoice::Cpu),
+            "gpu" => Ok(TrackerPathChoice::Gpu),
+            "auto" => Ok(TrackerPathChoice::Auto),
+            _ => Err(Error::param(crate::error::Param::Tracker, Some(s.into()), "expected cpu, gpu or auto")),
+        }
+    }
+}
+
+/// `[plant]`: which plant the loop drives. `visual-servo` (the arm seen by the camera) uses the
+/// `arm`, `camera` and `tracker` sections; the normal-form plants (see [`crate::plant`]) have
+/// their keys here, and the loop samples y at `timing.fps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", try_from = "toml::Table")]
+pub enum PlantSpec {
+    /// The arm seen by the camera (no keys here).
+    VisualServo(VisualServoSpec),
+    /// [`crate::plant::nonlinear_mimo`].
+    NonlinearMimo(NonlinearMimoSpec),
+    /// [`crate::plant::siso`].
+    SisoUnknownSign(SisoSpec),
+}
+
+/// `kind = "visual-servo"`: no keys of its own.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct VisualServoSpec {}
+
+/// `kind = "nonlinear-mimo"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NonlinearMimoSpec {
+    /// K_p = diag(kp_scale) R(kp_rotation): the rotation, rad.
+    pub kp_rotation: f64,
+    /// The scaling (s₁, s₂) of K_p.
+    pub kp_scale: [f64; 2],
+    /// η(0).
+    pub eta0: [f64; 2],
+    /// y(0).
+    pub y0: [f64; 2],
+}
+
+/// `kind = "siso-unknown-sign"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SisoSpec {
+    /// The high-frequency gain k_p (its sign is unknown to the controller).
+    pub kp: f64,
+    /// η(0).
+    pub eta0: [f64; 1],
+    /// y(0).
+    pub y0: [f64; 1],
+}
+
+impl Default for TimingSpec {
+    fn default() -> Self {
+        TimingSpec { fps: 30.0, latency: 0.035, inner_step: 0.001 }
+    }
+}
+
+impl Default for ArmSpec {
+    fn default() -> Self {
+        let a = Arm::default();
+        ArmSpec {
+            l1: a.l1,
+            l2: a.l2,
+            theta0: [0.6, 2.2],
+            max_joint_speed: a.max_joint_speed,
+            singular_threshold: a.singular_threshold,
+        }
+    }
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        let c = Camera::default();
+        CameraSpec {
+            f0: c.f0,
+            z0: c.z0,
+            alpha: c.alpha,
+            width: c.size[0],
+            height: c.size[1],
+            centre: None,
+            axis_world: None,
+            initial_image: Some([330.0, 275.0]),
+            psi: PsiSpec::default(),
+        }
+    }
+}
+
+impl Default for PsiSpec {
+    fn default() -> Self {
+        PsiSpec { initial: PI, events: Vec::new() }
+    }
+}
+
+impl Default for ReferenceSpec {
+    fn default() -> Self {
+        ReferenceSpec::Circle(CircleRef::default())
+    }
+}
+
+impl Default for CircleRef {
+    fn default() -> Self {
+        CircleRef { gamma: [1.0, 1.0], radius: 40.0, omega: PI / 5.0 }
+    }
+}
+
+impl Default for SineRef {
+    fn default() -> Self {
+        SineRef { gamma: vec![1.0, 1.0], amplitude: 1.0, omega: 1.0 }
+    }
+}
+
+impl Default for HoldRef {
+    fn default() -> Self {
+        HoldRef { gamma: vec![1.0, 1.0] }
+    }
+}
+
+impl Default for ControllerSpec {
+    fn default() -> Self {
+        ControllerSpec::Smc(SmcSpec::default())
+    }
+}
+
+impl Default for SmcSpec {
+    fn default() -> Self {
+        let m = Modulation::default();
+        SmcSpec {
+            c: m.c,
+            c_d: m.c_d,
+            delta: m.delta,
+            epsilon: 0.0,
+            initial_q: 0,
+            precompensators: PreCompSpec::Named(PreCompSet::ImagePlane),
+        }
+    }
+}
+
+impl Default for MonitorSpec {
+    fn default() -> Self {
+        MonitorSpec { lambda_m: 0.9, lambda_c: 0.9, offset: 15.0, a0: 1.0, a1: 1.0 }
+    }
+}
+
+impl Default for NoiseSpec {
+    fn default() -> Self {
+        NoiseSpec { measurement_px: 0.3, image_sigma: 4.0 }
+    }
+}
+
+impl Default for TrackerSpec {
+    fn default() -> Self {
+        let t = TrackerConfig::default();
+        TrackerSpec { window: t.window, threshold: t.threshold, path: TrackerPathChoice::Auto }
+    }
+}
+
+impl Default for PlantSpec {
+    fn default() -> Self {
+        PlantSpec::VisualServo(VisualServoSpec {})
+    }
+}
+
+/// The built-in `nonlinear-mimo` plant's values.
+impl Default for NonlinearMimoSpec {
+    fn default() -> Self {
+        NonlinearMimoSpec { kp_rotation: -2.2, kp_scale: [1.0, 0.5], eta0: [2.0, -1.0], y0: [0.5, -0.3] }
+    }
+}
+
+/// The built-in `siso-unknown-sign` plant's values.
+impl Default for SisoSpec {
+    fn default() -> Self {
+        SisoSpec { kp: 2.0, eta0: [0.5], y0: [0.2] }
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        paper()
+    }
+}

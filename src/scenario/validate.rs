@@ -1,0 +1,270 @@
+//! Validation: every value checked, each message naming its key.
+
+use super::*;
+
+/// Validation helpers: each returns "key: what is wrong (got X)".
+fn finite(key: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() { Ok(()) } else { Err(format!("key `{key}`: must be a finite number (got {v})")) }
+}
+fn positive(key: &str, v: f64) -> Result<(), String> {
+    finite(key, v)?;
+    if v > 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be > 0 (got {v})")) }
+}
+fn non_negative(key: &str, v: f64) -> Result<(), String> {
+    finite(key, v)?;
+    if v >= 0.0 { Ok(()) } else { Err(format!("key `{key}`: must be ≥ 0 (got {v})")) }
+}
+fn probing(speed: f64, frames: usize) -> Result<(), String> {
+    positive("controller.probe_speed", speed)?;
+    if frames == 0 {
+        return Err("key `controller.probe_frames`: must be ≥ 1".into());
+    }
+    Ok(())
+}
+fn all_finite(key: &str, vs: &[f64]) -> Result<(), String> {
+    vs.iter().enumerate().try_for_each(|(i, v)| finite(&format!("{key}[{i}]"), *v))
+}
+
+impl Scenario {
+    /// Check every value; the message names the key and what is wrong. A scenario that passes
+    /// converts into the core's types ([`Scenario::model`]) without error.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
+            return Err("key `name`: must not be empty".into());
+        }
+        positive("duration", self.duration)?;
+        if self.duration > 1e6 {
+            return Err(format!("key `duration`: at most 1e6 s (got {})", self.duration));
+        }
+        self.validate_timing()?;
+        self.validate_arm_and_camera()?;
+        for (i, f) in self.faults.iter().enumerate() {
+            f.validate(&format!("faults[{i}]"))?;
+        }
+        for kind in ["latency-jitter", "frame-jitter"] {
+            if self.faults.iter().filter(|f| f.kind() == kind).count() > 1 {
+                return Err(format!("key `faults`: at most one `{kind}`"));
+            }
+        }
+        if !self.faults.is_empty() && !matches!(self.plant, PlantSpec::VisualServo(_)) {
+            return Err("key `faults`: faults act on the camera's images (plant.kind = \"visual-servo\")".into());
+        }
+        self.validate_reference()?;
+        self.validate_controller()?;
+        let m = &self.monitor;
+        positive("monitor.lambda_m", m.lambda_m)?;
+        positive("monitor.lambda_c", m.lambda_c)?;
+        non_negative("monitor.offset", m.offset)?;
+        positive("monitor.a0", m.a0)?;
+        positive("monitor.a1", m.a1)?;
+        non_negative("noise.measurement_px", self.noise.measurement_px)?;
+        non_negative("noise.image_sigma", self.noise.image_sigma)?;
+        if self.noise.image_sigma > 128.0 {
+            return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
+        }
+        crate::tracker::check_window(self.tracker.window, Some((self.camera.width, self.camera.height)))
+            .map_err(|m| format!("key `tracker.window`: {m}"))?;
+        self.validate_plant()
+    }
+
+    fn validate_timing(&self) -> Result<(), String> {
+        let t = &self.timing;
+        positive("timing.fps", t.fps)?;
+        if t.fps > 10_000.0 {
+            return Err(format!("key `timing.fps`: at most 10000 (got {})", t.fps));
+        }
+        non_negative("timing.latency", t.latency)?;
+        positive("timing.inner_step", t.inner_step)?;
+        if t.inner_step > 1.0 / t.fps {
+            return Err(format!("key `timing.inner_step`: must not exceed the frame period 1/fps = {} s", 1.0 / t.fps));
+        }
+        Ok(())
+    }
+
+    fn validate_arm_and_camera(&self) -> Result<(), String> {
+        let a = &self.arm;
+        positive("arm.l1", a.l1)?;
+        positive("arm.l2", a.l2)?;
+        all_finite("arm.theta0", &a.theta0)?;
+        positive("arm.max_joint_speed", a.max_joint_speed)?;
+        positive("arm.singular_threshold", a.singular_threshold)?;
+        if a.singular_threshold >= 1.0 {
+            return Err("key `arm.singular_threshold`: must be < 1 (it is a bound on |sin θ₂|)".into());
+        }
+        let c = &self.camera;
+        positive("camera.f0", c.f0)?;
+        positive("camera.z0", c.z0)?;
+        positive("camera.alpha[0]", c.alpha[0])?;
+        positive("camera.alpha[1]", c.alpha[1])?;
+        for (k, v) in [("camera.width", c.width), ("camera.height", c.height)] {
+            if !(16..=8192).contains(&v) {
+                return Err(format!("key `{k}`: must be in 16..=8192 px (got {v})"));
+            }
+        }
+        for (k, p) in [
+            ("camera.centre", c.centre),
+            ("camera.axis_world", c.axis_world),
+            ("camera.initial_image", c.initial_image),
+        ] {
+            if let Some(p) = p {
+                all_finite(k, &p)?;
+            }
+        }
+        if c.axis_world.is_some() && c.initial_image.is_some() {
+            return Err("camera: give `axis_world` or `initial_image`, not both".into());
+        }
+        finite("camera.psi.initial", c.psi.initial)?;
+        let mut last_t = 0.0f64;
+        let mut last_switch = 0usize;
+        for (i, ev) in c.psi.events.iter().enumerate() {
+            let key = format!("camera.psi.events[{i}]");
+            match *ev {
+                PsiEvent::Step { t, to } => {
+                    non_negative(&format!("{key}.t"), t)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if t < last_t {
+                        return Err(format!("key `{key}.t`: events out of order ({t} < {last_t})"));
+                    }
+                    last_t = t;
+                }
+                PsiEvent::Ramp { t0, t1, to } => {
+                    non_negative(&format!("{key}.t0"), t0)?;
+                    finite(&format!("{key}.t1"), t1)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if t1 <= t0 {
+                        return Err(format!("key `{key}.t1`: must be > t0 ({t1} ≤ {t0})"));
+                    }
+                    if t0 < last_t {
+                        return Err(format!("key `{key}.t0`: events out of order ({t0} < {last_t})"));
+                    }
+                    last_t = t1;
+                }
+                PsiEvent::AfterSwitch { switch, delay, to } => {
+                    non_negative(&format!("{key}.delay"), delay)?;
+                    finite(&format!("{key}.to"), to)?;
+                    if switch == 0 {
+                        return Err(format!("key `{key}.switch`: switches count from 1"));
+                    }
+                    if switch < last_switch {
+                        return Err(format!("key `{key}.switch`: events out of order ({switch} < {last_switch})"));
+                    }
+                    last_switch = switch;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_reference(&self) -> Result<(), String> {
+        let gamma = self.reference.gamma();
+        if gamma.is_empty() {
+            return Err("key `reference.gamma`: must not be empty (its length is the output dimension)".into());
+        }
+        for (i, g) in gamma.iter().enumerate() {
+            positive(&format!("reference.gamma[{i}]"), *g)?;
+        }
+        match &self.reference {
+            ReferenceSpec::Circle(c) => {
+                non_negative("reference.radius", c.radius)?;
+                finite("reference.omega", c.omega)
+            }
+            ReferenceSpec::Sine(s) => {
+                finite("reference.amplitude", s.amplitude)?;
+                finite("reference.omega", s.omega)
+            }
+            ReferenceSpec::Hold(_) => Ok(()),
+        }
+    }
+
+    fn validate_controller(&self) -> Result<(), String> {
+        let k = match &self.controller {
+            ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => k.clone(),
+            ControllerSpec::SmcRefined(r) => {
+                positive("controller.settle", r.settle)?;
+                if r.memory.is_nan() || r.memory <= 0.0 {
+                    return Err(format!("key `controller.memory`: must be > 0 s or inf (got {})", r.memory));
+                }
+                positive("controller.gain", r.gain)?;
+                if !(r.fallback > 0.0 && r.fallback < 1.0) {
+                    return Err(format!("key `controller.fallback`: must be in (0, 1) (got {})", r.fallback));
+                }
+                if !(r.max_cond.is_finite() && r.max_cond >= 1.0) {
+                    return Err(format!("key `controller.max_cond`: must be ≥ 1 (got {})", r.max_cond));
+                }
+                non_negative("controller.min_excitation", r.min_excitation)?;
+                r.smc()
+            }
+            ControllerSpec::Calibrated(c) => {
+                positive("controller.gain", c.gain)?;
+                finite("controller.psi_nominal", c.psi_nominal)?;
+                return self.kp_nominal().map(|_| ());
+            }
+            ControllerSpec::Adaptive(a) => {
+                positive("controller.gain", a.gain)?;
+                positive("controller.gamma", a.gamma)?;
+                finite("controller.psi_nominal", a.psi_nominal)?;
+                return self.kp_nominal().map(|_| ());
+            }
+            ControllerSpec::Broyden(b) => {
+                positive("controller.gain", b.gain)?;
+                positive("controller.alpha", b.alpha)?;
+                non_negative("controller.min_step", b.min_step)?;
+                positive("controller.cond_cap", b.cond_cap)?;
+                return probing(b.probe_speed, b.probe_frames);
+            }
+            ControllerSpec::Kalman(k) => {
+                positive("controller.gain", k.gain)?;
+                non_negative("controller.q", k.q)?;
+                positive("controller.r", k.r)?;
+                positive("controller.p0", k.p0)?;
+                return probing(k.probe_speed, k.probe_frames);
+            }
+        };
+        positive("controller.c", k.c)?;
+        positive("controller.c_d", k.c_d)?;
+        non_negative("controller.delta", k.delta)?;
+        non_negative("controller.epsilon", k.epsilon)?;
+        let set = self.precompensators()?;
+        if set.dim() != self.dim() {
+            return Err(format!(
+                "key `controller.precompensators`: matrices are {0}×{0} but the output dimension (length of reference.gamma) is {1}",
+                set.dim(),
+                self.dim()
+            ));
+        }
+        if k.initial_q >= set.len() {
+            return Err(format!("key `controller.initial_q`: {} but the set has {} matrices", k.initial_q, set.len()));
+        }
+        Ok(())
+    }
+
+    fn validate_plant(&self) -> Result<(), String> {
+        match &self.plant {
+            PlantSpec::VisualServo(_) => {}
+            PlantSpec::NonlinearMimo(p) => {
+                finite("plant.kp_rotation", p.kp_rotation)?;
+                positive("plant.kp_scale[0]", p.kp_scale[0])?;
+                positive("plant.kp_scale[1]", p.kp_scale[1])?;
+                all_finite("plant.eta0", &p.eta0)?;
+                all_finite("plant.y0", &p.y0)?;
+            }
+            PlantSpec::SisoUnknownSign(p) => {
+                finite("plant.kp", p.kp)?;
+                if p.kp == 0.0 {
+                    return Err("key `plant.kp`: must not be 0 (det K_p ≠ 0, (A1))".into());
+                }
+                all_finite("plant.eta0", &p.eta0)?;
+                all_finite("plant.y0", &p.y0)?;
+            }
+        }
+        let want = self.plant.dim();
+        if self.dim() != want {
+            return Err(format!(
+                "key `reference.gamma`: the {} plant has l = {want} outputs (got {} values)",
+                self.plant.kind(),
+                self.dim()
+            ));
+        }
+        Ok(())
+    }
+}

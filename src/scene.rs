@@ -1,0 +1,265 @@
+//! The scene as pure geometry, no GPU: what a frame shows ([`FrameSpec`]: the arm's pose seen
+//! through the camera's affine map, its noise and seed), the shapes it is drawn from, where each
+//! shape can colour a pixel (`px_bounds`, `disc_px_bounds`), the disc's analytic centroid, and
+//! [`WholeFrame`], a frame handed to whoever writes frames. The renderer (`render`) draws this;
+//! the sensor, the faults and the output read it without knowing wgpu.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+use image::RgbaImage;
+use nalgebra::Vector2;
+
+use crate::Error;
+use crate::camera::Projection;
+use crate::kinematics::Arm;
+use crate::noise::add_noise;
+use crate::rect::Rect;
+
+/// Sizes of the scene's shapes, mm (world). The disc radius is the paper's feature: 20 mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SceneLook {
+    /// Radius of the red disc, mm.
+    pub disc_radius: f64,
+    /// Half width of link 1, mm.
+    pub link1_half_width: f64,
+    /// Half width of link 2, mm.
+    pub link2_half_width: f64,
+    /// Radius of the elbow joint, mm.
+    pub joint_radius: f64,
+    /// Radius of the base, mm.
+    pub base_radius: f64,
+    /// Spacing of the plate's grid lines, mm.
+    pub grid_spacing: f64,
+    /// Half width of a grid line, mm.
+    pub grid_half_width: f64,
+    /// Workspace plate (xmin, ymin, xmax, ymax), mm.
+    pub plate: [f64; 4],
+}
+
+impl Default for SceneLook {
+    fn default() -> Self {
+        SceneLook {
+            disc_radius: 20.0,
+            link1_half_width: 18.0,
+            link2_half_width: 13.0,
+            joint_radius: 24.0,
+            base_radius: 40.0,
+            grid_spacing: 50.0,
+            grid_half_width: 0.7,
+            plate: [-1100.0, -700.0, 1300.0, 1500.0],
+        }
+    }
+}
+
+/// Everything one frame depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSpec {
+    /// The camera map at this frame's ψ.
+    pub projection: Projection,
+    /// Base position, world mm.
+    pub base: Vector2<f64>,
+    /// Elbow position, world mm.
+    pub elbow: Vector2<f64>,
+    /// Wrist = disc centre, world mm.
+    pub wrist: Vector2<f64>,
+    /// Sizes of the shapes.
+    pub look: SceneLook,
+    /// σ of per-pixel, per-channel Gaussian noise, grey levels (0: none).
+    pub noise_sigma: f64,
+    /// Noise seed.
+    pub seed: u64,
+    /// Frame index (selects the noise pattern).
+    pub frame: u64,
+}
+
+/// Grey levels (linear, 0–1) of the scene. Everything but the disc is neutral (R = G = B).
+pub(crate) const BACKGROUND: f32 = 0.10;
+pub(crate) const PLATE: f32 = 0.80;
+pub(crate) const GRID: f32 = 0.66;
+pub(crate) const BASE: f32 = 0.22;
+pub(crate) const LINK1: f32 = 0.45;
+pub(crate) const JOINT: f32 = 0.30;
+pub(crate) const LINK2: f32 = 0.56;
+pub(crate) const DISC: [f32; 3] = [0.86, 0.12, 0.12];
+
+/// One capsule (segment a→b, radius r, world mm); a circle has a = b. Instance data of the
+/// shape pass.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Shape {
+    /// Segment start, world mm.
+    pub a: [f32; 2],
+    /// Segment end, world mm.
+    pub b: [f32; 2],
+    /// Radius, mm (second value unused, for alignment).
+    pub radius: [f32; 2],
+    /// Linear RGBA, 0–1.
+    pub colour: [f32; 4],
+}
+
+pub(crate) fn grey(g: f32) -> [f32; 4] {
+    [g, g, g, 1.0]
+}
+
+pub(crate) fn shape(a: Vector2<f64>, b: Vector2<f64>, r: f64, colour: [f32; 4]) -> Shape {
+    Shape { a: [a[0] as f32, a[1] as f32], b: [b[0] as f32, b[1] as f32], radius: [r as f32, 0.0], colour }
+}
+
+impl FrameSpec {
+    /// The frame of `arm` at joint angles `theta` seen through `projection`.
+    pub fn new(arm: &Arm, theta: Vector2<f64>, projection: Projection) -> Self {
+        FrameSpec {
+            projection,
+            base: Vector2::zeros(),
+            elbow: arm.elbow(theta),
+            wrist: arm.forward(theta),
+            look: SceneLook::default(),
+            noise_sigma: 0.0,
+            seed: 0,
+            frame: 0,
+        }
+    }
+
+    /// The analytic image of the disc centre K_p x + y₀ (its area centroid, the ground truth).
+    pub fn disc_px(&self) -> Vector2<f64> {
+        self.projection.project(self.wrist)
+    }
+
+    /// The static part of the picture for a `w`×`h` frame: what lies outside the plate and the
+    /// grid lines, in painter's order (drawn over the plate colour). Depends only on the camera
+    /// and the look, so the renderer caches it while ψ does not change.
+    pub fn background_shapes(&self, w: u32, h: u32) -> Result<Vec<Shape>, Error> {
+        let inv = self.projection.kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
+        let l = &self.look;
+        let [px0, py0, px1, py1] = l.plate;
+        // The part of the plane in view: the screen's corners mapped back.
+        let corners: Vec<Vector2<f64>> = [(0.0, 0.0), (w as f64, 0.0), (0.0, h as f64), (w as f64, h as f64)]
+            .iter()
+            .map(|&(x, y)| inv * (Vector2::new(x, y) - self.projection.y0))
+            .collect();
+        let (mut vx0, mut vy0, mut vx1, mut vy1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for c in &corners {
+            vx0 = vx0.min(c[0]);
+            vy0 = vy0.min(c[1]);
+            vx1 = vx1.max(c[0]);
+            vy1 = vy1.max(c[1]);
+        }
+        let mut out = Vec::with_capacity(96);
+        let margin = 4.0 * inv.norm();
+        let plate_fills_view = corners
+            .iter()
+            .all(|c| c[0] > px0 + margin && c[0] < px1 - margin && c[1] > py0 + margin && c[1] < py1 - margin);
+        if !plate_fills_view {
+            // Outside the plate: four huge capsules whose inner edges are the plate's edges.
+            let r = 1e4;
+            let bg = grey(BACKGROUND);
+            let v = Vector2::new;
+            out.push(shape(v(px0 - r, py0 - r), v(px1 + r, py0 - r), r, bg));
+            out.push(shape(v(px0 - r, py1 + r), v(px1 + r, py1 + r), r, bg));
+            out.push(shape(v(px0 - r, py0 - r), v(px0 - r, py1 + r), r, bg));
+            out.push(shape(v(px1 + r, py0 - r), v(px1 + r, py1 + r), r, bg));
+        }
+        // Grid lines inside the plate and the view.
+        let (gx0, gy0, gx1, gy1) = (vx0.max(px0), vy0.max(py0), vx1.min(px1), vy1.min(py1));
+        let s = l.grid_spacing;
+        let hw = l.grid_half_width;
+        if s > 0.0 && hw > 0.0 && gx0 < gx1 && gy0 < gy1 && (gx1 - gx0) / s < 2000.0 && (gy1 - gy0) / s < 2000.0 {
+            let (ya, yb) = (py0.max(gy0 - s) + hw, py1.min(gy1 + s) - hw);
+            let (xa, xb) = (px0.max(gx0 - s) + hw, px1.min(gx1 + s) - hw);
+            let mut k = (gx0 / s).ceil();
+            while k * s <= gx1 {
+                out.push(shape(Vector2::new(k * s, ya), Vector2::new(k * s, yb), hw, grey(GRID)));
+                k += 1.0;
+            }
+            let mut k = (gy0 / s).ceil();
+            while k * s <= gy1 {
+                out.push(shape(Vector2::new(xa, k * s), Vector2::new(xb, k * s), hw, grey(GRID)));
+                k += 1.0;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The arm in painter's order: base, link 1, elbow, link 2, and the disc last, on top.
+    pub fn arm_shapes(&self) -> [Shape; 5] {
+        let l = &self.look;
+        [
+            shape(self.base, self.base, l.base_radius, grey(BASE)),
+            shape(self.base, self.elbow, l.link1_half_width, grey(LINK1)),
+            shape(self.elbow, self.elbow, l.joint_radius, grey(JOINT)),
+            shape(self.elbow, self.wrist, l.link2_half_width, grey(LINK2)),
+            shape(self.wrist, self.wrist, l.disc_radius, [DISC[0], DISC[1], DISC[2], 1.0]),
+        ]
+    }
+
+    /// The pixels the arm's quads can touch in a `w`×`h` frame (None: none in the frame).
+    pub fn arm_px_bounds(&self, w: u32, h: u32) -> Option<Rect> {
+        self.px_bounds(&self.arm_shapes(), w, h)
+    }
+
+    /// The pixels the disc's quad can touch in a `w`×`h` frame (None: none in the frame). Every
+    /// other shape is neutral grey, so outside these a pixel's redness R − max(G, B) is 0.
+    pub fn disc_px_bounds(&self, w: u32, h: u32) -> Option<Rect> {
+        self.px_bounds(&self.arm_shapes()[4..], w, h)
+    }
+
+    /// Where `shapes` can colour a pixel: coverage > 0 reaches less than ½ |K_p⁻¹ᵀ n| mm past a
+    /// shape's radius (the ramp's half pixel), at most ½ |K_p⁻¹| mm (Frobenius). A world point
+    /// within ρ of a segment's end e projects within ρ·|row i of K_p| of K_p e + y₀ along image
+    /// axis i, so each end is grown by that (the capsule's box is its two ends' boxes), and
+    /// one more pixel for rounding.
+    pub(crate) fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+        let kp = self.projection.kp;
+        let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
+        let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for s in shapes {
+            let reach = s.radius[0] as f64 + ramp;
+            let (ex, ey) = (rx * reach + 1.0, ry * reach + 1.0);
+            for p in [s.a, s.b] {
+                let q = self.projection.project(Vector2::new(p[0] as f64, p[1] as f64));
+                (x0, y0, x1, y1) = (x0.min(q[0] - ex), y0.min(q[1] - ey), x1.max(q[0] + ex), y1.max(q[1] + ey));
+            }
+        }
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return Some(Rect { x: 0, y: 0, w, h });
+        }
+        let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
+        let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
+        (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
+    /// The per-frame noise key the shader mixes each pixel into.
+    pub(crate) fn noise_key(&self) -> u32 {
+        smc_control::rng::mix(self.seed ^ smc_control::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
+    }
+}
+
+/// A whole frame that was asked for (`sensor::FullFrames`). When the tracker had a window, the frame
+/// is rendered clean and its sensor noise is left to whoever wants it noisy ([`WholeFrame::noisy`],
+/// the GPU pass's very bytes): the frame writers add it on their own threads, off the loop's,
+/// and the animation shows the clean frame.
+#[derive(Debug, Clone)]
+pub struct WholeFrame {
+    /// Frame index.
+    pub index: u64,
+    /// The pixels as rendered.
+    pub image: Arc<RgbaImage>,
+    /// The noise still to be added (None: `image` is the camera's frame already).
+    pub noise: Option<FrameSpec>,
+}
+
+impl WholeFrame {
+    /// The camera's frame, noise included.
+    pub fn noisy(&self) -> Arc<RgbaImage> {
+        match &self.noise {
+            Some(spec) if spec.noise_sigma > 0.0 => {
+                let mut img = (*self.image).clone();
+                add_noise(&mut img, (0, 0), spec);
+                Arc::new(img)
+            }
+            _ => self.image.clone(),
+        }
+    }
+}
