@@ -149,7 +149,7 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     let noise_window = median_us(iters, || {
         for _ in 0..10 {
             let mut w = win0.clone();
-            crate::noise::add_noise(&mut w, (rect.x, rect.y), &noisy_spec);
+            crate::scene::noise::add_noise(&mut w, (rect.x, rect.y), &noisy_spec);
             std::hint::black_box(w);
         }
         Ok(())

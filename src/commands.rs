@@ -2,7 +2,7 @@
 //! bindings) call in-process: run a scenario into a folder ([`run`]), track image files
 //! ([`track_files`]), render one frame with its ground-truth sidecar ([`render_frame`]), redraw
 //! a run's plots ([`plot_dir`]). Each checks everything the user gave before it touches the GPU
-//! or writes a file, so a bad input is one [`Error::Input`](crate::Error::Input) and nothing half-written. The
+//! or writes a file, so a bad input is one [`Error::Input`] and nothing half-written. The
 //! terminal (progress bar, Ctrl-C, printing) stays in `main.rs`: these report progress through
 //! a callback and stop when a flag is set.
 
@@ -45,7 +45,7 @@ pub struct RunRequest {
     /// Write `animation.gif`.
     pub animation: bool,
     /// Render the next frame while this one is tracked, where the latency allows
-    /// ([`RenderedSensor::with_look_ahead`]; the same results either way).
+    /// ([`crate::sensor::RenderedSensor::with_look_ahead`]; the same results either way).
     pub look_ahead: bool,
 }
 

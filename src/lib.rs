@@ -49,7 +49,6 @@ pub mod error;
 pub mod faults;
 pub mod gpu;
 pub mod lockstep;
-pub mod noise;
 pub mod output;
 pub mod plot;
 pub mod rect;

@@ -146,7 +146,7 @@ pub struct Tracking {
     cfg: RenderedConfig,
     tracker: Tracker,
     look: SceneLook,
-    /// [`crate::noise::noise_bound`] of the image noise.
+    /// [`crate::scene::noise::noise_bound`] of the image noise.
     noise_bound: i32,
     /// The disc's image at the last frame painted on, and its time (the next frame's velocity,
     /// for the blur, comes from it; a frame painted twice — its window kept for an observer,
@@ -158,7 +158,7 @@ impl Tracking {
     /// A tracker for `cfg`.
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
-        let noise_bound = crate::noise::noise_bound(cfg.noise_sigma);
+        let noise_bound = crate::scene::noise::noise_bound(cfg.noise_sigma);
         Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, painted: None })
     }
 
@@ -215,7 +215,7 @@ impl Tracking {
 
     /// The measurement from the window of a [`FramePlan::Window`] rendered without noise:
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
-    /// redness weight ([`crate::noise::add_noise_for_tracking`]), then the moments — exactly
+    /// redness weight ([`crate::scene::noise::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
     pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
         let painted = self.paint_faults(spec, t, win, (rect.x, rect.y));
@@ -234,13 +234,13 @@ impl Tracking {
         let tau = self.tracker.config().threshold;
         if painted {
             // Painted pixels may weigh anywhere: the noise goes everywhere.
-            crate::noise::add_noise(win, (rect.x, rect.y), spec);
+            crate::scene::noise::add_noise(win, (rect.x, rect.y), spec);
             let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
             return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
         }
         // When only the disc can weigh, its pixels are looked for only where it can be.
         let only = self.disc_part(spec);
-        crate::noise::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
+        crate::scene::noise::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
         let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
         measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
     }
@@ -259,12 +259,12 @@ impl Tracking {
     /// the frame's noise added (the GPU pass's bytes), then tracked.
     pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
         self.paint_faults(spec, t, img, (0, 0));
-        crate::noise::add_noise(img, (0, 0), spec);
+        crate::scene::noise::add_noise(img, (0, 0), spec);
         self.full(img)
     }
 
     /// [`Tracking::clean_full`] for a frame nobody keeps: when only the disc weighs, the noise
-    /// only where it can change a weight ([`crate::noise::add_noise_for_tracking`]), the
+    /// only where it can change a weight ([`crate::scene::noise::add_noise_for_tracking`]), the
     /// measurement exactly that of the noisy frame; its other pixels need not be right.
     pub fn clean_full_for_tracking(
         &mut self,
@@ -274,7 +274,7 @@ impl Tracking {
     ) -> Result<Measurement, Error> {
         let Some(only) = self.disc_part(spec) else { return self.clean_full(spec, t, img) };
         let tau = self.tracker.config().threshold;
-        crate::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
+        crate::scene::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
         self.full(img)
     }
 
@@ -434,7 +434,7 @@ impl<'g> RenderedSensor<'g> {
         let Some(slot) = self.windows.clone() else { return Ok(()) };
         let mut win = clean.clone();
         self.tracking.paint_faults(spec, t, &mut win, (rect.x, rect.y));
-        crate::noise::add_noise(&mut win, (rect.x, rect.y), spec);
+        crate::scene::noise::add_noise(&mut win, (rect.x, rect.y), spec);
         *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));
         Ok(())
     }
@@ -601,7 +601,7 @@ impl RenderedSensor<'_> {
                     let rect = Rect { x: at(cx, w), y: at(cy, h), w: n, h: n };
                     let mut win = image::imageops::crop_imm(&*frame.image, rect.x, rect.y, n, n).to_image();
                     if let Some(noise) = &frame.noise {
-                        crate::noise::add_noise(&mut win, (rect.x, rect.y), noise);
+                        crate::scene::noise::add_noise(&mut win, (rect.x, rect.y), noise);
                     }
                     if let Some(slot) = &self.windows {
                         *slot.lock().map_err(|_| Error::Runtime("window slot poisoned".into()))? = Some((rect, win));

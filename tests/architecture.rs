@@ -28,7 +28,7 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
     let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for (rel, text) in sources() {
         let top = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
-        if top == "main" || top == "lib" {
+        if top == "main" || top == "lib" || top == "cli" {
             continue;
         }
         let deps = graph.entry(top.clone()).or_default();
@@ -88,5 +88,39 @@ fn only_the_gpu_modules_name_wgpu() {
     let deps = manifest.split("[dependencies]").nth(1).unwrap().split("\n[").next().unwrap();
     for forbidden in ["wgpu", "image", "clap", "plotters", "indicatif", "ctrlc"] {
         assert!(!deps.lines().any(|l| l.trim_start().starts_with(forbidden)), "smc-control depends on {forbidden}");
+    }
+}
+
+/// The layers of ARCHITECTURE.md, bottom first: a module may import only modules of its own
+/// layer's lower layers (and none of its own layer but those listed before it in it).
+const LAYERS: &[&[&str]] = &[
+    &["error", "rect", "scene"],
+    &["gpu"],
+    &["render", "tracker"],
+    &["faults", "scenario"],
+    &["sensor", "output", "plot"],
+    &["lockstep", "runner"],
+    &["commands", "sweep"],
+    &["bench"],
+];
+
+#[test]
+fn modules_import_only_lower_layers() {
+    let graph = module_graph();
+    let pos = |m: &str| -> Option<(usize, usize)> {
+        LAYERS.iter().enumerate().find_map(|(l, ms)| ms.iter().position(|x| *x == m).map(|i| (l, i)))
+    };
+    for m in graph.keys() {
+        assert!(pos(m).is_some(), "module {m} is in no layer of ARCHITECTURE.md (add it to LAYERS)");
+    }
+    for (m, deps) in &graph {
+        let Some((lm, im)) = pos(m) else { continue };
+        for d in deps.iter().filter(|d| graph.contains_key(*d)) {
+            let Some((ld, id)) = pos(d) else { continue };
+            assert!(
+                ld < lm || (ld == lm && id < im),
+                "{m} (layer {lm}) imports {d} (layer {ld}): against the layer order"
+            );
+        }
     }
 }

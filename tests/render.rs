@@ -234,13 +234,13 @@ fn cpu_noise_equals_gpu_noise_byte_for_byte() {
             s.seed = 12;
             s.frame = frame;
             let noisy = render_full(&gpu, &mut r, &s);
-            smc_servo::noise::add_noise(&mut clean, (0, 0), &s);
+            smc_servo::scene::noise::add_noise(&mut clean, (0, 0), &s);
             let diff = clean.pixels().zip(noisy.pixels()).filter(|(a, b)| a != b).count();
             assert_eq!(diff, 0, "{backend:?} σ = {sigma}: {diff} pixels differ");
             // A window made noisy on its own equals the same window of the noisy frame.
             let rect = Rect { x: 300, y: 200, w: 100, h: 100 };
             let mut win = r.render_read(&gpu, &FrameSpec { noise_sigma: 0.0, ..s }, rect).unwrap();
-            smc_servo::noise::add_noise(&mut win, (rect.x, rect.y), &s);
+            smc_servo::scene::noise::add_noise(&mut win, (rect.x, rect.y), &s);
             assert!(win == image::imageops::crop_imm(&noisy, 300, 200, 100, 100).to_image(), "{backend:?}");
         }
     }

@@ -341,7 +341,7 @@ impl Renderer {
             mapped_at_creation: false,
         });
         // Quantiles of N(0, 1) for the noise pass (see `normal` in scene.wgsl).
-        let table = crate::noise::normal_table();
+        let table = crate::scene::noise::normal_table();
         let normal_table = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("normal quantiles"),
             size: (table.len() * 4) as u64,

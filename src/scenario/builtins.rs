@@ -2,7 +2,8 @@
 
 use super::*;
 
-/// The built-in `paper` scenario: DESIGN.md, "The paper's experiment".
+/// The built-in `paper` scenario: the paper's experiment (ψ = π against a nominal π/2,
+/// the camera turned to π/2 after the second switch; the README's Quick start).
 pub(super) fn paper() -> Scenario {
     Scenario {
         name: "paper".into(),

@@ -5,7 +5,7 @@
 //! Every section and key is optional in a file: what is left out takes the value of the `paper`
 //! scenario's defaults. Sections with a `kind` (`plant`, `reference`, `controller`) are typed:
 //! each kind has exactly its own keys, so a key that kind does not use is an unknown key, and
-//! unknown keys are errors. Loading never panics: every failure is an [`Error::Input`](crate::Error::Input) naming
+//! unknown keys are errors. Loading never panics: every failure is an [`Error::Input`] naming
 //! the key (or file) and what is wrong.
 
 mod builtins;

@@ -13,7 +13,7 @@ pub struct Modulation {
 }
 
 impl Default for Modulation {
-    /// DESIGN.md defaults: c = 2 mm/px (≥ |K_p⁻¹| = 1.644), c_d = 1.5, δ = 5 mm/s.
+    /// The documented defaults (README, "Scenario format"): c = 2 mm/px (≥ |K_p⁻¹| = 1.644), c_d = 1.5, δ = 5 mm/s.
     fn default() -> Self {
         Modulation { c: 2.0, c_d: 1.5, delta: 5.0 }
     }

@@ -82,7 +82,7 @@ mod tests {
     use super::*;
     use crate::camera::Camera;
 
-    /// The Hurwitz table of DESIGN.md: for ψ on a 1° grid, −K_p S_q is Hurwitz exactly when
+    /// The Hurwitz table (K_p S_q = λ D R(ψ + θ_q)): for ψ on a 1° grid, −K_p S_q is Hurwitz exactly when
     /// cos(ψ + θ_q) > 0. Angles where cos is within 1e-9 of 0 are marginal and skipped.
     #[test]
     fn hurwitz_table_on_one_degree_grid() {

@@ -1,8 +1,11 @@
 //! The scene as pure geometry, no GPU: what a frame shows ([`FrameSpec`]: the arm's pose seen
 //! through the camera's affine map, its noise and seed), the shapes it is drawn from, where each
 //! shape can colour a pixel (`px_bounds`, `disc_px_bounds`), the disc's analytic centroid, and
-//! [`WholeFrame`], a frame handed to whoever writes frames. The renderer (`render`) draws this;
+//! [`WholeFrame`], a frame handed to whoever writes frames; [`noise`], the sensor's noise on the
+//! CPU. The renderer (`render`) draws this;
 //! the sensor, the faults and the output read it without knowing wgpu.
+
+pub mod noise;
 
 use std::sync::Arc;
 
@@ -13,8 +16,8 @@ use nalgebra::Vector2;
 use crate::Error;
 use crate::camera::Projection;
 use crate::kinematics::Arm;
-use crate::noise::add_noise;
 use crate::rect::Rect;
+use noise::add_noise;
 
 /// Sizes of the scene's shapes, mm (world). The disc radius is the paper's feature: 20 mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
