@@ -136,8 +136,11 @@ fn bad_plans_are_refused_before_any_run() {
     let cases = [
         ("unknown.toml", "scenario = \"paper\"\nbogus = 1\n", "bogus"),
         ("empty.toml", "[axes]\n\"camera.psi.initial\" = []\n", "empty"),
-        ("refused.toml", "[axes]\n\"controller.c\" = [1.0, -1.0]\n", "controller.c"),
-        ("key.toml", "[axes]\n\"controller.nokey\" = [1.0]\n", "nokey"),
+        ("refused.toml", "[axes]\n\"controller.c\" = [1.0, -1.0]\n", "axes.\"controller.c\""),
+        ("key.toml", "[axes]\n\"controller.nokey\" = [1.0]\n", "axes.\"controller.nokey\""),
+        ("path.toml", "[axes]\n\"controller..c\" = [1.0]\n", "axes.\"controller..c\""),
+        ("set.toml", "[set]\n\"monitor.offset\" = -1.0\n", "set.\"monitor.offset\""),
+        ("frames.toml", "scenario = \"faults\"\nmeasurement = \"ideal\"\n", "measurement"),
         ("range.toml", "[axes]\n\"controller.c\" = { from = 1.0, to = 2.0 }\n", "steps"),
         ("seeds.toml", "seeds = 0\n", "seeds"),
         ("measure.toml", "measurement = \"telepathy\"\n", "measurement"),
@@ -153,6 +156,7 @@ fn bad_plans_are_refused_before_any_run() {
         assert_eq!(o.status.code(), Some(2), "{name}: {err}");
         assert_eq!(lines.len(), 1, "{name}: {lines:?}");
         assert!(lines[0].contains(want), "{name}: {:?} does not name {want}", lines[0]);
+        assert!(!lines[0].contains("--set"), "{name}: {:?} names a flag, not the plan's key", lines[0]);
         assert!(!out.exists(), "{name}: wrote a folder");
     }
     let plan = d.join("plan.toml");

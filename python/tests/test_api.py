@@ -92,10 +92,15 @@ def test_bad_inputs_raise_not_crash(tmp_path):
         Scenario.builtin("nope")
     with pytest.raises(ValueError, match="line 1"):
         Scenario.from_toml("duration = = 3\n")
-    with pytest.raises(ValueError, match="measurement"):
+    with pytest.raises(ValueError, match="measurement") as e:
         smc_servo.run("paper", measurement="telepathy")
-    with pytest.raises(ValueError, match="backend"):
+    assert "measurement=" in str(e.value) and "--" not in str(e.value), e.value
+    with pytest.raises(ValueError, match="backend") as e:
         smc_servo.run("paper", measurement="ideal", backend="metal")
+    assert "backend=" in str(e.value) and "--" not in str(e.value), e.value
+    with pytest.raises(ValueError, match="measurement") as e:
+        smc_servo.run("siso-unknown-sign", measurement="rendered")
+    assert "--" not in str(e.value), e.value
     with pytest.raises(ValueError):
         smc_servo.track([np.zeros((10, 10), dtype=np.uint8)])
     with pytest.raises(ValueError, match="uint8"):
