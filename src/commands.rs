@@ -111,9 +111,7 @@ pub fn run(
         look_ahead: req.look_ahead,
     };
     runner::check(sc, req.measurement, &wants)?;
-    let existed = req.out.as_ref().is_some_and(|d| d.exists());
-    let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
-    let gpu = runner::open_gpu_for_folder(req.measurement, req.backend, &dir, !existed)?;
+    let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), &sc.name, req.force, req.measurement, req.backend)?;
     let Assembled { model, mut sensor, frames: slot, report, .. } =
         runner::assemble(sc, req.measurement, gpu.as_ref(), wants)?;
     let size = [sc.camera.width, sc.camera.height];

@@ -207,10 +207,25 @@ impl Words for Keywords {
     }
 }
 
+/// A sweep plan's words: its own keys, `measurement = "ideal"`.
+pub struct PlanKeys;
+
+impl Words for PlanKeys {
+    fn param(&self, p: Param, value: Option<&str>) -> String {
+        match value {
+            Some(v) => format!("{} = {v:?}", p.name()),
+            None => p.name().to_string(),
+        }
+    }
+    fn overrides(&self, o: &str) -> String {
+        o.to_string()
+    }
+}
+
 impl InputError {
     /// The message in a front end's words: `WHERE: WHAT`.
     pub fn render(&self, words: &dyn Words) -> String {
-        let what = spell_params(&self.what, words);
+        let what = spell(&self.what, words);
         match &self.at {
             None => what,
             Some(At::Param { param, value }) => format!("{}: {what}", words.param(*param, value.as_deref())),
@@ -223,7 +238,7 @@ impl InputError {
 }
 
 /// `⟦name⟧` and `⟦name=value⟧` spelled in `words`; anything else between the brackets is left.
-fn spell_params(text: &str, words: &dyn Words) -> String {
+pub fn spell(text: &str, words: &dyn Words) -> String {
     let mut out = String::with_capacity(text.len());
     let mut rest = text;
     while let Some(i) = rest.find('⟦') {
@@ -374,7 +389,8 @@ mod tests {
 
     #[test]
     fn unknown_or_unclosed_markers_are_left_as_text() {
-        assert_eq!(spell_params("a ⟦nope⟧ b", &Flags), "a nope b");
-        assert_eq!(spell_params("a ⟦force", &Flags), "a ⟦force");
+        assert_eq!(spell("a ⟦nope⟧ b", &Flags), "a nope b");
+        assert_eq!(spell("a ⟦force", &Flags), "a ⟦force");
+        assert_eq!(spell("use ⟦measurement=ideal⟧", &PlanKeys), "use measurement = \"ideal\"");
     }
 }

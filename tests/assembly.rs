@@ -2,6 +2,8 @@
 //! end's words, and the episode — a run stepped by an external policy — giving the run that the
 //! loop gives when the policy computes what the scenario's controller computes.
 
+mod common;
+
 use smc_servo::error::{Flags, Keywords, Param};
 use smc_servo::runner::episode::{Action, with_episode};
 use smc_servo::runner::{self, MeasurementKind, Wants};
@@ -49,45 +51,82 @@ fn scenario_errors_carry_their_key_and_overrides_their_text() {
     assert!(!e.render(&Keywords).contains("--"), "{}", e.render(&Keywords));
 }
 
+/// The loop's run of `s` measured as `kind`, and the same run stepped as an episode whose policy
+/// is the scenario's own controller: (switches, lost frames, residual RMS bits, true RMS bits).
+fn loop_and_episode(s: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::gpu::Gpu>) -> [Summary; 2] {
+    let by_loop = {
+        let runner::Assembled { model, mut sensor, .. } = runner::assemble(s, kind, gpu, Wants::default()).unwrap();
+        let mut c = model.controller;
+        let r =
+            sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)
+                .unwrap();
+        (r.switches.clone(), r.lost_frames, r.residual().rms.to_bits(), r.true_residual().rms.to_bits())
+    };
+    let mut policy = s.model().unwrap().controller;
+    let mut last_y: Option<nalgebra::DVector<f64>> = None;
+    let by_episode = with_episode(s, kind, gpu, Wants::default(), |ep| {
+        let ep = ep.unwrap();
+        loop {
+            let o = ep.take_observation();
+            if o.done {
+                let f = o.so_far;
+                return (f.switches, f.lost_frames, f.residual_rms.to_bits(), f.true_rms.to_bits());
+            }
+            let step = match &o.y {
+                Some(y) => {
+                    let y = nalgebra::DVector::from_vec(y.clone());
+                    let st = policy.step(o.t, &y);
+                    last_y = Some(y);
+                    st
+                }
+                None => policy.hold(o.t, last_y.as_ref().unwrap()),
+            };
+            ep.step(Action { u: step.u.as_slice().to_vec(), switch: step.switch }).unwrap();
+        }
+    });
+    [by_loop, by_episode]
+}
+
+type Summary = (Vec<smc_servo::control::Switch>, u64, u64, u64);
+
 /// The scenario's own controller as the policy: the episode's switches and residuals are the
-/// loop's, for a few scenarios and seeds (ideal measurement; the rendered one is the Python
-/// tests').
+/// loop's, bit for bit, over camera angles, seeds, controllers and a camera that turns after a
+/// switch (the ψ schedule follows the switches the policy reports).
 #[test]
 fn an_episode_driven_by_the_scenarios_controller_is_the_loops_run() {
-    for (name, seed) in [("paper", 1u64), ("paper", 7), ("aligned", 3)] {
-        let s = sc(name, &[&format!("seed={seed}"), "duration=12.0"]);
-        let reference = {
-            let model = s.model().unwrap();
-            let mut c = model.controller;
-            let mut sensor = sim::IdealSensor::new(model.measurement_sigma, model.seed);
-            sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)
-                .unwrap()
-        };
-        let mut policy = s.model().unwrap().controller;
-        let mut last_y: Option<nalgebra::DVector<f64>> = None;
-        let got = with_episode(&s, MeasurementKind::Ideal, None, Wants::default(), |ep| {
-            let ep = ep.unwrap();
-            loop {
-                let o = ep.observation().clone();
-                if o.done {
-                    return o.so_far;
-                }
-                let step = match &o.y {
-                    Some(y) => {
-                        let y = nalgebra::DVector::from_vec(y.clone());
-                        let st = policy.step(o.t, &y);
-                        last_y = Some(y);
-                        st
-                    }
-                    None => policy.hold(o.t, last_y.as_ref().unwrap()),
-                };
-                ep.step(Action { u: step.u.as_slice().to_vec(), switch: step.switch }).unwrap();
-            }
-        });
-        assert_eq!(got.switches, reference.switches, "{name} seed {seed}");
-        assert_eq!(got.lost_frames, reference.lost_frames);
-        assert_eq!(got.residual_rms.to_bits(), reference.residual().rms.to_bits(), "{name} seed {seed}");
-        assert_eq!(got.true_rms.to_bits(), reference.true_residual().rms.to_bits());
+    let mut switched = 0;
+    for (name, psi, seed, controller) in [
+        ("paper", None, 1u64, "smc"),
+        ("paper", None, 7, "smc"),
+        ("paper-fixed", Some(-2.4), 2, "smc"),
+        ("paper-fixed", Some(0.3), 5, "smc-refined"),
+        ("paper-fixed", Some(2.0), 3, "broyden"),
+        ("aligned", None, 3, "fixed-s"),
+    ] {
+        let mut o = vec![format!("seed={seed}"), "duration=12.0".into(), format!("controller.kind=\"{controller}\"")];
+        o.extend(psi.map(|p: f64| format!("camera.psi.initial={p}")));
+        let s = scenario::load(name, &o).unwrap();
+        let [by_loop, by_episode] = loop_and_episode(&s, MeasurementKind::Ideal, None);
+        switched += !by_loop.0.is_empty() as usize;
+        assert_eq!(by_episode, by_loop, "{name} ψ {psi:?} seed {seed} {controller}");
+    }
+    assert!(switched >= 3, "the cases should exercise switching ({switched} switched)");
+}
+
+/// The same with the rendered sensor (the paper's run, its camera turning after the 2nd switch).
+/// Needs a GPU adapter (lavapipe in CI); elsewhere, without one, says so and skips.
+#[test]
+fn a_rendered_episode_is_the_loops_rendered_run() {
+    let Some(gpu) =
+        common::gpu_for("a_rendered_episode_is_the_loops_rendered_run", smc_servo::gpu::BackendChoice::Auto)
+    else {
+        return;
+    };
+    for seed in [1u64, 4] {
+        let s = sc("paper", &[&format!("seed={seed}"), "duration=8.0"]);
+        let [by_loop, by_episode] = loop_and_episode(&s, MeasurementKind::Rendered, Some(&gpu));
+        assert!(by_loop.0.len() >= 2, "seed {seed}: {:?}", by_loop.0);
+        assert_eq!(by_episode, by_loop, "seed {seed}");
     }
 }
 

@@ -141,6 +141,16 @@ fn bad_plans_are_refused_before_any_run() {
         ("path.toml", "[axes]\n\"controller..c\" = [1.0]\n", "axes.\"controller..c\""),
         ("set.toml", "[set]\n\"monitor.offset\" = -1.0\n", "set.\"monitor.offset\""),
         ("frames.toml", "scenario = \"faults\"\nmeasurement = \"ideal\"\n", "measurement"),
+        (
+            "entry.toml",
+            "scenario = \"faults\"\nmeasurement = \"rendered\"\n[axes]\n\"faults.0.t1\" = [13.0, 11.0]\n",
+            "axes.\"faults.0.t1\"",
+        ),
+        (
+            "camera.toml",
+            "measurement = \"rendered\"\n[set]\n\"plant.kind\" = \"siso-unknown-sign\"\n\"reference.kind\" = \"sine\"\n\"reference.gamma\" = [1.0]\n\"controller.precompensators\" = \"sign\"\n",
+            "measurement = \"ideal\"",
+        ),
         ("range.toml", "[axes]\n\"controller.c\" = { from = 1.0, to = 2.0 }\n", "steps"),
         ("seeds.toml", "seeds = 0\n", "seeds"),
         ("measure.toml", "measurement = \"telepathy\"\n", "measurement"),

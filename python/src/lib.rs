@@ -549,7 +549,7 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
                 next = episode::with_episode(&scenario, kind, gpu.as_ref(), wants, |ep| {
                     let mut ep = match ep {
                         Ok(ep) => {
-                            let _ = tx.send(Ok(ep.observation().clone()));
+                            let _ = tx.send(Ok(ep.take_observation()));
                             Some(ep)
                         }
                         Err(e) => {
@@ -561,7 +561,10 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
                         let req = rx.recv().ok()?;
                         let Request::Step(action) = req else { return Some(req) };
                         let reply = match ep.as_mut() {
-                            Some(ep) => ep.step(action).cloned(),
+                            Some(ep) => match ep.step(action) {
+                                Ok(_) => Ok(ep.take_observation()),
+                                Err(e) => Err(e),
+                            },
                             None => Err(Error::input("the episode is over: reset first")),
                         };
                         let _ = tx.send(reply);
@@ -583,8 +586,8 @@ impl PyLoop {
         d.set_item("t", o.t)?;
         d.set_item("frame", o.frame)?;
         d.set_item("y", o.y)?;
-        d.set_item("ym", if o.done { vec![0.0; 2] } else { o.ym })?;
-        d.set_item("true_y", if o.done { vec![0.0; 2] } else { o.true_y })?;
+        d.set_item("ym", o.ym)?;
+        d.set_item("true_y", o.true_y)?;
         d.set_item("theta", o.theta.to_vec())?;
         d.set_item("psi", o.psi)?;
         d.set_item("status", o.status)?;

@@ -51,7 +51,7 @@ pub struct Observation {
     pub frame: u64,
     /// The measurement (None: lost or dropped).
     pub y: Option<Vec<f64>>,
-    /// The reference y_m (before the first measurement: the last measured y, or 0).
+    /// The reference y_m (before the first measurement: 0; once the episode is done: 0).
     pub ym: Vec<f64>,
     /// The true output.
     pub true_y: Vec<f64>,
@@ -79,8 +79,12 @@ struct Agent {
 }
 
 impl Agent {
-    fn command(&self) -> DVector<f64> {
-        DVector::from_vec(self.action.borrow().u.clone())
+    /// The action's command with y_m and e = y − y_m at t (the reference started at the first y).
+    fn command(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        self.reference.ensure_started(t, y);
+        let ym = self.reference.advance_to(t).clone();
+        let e = y - &ym;
+        ControlStep::plain(DVector::from_vec(self.action.borrow().u.clone()), ym, e)
     }
 }
 
@@ -92,11 +96,8 @@ impl Controller for Agent {
         "agent"
     }
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        self.reference.ensure_started(t, y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = y - &ym;
         let switch = self.action.borrow().switch;
-        let mut s = ControlStep::plain(self.command(), ym, e);
+        let mut s = self.command(t, y);
         s.switch = switch;
         if let Some(sw) = switch {
             (s.q, s.k) = (sw.to, sw.k);
@@ -104,10 +105,8 @@ impl Controller for Agent {
         s
     }
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        self.reference.ensure_started(t, last_y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
-        ControlStep::plain(self.command(), ym, e)
+        // A held sample records no switch: the policy judged nothing.
+        self.command(t, last_y)
     }
 }
 
@@ -120,7 +119,6 @@ pub struct Episode<'a, 'g> {
     action: Rc<RefCell<Action>>,
     /// The observation's y_m: the same model as the agent's, started at the same sample.
     ref_obs: ReferenceModel,
-    last_y: Option<Vec<f64>>,
     /// The sample measured and waiting for the policy's action.
     pending: Option<(Sample, Measurement)>,
     obs: Observation,
@@ -154,7 +152,6 @@ pub fn with_episode<R>(
         windows,
         action,
         ref_obs: sc.reference_model(),
-        last_y: None,
         pending: None,
         obs: Observation::default(),
         dim,
@@ -169,6 +166,12 @@ impl Episode<'_, '_> {
     /// The latest observation.
     pub fn observation(&self) -> &Observation {
         &self.obs
+    }
+
+    /// The latest observation, moved out (its frame and window pixels without a copy); what
+    /// is left is its default until the next step.
+    pub fn take_observation(&mut self) -> Observation {
+        std::mem::take(&mut self.obs)
     }
 
     /// The output dimension l (the length of an action).
@@ -203,7 +206,8 @@ impl Episode<'_, '_> {
             lost_frames: res.lost_frames,
         };
         let Some(sample) = self.stepper.sample() else {
-            self.obs = Observation { done: true, so_far, ..Default::default() };
+            let zeros = vec![0.0; self.dim];
+            self.obs = Observation { ym: zeros.clone(), true_y: zeros, done: true, so_far, ..Default::default() };
             return Ok(());
         };
         let m = self.sensor.measure(&sample)?;
@@ -215,9 +219,6 @@ impl Episode<'_, '_> {
         }
         let started = self.ref_obs.started();
         let ym = if started { self.ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; self.dim] };
-        if y.is_some() {
-            self.last_y.clone_from(&y);
-        }
         let (theta, psi) = match &sample.truth.camera {
             Some(c) => ([c.theta[0], c.theta[1]], c.psi),
             None => ([0.0, 0.0], 0.0),
@@ -226,7 +227,7 @@ impl Episode<'_, '_> {
             t: sample.t,
             frame: sample.frame,
             y,
-            ym: if started { ym } else { self.last_y.clone().unwrap_or_else(|| vec![0.0; self.dim]) },
+            ym,
             true_y: sample.truth.y.as_slice().to_vec(),
             theta,
             psi,

@@ -1,14 +1,14 @@
 //! Run assembly: the one place that turns a validated scenario, a measurement kind and what the
 //! caller wants of the run (whole frames, window pixels, the look-ahead) into the core's model
 //! and a sensor. Every cross-check between them is made here once ([`check`]), the GPU is opened
-//! here ([`open_gpu`], [`open_gpu_for_folder`]), and the rendered sensor is built here and nowhere
+//! here ([`open_gpu`], [`folder_and_gpu`]), and the rendered sensor is built here and nowhere
 //! else ([`assemble`], [`lane`] for a lock-step batch). `run`, `sweep`, `bench` and the Python
 //! package all go through it; [`episode`] is a run stepped by an external policy (what a
 //! Gymnasium environment needs).
 
 pub mod episode;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::{Arc, Mutex};
 
@@ -16,7 +16,8 @@ use crate::Error;
 use crate::error::Param;
 use crate::faults::Fault;
 use crate::gpu::{BackendChoice, Gpu};
-use crate::scenario::{Model, PlantModel, Scenario};
+use crate::output;
+use crate::scenario::{Model, Scenario};
 use crate::sensor::{FrameSlot, FullFrames, RenderedConfig, RenderedSensor, SensorReport, Tracking, WindowSlot};
 use crate::sim::{IdealSensor, Measurement, Sample, Sensor};
 
@@ -130,19 +131,24 @@ pub fn open_gpu(kind: MeasurementKind, backend: BackendChoice) -> Result<Option<
     }
 }
 
-/// [`open_gpu`] for a run into `dir`: without an adapter, `dir` is removed again when the
-/// caller `created` it (it is still empty), so a failed start leaves nothing behind.
-pub fn open_gpu_for_folder(
+/// The output folder of a run or sweep ([`output::prepare_dir`]: `out`, else a new one under
+/// `runs/` named after `name`) and the GPU that `kind` needs. Without an adapter a folder made
+/// here is removed again (it is still empty), so a failed start leaves nothing behind.
+pub fn folder_and_gpu(
+    out: Option<&Path>,
+    name: &str,
+    force: bool,
     kind: MeasurementKind,
     backend: BackendChoice,
-    dir: &Path,
-    created: bool,
-) -> Result<Option<Gpu>, Error> {
-    open_gpu(kind, backend).inspect_err(|_| {
-        if created {
-            let _ = std::fs::remove_dir(dir);
+) -> Result<(PathBuf, Option<Gpu>), Error> {
+    let existed = out.is_some_and(Path::exists);
+    let dir = output::prepare_dir(out, name, force)?;
+    let gpu = open_gpu(kind, backend).inspect_err(|_| {
+        if !existed {
+            let _ = std::fs::remove_dir(&dir);
         }
-    })
+    })?;
+    Ok((dir, gpu))
 }
 
 /// The sensor of an assembled run.
@@ -241,9 +247,4 @@ pub fn lane(sc: &Scenario, gpu: &Gpu) -> Result<(Model, Tracking), Error> {
     check(sc, MeasurementKind::Rendered, &Wants::default())?;
     let tracking = Tracking::new(RenderedConfig::from_scenario(sc, gpu, FullFrames::Never))?;
     Ok((sc.model()?, tracking))
-}
-
-/// Whether `model`'s plant is the visual servo (seen by a camera).
-pub fn is_visual_servo(model: &Model) -> bool {
-    matches!(model.plant, PlantModel::VisualServo(_))
 }

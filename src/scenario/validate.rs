@@ -46,7 +46,7 @@ impl Scenario {
                 return Err(format!("key `faults`: at most one `{kind}`"));
             }
         }
-        if !self.faults.is_empty() && !matches!(self.plant, PlantSpec::VisualServo(_)) {
+        if !self.faults.is_empty() && !self.has_camera() {
             return Err("key `faults`: faults act on the camera's images (plant.kind = \"visual-servo\")".into());
         }
         self.validate_reference()?;

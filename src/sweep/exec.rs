@@ -1,26 +1,21 @@
 //! Running a plan (or one shard of it): runs in parallel on the pool, rendered runs in
 //! lock-step batches, `results.csv` streamed in run order.
 
-#![allow(unused_imports)]
-use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::plan::*;
-use super::results::*;
-use super::*;
+use super::plan::{Plan, Shard};
+use super::report::figures_and_report;
+use super::results::{Groups, Outcome, RunRow, results_header, show};
 use crate::Error;
-use crate::error::{At, Param};
 use crate::gpu::{BackendChoice, Gpu};
 use crate::lockstep::{Batcher, Lane};
 use crate::output;
-use crate::runner::{self, Assembled, MeasurementKind, Wants};
-use crate::scenario::Model;
-use crate::scenario::{Base, Scenario};
+use crate::runner::{self, Assembled, Wants};
+use crate::scenario::{Base, Model, Scenario};
 use crate::sensor::Tracking;
 use crate::sim::{self, FrameRecord};
 
@@ -40,7 +35,7 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
 
 /// [`Outcome::misalignment_deg`]: K_p at the run's final ψ against the final S_q.
 fn misalignment_deg(sc: &Scenario, res: &sim::RunResult) -> Option<f64> {
-    if !matches!(sc.plant, crate::scenario::PlantSpec::VisualServo(_)) {
+    if !sc.has_camera() {
         return None;
     }
     let set = sc.precompensators().ok()?;
@@ -180,9 +175,7 @@ pub fn run(
 ) -> Result<SweepOutcome, Error> {
     let plan = &req.plan;
     let base = Base::read(&plan.scenario)?;
-    let existed = req.out.as_ref().is_some_and(|d| d.exists());
-    let dir = output::prepare_dir(req.out.as_deref(), "sweep", req.force)?;
-    let gpu = runner::open_gpu_for_folder(plan.measurement, req.backend, &dir, !existed)?;
+    let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, plan.measurement, req.backend)?;
     let indices: Vec<u64> = match req.shard {
         Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
         None => (0..plan.runs()).collect(),

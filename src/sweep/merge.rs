@@ -1,27 +1,13 @@
 //! Joining the partial folders of a sharded sweep.
 
-#![allow(unused_imports)]
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
-use rayon::prelude::*;
-
-use super::plan::*;
-use super::results::*;
-use super::*;
+use super::plan::Plan;
+use super::report::figures_and_report;
+use super::results::{Groups, ResultsHeader};
 use crate::Error;
-use crate::error::{At, Param};
-use crate::gpu::{BackendChoice, Gpu};
-use crate::lockstep::{Batcher, Lane};
 use crate::output;
-use crate::runner::{self, Assembled, MeasurementKind, Wants};
-use crate::scenario::Model;
-use crate::scenario::{Base, Scenario};
-use crate::sensor::Tracking;
-use crate::sim::{self, FrameRecord};
 
 /// Join the partial folders of a sharded sweep (the same plan, every run exactly once) into
 /// `out`: `results.csv` in run order (as the unsharded sweep writes it), `summary.csv`,

@@ -1,27 +1,10 @@
 //! Plans (`PLAN.toml`): the base scenario, overrides, axes as lists or ranges, seeds, the
 //! success threshold; which runs a shard does.
 
-#![allow(unused_imports)]
-use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
-
-use rayon::prelude::*;
-
-use super::results::*;
-use super::*;
 use crate::Error;
-use crate::error::{At, Param};
-use crate::gpu::{BackendChoice, Gpu};
-use crate::lockstep::{Batcher, Lane};
-use crate::output;
-use crate::runner::{self, Assembled, MeasurementKind, Wants};
-use crate::scenario::Model;
-use crate::scenario::{Base, Scenario};
-use crate::sensor::Tracking;
-use crate::sim::{self, FrameRecord};
+use crate::error::{At, Param, PlanKeys};
+use crate::runner::{self, MeasurementKind, Wants};
+use crate::scenario::Base;
 
 /// One axis: a scenario key and its values (TOML values, as `--set` takes them).
 #[derive(Debug, Clone, PartialEq)]
@@ -67,25 +50,6 @@ fn bad(origin: &str, what: String) -> Error {
     Error::input(format!("{origin}: {what}"))
 }
 
-/// A message's parameter names (`⟦measurement=ideal⟧`) as a plan writes them.
-fn plan_words(text: &str) -> String {
-    let mut out = String::new();
-    let mut rest = text;
-    while let (Some(i), Some(j)) = (rest.find('⟦'), rest.find('⟧')) {
-        if j < i {
-            break;
-        }
-        out.push_str(&rest[..i]);
-        match rest[i + '⟦'.len_utf8()..j].split_once('=') {
-            Some((k, v)) => out.push_str(&format!("{k} = \"{v}\"")),
-            None => out.push_str(&rest[i + '⟦'.len_utf8()..j]),
-        }
-        rest = &rest[j + '⟧'.len_utf8()..];
-    }
-    out.push_str(rest);
-    out
-}
-
 impl Plan {
     /// Parse a plan; every key is checked, and every run's scenario is validated (so a bad
     /// value is found before any run starts).
@@ -102,13 +66,11 @@ impl Plan {
             }
         };
         let measurement = match t.remove("measurement") {
-            Some(toml::Value::String(s)) if s == "ideal" => MeasurementKind::Ideal,
-            Some(toml::Value::String(s)) if s == "rendered" => MeasurementKind::Rendered,
-            None => MeasurementKind::Ideal,
-            Some(v) => {
-                return Err(bad(origin, format!("key `measurement`: expected \"ideal\" or \"rendered\", got {v}")));
-            }
-        };
+            None => Ok(MeasurementKind::Ideal),
+            Some(toml::Value::String(s)) => s.parse::<MeasurementKind>().map_err(|_| toml::Value::String(s)),
+            Some(v) => Err(v),
+        }
+        .map_err(|v| bad(origin, format!("key `measurement`: expected \"ideal\" or \"rendered\", got {v}")))?;
         let number = |v: &toml::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
         let duration = match t.remove("duration") {
             None => None,
@@ -185,7 +147,7 @@ impl Plan {
             let axis = self.axes.iter().find(|a| hit(&a.key)).map(|a| format!("axes.\"{}\"", a.key));
             axis.or_else(|| self.set.iter().find(|(p, _)| hit(p)).map(|(p, _)| format!("set.\"{p}\"")))
         });
-        let what = plan_words(&input.what);
+        let what = crate::error::spell(&input.what, &PlanKeys);
         match (&input.at, plan_key) {
             (Some(At::Key { key, .. }), Some(pk)) => {
                 Error::at(At::PlanKey { origin: origin.into(), key: pk }, format!("{context}: key `{key}`: {what}"))

@@ -1,27 +1,13 @@
 //! The sweep's figures and its self-contained `report.html`, from `results.csv`.
 
-#![allow(unused_imports)]
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
-use rayon::prelude::*;
-
-use super::plan::*;
-use super::results::*;
-use super::*;
+use super::plan::{Axis, Plan};
+use super::results::{Groups, ResultsHeader};
 use crate::Error;
-use crate::error::{At, Param};
-use crate::gpu::{BackendChoice, Gpu};
-use crate::lockstep::{Batcher, Lane};
 use crate::output;
-use crate::runner::{self, Assembled, MeasurementKind, Wants};
-use crate::scenario::Model;
-use crate::scenario::{Base, Scenario};
-use crate::sensor::Tracking;
-use crate::sim::{self, FrameRecord};
 
 /// `plots/true_rms.png` (true-error RMS against the first numeric axis, a line per group of
 /// categorical values), `plots/success.png` (success rate per group) and `report.html` (one

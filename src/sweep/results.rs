@@ -1,27 +1,10 @@
 //! The tables of a sweep: `results.csv` (a row per run) and `summary.csv` (groups of
 //! categorical axis values).
 
-#![allow(unused_imports)]
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
-use rayon::prelude::*;
-
-use super::plan::*;
-use super::*;
+use super::plan::Plan;
 use crate::Error;
-use crate::error::{At, Param};
-use crate::gpu::{BackendChoice, Gpu};
-use crate::lockstep::{Batcher, Lane};
-use crate::output;
-use crate::runner::{self, Assembled, MeasurementKind, Wants};
-use crate::scenario::Model;
-use crate::scenario::{Base, Scenario};
-use crate::sensor::Tracking;
-use crate::sim::{self, FrameRecord};
 
 /// What one run gave (a failed run is a row too, with its error).
 #[derive(Debug, Clone, PartialEq)]
