@@ -58,8 +58,15 @@ fn main() -> Result<(), smc_servo::Error> {
         0,
     )
     .with_bounds(Arc::new(bounds));
-    let timing =
-        Timing { fps: 1000.0, latency: 0.0, inner_step: 0.0005, duration: 20.0, jitter: None, frame_jitter: None };
+    let timing = Timing {
+        fps: 1000.0,
+        latency: 0.0,
+        inner_step: 0.0005,
+        duration: 20.0,
+        jitter: None,
+        frame_jitter: None,
+        loss: Default::default(),
+    };
     let mut sensor = IdealSensor::new(0.0, 1); // y exactly, no noise
     let mut last = None;
     let mut keep = |r: &FrameRecord| {

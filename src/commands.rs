@@ -338,6 +338,31 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
             s.fps
         );
     }
+    if s.lost_frames + s.dropped_frames > 0 {
+        let _ = writeln!(
+            out,
+            "target lost {} frames ({} dropped): coasted {}, monitor re-armed {} times, {} frames measured > 1 px off the disc",
+            s.lost_frames + s.dropped_frames,
+            s.dropped_frames,
+            s.coast_frames,
+            s.resumes.len(),
+            s.identity_errors
+        );
+    }
+    if let (Some(last), Some(ok)) = (s.estimator_resets.last(), s.estimator_recovered) {
+        let verdict = match ok {
+            true => "recovered (no reset in the last 10 s)",
+            false => "did NOT recover: a reset in the last 10 s, the residual figures are not a tracking controller's",
+        };
+        let _ = writeln!(
+            out,
+            "warning: {}'s estimate was reset {} times (last at {:.2} s: {}); {verdict}",
+            s.controller,
+            s.estimator_resets.len(),
+            last.t,
+            last.reason
+        );
+    }
     let _ = writeln!(out, "wrote {}", dir.display());
     out
 }

@@ -425,6 +425,8 @@ struct PerFault {
     lost: u64,
     dropped: u64,
     switches: u64,
+    extra_switches: u64,
+    identity_errors: u64,
     /// Frames at or after t1 so far without a measurement, until one comes.
     waiting: Option<u64>,
     recovery: Option<u64>,
@@ -435,6 +437,21 @@ struct PerFault {
 
 /// Seconds after a fault's end over which its true-error peak is taken.
 pub const PEAK_WINDOW_S: f64 = 5.0;
+
+/// Seconds after a fault's end over which switches and identity errors are still its own.
+pub const AFTER_S: f64 = 2.0;
+
+/// Whether t is in a fault's span or within [`AFTER_S`] after it.
+fn in_or_after(f: &Fault, t: f64) -> bool {
+    let (t0, t1) = f.span();
+    t >= t0 && t < t1 + AFTER_S
+}
+
+/// Switches during a fault or within [`AFTER_S`] after it, summed over the faults (a
+/// `results.csv` column; each fault's own is `extra_switches` in the summary).
+pub fn fault_switches(faults: &[Fault], switch_times: impl Iterator<Item = f64> + Clone) -> u64 {
+    faults.iter().map(|f| switch_times.clone().filter(|&t| in_or_after(f, t)).count() as u64).sum()
+}
 
 impl FaultStats {
     /// Figures for `faults`, none seen yet.
@@ -455,7 +472,13 @@ impl FaultStats {
         let t = r.sample.t;
         let measured = r.measurement.y.is_some();
         let true_error = (&r.sample.truth.y - &r.control.ym).norm();
+        let tracked = matches!(r.measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
+        let off = r.measurement.y.as_ref().is_some_and(|y| (y - &r.sample.truth.y).norm() > crate::sim::IDENTITY_PX);
         for (f, p) in self.faults.iter().zip(&mut self.per) {
+            if in_or_after(f, t) {
+                p.extra_switches += r.control.switch.is_some() as u64;
+                p.identity_errors += (tracked && off) as u64;
+            }
             let (_, t1) = f.span();
             if f.active(t) {
                 p.frames += 1;
@@ -496,6 +519,8 @@ impl FaultStats {
                     lost_frames: p.lost,
                     dropped_frames: p.dropped,
                     switches: p.switches,
+                    extra_switches: p.extra_switches,
+                    identity_errors: p.identity_errors,
                     recovery_frames: p.recovery,
                     peak_true_error_after_px: p.waiting.map(|_| p.peak_after),
                 }
@@ -521,6 +546,12 @@ pub struct FaultReport {
     pub dropped_frames: u64,
     /// Switches while it was active.
     pub switches: u64,
+    /// Switches while it was active or within [`AFTER_S`] after it (a fault-free run of the
+    /// same scenario makes none there once the monitor has settled).
+    pub extra_switches: u64,
+    /// Tracked frames while it was active or within [`AFTER_S`] after it measured more than
+    /// 1 px off the disc ([`crate::sim::IDENTITY_PX`]).
+    pub identity_errors: u64,
     /// Frames from its end to the next measurement.
     pub recovery_frames: Option<u64>,
     /// The largest true error in the seconds after it, px.

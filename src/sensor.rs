@@ -310,7 +310,7 @@ impl Tracking {
 
     /// The measurement of a frame that never came.
     pub fn dropped(&self) -> Measurement {
-        Measurement { y: None, status: TrackStatus::Dropped }
+        Measurement::new(None, TrackStatus::Dropped)
     }
 }
 
@@ -329,7 +329,7 @@ fn measurement(track: Track) -> Measurement {
         Status::Lost => TrackStatus::Lost,
     };
     let y = track.centroid.map(|(x, y)| DVector::from_row_slice(&[x, y]));
-    Measurement { y, status }
+    Measurement { y, status, ambiguous: track.ambiguous }
 }
 
 /// Render + track as a [`Sensor`].

@@ -152,3 +152,39 @@ fn a_bad_action_is_refused_and_the_sample_waits() {
     let siso = sc("siso-unknown-sign", &[]);
     assert!(with_episode(&siso, MeasurementKind::Ideal, None, Wants::default(), |ep| ep.is_err()));
 }
+
+/// Resets of a controller's estimate reach the summary and the terminal, which says whether
+/// the run recovered (no reset in its last 10 s) — not only its numbers.
+#[test]
+fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
+    use smc_servo::output::{RunLabel, Summary};
+    use smc_servo::sim::RunResult;
+    let timing = scenario::builtin("paper").unwrap().timing();
+    let result = |resets: Vec<(f64, &'static str)>| RunResult {
+        frames: 1201,
+        estimator_resets: resets,
+        ..RunResult::empty(&timing)
+    };
+    let label = || RunLabel { scenario: "t".into(), seed: 1, measurement: "ideal".into(), controller: "kalman".into() };
+    let dir = std::path::Path::new("runs/t");
+    for (resets, recovered, says) in [
+        (vec![], None, None),
+        (vec![(12.0, "non-finite estimate")], Some(true), Some("recovered")),
+        (vec![(3.0, "ill-conditioned estimate"), (35.0, "non-finite estimate")], Some(false), Some("did NOT recover")),
+    ] {
+        let n = resets.len();
+        let s = Summary::from_run(label(), &result(resets), 1.0 / 30.0, 1.0);
+        assert_eq!(s.estimator_resets.len(), n);
+        assert_eq!(s.estimator_recovered, recovered);
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["estimator_resets"].as_array().unwrap().len(), n);
+        let text = smc_servo::commands::summary_text(&s, dir);
+        match says {
+            None => assert!(!text.contains("reset"), "{text}"),
+            Some(w) => {
+                let line = text.lines().find(|l| l.starts_with("warning: kalman's estimate was reset")).unwrap();
+                assert!(line.contains(w) && line.contains(&format!("{n} times")), "{line}");
+            }
+        }
+    }
+}

@@ -76,12 +76,23 @@ fn the_paper_controller_survives_the_faults_scenario() {
         (col("t"), col("y1"), col("y2"), col("u1"), col("u2"), col("track_status"), col("cx_true"), col("cy_true"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     let f = |r: &Vec<&str>, i: usize| r[i].parse::<f64>().unwrap();
-    let (mut unmeasured, mut dropped, mut distractor_frames) = (0, 0, 0);
+    let (mut unmeasured, mut dropped, mut distractor_frames, mut coasting) = (0, 0, 0, 0);
+    let mut prev: Option<&Vec<&str>> = None;
     for r in &rows {
         if r[y1].is_empty() {
             unmeasured += 1;
             dropped += (r[st] == "dropped") as u32;
-            assert!(f(r, u1) == 0.0 && f(r, u2) == 0.0, "u ≠ 0 without a measurement at t = {}", r[t]);
+            // The loss policy: u = 0 at a loss's first sample, then the same coasting command
+            // (the mean of the last commands) or 0.
+            let u = (f(r, u1), f(r, u2));
+            match prev.filter(|p| p[y1].is_empty()) {
+                None => assert!(u == (0.0, 0.0), "u ≠ 0 at the first lost sample, t = {}", r[t]),
+                Some(p) => {
+                    let before = (f(p, u1), f(p, u2));
+                    assert!(u == (0.0, 0.0) || before == (0.0, 0.0) || u == before, "coasting changed at t = {}", r[t]);
+                    coasting += (u != (0.0, 0.0)) as u32;
+                }
+            }
         } else {
             let e = (f(r, y1) - f(r, cx)).hypot(f(r, y2) - f(r, cy));
             if (26.0..30.0).contains(&f(r, t)) {
@@ -90,12 +101,15 @@ fn the_paper_controller_survives_the_faults_scenario() {
             }
             assert!(e <= 0.2, "a centroid {e:.2} px off the disc at t = {} ({})", r[t], r[st]);
         }
+        prev = Some(r);
     }
+    assert!(coasting > 10 && s["coast_frames"].as_u64().unwrap() == coasting as u64, "{coasting} coasting frames");
     assert!(unmeasured > 30 && dropped > 10 && distractor_frames > 60, "{unmeasured} {dropped} {distractor_frames}");
     assert_eq!(s["dropped_frames"].as_u64().unwrap(), dropped as u64);
     let faults = s["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 5);
     for fault in faults {
+        assert_eq!((&fault["extra_switches"], &fault["identity_errors"]), (&0.into(), &0.into()), "{fault}");
         if fault["kind"] == "occlusion" {
             assert_eq!(fault["switches"], 0, "{fault}");
             assert!(fault["recovery_frames"].as_u64().unwrap() <= 2, "{fault}");
@@ -104,10 +118,11 @@ fn the_paper_controller_survives_the_faults_scenario() {
     assert!(faults[0]["lost_frames"].as_u64().unwrap() >= 14, "a full occlusion hides the disc: {}", faults[0]);
     let rms = |s: &serde_json::Value| s["true_error"]["rms_last_10s"].as_f64().unwrap();
     assert!(rms(&s) <= 1.2 * rms(&clean), "residual {:.3} px against {:.3} px without faults", rms(&s), rms(&clean));
-    // The half occlusion is lost for its second (the shape check), the error grows under u = 0
-    // and the monitor cycles once after it (measured: 4 more switches, none during a fault).
+    // The losses cost no switch: the controller resumes after each (before the loss policy,
+    // the half occlusion's second cost a whole cycle of 4 switches).
     let (n, n0) = (s["switches"].as_array().unwrap().len(), clean["switches"].as_array().unwrap().len());
-    assert!(n >= n0 && n <= n0 + 4, "{n} switches against {n0} without faults");
+    assert_eq!(n, n0, "{n} switches against {n0} without faults");
+    assert!(s["resumes"].as_array().unwrap().len() >= 2, "{}", s["resumes"]);
 }
 
 /// With faults (drawn, blurred, dropped, commands late by a random amount), a run's log is the same

@@ -236,3 +236,115 @@ fn bad_windows_are_errors() {
     assert!(Tracker::new(TrackerConfig { window: 500, ..Default::default() }, 640, 480).is_err());
     assert!(Tracker::new(TrackerConfig { window: 0, ..Default::default() }, 640, 480).is_err());
 }
+
+/// `synthetic`, with the left part of the disc at `centre` (radius `r`) up to x = `upto` hidden
+/// by neutral grey.
+fn hide_left(mut img: RgbaImage, centre: (f64, f64), r: f64, upto: f64) -> RgbaImage {
+    let (x0, x1) = ((centre.0 - r - 3.0) as u32, upto as u32);
+    for y in (centre.1 - r - 3.0) as u32..(centre.1 + r + 3.0) as u32 {
+        for x in x0..x1 {
+            img.put_pixel(x, y, Rgba([128, 128, 128, 255]));
+        }
+    }
+    img
+}
+
+/// After a loss the target is looked for where it can be: a look-alike far from where the disc
+/// was is refused for as long as the disc is hidden, wholly or in part (its red weight where the
+/// disc was is not the disc's shape), and the disc is taken again where it comes back. A lone
+/// disc that jumped less than a window's side after a one-frame loss (the camera turned, as in
+/// the paper's run) is taken.
+#[test]
+fn a_look_alike_far_from_the_lost_target_is_refused() {
+    for (disc, alike) in
+        [((300.0, 240.0), (450.0, 300.0)), ((200.0, 200.0), (200.0, 360.0)), ((420.0, 260.0), (300.0, 100.0))]
+    {
+        for half in [false, true] {
+            let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+            for k in 0..4 {
+                let c = (disc.0 + 0.7 * k as f64, disc.1);
+                assert!(t.track_cpu(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+            }
+            let last = (disc.0 + 2.1, disc.1);
+            for k in 0..40 {
+                let img = match half {
+                    true => hide_left(synthetic(&[(last, 14.0), (alike, 14.0)]), last, 14.0, last.0),
+                    false => synthetic(&[(alike, 14.0)]),
+                };
+                let tr = t.track_cpu(&img).unwrap();
+                assert_eq!(tr.status, Status::Lost, "{disc:?} half {half}, frame {k}: took {:?}", tr.centroid);
+            }
+            let back = t.track_cpu(&synthetic(&[(last, 14.0), (alike, 14.0)])).unwrap();
+            let c = back.centroid.unwrap();
+            assert!((c.0 - last.0).abs() < 0.05 && (c.1 - last.1).abs() < 0.05, "{disc:?}: back at {c:?}");
+        }
+    }
+    // The camera jumps: one frame without the disc, then the disc alone 84 px away.
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    for k in 0..3 {
+        t.track_cpu(&synthetic(&[((300.0 - 2.0 * k as f64, 290.0), 14.0)])).unwrap();
+    }
+    assert_eq!(t.track_cpu(&synthetic(&[])).unwrap().status, Status::Lost);
+    let j = t.track_cpu(&synthetic(&[((374.0, 255.6), 14.0)])).unwrap();
+    assert_eq!(j.status, Status::Acquired, "{:?}", j.reason);
+}
+
+/// Among blobs alike at the start the tracker does not guess: it reports the frames ambiguous
+/// (the loop then probes) until one moves while the others stand still, and takes that one;
+/// the others are remembered as look-alikes. If none moves within the confirmation, the
+/// largest is taken.
+#[test]
+fn among_look_alikes_at_the_start_the_one_that_moves_is_the_disc() {
+    for (a, b, a_moves) in [((300.0, 240.0), (450.0, 300.0), true), ((200.0, 350.0), (500.0, 120.0), false)] {
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        for _ in 0..3 {
+            let tr = t.track_cpu(&synthetic(&[(a, 14.0), (b, 14.2)])).unwrap();
+            assert!(tr.status == Status::Lost && tr.ambiguous, "{:?}", tr.reason);
+        }
+        let (a2, b2) = if a_moves { ((a.0 + 1.5, a.1), b) } else { (a, (b.0, b.1 - 1.5)) };
+        let tr = t.track_cpu(&synthetic(&[(a2, 14.0), (b2, 14.2)])).unwrap();
+        let want = if a_moves { a2 } else { b2 };
+        let c = tr.centroid.unwrap();
+        assert_eq!(tr.status, Status::Acquired);
+        assert!((c.0 - want.0).abs() < 0.05 && (c.1 - want.1).abs() < 0.05, "took {c:?}, the mover is at {want:?}");
+    }
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let mut taken = None;
+    for _ in 0..=smc_servo::tracker::CONFIRM_FRAMES {
+        taken = t.track_cpu(&synthetic(&[((300.0, 240.0), 14.0), ((450.0, 300.0), 14.5)])).unwrap().centroid;
+    }
+    let c = taken.expect("the largest is taken after the confirmation");
+    assert!((c.0 - 450.0).abs() < 0.05, "{c:?}");
+}
+
+/// A look-alike of the disc's size crossing it, at several speeds and offsets: no frame is
+/// measured more than 1 px off the disc (frames are lost while they merge), and the disc is
+/// tracked again once they part.
+#[test]
+fn a_look_alike_crossing_the_disc_never_takes_its_place() {
+    let disc = (320.0, 240.0);
+    for (speed, dy, r) in [(2.0, 0.0, 14.0), (3.5, 6.0, 14.0), (1.0, -10.0, 10.0), (5.0, 3.0, 16.0)] {
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        t.track_cpu(&synthetic(&[(disc, 14.0)])).unwrap();
+        let (mut lost, mut measured) = (0, 0);
+        let mut x = disc.0 - 90.0;
+        while x < disc.0 + 90.0 {
+            let tr = t.track_cpu(&synthetic(&[(disc, 14.0), ((x, disc.1 + dy), r)])).unwrap();
+            match tr.centroid {
+                Some(c) => {
+                    measured += 1;
+                    let off = (c.0 - disc.0).hypot(c.1 - disc.1);
+                    assert!(
+                        off < 1.0,
+                        "speed {speed}, dy {dy}, r {r}: measured {off:.2} px off with the look-alike at {x}"
+                    );
+                }
+                None => lost += 1,
+            }
+            x += speed;
+        }
+        let end = t.track_cpu(&synthetic(&[(disc, 14.0), ((disc.0 + 95.0, disc.1 + dy), r)])).unwrap();
+        assert!(end.centroid.is_some(), "speed {speed}: not tracked again ({:?})", end.reason);
+        assert!(lost > 0 && measured > lost, "speed {speed}, dy {dy}: {lost} lost, {measured} measured");
+    }
+}

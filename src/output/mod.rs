@@ -137,6 +137,19 @@ pub struct Summary {
     /// The look-ahead's use, when it was on.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub look_ahead: Option<LookAheadCounts>,
+    /// Lost samples at which the loop coasted on its recent commands ([`crate::sim::LossPolicy`]).
+    pub coast_frames: u64,
+    /// When the monitor was re-armed after a loss, s.
+    pub resumes: Vec<f64>,
+    /// Tracked frames measured more than 1 px off the true centroid (a look-alike or a merge
+    /// taken for the disc).
+    pub identity_errors: u64,
+    /// Every reset of the controller's estimate (non-finite or absurd), in order.
+    pub estimator_resets: Vec<EstimatorReset>,
+    /// After resets: whether the last one left a whole 10-s residual window (the figures are
+    /// the recovered controller's); absent without resets.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimator_recovered: Option<bool>,
     /// Each fault's figures ([`crate::faults::FaultStats::report`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub faults: Option<Vec<crate::faults::FaultReport>>,
@@ -146,6 +159,15 @@ pub struct Summary {
     /// Frames in `animation.gif`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub animation_frames: Option<u64>,
+}
+
+/// One reset of a controller's estimate.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EstimatorReset {
+    /// When, s.
+    pub t: f64,
+    /// Why.
+    pub reason: &'static str,
 }
 
 impl Summary {
@@ -231,6 +253,11 @@ impl Summary {
             lost_frames: res.lost_frames,
             dropped_frames: res.dropped_frames,
             max_e_over_phi: res.max_e_over_phi,
+            coast_frames: res.coast_frames,
+            resumes: res.resumes.clone(),
+            identity_errors: res.identity_errors,
+            estimator_resets: res.estimator_resets.iter().map(|&(t, reason)| EstimatorReset { t, reason }).collect(),
+            estimator_recovered: res.recovered(res.frames.saturating_sub(1) as f64 * period),
             rendered: None,
             frame_size: None,
             tracking_error_px: None,

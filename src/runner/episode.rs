@@ -108,6 +108,10 @@ impl Controller for Agent {
         // A held sample records no switch: the policy judged nothing.
         self.command(t, last_y)
     }
+    fn coasts(&self) -> bool {
+        // The policy decides what to do while the target is lost.
+        false
+    }
 }
 
 /// A run stepped by a policy (see [`with_episode`]).

@@ -21,6 +21,7 @@ pub(super) fn paper() -> Scenario {
         monitor: MonitorSpec::default(),
         noise: NoiseSpec::default(),
         tracker: TrackerSpec::default(),
+        loss: LossSpec::default(),
         plant: PlantSpec::default(),
         faults: Vec::new(),
     }

@@ -37,13 +37,14 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::camera::{Camera, PsiEvent, PsiSchedule};
 use crate::control::{
-    Adaptive, Calibrated, Controller, EstimatedJacobian, JacobianEstimator, Modulation, MonitoringFunction,
-    PreCompensators, ReferenceModel, ReferenceSignal, Refinement, SmcMonitor, SmcRefined, UnitVectorControl,
+    Adaptive, Calibrated, Controller, EstimatedJacobian, EstimatorLimits, JacobianEstimator, Modulation,
+    MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, Refinement, SmcMonitor, SmcRefined,
+    UnitVectorControl,
 };
 use crate::faults::Fault;
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
-use crate::sim::{FrameJitter, LatencyJitter, Timing};
+use crate::sim::{FrameJitter, LatencyJitter, LossPolicy, Timing};
 use crate::tracker::TrackerConfig;
 
 #[cfg(test)]

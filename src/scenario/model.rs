@@ -142,7 +142,24 @@ impl Scenario {
                 }
                 _ => None,
             }),
+            loss: LossPolicy {
+                coast: self.loss.coast,
+                coast_window: self.loss.coast_window,
+                resume_after: self.loss.resume_after,
+                probe_speed: self.loss.probe_speed,
+            },
         }
+    }
+
+    /// What an estimating controller accepts of its estimate ([`EstimatorLimits`]): for the
+    /// visual servo |u| up to the arm's reach rate (the joint-speed limit times l₁ + l₂, the
+    /// fastest the tip can move), else unbounded; cond ≤ 10³.
+    pub fn estimator_limits(&self) -> EstimatorLimits {
+        let u_max = match self.has_camera() {
+            true => self.arm.max_joint_speed * (self.arm.l1 + self.arm.l2),
+            false => f64::INFINITY,
+        };
+        EstimatorLimits { u_max, ..EstimatorLimits::default() }
     }
 
     /// The tracker's settings.
@@ -182,7 +199,9 @@ impl Scenario {
             ControllerSpec::SmcRefined(r) => {
                 let smc = self.smc_monitor(&r.smc(), reference, bounds)?;
                 let t = &self.timing;
-                Box::new(SmcRefined::new(smc, r.refinement(), 1.0 / t.fps, t.latency))
+                Box::new(
+                    SmcRefined::new(smc, r.refinement(), 1.0 / t.fps, t.latency).with_limits(self.estimator_limits()),
+                )
             }
             ControllerSpec::Smc(k) | ControllerSpec::FixedS(k) => {
                 let c = self.smc_monitor(k, reference, bounds)?;
@@ -195,27 +214,34 @@ impl Scenario {
                 let kp = self.kp_nominal().map_err(Error::input)?;
                 Box::new(
                     Adaptive::new(reference, a.gain, a.gamma, &kp)
-                        .ok_or_else(|| Error::input("key `controller.kp_nominal`: singular or of the wrong size"))?,
+                        .ok_or_else(|| Error::input("key `controller.kp_nominal`: singular or of the wrong size"))?
+                        .with_limits(self.estimator_limits()),
                 )
             }
-            ControllerSpec::Broyden(b) => Box::new(EstimatedJacobian::new(
-                reference,
-                b.gain,
-                JacobianEstimator::Broyden { alpha: b.alpha, min_step: b.min_step, cond_cap: b.cond_cap },
-                b.probe_speed,
-                b.probe_frames,
-                1.0 / self.timing.fps,
-                self.delay_frames(),
-            )),
-            ControllerSpec::Kalman(k) => Box::new(EstimatedJacobian::new(
-                reference,
-                k.gain,
-                JacobianEstimator::Kalman { q: k.q, r: k.r, p0: k.p0 },
-                k.probe_speed,
-                k.probe_frames,
-                1.0 / self.timing.fps,
-                self.delay_frames(),
-            )),
+            ControllerSpec::Broyden(b) => Box::new(
+                EstimatedJacobian::new(
+                    reference,
+                    b.gain,
+                    JacobianEstimator::Broyden { alpha: b.alpha, min_step: b.min_step, cond_cap: b.cond_cap },
+                    b.probe_speed,
+                    b.probe_frames,
+                    1.0 / self.timing.fps,
+                    self.delay_frames(),
+                )
+                .with_limits(self.estimator_limits()),
+            ),
+            ControllerSpec::Kalman(k) => Box::new(
+                EstimatedJacobian::new(
+                    reference,
+                    k.gain,
+                    JacobianEstimator::Kalman { q: k.q, r: k.r, p0: k.p0 },
+                    k.probe_speed,
+                    k.probe_frames,
+                    1.0 / self.timing.fps,
+                    self.delay_frames(),
+                )
+                .with_limits(self.estimator_limits()),
+            ),
             ControllerSpec::Calibrated(k) => {
                 let kp = self.kp_nominal().map_err(Error::input)?;
                 Box::new(

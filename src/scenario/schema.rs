@@ -30,6 +30,8 @@ pub struct Scenario {
     pub noise: NoiseSpec,
     /// The window tracker (rendered measurement).
     pub tracker: TrackerSpec,
+    /// What the loop does while the target is lost.
+    pub loss: LossSpec,
     /// Which plant the loop drives.
     pub plant: PlantSpec,
     /// Faults in the loop (`[[faults]]`, rendered measurement): see [`crate::faults`].
@@ -47,6 +49,32 @@ pub struct TimingSpec {
     pub latency: f64,
     /// Fixed step of the integration between command changes, s.
     pub inner_step: f64,
+}
+
+/// `[loss]`: what the loop does while the target is lost (see [`crate::sim::LossPolicy`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossSpec {
+    /// Longest coasting per loss, s (0: u = 0 while lost).
+    pub coast: f64,
+    /// Coasting repeats the mean command of this many s before the loss.
+    pub coast_window: f64,
+    /// A loss at least this long re-arms the monitor at the next measurement, s.
+    pub resume_after: f64,
+    /// Speed of the probe while look-alikes at the start are told apart, mm/s.
+    pub probe_speed: f64,
+}
+
+impl Default for LossSpec {
+    fn default() -> Self {
+        let p = crate::sim::LossPolicy::default();
+        LossSpec {
+            coast: p.coast,
+            coast_window: p.coast_window,
+            resume_after: p.resume_after,
+            probe_speed: p.probe_speed,
+        }
+    }
 }
 
 /// `[arm]`: the planar two-link arm.

@@ -57,6 +57,10 @@ impl Scenario {
         non_negative("monitor.offset", m.offset)?;
         positive("monitor.a0", m.a0)?;
         positive("monitor.a1", m.a1)?;
+        non_negative("loss.coast", self.loss.coast)?;
+        positive("loss.coast_window", self.loss.coast_window)?;
+        non_negative("loss.resume_after", self.loss.resume_after)?;
+        non_negative("loss.probe_speed", self.loss.probe_speed)?;
         non_negative("noise.measurement_px", self.noise.measurement_px)?;
         non_negative("noise.image_sigma", self.noise.image_sigma)?;
         if self.noise.image_sigma > 128.0 {

@@ -30,6 +30,10 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
         last_switch_s: res.switches.last().map(|s| s.t),
         max_e_over_phi: res.max_e_over_phi,
         misalignment_deg: misalignment_deg(sc, res),
+        fault_switches: crate::faults::fault_switches(&sc.faults, res.switches.iter().map(|s| s.t)),
+        identity_errors: res.identity_errors,
+        estimator_resets: res.estimator_resets.len() as u64,
+        resumes: res.resumes.len() as u64,
     }
 }
 

@@ -29,10 +29,16 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
         let index: u64 = line.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(0);
         let row = header.row(index, line)?;
         groups.add(&row, plan.success_px);
+        let (idx, _) = plan.point(index);
+        // A list or table value (a whole `faults` list, say) is named by its place in the axis.
+        let show = |k: usize| match &plan.axes[k].values[idx[k]] {
+            toml::Value::Array(_) | toml::Value::Table(_) => format!("{} #{}", plan.axes[k].key, idx[k] + 1),
+            _ => row.values[k].clone(),
+        };
         let name = if cats.is_empty() {
             "all".to_string()
         } else {
-            cats.iter().map(|&k| row.values[k].clone()).collect::<Vec<_>>().join(" · ")
+            cats.iter().map(|&k| show(k)).collect::<Vec<_>>().join(" · ")
         };
         if let Some(o) = row.outcome
             && let Some(m) = o.misalignment_deg
@@ -40,7 +46,6 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
             misaligned.entry(name.clone()).or_default().push((m, o.true_error.0));
         }
         let (Some(ax), Some(o)) = (x_axis, row.outcome) else { continue };
-        let (idx, _) = plan.point(index);
         let x = plan.axes[ax].values[idx[ax]]
             .as_float()
             .or_else(|| plan.axes[ax].values[idx[ax]].as_integer().map(|i| i as f64))

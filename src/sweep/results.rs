@@ -45,6 +45,14 @@ pub struct Outcome {
     /// eigenvalues λ of K_p S_q at the end, degrees (0: aligned; −K_p S_q is Hurwitz below
     /// 90°). Only for the visual servo with a pre-compensator set.
     pub misalignment_deg: Option<f64>,
+    /// Switches during a fault or within 2 s after it, summed over the faults.
+    pub fault_switches: u64,
+    /// Tracked frames measured more than 1 px off the disc.
+    pub identity_errors: u64,
+    /// Resets of the controller's estimate.
+    pub estimator_resets: u64,
+    /// Re-arms of the monitor after a loss.
+    pub resumes: u64,
 }
 
 impl RunRow {
@@ -91,13 +99,17 @@ pub(super) enum Column {
     LastSwitchS,
     MaxEOverPhi,
     MisalignmentDeg,
+    FaultSwitches,
+    IdentityErrors,
+    EstimatorResets,
+    Resumes,
     Success,
     WallS,
     Error,
 }
 
 /// [`Column`]s in file order.
-pub(super) const COLUMNS: [Column; 14] = [
+pub(super) const COLUMNS: [Column; 18] = [
     Column::Seed,
     Column::Switches,
     Column::FinalQ,
@@ -109,6 +121,10 @@ pub(super) const COLUMNS: [Column; 14] = [
     Column::LastSwitchS,
     Column::MaxEOverPhi,
     Column::MisalignmentDeg,
+    Column::FaultSwitches,
+    Column::IdentityErrors,
+    Column::EstimatorResets,
+    Column::Resumes,
     Column::Success,
     Column::WallS,
     Column::Error,
@@ -129,6 +145,10 @@ impl Column {
             Column::LastSwitchS => "last_switch_s",
             Column::MaxEOverPhi => "max_e_over_phi",
             Column::MisalignmentDeg => "misalignment_deg",
+            Column::FaultSwitches => "fault_switches",
+            Column::IdentityErrors => "identity_errors",
+            Column::EstimatorResets => "estimator_resets",
+            Column::Resumes => "resumes",
             Column::Success => "success",
             Column::WallS => "wall_s",
             Column::Error => "error",
@@ -149,6 +169,10 @@ impl Column {
             Column::LastSwitchS => opt(o.last_switch_s, 4),
             Column::MaxEOverPhi => opt(o.max_e_over_phi, 6),
             Column::MisalignmentDeg => opt(o.misalignment_deg, 3),
+            Column::FaultSwitches => o.fault_switches.to_string(),
+            Column::IdentityErrors => o.identity_errors.to_string(),
+            Column::EstimatorResets => o.estimator_resets.to_string(),
+            Column::Resumes => o.resumes.to_string(),
             Column::Seed | Column::Success | Column::WallS | Column::Error => String::new(),
         }
     }
@@ -217,6 +241,10 @@ impl ResultsHeader {
             last_switch_s: f(Column::LastSwitchS),
             max_e_over_phi: f(Column::MaxEOverPhi),
             misalignment_deg: f(Column::MisalignmentDeg),
+            fault_switches: get(Column::FaultSwitches).parse().unwrap_or(0),
+            identity_errors: get(Column::IdentityErrors).parse().unwrap_or(0),
+            estimator_resets: get(Column::EstimatorResets).parse().unwrap_or(0),
+            resumes: get(Column::Resumes).parse().unwrap_or(0),
         });
         Ok(RunRow {
             index,

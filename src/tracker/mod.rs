@@ -89,6 +89,9 @@ pub struct Track {
     pub m00: u64,
     /// Why it was lost.
     pub reason: Option<&'static str>,
+    /// Lost because several candidates look like the target and none has moved yet (the first
+    /// acquisition is being confirmed).
+    pub ambiguous: bool,
 }
 
 /// Whether an N×N window is allowed (8..=8192 px) and fits the frame (when its size is known);
@@ -116,6 +119,33 @@ pub struct Tracker {
     expected_mass: Option<u64>,
     /// The target's spread Σ w r² / Σ w as first seen in a window (CPU path), px².
     expected_spread: Option<f64>,
+    /// Where the target was last measured, and its image velocity then, px/frame.
+    last_seen: Option<((f64, f64), (f64, f64))>,
+    /// Frames lost since it was last measured.
+    lost_frames: u64,
+    /// Frames judged so far.
+    frame: u64,
+    /// Look-alikes seen beside the target.
+    looks: Vec<LookAlike>,
+    /// The first acquisition, while it is confirmed.
+    confirm: Option<Confirm>,
+}
+
+/// How far (px) a window's centroid may be from the prediction (plus the target's speed in
+/// px/frame) before it is taken for something else: the prediction (constant velocity)
+/// misses the disc by at most about 7 px in the paper's runs, right after a switch; a
+/// look-alike entering or leaving the window moves the centroid by tens of px.
+pub const JUMP_PX: f64 = 15.0;
+
+/// A re-acquisition after a loss looks for the target within N + n (1.5 |v| + 0.25) px of
+/// where it was last seen (n frames lost, at most this many counted; v its image velocity
+/// then, px/frame): as far as it can have coasted ([`crate::sim::LossPolicy`]: 3 s, 90 frames
+/// at 30 fps), not farther.
+pub const GATE_FRAMES: u64 = 90;
+
+/// Distance between two image points, px.
+fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0).hypot(a.1 - b.1)
 }
 
 /// How far (relative) a window's spread may be from the disc's before it is lost: a disc
@@ -158,7 +188,19 @@ impl Tracker {
     /// A tracker for `width`×`height` frames; the window must fit.
     pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
         check_window(cfg.window, Some((width, height))).map_err(|m| Error::input(format!("window: {m}")))?;
-        Ok(Tracker { cfg, width, height, history: Vec::new(), expected_mass: None, expected_spread: None })
+        Ok(Tracker {
+            cfg,
+            width,
+            height,
+            history: Vec::new(),
+            expected_mass: None,
+            expected_spread: None,
+            last_seen: None,
+            lost_frames: 0,
+            frame: 0,
+            looks: Vec::new(),
+            confirm: None,
+        })
     }
 
     /// Its settings.
@@ -176,6 +218,10 @@ impl Tracker {
         self.history = vec![(x, y)];
         self.expected_mass = None;
         self.expected_spread = None;
+        self.last_seen = None;
+        self.lost_frames = 0;
+        self.looks.clear();
+        self.confirm = None;
     }
 
     /// The predicted centroid: constant velocity from the last two, else the last one.
@@ -190,6 +236,9 @@ impl Tracker {
     /// The window for this frame, centred on the prediction and clamped to the frame; None when
     /// the frame must be searched whole ([`Tracker::acquire`]).
     pub fn next_window(&self) -> Option<Rect> {
+        if self.confirm.is_some() {
+            return None;
+        }
         let (px, py) = self.prediction()?;
         Some(self.window_at(px, py))
     }
@@ -205,16 +254,49 @@ impl Tracker {
     }
 
     fn lose(&mut self, m00: u64, reason: &'static str) -> Track {
+        if let Some(&c) = self.history.last() {
+            self.last_seen = Some((c, self.velocity()));
+            self.lost_frames = 0;
+        }
+        self.lost_frames += self.last_seen.is_some() as u64;
         self.history.clear();
-        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason) }
+        self.frame += 1;
+        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason), ambiguous: false }
     }
 
     fn found(&mut self, c: (f64, f64), m00: u64, status: Status) -> Track {
+        if let (true, Some((p, _))) = (self.history.is_empty(), self.last_seen) {
+            // The velocity over the gap, until two measurements in a row give it again.
+            let n = (self.lost_frames + 1) as f64;
+            self.last_seen = Some((c, ((c.0 - p.0) / n, (c.1 - p.1) / n)));
+        }
         self.history.push(c);
         if self.history.len() > 2 {
             self.history.remove(0);
         }
-        Track { centroid: Some(c), status, m00, reason: None }
+        self.lost_frames = 0;
+        self.frame += 1;
+        Track { centroid: Some(c), status, m00, reason: None, ambiguous: false }
+    }
+
+    /// The target's image velocity from the last two measurements (else as last known), px/frame.
+    fn velocity(&self) -> (f64, f64) {
+        match self.history.as_slice() {
+            [.., a, b] => (b.0 - a.0, b.1 - a.1),
+            _ => self.last_seen.map_or((0.0, 0.0), |(_, v)| v),
+        }
+    }
+
+    /// Whether a centroid at `c` is too far from the prediction to be the target ([`JUMP_PX`]);
+    /// never before two measurements in a row give a velocity.
+    fn jumped(&self, c: (f64, f64)) -> bool {
+        match (self.history.len() >= 2, self.prediction()) {
+            (true, Some(p)) => {
+                let (vx, vy) = self.velocity();
+                dist(c, p) > JUMP_PX + vx.hypot(vy)
+            }
+            _ => false,
+        }
     }
 
     /// Judge the moments measured in `rect` (the window returned by `next_window`).
@@ -238,6 +320,9 @@ impl Tracker {
         }
         // m00 > 0 here, so the centroid exists.
         let c = m.centroid().unwrap_or_default();
+        if self.jumped(c) {
+            return self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)");
+        }
         self.found(c, m.m00, Status::Ok)
     }
 
@@ -268,19 +353,36 @@ impl Tracker {
             }
             return t;
         };
-        if (spread / e - 1.0).abs() <= SPREAD_TOLERANCE {
+        let jumped = m.centroid().is_some_and(|c| self.jumped(c));
+        if (spread / e - 1.0).abs() <= SPREAD_TOLERANCE && !jumped {
             return self.accept_window(m);
         }
+        // The window's blobs: of those with the disc's mass and shape, not cut by the window and
+        // where the prediction allows, the nearest to it is the disc (its own centroid, exact).
         let found = blobs(win, self.cfg.threshold);
-        let disc: Vec<&Blob> = found.iter().filter(|b| !b.touches_edge && self.is_disc(b)).collect();
-        match disc[..] {
-            [b] if found.len() > 1 => {
-                let c = (
-                    origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
-                    origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
-                );
-                self.found(c, b.mass, Status::Ok)
+        let at = |b: &Blob| {
+            (
+                origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
+                origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
+            )
+        };
+        let target = self.prediction().unwrap_or_default();
+        let disc = found
+            .iter()
+            .filter(|b| !b.touches_edge && self.is_disc(b) && !self.jumped(at(b)) && !self.is_look_alike(at(b)))
+            .min_by(|a, b| dist(at(a), target).total_cmp(&dist(at(b), target)));
+        match disc {
+            Some(b) if found.len() > 1 || jumped => {
+                // The other blobs of the disc's looks are look-alikes, remembered where they are.
+                let others: Vec<(f64, f64)> = found
+                    .iter()
+                    .filter(|o| !std::ptr::eq(*o, b) && !o.touches_edge && self.is_disc(o))
+                    .map(at)
+                    .collect();
+                others.into_iter().for_each(|c| self.saw_look_alike(c));
+                self.found(at(b), b.mass, Status::Ok)
             }
+            _ if jumped => self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)"),
             _ => self.lose(m.m00, "the red weight in the window is not the disc's shape (merged or partly hidden)"),
         }
     }
@@ -293,6 +395,7 @@ impl Tracker {
     fn is_plainly_the_disc(&self, m: &Moments) -> bool {
         matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
             if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
+            && m.centroid().is_some_and(|c| !self.jumped(c))
     }
 
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
@@ -332,19 +435,57 @@ impl Tracker {
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
     pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
         let blobs = blobs(frame, self.cfg.threshold);
+        if self.confirm.is_some() {
+            return self.confirming(&blobs);
+        }
         // Once the disc's spread is known, a blob of another shape (the disc merged with a red
-        // object, or partly hidden) is not taken for it.
+        // object, or partly hidden) is not taken for it; nor is a blob where a look-alike was
+        // seen beside the target.
         let shaped = |b: &&Blob| self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE);
-        let candidates: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).filter(shaped).collect();
+        let candidates: Vec<&Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass)
+            .filter(shaped)
+            .filter(|b| !self.is_look_alike(b.centre()))
+            .collect();
+        // After a loss: only where the target can be since it was last seen (a window's side
+        // around it, growing with the frames lost as far as it can have coasted), the nearest
+        // to where it would have coasted — a look-alike elsewhere while the target is hidden
+        // or merged is not taken for it.
+        let mut nearest_first = false;
+        let mut candidates = candidates;
+        if let Some((seen, (vx, vy))) = self.last_seen {
+            let n = self.lost_frames.min(GATE_FRAMES) as f64;
+            let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
+            let coasted = (seen.0 + vx * n, seen.1 + vy * n);
+            let near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+            let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
+            // Red weight nearer to where the target would be than any candidate is the target
+            // itself, hidden in part or merged: not a reason to take a look-alike instead.
+            let nearest = |bs: &mut dyn Iterator<Item = &Blob>| {
+                bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min)
+            };
+            let red = nearest(&mut blobs.iter().filter(reddish));
+            if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
+                return self
+                    .lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)");
+            }
+            if !near.is_empty() {
+                candidates = near;
+                candidates.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
+                nearest_first = true;
+            } else if !candidates.is_empty() {
+                return self.lose(0, "only look-alikes far from where the target was");
+            }
+        }
+        let in_mass = |b: &Blob, e: u64| {
+            let r = b.mass as f64 / e as f64;
+            r >= self.cfg.mass_low && r <= self.cfg.mass_high
+        };
         let chosen = match self.expected_mass {
+            Some(e) if nearest_first => candidates.iter().find(|b| in_mass(b, e)).or(candidates.first()).copied(),
             Some(e) => {
-                let ok: Vec<&&Blob> = candidates
-                    .iter()
-                    .filter(|b| {
-                        let r = b.mass as f64 / e as f64;
-                        r >= self.cfg.mass_low && r <= self.cfg.mass_high
-                    })
-                    .collect();
+                let ok: Vec<&&Blob> = candidates.iter().filter(|b| in_mass(b, e)).collect();
                 let closest = ok.into_iter().min_by(|a, b| {
                     let da = (a.mass as f64 / e as f64).ln().abs();
                     let db = (b.mass as f64 / e as f64).ln().abs();
@@ -360,13 +501,158 @@ impl Tracker {
         if b.touches_edge {
             return self.lose(b.mass, "the blob is cut by the frame's edge");
         }
+        let c = b.centre();
+        // The first acquisition among blobs alike in mass cannot tell the disc by its looks:
+        // the next frames are searched whole (and reported ambiguous, so the loop probes) until
+        // one of them moves — the disc moves with the arm, a look-alike does not.
+        let first = self.expected_mass.is_none() && self.last_seen.is_none() && self.history.is_empty();
+        if first {
+            let alike = |o: &&&Blob| {
+                let r = o.mass as f64 / b.mass as f64;
+                !o.touches_edge && r >= self.cfg.mass_low && r <= self.cfg.mass_high
+            };
+            let all: Vec<Blob> = candidates.iter().filter(alike).map(|o| **o).collect();
+            if all.len() > 1 {
+                let n = all.len();
+                self.confirm =
+                    Some(Confirm { left: CONFIRM_FRAMES, candidates: all.iter().map(|o| (o.centre(), *o)).collect() });
+                return self.undecided(n);
+            }
+        } else {
+            let others: Vec<(f64, f64)> =
+                candidates.iter().filter(|o| !std::ptr::eq(**o, b) && self.is_disc(o)).map(|o| o.centre()).collect();
+            others.into_iter().for_each(|c| self.saw_look_alike(c));
+        }
         // The target's mass is the one first acquired: a re-acquisition (maybe of a partly
         // occluded disc) does not replace it, or a later search would prefer a smaller blob.
         self.expected_mass.get_or_insert(b.mass);
         self.expected_spread.get_or_insert(b.spread());
         self.history.clear();
-        let c = (b.m10 as f64 / (2.0 * b.mass as f64), b.m01 as f64 / (2.0 * b.mass as f64));
         self.found(c, b.mass, Status::Acquired)
+    }
+
+    /// A lost frame while the first acquisition is undecided among `n` candidates.
+    fn undecided(&mut self, n: usize) -> Track {
+        let _ = n;
+        let mut t = self.lose(0, "several look-alike candidates, none has moved yet");
+        t.ambiguous = true;
+        t
+    }
+
+    /// A whole frame while the first acquisition is confirmed ([`Confirm`]): each candidate
+    /// followed from where it was; the one that moves (with the loop's probe) while the others
+    /// stand still is the disc. After [`CONFIRM_FRAMES`] the one that moved most, if any did,
+    /// else the largest.
+    fn confirming(&mut self, blobs: &[Blob]) -> Track {
+        let Some(mut cf) = self.confirm.take() else { return self.lose(0, "no red blob in the frame") };
+        let follow = |from: (f64, f64)| {
+            blobs
+                .iter()
+                .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge)
+                .min_by(|a, b| dist(a.centre(), from).total_cmp(&dist(b.centre(), from)))
+                .filter(|b| dist(b.centre(), from) <= JUMP_PX)
+                .copied()
+        };
+        // Candidates that left the search are dropped.
+        cf.candidates =
+            cf.candidates.iter().filter_map(|(start, last)| follow(last.centre()).map(|b| (*start, b))).collect();
+        let moved = |(start, b): &((f64, f64), Blob)| dist(b.centre(), *start);
+        let movers: Vec<usize> =
+            (0..cf.candidates.len()).filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX).collect();
+        let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
+        cf.left = cf.left.saturating_sub(1);
+        let pick = match (cf.candidates.len(), movers.as_slice()) {
+            (0, _) => return self.lose(0, "no red blob in the frame"),
+            (1, _) => Some(0),
+            (_, [k]) if still(*k) => Some(*k),
+            _ if cf.left == 0 => {
+                let most = (0..cf.candidates.len())
+                    .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
+                match most.filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX) {
+                    Some(k) => Some(k),
+                    None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].1.mass),
+                }
+            }
+            _ => None,
+        };
+        let Some(k) = pick else {
+            let n = cf.candidates.len();
+            self.confirm = Some(cf);
+            return self.undecided(n);
+        };
+        let b = cf.candidates[k].1;
+        for (j, (_, o)) in cf.candidates.iter().enumerate() {
+            if j != k {
+                self.saw_look_alike(o.centre());
+            }
+        }
+        self.expected_mass = Some(b.mass);
+        self.expected_spread = Some(b.spread());
+        self.history.clear();
+        self.found(b.centre(), b.mass, Status::Acquired)
+    }
+
+    /// Remember a look-alike seen at `c` this frame (its velocity from the last sighting).
+    fn saw_look_alike(&mut self, c: (f64, f64)) {
+        let frame = self.frame;
+        match self.looks.iter_mut().find(|l| dist(l.predicted(frame), c) <= JUMP_PX) {
+            Some(l) => {
+                let df = frame.saturating_sub(l.frame).max(1) as f64;
+                l.velocity = ((c.0 - l.at.0) / df, (c.1 - l.at.1) / df);
+                l.at = c;
+                l.frame = frame;
+            }
+            None => {
+                if self.looks.len() == MAX_LOOK_ALIKES {
+                    self.looks.remove(0);
+                }
+                self.looks.push(LookAlike { at: c, frame, velocity: (0.0, 0.0) });
+            }
+        }
+    }
+
+    /// Whether a blob centred at `c` is where a look-alike seen in the last [`GATE_FRAMES`]
+    /// frames would be now.
+    fn is_look_alike(&self, c: (f64, f64)) -> bool {
+        self.looks.iter().any(|l| {
+            let df = self.frame.saturating_sub(l.frame);
+            df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= 4.0 + 0.2 * df as f64
+        })
+    }
+}
+
+/// Frames a first acquisition among look-alikes is confirmed for, at most (1 s at 30 fps).
+pub const CONFIRM_FRAMES: u32 = 30;
+/// A candidate that moved this far (px) since the first search behaves like the disc.
+pub const CONFIRM_MOVE_PX: f64 = 1.0;
+/// ... while every other candidate moved less than this (px): a still blob's centroid moves
+/// by about 0.02 px with the image noise.
+pub const CONFIRM_STILL_PX: f64 = 0.3;
+/// Look-alikes remembered at most.
+const MAX_LOOK_ALIKES: usize = 8;
+
+/// The first acquisition being confirmed: frames left, and each candidate's first position
+/// and last blob.
+#[derive(Debug, Clone)]
+struct Confirm {
+    left: u32,
+    candidates: Vec<((f64, f64), Blob)>,
+}
+
+/// A disc-like blob seen while the target was tracked elsewhere: where, at which frame, and
+/// its image velocity, px/frame.
+#[derive(Debug, Clone, Copy)]
+struct LookAlike {
+    at: (f64, f64),
+    frame: u64,
+    velocity: (f64, f64),
+}
+
+impl LookAlike {
+    /// Where it would be at `frame`.
+    fn predicted(&self, frame: u64) -> (f64, f64) {
+        let df = frame.saturating_sub(self.frame) as f64;
+        (self.at.0 + self.velocity.0 * df, self.at.1 + self.velocity.1 * df)
     }
 }
 
@@ -386,6 +672,11 @@ pub struct Blob {
 }
 
 impl Blob {
+    /// The blob's centroid in the frame's px.
+    pub fn centre(&self) -> (f64, f64) {
+        (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64))
+    }
+
     /// Σ w r² / Σ w about the blob's centroid, px² (see [`Tracker::accept_window_pixels`]).
     pub fn spread(&self) -> f64 {
         if self.mass == 0 {

@@ -47,7 +47,7 @@
 //!     MonitoringFunction::paper(),
 //!     0,
 //! );
-//! let timing = Timing { fps: 30.0, latency: 0.035, inner_step: 0.001, duration: 40.0, jitter: None, frame_jitter: None };
+//! let timing = Timing { fps: 30.0, latency: 0.035, inner_step: 0.001, duration: 40.0, jitter: None, frame_jitter: None, loss: Default::default() };
 //! let mut sensor = IdealSensor::new(0.3, 1);
 //! let mut check = |r: &FrameRecord| {
 //!     assert!(Some(r.control.e_norm) <= r.control.phi_m); // (16)

@@ -35,6 +35,51 @@ pub struct Timing {
     pub jitter: Option<LatencyJitter>,
     /// Frames taken at uneven times (None: exactly n/fps).
     pub frame_jitter: Option<FrameJitter>,
+    /// What the loop does while the target is lost.
+    pub loss: LossPolicy,
+}
+
+/// What the loop does while the target is lost (after it was first seen), so that a loss costs
+/// frames, not the run:
+///
+/// - The first lost sample holds u = 0, as it always did (most single losses are one-offs: a
+///   camera jump, a dropped frame). From the second on, the loop **coasts**: it repeats the
+///   mean of the commands of the last whole `coast_window` s of measured samples (after a
+///   re-acquisition too brief to fill one, the motion that carried the target out of the loss
+///   before goes on) — for the paper's
+///   controller the mean of the unit vector control over its chattering, i.e. about its
+///   equivalent control, the motion that kept the target on the reference — for at most
+///   `coast` s of the loss; then u = 0. The reference model runs on, and the controller makes
+///   no switching decision. Coasting carries the target through what hides it or merges with
+///   it (a red look-alike on its path) instead of freezing it there; its motion is bounded
+///   (`coast` s at the target's recent speed).
+/// - Before the first measurement, when the sensor sees several candidates it cannot tell apart
+///   ([`Measurement::ambiguous`]), the loop probes: `probe_speed` along each input axis in
+///   turn, back and forth, until one candidate moves with it.
+/// - After a loss of at least `resume_after` s (losses of two samples or more with only brief
+///   re-acquisitions between them, shorter than `coast_window`, add up; single lost samples
+///   are one-offs and do not count) the controller resumes at the first measurement
+///   ([`Controller::resume`]): its reference model starts again there (y_m = y, as at t = 0)
+///   and the monitoring function is re-armed ([`crate::control::MonitoringFunction::rearm`]),
+///   so the error that grew while nothing was measured does not count against S_q.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossPolicy {
+    /// Longest coasting per loss, s (0: never coast, u = 0 while lost).
+    pub coast: f64,
+    /// The commands averaged for coasting: those of the last this many s before the loss.
+    pub coast_window: f64,
+    /// Shortest loss after which the controller resumes ([`Controller::resume`]), s.
+    pub resume_after: f64,
+    /// Speed of the probe while the sensor cannot tell the target from look-alikes at the
+    /// start (the plant's input unit: mm/s for the visual servo).
+    pub probe_speed: f64,
+}
+
+impl Default for LossPolicy {
+    /// Coast for up to 3 s on the last 0.3 s of commands; re-arm after 0.2 s; probe at 60.
+    fn default() -> Self {
+        LossPolicy { coast: 3.0, coast_window: 0.3, resume_after: 0.2, probe_speed: 60.0 }
+    }
 }
 
 /// Frame-time jitter: sample n, nominally at nT in [t0, t1), is taken at nT + δ, δ Gaussian of
@@ -158,6 +203,17 @@ pub struct Measurement {
     pub y: Option<DVector<f64>>,
     /// How it was measured.
     pub status: TrackStatus,
+    /// No measurement because the sensor cannot yet tell the target from look-alikes (before
+    /// the first acquisition): the loop probes ([`LossPolicy::probe_speed`]) so that the target
+    /// shows itself by moving.
+    pub ambiguous: bool,
+}
+
+impl Measurement {
+    /// A measurement (`ambiguous` false).
+    pub fn new(y: Option<DVector<f64>>, status: TrackStatus) -> Self {
+        Measurement { y, status, ambiguous: false }
+    }
 }
 
 /// Produces the measured output y at a sample.
@@ -204,7 +260,7 @@ impl Sensor for IdealSensor {
         if self.sigma > 0.0 {
             y.iter_mut().for_each(|v| *v += self.rng.gaussian() * self.sigma);
         }
-        Ok(Measurement { y: Some(y), status: TrackStatus::Ideal })
+        Ok(Measurement::new(Some(y), TrackStatus::Ideal))
     }
 }
 
@@ -311,6 +367,55 @@ pub struct RunResult {
     /// The largest |e| / φ_m over the samples with a measurement (None for a controller without
     /// a monitoring function): below 1 wherever (16) holds.
     pub max_e_over_phi: Option<f64>,
+    /// Lost samples at which the loop coasted ([`LossPolicy`]).
+    pub coast_frames: u64,
+    /// When the controller resumed after a loss ([`Controller::resume`]), s.
+    pub resumes: Vec<f64>,
+    /// Every reset of the controller's estimate: (time, why).
+    pub estimator_resets: Vec<(f64, &'static str)>,
+    /// Samples before the first acquisition at which the loop probed to tell the target from
+    /// look-alikes ([`Measurement::ambiguous`]).
+    pub probe_frames: u64,
+    /// Tracked samples (not ideal ones) whose measurement is more than [`IDENTITY_PX`] off the
+    /// true output: the tracker measured something else (a look-alike, a merge).
+    pub identity_errors: u64,
+}
+
+/// How far (px) a tracked measurement may be from the true centroid before it counts as an
+/// identity error: the tracker's own error is about 0.02 px RMS.
+pub const IDENTITY_PX: f64 = 1.0;
+
+impl RunResult {
+    /// A run of `timing` before its first sample.
+    pub fn empty(timing: &Timing) -> Self {
+        let frames = timing.frames();
+        RunResult {
+            frames: 0,
+            switches: Vec::new(),
+            final_q: 0,
+            interrupted: false,
+            saturated_frames: 0,
+            damped_frames: 0,
+            lost_frames: 0,
+            dropped_frames: 0,
+            tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+            true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+            max_e_over_phi: None,
+            coast_frames: 0,
+            resumes: Vec::new(),
+            estimator_resets: Vec::new(),
+            identity_errors: 0,
+            probe_frames: 0,
+        }
+    }
+
+    /// Whether every reset of the estimate was followed by a whole residual window
+    /// ([`RESIDUAL_WINDOW_S`]) without another, so that the residual figures are the recovered
+    /// controller's (None: no reset). `end` is the run's last sample time.
+    pub fn recovered(&self, end: f64) -> Option<bool> {
+        let (t, _) = self.estimator_resets.last()?;
+        Some(end - t >= RESIDUAL_WINDOW_S)
+    }
 }
 
 impl RunResult {
@@ -505,31 +610,34 @@ pub struct Stepper<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized = dyn Contr
     res: RunResult,
     last_y: Option<DVector<f64>>,
     failed: bool,
+    /// Commands at the last measured samples (time, u), for coasting.
+    recent: VecDeque<(f64, DVector<f64>)>,
+    /// The mean of the last whole window of them: what coasting repeats.
+    steady: Option<DVector<f64>>,
+    /// Measured samples in a row.
+    measured_run: usize,
+    /// Time lost in losses of two samples or more since the target was last measured for a
+    /// whole coasting window (or since the last resume), s.
+    lost_time: f64,
+    /// The current loss: its first sample's time and its samples so far.
+    loss: Option<(f64, u64)>,
 }
 
 impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
     /// A run of `plant` under `controller` at sample 0. (`C` is a concrete controller or a
     /// trait object, `dyn Controller + Send` for steppers spread over threads.)
     pub fn new(timing: &Timing, plant: &'p P, controller: &'c mut C) -> Self {
-        let frames = timing.frames();
         Stepper {
             lp: ClosedLoop::new(plant, *timing),
             controller,
-            res: RunResult {
-                frames: 0,
-                switches: Vec::new(),
-                final_q: 0,
-                interrupted: false,
-                saturated_frames: 0,
-                damped_frames: 0,
-                lost_frames: 0,
-                dropped_frames: 0,
-                tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
-                true_tail: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
-                max_e_over_phi: None,
-            },
+            res: RunResult::empty(timing),
             last_y: None,
             failed: false,
+            recent: VecDeque::new(),
+            steady: None,
+            measured_run: 0,
+            lost_time: 0.0,
+            loss: None,
         }
     }
 
@@ -559,14 +667,77 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
 
     fn step(&mut self, sample: Sample, measurement: Measurement, observer: &mut dyn Observer) -> Result<(), Error> {
         let t = sample.t;
+        let policy = self.lp.timing.loss;
         let (control, started) = match (&measurement.y, &self.last_y) {
-            (Some(y), _) => (self.controller.step(t, y), true),
-            (None, Some(prev)) => (self.controller.hold(t, prev), true),
-            (None, None) => (blind_step(self.controller.dim()), false),
+            (Some(y), _) => {
+                // A loss, or losses with only brief re-acquisitions between them, that lasted
+                // long enough: the controller resumes here.
+                if let Some((_, n)) = self.loss.take() {
+                    // Single lost samples are one-offs; longer losses add up.
+                    if n >= 2 {
+                        self.lost_time += n as f64 * self.lp.timing.period();
+                    }
+                    if self.lost_time >= policy.resume_after - 1e-9 {
+                        self.lost_time = 0.0;
+                        self.controller.resume();
+                        self.res.resumes.push(t);
+                    }
+                }
+                let c = self.controller.step(t, y);
+                self.recent.push_back((t, c.u.clone()));
+                while self.recent.front().is_some_and(|(tr, _)| *tr < t - policy.coast_window) {
+                    self.recent.pop_front();
+                }
+                // Coasting repeats a whole window of steady commands, not the catch-up of a
+                // brief re-acquisition: after one, the motion that carried the target out of
+                // the last loss goes on.
+                let full = ((policy.coast_window / self.lp.timing.period()).round() as usize).max(1);
+                self.measured_run += 1;
+                if self.measured_run >= full {
+                    self.steady = mean(&self.recent);
+                    self.lost_time = 0.0;
+                }
+                (c, true)
+            }
+            (None, Some(prev)) => {
+                self.measured_run = 0;
+                let (t0, n) = self.loss.get_or_insert((t, 0));
+                *n += 1;
+                let coast = *n >= 2 && t - *t0 < policy.coast && self.controller.coasts();
+                let mut c = self.controller.hold(t, prev);
+                if let (true, Some(u)) = (coast, self.steady.clone()) {
+                    self.controller.coasting(t, &u);
+                    c.u = u;
+                    self.res.coast_frames += 1;
+                }
+                (c, true)
+            }
+            (None, None) => {
+                let mut c = blind_step(self.controller.dim());
+                if measurement.ambiguous && self.controller.coasts() {
+                    c.u = probe(c.u.len(), self.res.probe_frames, policy.probe_speed);
+                    self.res.probe_frames += 1;
+                }
+                (c, false)
+            }
         };
+        if control.u.iter().any(|v| !v.is_finite()) {
+            // Never turned into a silent 0: a non-finite command ends the run with its name.
+            return Err(Error::Runtime(format!(
+                "{} gave a non-finite command at t = {t:.4} s",
+                self.controller.name()
+            )));
+        }
         let res = &mut self.res;
+        if let Some(why) = control.reset {
+            res.estimator_resets.push((t, why));
+        }
         match &measurement.y {
-            Some(y) => self.last_y = Some(y.clone()),
+            Some(y) => {
+                let tracked = matches!(measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
+                res.identity_errors += (tracked && (y - &sample.truth.y).norm() > IDENTITY_PX) as u64;
+                self.last_y = Some(y.clone());
+            }
             None if measurement.status == TrackStatus::Dropped => res.dropped_frames += 1,
             None => res.lost_frames += 1,
         }
@@ -640,20 +811,31 @@ pub fn run<P: Plant + ?Sized>(
     Ok(st.finish())
 }
 
+/// The probe at the n-th ambiguous sample: `speed` along each axis in turn for 5 samples, then
+/// back, so that the arm returns to where it was after every 10 samples of an axis.
+fn probe(l: usize, n: u64, speed: f64) -> DVector<f64> {
+    let mut u = DVector::zeros(l);
+    if l > 0 {
+        let axis = (n / 10) as usize % l;
+        u[axis] = if n % 10 < 5 { speed } else { -speed };
+    }
+    u
+}
+
+/// The mean of the commands (None when there are none).
+fn mean(commands: &VecDeque<(f64, DVector<f64>)>) -> Option<DVector<f64>> {
+    let (_, first) = commands.front()?;
+    let mut sum = DVector::zeros(first.len());
+    for (_, u) in commands {
+        sum += u;
+    }
+    Some(sum / commands.len() as f64)
+}
+
 /// Lost before the first good measurement: nothing to hold on to.
 fn blind_step(l: usize) -> ControlStep {
-    ControlStep {
-        u: DVector::zeros(l),
-        ym: DVector::zeros(l),
-        e: DVector::zeros(l),
-        e_norm: 0.0,
-        phi_m: Some(0.0),
-        q: 0,
-        k: 0,
-        rho: 0.0,
-        eta_bar: 0.0,
-        switch: None,
-    }
+    let zeros = DVector::zeros(l);
+    ControlStep { phi_m: Some(0.0), ..ControlStep::plain(zeros.clone(), zeros.clone(), zeros) }
 }
 
 #[cfg(test)]
@@ -678,8 +860,15 @@ mod tests {
     #[test]
     fn commands_act_after_the_latency() {
         let plant = integrator();
-        let timing =
-            Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 1.0, jitter: None, frame_jitter: None };
+        let timing = Timing {
+            fps: 10.0,
+            latency: 0.035,
+            inner_step: 0.01,
+            duration: 1.0,
+            jitter: None,
+            frame_jitter: None,
+            loss: LossPolicy::default(),
+        };
         let mut lp = ClosedLoop::new(&plant, timing);
         while !lp.done() {
             let s = lp.sample();
@@ -702,8 +891,15 @@ mod tests {
             phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
         };
         for (latency, peeks) in [(0.035, true), (1.0 / 30.0, true), (0.1, true), (0.02, false)] {
-            let timing =
-                Timing { fps: 30.0, latency, inner_step: 0.004, duration: 2.0, jitter: None, frame_jitter: None };
+            let timing = Timing {
+                fps: 30.0,
+                latency,
+                inner_step: 0.004,
+                duration: 2.0,
+                jitter: None,
+                frame_jitter: None,
+                loss: LossPolicy::default(),
+            };
             let mut lp = ClosedLoop::new(&plant, timing);
             let mut k = 0.0;
             while !lp.done() {
@@ -729,8 +925,15 @@ mod tests {
         let plant = integrator();
         let jitter = |sigma| Some(LatencyJitter { sigma, t0: 0.0, t1: f64::INFINITY, seed: 3 });
         let run = |j: Option<LatencyJitter>| {
-            let timing =
-                Timing { fps: 10.0, latency: 0.035, inner_step: 0.01, duration: 3.0, jitter: j, frame_jitter: None };
+            let timing = Timing {
+                fps: 10.0,
+                latency: 0.035,
+                inner_step: 0.01,
+                duration: 3.0,
+                jitter: j,
+                frame_jitter: None,
+                loss: LossPolicy::default(),
+            };
             let mut lp = ClosedLoop::new(&plant, timing);
             let mut ys = Vec::new();
             while !lp.done() {
@@ -775,5 +978,198 @@ mod tests {
         assert_eq!(r.max, 100.0);
         assert!((r.rms - ((10.0 * 4.0 + 1e4) / 11.0f64).sqrt()).abs() < 1e-12);
         assert!(w.ring.len() <= 12);
+    }
+
+    /// ẏ = K u with K the paper's image Jacobian turned by `deg`; the target lost over `lost`.
+    struct Blinking {
+        lost: (f64, f64),
+        status: TrackStatus,
+    }
+
+    impl Sensor for Blinking {
+        fn name(&self) -> &str {
+            "blinking"
+        }
+        fn measure(&mut self, s: &Sample) -> Result<Measurement, Error> {
+            Ok(match s.t >= self.lost.0 && s.t < self.lost.1 {
+                true => Measurement::new(None, self.status),
+                false => Measurement::new(Some(s.truth.y.clone()), TrackStatus::Ok),
+            })
+        }
+    }
+
+    fn rotated(deg: f64) -> NormalForm {
+        let (s, c) = deg.to_radians().sin_cos();
+        NormalForm {
+            kp: nalgebra::DMatrix::from_row_slice(2, 2, &[0.62 * c, -0.62 * s, 0.6 * s, 0.6 * c]),
+            eta0: DVector::zeros(0),
+            y0: DVector::from_row_slice(&[330.0, 275.0]),
+            phi0: Arc::new(|_, _, _| DVector::zeros(0)),
+            phi1: Arc::new(|_, _, _| DVector::zeros(2)),
+        }
+    }
+
+    fn paper_smc() -> crate::control::SmcMonitor {
+        use crate::control::*;
+        let reference = ReferenceModel::new(
+            DVector::from_element(2, 1.0),
+            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+        );
+        SmcMonitor::new(
+            reference,
+            Modulation::default(),
+            UnitVectorControl::default(),
+            PreCompensators::image_plane(),
+            MonitoringFunction::paper(),
+            0,
+        )
+    }
+
+    fn run_plain(plant: &NormalForm, c: &mut dyn Controller, sensor: &mut dyn Sensor) -> RunResult {
+        let mut nothing = |_: &FrameRecord| Ok(());
+        run(&timing(LossPolicy::default()), plant, c, sensor, &mut nothing, None).unwrap()
+    }
+
+    fn timing(loss: LossPolicy) -> Timing {
+        Timing { fps: 30.0, latency: 0.035, inner_step: 0.002, duration: 30.0, jitter: None, frame_jitter: None, loss }
+    }
+
+    /// A loss of 0.6–2 s once the monitor has settled costs no switch, at any angle and for a lost
+    /// or a dropped target: the controller resumes at the re-acquisition (its reference goes on
+    /// from y, the monitor re-armed), and (16) holds at every measured sample. Without the loss
+    /// policy (u = 0 throughout, no resume) the same losses do cost switches.
+    #[test]
+    fn a_long_loss_costs_no_switch() {
+        let old = LossPolicy { coast: 0.0, resume_after: f64::INFINITY, ..LossPolicy::default() };
+        let mut switched_without = 0;
+        for deg in (-180..180).step_by(45) {
+            for (len, status) in [(0.6, TrackStatus::Lost), (1.0, TrackStatus::Dropped), (2.0, TrackStatus::Lost)] {
+                let plant = rotated(deg as f64);
+                let run = |policy: LossPolicy| {
+                    let mut c = paper_smc();
+                    let mut sensor = Blinking { lost: (15.0, 15.0 + len), status };
+                    let mut worst: f64 = 0.0;
+                    let mut check = |r: &FrameRecord| {
+                        if r.measurement.y.is_some() {
+                            worst = worst.max(r.control.e_norm / r.control.phi_m.unwrap());
+                        }
+                        Ok(())
+                    };
+                    let res = run(&timing(policy), &plant, &mut c, &mut sensor, &mut check, None).unwrap();
+                    (res, worst)
+                };
+                let (res, worst) = run(LossPolicy::default());
+                let late: Vec<&Switch> = res.switches.iter().filter(|s| s.t >= 15.0).collect();
+                assert!(late.is_empty(), "{deg}°, {len} s {status:?}: switches {late:?}");
+                assert!(worst < 1.0, "{deg}°, {len} s: |e|/φ_m reached {worst}");
+                assert_eq!(res.resumes.len(), 1, "{deg}°, {len} s: resumes {:?}", res.resumes);
+                // The tail is the run's without the loss (the loss ends ≥ 13 s before the end).
+                let mut c = paper_smc();
+                let mut ideal = IdealSensor::new(0.0, 1);
+                let clean = run_plain(&plant, &mut c, &mut ideal);
+                let (rms, rms0) = (res.true_residual().rms, clean.true_residual().rms);
+                assert!(res.coast_frames > 0 && rms <= 1.25 * rms0.max(0.8), "{deg}°, {len} s: rms {rms} vs {rms0}");
+                let (before, _) = run(old);
+                switched_without += before.switches.iter().any(|s| s.t >= 15.0) as u32;
+            }
+        }
+        assert!(switched_without >= 12, "only {switched_without} of 24 runs switched without the loss policy");
+    }
+
+    /// A controller whose estimate is forced non-finite, or absurd, mid-run: the estimate is
+    /// reset (counted, with its reason), probed again, and the run recovers; with a reset in the
+    /// last 10 s the result says it did not.
+    #[test]
+    fn a_collapsed_estimate_is_reset_and_the_run_recovers() {
+        use crate::control::*;
+        struct Corrupt {
+            inner: EstimatedJacobian,
+            at: f64,
+            with: nalgebra::DMatrix<f64>,
+        }
+        impl Controller for Corrupt {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn name(&self) -> &str {
+                self.inner.name()
+            }
+            fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+                if (t - self.at).abs() < 1e-9 {
+                    self.inner.jacobian = Some(self.with.clone());
+                }
+                self.inner.step(t, y)
+            }
+            fn hold(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+                self.inner.hold(t, y)
+            }
+        }
+        let nan = nalgebra::DMatrix::from_element(2, 2, f64::NAN);
+        let tiny = nalgebra::DMatrix::identity(2, 2) * 1e-6;
+        let singular = nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        // (A tiny Ĵ asks for huge commands, or is made ill-conditioned by the update first.)
+        let absurd = ["command beyond the arm's reach rate", "ill-conditioned estimate"];
+        for (deg, with, why) in [
+            (30.0, nan.clone(), &["non-finite estimate"][..]),
+            (-120.0, tiny, &absurd[..]),
+            (75.0, singular, &["ill-conditioned estimate"][..]),
+        ] {
+            for (at, recovers) in [(10.0, true), (25.0, false)] {
+                let plant = rotated(deg);
+                let reference = ReferenceModel::new(
+                    DVector::from_element(2, 1.0),
+                    ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+                );
+                let kalman = EstimatedJacobian::new(
+                    reference,
+                    4.5,
+                    JacobianEstimator::Kalman { q: 1e-4, r: 2.0, p0: 0.1 },
+                    100.0,
+                    4,
+                    1.0 / 30.0,
+                    1,
+                )
+                .with_limits(EstimatorLimits { u_max: 2000.0, cond_max: 1e3 });
+                let mut c = Corrupt { inner: kalman, at, with: with.clone() };
+                let mut sensor = IdealSensor::new(0.0, 1);
+                let mut nothing = |_: &FrameRecord| Ok(());
+                let res = run(&timing(LossPolicy::default()), &plant, &mut c, &mut sensor, &mut nothing, None).unwrap();
+                let resets: Vec<(f64, &str)> = res.estimator_resets.clone();
+                assert_eq!(resets.len(), 1, "{deg}° at {at}: {resets:?}");
+                assert!(why.contains(&resets[0].1), "{deg}° at {at}: {resets:?}");
+                assert!((resets[0].0 - at).abs() < 0.04, "{deg}°: reset at {} for a collapse at {at}", resets[0].0);
+                assert_eq!(res.recovered(30.0), Some(recovers), "{deg}° at {at}");
+                if recovers {
+                    assert!(res.true_residual().rms < 1.0, "{deg}°: tail {:?}", res.true_residual());
+                }
+            }
+        }
+    }
+
+    /// A non-finite command is never turned into a silent 0: the run ends with an error that
+    /// names the controller and the time.
+    #[test]
+    fn a_non_finite_command_ends_the_run_with_its_name() {
+        struct Broken;
+        impl Controller for Broken {
+            fn dim(&self) -> usize {
+                2
+            }
+            fn name(&self) -> &str {
+                "broken"
+            }
+            fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+                let u = DVector::from_element(2, if t > 1.0 { f64::NAN } else { 1.0 });
+                ControlStep::plain(u, y.clone(), DVector::zeros(2))
+            }
+            fn hold(&mut self, _: f64, y: &DVector<f64>) -> ControlStep {
+                ControlStep::plain(DVector::zeros(2), y.clone(), DVector::zeros(2))
+            }
+        }
+        let plant = rotated(0.0);
+        let mut sensor = IdealSensor::new(0.0, 1);
+        let mut nothing = |_: &FrameRecord| Ok(());
+        let e = run(&timing(LossPolicy::default()), &plant, &mut Broken, &mut sensor, &mut nothing, None).unwrap_err();
+        assert!(e.to_string().contains("broken") && e.to_string().contains("non-finite"), "{e}");
     }
 }

@@ -1,6 +1,6 @@
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, ReferenceModel, hold_reference};
+use super::{ControlStep, Controller, EstimatorLimits, ReferenceModel, hold_reference};
 
 /// A gradient adaptive law for the inverse image Jacobian, of the kind the paper cites as
 /// limited to |ψ − ψ̂| < π/2 (MIMO model-reference adaptive control with a sign condition, e.g.
@@ -23,6 +23,10 @@ pub struct Adaptive {
     pub theta: DMatrix<f64>,
     kp_nominal_t: DMatrix<f64>,
     last_t: Option<f64>,
+    /// Θ̂(0), where a reset starts again.
+    theta0: DMatrix<f64>,
+    /// What Θ̂ and u must be; beyond them Θ̂ starts again from Θ̂(0).
+    pub limits: EstimatorLimits,
 }
 
 impl Adaptive {
@@ -34,10 +38,18 @@ impl Adaptive {
             reference,
             gain,
             gamma,
+            theta0: theta.clone(),
             theta,
             kp_nominal_t: kp_nominal.transpose(),
             last_t: None,
+            limits: EstimatorLimits::default(),
         })
+    }
+
+    /// With these limits on Θ̂ and u ([`EstimatorLimits`]).
+    pub fn with_limits(mut self, limits: EstimatorLimits) -> Self {
+        self.limits = limits;
+        self
     }
 }
 
@@ -63,13 +75,23 @@ impl Controller for Adaptive {
             self.theta -= step;
         }
         self.last_t = Some(t);
-        let u = &self.theta * v;
-        ControlStep::plain(u, ym, e)
+        let mut u = &self.theta * &v;
+        // A collapsed Θ̂ is never used: it starts again from the nominal Θ̂(0), counted.
+        let reset = self.limits.check_gain(&self.theta).or_else(|| self.limits.check_command(&u));
+        if reset.is_some() {
+            self.theta = self.theta0.clone();
+            u = &self.theta * v;
+        }
+        ControlStep { reset, ..ControlStep::plain(u, ym, e) }
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         // No measurement: no command and no adaptation (the next sample adapts from here).
         self.last_t = Some(t);
         hold_reference(&mut self.reference, t, last_y)
+    }
+
+    fn resume(&mut self) {
+        self.reference.resume();
     }
 }

@@ -49,6 +49,10 @@ impl Controller for Calibrated {
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         hold_reference(&mut self.reference, t, last_y)
     }
+
+    fn resume(&mut self) {
+        self.reference.resume();
+    }
 }
 
 #[cfg(test)]

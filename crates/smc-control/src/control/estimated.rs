@@ -2,7 +2,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, ReferenceModel, hold_reference};
+use super::{ControlStep, Controller, EstimatorLimits, ReferenceModel, hold_reference};
 
 /// How the image Jacobian Ĵ (Δy ≈ Ĵ Δx, Δx = u T the commanded displacement) is estimated on
 /// line.
@@ -58,6 +58,8 @@ pub struct EstimatedJacobian {
     n: usize,
     /// y at each sample of the probing phase.
     probe_y: Vec<DVector<f64>>,
+    /// What Ĵ and u must be; beyond them Ĵ is dropped and probed again.
+    pub limits: EstimatorLimits,
 }
 
 impl EstimatedJacobian {
@@ -86,6 +88,48 @@ impl EstimatedJacobian {
             history: VecDeque::new(),
             n: 0,
             probe_y: Vec::new(),
+            limits: EstimatorLimits::default(),
+        }
+    }
+
+    /// With these limits on Ĵ and u ([`EstimatorLimits`]).
+    pub fn with_limits(mut self, limits: EstimatorLimits) -> Self {
+        self.limits = limits;
+        self
+    }
+
+    /// Forget Ĵ and everything measured for it: the next sample starts probing again.
+    fn reset(&mut self) {
+        let l = self.dim();
+        self.jacobian = None;
+        self.cov = DMatrix::zeros(l * l, l * l);
+        self.history.clear();
+        self.probe_y.clear();
+        self.n = 0;
+    }
+
+    /// The probing phase's command at this sample (y measured), or None once it is over (Ĵ
+    /// is then set from the probes).
+    fn probing(&mut self, y: &DVector<f64>) -> Option<DVector<f64>> {
+        let l = self.dim();
+        let n = self.n;
+        self.n += 1;
+        if self.jacobian.is_some() {
+            return None;
+        }
+        // Each axis in turn, then wait until the last probe's motion is seen.
+        self.probe_y.push(y.clone());
+        let done_at = l * self.probe_frames - 1 + self.offset;
+        if n >= done_at {
+            let j = self.probed_jacobian();
+            if let JacobianEstimator::Kalman { p0, .. } = self.estimator {
+                self.cov = DMatrix::identity(l * l, l * l) * p0;
+            }
+            self.jacobian = Some(j);
+            self.probe_y.clear();
+            None
+        } else {
+            Some(self.probe(n).unwrap_or_else(|| DVector::zeros(l)))
         }
     }
 
@@ -156,28 +200,8 @@ impl Controller for EstimatedJacobian {
         self.reference.ensure_started(t, y);
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
-        let l = self.dim();
-        let n = self.n;
-        self.n += 1;
-        let u = if self.jacobian.is_none() {
-            // Probing: each axis in turn, then wait until the last probe's motion is seen.
-            self.probe_y.push(y.clone());
-            let done_at = l * self.probe_frames - 1 + self.offset;
-            if n >= done_at {
-                let j = self.probed_jacobian();
-                if let JacobianEstimator::Kalman { p0, .. } = self.estimator {
-                    self.cov = DMatrix::identity(l * l, l * l) * p0;
-                }
-                self.jacobian = Some(j);
-                self.probe_y.clear();
-                None
-            } else {
-                Some(self.probe(n).unwrap_or_else(|| DVector::zeros(l)))
-            }
-        } else {
-            None
-        };
-        let u = match u {
+        let mut reset = None;
+        let u = match self.probing(y) {
             Some(u) => u,
             None => {
                 // Δy over the last interval, produced by the command issued `offset` samples ago.
@@ -188,10 +212,22 @@ impl Controller for EstimatedJacobian {
                     self.update(&dy, &dx);
                 }
                 let ym_dot = self.reference.am_y_plus_r(&ym, t);
-                let j = self.jacobian.as_ref().map(|j| j.clone().pseudo_inverse(1e-9));
-                match j {
-                    Some(Ok(j_pinv)) => j_pinv * (ym_dot - &e * self.gain),
-                    _ => DVector::zeros(l),
+                let j = self.jacobian.clone().unwrap_or_else(|| DMatrix::zeros(0, 0));
+                // A collapsed Ĵ (non-finite, near singular, or asking for more than the arm
+                // can do) is never used: it is dropped and probed again, and the reset counted.
+                reset = self.limits.check_gain(&j);
+                let u = match (reset, j.pseudo_inverse(1e-9)) {
+                    (None, Ok(j_pinv)) => j_pinv * (ym_dot - &e * self.gain),
+                    (None, Err(_)) => DVector::from_element(e.len(), f64::NAN),
+                    (Some(_), _) => DVector::zeros(e.len()),
+                };
+                reset = reset.or_else(|| self.limits.check_command(&u));
+                match reset {
+                    None => u,
+                    Some(_) => {
+                        self.reset();
+                        self.probing(y).unwrap_or_else(|| DVector::zeros(e.len()))
+                    }
                 }
             }
         };
@@ -199,13 +235,17 @@ impl Controller for EstimatedJacobian {
         while self.history.len() > self.offset + 1 {
             self.history.pop_front();
         }
-        ControlStep::plain(u, ym, e)
+        ControlStep { reset, ..ControlStep::plain(u, ym, e) }
     }
 
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         // No measurement: no command, and no Δy to pair with the commands before it.
         self.history.clear();
         hold_reference(&mut self.reference, t, last_y)
+    }
+
+    fn resume(&mut self) {
+        self.reference.resume();
     }
 }
 

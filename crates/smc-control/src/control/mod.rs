@@ -69,13 +69,28 @@ pub struct ControlStep {
     pub eta_bar: f64,
     /// The switch that happened at this sample, if any.
     pub switch: Option<Switch>,
+    /// The controller's internal estimate was found non-finite or absurd at this sample and
+    /// reset (why), so the command is that of a fresh start ([`EstimatorLimits`]).
+    pub reset: Option<&'static str>,
 }
 
 impl ControlStep {
     /// A step of a controller with no monitoring function, modulation or switching (the
     /// baselines): φ_m is None, ρ and η̄ are 0.
     pub fn plain(u: DVector<f64>, ym: DVector<f64>, e: DVector<f64>) -> Self {
-        ControlStep { u, e_norm: e.norm(), ym, e, phi_m: None, q: 0, k: 0, rho: 0.0, eta_bar: 0.0, switch: None }
+        ControlStep {
+            u,
+            e_norm: e.norm(),
+            ym,
+            e,
+            phi_m: None,
+            q: 0,
+            k: 0,
+            rho: 0.0,
+            eta_bar: 0.0,
+            switch: None,
+            reset: None,
+        }
     }
 }
 
@@ -103,6 +118,66 @@ pub trait Controller {
     /// No measurement at time t (target lost): advance the internal state, command u = 0 and
     /// make no switching decision. `last_y` is the last good measurement, for the log.
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep;
+    /// The next measurement follows a loss of the target long enough to count
+    /// ([`crate::sim::LossPolicy::resume_after`]): start the reference model again at it (y_m = y,
+    /// as at the first measurement) and re-arm the monitoring function there
+    /// ([`MonitoringFunction::rearm`]); q, k and estimates are kept. The error that grew while
+    /// nothing was measured is then not the controller's to answer for. A controller that
+    /// leaves this to its policy (an agent) ignores it.
+    fn resume(&mut self) {}
+    /// Whether the loop may coast on this controller's recent commands while the target is
+    /// lost ([`crate::sim::LossPolicy`]); false for a controller that decides itself what to
+    /// do without a measurement (an agent).
+    fn coasts(&self) -> bool {
+        true
+    }
+    /// The loop coasts at the lost sample t: `u` acts instead of the zero [`Controller::hold`]
+    /// returned (a controller that integrates its commands must count this one).
+    fn coasting(&mut self, t: f64, u: &DVector<f64>) {
+        let _ = (t, u);
+    }
+}
+
+/// What a controller with an internal estimate accepts of it before resetting it (and
+/// re-probing or falling back): a finite estimate and command, |u| at most `u_max` (for the
+/// visual servo the arm's reach rate, the fastest its tip can move: the joint-speed limit times
+/// the arm's length, mm/s) and an estimated Jacobian's condition number at most `cond_max`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorLimits {
+    /// Largest |u| accepted.
+    pub u_max: f64,
+    /// Largest condition number of an estimated l×l gain accepted.
+    pub cond_max: f64,
+}
+
+impl Default for EstimatorLimits {
+    /// No bound on |u| (a plant without a known reach rate), cond ≤ 10³.
+    fn default() -> Self {
+        EstimatorLimits { u_max: f64::INFINITY, cond_max: 1e3 }
+    }
+}
+
+impl EstimatorLimits {
+    /// Why a command is not acceptable, if it is not.
+    pub fn check_command(&self, u: &DVector<f64>) -> Option<&'static str> {
+        if u.iter().any(|v| !v.is_finite()) {
+            Some("non-finite command")
+        } else if u.norm() > self.u_max {
+            Some("command beyond the arm's reach rate")
+        } else {
+            None
+        }
+    }
+
+    /// Why an estimated gain is not acceptable, if it is not.
+    pub fn check_gain(&self, g: &nalgebra::DMatrix<f64>) -> Option<&'static str> {
+        if g.iter().any(|v| !v.is_finite()) {
+            return Some("non-finite estimate");
+        }
+        let sv = g.clone().singular_values();
+        let (hi, lo) = (sv.max(), sv.min());
+        (!(lo > 0.0 && hi / lo <= self.cond_max)).then_some("ill-conditioned estimate")
+    }
 }
 
 /// A boxed controller is a controller (so `Box<dyn Controller + Send>` goes where
@@ -119,5 +194,14 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         (**self).hold(t, last_y)
+    }
+    fn resume(&mut self) {
+        (**self).resume()
+    }
+    fn coasts(&self) -> bool {
+        (**self).coasts()
+    }
+    fn coasting(&mut self, t: f64, u: &DVector<f64>) {
+        (**self).coasting(t, u)
     }
 }

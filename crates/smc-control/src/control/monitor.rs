@@ -63,6 +63,19 @@ impl MonitoringFunction {
         self.e_tk * (-self.lambda_m * (t - self.t_k)).exp() + self.a(self.k) * (-self.lambda_c * t).exp() + self.offset
     }
 
+    /// Re-arm at a measurement that follows a loss of the target (see [`crate::sim::LossPolicy`]):
+    /// the interval restarts at t as at a switch (15), without advancing the index or k —
+    /// e(t_k) ← max(|e(t)|, the decayed |e(t_k)|), t_k ← t — so φ_k(t) ≥ |e(t)| + offset and
+    /// never below the bound before. An error that grew while nothing was measured (u = 0, the
+    /// reference moving on) is not counted against the pre-compensator; from t on the monitor
+    /// judges the controller as after a switch, so (16) holds at every sample it judges, and
+    /// a wrong S_q is still caught by the growth of |e| on the measured samples that follow.
+    pub fn rearm(&mut self, t: f64, e_norm: f64) {
+        let decayed = self.e_tk * (-self.lambda_m * (t - self.t_k)).exp();
+        self.e_tk = e_norm.max(decayed);
+        self.t_k = t;
+    }
+
     /// Evaluate at a sample: switch if |e(t)| ≥ φ_k(t) and t > t_k (15).
     pub fn update(&mut self, t: f64, e_norm: f64) -> MonitorStep {
         let switched = t > self.t_k && e_norm >= self.phi(t);
@@ -90,5 +103,22 @@ mod tests {
         assert!(s.switched && s.phi > 40.0 && m.k() == 1);
         // a(1) = 2: the bound at the new interval includes 2 e^{−λ_c t}.
         assert!((s.phi - (40.0 + 2.0 * (-0.18f64).exp() + 15.0)).abs() < 1e-12);
+    }
+
+    /// A re-arm restarts the interval at the error it is given, never lowers the bound, and
+    /// keeps k; a later growth still switches.
+    #[test]
+    fn rearm_restarts_the_interval_without_a_switch() {
+        for (e_before, e_at) in [(3.0, 80.0), (50.0, 2.0), (0.0, 0.0)] {
+            let mut m = MonitoringFunction::paper();
+            m.start(0.0, e_before);
+            let before = m.phi(5.0);
+            m.rearm(5.0, e_at);
+            assert_eq!(m.k(), 0);
+            assert!(m.phi(5.0) >= before && m.phi(5.0) >= e_at + 15.0);
+            assert!(!m.update(5.0, e_at).switched, "no switch at the re-arm");
+            // Decaying slower than λ_m from there is caught.
+            assert!(m.update(8.0, e_at.max(1.0) + 16.0).switched);
+        }
     }
 }

@@ -36,6 +36,8 @@ pub struct ReferenceModel {
     ym: DVector<f64>,
     t: f64,
     started: bool,
+    /// Set y_m = y at the next [`ensure_started`](Self::ensure_started) ([`Self::resume`]).
+    resume: bool,
     rk4: Rk4,
 }
 
@@ -53,6 +55,7 @@ impl ReferenceModel {
             ym: DVector::zeros(l),
             t: 0.0,
             started: false,
+            resume: false,
             rk4: Rk4::new(l),
         }
     }
@@ -72,11 +75,21 @@ impl ReferenceModel {
         self.started
     }
 
+    /// At the next [`ensure_started`](Self::ensure_started), y_m = y there (a controller
+    /// resuming after a loss, [`super::Controller::resume`]): the model goes on from where the
+    /// target is, toward the same trajectory w(t) (its anchor y(0) and its clock are kept).
+    pub fn resume(&mut self) {
+        self.resume = self.started;
+    }
+
     /// [`start`](Self::start) at the first measurement, nothing after (what every controller
-    /// does with each y).
+    /// does with each y) but a [`resume`](Self::resume).
     pub fn ensure_started(&mut self, t0: f64, y0: &DVector<f64>) {
         if !self.started {
             self.start(t0, y0);
+        } else if std::mem::take(&mut self.resume) {
+            self.advance_to(t0);
+            self.ym = y0.clone();
         }
     }
 

@@ -2,7 +2,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, SmcMonitor, is_hurwitz};
+use super::{ControlStep, Controller, EstimatorLimits, SmcMonitor, is_hurwitz};
 
 /// The constants of [`SmcRefined`] (`controller.kind = "smc-refined"`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -199,6 +199,8 @@ pub struct SmcRefined {
     kp_hat: Option<Estimate>,
     mode: RefinedMode,
     refined_samples: u64,
+    /// What the estimate and the refined command must be ([`EstimatorLimits`]).
+    pub limits: EstimatorLimits,
 }
 
 impl SmcRefined {
@@ -217,7 +219,14 @@ impl SmcRefined {
             kp_hat: None,
             mode: RefinedMode::UnitVector,
             refined_samples: 0,
+            limits: EstimatorLimits::default(),
         }
+    }
+
+    /// With these limits on the estimate and the refined command.
+    pub fn with_limits(mut self, limits: EstimatorLimits) -> Self {
+        self.limits = limits;
+        self
     }
 
     /// The mode of the last sample.
@@ -325,9 +334,23 @@ impl Controller for SmcRefined {
                 self.kp_hat = fresh;
             }
         }
-        self.mode = match (&self.kp_hat, near_phi) {
-            (Some(est), false) => {
-                let u = self.refined_command(t, y, est);
+        // A non-finite or ill-conditioned estimate, or a non-finite refined command, is
+        // dropped with the data behind it: the unit vector control acts, counted as a reset.
+        let refined = match (&self.kp_hat, near_phi) {
+            (Some(est), false) => Some(self.refined_command(t, y, est)).filter(|u| {
+                step.reset = self
+                    .limits
+                    .check_gain(&est.kp)
+                    .or_else(|| u.iter().any(|v| !v.is_finite()).then_some("non-finite command"));
+                step.reset.is_none()
+            }),
+            _ => None,
+        };
+        if step.reset.is_some() {
+            self.restart();
+        }
+        self.mode = match refined {
+            Some(u) => {
                 let n = u.norm();
                 step.u = if n > step.rho && n > 0.0 { u * (step.rho / n) } else { u };
                 self.refined_samples += 1;
@@ -343,6 +366,17 @@ impl Controller for SmcRefined {
         let step = self.smc.hold(t, last_y);
         self.remember(t, None, &step.u);
         step
+    }
+
+    fn resume(&mut self) {
+        self.smc.resume();
+    }
+
+    fn coasting(&mut self, t: f64, u: &DVector<f64>) {
+        // The displacement (R1) integrates what acted.
+        if let Some(last) = self.commands.back_mut().filter(|(tc, _)| *tc == t) {
+            last.1 = u.clone();
+        }
     }
 }
 

@@ -29,6 +29,8 @@ pub struct SmcMonitor {
     /// (A2)–(A3) knowledge of the plant and the norm observer (5) it drives; None for the visual
     /// servo (no inverse system, φ₁ = 0).
     bounds: Option<(Arc<dyn PlantBounds>, NormObserver)>,
+    /// Resume at the next measurement ([`Controller::resume`]).
+    resume_pending: bool,
 }
 
 impl std::fmt::Debug for SmcMonitor {
@@ -55,7 +57,17 @@ impl SmcMonitor {
         initial_q: usize,
     ) -> Self {
         let q = initial_q % precompensators.len();
-        SmcMonitor { reference, modulation, uvc, precompensators, monitor, q, switching: true, bounds: None }
+        SmcMonitor {
+            reference,
+            modulation,
+            uvc,
+            precompensators,
+            monitor,
+            q,
+            switching: true,
+            bounds: None,
+            resume_pending: false,
+        }
     }
 
     /// The `fixed-s` baseline: the same unit vector control with S_q fixed at the first
@@ -107,6 +119,14 @@ impl Controller for SmcMonitor {
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        if std::mem::take(&mut self.resume_pending) {
+            // The error the loss left (y against the running y_m) re-arms the monitor, and y_m
+            // goes on from y: the catch-up toward w(t) is bounded by the re-armed φ_m, as the
+            // transient after a switch is; q and k are kept.
+            let left = (y - self.reference.advance_to(t)).norm();
+            self.reference.ensure_started(t, y);
+            self.monitor.rearm(t, left);
+        }
         self.init(t, y);
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
@@ -134,6 +154,7 @@ impl Controller for SmcMonitor {
             rho,
             eta_bar,
             switch,
+            reset: None,
         }
     }
 
@@ -153,7 +174,13 @@ impl Controller for SmcMonitor {
             k: self.monitor.k(),
             rho: 0.0,
             switch: None,
+            reset: None,
         }
+    }
+
+    fn resume(&mut self) {
+        self.reference.resume();
+        self.resume_pending = self.reference.started();
     }
 }
 
