@@ -255,7 +255,7 @@ pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Resul
     let start = Instant::now();
     let mut frames = 0u64;
     for chunk in indices.chunks(batch) {
-        for row in run_batched(&plan, &base, &mut batcher, &pool, chunk) {
+        for row in run_batched(&plan, &base, &mut batcher, &pool, chunk, None) {
             if let Some(e) = row.error {
                 return Err(Error::Runtime(format!("bench sweep, run {}: {e}", row.index)));
             }

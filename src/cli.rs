@@ -165,9 +165,13 @@ pub struct SweepArgs {
     /// Overwrite a non-empty output folder.
     #[arg(long)]
     pub force: bool,
-    /// Worker threads (default: all cores).
+    /// Worker threads (1 to 4096; default: all cores).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub jobs: Option<u32>,
+    /// Continue the interrupted sweep in --out (the same plan and shard): only the runs it lacks
+    /// are run, and the folder ends as an uninterrupted sweep's.
     #[arg(long)]
-    pub jobs: Option<usize>,
+    pub resume: bool,
     /// Run only shard I of N (every N-th run from the I-th) into a partial folder.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<Shard>,

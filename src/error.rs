@@ -48,11 +48,13 @@ pub enum Param {
     Frames,
     /// The tracking window's pixels with each observation.
     Windows,
+    /// Continue a sweep's folder.
+    Resume,
 }
 
 impl Param {
     /// Every parameter, for [`Param::from_name`].
-    const ALL: [Param; 19] = [
+    const ALL: [Param; 20] = [
         Param::Backend,
         Param::Measurement,
         Param::Tracker,
@@ -72,6 +74,7 @@ impl Param {
         Param::Images,
         Param::Frames,
         Param::Windows,
+        Param::Resume,
     ];
 
     /// The parameter's name in snake case (Python's keyword).
@@ -96,6 +99,7 @@ impl Param {
             Param::Images => "images",
             Param::Frames => "frames",
             Param::Windows => "windows",
+            Param::Resume => "resume",
         }
     }
 
@@ -106,7 +110,10 @@ impl Param {
 
     /// Whether the parameter is an on/off switch (`--force`, `force=True`).
     pub fn is_switch(self) -> bool {
-        matches!(self, Param::Force | Param::DumpFrames | Param::Animation | Param::Frames | Param::Windows)
+        matches!(
+            self,
+            Param::Force | Param::DumpFrames | Param::Animation | Param::Frames | Param::Windows | Param::Resume
+        )
     }
 }
 

@@ -235,6 +235,18 @@ impl<'g> Batcher<'g> {
     /// The lanes are two halves, each with its atlas, offset by half a step: while one half's
     /// windows render (on these drivers, Mesa's threads), the other half's CPU work runs.
     pub fn run<P: Plant + Sync>(&mut self, lanes: &mut [Lane<'_, P>], pool: &rayon::ThreadPool) -> Result<(), Error> {
+        self.run_until(lanes, pool, None)
+    }
+
+    /// [`Batcher::run`], stopped between two frames once `stop` is set: the lanes not done
+    /// then end `interrupted` (their results are partial).
+    pub fn run_until<P: Plant + Sync>(
+        &mut self,
+        lanes: &mut [Lane<'_, P>],
+        pool: &rayon::ThreadPool,
+        stop: Option<&std::sync::atomic::AtomicBool>,
+    ) -> Result<(), Error> {
+        let stopped = || stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
         if lanes.len() > self.slots {
             return Err(Error::Runtime(format!("batch: {} runs for {} slots", lanes.len(), self.slots)));
         }
@@ -266,7 +278,15 @@ impl<'g> Batcher<'g> {
                         // Group k's render is done (or nothing was asked); the other one's
                         // is in flight while k's CPU work runs, then k asks for its next.
                         g[k].complete(gpu, started, pool)?;
-                        live[k] = live[k] && g[k].submit(gpu, started)?;
+                        live[k] = live[k] && !stopped() && g[k].submit(gpu, started)?;
+                    }
+                }
+                if stopped() {
+                    for lane in g.iter_mut().flat_map(|g| g.lanes.iter_mut()) {
+                        if !lane.stepper.done() {
+                            lane.stepper.interrupt();
+                            lane.end(started, None);
+                        }
                     }
                 }
                 Ok(())

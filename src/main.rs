@@ -2,8 +2,7 @@
 //! a library function in `smc_servo::commands`.
 
 use std::process::ExitCode;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -39,6 +38,7 @@ fn main() -> ExitCode {
         }
     };
     match dispatch(cli) {
+        Ok(()) if SIGNAL.load(Ordering::SeqCst) != 0 => interrupted_code(),
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", e.render(&Flags));
@@ -53,21 +53,46 @@ fn backend(flag: Option<cli::Backend>) -> Result<BackendChoice, Error> {
     BackendChoice::resolve(flag.map(BackendChoice::from))
 }
 
+/// Set by SIGINT or SIGTERM: long commands stop at the next whole step.
+static STOP: AtomicBool = AtomicBool::new(false);
+/// The signal that set [`STOP`] (0: none).
+static SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+/// SIGINT / SIGTERM: ask the command to stop; a second signal exits at once (the files written
+/// so far stay valid: they are written a whole line at a time, or atomically).
+#[cfg(unix)]
+extern "C" fn on_signal(sig: libc::c_int) {
+    if SIGNAL.swap(sig, Ordering::SeqCst) != 0 {
+        // SAFETY: _exit is async-signal-safe.
+        unsafe { libc::_exit(128 + sig) };
+    }
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// The exit code of a command stopped by a signal: 128 + the signal (130 for Ctrl-C, 143 for
+/// SIGTERM), as a shell reports it.
+fn interrupted_code() -> ExitCode {
+    ExitCode::from((128 + SIGNAL.load(Ordering::SeqCst).clamp(1, 127)) as u8)
+}
+
 /// What a long command needs of the terminal: Mesa's thread pool set while this is the only
-/// thread, the Ctrl-C handler that sets the returned stop flag, and a progress bar (hidden
+/// thread, the SIGINT/SIGTERM handlers that set the stop flag, and a progress bar (hidden
 /// when stderr is not a terminal).
-fn terminal(window_only: bool, len: u64, template: &str) -> (Arc<AtomicBool>, ProgressBar) {
+fn terminal(window_only: bool, len: u64, template: &str) -> (&'static AtomicBool, ProgressBar) {
     if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {
-        // SAFETY: no other thread exists yet (the Ctrl-C handler's starts below).
+        // SAFETY: no other thread exists yet.
         unsafe { std::env::set_var("LP_NUM_THREADS", v) };
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    // Without a handler (one already set) Ctrl-C kills the process; the files stay valid.
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed));
+    #[cfg(unix)]
+    // SAFETY: the handler only touches atomics and calls _exit.
+    unsafe {
+        let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
     let bar = ProgressBar::new(len);
     bar.set_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()));
-    (stop, bar)
+    (&STOP, bar)
 }
 
 fn dispatch(cli: Cli) -> Result<(), Error> {
@@ -135,7 +160,7 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
     };
     let window_only = req.measurement == MeasurementKind::Rendered && !req.dump_frames && !req.animation;
     let (stop, bar) = terminal(window_only, req.scenario.timing().frames(), "{bar:40} {pos}/{len} frames  {msg}");
-    let out = commands::run(&req, Some(&stop), &mut |p| {
+    let out = commands::run(&req, Some(stop), &mut |p| {
         bar.set_position(p.done);
         bar.set_message(format!("{:.0} fps, {} switches", p.fps, p.switches));
     });
@@ -156,13 +181,19 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     let text =
         std::fs::read_to_string(&path).map_err(|e| Error::input(format!("{origin}: {}", smc_servo::io_reason(&e))))?;
     let plan = smc_servo::sweep::Plan::parse(&origin, &text)?;
-    let jobs = a.jobs.filter(|j| *j > 0);
-    let backend = backend(a.backend)?;
-    let batch = a.batch.map(usize::from);
-    let req = smc_servo::sweep::SweepRequest { plan, out: a.out, force: a.force, jobs, shard: a.shard, backend, batch };
+    let req = smc_servo::sweep::SweepRequest {
+        out: a.out,
+        force: a.force,
+        jobs: a.jobs.map(|j| j as usize),
+        shard: a.shard,
+        backend: backend(a.backend)?,
+        batch: a.batch.map(usize::from),
+        resume: a.resume,
+        ..smc_servo::sweep::SweepRequest::new(plan)
+    };
     let rendered = req.plan.measurement == MeasurementKind::Rendered;
     let (stop, bar) = terminal(rendered, req.plan.runs(), "{bar:40} {pos}/{len} runs  {msg}  ETA {eta}");
-    let o = smc_servo::sweep::run(&req, Some(&stop), &mut |p| {
+    let o = smc_servo::sweep::run(&req, Some(stop), &mut |p| {
         bar.set_length(p.runs);
         bar.set_position(p.done);
         bar.set_message(format!("{} failed", p.failed));
@@ -176,7 +207,11 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
         o.wall_s,
         o.succeeded,
         o.failed,
-        if o.interrupted { " (interrupted)" } else { "" },
+        if o.interrupted {
+            format!(" — interrupted: {} of {} runs (--resume completes it)", o.done, o.planned)
+        } else {
+            String::new()
+        },
         o.dir.display()
     );
     Ok(())

@@ -45,15 +45,7 @@ fn a_lost_or_look_alike_target_costs_frames_never_the_run() {
     }
     let dir = common::fresh_dir("lost_target", "grid");
     let plan = Plan::parse("lost-target.toml", PLAN).unwrap();
-    let req = SweepRequest {
-        plan,
-        out: Some(dir.clone()),
-        force: true,
-        jobs: None,
-        shard: None,
-        backend: BackendChoice::Auto,
-        batch: None,
-    };
+    let req = SweepRequest { out: Some(dir.clone()), force: true, ..SweepRequest::new(plan) };
     let out = sweep::run(&req, None, &mut |_| {}).unwrap();
     assert_eq!(out.failed, 0);
     let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();

@@ -173,7 +173,7 @@ fn interrupt_leaves_valid_files() {
     let ok = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(ok.success());
     let status = child.wait().unwrap();
-    assert!(status.success(), "{status:?}");
+    assert_eq!(status.code(), Some(130), "Ctrl-C's exit code: {status:?}");
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["interrupted"], serde_json::json!(true));
     let text = std::fs::read_to_string(&log).unwrap();
@@ -214,7 +214,7 @@ fn memory_does_not_grow_with_the_duration() {
     let ok = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(ok.success());
     let exit = child.wait().unwrap();
-    assert!(exit.success(), "{exit:?}");
+    assert_eq!(exit.code(), Some(130), "Ctrl-C's exit code: {exit:?}");
     assert!(rows_then > 10_000, "the run had written {rows_then} rows in 2 s");
     // Flat: the last samples are no larger than the early ones by more than a few MB.
     let (early, late) = (samples[5], *samples.last().unwrap());

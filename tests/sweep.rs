@@ -193,37 +193,105 @@ fn bad_plans_are_refused_before_any_run() {
     assert!(!m.exists());
 }
 
-/// Ctrl-C stops a sweep between batches: exit 0, a whole `results.csv` of the runs done, the
-/// summary and report written for them.
+/// Ctrl-C (SIGINT) and SIGTERM midway through a sweep, ideal and rendered: the sweep stops
+/// within 2 s with exit 130 / 143, keeps only whole runs, and says so — `sweep.json`
+/// (`interrupted`, runs done < planned), `summary.csv`'s first line, the report; `--resume`
+/// then runs only the missing runs and the folder's `results.csv` equals the uninterrupted
+/// sweep's (wall times aside). Resuming with another plan is refused with one line, exit 2.
 #[test]
-fn interrupt_stops_between_batches() {
+fn interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result() {
     let d = tmp("interrupt");
-    let plan = d.join("plan.toml");
-    std::fs::write(&plan, "duration = 40.0\nseeds = 400\n[set]\n\"camera.psi.events\" = []\n").unwrap();
-    let out = d.join("out");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
-        .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "1"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let results = out.join("results.csv");
-    for _ in 0..100 {
-        if std::fs::read_to_string(&results).map(|t| t.lines().count() > 5).unwrap_or(false) {
-            break;
+    for (measurement, signal, code, seeds, rows_before) in [
+        ("ideal", "-INT", 130, 80, 8),
+        ("ideal", "-TERM", 143, 80, 8),
+        ("rendered", "-TERM", 143, 150, 60),
+        ("rendered", "-INT", 130, 150, 60),
+    ] {
+        if measurement == "rendered"
+            && common::gpu_for(
+                "interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result",
+                smc_servo::gpu::BackendChoice::Auto,
+            )
+            .is_none()
+        {
+            continue;
         }
-        std::thread::sleep(std::time::Duration::from_millis(50));
+        let name = format!("{measurement}{signal}");
+        let plan = d.join(format!("{name}.toml"));
+        std::fs::write(
+            &plan,
+            format!("measurement = \"{measurement}\"\nduration = 12.0\nseeds = {seeds}\n[set]\n\"camera.psi.events\" = []\n[axes]\n\"controller.kind\" = [\"smc\", \"kalman\"]\n"),
+        )
+        .unwrap();
+        let (p, full, part) = (plan.to_str().unwrap(), d.join(format!("{name}-full")), d.join(format!("{name}-part")));
+        ok(&run(&["sweep", p, "--out", full.to_str().unwrap(), "--jobs", "1"]));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+            .args(["sweep", p, "--out", part.to_str().unwrap(), "--jobs", "1"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let results = part.join("results.csv");
+        for _ in 0..400 {
+            if std::fs::read_to_string(&results).map(|t| t.lines().count() > rows_before).unwrap_or(false) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(25));
+        }
+        let sent = std::time::Instant::now();
+        assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+        let status = child.wait().unwrap();
+        let took = sent.elapsed().as_secs_f64();
+        assert_eq!(status.code(), Some(code), "{name}: {status:?}");
+        assert!(took < 2.0, "{name}: took {took:.2} s to stop");
+        let info: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(part.join("sweep.json")).unwrap()).unwrap();
+        let (done, planned) = (info["runs_done"].as_u64().unwrap(), info["runs_planned"].as_u64().unwrap());
+        assert_eq!(info["interrupted"], serde_json::json!(true), "{name}: {info}");
+        assert!(done > 0 && done < planned && planned == 2 * seeds, "{name}: {done} of {planned}");
+        let text = std::fs::read_to_string(&results).unwrap();
+        assert!(text.ends_with('\n'));
+        assert_eq!(text.lines().count() as u64 - 1, done, "{name}: only whole runs are rows");
+        let summary = std::fs::read_to_string(part.join("summary.csv")).unwrap();
+        assert!(summary.starts_with(&format!("# interrupted: {done} of {planned} runs")), "{summary}");
+        assert!(std::fs::read_to_string(part.join("report.html")).unwrap().contains("INTERRUPTED"));
+        // Resume: only the missing runs, and the uninterrupted sweep's results.
+        let o = run(&["sweep", p, "--out", part.to_str().unwrap(), "--resume", "--jobs", "1"]);
+        ok(&o);
+        assert_eq!(
+            common::results_without_wall(&part),
+            common::results_without_wall(&full),
+            "{name}: resumed results differ from the uninterrupted sweep's"
+        );
+        let info: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(part.join("sweep.json")).unwrap()).unwrap();
+        assert_eq!((info["interrupted"].as_bool(), info["runs_done"].as_u64()), (Some(false), Some(planned)));
+        assert_eq!(
+            std::fs::read_to_string(part.join("summary.csv")).unwrap(),
+            std::fs::read_to_string(full.join("summary.csv")).unwrap()
+        );
     }
-    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
-    let status = child.wait().unwrap();
-    assert!(status.success(), "{status:?}");
-    let text = std::fs::read_to_string(&results).unwrap();
-    let rows = text.lines().count() - 1;
-    assert!(rows > 0 && rows < 400, "{rows} rows");
-    assert!(text.ends_with('\n'));
-    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
-    assert!(summary.lines().nth(1).unwrap().starts_with(&format!("{rows},")), "{summary}");
-    assert!(out.join("report.html").is_file());
+    // Another plan into the same folder, or --resume without a sweep there: one line, exit 2.
+    let other = d.join("other.toml");
+    std::fs::write(&other, "measurement = \"ideal\"\nduration = 3.0\nseeds = 2\n").unwrap();
+    for (args, says) in [
+        (
+            vec!["sweep", other.to_str().unwrap(), "--out", d.join("ideal-INT-part").to_str().unwrap(), "--resume"],
+            "another plan",
+        ),
+        (
+            vec!["sweep", other.to_str().unwrap(), "--out", d.join("nothing-here").to_str().unwrap(), "--resume"],
+            "sweep.json",
+        ),
+        (vec!["sweep", other.to_str().unwrap(), "--resume"], "--out"),
+        (vec!["sweep", other.to_str().unwrap(), "--jobs", "0"], "--jobs"),
+    ] {
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let line: Vec<&str> = err.lines().filter(|l| !l.contains("XDG_RUNTIME_DIR")).collect();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(line.len() == 1 && line[0].contains(says), "{args:?}: {err}");
+    }
 }
 
 /// A numeric axis with an infinite value (`memory = inf` is a valid constant) is swept, and is

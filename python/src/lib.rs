@@ -282,13 +282,12 @@ fn sweep<'py>(
     }
     let (dir, _tmp) = out_dir(out.as_deref(), "sweep")?;
     let req = smc_servo::sweep::SweepRequest {
-        plan,
         out: Some(dir),
         force,
         jobs,
-        shard: None,
         backend: self::backend(backend)?,
         batch,
+        ..smc_servo::sweep::SweepRequest::new(plan)
     };
     let outcome = interruptible(py, |stop| smc_servo::sweep::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
     let results = csv_columns(py, &outcome.dir.join("results.csv"))?;

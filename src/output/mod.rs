@@ -192,6 +192,12 @@ impl LineFile {
         Ok(LineFile { out: std::io::BufWriter::new(f), path: path.to_path_buf(), buf: String::new() })
     }
 
+    /// Open the file to append lines to it (it must exist).
+    pub fn append(path: &Path) -> Result<Self, Error> {
+        let f = std::fs::OpenOptions::new().append(true).open(path).map_err(|e| io_err(path, &e))?;
+        Ok(LineFile { out: std::io::BufWriter::new(f), path: path.to_path_buf(), buf: String::new() })
+    }
+
     /// Create the file with its first line.
     pub fn with_header(path: &Path, header: &str) -> Result<Self, Error> {
         let mut f = LineFile::create(path)?;

@@ -1,15 +1,17 @@
 //! Running a plan (or one shard of it): runs in parallel on the pool, rendered runs in
 //! lock-step batches, `results.csv` streamed in run order.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use rayon::prelude::*;
 
+use super::info::{SweepInfo, plan_hash};
 use super::plan::{Plan, Shard};
 use super::report::figures_and_report;
-use super::results::{Groups, Outcome, RunRow, results_header, show};
+use super::results::{Groups, Outcome, ResultsHeader, RunRow, results_header, show};
 use crate::Error;
 use crate::gpu::{BackendChoice, Gpu};
 use crate::lockstep::{Batcher, Lane};
@@ -61,17 +63,20 @@ fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunR
     }
 }
 
-/// Run plan run `i` on its own.
-fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64) -> RunRow {
+/// Run plan run `i` on its own; None when `stop` cut it short (only whole runs are rows).
+fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64, stop: Option<&AtomicBool>) -> Option<RunRow> {
     let started = Instant::now();
-    let result = (|| -> Result<Outcome, Error> {
+    let result = (|| -> Result<Option<Outcome>, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
         let Assembled { model, mut sensor, .. } = runner::assemble(&sc, plan.measurement, gpu, Wants::default())?;
         let mut c = model.controller;
-        let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)?;
-        Ok(outcome(&sc, &res))
+        let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), stop)?;
+        Ok((!res.interrupted).then(|| outcome(&sc, &res)))
     })();
-    row(plan, i, result, started.elapsed().as_secs_f64())
+    match result {
+        Ok(None) => None,
+        r => Some(row(plan, i, r.map(|o| o.expect("whole run")), started.elapsed().as_secs_f64())),
+    }
 }
 
 /// Run plan runs `batch` (rendered; at most the batcher's slots) in lock step, their windows in one GPU submission a frame
@@ -83,6 +88,7 @@ pub fn run_batched(
     batcher: &mut Batcher<'_>,
     pool: &rayon::ThreadPool,
     batch: &[u64],
+    stop: Option<&AtomicBool>,
 ) -> Vec<RunRow> {
     let gpu = batcher.gpu();
     let mut prepared: Vec<Result<(Model, Tracking, Scenario), Error>> = batch
@@ -98,25 +104,36 @@ pub fn run_batched(
         .filter_map(|p| p.as_mut().ok())
         .map(|(m, tracking, _)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
         .collect();
-    let gpu_error = batcher.run(&mut lanes, pool).err().map(|e| e.to_string());
+    let gpu_error = batcher.run_until(&mut lanes, pool, stop).err().map(|e| e.to_string());
     // The lanes' ends, in the order of the runs that became lanes.
     let mut ended = lanes.into_iter().map(Lane::finish).collect::<Vec<_>>().into_iter();
     batch
         .iter()
         .zip(prepared)
-        .map(|(&i, p)| {
+        .filter_map(|(&i, p)| {
             let (res, wall) = match p.map(|(_, _, sc)| (ended.next(), sc)) {
                 Err(e) => (Err(e), Default::default()),
                 Ok((None, _)) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
                 Ok((Some((r, wall)), sc)) => match &gpu_error {
                     Some(e) => (Err(Error::Runtime(e.clone())), wall),
-                    None => (r.map(|r| outcome(&sc, &r)), wall),
+                    None => (
+                        r.and_then(|r| match r.interrupted {
+                            true => Err(Error::Runtime(CUT.into())),
+                            false => Ok(outcome(&sc, &r)),
+                        }),
+                        wall,
+                    ),
                 },
             };
-            row(plan, i, res, wall.as_secs_f64())
+            // A run the stop cut short is not a row: only whole runs are written.
+            let cut = matches!(&res, Err(Error::Runtime(m)) if m == CUT);
+            (!cut).then(|| row(plan, i, res, wall.as_secs_f64()))
         })
         .collect()
 }
+
+/// What a batched run that the stop cut short gives, internally (it is dropped).
+const CUT: &str = "cut short by the stop";
 
 /// A sweep to run.
 #[derive(Debug, Clone)]
@@ -136,6 +153,24 @@ pub struct SweepRequest {
     /// Rendered runs stepped in lock step, their windows in one GPU submission (default:
     /// [`DEFAULT_BATCH`]; 1: each run on its own, on its own thread).
     pub batch: Option<usize>,
+    /// Continue the sweep in `out` (the same plan and shard), running only the runs it lacks.
+    pub resume: bool,
+}
+
+impl SweepRequest {
+    /// The whole plan into a new folder, with the defaults.
+    pub fn new(plan: Plan) -> Self {
+        SweepRequest {
+            plan,
+            out: None,
+            force: false,
+            jobs: None,
+            shard: None,
+            backend: BackendChoice::Auto,
+            batch: None,
+            resume: false,
+        }
+    }
 }
 
 /// Runs per batch when the user does not say, on every adapter (measured on lavapipe, 2 cores:
@@ -164,6 +199,8 @@ pub struct SweepOutcome {
     pub failed: u64,
     /// Stopped early.
     pub interrupted: bool,
+    /// Runs of the plan (or shard), done or not.
+    pub planned: u64,
     /// Wall time, s.
     pub wall_s: f64,
     /// The folder written.
@@ -179,10 +216,17 @@ pub fn run(
 ) -> Result<SweepOutcome, Error> {
     let plan = &req.plan;
     let base = Base::read(&plan.scenario)?;
-    let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, plan.measurement, req.backend)?;
     let indices: Vec<u64> = match req.shard {
         Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
         None => (0..plan.runs()).collect(),
+    };
+    let (dir, gpu, previous) = match req.resume {
+        true => resume_folder(req)?,
+        false => {
+            let (dir, gpu) =
+                runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, plan.measurement, req.backend)?;
+            (dir, gpu, BTreeMap::new())
+        }
     };
     let jobs = req.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -193,10 +237,31 @@ pub fn run(
     if let Some(s) = req.shard {
         output::write_atomic(&dir.join("shard"), format!("{}/{}\n", s.index, s.count).as_bytes())?;
     }
-    let mut results = output::LineFile::with_header(&dir.join("results.csv"), &results_header(plan))?;
+    let planned = indices.len() as u64;
+    let mut info = SweepInfo::start(plan, req.shard, planned, previous.len() as u64);
+    info.write(&dir)?;
+    // The runs already done (a resume) are kept as written, in run order, before the new ones.
+    let header = results_header(plan);
+    let results_path = dir.join("results.csv");
+    let mut text = header.clone() + "\n";
+    previous.values().for_each(|l| {
+        text.push_str(l);
+        text.push('\n');
+    });
+    output::write_atomic(&results_path, text.as_bytes())?;
+    let mut results = output::LineFile::append(&results_path)?;
+    let todo: Vec<u64> = indices.iter().copied().filter(|i| !previous.contains_key(i)).collect();
     let started = Instant::now();
-    let (mut done, mut succeeded, mut failed, mut interrupted) = (0u64, 0u64, 0u64, false);
+    let (mut done, mut succeeded, mut failed) = (previous.len() as u64, 0u64, 0u64);
     let mut groups = Groups::new(plan);
+    let reader = ResultsHeader::read(plan, &header)?;
+    for (&i, line) in &previous {
+        let row = reader.row(i, line)?;
+        failed += row.error.is_some() as u64;
+        succeeded += row.success(plan.success_px) as u64;
+        groups.add(&row, plan.success_px);
+    }
+    let mut new_rows: Vec<(u64, String)> = Vec::new();
     let lanes = match (&gpu, req.batch) {
         (None, _) => 1,
         (Some(_), Some(b)) => b,
@@ -207,35 +272,122 @@ pub fn run(
         _ => None,
     };
     let chunk = if batcher.is_some() { lanes } else { jobs * 4 };
-    for batch in indices.chunks(chunk) {
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            interrupted = true;
+    let stopped = || stop.is_some_and(|s| s.load(Ordering::Relaxed));
+    for batch in todo.chunks(chunk) {
+        if stopped() {
             break;
         }
         let rows: Vec<RunRow> = match batcher.as_mut() {
-            Some(b) => run_batched(plan, &base, b, &pool, batch),
-            None => pool.install(|| batch.par_iter().map(|&i| run_one(plan, &base, gpu.as_ref(), i)).collect()),
+            Some(b) => run_batched(plan, &base, b, &pool, batch, stop),
+            None => {
+                pool.install(|| batch.par_iter().filter_map(|&i| run_one(plan, &base, gpu.as_ref(), i, stop)).collect())
+            }
         };
         for row in rows {
-            results.line(&row.csv_line(plan.success_px))?;
+            let line = row.csv_line(plan.success_px);
+            results.line(&line)?;
+            new_rows.push((row.index, line));
             done += 1;
             failed += row.error.is_some() as u64;
             succeeded += row.success(plan.success_px) as u64;
             groups.add(&row, plan.success_px);
         }
-        progress(&SweepProgress { done, runs: indices.len() as u64, failed });
+        progress(&SweepProgress { done, runs: planned, failed });
     }
-    output::write_atomic(&dir.join("summary.csv"), groups.csv().as_bytes())?;
+    drop(results);
+    let interrupted = done < planned;
+    // Whole: results.csv in run order, as an uninterrupted sweep writes it (a resume appended
+    // its runs after the earlier ones).
+    if !previous.is_empty() && !interrupted {
+        let mut all: BTreeMap<u64, String> = previous;
+        all.extend(new_rows);
+        let mut text = header + "\n";
+        all.values().for_each(|l| {
+            text.push_str(l);
+            text.push('\n');
+        });
+        output::write_atomic(&results_path, text.as_bytes())?;
+    }
+    let mut summary = groups.csv();
+    if interrupted {
+        summary.insert_str(
+            0,
+            &format!("# interrupted: {done} of {planned} runs (smc-servo sweep --resume completes it)\n"),
+        );
+    }
+    output::write_atomic(&dir.join("summary.csv"), summary.as_bytes())?;
+    info.finish(done, interrupted);
+    info.write(&dir)?;
     let wall_s = started.elapsed().as_secs_f64();
-    let outcome = SweepOutcome { done, succeeded, failed, interrupted, wall_s, dir };
+    let outcome = SweepOutcome { done, succeeded, failed, interrupted, planned, wall_s, dir };
     let machine = match &gpu {
         Some(g) if lanes > 1 => format!("{jobs} threads, batches of {lanes} runs, adapter {}", g.report),
         Some(g) => format!("{} threads, adapter {}", jobs, g.report),
         None => format!("{jobs} threads, ideal measurement (no GPU)"),
     };
     let shard = req.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
-    let facts =
+    let mut facts =
         format!("{done} runs{shard} in {wall_s:.2} s ({:.0} runs/s) on {machine}", done as f64 / wall_s.max(1e-9));
+    if interrupted {
+        facts = format!("INTERRUPTED: {done} of {planned} runs done (smc-servo sweep --resume completes it). {facts}");
+    }
     figures_and_report(&outcome.dir, plan, &facts)?;
     Ok(outcome)
+}
+
+/// The folder of a sweep to resume: its `sweep.json` must be this plan's and shard's; the runs
+/// already in its `results.csv` (whole lines, by run index), and the GPU.
+#[allow(clippy::type_complexity)]
+fn resume_folder(req: &SweepRequest) -> Result<(PathBuf, Option<Gpu>, BTreeMap<u64, String>), Error> {
+    use crate::error::Param;
+    let Some(dir) = req.out.clone() else {
+        return Err(Error::param(Param::Resume, None, "needs ⟦out⟧: the folder of the sweep to continue"));
+    };
+    if req.force {
+        return Err(Error::param(
+            Param::Resume,
+            None,
+            "and ⟦force⟧ contradict each other (one continues, one starts over)",
+        ));
+    }
+    let info = SweepInfo::read(&dir)?;
+    let hash = plan_hash(&req.plan);
+    if info.plan_hash != hash {
+        return Err(Error::input(format!(
+            "{}: written by another plan (hash {}, this plan {hash}); resume with that plan, or use another folder",
+            dir.display(),
+            info.plan_hash
+        )));
+    }
+    let shard = req.shard.map(|s| format!("{}/{}", s.index, s.count));
+    if info.shard != shard {
+        return Err(Error::input(format!(
+            "{}: holds shard {}, not {}",
+            dir.display(),
+            info.shard.as_deref().unwrap_or("(whole plan)"),
+            shard.as_deref().unwrap_or("(whole plan)")
+        )));
+    }
+    let path = dir.join("results.csv");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Error::input(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
+    let mut lines = text.lines();
+    let header = results_header(&req.plan);
+    if lines.next() != Some(header.as_str()) {
+        return Err(Error::input(format!("{}: its header is not this plan's", path.display())));
+    }
+    let mut rows = BTreeMap::new();
+    // Only whole lines count (a killed sweep may leave a partial last one without its newline).
+    let whole = if text.ends_with('\n') { text.lines().count() } else { text.lines().count() - 1 };
+    for line in text.lines().take(whole).skip(1) {
+        let index = line.split(',').next().and_then(|v| v.parse::<u64>().ok());
+        match index {
+            Some(i) if i < req.plan.runs() => {
+                rows.insert(i, line.to_string());
+            }
+            _ => return Err(Error::input(format!("{}: a row that is not this plan's run: {line}", path.display()))),
+        }
+    }
+    let gpu = runner::open_gpu(req.plan.measurement, req.backend)?;
+    Ok((dir, gpu, rows))
 }

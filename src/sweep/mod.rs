@@ -10,12 +10,14 @@
 //! its seed.
 
 mod exec;
+mod info;
 mod merge;
 mod plan;
 mod report;
 mod results;
 
 pub use exec::{DEFAULT_BATCH, SweepOutcome, SweepProgress, SweepRequest, run, run_batched};
+pub use info::{SweepInfo, plan_hash};
 pub use merge::merge;
 pub use plan::{Axis, Plan, Shard};
 pub use report::figures_and_report;
