@@ -50,11 +50,13 @@ pub enum Param {
     Windows,
     /// Continue a sweep's folder.
     Resume,
+    /// One shard of a sweep.
+    Shard,
 }
 
 impl Param {
     /// Every parameter, for [`Param::from_name`].
-    const ALL: [Param; 20] = [
+    const ALL: [Param; 21] = [
         Param::Backend,
         Param::Measurement,
         Param::Tracker,
@@ -75,6 +77,7 @@ impl Param {
         Param::Frames,
         Param::Windows,
         Param::Resume,
+        Param::Shard,
     ];
 
     /// The parameter's name in snake case (Python's keyword).
@@ -100,6 +103,7 @@ impl Param {
             Param::Frames => "frames",
             Param::Windows => "windows",
             Param::Resume => "resume",
+            Param::Shard => "shard",
         }
     }
 

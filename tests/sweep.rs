@@ -189,7 +189,9 @@ fn bad_plans_are_refused_before_any_run() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("different plan"));
     let o = run(&["sweep", "merge", a.to_str().unwrap(), "--out", m.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("in none of the folders"));
+    // It says which runs are missing, and which shard holds them.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("1 of 2 runs are in none of the folders (runs 1); they are shard 2/2"), "{err}");
     assert!(!m.exists());
 }
 
@@ -338,4 +340,58 @@ fn an_infinite_axis_value_is_swept_and_not_plotted_against() {
     }
     assert!(out.join("plots/true_rms_vs_misalignment.png").exists());
     assert!(!out.join("plots/true_rms.png").exists(), "no numeric x axis to plot against");
+}
+
+/// A plan whose runs would not be what it says is refused with one line, exit 2, nothing
+/// written: a seed or an axis value listed twice, a key both set and swept, a shard with no
+/// run. A scenario file named relative to the plan is the plan folder's (whatever the current
+/// folder), and is copied into the sweep folder; `--force` removes what an earlier sweep left
+/// (its shard marker, its plots) and nothing else.
+#[test]
+fn plans_that_say_one_thing_and_run_another_are_refused() {
+    let d = tmp("plan-checks");
+    let w = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    for (text, shard, says) in [
+        ("duration = 2.0\nseeds = [3, 4, 3]\n", None, "seed 3 is listed twice"),
+        ("duration = 2.0\n[axes]\n\"controller.c\" = [1.0, 2.0, 1.0]\n", None, "listed twice"),
+        ("[set]\n\"controller.c\" = 1.0\n[axes]\n\"controller.c\" = [1.0, 2.0]\n", None, "also an axis"),
+        ("duration = 2.0\nseeds = 4\n", Some("5/5"), "holds no run"),
+        ("duration = 2.0\nseeds = 4\n", Some("7/5"), "--shard"),
+    ] {
+        let p = w("bad.toml", text);
+        let out = d.join("never");
+        let mut args = vec!["sweep", p.as_str(), "--out", out.to_str().unwrap()];
+        if let Some(s) = shard {
+            args.extend(["--shard", s]);
+        }
+        let o = run(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        let lines: Vec<&str> = err.lines().filter(|l| !l.contains("XDG_RUNTIME_DIR")).collect();
+        assert_eq!(o.status.code(), Some(2), "{text}: {err}");
+        assert!(lines.len() == 1 && lines[0].contains(says), "{text}: {err}");
+        assert!(!out.exists(), "{text}: wrote a folder");
+    }
+    std::fs::create_dir_all(d.join("plans")).unwrap();
+    std::fs::write(d.join("plans/mine.toml"), "name = \"mine\"\nduration = 2.0\n[camera.psi]\ninitial = 1.0\n")
+        .unwrap();
+    let p = w("plans/p.toml", "scenario = \"mine.toml\"\nseeds = 2\n");
+    let out = d.join("out");
+    std::fs::create_dir_all(out.join("plots")).unwrap();
+    for f in ["shard", "plots/old.png", "notes.txt"] {
+        std::fs::write(out.join(f), "x").unwrap();
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["sweep", &p, "--out", out.to_str().unwrap(), "--force"])
+        .current_dir(std::env::temp_dir())
+        .output()
+        .unwrap();
+    ok(&o);
+    let copied = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
+    assert!(copied.contains("name = \"mine\""), "{copied}");
+    assert!(!out.join("shard").exists() && !out.join("plots/old.png").exists());
+    assert!(out.join("notes.txt").exists(), "a file the sweep does not own stays");
 }

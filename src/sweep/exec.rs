@@ -81,7 +81,8 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64, stop: Option<&At
 
 /// Run plan runs `batch` (rendered; at most the batcher's slots) in lock step, their windows in one GPU submission a frame
 /// ([`crate::lockstep`]); the rows are the ones a run on its own gives, but for the wall time (the
-/// time from the batch's start to the run's end).
+/// run's share of the batch's: the time from the batch's start to the run's end over the runs in
+/// the batch).
 pub fn run_batched(
     plan: &Plan,
     base: &Base,
@@ -105,6 +106,9 @@ pub fn run_batched(
         .map(|(m, tracking, _)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
         .collect();
     let gpu_error = batcher.run_until(&mut lanes, pool, stop).err().map(|e| e.to_string());
+    // A lane's wall time is its share of the batch's: the batch's time to the run's end,
+    // divided by the runs that shared it.
+    let share = lanes.len().max(1) as f64;
     // The lanes' ends, in the order of the runs that became lanes.
     let mut ended = lanes.into_iter().map(Lane::finish).collect::<Vec<_>>().into_iter();
     batch
@@ -127,10 +131,14 @@ pub fn run_batched(
             };
             // A run the stop cut short is not a row: only whole runs are written.
             let cut = matches!(&res, Err(Error::Runtime(m)) if m == CUT);
-            (!cut).then(|| row(plan, i, res, wall.as_secs_f64()))
+            (!cut).then(|| row(plan, i, res, wall.as_secs_f64() / share))
         })
         .collect()
 }
+
+/// What a sweep writes in its folder (and `--force` removes first).
+const OWNED: [&str; 8] =
+    ["plan.toml", "scenario.toml", "sweep.json", "shard", "results.csv", "summary.csv", "report.html", "plots"];
 
 /// What a batched run that the stop cut short gives, internally (it is dropped).
 const CUT: &str = "cut short by the stop";
@@ -220,14 +228,28 @@ pub fn run(
         Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
         None => (0..plan.runs()).collect(),
     };
+    if indices.is_empty() {
+        let s = req.shard.map(|s| format!("{}/{}", s.index, s.count)).unwrap_or_default();
+        return Err(Error::param(
+            crate::error::Param::Shard,
+            Some(s),
+            format!("holds no run (the plan has {} runs)", plan.runs()),
+        ));
+    }
     let (dir, gpu, previous) = match req.resume {
         true => resume_folder(req)?,
         false => {
             let (dir, gpu) =
                 runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, plan.measurement, req.backend)?;
+            // --force: nothing of an earlier sweep is left to be taken for this one's.
+            for owned in OWNED {
+                let p = dir.join(owned);
+                let _ = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+            }
             (dir, gpu, BTreeMap::new())
         }
     };
+    output::write_atomic(&dir.join("scenario.toml"), plan.scenario_toml()?.as_bytes())?;
     let jobs = req.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)

@@ -47,8 +47,35 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<u64, Error> {
     }
     let Some((plan_text, _)) = plan_text else { return Err(Error::input("merge: no folders given")) };
     let plan = Plan::parse("plan.toml", &plan_text)?;
-    if let Some(missing) = (0..plan.runs()).find(|i| !rows.contains_key(i)) {
-        return Err(Error::input(format!("merge: run {missing} of {} is in none of the folders", plan.runs())));
+    let missing: Vec<u64> = (0..plan.runs()).filter(|i| !rows.contains_key(i)).collect();
+    if !missing.is_empty() {
+        // Which shards they belong to, when the folders are shards of one split.
+        let counts: Vec<u64> = dirs
+            .iter()
+            .filter_map(|d| std::fs::read_to_string(d.join("shard")).ok())
+            .filter_map(|s| s.trim().split('/').nth(1).and_then(|n| n.parse().ok()))
+            .collect();
+        let shards = match counts.first() {
+            Some(&n) if counts.iter().all(|&c| c == n) => {
+                let mut s: Vec<u64> = missing.iter().map(|i| i % n + 1).collect();
+                s.dedup();
+                s.sort_unstable();
+                s.dedup();
+                let list: Vec<String> = s.iter().map(|i| format!("{i}/{n}")).collect();
+                format!(
+                    "; they are shard{} {} (re-run with --shard, or --resume an interrupted one)",
+                    if s.len() > 1 { "s" } else { "" },
+                    list.join(", ")
+                )
+            }
+            _ => String::new(),
+        };
+        return Err(Error::input(format!(
+            "merge: {} of {} runs are in none of the folders (runs {}){shards}",
+            missing.len(),
+            plan.runs(),
+            ranges(&missing)
+        )));
     }
     let dir = output::prepare_dir(Some(out), "sweep", force)?;
     let mut groups = Groups::new(&plan);
@@ -65,4 +92,22 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<u64, Error> {
     output::write_atomic(&dir.join("summary.csv"), groups.csv().as_bytes())?;
     figures_and_report(&dir, &plan, &format!("{} runs merged from {} folders", rows.len(), dirs.len()))?;
     Ok(rows.len() as u64)
+}
+
+/// Run indices as compact ranges: `3, 7–9, 12` (at most 8 ranges, then `…`).
+fn ranges(runs: &[u64]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut k = 0;
+    while k < runs.len() && out.len() < 8 {
+        let start = runs[k];
+        while k + 1 < runs.len() && runs[k + 1] == runs[k] + 1 {
+            k += 1;
+        }
+        out.push(if runs[k] == start { start.to_string() } else { format!("{start}–{}", runs[k]) });
+        k += 1;
+    }
+    if k < runs.len() {
+        out.push("…".into());
+    }
+    out.join(", ")
 }

@@ -59,7 +59,7 @@ impl Plan {
             bad(origin, msg)
         })?;
         let scenario = match t.remove("scenario") {
-            Some(toml::Value::String(s)) => s,
+            Some(toml::Value::String(s)) => relative_to_plan(origin, s),
             None => "paper".into(),
             Some(v) => {
                 return Err(bad(origin, format!("key `scenario`: expected a name or file, got {}", v.type_str())));
@@ -84,11 +84,17 @@ impl Plan {
         let seeds = match t.remove("seeds") {
             None => vec![1],
             Some(toml::Value::Integer(n)) if n >= 1 => (1..=n as u64).collect(),
-            Some(toml::Value::Array(a)) if !a.is_empty() => a
-                .iter()
-                .map(|v| v.as_integer().filter(|i| *i >= 0).map(|i| i as u64))
-                .collect::<Option<Vec<u64>>>()
-                .ok_or_else(|| bad(origin, "key `seeds`: a list of non-negative integers".into()))?,
+            Some(toml::Value::Array(a)) if !a.is_empty() => {
+                let seeds = a
+                    .iter()
+                    .map(|v| v.as_integer().filter(|i| *i >= 0).map(|i| i as u64))
+                    .collect::<Option<Vec<u64>>>()
+                    .ok_or_else(|| bad(origin, "key `seeds`: a list of non-negative integers".into()))?;
+                if let Some(k) = (1..seeds.len()).find(|&k| seeds[..k].contains(&seeds[k])) {
+                    return Err(bad(origin, format!("key `seeds`: seed {} is listed twice", seeds[k])));
+                }
+                seeds
+            }
             Some(v) => return Err(bad(origin, format!("key `seeds`: a count ≥ 1 or a non-empty list (got {v})"))),
         };
         let success_px = match t.remove("success_px") {
@@ -116,6 +122,20 @@ impl Plan {
                 format!("unknown key `{k}` (scenario, measurement, duration, seeds, success_px, set, axes)"),
             ));
         }
+        for a in &axes {
+            if let Some(k) = (1..a.values.len()).find(|&k| a.values[..k].contains(&a.values[k])) {
+                return Err(bad(
+                    origin,
+                    format!("key `axes.\"{}\"`: the value {} is listed twice", a.key, a.values[k]),
+                ));
+            }
+            if set.iter().any(|(k, _)| *k == a.key) {
+                return Err(bad(
+                    origin,
+                    format!("key `set.\"{}\"`: also an axis (`axes.\"{}\"`); give it in one place", a.key, a.key),
+                ));
+            }
+        }
         for key in ["seed", "duration"] {
             if axes.iter().any(|a| a.key == key) || set.iter().any(|(k, _)| k == key) {
                 return Err(bad(origin, format!("key `{key}`: set it with the plan's own `{key}s`/`duration`")));
@@ -128,6 +148,11 @@ impl Plan {
             runner::check(&sc, plan.measurement, &Wants::default()).map_err(|e| plan.blame(origin, i, e))?;
         }
         Ok(plan)
+    }
+
+    /// The base scenario as TOML (what a sweep folder's `scenario.toml` holds).
+    pub fn scenario_toml(&self) -> Result<String, Error> {
+        Ok(Base::read(&self.scenario)?.with(&[])?.to_toml())
     }
 
     /// An error of run i's scenario as the plan's: at the axis or `set` entry whose key it
@@ -272,5 +297,20 @@ impl std::str::FromStr for Shard {
             return Err(format!("{i}/{n}: need 1 ≤ I ≤ N"));
         }
         Ok(Shard { index: i, count: n })
+    }
+}
+
+/// A scenario given as a relative file path is the plan's: resolved against the plan file's
+/// folder (a built-in name, or an absolute path, stays as it is).
+fn relative_to_plan(origin: &str, scenario: String) -> String {
+    let p = std::path::Path::new(&scenario);
+    let is_file = scenario.ends_with(".toml") || scenario.contains('/');
+    match std::path::Path::new(origin).parent() {
+        Some(dir) if is_file && p.is_relative() && !dir.as_os_str().is_empty() => {
+            let joined = dir.join(p);
+            std::path::absolute(&joined).unwrap_or(joined).display().to_string()
+        }
+        _ if is_file && p.is_relative() => std::path::absolute(p).map_or(scenario.clone(), |a| a.display().to_string()),
+        _ => scenario,
     }
 }
