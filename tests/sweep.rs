@@ -65,13 +65,15 @@ fn results_do_not_depend_on_jobs_or_shards() {
     );
     // The figures and the self-contained report, for the sweep and for the merge.
     for dir in ["j1", "merged"] {
-        for png in ["true_rms.png", "success.png", "true_rms_vs_misalignment.png"] {
+        for png in ["true_rms.png", "success_by_value.png", "success.png", "true_rms_vs_misalignment.png"] {
             let img = image::open(d.join(dir).join("plots").join(png)).unwrap();
             assert_eq!(img.width(), 1000, "{dir} {png}");
         }
         let html = std::fs::read_to_string(d.join(dir).join("report.html")).unwrap();
         // The misalignment plot too: smc and fixed-s have pre-compensators.
-        assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 3, "{dir}: three inline plots");
+        assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 4, "{dir}: four inline plots");
+        assert!(html.contains("Success by camera.psi.initial and group"), "{dir}: the success table");
+        assert!(d.join(dir).join("results.parquet").is_file(), "{dir}: results.parquet");
         assert!(html.contains("<table>") && html.contains("<td>smc</td>") && html.contains("camera.psi.initial"));
         assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "{dir}: nothing external");
     }

@@ -12,6 +12,8 @@
 mod exec;
 mod info;
 mod merge;
+#[cfg(feature = "parquet")]
+mod parquet;
 mod plan;
 mod report;
 mod results;

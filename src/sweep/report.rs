@@ -15,6 +15,9 @@ use crate::plot::BandPoint;
 /// self-contained page: the plots embedded, the summary table, the plan, the facts of the run),
 /// all from `results.csv`.
 pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Error> {
+    // The results typed, for pandas and polars, beside the CSV.
+    #[cfg(feature = "parquet")]
+    super::parquet::write_results(dir)?;
     let text = std::fs::read_to_string(dir.join("results.csv"))
         .map_err(|e| Error::Runtime(format!("{}: {}", dir.join("results.csv").display(), crate::io_reason(&e))))?;
     let x_axis = plan.axes.iter().position(Axis::plottable);
