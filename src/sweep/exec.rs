@@ -73,10 +73,9 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64, stop: Option<&At
         let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), stop)?;
         Ok((!res.interrupted).then(|| outcome(&sc, &res)))
     })();
-    match result {
-        Ok(None) => None,
-        r => Some(row(plan, i, r.map(|o| o.expect("whole run")), started.elapsed().as_secs_f64())),
-    }
+    let wall = started.elapsed().as_secs_f64();
+    // A run the stop cut short is not a row: only whole runs are written.
+    result.transpose().map(|r| row(plan, i, r, wall))
 }
 
 /// Run plan runs `batch` (rendered; at most the batcher's slots) in lock step, their windows in one GPU submission a frame
@@ -120,18 +119,11 @@ pub fn run_batched(
                 Ok((None, _)) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
                 Ok((Some((r, wall)), sc)) => match &gpu_error {
                     Some(e) => (Err(Error::Runtime(e.clone())), wall),
-                    None => (
-                        r.and_then(|r| match r.interrupted {
-                            true => Err(Error::Runtime(CUT.into())),
-                            false => Ok(outcome(&sc, &r)),
-                        }),
-                        wall,
-                    ),
+                    None => (r.map(|r| (!r.interrupted).then(|| outcome(&sc, &r))), wall),
                 },
             };
             // A run the stop cut short is not a row: only whole runs are written.
-            let cut = matches!(&res, Err(Error::Runtime(m)) if m == CUT);
-            (!cut).then(|| row(plan, i, res, wall.as_secs_f64() / share))
+            res.transpose().map(|r| row(plan, i, r, wall.as_secs_f64() / share))
         })
         .collect()
 }
@@ -139,9 +131,6 @@ pub fn run_batched(
 /// What a sweep writes in its folder (and `--force` removes first).
 const OWNED: [&str; 8] =
     ["plan.toml", "scenario.toml", "sweep.json", "shard", "results.csv", "summary.csv", "report.html", "plots"];
-
-/// What a batched run that the stop cut short gives, internally (it is dropped).
-const CUT: &str = "cut short by the stop";
 
 /// A sweep to run.
 #[derive(Debug, Clone)]

@@ -27,7 +27,7 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
     let mut points: BTreeMap<(String, u64), Point> = BTreeMap::new();
     // group → (misalignment, true-error RMS) of every run that has one.
     let mut misaligned: BTreeMap<String, Vec<(f64, f64)>> = BTreeMap::new();
-    let mut lines = text.lines().skip_while(|l| l.starts_with('#'));
+    let mut lines = text.lines();
     let header = ResultsHeader::read(plan, lines.next().unwrap_or(""))?;
     for line in lines {
         let index: u64 = line.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(0);

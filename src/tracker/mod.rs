@@ -513,10 +513,9 @@ impl Tracker {
             };
             let all: Vec<Blob> = candidates.iter().filter(alike).map(|o| **o).collect();
             if all.len() > 1 {
-                let n = all.len();
                 self.confirm =
                     Some(Confirm { left: CONFIRM_FRAMES, candidates: all.iter().map(|o| (o.centre(), *o)).collect() });
-                return self.undecided(n);
+                return self.undecided();
             }
         } else {
             let others: Vec<(f64, f64)> =
@@ -531,9 +530,8 @@ impl Tracker {
         self.found(c, b.mass, Status::Acquired)
     }
 
-    /// A lost frame while the first acquisition is undecided among `n` candidates.
-    fn undecided(&mut self, n: usize) -> Track {
-        let _ = n;
+    /// A lost frame while the first acquisition is undecided.
+    fn undecided(&mut self) -> Track {
         let mut t = self.lose(0, "several look-alike candidates, none has moved yet");
         t.ambiguous = true;
         t
@@ -576,9 +574,8 @@ impl Tracker {
             _ => None,
         };
         let Some(k) = pick else {
-            let n = cf.candidates.len();
             self.confirm = Some(cf);
-            return self.undecided(n);
+            return self.undecided();
         };
         let b = cf.candidates[k].1;
         for (j, (_, o)) in cf.candidates.iter().enumerate() {

@@ -641,6 +641,11 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         }
     }
 
+    /// Measured samples in a whole coasting window.
+    fn full_window(&self) -> usize {
+        ((self.lp.timing.loss.coast_window / self.lp.timing.period()).round() as usize).max(1)
+    }
+
     /// Whether the run is over: every sample taken, or a step failed.
     pub fn done(&self) -> bool {
         self.failed || self.lp.done()
@@ -688,18 +693,19 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
                 while self.recent.front().is_some_and(|(tr, _)| *tr < t - policy.coast_window) {
                     self.recent.pop_front();
                 }
-                // Coasting repeats a whole window of steady commands, not the catch-up of a
-                // brief re-acquisition: after one, the motion that carried the target out of
-                // the last loss goes on.
-                let full = ((policy.coast_window / self.lp.timing.period()).round() as usize).max(1);
                 self.measured_run += 1;
-                if self.measured_run >= full {
-                    self.steady = mean(&self.recent);
+                if self.measured_run >= self.full_window() {
                     self.lost_time = 0.0;
                 }
                 (c, true)
             }
             (None, Some(prev)) => {
+                // Coasting repeats a whole window of steady commands, not the catch-up of a
+                // brief re-acquisition: after one, the motion that carried the target out of
+                // the last loss goes on. (Averaged once, when a loss starts.)
+                if self.loss.is_none() && self.measured_run >= self.full_window() {
+                    self.steady = mean(&self.recent);
+                }
                 self.measured_run = 0;
                 let (t0, n) = self.loss.get_or_insert((t, 0));
                 *n += 1;
@@ -735,7 +741,8 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
         match &measurement.y {
             Some(y) => {
                 let tracked = matches!(measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
-                res.identity_errors += (tracked && (y - &sample.truth.y).norm() > IDENTITY_PX) as u64;
+                let off = y.iter().zip(sample.truth.y.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+                res.identity_errors += (tracked && off > IDENTITY_PX) as u64;
                 self.last_y = Some(y.clone());
             }
             None if measurement.status == TrackStatus::Dropped => res.dropped_frames += 1,

@@ -215,11 +215,17 @@ impl Controller for EstimatedJacobian {
                 let j = self.jacobian.clone().unwrap_or_else(|| DMatrix::zeros(0, 0));
                 // A collapsed Ĵ (non-finite, near singular, or asking for more than the arm
                 // can do) is never used: it is dropped and probed again, and the reset counted.
-                reset = self.limits.check_gain(&j);
-                let u = match (reset, j.pseudo_inverse(1e-9)) {
-                    (None, Ok(j_pinv)) => j_pinv * (ym_dot - &e * self.gain),
-                    (None, Err(_)) => DVector::from_element(e.len(), f64::NAN),
-                    (Some(_), _) => DVector::zeros(e.len()),
+                let u = match self
+                    .limits
+                    .check_gain(&j)
+                    .map(Err)
+                    .unwrap_or_else(|| j.pseudo_inverse(1e-9).map_err(|_| "no pseudo-inverse of the estimate"))
+                {
+                    Ok(j_pinv) => j_pinv * (ym_dot - &e * self.gain),
+                    Err(why) => {
+                        reset = Some(why);
+                        DVector::zeros(e.len())
+                    }
                 };
                 reset = reset.or_else(|| self.limits.check_command(&u));
                 match reset {
