@@ -203,7 +203,7 @@ pub enum SweepAction {
 /// `--backend`.
 #[derive(Clone, Copy, ValueEnum)]
 pub enum Backend {
-    /// The best adapter of any backend (hardware before software, Vulkan before GL).
+    /// The best Vulkan adapter (hardware before software); GL only when Vulkan has none.
     Auto,
     /// Vulkan only (lavapipe on CPU-only machines).
     #[value(alias = "vk")]

@@ -13,7 +13,7 @@ pub const BACKEND_ENV: &str = "SMC_SERVO_BACKEND";
 /// Which wgpu backend to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BackendChoice {
-    /// The best adapter of any backend (hardware before software, Vulkan before GL).
+    /// The best Vulkan adapter (hardware before software), else the best GL one.
     Auto,
     /// Vulkan only (lavapipe on CPU-only machines).
     Vulkan,
@@ -120,13 +120,31 @@ fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
 impl Gpu {
     /// Open the best adapter for `choice`. No adapter → a runtime error (exit 1) that names the
     /// Debian package providing a software driver.
+    ///
+    /// `auto` opens GL only when Vulkan has no adapter. Mesa's EGL loads its DRI driver with
+    /// `RTLD_GLOBAL`, which puts Mesa's libLLVM into the process's global symbol scope; a library
+    /// loaded later that carries its own LLVM with default visibility (triton, which
+    /// `torch.optim` imports) then binds its LLVM calls to Mesa's and crashes. The Vulkan loader
+    /// opens lavapipe `RTLD_LOCAL`, so its LLVM stays private. (`gl` chosen explicitly still
+    /// loads the DRI driver; ARCHITECTURE.md and the Python README say so.)
     pub fn open(choice: BackendChoice) -> Result<Gpu, Error> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = choice.backends();
-        let instance = wgpu::Instance::new(desc);
-        let mut adapters = pollster::block_on(instance.enumerate_adapters(choice.backends()));
-        adapters.sort_by_key(|a| rank(&a.get_info()));
-        let adapter = adapters.into_iter().next().ok_or_else(|| {
+        let tries: &[wgpu::Backends] = match choice {
+            BackendChoice::Auto => &[wgpu::Backends::VULKAN, wgpu::Backends::GL],
+            c => &[c.backends()],
+        };
+        let mut found = None;
+        for backends in tries {
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = *backends;
+            let instance = wgpu::Instance::new(desc);
+            let mut adapters = pollster::block_on(instance.enumerate_adapters(*backends));
+            adapters.sort_by_key(|a| rank(&a.get_info()));
+            if let Some(a) = adapters.into_iter().next() {
+                found = Some(a);
+                break;
+            }
+        }
+        let adapter = found.ok_or_else(|| {
             let what = match choice {
                 BackendChoice::Auto => "Vulkan or GL",
                 BackendChoice::Vulkan => "Vulkan",

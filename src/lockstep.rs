@@ -23,11 +23,11 @@ use crate::rect::Rect;
 use crate::render::{WindowBatch, WindowJob};
 use crate::scene::FrameSpec;
 use crate::sensor::{FramePlan, Tracking};
-use crate::sim::{FrameRecord, Observer, RunResult, Sample, Stepper, Timing};
+use crate::sim::{FrameRecord, Measurement, Observer, RunResult, Sample, Stepper, Timing};
 
 /// One run of a batch: its loop, its tracker, and how it ended.
 pub struct Lane<'m, P: Plant + Sync> {
-    stepper: Stepper<'m, 'm, P, dyn Controller + Send>,
+    stepper: Stepper<&'m P, &'m mut (dyn Controller + Send + 'static)>,
     tracking: Tracking,
     observer: Option<Box<dyn Observer + Send + 'm>>,
     error: Option<Error>,
@@ -84,10 +84,10 @@ pub struct Batcher<'g> {
 /// What a lane does this frame: the sample, what is rendered for it (without noise), and
 /// whether that is a whole frame to acquire in (else the tracker's window, which may be as
 /// large as a small frame).
-struct Work {
-    sample: Sample,
+pub(crate) struct Work {
+    pub(crate) sample: Sample,
     /// None: the frame is dropped (a fault), nothing to render.
-    job: Option<WindowJob>,
+    pub(crate) job: Option<WindowJob>,
     whole: bool,
 }
 
@@ -95,7 +95,7 @@ impl Work {
     /// The render of `plan`, without its noise (added on the CPU, the GPU pass's very bytes).
     /// Of a window or a whole frame (nobody keeps a lane's frames), only what the disc colours
     /// when nothing else can weigh ([`Tracking::only_the_disc_weighs`]).
-    fn new(sample: Sample, slot: usize, plan: &FramePlan, tracking: &Tracking) -> Self {
+    pub(crate) fn new(sample: Sample, slot: usize, plan: &FramePlan, tracking: &Tracking) -> Self {
         let [w, h] = tracking.config().size;
         let only_disc = tracking.only_the_disc_weighs();
         let (spec, rect, whole) = match *plan {
@@ -105,6 +105,26 @@ impl Work {
         };
         let spec = FrameSpec { noise_sigma: 0.0, ..spec };
         Work { sample, job: Some(WindowJob { slot, spec, rect, only_disc }), whole }
+    }
+}
+
+impl Work {
+    /// The measurement of the rendered work: its pixels from `atlas` (rendered and waited for),
+    /// the noise added on the CPU, tracked by `tracking`.
+    pub(crate) fn measure(self, atlas: &WindowBatch, tracking: &mut Tracking) -> (Sample, Result<Measurement, Error>) {
+        let Work { sample, job, whole } = self;
+        let measured = match job {
+            None => Ok(tracking.dropped()),
+            Some(job) => atlas.window(&job).and_then(|mut px| {
+                let noisy = FrameSpec { noise_sigma: tracking.config().noise_sigma, ..job.spec };
+                if whole {
+                    tracking.clean_full_for_tracking(&noisy, sample.t, &mut px)
+                } else {
+                    Ok(tracking.clean_window(&noisy, sample.t, job.rect, &mut px))
+                }
+            }),
+        };
+        (sample, measured)
     }
 }
 
@@ -160,18 +180,8 @@ impl<P: Plant + Sync> Group<'_, '_, P> {
         let atlas = &*self.atlas;
         pool.install(|| {
             self.lanes.par_iter_mut().zip(self.work.par_iter_mut()).for_each(|(lane, w)| {
-                let Some(Work { sample, job, whole }) = w.take() else { return };
-                let measured = match job {
-                    None => Ok(lane.tracking.dropped()),
-                    Some(job) => atlas.window(&job).and_then(|mut px| {
-                        let noisy = FrameSpec { noise_sigma: lane.tracking.config().noise_sigma, ..job.spec };
-                        if whole {
-                            lane.tracking.clean_full_for_tracking(&noisy, sample.t, &mut px)
-                        } else {
-                            Ok(lane.tracking.clean_window(&noisy, sample.t, job.rect, &mut px))
-                        }
-                    }),
-                };
+                let Some(work) = w.take() else { return };
+                let (sample, measured) = work.measure(atlas, &mut lane.tracking);
                 let done = measured.and_then(|m| {
                     Ok(match lane.observer.as_mut() {
                         Some(o) => lane.stepper.complete(sample, m, o.as_mut()),

@@ -24,7 +24,9 @@ from __future__ import annotations
 import json
 import math
 import numbers
+import importlib.util as _util
 import os
+import sys
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -134,8 +136,60 @@ class Scenario:
         """The largest Cartesian speed the arm reaches, mm/s (joint-speed limit × reach)."""
         return self._inner.max_speed
 
+    @property
+    def frames(self) -> int:
+        """Samples per run: t = 0, T, … ≤ duration."""
+        return self._inner.frames
+
+    def __reduce__(self):
+        # A scenario pickles as its complete TOML, validated again when unpickled (so subprocess
+        # vector environments can take one).
+        return (_unpickle_scenario, (self.to_toml(),))
+
     def __repr__(self) -> str:
         return repr(self._inner)
+
+
+def _unpickle_scenario(text: str) -> Scenario:
+    return Scenario(_native.Scenario.from_toml(text))
+
+
+def _before_gl(backend: str) -> None:
+    """Load triton's LLVM before Mesa's GL driver, when GL is asked for and triton is installed.
+
+    Mesa's EGL opens its DRI driver ``RTLD_GLOBAL``, which puts Mesa's libLLVM in the process's
+    global symbol scope; libtriton (imported by ``torch.optim``) exports its own LLVM with
+    default visibility and, loaded after that, binds its LLVM calls to Mesa's and crashes
+    (rc 139). Loaded first, its calls are bound to itself (Python loads extensions
+    ``RTLD_NOW``). The default backend (``auto``) opens Vulkan, whose loader keeps lavapipe's
+    LLVM private, and never needs this; ``backend="gl"`` (or ``SMC_SERVO_BACKEND=gl``) does.
+    """
+    choice = (backend or "auto").strip().lower()
+    if choice == "auto":
+        choice = os.environ.get("SMC_SERVO_BACKEND", "auto").strip().lower()
+    if choice not in ("gl", "gles", "opengl") or "triton" in sys.modules:
+        return
+    if _util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+def _check_int(name: str, v: Any, lo: int, hi: Optional[int] = None) -> int:
+    """An integer argument in [lo, hi], else a ``ValueError`` naming it (never the
+    ``OverflowError`` of a conversion to an unsigned integer)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+        raise ValueError(f"{name}: expected an integer, got {v!r}")
+    v = int(v)
+    if v < lo or (hi is not None and v > hi):
+        rng = f"≥ {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name}: expected an integer {rng}, got {v}")
+    return v
+
+
+def _optional_int(name: str, v: Any, lo: int, hi: Optional[int] = None) -> Optional[int]:
+    return None if v is None else _check_int(name, v, lo, hi)
+
+
+U64_MAX = 2**64 - 1
 
 
 def _scenario(s: Union[Scenario, str]) -> Scenario:
@@ -207,6 +261,8 @@ def run(
     released while it runs; Ctrl-C stops it cleanly and raises KeyboardInterrupt.
     """
     sc = _scenario(scenario)
+    if measurement != "ideal":
+        _before_gl(backend)
     summary, log, d = _native.run(
         sc._inner, measurement, None if out is None else os.fspath(out), backend, force
     )
@@ -241,6 +297,8 @@ def sweep(
 ) -> Sweep:
     """Run a sweep plan (TOML text or a file; the format of ``smc-servo sweep``) on all cores.
     Returns its ``results.csv`` and ``summary.csv`` as columns."""
+    jobs, batch = _optional_int("jobs", jobs, 1, 4096), _optional_int("batch", batch, 1, 2**32)
+    _before_gl(backend)
     results, summary, d = _native.sweep(
         os.fspath(plan), None if out is None else os.fspath(out), jobs, batch, backend, force
     )
@@ -251,6 +309,7 @@ class Renderer:
     """The camera's frames of a scenario's scene (``with Renderer(sc) as r: ...``)."""
 
     def __init__(self, scenario: Union[Scenario, str] = "paper", backend: str = "auto"):
+        _before_gl(backend)
         self._inner = _native.Renderer(_scenario(scenario)._inner, backend)
 
     def render(
@@ -264,6 +323,7 @@ class Renderer:
         """The frame at joint angles ``theta`` (rad) and camera angle ``psi`` (rad) — defaults:
         the scenario's θ(0) and ψ(0) — with image noise σ ``noise`` (grey levels) drawn for
         ``seed`` and ``frame``: a ``(height, width, 4)`` uint8 RGBA array."""
+        seed, frame = _optional_int("seed", seed, 0, U64_MAX), _check_int("frame", frame, 0, U64_MAX)
         return self._inner.render(_pair(theta), psi, noise, seed, frame)
 
     def truth(
@@ -276,6 +336,7 @@ class Renderer:
     ) -> Dict[str, Any]:
         """The ground truth of that frame (the command line's sidecar): ``kp``, ``y0``,
         ``disc_px_true`` (the analytic centroid K_p x + y₀), the pose and the noise."""
+        seed, frame = _optional_int("seed", seed, 0, U64_MAX), _check_int("frame", frame, 0, U64_MAX)
         return json.loads(self._inner.truth(_pair(theta), psi, noise, seed, frame))
 
     @property
@@ -318,6 +379,8 @@ def track(
     ``images`` is a sequence of ``(height, width, 3 or 4)`` uint8 arrays, or one array of
     shape ``(n, height, width, channels)``. Returns ``cx``, ``cy`` (px; NaN where lost),
     ``m00`` and ``status`` (``acquired``, ``ok`` or ``lost``) per image."""
+    window = _check_int("window", window, 1, 2**32 - 1)
+    threshold = _optional_int("threshold", threshold, 0, 255)
     if isinstance(images, np.ndarray) and images.ndim == 3:
         images = [images]
     arrays = []
@@ -329,8 +392,6 @@ def track(
     cx, cy, m00, status = _native.track(arrays, None if init is None else _pair(init), window, threshold)
     return {"cx": np.asarray(cx), "cy": np.asarray(cy), "m00": np.asarray(m00, dtype=np.uint64), "status": status}
 
-
-import importlib.util as _util
 
 if _util.find_spec("gymnasium") is not None:  # The Gymnasium environment, when installed.
     from .env import register as _register

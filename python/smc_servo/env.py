@@ -1,31 +1,48 @@
 """``smc_servo/VisualServo-v0``: the paper's visual servoing loop as a Gymnasium environment.
 
 Each step is one camera frame (1/30 s in the paper): the agent's action is the Cartesian
-velocity command u (mm/s) of the arm's wrist, which acts after the scenario's latency (35 ms in
-the paper) for one period; the next frame is rendered through the camera (rotated by ψ about
-its optical axis, unknown to the agent) and tracked.
+velocity command u of the arm's wrist, which acts after the scenario's latency (35 ms in the
+paper) for one period; the next frame is rendered through the camera (rotated by ψ about its
+optical axis, unknown to the agent) and tracked.
 
-- **action**: ``Box(-v, v, (2,), float64)``, v = the arm's joint-speed limit × its reach (the
-  fastest the wrist can move; faster commands are cut by the arm's joint-speed limit).
+- **normalize** (default True): actions ``Box(-1, 1, (2,), float32)`` in units of v, the
+  fastest the wrist moves (the arm's joint-speed limit × its reach, 1100 mm/s for the paper's
+  arm); centroid observations float32, scaled about the frame's centre by half its width and
+  clipped to ±4; rewards in frame diagonals. ``normalize=False``: mm/s actions
+  ``Box(-v, v, float64)``, px observations, px rewards. Actions outside the box are clipped to
+  it; an action that is not exactly shape (2,) raises ValueError.
 - **observation** (``obs=``): ``"centroid"`` (default) ``[y1, y2, ym1, ym2]`` — the measured disc
-  centroid (the last one while the target is lost) and the reference y_m, px; ``"image"`` the
+  centroid (the last one while the target is lost) and the reference y_m; ``"image"`` the
   camera's frame ``(480, 640, 4)`` uint8 RGBA; ``"window"`` the tracker's ``N×N`` window
   (100 px; the camera's pixels there, noise included) — where the tracker looked in this
   frame, or, on a frame searched whole (the first, after a loss), the window's size around the
   centroid found.
-- **reward** (``reward=``): ``"error"`` (default) −|y − y_m| with the measured y (what a real
-  system knows), or ``"true"`` −|y_true − y_m| with the analytic centroid.
+- **reward** (``reward=``): −|y − y_m| with the measured y (``"error"``, the default: what a real
+  system knows) or the analytic centroid (``"true"``), clipped at the frame's diagonal D (800 px)
+  and, normalised, divided by it: a step costs at most 1 (D px). **Leaving the view** terminates
+  the episode and costs ``leave_penalty``: ``"worst"`` (default) the worst return the remaining
+  steps could have had (remaining steps × the largest cost), so a policy is never paid to leave
+  — leaving at once scores below standing still; a number: that fixed amount; 0: nothing (the
+  former behaviour, which a learner exploits).
 - **terminated** when the disc's true centroid leaves the frame; **truncated** at the
-  scenario's duration.
-- **reset(seed=...)**: ψ drawn uniformly from ``psi_range`` (default (−π, π): the uncalibrated
-  setting; ``None`` keeps the scenario's ψ and its events) and the noise seed from the seed, so
-  an episode is deterministic for a seed.
+  scenario's duration (a step after either raises: reset first).
+- **reset(seed=...)**: Gymnasium's convention — the environment's generator is seeded at the
+  first ``reset(seed=s)`` and advanced by later unseeded resets, so every episode draws fresh
+  noise and ψ. Each episode draws its noise seed, then ψ uniformly from ``psi_range`` (default
+  (−π, π): the uncalibrated setting; ``None`` keeps the scenario's ψ and its events).
+  ``info["seed"]`` is the episode's noise seed, the command line's ``seed``: the episode is
+  ``smc-servo run --set seed=<info seed> --set camera.psi.initial=<info psi> --set
+  camera.psi.events=[]`` driven by the agent. ``options``: ``{"psi": ψ}`` fixes the angle,
+  ``{"noise_seed": n}`` the noise seed (``n`` = the scenario's own seed reproduces the command
+  line's run of it).
 - ``info``: ``t``, ``frame``, ``y`` (measured, None when lost), ``status``, ``true_y``,
-  ``theta``, ``psi``, ``seed`` (the episode's noise seed), ``window_origin`` (``obs="window"``:
-  the window's top-left pixel), and the episode so far: ``switches``, ``true_rms``, ``residual_rms``
-  (over the last 10 s), ``lost_frames``.
+  ``theta``, ``psi``, ``seed``, ``window_origin`` (``obs="window"``: the window's top-left
+  pixel), and the episode so far: ``switches``, ``true_rms``, ``residual_rms`` (over the last
+  10 s), ``lost_frames``.
 
-The paper's controller is a policy: :class:`smc_servo.policies.SmcMonitor`.
+``measurement="ideal"`` needs no GPU (the exact output plus the scenario's noise) and has no
+render mode. The paper's controller is a policy: :class:`smc_servo.policies.SmcMonitor`. Many
+episodes in lock step: :mod:`smc_servo.vector`.
 """
 
 from __future__ import annotations
@@ -35,17 +52,23 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from . import Scenario, _native, _scenario
+from . import Scenario, _before_gl, _native
+from ._spec import EnvSpec, check_int, check_options
 
 ENV_ID = "smc_servo/VisualServo-v0"
 
 
 def register() -> None:
-    """Register ``smc_servo/VisualServo-v0`` with Gymnasium (done on ``import smc_servo``)."""
+    """Register ``smc_servo/VisualServo-v0`` with Gymnasium (done on ``import smc_servo``): the
+    environment, and for ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``
+    the package's vector environment (:class:`smc_servo.vector.VisualServoVectorEnv`)."""
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="smc_servo.env:VisualServoEnv")
+        gym.register(
+            id=ENV_ID,
+            entry_point="smc_servo.env:VisualServoEnv",
+            vector_entry_point="smc_servo.vector:VisualServoVectorEnv",
+        )
 
 
 class VisualServoEnv(gym.Env):
@@ -62,44 +85,32 @@ class VisualServoEnv(gym.Env):
         psi_range: Optional[Tuple[float, float]] = (-math.pi, math.pi),
         backend: str = "auto",
         render_mode: Optional[str] = None,
+        normalize: bool = True,
+        leave_penalty: Union[str, float] = "worst",
     ):
-        if obs not in ("centroid", "image", "window"):
-            raise ValueError(f"obs: expected 'centroid', 'image' or 'window', got {obs!r}")
-        if reward not in ("error", "true"):
-            raise ValueError(f"reward: expected 'error' or 'true', got {reward!r}")
-        if measurement not in ("rendered", "ideal"):
-            raise ValueError(f"measurement: expected 'rendered' or 'ideal', got {measurement!r}")
-        if obs != "centroid" and measurement != "rendered":
-            raise ValueError(f"obs={obs!r} needs measurement='rendered' (ideal measurement has no images)")
+        self._cfg = EnvSpec(scenario, measurement, obs, reward, psi_range, normalize, leave_penalty)
+        # Ideal measurement renders nothing: it declares no render mode.
+        self.metadata = {"render_modes": ["rgb_array"] if measurement == "rendered" else [], "render_fps": 30}
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         if render_mode == "rgb_array" and measurement != "rendered":
             raise ValueError("render_mode='rgb_array' needs measurement='rendered'")
-        if psi_range is not None:
-            lo, hi = (float(psi_range[0]), float(psi_range[1]))
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ValueError(f"psi_range: expected finite (low, high) with low ≤ high, got {psi_range!r}")
-            psi_range = (lo, hi)
-        self.base = _scenario(scenario).copy()
-        if self.base._inner.plant != "visual-servo":
-            raise ValueError(f"the environment needs the visual servo plant, not {self.base._inner.plant}")
+        sp = self._cfg
+        self.base = sp.base
         self.measurement, self.obs_mode, self.reward_mode = measurement, obs, reward
-        self.psi_range, self.render_mode = psi_range, render_mode
+        self.psi_range, self.render_mode = sp.psi_range, render_mode
         self.scenario = self.base
-        w, h = self.base.frame_size
-        self.window = self.base._inner.window
-        v = self.base.max_speed
-        self.action_space = spaces.Box(-v, v, shape=(2,), dtype=np.float64)
-        if obs == "centroid":
-            self.observation_space = spaces.Box(-1e5, 1e5, shape=(4,), dtype=np.float64)
-        elif obs == "image":
-            self.observation_space = spaces.Box(0, 255, shape=(h, w, 4), dtype=np.uint8)
-        else:
-            self.observation_space = spaces.Box(0, 255, shape=(self.window, self.window, 4), dtype=np.uint8)
+        self.window = sp.window
+        self.action_space = sp.action_space()
+        self.observation_space = sp.observation_space()
+        if measurement == "rendered":
+            _before_gl(backend)
         self._loop = _native.Loop(backend)
         self._state: Optional[Dict[str, Any]] = None
+        self._over: Optional[str] = None
         self._last_y = np.zeros(2)
         self._switch = None
+        self._seed = self.base.seed
         self._frame_image: Optional[np.ndarray] = None
         self._window = np.zeros((self.window, self.window, 4), dtype=np.uint8)
 
@@ -113,7 +124,7 @@ class VisualServoEnv(gym.Env):
         if "window" in s:
             self._window = s["window"]
         if self.obs_mode == "centroid":
-            return np.concatenate([self._last_y, np.asarray(s["ym"], dtype=np.float64)])
+            return self._cfg.centroid(self._last_y, np.asarray(s["ym"], dtype=np.float64))
         if self.obs_mode == "image":
             return self._frame_image
         # The tracking window (the last one while frames are dropped).
@@ -122,7 +133,7 @@ class VisualServoEnv(gym.Env):
     def _info(self, s: Dict[str, Any]) -> Dict[str, Any]:
         keys = ("t", "frame", "y", "status", "true_y", "theta", "psi", "switches", "true_rms", "residual_rms", "lost_frames")
         info = {k: s[k] for k in keys}
-        info["seed"] = self.scenario.seed
+        info["seed"] = self._seed
         if "window_origin" in s:
             info["window_origin"] = s["window_origin"]
         return info
@@ -130,29 +141,25 @@ class VisualServoEnv(gym.Env):
     def _reward(self, s: Dict[str, Any]) -> float:
         ym = np.asarray(s["ym"])
         y = np.asarray(s["true_y"]) if self.reward_mode == "true" else self._last_y
-        return -float(np.linalg.norm(y - ym))
+        return -float(self._cfg.cost(y, ym))
 
     # -- the Gymnasium API -------------------------------------------------------------
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
-        """Start an episode: ψ drawn from ``psi_range`` with the environment's generator, the
-        noise seed from it too (``seed`` makes both deterministic). ``options``:
-        ``{"psi": ψ}`` to fix the angle for this episode."""
+        """Start an episode: its noise seed and then ψ drawn from the environment's generator
+        (seeded by ``seed``, else advanced from the last episode). ``options``: ``{"psi": ψ}``
+        fixes the angle, ``{"noise_seed": n}`` the noise seed."""
+        if seed is not None:
+            seed = check_int("seed", seed, 0)
+        check_options(options)
         super().reset(seed=seed)
-        sc = self.base.copy()
-        sc.set("seed", int(self.np_random.integers(0, 2**31 - 1)) if seed is not None else self.base.seed)
-        psi = (options or {}).get("psi")
-        if psi is None and self.psi_range is not None:
-            psi = float(self.np_random.uniform(*self.psi_range))
-        if psi is not None:
-            sc.set("camera.psi.initial", float(psi)).set("camera.psi.events", [])
+        sc, self._seed, _ = self._cfg.draw(self.np_random, options)
         self.scenario = sc
         frames = self.obs_mode == "image" or self.render_mode == "rgb_array"
         windows = self.obs_mode == "window"
-        if windows:
-            sc.set("tracker.path", "cpu")  # the window's pixels are read back on this path
         self._last_y = np.zeros(2)
         self._switch = None
+        self._over = None
         self._window = np.zeros((self.window, self.window, 4), dtype=np.uint8)
         s = self._loop.reset(sc._inner, self.measurement == "rendered", frames, windows)
         if s["y"] is None:
@@ -162,10 +169,8 @@ class VisualServoEnv(gym.Env):
 
     def step(self, action):
         if self._state is None:
-            raise RuntimeError("step before reset")
-        u = np.asarray(action, dtype=np.float64).reshape(-1)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
-            raise ValueError(f"action: expected 2 finite values (mm/s), got {action!r}")
+            raise RuntimeError(self._over or "step before reset: call reset() first")
+        u = self._cfg.command(action, (2,))
         switch, self._switch = self._switch, None
         s = self._loop.step([float(u[0]), float(u[1])], switch)
         if s["done"]:
@@ -174,18 +179,29 @@ class VisualServoEnv(gym.Env):
             for k in ("switches", "true_rms", "residual_rms", "lost_frames"):
                 prev[k] = s[k]
             self._state = None
-            return self._observe(prev), self._reward(prev), False, True, self._info(prev)
+            self._over = "the episode was truncated at its duration: call reset() first"
+            obs = self._observe(prev)
+            return obs, self._reward(prev), False, True, self._info(prev)
         self._state = s
-        w, h = self.scenario.frame_size
-        ty = s["true_y"]
-        terminated = not (0.0 <= ty[0] < w and 0.0 <= ty[1] < h)
-        return self._observe(s), self._reward(s), terminated, False, self._info(s)
+        obs = self._observe(s)  # (the reward's measured y is this sample's)
+        terminated = bool(self._cfg.outside(np.asarray(s["true_y"])))
+        reward = self._reward(s)
+        if terminated:
+            reward -= float(self._cfg.penalty(s["frame"]))
+            self._state = None
+            self._over = "the episode terminated (the disc left the view): call reset() first"
+        return obs, reward, terminated, False, self._info(s)
 
     def render(self):
         """The last camera frame (``render_mode="rgb_array"``), RGBA."""
         if self.render_mode == "rgb_array":
             return self._frame_image
         return None
+
+    def action_for(self, u) -> np.ndarray:
+        """The action that commands the wrist velocity u (mm/s): what a policy written in
+        mm/s (such as :class:`smc_servo.policies.SmcMonitor`) returns."""
+        return self._cfg.velocity_action(u)
 
     def record_switch(self, switch: Tuple[float, int, int, int]) -> None:
         """A switch (t, k, from, to) of the agent's monitoring function at the current sample,

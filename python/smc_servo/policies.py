@@ -25,7 +25,11 @@ class SmcMonitor:
     ``"smc-refined"``) — acting on the measured centroid in ``info``. It sees what the
     environment's agent sees (t and the measured y), and reports its switches to the
     environment, so the camera schedule of the paper's scenario follows them as in a
-    ``smc_servo.run``: the same scenario and seed give the same run."""
+    ``smc_servo.run``: with ``normalize=False`` (mm/s actions) the same scenario and seed give
+    the same run bit for bit; normalised actions are float32, so the run is that to float32's
+    precision.
+
+    For the vector environment: :class:`SmcMonitorVector`."""
 
     def __init__(self, env, kind: Optional[str] = None):
         self.env = env.unwrapped
@@ -45,4 +49,32 @@ class SmcMonitor:
         u, switch = self._controller.act(info["t"], info["y"])
         if switch is not None:
             self.env.record_switch(switch)
-        return np.asarray(u, dtype=np.float64)
+        # In the environment's action units: mm/s as is (normalize=False: bit for bit the
+        # command line's run), else over the arm's top speed as float32.
+        return self.env.action_for(np.asarray(u, dtype=np.float64))
+
+
+class SmcMonitorVector:
+    """:class:`SmcMonitor` for each sub-env of :class:`smc_servo.vector.VisualServoVectorEnv`
+    (a controller per sub-env, restarted at each of its episodes): ``policy(obs, info)`` gives
+    the (N, 2) actions. The vector environment records no switches, so the paper's camera
+    schedule (ψ events after the second switch) does not follow them; with ``psi_range`` the
+    environment draws ψ and has no events anyway."""
+
+    def __init__(self, venv, kind: Optional[str] = None):
+        self.venv = venv.unwrapped if hasattr(venv, "unwrapped") else venv
+        self.kind = kind
+        self._controllers: list = [None] * self.venv.num_envs
+
+    def __call__(self, obs: Any, info: Dict[str, Any]) -> np.ndarray:
+        n = self.venv.num_envs
+        u = np.zeros((n, 2))
+        for i in range(n):
+            if self._controllers[i] is None or info["frame"][i] == 0:
+                sc = self.venv.scenario(i)
+                if self.kind is not None:
+                    sc = sc.copy().set("controller.kind", self.kind)
+                self._controllers[i] = _native.Controller(sc._inner)
+            y = info["y"][i]
+            u[i], _ = self._controllers[i].act(float(info["t"][i]), None if np.isnan(y[0]) else [float(y[0]), float(y[1])])
+        return self.venv.action_for(u)

@@ -3,7 +3,6 @@ elsewhere saying so) and the command-line binary to compare against."""
 
 import os
 import pathlib
-import subprocess
 
 import pytest
 
@@ -27,8 +26,13 @@ def gpu():
 
 @pytest.fixture(scope="session")
 def cli():
-    """The smc-servo binary ($SMC_SERVO, else target/release/smc-servo, built if missing)."""
+    """The smc-servo binary to compare against: $SMC_SERVO, else target/release/smc-servo.
+    Never built here (that took minutes, silently): without it the tests that compare with the
+    command line fail (CI) or skip, saying how to get it."""
     exe = os.environ.get("SMC_SERVO") or str(ROOT / "target" / "release" / "smc-servo")
     if not os.path.exists(exe):
-        subprocess.run(["cargo", "build", "--release", "--bin", "smc-servo"], cwd=ROOT, check=True)
+        how = f"no smc-servo binary at {exe}: run `cargo build --release` in {ROOT} or set SMC_SERVO=/path/to/smc-servo"
+        if os.environ.get("CI") == "true":
+            pytest.fail(how)
+        pytest.skip("SKIPPED: " + how)
     return exe

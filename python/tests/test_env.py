@@ -22,8 +22,12 @@ def episode(env, policy, **reset):
 
 
 def test_check_env_centroid_ideal():
+    # The whole check, render included: ideal measurement declares no render mode.
     env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal")
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
+    env.close()
+    env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal", normalize=False)
+    check_env(env.unwrapped)
     env.close()
 
 
@@ -39,8 +43,11 @@ def test_check_env_rendered(gpu, obs):
 def test_the_smc_policy_reproduces_the_command_lines_run(request, measurement):
     if measurement == "rendered":
         request.getfixturevalue("gpu")
-    env = gymnasium.make("smc_servo/VisualServo-v0", scenario="paper", measurement=measurement, psi_range=None)
-    steps, info, terminated = episode(env, SmcMonitor(env))
+    env = gymnasium.make(
+        "smc_servo/VisualServo-v0", scenario="paper", measurement=measurement, psi_range=None, normalize=False
+    )
+    # The scenario's own noise seed: the command line's run of it.
+    steps, info, terminated = episode(env, SmcMonitor(env), options={"noise_seed": 1})
     run = smc_servo.run("paper", measurement=measurement)
     assert not terminated and steps == 1201  # a command at every sample, the last one's too
     assert [tuple(s.values()) for s in run.switches] == [tuple(s) for s in info["switches"]]
@@ -60,7 +67,7 @@ def test_episodes_are_deterministic_for_a_seed():
 
 
 def test_a_turning_away_policy_terminates_when_the_disc_leaves_the_view():
-    env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal", psi_range=None)
+    env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal", psi_range=None, normalize=False)
     obs, info = env.reset(seed=1)
     for n in range(1200):
         obs, reward, terminated, truncated, info = env.step(np.array([300.0, 0.0]))
@@ -92,11 +99,16 @@ def test_bad_actions_and_options_raise():
     with pytest.raises(RuntimeError, match="reset"):
         env.unwrapped.step(np.zeros(2))
     env.reset(seed=1)
-    with pytest.raises(ValueError, match="action"):
-        env.step(np.array([np.nan, 0.0]))
-    with pytest.raises(ValueError, match="action"):
-        env.step(np.zeros(3))
+    for bad in (np.array([np.nan, 0.0]), np.zeros(3), np.zeros((2, 1)), np.zeros((1, 2)), 0.5, ["a", "b"]):
+        with pytest.raises(ValueError, match="action"):
+            env.step(bad)
     env.step(np.zeros(2))  # the episode goes on after a refused action
+    for bad, name in (("x", "options"), ({"angle": 1.0}, "options"), ({"psi": float("nan")}, "psi")):
+        with pytest.raises(ValueError, match=name):
+            env.reset(options=bad)
+    for bad in (-1, 1.5, "3"):
+        with pytest.raises(ValueError, match="seed"):
+            env.reset(seed=bad)
     env.close()
     with pytest.raises(ValueError, match="obs"):
         gymnasium.make("smc_servo/VisualServo-v0", obs="pixels")

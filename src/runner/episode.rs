@@ -3,8 +3,6 @@
 //! builds for every other run; the controller is the policy's action, so a policy that computes
 //! what `smc` computes gets the run `smc` gets, bit for bit.
 
-use std::cell::RefCell;
-use std::rc::Rc;
 use std::sync::Arc;
 
 use image::RgbaImage;
@@ -17,7 +15,7 @@ use crate::gpu::Gpu;
 use crate::plant::Plant;
 use crate::rect::Rect;
 use crate::scenario::Scenario;
-use crate::sim::{FrameRecord, Measurement, Sample, Sensor, Stepper};
+use crate::sim::{FrameRecord, Measurement, RunResult, Sample, Sensor, Stepper};
 
 /// What a policy gives the loop for one sample: its command, and a switch to record (a policy
 /// with a monitoring function reports its switches, which the paper's camera schedule follows).
@@ -71,11 +69,19 @@ pub struct Observation {
     pub so_far: SoFar,
 }
 
-/// The policy as the loop's controller: it returns the action; its reference model gives y_m
-/// and e for the records.
-struct Agent {
+/// The policy as the loop's controller: it returns the action it was last given; its reference
+/// model gives y_m and e for the records.
+pub(crate) struct Agent {
     reference: ReferenceModel,
-    action: Rc<RefCell<Action>>,
+    /// The policy's action for the sample being completed.
+    pub(crate) action: Action,
+}
+
+impl Agent {
+    /// The agent of `sc`'s loop, commanding 0 until it is given an action.
+    pub(crate) fn new(sc: &Scenario) -> Self {
+        Agent { reference: sc.reference_model(), action: Action { u: vec![0.0; sc.dim()], switch: None } }
+    }
 }
 
 impl Agent {
@@ -84,7 +90,7 @@ impl Agent {
         self.reference.ensure_started(t, y);
         let ym = self.reference.advance_to(t).clone();
         let e = y - &ym;
-        ControlStep::plain(DVector::from_vec(self.action.borrow().u.clone()), ym, e)
+        ControlStep::plain(DVector::from_vec(self.action.u.clone()), ym, e)
     }
 }
 
@@ -96,7 +102,7 @@ impl Controller for Agent {
         "agent"
     }
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        let switch = self.action.borrow().switch;
+        let switch = self.action.switch;
         let mut s = self.command(t, y);
         s.switch = switch;
         if let Some(sw) = switch {
@@ -116,11 +122,10 @@ impl Controller for Agent {
 
 /// A run stepped by a policy (see [`with_episode`]).
 pub struct Episode<'a, 'g> {
-    stepper: Stepper<'a, 'a, dyn Plant + 'a, Agent>,
+    stepper: Stepper<&'a (dyn Plant + 'a), &'a mut Agent>,
     sensor: &'a mut super::AnySensor<'g>,
     frames: crate::sensor::FrameSlot,
     windows: crate::sensor::WindowSlot,
-    action: Rc<RefCell<Action>>,
     /// The observation's y_m: the same model as the agent's, started at the same sample.
     ref_obs: ReferenceModel,
     /// The sample measured and waiting for the policy's action.
@@ -146,15 +151,13 @@ pub fn with_episode<R>(
         Err(e) => return f(Err(e)),
     };
     let dim = sc.dim();
-    let action = Rc::new(RefCell::new(Action { u: vec![0.0; dim], switch: None }));
-    let mut agent = Agent { reference: sc.reference_model(), action: action.clone() };
+    let mut agent = Agent::new(sc);
     let stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
     let mut ep = Episode {
         stepper,
         sensor: &mut sensor,
         frames,
         windows,
-        action,
         ref_obs: sc.reference_model(),
         pending: None,
         obs: Observation::default(),
@@ -194,7 +197,7 @@ impl Episode<'_, '_> {
             self.pending = Some((sample, m));
             return Err(e);
         }
-        *self.action.borrow_mut() = action;
+        self.stepper.controller_mut().action = action;
         self.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(()))?;
         self.observe()?;
         Ok(&self.obs)
@@ -202,46 +205,60 @@ impl Episode<'_, '_> {
 
     /// Measure the next sample (leaving it pending) and describe it; at the end, say done.
     fn observe(&mut self) -> Result<(), Error> {
-        let res = self.stepper.result();
-        let so_far = SoFar {
-            residual_rms: res.residual().rms,
-            true_rms: res.true_residual().rms,
-            switches: res.switches.clone(),
-            lost_frames: res.lost_frames,
-        };
         let Some(sample) = self.stepper.sample() else {
-            let zeros = vec![0.0; self.dim];
-            self.obs = Observation { ym: zeros.clone(), true_y: zeros, done: true, so_far, ..Default::default() };
+            self.obs = finished(self.stepper.result(), self.dim);
             return Ok(());
         };
         let m = self.sensor.measure(&sample)?;
-        let image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
-        let window = self.windows.lock().ok().and_then(|mut s| s.take());
-        let y = m.y.as_ref().map(|y| y.as_slice().to_vec());
-        if let Some(y) = &m.y {
-            self.ref_obs.ensure_started(sample.t, y);
-        }
-        let started = self.ref_obs.started();
-        let ym = if started { self.ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; self.dim] };
-        let (theta, psi) = match &sample.truth.camera {
-            Some(c) => ([c.theta[0], c.theta[1]], c.psi),
-            None => ([0.0, 0.0], 0.0),
-        };
-        self.obs = Observation {
-            t: sample.t,
-            frame: sample.frame,
-            y,
-            ym,
-            true_y: sample.truth.y.as_slice().to_vec(),
-            theta,
-            psi,
-            status: m.status.as_str(),
-            image,
-            window,
-            done: false,
-            so_far,
-        };
+        let mut obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs);
+        obs.image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
+        obs.window = self.windows.lock().ok().and_then(|mut s| s.take());
+        self.obs = obs;
         self.pending = Some((sample, m));
         Ok(())
+    }
+}
+
+/// The figures of a run so far.
+fn so_far(res: &RunResult) -> SoFar {
+    SoFar {
+        residual_rms: res.residual().rms,
+        true_rms: res.true_residual().rms,
+        switches: res.switches.clone(),
+        lost_frames: res.lost_frames,
+    }
+}
+
+/// The observation once the episode is over (its duration reached).
+pub(crate) fn finished(res: &RunResult, dim: usize) -> Observation {
+    let zeros = vec![0.0; dim];
+    Observation { ym: zeros.clone(), true_y: zeros, done: true, so_far: so_far(res), ..Default::default() }
+}
+
+/// What an agent observes of `sample` measured as `m` (no pixels), the run so far being `res`;
+/// `ref_obs` (the agent's reference model, started at the first measurement) gives y_m.
+pub(crate) fn describe(res: &RunResult, sample: &Sample, m: &Measurement, ref_obs: &mut ReferenceModel) -> Observation {
+    let dim = ref_obs.dim();
+    if let Some(y) = &m.y {
+        ref_obs.ensure_started(sample.t, y);
+    }
+    let ym = if ref_obs.started() { ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; dim] };
+    let (theta, psi) = match &sample.truth.camera {
+        Some(c) => ([c.theta[0], c.theta[1]], c.psi),
+        None => ([0.0, 0.0], 0.0),
+    };
+    Observation {
+        t: sample.t,
+        frame: sample.frame,
+        y: m.y.as_ref().map(|y| y.as_slice().to_vec()),
+        ym,
+        true_y: sample.truth.y.as_slice().to_vec(),
+        theta,
+        psi,
+        status: m.status.as_str(),
+        image: None,
+        window: None,
+        done: false,
+        so_far: so_far(res),
     }
 }

@@ -6,6 +6,7 @@
 //! package all go through it; [`episode`] is a run stepped by an external policy (what a
 //! Gymnasium environment needs).
 
+pub mod batch;
 pub mod episode;
 
 use std::path::{Path, PathBuf};

@@ -75,6 +75,22 @@ pub trait Plant: Send + Sync {
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation;
 }
 
+/// A borrowed plant is a plant (so a loop may own its plant or borrow it).
+impl<P: Plant + ?Sized> Plant for &P {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn initial_state(&self) -> DVector<f64> {
+        (**self).initial_state()
+    }
+    fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+        (**self).derivative(t, x, u, dx)
+    }
+    fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
+        (**self).observe(t, x, switch_times)
+    }
+}
+
 type Field = dyn Fn(&DVector<f64>, &DVector<f64>, f64) -> DVector<f64> + Send + Sync;
 
 /// A plant in the normal form (1)–(2). State x = [η; y].

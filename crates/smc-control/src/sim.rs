@@ -435,8 +435,8 @@ impl RunResult {
 /// times. [`run`] drives it; it is public so that callers who step runs themselves (in lock
 /// step, or from an agent's actions) use the same timing and integration.
 #[derive(Debug, Clone)]
-pub struct ClosedLoop<'p, P: Plant + ?Sized> {
-    plant: &'p P,
+pub struct ClosedLoop<P: Plant> {
+    plant: P,
     timing: Timing,
     x: DVector<f64>,
     pending: VecDeque<(f64, DVector<f64>)>,
@@ -452,17 +452,18 @@ impl std::fmt::Debug for dyn Plant + '_ {
     }
 }
 
-impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
-    /// The plant at its initial state, at sample 0.
-    pub fn new(plant: &'p P, timing: Timing) -> Self {
+impl<P: Plant> ClosedLoop<P> {
+    /// The plant at its initial state, at sample 0. (`P` is a plant or a reference to one.)
+    pub fn new(plant: P, timing: Timing) -> Self {
         let x = plant.initial_state();
         let n = x.len();
+        let u_now = DVector::zeros(plant.dim());
         ClosedLoop {
             plant,
             timing,
             x,
             pending: VecDeque::new(),
-            u_now: DVector::zeros(plant.dim()),
+            u_now,
             n: 0,
             switch_times: Vec::new(),
             rk4: Rk4::new(n),
@@ -526,7 +527,7 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
             .map_or(t0 + self.timing.latency + jitter, |(tb, _)| tb.max(t0 + self.timing.latency + jitter));
         self.pending.push_back((ta, u));
         let ClosedLoop { plant, timing, x, pending, u_now, rk4, .. } = self;
-        let flags = integrate(*plant, timing, x, pending, u_now, rk4, t0, t1);
+        let flags = integrate(&*plant, timing, x, pending, u_now, rk4, t0, t1);
         self.n += 1;
         if self.x.iter().any(|v| !v.is_finite()) {
             return Err(Error::Runtime(format!(
@@ -551,7 +552,7 @@ impl<'p, P: Plant + ?Sized> ClosedLoop<'p, P> {
         let t1 = self.next_t();
         let (mut x, mut pending, mut u_now, mut rk4) =
             (self.x.clone(), self.pending.clone(), self.u_now.clone(), self.rk4.clone());
-        integrate(self.plant, &self.timing, &mut x, &mut pending, &mut u_now, &mut rk4, t0, t1);
+        integrate(&self.plant, &self.timing, &mut x, &mut pending, &mut u_now, &mut rk4, t0, t1);
         if x.iter().any(|v| !v.is_finite()) {
             return None;
         }
@@ -604,9 +605,9 @@ fn integrate<P: Plant + ?Sized>(
 /// Lost-target policy: a sample without a measurement gives u = 0 and no switching decision
 /// ([`Controller::hold`] on the last good y); before the first good measurement the loop waits
 /// with u = 0 and the reference model not started.
-pub struct Stepper<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized = dyn Controller> {
-    lp: ClosedLoop<'p, P>,
-    controller: &'c mut C,
+pub struct Stepper<P: Plant, C: Controller> {
+    lp: ClosedLoop<P>,
+    controller: C,
     res: RunResult,
     last_y: Option<DVector<f64>>,
     failed: bool,
@@ -623,10 +624,11 @@ pub struct Stepper<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized = dyn Contr
     loss: Option<(f64, u64)>,
 }
 
-impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
-    /// A run of `plant` under `controller` at sample 0. (`C` is a concrete controller or a
-    /// trait object, `dyn Controller + Send` for steppers spread over threads.)
-    pub fn new(timing: &Timing, plant: &'p P, controller: &'c mut C) -> Self {
+impl<P: Plant, C: Controller> Stepper<P, C> {
+    /// A run of `plant` under `controller` at sample 0. Either may be owned or borrowed
+    /// (`&PlantModel`, `&mut (dyn Controller + Send)` for steppers spread over threads, an
+    /// owned pair for a stepper that outlives its caller's frame).
+    pub fn new(timing: &Timing, plant: P, controller: C) -> Self {
         Stepper {
             lp: ClosedLoop::new(plant, *timing),
             controller,
@@ -781,6 +783,16 @@ impl<'p, 'c, P: Plant + ?Sized, C: Controller + ?Sized> Stepper<'p, 'c, P, C> {
     /// Mark the run as stopped early (the result says `interrupted`).
     pub fn interrupt(&mut self) {
         self.res.interrupted = true;
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// The controller, to change what it will do (an external policy's next action).
+    pub fn controller_mut(&mut self) -> &mut C {
+        &mut self.controller
     }
 
     /// What the run produced so far.
