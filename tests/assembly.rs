@@ -188,3 +188,99 @@ fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
         }
     }
 }
+
+/// A batch of episodes ([`smc_servo::runner::batch::EpisodeBatch`]), each lane's policy its
+/// scenario's controller: every lane's run is the loop's run of its scenario, bit for bit,
+/// whatever the other lanes do — lanes of different angles, seeds, controllers and durations
+/// (so they end apart), one reset again with another scenario when its first episode ends.
+fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::gpu::Gpu>) {
+    use smc_servo::runner::batch::EpisodeBatch;
+    let cases = [
+        ("paper", "seed=1", "duration=6.0", "controller.kind=\"smc\""),
+        ("paper-fixed", "seed=2", "duration=4.0", "camera.psi.initial=-2.4"),
+        ("paper-fixed", "seed=3", "duration=5.0", "controller.kind=\"smc-refined\""),
+        ("paper-fixed", "seed=5", "duration=3.0", "controller.kind=\"broyden\""),
+    ];
+    let later = sc("paper-fixed", &["seed=9", "duration=2.5", "camera.psi.initial=1.1"]);
+    let scs: Vec<Scenario> = cases.iter().map(|(n, a, b, c)| sc(n, &[a, b, c])).collect();
+    let by_loop = |s: &Scenario| {
+        let runner::Assembled { model, mut sensor, .. } =
+            runner::assemble(s, kind, gpu.as_ref(), Wants::default()).unwrap();
+        let mut c = model.controller;
+        let r =
+            sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)
+                .unwrap();
+        (r.switches.clone(), r.lost_frames, r.residual().rms.to_bits(), r.true_residual().rms.to_bits())
+    };
+    let expected: Vec<Summary> = scs.iter().map(by_loop).collect();
+    let expected_later = by_loop(&later);
+    let mut batch = EpisodeBatch::new(scs.len(), kind, gpu).unwrap();
+    batch.reset(scs.iter().cloned().enumerate().collect()).unwrap();
+    let mut policies: Vec<_> = scs.iter().map(|s| (s.model().unwrap().controller, None)).collect();
+    let mut got: Vec<Option<Summary>> = vec![None; scs.len()];
+    let mut got_later = None;
+    let mut reset_done = false;
+    while got_later.is_none() || got.iter().any(Option::is_none) {
+        let mut actions = Vec::new();
+        for (k, (policy, last_y)) in policies.iter_mut().enumerate() {
+            let o = batch.observation(k).unwrap();
+            if o.done {
+                actions.push(Action { u: vec![0.0; 2], switch: None });
+                continue;
+            }
+            let step = match &o.y {
+                Some(y) => {
+                    let y = nalgebra::DVector::from_vec(y.clone());
+                    let st = policy.step(o.t, &y);
+                    *last_y = Some(y);
+                    st
+                }
+                None => policy.hold(o.t, last_y.as_ref().unwrap()),
+            };
+            actions.push(Action { u: step.u.as_slice().to_vec(), switch: step.switch });
+        }
+        batch.step(actions).unwrap();
+        for (k, slot) in got.iter_mut().enumerate() {
+            let o = batch.observation(k).unwrap();
+            if !o.done {
+                continue;
+            }
+            let f = o.so_far.clone();
+            let s = (f.switches, f.lost_frames, f.residual_rms.to_bits(), f.true_rms.to_bits());
+            if k == 3 && reset_done {
+                got_later.get_or_insert(s);
+            } else if slot.is_none() {
+                *slot = Some(s);
+                if k == 3 {
+                    // The shortest lane starts again with another scenario; the others go on.
+                    batch.reset(vec![(3, later.clone())]).unwrap();
+                    policies[3] = (later.model().unwrap().controller, None);
+                    reset_done = true;
+                }
+            }
+        }
+    }
+    for (k, (g, e)) in got.iter().zip(&expected).enumerate() {
+        assert_eq!(g.as_ref(), Some(e), "lane {k}: {:?}", cases[k]);
+    }
+    assert_eq!(got_later.as_ref(), Some(&expected_later), "lane 3 after its reset");
+    assert!(expected[0].0.len() >= 2, "the paper's lane switches (its camera turns)");
+}
+
+#[test]
+fn a_batch_of_ideal_episodes_is_the_loops_runs_lane_by_lane() {
+    batch_lanes_are_the_loops_runs(MeasurementKind::Ideal, None);
+}
+
+/// Rendered: the lanes' windows in one submission per step. Needs a GPU adapter (lavapipe in
+/// CI); elsewhere, without one, says so and skips.
+#[test]
+fn a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane() {
+    let Some(gpu) = common::gpu_for(
+        "a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane",
+        smc_servo::gpu::BackendChoice::Auto,
+    ) else {
+        return;
+    };
+    batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu));
+}

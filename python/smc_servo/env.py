@@ -193,9 +193,10 @@ class VisualServoEnv(gym.Env):
         return obs, reward, terminated, False, self._info(s)
 
     def render(self):
-        """The last camera frame (``render_mode="rgb_array"``), RGBA."""
-        if self.render_mode == "rgb_array":
-            return self._frame_image
+        """The last camera frame (``render_mode="rgb_array"``): (480, 640, 3) uint8 RGB, as
+        Gymnasium's convention asks (``obs="image"`` keeps the camera's RGBA)."""
+        if self.render_mode == "rgb_array" and self._frame_image is not None:
+            return np.ascontiguousarray(self._frame_image[..., :3])
         return None
 
     def action_for(self, u) -> np.ndarray:

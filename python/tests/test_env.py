@@ -2,6 +2,8 @@
 controller as a policy reproducing the command line's run, determinism for a seed, the window
 observation being the camera's pixels, and bad actions raised."""
 
+import warnings
+
 import gymnasium
 import numpy as np
 import pytest
@@ -22,9 +24,12 @@ def episode(env, policy, **reset):
 
 
 def test_check_env_centroid_ideal():
-    # The whole check, render included: ideal measurement declares no render mode.
+    # The whole check, render included: ideal measurement declares no render mode. Normalised
+    # spaces (the default) draw no warning from the checker.
     env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal")
-    check_env(env.unwrapped)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
     env.close()
     env = gymnasium.make("smc_servo/VisualServo-v0", measurement="ideal", normalize=False)
     check_env(env.unwrapped)
@@ -34,7 +39,9 @@ def test_check_env_centroid_ideal():
 @pytest.mark.parametrize("obs", ["centroid", "window", "image"])
 def test_check_env_rendered(gpu, obs):
     env = gymnasium.make("smc_servo/VisualServo-v0", obs=obs)
-    check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)  # the render check too: rgb_array frames are RGB
     assert env.observation_space.shape == {"centroid": (4,), "window": (100, 100, 4), "image": (480, 640, 4)}[obs]
     env.close()
 

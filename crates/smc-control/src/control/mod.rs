@@ -180,55 +180,36 @@ impl EstimatorLimits {
     }
 }
 
-/// A borrowed controller is a controller (so a loop may own its controller or borrow it).
-/// Every method forwards, the defaulted ones too: a controller's own `resume` must not fall
-/// back to the default through a reference.
-impl<C: Controller + ?Sized> Controller for &mut C {
-    fn dim(&self) -> usize {
-        (**self).dim()
-    }
-    fn name(&self) -> &str {
-        (**self).name()
-    }
-    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        (**self).step(t, y)
-    }
-    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        (**self).hold(t, last_y)
-    }
-    fn resume(&mut self) {
-        (**self).resume()
-    }
-    fn coasts(&self) -> bool {
-        (**self).coasts()
-    }
-    fn coasting(&mut self, t: f64, u: &DVector<f64>) {
-        (**self).coasting(t, u)
-    }
+/// A controller behind a pointer is a controller. Every method forwards, the defaulted ones
+/// too: a controller's own `resume` must not fall back to the default through a pointer.
+macro_rules! forward_controller {
+    ($($ptr:ty),*) => {$(
+        impl<C: Controller + ?Sized> Controller for $ptr {
+            fn dim(&self) -> usize {
+                (**self).dim()
+            }
+            fn name(&self) -> &str {
+                (**self).name()
+            }
+            fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+                (**self).step(t, y)
+            }
+            fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+                (**self).hold(t, last_y)
+            }
+            fn resume(&mut self) {
+                (**self).resume()
+            }
+            fn coasts(&self) -> bool {
+                (**self).coasts()
+            }
+            fn coasting(&mut self, t: f64, u: &DVector<f64>) {
+                (**self).coasting(t, u)
+            }
+        }
+    )*};
 }
 
-/// A boxed controller is a controller (so `Box<dyn Controller + Send>` goes where
-/// `&mut dyn Controller` is asked).
-impl<C: Controller + ?Sized> Controller for Box<C> {
-    fn dim(&self) -> usize {
-        (**self).dim()
-    }
-    fn name(&self) -> &str {
-        (**self).name()
-    }
-    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
-        (**self).step(t, y)
-    }
-    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
-        (**self).hold(t, last_y)
-    }
-    fn resume(&mut self) {
-        (**self).resume()
-    }
-    fn coasts(&self) -> bool {
-        (**self).coasts()
-    }
-    fn coasting(&mut self, t: f64, u: &DVector<f64>) {
-        (**self).coasting(t, u)
-    }
-}
+// Borrowed (a loop may own its controller or borrow it) and boxed (`Box<dyn Controller +
+// Send>` goes where `&mut dyn Controller` is asked).
+forward_controller!(&mut C, Box<C>);
