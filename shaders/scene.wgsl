@@ -19,7 +19,18 @@ struct Camera {
     inv_kp: vec4<f32>,    // K_p^{-1} row-major
     y0_size: vec4<f32>,   // y0 (px) in xy, the render target's width and height in zw
     misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), pixel offset (x, y)
-    noise: vec4<u32>,     // hash of (seed, frame), unused x3
+    noise: vec4<u32>,     // hash of (seed, frame), pinhole (1) or affine (0), unused x2
+    // The perspective camera (`camera::Pinhole`), when noise.y = 1: world → camera rotation
+    // rows (r0, r1, r2), t (X_c = R X_w + t) in lens_t.xyz, the optical centre in world mm in
+    // lens_c.xyz, (f_x, f_y, c_x, c_y) px in our pixel convention, (k1, k2, p1, p2), (k3, ...).
+    lens_r0: vec4<f32>,
+    lens_r1: vec4<f32>,
+    lens_r2: vec4<f32>,
+    lens_t: vec4<f32>,
+    lens_c: vec4<f32>,
+    lens_f: vec4<f32>,
+    lens_k: vec4<f32>,
+    lens_k3: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> cam: Camera;
@@ -38,6 +49,8 @@ struct ShapeOut {
     @location(1) @interpolate(flat) b: vec2<f32>,
     @location(2) @interpolate(flat) radius: f32,
     @location(3) @interpolate(flat) colour: vec4<f32>,
+    // Pinhole: the pixel → plane Jacobian at the shape's middle, row-major (its ramp's scale).
+    @location(4) @interpolate(flat) inv: vec4<f32>,
 };
 
 fn kp() -> mat2x2<f32> {
@@ -47,6 +60,55 @@ fn kp() -> mat2x2<f32> {
 
 fn inv_kp() -> mat2x2<f32> {
     return mat2x2<f32>(vec2<f32>(cam.inv_kp.x, cam.inv_kp.z), vec2<f32>(cam.inv_kp.y, cam.inv_kp.w));
+}
+
+fn pinhole() -> bool {
+    return cam.noise.y == 1u;
+}
+
+// R^T (camera → world directions): its columns are R's rows.
+fn lens_rot_t() -> mat3x3<f32> {
+    return mat3x3<f32>(cam.lens_r0.xyz, cam.lens_r1.xyz, cam.lens_r2.xyz);
+}
+
+// Brown–Conrady on normalised coordinates (OpenCV's model), as `Pinhole::distort`.
+fn distort(n: vec2<f32>) -> vec2<f32> {
+    let k = cam.lens_k;
+    let r2 = dot(n, n);
+    let radial = 1.0 + r2 * (k.x + r2 * (k.y + r2 * cam.lens_k3.x));
+    return vec2<f32>(
+        n.x * radial + 2.0 * k.z * n.x * n.y + k.w * (r2 + 2.0 * n.x * n.x),
+        n.y * radial + k.z * (r2 + 2.0 * n.y * n.y) + 2.0 * k.w * n.x * n.y,
+    );
+}
+
+// World (x, y, 0) → frame px; w < 0 when behind the camera.
+fn lens_project(x: vec2<f32>) -> vec3<f32> {
+    let xc = transpose(lens_rot_t()) * vec3<f32>(x, 0.0) + cam.lens_t.xyz;
+    if (xc.z <= 1e-3) {
+        return vec3<f32>(0.0, 0.0, -1.0);
+    }
+    let d = distort(xc.xy / xc.z);
+    return vec3<f32>(cam.lens_f.xy * d + cam.lens_f.zw, 1.0);
+}
+
+// Frame px → world (x, y) on the plane: undistorted by fixed-point iteration (as OpenCV's
+// undistortPoints), the ray through the optical centre met with z = 0.
+fn lens_unproject(p: vec2<f32>) -> vec2<f32> {
+    let d = (p - cam.lens_f.zw) / cam.lens_f.xy;
+    let k = cam.lens_k;
+    var n = d;
+    // 10 steps: the fixed point contracts by about |2 k1 r²| ≤ 0.25 per step in the frames the
+    // scenario check admits, to far below 10⁻³ px.
+    for (var i = 0; i < 10; i = i + 1) {
+        let r2 = dot(n, n);
+        let radial = 1.0 + r2 * (k.x + r2 * (k.y + r2 * cam.lens_k3.x));
+        let t = vec2<f32>(2.0 * k.z * n.x * n.y + k.w * (r2 + 2.0 * n.x * n.x), k.z * (r2 + 2.0 * n.y * n.y) + 2.0 * k.w * n.x * n.y);
+        n = (d - t) / radial;
+    }
+    let ray = lens_rot_t() * vec3<f32>(n, 1.0);
+    let l = -cam.lens_c.z / ray.z;
+    return cam.lens_c.xy + l * ray.xy;
 }
 
 @vertex
@@ -71,7 +133,55 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     x = x + n * (ext * v[vi]);
     // Frame pixels → target pixels: the target is the frame itself (offset 0) or an atlas slot
     // whose pixel (i, j) is the frame's (i, j) + offset (integers: exact in f32).
-    let p = kp() * x + cam.y0_size.xy - cam.misc.zw;
+    var p = kp() * x + cam.y0_size.xy - cam.misc.zw;
+    if (pinhole()) {
+        // The lens bends the rectangle: the box of its image, from 16 points along each edge,
+        // grown by 3 px for the ramp and the bow between samples; the whole target when a
+        // point is behind the camera.
+        var lo = vec2<f32>(1e9, 1e9);
+        var hi = vec2<f32>(-1e9, -1e9);
+        var whole = false;
+        let c0 = s.a - d * ext - n * ext;
+        let eu = ab + d * (2.0 * ext);
+        let ev = n * (2.0 * ext);
+        for (var i = 0; i <= 16; i = i + 1) {
+            let f = f32(i) / 16.0;
+            var pts = array<vec2<f32>, 4>(c0 + eu * f, c0 + ev + eu * f, c0 + ev * f, c0 + eu + ev * f);
+            for (var j = 0; j < 4; j = j + 1) {
+                let q = lens_project(pts[j]);
+                if (q.z < 0.0) {
+                    whole = true;
+                }
+                lo = min(lo, q.xy);
+                hi = max(hi, q.xy);
+            }
+        }
+        let size = cam.y0_size.zw;
+        lo = clamp(lo - 3.0 - cam.misc.zw, vec2<f32>(0.0), size);
+        hi = clamp(hi + 3.0 - cam.misc.zw, vec2<f32>(0.0), size);
+        if (whole || s.radius.x > 1000.0) {
+            lo = vec2<f32>(0.0);
+            hi = size;
+        }
+        p = vec2<f32>(select(lo.x, hi.x, u[vi] > 0.0), select(lo.y, hi.y, v[vi] > 0.0));
+    }
+    // The ramp's scale through the lens: the inverse of the forward Jacobian at the middle
+    // (differences over 0.5 mm), else the linearisation's K_p^{-1}.
+    var inv = cam.inv_kp;
+    if (pinhole()) {
+        let m = 0.5 * (s.a + s.b);
+        let q0 = lens_project(m);
+        let qx = lens_project(m + vec2<f32>(0.5, 0.0));
+        let qy = lens_project(m + vec2<f32>(0.0, 0.5));
+        if (q0.z > 0.0 && qx.z > 0.0 && qy.z > 0.0 && s.radius.x <= 1000.0) {
+            let j = mat2x2<f32>((qx.xy - q0.xy) / 0.5, (qy.xy - q0.xy) / 0.5);
+            let det = determinant(j);
+            if (abs(det) > 1e-12) {
+                // inverse of [[a, b], [c, d]] (columns j[0] = (a, c), j[1] = (b, d)), row-major.
+                inv = vec4<f32>(j[1].y, -j[1].x, -j[0].y, j[0].x) / det;
+            }
+        }
+    }
     let clip = vec2<f32>(p.x / cam.y0_size.z * 2.0 - 1.0, 1.0 - p.y / cam.y0_size.w * 2.0);
     var out: ShapeOut;
     out.pos = vec4<f32>(clip, 0.0, 1.0);
@@ -79,13 +189,28 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     out.b = s.b;
     out.radius = s.radius.x;
     out.colour = s.colour;
+    out.inv = inv;
     return out;
 }
 
 // The colour of a shape at a frame pixel centre, premultiplied: one function for both the
 // frame's pass and the batch's (`fs_shape`, `fs_clipped`), so both compute the same bytes.
 fn shade(frame_px: vec2<f32>, inv: mat2x2<f32>, y0: vec2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32, colour: vec4<f32>) -> vec4<f32> {
-    let x = inv * (frame_px - y0);
+    return cover(inv * (frame_px - y0), inv, a, b, radius, colour);
+}
+
+// The same through the perspective camera: the plane point of the pixel centre (exact), the
+// ramp scaled by the shape's Jacobian `inv` (row-major; it varies by a few % over a disc, which
+// moves where the ramp's half-way point falls by far less than that of a pixel).
+fn shade_lens(frame_px: vec2<f32>, inv: vec4<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32, colour: vec4<f32>) -> vec4<f32> {
+    let x = lens_unproject(frame_px);
+    let j = mat2x2<f32>(vec2<f32>(inv.x, inv.z), vec2<f32>(inv.y, inv.w));
+    return cover(x, j, a, b, radius, colour);
+}
+
+// Coverage of the capsule (a, b, radius) at plane point x, where `inv` maps a pixel step to a
+// plane step (K_p^{-1} for the affine camera).
+fn cover(x: vec2<f32>, inv: mat2x2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32, colour: vec4<f32>) -> vec4<f32> {
     let ab = b - a;
     let h = clamp(dot(x - a, ab) / max(dot(ab, ab), 1e-12), 0.0, 1.0);
     let q = x - (a + h * ab);
@@ -105,6 +230,9 @@ fn shade(frame_px: vec2<f32>, inv: mat2x2<f32>, y0: vec2<f32>, a: vec2<f32>, b: 
 fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
     // The frame pixel's centre (pos + 0 in the frame; exact integer shifts in an atlas), so a
     // window rendered into an atlas has the very bytes of the same window of the frame.
+    if (pinhole()) {
+        return shade_lens(in.pos.xy + cam.misc.zw, in.inv, in.a, in.b, in.radius, in.colour);
+    }
     return shade(in.pos.xy + cam.misc.zw, inv_kp(), cam.y0_size.xy, in.a, in.b, in.radius, in.colour);
 }
 

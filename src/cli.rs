@@ -149,6 +149,9 @@ pub struct RenderArgs {
     /// Output PNG; the sidecar goes beside it with the extension .json.
     #[arg(long)]
     pub out: PathBuf,
+    /// Override a scenario key, e.g. --set camera.model='"pinhole"' (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 #[derive(clap::Args)]

@@ -486,8 +486,8 @@ impl SceneFrame {
     /// and analytic centroid, its radius, the pose, noise, seed, frame and size.
     pub fn truth(&self, sc: &Scenario) -> serde_json::Value {
         let (spec, theta) = (&self.spec, self.theta);
-        let (kp, y0, d) = (spec.projection.kp, spec.projection.y0, spec.disc_px());
-        json!({
+        let (kp, y0, d) = (spec.projection.kp, spec.projection.y0, spec.disc_centroid_px());
+        let mut truth = json!({
             "kp": [[kp[(0, 0)], kp[(0, 1)]], [kp[(1, 0)], kp[(1, 1)]]],
             "y0": [y0[0], y0[1]],
             "disc_world_mm": [spec.wrist[0], spec.wrist[1]],
@@ -501,7 +501,24 @@ impl SceneFrame {
             "width": sc.camera.width,
             "height": sc.camera.height,
             "scenario": sc.name,
-        })
+        });
+        if let Some(ph) = &spec.projection.pinhole {
+            // What OpenCV needs to project a workspace point (x, y, 0) mm: `cv2.projectPoints`
+            // gives its pixel with centres at integers (ours are at i + ½: add ½ to compare).
+            let c = spec.disc_px();
+            truth["camera_model"] = json!("pinhole");
+            truth["opencv"] = json!({
+                "camera_matrix": ph.camera_matrix(),
+                "dist_coeffs": ph.dist,
+                "rvec": ph.rvec(),
+                "tvec": [ph.t[0], ph.t[1], ph.t[2]],
+                "pixel_centres": "OpenCV's pixel (i, j) is centred at (i, j); these files' at (i + 0.5, j + 0.5)",
+            });
+            truth["disc"] =
+                json!({ "centre_world_mm": [spec.wrist[0], spec.wrist[1], 0.0], "radius_mm": spec.look.disc_radius });
+            truth["disc_centre_px"] = json!([c[0], c[1]]);
+        }
+        truth
     }
 }
 
@@ -531,7 +548,7 @@ pub fn render_frame(req: &RenderRequest) -> Result<Rendered, Error> {
     Ok(Rendered {
         png: out.clone(),
         sidecar: json_path,
-        disc_px: f.spec.disc_px(),
+        disc_px: f.spec.disc_centroid_px(),
         psi: f.psi,
         size: cam.size,
         adapter: gpu.report.to_string(),

@@ -100,7 +100,7 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         Command::Run(a) => cmd_run(a),
         Command::Render(a) => {
             let req = RenderRequest {
-                scenario: scenario::load(&a.scenario, &[])?,
+                scenario: scenario::load(&a.scenario, &a.set)?,
                 theta: a.theta.map(|(x, y)| nalgebra::Vector2::new(x, y)),
                 psi: a.psi,
                 noise: a.noise,

@@ -316,7 +316,7 @@ impl Tracking {
 
 /// Where the disc is in `spec`'s image and how large (its largest image radius).
 fn disc_image(spec: &FrameSpec) -> DiscImage {
-    let kp = spec.projection.kp;
+    let kp = spec.projection.local_kp(spec.wrist);
     let scale = kp.column(0).norm().max(kp.column(1).norm());
     let c = spec.disc_px();
     DiscImage { centre: [c[0], c[1]], radius: spec.look.disc_radius * scale, velocity: [0.0; 2] }
@@ -407,6 +407,7 @@ impl<'g> RenderedSensor<'g> {
     fn start_ahead(&mut self, next: &Sample, around: Rect) -> Result<(), Error> {
         let Some(a) = self.ahead.as_mut() else { return Ok(()) };
         let spec = self.tracking.spec(next)?;
+
         let [w, h] = self.tracking.cfg.size;
         let job =
             WindowJob::whole(0, FrameSpec { noise_sigma: 0.0, ..spec }, around.grown_within(LOOK_AHEAD_MARGIN, w, h));

@@ -391,6 +391,7 @@ impl WindowBatch {
         // read-back.
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
+        let mut lens_parts = Vec::new();
         for &(job, part) in &small {
             let Some(w) = part else {
                 self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
@@ -407,6 +408,18 @@ impl WindowBatch {
             enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..*job }), at, extent(w));
             let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
             let u = job.spec.uniforms(atlas_size, offset)?;
+            if job.spec.projection.pinhole.is_some() {
+                // Through a lens the instances' K_p⁻¹ is not the camera: the slot's arm is
+                // drawn with the frame's pipeline (`vs_shape`, the lens in its camera) over
+                // the part, after the instanced draw.
+                gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
+                let arm = job.spec.arm_shapes();
+                let at = (ARM * job.slot * std::mem::size_of::<Shape>()) as u64;
+                gpu.queue.write_buffer(&self.shapes, at, bytemuck::cast_slice(&arm));
+                lens_parts.push((job.slot, Rect { x: px, y: py, w: w.w, h: w.h }));
+                parts.push((job.slot, w, (px, py)));
+                continue;
+            }
             // In painter's order: instances are drawn in the order given.
             for shape in job.spec.arm_shapes() {
                 let Some(r) = job.spec.px_bounds(&[shape], fw, fh).and_then(|r| r.intersect(&w)) else { continue };
@@ -433,6 +446,14 @@ impl WindowBatch {
                 }
                 p.set_vertex_buffer(0, self.instances.slice(..));
                 p.draw(0..6, 0..instances.len() as u32);
+            }
+            for &(slot, r) in &lens_parts {
+                let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
+                p.set_pipeline(&self.pipelines.shape);
+                p.set_vertex_buffer(0, self.shapes.slice(..));
+                p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
+                let first = (ARM * slot) as u32;
+                p.draw(0..6, first..first + ARM as u32);
             }
             for (slot, w, (px, py)) in parts {
                 let pitch = padded_row_bytes(w.w);

@@ -53,6 +53,15 @@ impl FrameSpec {
         for (k, v) in k.iter_mut().zip(vals) {
             *k = v.to_bits();
         }
+        // A perspective camera: everything it is made of (its linearisation alone is not).
+        if let Some(ph) = &p.pinhole {
+            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+            for v in ph.rot.iter().chain(ph.t.iter()).chain(ph.f.iter()).chain(ph.c.iter()).chain(ph.dist.iter()) {
+                h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+            }
+            k[12] = h;
+            k[13] = 1;
+        }
         BackgroundKey(k)
     }
 
@@ -69,7 +78,8 @@ impl FrameSpec {
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
             misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
             // One key per (seed, frame); the shader mixes in the pixel.
-            noise: [self.noise_key(), 0, 0, 0],
+            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
+            lens: lens_uniforms(self.projection.pinhole.as_ref()),
         })
     }
 }
@@ -85,6 +95,27 @@ struct Uniforms {
     y0_size: [f32; 4],
     misc: [f32; 4],
     noise: [u32; 4],
+    /// The perspective camera (zeros for the affine one): `Camera.lens_*` of the shader.
+    lens: [[f32; 4]; 8],
+}
+
+/// `Camera.lens_*`: R's rows, t, the optical centre, (f, c), (k1, k2, p1, p2), (k3).
+fn lens_uniforms(p: Option<&smc_control::camera::Pinhole>) -> [[f32; 4]; 8] {
+    let Some(p) = p else { return [[0.0; 4]; 8] };
+    let f = |v: f64| v as f32;
+    let r = &p.rot;
+    let centre = -(r.transpose() * p.t);
+    let [k1, k2, p1, p2, k3] = p.dist;
+    [
+        [f(r[(0, 0)]), f(r[(0, 1)]), f(r[(0, 2)]), 0.0],
+        [f(r[(1, 0)]), f(r[(1, 1)]), f(r[(1, 2)]), 0.0],
+        [f(r[(2, 0)]), f(r[(2, 1)]), f(r[(2, 2)]), 0.0],
+        [f(p.t[0]), f(p.t[1]), f(p.t[2]), 0.0],
+        [f(centre[0]), f(centre[1]), f(centre[2]), 0.0],
+        [f(p.f[0]), f(p.f[1]), f(p.c[0]), f(p.c[1])],
+        [f(k1), f(k2), f(p1), f(p2)],
+        [f(k3), 0.0, 0.0, 0.0],
+    ]
 }
 
 /// Most shapes a frame may have (grid lines included); more are dropped, never overflowed.

@@ -35,7 +35,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::camera::{Camera, PsiEvent, PsiSchedule};
+use crate::camera::{Camera, Lens, PsiEvent, PsiSchedule};
 use crate::control::{
     Adaptive, Calibrated, Controller, EstimatedJacobian, EstimatorLimits, JacobianEstimator, Modulation,
     MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, Refinement, SmcMonitor, SmcRefined,

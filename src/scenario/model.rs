@@ -101,6 +101,10 @@ impl Scenario {
             size: [c.width, c.height],
             centre: c.centre.map(Vector2::from).unwrap_or(Vector2::new(c.width as f64 / 2.0, c.height as f64 / 2.0)),
             axis_world: Vector2::zeros(),
+            lens: match c.model {
+                CameraModel::Affine => None,
+                CameraModel::Pinhole => Some(Lens { tilt: c.tilt, distortion: c.distortion }),
+            },
         };
         let disc0 = self.arm().forward(self.theta0());
         cam.axis_world = match (c.axis_world, c.initial_image) {
@@ -120,6 +124,7 @@ impl Scenario {
             camera: self.camera(),
             psi: PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() },
             theta0: self.theta0(),
+            disc_radius: crate::scene::SceneLook::default().disc_radius,
         }
     }
 
@@ -164,7 +169,12 @@ impl Scenario {
 
     /// The tracker's settings.
     pub fn tracker_config(&self) -> TrackerConfig {
-        TrackerConfig { window: self.tracker.window, threshold: self.tracker.threshold, ..Default::default() }
+        TrackerConfig {
+            window: self.tracker.window,
+            threshold: self.tracker.threshold,
+            follow_size: self.camera.model == CameraModel::Pinhole,
+            ..Default::default()
+        }
     }
 
     /// The reference model (4) of `[reference]`, not started (what every controller, and an

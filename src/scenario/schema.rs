@@ -93,10 +93,40 @@ pub struct ArmSpec {
     pub singular_threshold: f64,
 }
 
+/// `camera.model`: the paper's affine camera (21) or a perspective one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraModel {
+    /// y = K_p x + y₀ (21): the optical axis normal to the workspace, no perspective, no lens.
+    #[default]
+    Affine,
+    /// A perspective camera at height f₀ + z₀, tilted by `tilt`, its lens distorting by
+    /// `distortion` (Brown–Conrady, OpenCV's convention): [`crate::camera::Lens`].
+    Pinhole,
+}
+
+fn is_affine(m: &CameraModel) -> bool {
+    *m == CameraModel::Affine
+}
+
+fn is_zero<const N: usize>(v: &[f64; N]) -> bool {
+    v.iter().all(|x| *x == 0.0)
+}
+
 /// `[camera]`: the camera of (21).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraSpec {
+    /// `"affine"` (the paper's, the default) or `"pinhole"`.
+    #[serde(skip_serializing_if = "is_affine")]
+    pub model: CameraModel,
+    /// Pinhole: tilt [a, b] of the optical axis from the workspace normal, rad (about the
+    /// camera's x axis, then its y axis; ψ then turns it about its own axis).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub tilt: [f64; 2],
+    /// Pinhole: lens distortion [k1, k2, p1, p2, k3] on normalised coordinates (OpenCV's).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub distortion: [f64; 5],
     /// Focal length f₀, mm.
     pub f0: f64,
     /// Depth z₀, mm.
@@ -537,6 +567,9 @@ impl Default for CameraSpec {
     fn default() -> Self {
         let c = Camera::default();
         CameraSpec {
+            model: CameraModel::Affine,
+            tilt: [0.0; 2],
+            distortion: [0.0; 5],
             f0: c.f0,
             z0: c.z0,
             alpha: c.alpha,

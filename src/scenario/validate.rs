@@ -85,6 +85,53 @@ impl Scenario {
         Ok(())
     }
 
+    /// A perspective camera's tilt and lens: finite, the tilt below 60°, and the lens one-to-one
+    /// over the frame (its distorted radius increasing out to past the frame's corners, where
+    /// Brown–Conrady folds back for strong coefficients and no pixel has one world point).
+    fn validate_lens(&self) -> Result<(), String> {
+        let c = &self.camera;
+        all_finite("camera.tilt", &c.tilt)?;
+        all_finite("camera.distortion", &c.distortion)?;
+        if c.model == CameraModel::Affine {
+            if c.tilt != [0.0; 2] || c.distortion != [0.0; 5] {
+                return Err(
+                    "key `camera.model`: `tilt` and `distortion` need model = \"pinhole\" (the affine camera has neither)".into(),
+                );
+            }
+            return Ok(());
+        }
+        for (i, a) in c.tilt.iter().enumerate() {
+            if a.abs() >= 60f64.to_radians() {
+                return Err(format!("key `camera.tilt[{i}]`: must be within ±60° (±1.047 rad) (got {a})"));
+            }
+        }
+        let [k1, k2, _, _, k3] = c.distortion;
+        let (fx, fy) = (c.f0 * c.alpha[0], c.f0 * c.alpha[1]);
+        let (w, h) = (c.width as f64, c.height as f64);
+        let [cx, cy] = c.centre.unwrap_or([w / 2.0, h / 2.0]);
+        // The farthest corner from the principal point, in distorted normalised coordinates
+        // (tilt does not change this: the lens acts in the camera's own coordinates), with 10 %.
+        let reach = 1.1
+            * [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+                .iter()
+                .map(|&(x, y)| (((x - cx) / fx).powi(2) + ((y - cy) / fy).powi(2)).sqrt())
+                .fold(0.0, f64::max);
+        // Walk the undistorted radius out until its image passes the reach; the lens must keep
+        // stretching outward all the way (d r_d / d r > 0).
+        let mut r = 0.0;
+        while r * (1.0 + r * r * (k1 + r * r * (k2 + r * r * k3))) < reach {
+            let r2 = r * r;
+            let slope = 1.0 + 3.0 * k1 * r2 + 5.0 * k2 * r2 * r2 + 7.0 * k3 * r2 * r2 * r2;
+            if slope <= 0.05 || r > 10.0 {
+                return Err(format!(
+                    "key `camera.distortion`: the lens folds back at normalised radius {r:.3}, inside the frame (which reaches {reach:.3}): no one-to-one image there"
+                ));
+            }
+            r += 1e-3;
+        }
+        Ok(())
+    }
+
     fn validate_arm_and_camera(&self) -> Result<(), String> {
         let a = &self.arm;
         positive("arm.l1", a.l1)?;
@@ -117,6 +164,7 @@ impl Scenario {
         if c.axis_world.is_some() && c.initial_image.is_some() {
             return Err("camera: give `axis_world` or `initial_image`, not both".into());
         }
+        self.validate_lens()?;
         finite("camera.psi.initial", c.psi.initial)?;
         let mut last_t = 0.0f64;
         let mut last_switch = 0usize;

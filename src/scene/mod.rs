@@ -124,7 +124,8 @@ impl FrameSpec {
         }
     }
 
-    /// The analytic image of the disc centre K_p x + y₀ (its area centroid, the ground truth).
+    /// The image of the disc centre: K_p x + y₀, its area centroid under the affine camera (21);
+    /// under a perspective camera the centroid is [`FrameSpec::disc_centroid_px`].
     pub fn disc_px(&self) -> Vector2<f64> {
         self.projection.project(self.wrist)
     }
@@ -136,11 +137,28 @@ impl FrameSpec {
         let inv = self.projection.kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
         let l = &self.look;
         let [px0, py0, px1, py1] = l.plate;
-        // The part of the plane in view: the screen's corners mapped back.
-        let corners: Vec<Vector2<f64>> = [(0.0, 0.0), (w as f64, 0.0), (0.0, h as f64), (w as f64, h as f64)]
+        // The part of the plane in view: the screen's corners mapped back (through a lens, its
+        // whole border, which the lens bends).
+        let (w_, h_) = (w as f64, h as f64);
+        let border: Vec<(f64, f64)> = match self.projection.pinhole {
+            None => vec![(0.0, 0.0), (w_, 0.0), (0.0, h_), (w_, h_)],
+            Some(_) => (0..=16)
+                .flat_map(|k| {
+                    let f = k as f64 / 16.0;
+                    [(f * w_, 0.0), (f * w_, h_), (0.0, f * h_), (w_, f * h_)]
+                })
+                .collect(),
+        };
+        let corners: Vec<Vector2<f64>> = border
             .iter()
-            .map(|&(x, y)| inv * (Vector2::new(x, y) - self.projection.y0))
+            .map(|&(x, y)| match self.projection.pinhole {
+                None => inv * (Vector2::new(x, y) - self.projection.y0),
+                Some(_) => self.projection.unproject(Vector2::new(x, y)).unwrap_or(Vector2::new(f64::NAN, f64::NAN)),
+            })
             .collect();
+        if corners.iter().any(|c| !c.iter().all(|v| v.is_finite())) {
+            return Err(Error::input("camera: part of the frame sees no point of the workspace plane"));
+        }
         let (mut vx0, mut vy0, mut vx1, mut vy1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for c in &corners {
             vx0 = vx0.min(c[0]);
@@ -213,6 +231,9 @@ impl FrameSpec {
     /// axis i, so each end is grown by that (the capsule's box is its two ends' boxes), and
     /// one more pixel for rounding.
     pub(crate) fn px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+        if self.projection.pinhole.is_some() {
+            return self.lens_px_bounds(shapes, w, h);
+        }
         let kp = self.projection.kp;
         let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
         let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
@@ -231,6 +252,46 @@ impl FrameSpec {
         let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
         let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
+    /// [`FrameSpec::px_bounds`] through a perspective camera: the box of 64 points around each
+    /// capsule's outline (grown by the ramp), projected, plus 3 px for the ramp and the lens's
+    /// bow between points — the box `vs_shape` draws, or larger.
+    fn lens_px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for s in shapes {
+            let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+            let c = (a + b) / 2.0;
+            let j = self.projection.local_kp(c);
+            let ramp = 2.0 * j.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
+            let ext = s.radius[0] as f64 + ramp;
+            let ab = b - a;
+            let d = if ab.norm() > 1e-9 { ab / ab.norm() } else { Vector2::new(1.0, 0.0) };
+            let n = Vector2::new(-d[1], d[0]);
+            let c0 = a - d * ext - n * ext;
+            let (eu, ev) = (ab + d * (2.0 * ext), n * (2.0 * ext));
+            for k in 0..=16 {
+                let f = k as f64 / 16.0;
+                for p in [c0 + eu * f, c0 + ev + eu * f, c0 + ev * f, c0 + eu + ev * f] {
+                    let Some(q) = self.projection.pinhole.as_ref().and_then(|ph| ph.try_project(p)) else {
+                        return Some(Rect { x: 0, y: 0, w, h });
+                    };
+                    (x0, y0, x1, y1) = (x0.min(q[0] - 3.0), y0.min(q[1] - 3.0), x1.max(q[0] + 3.0), y1.max(q[1] + 3.0));
+                }
+            }
+        }
+        if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
+            return Some(Rect { x: 0, y: 0, w, h });
+        }
+        let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
+        let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
+        (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
+    /// The centroid of the disc's image: what a perfect moment tracker measures (affine: the
+    /// centre's image K_p x + y₀; perspective: [`crate::camera::Projection::disc_centroid`]).
+    pub fn disc_centroid_px(&self) -> Vector2<f64> {
+        self.projection.disc_centroid(self.wrist, self.look.disc_radius)
     }
 
     /// The per-frame noise key the shader mixes each pixel into.

@@ -48,13 +48,22 @@ pub struct TrackerConfig {
     pub mass_high: f64,
     /// Smallest blob mass (Σ w) taken for a target.
     pub min_mass: u64,
+    /// Follow the disc's mass and spread as it is tracked (a perspective camera's image of the
+    /// disc grows and shrinks over the frame); off, they are the ones first seen (the affine
+    /// camera's disc has one size everywhere).
+    pub follow_size: bool,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { window: 100, threshold: 40, mass_low: 0.5, mass_high: 2.0, min_mass: 2000 }
+        TrackerConfig { window: 100, threshold: 40, mass_low: 0.5, mass_high: 2.0, min_mass: 2000, follow_size: false }
     }
 }
+
+/// How much of a tracked frame's mass and spread goes into the expected ones per frame, with
+/// `TrackerConfig::follow_size`: slow against noise, fast against the ~0.1 %/frame a disc's
+/// image changes by under the perspective cameras swept here.
+const FOLLOW_GAIN: f64 = 0.2;
 
 /// How a frame was tracked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -342,7 +351,7 @@ impl Tracker {
         if m.m00 == 0 {
             return self.accept_window(m);
         }
-        if self.is_plainly_the_disc(m) {
+        if self.is_plainly_the_disc(m) && !self.cfg.follow_size {
             return self.accept_window(m);
         }
         let spread = spread(win, origin, m, self.cfg.threshold);
@@ -355,7 +364,12 @@ impl Tracker {
         };
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
         if (spread / e - 1.0).abs() <= SPREAD_TOLERANCE && !jumped {
-            return self.accept_window(m);
+            let t = self.accept_window(m);
+            if self.cfg.follow_size && t.centroid.is_some() {
+                self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
+                self.follow_mass(m.m00);
+            }
+            return t;
         }
         // The window's blobs: of those with the disc's mass and shape, not cut by the window and
         // where the prediction allows, the nearest to it is the disc (its own centroid, exact).
@@ -396,6 +410,13 @@ impl Tracker {
         matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
             if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
             && m.centroid().is_some_and(|c| !self.jumped(c))
+    }
+
+    /// With `follow_size`, the expected mass moves toward this tracked frame's.
+    fn follow_mass(&mut self, m00: u64) {
+        if let Some(e) = self.expected_mass {
+            self.expected_mass = Some((e as f64 + FOLLOW_GAIN * (m00 as f64 - e as f64)).round() as u64);
+        }
     }
 
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.

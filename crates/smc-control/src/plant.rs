@@ -224,6 +224,9 @@ pub struct VisualServo {
     pub psi: PsiSchedule,
     /// θ(0), rad.
     pub theta0: Vector2<f64>,
+    /// Radius of the tracked disc, mm: under a perspective camera its image's centroid is not
+    /// its centre's image ([`crate::camera::Projection::disc_centroid`]).
+    pub disc_radius: f64,
 }
 
 impl VisualServo {
@@ -256,7 +259,8 @@ impl Plant for VisualServo {
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
         let view = self.view(t, Vector2::new(x[0], x[1]), switch_times);
-        let y = view.projection.project(view.disc_world);
+        // The disc image's centroid: what a perfect moment tracker measures (affine: K_p x + y₀).
+        let y = view.projection.disc_centroid(view.disc_world, self.disc_radius);
         Observation { y: DVector::from_row_slice(y.as_slice()), eta_norm: 0.0, camera: Some(view) }
     }
 }
