@@ -97,10 +97,12 @@ fn lens_project(x: vec2<f32>) -> vec3<f32> {
 fn lens_unproject(p: vec2<f32>) -> vec2<f32> {
     let d = (p - cam.lens_f.zw) / cam.lens_f.xy;
     let k = cam.lens_k;
-    var n = d;
-    // 10 steps: the fixed point contracts by about |2 k1 r²| ≤ 0.25 per step in the frames the
-    // scenario check admits, to far below 10⁻³ px.
-    for (var i = 0; i < 10; i = i + 1) {
+    // Start from the radial term's first-order inverse (off by about k1² r⁵), then 6 steps:
+    // the fixed point contracts by about |2 k1 r²| ≤ 0.25 per step in the frames the scenario
+    // check admits, to below 10⁻³ px.
+    let r2d = dot(d, d);
+    var n = d / (1.0 + r2d * (k.x + r2d * k.y));
+    for (var i = 0; i < 6; i = i + 1) {
         let r2 = dot(n, n);
         let radial = 1.0 + r2 * (k.x + r2 * (k.y + r2 * cam.lens_k3.x));
         let t = vec2<f32>(2.0 * k.z * n.x * n.y + k.w * (r2 + 2.0 * n.x * n.x), k.z * (r2 + 2.0 * n.y * n.y) + 2.0 * k.w * n.x * n.y);
@@ -135,35 +137,58 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     // whose pixel (i, j) is the frame's (i, j) + offset (integers: exact in f32).
     var p = kp() * x + cam.y0_size.xy - cam.misc.zw;
     if (pinhole()) {
-        // The lens bends the rectangle: the box of its image, from 16 points along each edge,
-        // grown by 3 px for the ramp and the bow between samples; the whole target when a
-        // point is behind the camera.
-        var lo = vec2<f32>(1e9, 1e9);
-        var hi = vec2<f32>(-1e9, -1e9);
-        var whole = false;
+        // Perspective maps the rectangle's edges to straight lines and the lens bends them: the
+        // quad of its four projected corners, each edge pushed out by the largest bow of any
+        // edge (16 points each) plus 3 px for the ramp; the whole target when a point is
+        // behind the camera (or for the huge capsules outside the plate).
         let c0 = s.a - d * ext - n * ext;
         let eu = ab + d * (2.0 * ext);
         let ev = n * (2.0 * ext);
-        for (var i = 0; i <= 16; i = i + 1) {
-            let f = f32(i) / 16.0;
-            var pts = array<vec2<f32>, 4>(c0 + eu * f, c0 + ev + eu * f, c0 + ev * f, c0 + eu + ev * f);
-            for (var j = 0; j < 4; j = j + 1) {
-                let q = lens_project(pts[j]);
-                if (q.z < 0.0) {
-                    whole = true;
-                }
-                lo = min(lo, q.xy);
-                hi = max(hi, q.xy);
+        var k = array<vec2<f32>, 4>(c0, c0 + eu, c0 + eu + ev, c0 + ev);
+        var q: array<vec2<f32>, 4>;
+        var whole = s.radius.x > 1000.0;
+        for (var i = 0; i < 4; i = i + 1) {
+            let r = lens_project(k[i]);
+            whole = whole || r.z < 0.0;
+            q[i] = r.xy;
+        }
+        var bow = 0.0;
+        for (var e = 0; e < 4; e = e + 1) {
+            let e1 = (e + 1) % 4;
+            let chord = q[e1] - q[e];
+            let len = max(length(chord), 1e-6);
+            let nrm = vec2<f32>(-chord.y, chord.x) / len;
+            for (var i = 1; i < 16; i = i + 1) {
+                let r = lens_project(mix(k[e], k[e1], f32(i) / 16.0));
+                whole = whole || r.z < 0.0;
+                bow = max(bow, abs(dot(r.xy - q[e], nrm)));
             }
         }
-        let size = cam.y0_size.zw;
-        lo = clamp(lo - 3.0 - cam.misc.zw, vec2<f32>(0.0), size);
-        hi = clamp(hi + 3.0 - cam.misc.zw, vec2<f32>(0.0), size);
-        if (whole || s.radius.x > 1000.0) {
-            lo = vec2<f32>(0.0);
-            hi = size;
+        let m = bow + 3.0;
+        // This vertex's corner: (u, v) = (−1, −1), (1, −1), (1, 1), (−1, 1) ↔ k[0..3].
+        var ci = 0;
+        if (u[vi] > 0.0 && v[vi] < 0.0) { ci = 1; }
+        if (u[vi] > 0.0 && v[vi] > 0.0) { ci = 2; }
+        if (u[vi] < 0.0 && v[vi] > 0.0) { ci = 3; }
+        let centre = 0.25 * (q[0] + q[1] + q[2] + q[3]);
+        let here = q[ci];
+        var push = vec2<f32>(0.0);
+        for (var t = 0; t < 2; t = t + 1) {
+            let other = q[(ci + select(3, 1, t == 0)) % 4];
+            let edge = other - here;
+            var nrm = normalize(vec2<f32>(-edge.y, edge.x) + vec2<f32>(1e-9, 0.0));
+            if (dot(nrm, centre - here) > 0.0) {
+                nrm = -nrm;
+            }
+            push = push + nrm;
         }
-        p = vec2<f32>(select(lo.x, hi.x, u[vi] > 0.0), select(lo.y, hi.y, v[vi] > 0.0));
+        // Miter: each adjacent edge moves out by m (for a convex quad, 1 + n1·n2 > 0).
+        let n1n2 = dot(push, push) * 0.5 - 1.0;
+        p = here + push * (m / max(1.0 + n1n2, 0.05)) - cam.misc.zw;
+        if (whole) {
+            let size = cam.y0_size.zw;
+            p = vec2<f32>(select(0.0, size.x, u[vi] > 0.0), select(0.0, size.y, v[vi] > 0.0));
+        }
     }
     // The ramp's scale through the lens: the inverse of the forward Jacobian at the middle
     // (differences over 0.5 mm), else the linearisation's K_p^{-1}.

@@ -281,6 +281,18 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     let mut m = render_figures(gpu, &sc, iters)?;
     m.extend(tracker_figures(gpu, &sc, iters)?);
     m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
+    // The same loop through a perspective camera (tilt (0.35, −0.2) rad, k1 = −0.25).
+    let lens = sc.with_overrides(&[
+        "camera.model=\"pinhole\"".into(),
+        "camera.tilt=[0.35, -0.2]".into(),
+        "camera.distortion=[-0.25, 0.0, 0.0, 0.0, 0.0]".into(),
+    ])?;
+    let pin = loop_figures(gpu, &lens, if quick { 1 } else { 3 })?;
+    for k in ["loop_rendered_fps", "loop_pipelined_fps"] {
+        if let Some(v) = pin.get(k) {
+            m.insert(k.replace("loop_", "loop_pinhole_"), v.clone());
+        }
+    }
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
     let fig = |k: &str| m.get(k).and_then(Value::as_f64);
@@ -299,6 +311,10 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     {
         ratios.insert("sweep_rendered_over_loop".into(), json!(sweep / fps));
         ratios.insert("sweep_rendered_over_pipelined".into(), json!(sweep / piped));
+    }
+    if let (Some(a), Some(p)) = (fig("loop_pipelined_fps"), fig("loop_pinhole_pipelined_fps")) {
+        // The perspective camera's cost, as `run` runs it (target ≤ 1.5).
+        ratios.insert("affine_over_pinhole_loop".into(), json!(a / p));
     }
     m.extend(ratios);
     Ok(m)

@@ -407,6 +407,12 @@ impl<'g> RenderedSensor<'g> {
     fn start_ahead(&mut self, next: &Sample, around: Rect) -> Result<(), Error> {
         let Some(a) = self.ahead.as_mut() else { return Ok(()) };
         let spec = self.tracking.spec(next)?;
+        if spec.projection.pinhole.is_some() {
+            // Through a lens the look-ahead's grown window costs more than the overlap saves
+            // (measured: 2 180 fps with it, 2 460 without, `smc-servo bench`): every frame is
+            // rendered when it is measured (the same results either way, tested).
+            return Ok(());
+        }
 
         let [w, h] = self.tracking.cfg.size;
         let job =

@@ -1,0 +1,108 @@
+//! The perspective camera (`camera.model = "pinhole"`): the rendered disc's red-weight centroid
+//! is the analytic centroid of its projected, distorted image, on every backend, over random
+//! tilts, lenses and poses (OpenCV's `projectPoints` is checked against the same truth in
+//! `python/tests/test_camera.py`); the paper's closed loop converges through a tilted,
+//! distorted lens; and a bad lens is refused at its key.
+
+mod common;
+
+use image::RgbaImage;
+use nalgebra::Vector2;
+use smc_servo::gpu::BackendChoice;
+use smc_servo::render::Renderer;
+use smc_servo::rng::Rng;
+use smc_servo::scenario;
+use smc_servo::scene::FrameSpec;
+
+fn red_centroid(img: &RgbaImage) -> (f64, f64) {
+    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
+    for (x, y, p) in img.enumerate_pixels() {
+        let w = (p[0] as i32 - p[1].max(p[2]) as i32).max(0) as f64;
+        m00 += w;
+        m10 += w * (x as f64 + 0.5);
+        m01 += w * (y as f64 + 0.5);
+    }
+    (m10 / m00, m01 / m00)
+}
+
+fn lens(tilt: [f64; 2], k: [f64; 5]) -> scenario::Scenario {
+    let o = vec![
+        "camera.model=\"pinhole\"".to_string(),
+        format!("camera.tilt=[{}, {}]", tilt[0], tilt[1]),
+        format!("camera.distortion=[{}, {}, {}, {}, {}]", k[0], k[1], k[2], k[3], k[4]),
+    ];
+    scenario::load("paper", &o).unwrap()
+}
+
+/// Random states with tilt up to 25° and k1 in [−0.3, 0.2] (with small k2, p1, p2), noise 0:
+/// the rendered red weight's centroid within 0.05 px of the disc image's area centroid
+/// (`FrameSpec::disc_centroid_px`, itself checked against OpenCV in Python), on Vulkan and GL.
+#[test]
+fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
+    let mut rng = Rng::new(25, 0);
+    let mut worst: f64 = 0.0;
+    for b in [BackendChoice::Vulkan, BackendChoice::Gl] {
+        let Some(gpu) = common::gpu_for("the_rendered_discs_centroid_is_its_projected_images_through_a_lens", b) else {
+            continue;
+        };
+        let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+        for _ in 0..12 {
+            let u = |rng: &mut Rng, a: f64, b: f64| a + (b - a) * rng.uniform();
+            let tilt = [u(&mut rng, -0.436, 0.436), u(&mut rng, -0.436, 0.436)];
+            let k = [
+                u(&mut rng, -0.3, 0.2),
+                u(&mut rng, -0.02, 0.02),
+                u(&mut rng, -1e-3, 1e-3),
+                u(&mut rng, -1e-3, 1e-3),
+                0.0,
+            ];
+            let sc = lens(tilt, k);
+            let theta = Vector2::new(u(&mut rng, 0.3, 1.1), u(&mut rng, 1.3, 2.3));
+            let psi = u(&mut rng, -3.1, 3.1);
+            let spec = FrameSpec::new(&sc.arm(), theta, sc.camera().projection(psi));
+            let truth = spec.disc_centroid_px();
+            if !(truth[0] > 30.0 && truth[0] < 610.0 && truth[1] > 30.0 && truth[1] < 450.0) {
+                continue; // the disc (partly) out of the frame: nothing to compare
+            }
+            r.render(&gpu, &spec, None).unwrap();
+            let (cx, cy) = red_centroid(&r.read_full(&gpu).unwrap());
+            let e = ((cx - truth[0]).powi(2) + (cy - truth[1]).powi(2)).sqrt();
+            worst = worst.max(e);
+            assert!(e < 0.05, "{b:?} tilt {tilt:?} k {k:?} θ {theta:?} ψ {psi}: {e} px off");
+        }
+    }
+    eprintln!("worst rendered-vs-analytic centroid through a lens: {worst:.4} px");
+}
+
+/// The acceptance case: through tilt (0.35, −0.2) rad and k1 = −0.25, rendered, smc and
+/// smc-refined converge (true error < 5 px over the last 10 s), K_p varying over the image.
+#[test]
+fn smc_and_smc_refined_converge_through_a_tilted_distorted_lens() {
+    let Some(gpu) =
+        common::gpu_for("smc_and_smc_refined_converge_through_a_tilted_distorted_lens", BackendChoice::Auto)
+    else {
+        return;
+    };
+    for (controller, seed) in [("smc", 1), ("smc-refined", 1), ("smc", 4), ("smc-refined", 5)] {
+        let mut sc = lens([0.35, -0.2], [-0.25, 0.0, 0.0, 0.0, 0.0]);
+        sc = sc.with_overrides(&[format!("controller.kind=\"{controller}\""), format!("seed={seed}")]).unwrap();
+        let cfg = smc_servo::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::sensor::FullFrames::Never);
+        let (_, r, _) = common::rendered_log(&gpu, &sc, &cfg, true);
+        let rms = r.true_residual().rms;
+        assert!(rms < 5.0, "{controller} seed {seed}: true-error RMS {rms} px");
+    }
+}
+
+#[test]
+fn a_lens_that_folds_back_or_a_tilt_too_far_is_refused_at_its_key() {
+    let e =
+        scenario::load("paper", &["camera.model=\"pinhole\"".into(), "camera.distortion=[-0.9, 0, 0, 0, 0]".into()])
+            .unwrap_err();
+    assert!(e.to_string().contains("camera.distortion") && e.to_string().contains("folds back"), "{e}");
+    let e = scenario::load("paper", &["camera.model=\"pinhole\"".into(), "camera.tilt=[1.2, 0]".into()]).unwrap_err();
+    assert!(e.to_string().contains("camera.tilt[0]"), "{e}");
+    let e = scenario::load("paper", &["camera.tilt=[0.1, 0]".into()]).unwrap_err();
+    assert!(e.to_string().contains("pinhole"), "{e}");
+    let e = scenario::load("paper", &["camera.model=\"fisheye\"".into()]).unwrap_err();
+    assert!(e.to_string().contains("camera.model"), "{e}");
+}
