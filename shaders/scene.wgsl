@@ -97,12 +97,12 @@ fn lens_project(x: vec2<f32>) -> vec3<f32> {
 fn lens_unproject(p: vec2<f32>) -> vec2<f32> {
     let d = (p - cam.lens_f.zw) / cam.lens_f.xy;
     let k = cam.lens_k;
-    // Start from the radial term's first-order inverse (off by about k1² r⁵), then 6 steps:
-    // the fixed point contracts by about |2 k1 r²| ≤ 0.25 per step in the frames the scenario
-    // check admits, to below 10⁻³ px.
+    // Start from the series inverse of the radial term, r_u ≈ r_d (1 − k1 r_d² + (3k1² − k2) r_d⁴)
+    // (off by O(k1³ r⁷)), then 4 steps: the fixed point contracts by about |2 k1 r²| ≤ 0.25 per
+    // step in the frames the scenario check admits, to below 10⁻³ px.
     let r2d = dot(d, d);
-    var n = d / (1.0 + r2d * (k.x + r2d * k.y));
-    for (var i = 0; i < 6; i = i + 1) {
+    var n = d * (1.0 - r2d * (k.x - r2d * (3.0 * k.x * k.x - k.y)));
+    for (var i = 0; i < 4; i = i + 1) {
         let r2 = dot(n, n);
         let radial = 1.0 + r2 * (k.x + r2 * (k.y + r2 * cam.lens_k3.x));
         let t = vec2<f32>(2.0 * k.z * n.x * n.y + k.w * (r2 + 2.0 * n.x * n.x), k.z * (r2 + 2.0 * n.y * n.y) + 2.0 * k.w * n.x * n.y);

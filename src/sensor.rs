@@ -92,6 +92,8 @@ pub struct RenderedConfig {
     pub full: FullFrames,
     /// The scenario's faults ([`crate::faults`]).
     pub faults: Arc<[Fault]>,
+    /// The camera is a perspective one (`camera.model = "pinhole"`): no look-ahead render.
+    pub lens: bool,
 }
 
 impl RenderedConfig {
@@ -110,6 +112,7 @@ impl RenderedConfig {
             },
             full,
             faults: sc.faults.clone().into(),
+            lens: sc.camera.model == crate::scenario::CameraModel::Pinhole,
         }
     }
 }
@@ -386,7 +389,10 @@ impl<'g> RenderedSensor<'g> {
     /// holds the real next window; otherwise that frame is rendered as usual.
     pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
         let cfg = &self.tracking.cfg;
-        self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never {
+        // Through a lens the look-ahead's grown window costs more than the overlap saves
+        // (measured: 2 180 fps with it, 2 460 without, `smc-servo bench`), so it is off there
+        // (the same results either way: tested with it on).
+        self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never && !cfg.lens {
             let frame = (cfg.size[0], cfg.size[1]);
             let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;
             let slot = (n.min(frame.0), n.min(frame.1));
@@ -407,12 +413,6 @@ impl<'g> RenderedSensor<'g> {
     fn start_ahead(&mut self, next: &Sample, around: Rect) -> Result<(), Error> {
         let Some(a) = self.ahead.as_mut() else { return Ok(()) };
         let spec = self.tracking.spec(next)?;
-        if spec.projection.pinhole.is_some() {
-            // Through a lens the look-ahead's grown window costs more than the overlap saves
-            // (measured: 2 180 fps with it, 2 460 without, `smc-servo bench`): every frame is
-            // rendered when it is measured (the same results either way, tested).
-            return Ok(());
-        }
 
         let [w, h] = self.tracking.cfg.size;
         let job =
@@ -639,6 +639,7 @@ mod tests {
             path: TrackerPath::Cpu,
             full: FullFrames::Never,
             faults: sc.faults.clone().into(),
+            lens: false,
         }
     }
 

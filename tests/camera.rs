@@ -106,3 +106,34 @@ fn a_lens_that_folds_back_or_a_tilt_too_far_is_refused_at_its_key() {
     let e = scenario::load("paper", &["camera.model=\"fisheye\"".into()]).unwrap_err();
     assert!(e.to_string().contains("camera.model"), "{e}");
 }
+
+/// A rendered sweep through a lens gives the same rows batched (lens windows drawn with
+/// `vs_shape` in the atlas) as run one at a time (`Renderer`), wall time aside.
+#[test]
+fn a_lens_sweep_is_the_same_batched_and_alone() {
+    if common::gpu_for("a_lens_sweep_is_the_same_batched_and_alone", BackendChoice::Auto).is_none() {
+        return;
+    }
+    let dir = common::fresh_dir("camera", "lens_sweep");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "scenario = \"paper-fixed\"\nmeasurement = \"rendered\"\nduration = 4.0\nseeds = 2\n[set]\n\
+         \"camera.model\" = \"pinhole\"\n\"camera.tilt\" = [0.3, -0.15]\n\"camera.distortion\" = [-0.2, 0.01, 0.0, 0.0, 0.0]\n\
+         [axes]\n\"camera.psi.initial\" = [-2.0, 0.4, 2.6]\n\"controller.kind\" = [\"smc\", \"kalman\"]\n",
+    )
+    .unwrap();
+    let mut rows = Vec::new();
+    for batch in ["8", "1"] {
+        let out = dir.join(format!("b{batch}"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+            .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap(), "--batch", batch])
+            .env("XDG_RUNTIME_DIR", std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        rows.push(common::results_without_wall(&out));
+    }
+    assert_eq!(rows[0], rows[1]);
+    assert_eq!(rows[0].lines().count(), 13, "{}", rows[0]);
+}
