@@ -477,6 +477,8 @@ impl SceneFrame {
         let vs = sc.visual_servo();
         let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
         spec.noise_sigma = sigma;
+        // The scenario's Poisson–Gaussian sensor, unless a Gaussian σ was asked for.
+        spec.photon = if noise.is_none() { sc.photon() } else { None };
         spec.seed = seed.unwrap_or(sc.seed);
         spec.frame = frame;
         Ok(SceneFrame { spec, theta, psi })
@@ -502,6 +504,15 @@ impl SceneFrame {
             "height": sc.camera.height,
             "scenario": sc.name,
         });
+        if let Some(p) = &spec.photon {
+            truth["sensor"] = json!({
+                "model": "poisson-gaussian",
+                "full_well_e": p.full_well,
+                "read_noise_e": p.read_noise,
+                "gain_e_per_grey": p.gain(),
+                "variance_grey2": "c / gain + (read_noise / gain)^2 at clean grey level c",
+            });
+        }
         if let Some(ph) = &spec.projection.pinhole {
             // What OpenCV needs to project a workspace point (x, y, 0) mm: `cv2.projectPoints`
             // gives its pixel with centres at integers (ours are at i + ½: add ½ to compare).

@@ -103,7 +103,7 @@ impl Work {
             FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w, h }, true),
             FramePlan::Dropped => return Work { sample, job: None, whole: false },
         };
-        let spec = FrameSpec { noise_sigma: 0.0, ..spec };
+        let spec = spec.clean();
         Work { sample, job: Some(WindowJob { slot, spec, rect, only_disc }), whole }
     }
 }
@@ -116,7 +116,8 @@ impl Work {
         let measured = match job {
             None => Ok(tracking.dropped()),
             Some(job) => atlas.window(&job).and_then(|mut px| {
-                let noisy = FrameSpec { noise_sigma: tracking.config().noise_sigma, ..job.spec };
+                let cfg = tracking.config();
+                let noisy = FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };
                 if whole {
                     tracking.clean_full_for_tracking(&noisy, sample.t, &mut px)
                 } else {

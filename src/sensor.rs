@@ -94,6 +94,8 @@ pub struct RenderedConfig {
     pub faults: Arc<[Fault]>,
     /// The camera is a perspective one (`camera.model = "pinhole"`): no look-ahead render.
     pub lens: bool,
+    /// A Poisson–Gaussian sensor (`noise.model = "poisson-gaussian"`; `noise_sigma` unused).
+    pub photon: Option<crate::scene::Photon>,
 }
 
 impl RenderedConfig {
@@ -105,14 +107,16 @@ impl RenderedConfig {
             noise_sigma: sc.noise.image_sigma,
             seed: sc.seed,
             tracker: sc.tracker_config(),
-            // Faults are painted on the CPU, so their frames are tracked there.
-            path: match sc.faults.iter().any(Fault::paints) {
+            // Faults are painted on the CPU, so their frames are tracked there; so is a
+            // Poisson–Gaussian sensor's noise (the GPU noise pass is Gaussian only).
+            path: match sc.faults.iter().any(Fault::paints) || sc.photon().is_some() {
                 true => TrackerPath::Cpu,
                 false => TrackerPath::choose(sc.tracker.path, gpu),
             },
             full,
             faults: sc.faults.clone().into(),
             lens: sc.camera.model == crate::scenario::CameraModel::Pinhole,
+            photon: sc.photon(),
         }
     }
 }
@@ -161,7 +165,10 @@ impl Tracking {
     /// A tracker for `cfg`.
     pub fn new(cfg: RenderedConfig) -> Result<Self, Error> {
         let tracker = Tracker::new(cfg.tracker, cfg.size[0], cfg.size[1])?;
-        let noise_bound = crate::scene::noise::noise_bound(cfg.noise_sigma);
+        let noise_bound = match &cfg.photon {
+            Some(p) => crate::scene::noise::noise_bound(p.sigma_at(255) as f64),
+            None => crate::scene::noise::noise_bound(cfg.noise_sigma),
+        };
         Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, painted: None })
     }
 
@@ -178,6 +185,7 @@ impl Tracking {
         let mut spec = FrameSpec::new(&self.cfg.arm, view.theta, view.projection);
         spec.look = self.look;
         spec.noise_sigma = self.cfg.noise_sigma;
+        spec.photon = self.cfg.photon;
         spec.seed = self.cfg.seed;
         spec.frame = sample.frame;
         Ok(spec)
@@ -415,8 +423,7 @@ impl<'g> RenderedSensor<'g> {
         let spec = self.tracking.spec(next)?;
 
         let [w, h] = self.tracking.cfg.size;
-        let job =
-            WindowJob::whole(0, FrameSpec { noise_sigma: 0.0, ..spec }, around.grown_within(LOOK_AHEAD_MARGIN, w, h));
+        let job = WindowJob::whole(0, spec.clean(), around.grown_within(LOOK_AHEAD_MARGIN, w, h));
         a.turn = 1 - a.turn;
         a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
         a.in_flight = Some((a.turn, job));
@@ -523,7 +530,7 @@ impl RenderedSensor<'_> {
         // holds this frame's window.
         let hit = match (a.in_flight.take(), &plan) {
             (Some((b, job)), FramePlan::Window { spec, rect })
-                if job.spec == FrameSpec { noise_sigma: 0.0, ..*spec } && job.rect.contains(rect) =>
+                if job.spec == spec.clean() && job.rect.contains(rect) =>
             {
                 Some((b, job, *spec, *rect))
             }
@@ -568,7 +575,7 @@ impl RenderedSensor<'_> {
                 }
                 None => {
                     // Clean window from the GPU, the same noise added on the CPU (bit-identical).
-                    let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                    let clean = spec.clean();
                     let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
                     self.keep_window(&spec, sample.t, rect, &win)?;
                     Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
@@ -581,14 +588,14 @@ impl RenderedSensor<'_> {
                     // Wanted, not needed (CPU path): clean, tracked in its window as a window
                     // render would be; the frame's noise travels with it.
                     (Some(rect), false) => {
-                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                        let clean = spec.clean();
                         let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
                         let m = self.tracking.clean_frame_window(&spec, sample.t, &mut img, rect);
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: Some(spec) })
                     }
                     // Faults are painted before the noise, so the frame comes clean.
                     _ if self.tracking.paints() => {
-                        let clean = FrameSpec { noise_sigma: 0.0, ..spec };
+                        let clean = spec.clean();
                         let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
                         let m = self.tracking.clean_full(&spec, sample.t, &mut img)?;
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
@@ -640,6 +647,7 @@ mod tests {
             full: FullFrames::Never,
             faults: sc.faults.clone().into(),
             lens: false,
+            photon: None,
         }
     }
 

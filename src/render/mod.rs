@@ -148,6 +148,8 @@ pub struct Renderer {
     width: u32,
     height: u32,
     scratch: Vec<u8>,
+    /// The last frame's Poisson–Gaussian noise, added to what is read back.
+    cpu_noise: Option<FrameSpec>,
 }
 
 fn begin_pass<'a>(
@@ -424,6 +426,7 @@ impl Renderer {
             width,
             height,
             scratch: Vec::new(),
+            cpu_noise: None,
         })
     }
 
@@ -500,7 +503,10 @@ impl Renderer {
             self.background_for = Some(key);
             self.dirty = [Some(self.full_rect()); 2];
         }
-        let noisy = spec.noise_sigma > 0.0;
+        // The GPU noise pass is Gaussian; a Poisson–Gaussian sensor's noise is added on the CPU
+        // to what is read back (`map_rect`), the same bytes `scene::noise::add_noise` gives.
+        let noisy = spec.noise_sigma > 0.0 && spec.photon.is_none();
+        self.cpu_noise = spec.photon.map(|_| *spec);
         let t = noisy as usize; // 0: the frame itself, 1: the clean frame under the noise pass
         let (target, target_view) = if noisy { (&self.clean, &self.clean_view) } else { (&self.texture, &self.view) };
         // Restore the background where the target may differ from it, inside the rectangle.
@@ -590,7 +596,12 @@ impl Renderer {
         for r in self.scratch.chunks_exact(padded as usize).take(rect.h as usize) {
             px.extend_from_slice(&r[..row]);
         }
-        RgbaImage::from_raw(rect.w, rect.h, px).ok_or_else(|| Error::Runtime("read-back size mismatch".into()))
+        let mut img =
+            RgbaImage::from_raw(rect.w, rect.h, px).ok_or_else(|| Error::Runtime("read-back size mismatch".into()))?;
+        if let Some(spec) = &self.cpu_noise {
+            crate::scene::noise::add_noise(&mut img, (rect.x, rect.y), spec);
+        }
+        Ok(img)
     }
 
     /// Copy the whole frame back to the CPU.

@@ -91,6 +91,15 @@ impl Scenario {
         Vector2::from(self.arm.theta0)
     }
 
+    /// The Poisson–Gaussian image sensor, if `noise.model` asks for one.
+    pub fn photon(&self) -> Option<crate::scene::Photon> {
+        let n = &self.noise;
+        (n.model == NoiseModel::PoissonGaussian).then(|| crate::scene::Photon {
+            full_well: n.full_well.unwrap_or(10_000.0),
+            read_noise: n.read_noise.unwrap_or(10.0),
+        })
+    }
+
     /// The camera, with x_c derived from `initial_image` when that is given.
     pub fn camera(&self) -> Camera {
         let c = &self.camera;

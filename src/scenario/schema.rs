@@ -459,8 +459,33 @@ pub struct MonitorSpec {
 pub struct NoiseSpec {
     /// σ of Gaussian noise added to the ideal measurement, px per coordinate.
     pub measurement_px: f64,
-    /// σ of per-pixel image noise for rendered measurement, grey levels.
+    /// σ of per-pixel image noise for rendered measurement, grey levels (the Gaussian model).
     pub image_sigma: f64,
+    /// The image sensor: `"gaussian"` (σ = `image_sigma`, the default) or
+    /// `"poisson-gaussian"` (shot noise and read noise: [`crate::scene::Photon`]).
+    #[serde(skip_serializing_if = "is_gaussian")]
+    pub model: NoiseModel,
+    /// Poisson–Gaussian: full-well capacity, e⁻ (at grey level 255; default 10 000).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub full_well: Option<f64>,
+    /// Poisson–Gaussian: read noise, e⁻ rms (default 10).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub read_noise: Option<f64>,
+}
+
+/// `noise.model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoiseModel {
+    /// Per-pixel Gaussian noise of σ = `image_sigma` grey levels.
+    #[default]
+    Gaussian,
+    /// Photon shot noise and read noise ([`crate::scene::Photon`]).
+    PoissonGaussian,
+}
+
+fn is_gaussian(m: &NoiseModel) -> bool {
+    *m == NoiseModel::Gaussian
 }
 
 /// `[tracker]`: the window tracker (rendered measurement).
@@ -641,7 +666,13 @@ impl Default for MonitorSpec {
 
 impl Default for NoiseSpec {
     fn default() -> Self {
-        NoiseSpec { measurement_px: 0.3, image_sigma: 4.0 }
+        NoiseSpec {
+            measurement_px: 0.3,
+            image_sigma: 4.0,
+            model: NoiseModel::Gaussian,
+            full_well: None,
+            read_noise: None,
+        }
     }
 }
 

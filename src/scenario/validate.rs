@@ -63,6 +63,29 @@ impl Scenario {
         non_negative("loss.probe_speed", self.loss.probe_speed)?;
         non_negative("noise.measurement_px", self.noise.measurement_px)?;
         non_negative("noise.image_sigma", self.noise.image_sigma)?;
+        if let Some(w) = self.noise.full_well {
+            positive("noise.full_well", w)?;
+            if !(100.0..=1e7).contains(&w) {
+                return Err(format!("key `noise.full_well`: must be 100–10 000 000 e⁻ (got {w})"));
+            }
+        }
+        if let Some(r) = self.noise.read_noise {
+            non_negative("noise.read_noise", r)?;
+            if r > 1000.0 {
+                return Err(format!("key `noise.read_noise`: at most 1000 e⁻ rms (got {r})"));
+            }
+        }
+        if self.noise.model == NoiseModel::Gaussian
+            && (self.noise.full_well.is_some() || self.noise.read_noise.is_some())
+        {
+            return Err("key `noise.model`: `full_well` and `read_noise` need model = \"poisson-gaussian\"".into());
+        }
+        if self.noise.model == NoiseModel::PoissonGaussian && self.tracker.path == TrackerPathChoice::Gpu {
+            return Err(
+                "key `tracker.path`: a Poisson–Gaussian sensor's noise is added on the CPU; use \"cpu\" or \"auto\""
+                    .into(),
+            );
+        }
         if self.noise.image_sigma > 128.0 {
             return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
         }

@@ -70,10 +70,45 @@ pub struct FrameSpec {
     pub look: SceneLook,
     /// σ of per-pixel, per-channel Gaussian noise, grey levels (0: none).
     pub noise_sigma: f64,
+    /// A Poisson–Gaussian sensor instead ([`Photon`]; `noise_sigma` is then unused).
+    pub photon: Option<Photon>,
     /// Noise seed.
     pub seed: u64,
     /// Frame index (selects the noise pattern).
     pub frame: u64,
+}
+
+/// A Poisson–Gaussian image sensor (`noise.model = "poisson-gaussian"`), in a datasheet's
+/// units: a pixel at grey level c (of 255) collected S = c·g electrons, g = full well / 255
+/// e⁻ per grey level (so grey 255 is the full well: 8-bit quantisation of the whole range);
+/// photon shot noise has variance S e⁻², the read noise σ_r e⁻. In grey levels, per pixel and
+/// channel: mean c, variance c / g + (σ_r / g)² — drawn as a normal deviate of that σ (the
+/// Gaussian limit of the Poisson count, exact in mean and variance; its skew, ≈ 1/√S, is left
+/// out), then rounded to an integer grey level and clipped to 0–255.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Photon {
+    /// Full-well capacity, e⁻ (at grey level 255).
+    pub full_well: f64,
+    /// Read noise, e⁻ rms.
+    pub read_noise: f64,
+}
+
+impl Photon {
+    /// g, e⁻ per grey level.
+    pub fn gain(&self) -> f64 {
+        self.full_well / 255.0
+    }
+
+    /// σ in grey levels at clean grey level `c`: √(c/g + (σ_r/g)²).
+    pub fn sigma_at(&self, c: u8) -> f32 {
+        let g = self.gain();
+        (c as f64 / g + (self.read_noise / g).powi(2)).sqrt() as f32
+    }
+
+    /// [`Photon::sigma_at`] for every grey level.
+    pub fn sigma_table(&self) -> [f32; 256] {
+        std::array::from_fn(|c| self.sigma_at(c as u8))
+    }
 }
 
 /// Grey levels (linear, 0–1) of the scene. Everything but the disc is neutral (R = G = B).
@@ -119,6 +154,7 @@ impl FrameSpec {
             wrist: arm.forward(theta),
             look: SceneLook::default(),
             noise_sigma: 0.0,
+            photon: None,
             seed: 0,
             frame: 0,
         }
@@ -294,6 +330,24 @@ impl FrameSpec {
         self.projection.disc_centroid(self.wrist, self.look.disc_radius)
     }
 
+    /// Whether the frame has sensor noise (Gaussian σ > 0, or a Poisson–Gaussian sensor).
+    pub fn noisy(&self) -> bool {
+        self.noise_sigma > 0.0 || self.photon.is_some()
+    }
+
+    /// The same frame without sensor noise.
+    pub fn clean(&self) -> FrameSpec {
+        FrameSpec { noise_sigma: 0.0, photon: None, ..*self }
+    }
+
+    /// The largest |noise| a channel can get, grey levels ([`crate::scene::noise::noise_bound`]).
+    pub fn noise_bound(&self) -> i32 {
+        match &self.photon {
+            Some(p) => noise::noise_bound(p.sigma_at(255) as f64),
+            None => noise::noise_bound(self.noise_sigma),
+        }
+    }
+
     /// The per-frame noise key the shader mixes each pixel into.
     pub(crate) fn noise_key(&self) -> u32 {
         smc_control::rng::mix(self.seed ^ smc_control::rng::mix(self.frame.wrapping_add(0x5EED))) as u32
@@ -318,7 +372,7 @@ impl WholeFrame {
     /// The camera's frame, noise included.
     pub fn noisy(&self) -> Arc<RgbaImage> {
         match &self.noise {
-            Some(spec) if spec.noise_sigma > 0.0 => {
+            Some(spec) if spec.noisy() => {
                 let mut img = (*self.image).clone();
                 add_noise(&mut img, (0, 0), spec);
                 Arc::new(img)

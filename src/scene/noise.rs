@@ -82,11 +82,22 @@ fn add_noise_rows(
     spec: &FrameSpec,
     span: impl Fn(usize, &[u8]) -> Option<(usize, usize)>,
 ) {
-    if spec.noise_sigma <= 0.0 {
+    if !spec.noisy() {
         return;
     }
     let table = normal_table();
     let key = spec.noise_key();
+    if let Some(photon) = &spec.photon {
+        // Poisson–Gaussian: σ per clean grey level, the same hash and table (scalar only).
+        let sigmas = photon.sigma_table();
+        let w = img.width() as usize;
+        for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
+            let Some((first, end)) = span(r, row) else { continue };
+            let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
+            noise_row_photon(&mut row[first * 4..end * 4], x0, y, key, &sigmas, table);
+        }
+        return;
+    }
     let sigma = spec.noise_sigma as f32;
     let w = img.width() as usize;
     #[cfg(target_arch = "x86_64")]
@@ -122,6 +133,21 @@ fn noise_row_scalar(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, table
         let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
         for c in 0..3 {
             p[c] = (p[c] as i32 + round(z[c] * sigma)).clamp(0, 255) as u8;
+        }
+    }
+}
+
+/// [`noise_row_scalar`] with σ set by each channel's clean grey level (a Poisson–Gaussian
+/// sensor, [`crate::scene::Photon`]).
+fn noise_row_photon(row: &mut [u8], x0: u32, y: u32, key: u32, sigmas: &[f32; 256], table: &[f32; 4096]) {
+    let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
+    for (i, p) in row.chunks_exact_mut(4).enumerate() {
+        let x = x0 + i as u32;
+        let h1 = pcg(key ^ pcg(x ^ (y << 16)));
+        let h2 = pcg(h1 ^ 0x9e37_79b9);
+        let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
+        for c in 0..3 {
+            p[c] = (p[c] as i32 + round(z[c] * sigmas[p[c] as usize])).clamp(0, 255) as u8;
         }
     }
 }
@@ -177,6 +203,50 @@ unsafe fn noise_row_avx2(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, 
 mod tests {
     use super::*;
     use smc_control::rng::Rng;
+
+    /// The Poisson–Gaussian sensor: on flat frames of grey level c (per channel), the noisy
+    /// pixels' mean is c and their variance that of c/g + (σ_r/g)² rounded to integer grey
+    /// levels (σ² + 1/12 within 2 % once σ² ≥ 1), each within 3 standard errors (σ/√N and
+    /// σ²√(2/N)), over levels, full wells and read noises — the formula `Photon` states.
+    #[test]
+    fn poisson_gaussian_noise_has_the_stated_mean_and_variance() {
+        use crate::scene::Photon;
+        let arm = smc_control::kinematics::Arm::default();
+        let cam = smc_control::camera::Camera::default();
+        for (full_well, read_noise) in [(10_000.0, 10.0), (2_000.0, 3.0), (40_000.0, 25.0)] {
+            let photon = Photon { full_well, read_noise };
+            for level in [12u8, 60, 128, 200] {
+                let mut spec = FrameSpec::new(&arm, nalgebra::Vector2::new(0.5, 1.5), cam.projection(0.3));
+                spec.photon = Some(photon);
+                spec.seed = level as u64 + full_well as u64;
+                let mut img = RgbaImage::from_pixel(640, 480, image::Rgba([level, level, level, 255]));
+                add_noise(&mut img, (0, 0), &spec);
+                let v: Vec<f64> = img.pixels().flat_map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
+                let n = v.len() as f64;
+                let mean = v.iter().sum::<f64>() / n;
+                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                let g = full_well / 255.0;
+                let model = level as f64 / g + (read_noise / g).powi(2);
+                // Quantised to integer grey levels: the variance of round(z σ) over the
+                // deviates the noise draws from (Sheppard's σ² + 1/12 once σ ≳ 1 grey level).
+                let sigma = photon.sigma_at(level);
+                let round = |v: f32| ((v + MAGIC) - MAGIC) as f64;
+                let want = normal_table().iter().map(|z| round(z * sigma).powi(2)).sum::<f64>() / 4096.0;
+                if model >= 1.0 {
+                    assert!((want - model - 1.0 / 12.0).abs() < 0.02 * model, "{want} vs {model} + 1/12");
+                }
+                let (se_mean, se_var) = ((want / n).sqrt(), want * (2.0 / n).sqrt());
+                assert!(
+                    (mean - level as f64).abs() < 3.0 * se_mean,
+                    "fw {full_well} σr {read_noise} c {level}: mean {mean} (se {se_mean})"
+                );
+                assert!(
+                    (var - want).abs() < 3.0 * se_var,
+                    "fw {full_well} σr {read_noise} c {level}: variance {var}, formula {want} (se {se_var})"
+                );
+            }
+        }
+    }
 
     /// The AVX2 noise kernel gives the scalar kernel's bytes: random rows (saturated channels
     /// included, so the clamp is exercised), widths, origins, keys and σ up to the 128 allowed.
