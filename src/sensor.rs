@@ -398,8 +398,9 @@ impl<'g> RenderedSensor<'g> {
     pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
         let cfg = &self.tracking.cfg;
         // Through a lens the look-ahead's grown window costs more than the overlap saves
-        // (measured: 2 180 fps with it, 2 460 without, `smc-servo bench`), so it is off there
-        // (the same results either way: tested with it on).
+        // (measured: 2 660 fps with it, 3 000–3 045 without, `smc-servo bench`), so it is off
+        // there (the same results either way: the batch's lens windows are checked by
+        // `tests/camera.rs`).
         self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never && !cfg.lens {
             let frame = (cfg.size[0], cfg.size[1]);
             let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;

@@ -351,8 +351,17 @@ impl Tracker {
         if m.m00 == 0 {
             return self.accept_window(m);
         }
-        if self.is_plainly_the_disc(m) && !self.cfg.follow_size {
-            return self.accept_window(m);
+        if self.is_plainly_the_disc(m) {
+            let before = self.expected_mass;
+            let t = self.accept_window(m);
+            if self.cfg.follow_size && t.centroid.is_some() {
+                // The disc's image grows or shrinks: its spread with its area (∝ mass).
+                self.follow_mass(m.m00);
+                if let (Some(b), Some(a), Some(s)) = (before, self.expected_mass, self.expected_spread) {
+                    self.expected_spread = Some(s * a as f64 / b.max(1) as f64);
+                }
+            }
+            return t;
         }
         let spread = spread(win, origin, m, self.cfg.threshold);
         let Some(e) = self.expected_spread else {

@@ -235,12 +235,17 @@ impl Projection {
         if self.pinhole.is_none() || radius <= 0.0 {
             return self.project(centre);
         }
-        let pts: Vec<Vector2<f64>> = (0..RIM_POINTS)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::TAU / RIM_POINTS as f64;
-                self.project(centre + radius * Vector2::new(a.cos(), a.sin()))
-            })
-            .collect();
+        // (The unit circle's points once: a sample's rim costs projections, not sines.)
+        static RIM: std::sync::OnceLock<Vec<Vector2<f64>>> = std::sync::OnceLock::new();
+        let rim = RIM.get_or_init(|| {
+            (0..RIM_POINTS)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / RIM_POINTS as f64;
+                    Vector2::new(a.cos(), a.sin())
+                })
+                .collect()
+        });
+        let pts: Vec<Vector2<f64>> = rim.iter().map(|u| self.project(centre + radius * u)).collect();
         polygon_centroid(&pts).unwrap_or_else(|| self.project(centre))
     }
 }
