@@ -397,10 +397,10 @@ impl<'g> RenderedSensor<'g> {
     /// holds the real next window; otherwise that frame is rendered as usual.
     pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
         let cfg = &self.tracking.cfg;
-        // Through a lens the look-ahead's grown window costs more than the overlap saves
-        // (measured: 2 660 fps with it, 3 000–3 045 without, `smc-servo bench`), so it is off
-        // there (the same results either way: the batch's lens windows are checked by
-        // `tests/camera.rs`).
+        // Through a lens the look-ahead gains nothing (measured: 2 550–2 800 fps with it, only
+        // the disc's part rendered, 2 710–2 780 without; the full window: 2 660 against 3 000),
+        // so it is off there (the same results either way: the batch's lens windows are
+        // checked by `tests/camera.rs`).
         self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never && !cfg.lens {
             let frame = (cfg.size[0], cfg.size[1]);
             let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;
@@ -424,7 +424,11 @@ impl<'g> RenderedSensor<'g> {
         let spec = self.tracking.spec(next)?;
 
         let [w, h] = self.tracking.cfg.size;
-        let job = WindowJob::whole(0, spec.clean(), around.grown_within(LOOK_AHEAD_MARGIN, w, h));
+        let mut job = WindowJob::whole(0, spec.clean(), around.grown_within(LOOK_AHEAD_MARGIN, w, h));
+        // Only what the disc colours, when nothing else can weigh (the batch's sweeps do the
+        // same): the moments are those of the whole window (no window slot is kept with the
+        // look-ahead, so no one sees the rest).
+        job.only_disc = self.tracking.only_the_disc_weighs();
         a.turn = 1 - a.turn;
         a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
         a.in_flight = Some((a.turn, job));
