@@ -6,24 +6,12 @@
 
 mod common;
 
-use image::RgbaImage;
 use nalgebra::Vector2;
 use smc_servo::gpu::BackendChoice;
 use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
 use smc_servo::scene::FrameSpec;
-
-fn red_centroid(img: &RgbaImage) -> (f64, f64) {
-    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
-    for (x, y, p) in img.enumerate_pixels() {
-        let w = (p[0] as i32 - p[1].max(p[2]) as i32).max(0) as f64;
-        m00 += w;
-        m10 += w * (x as f64 + 0.5);
-        m01 += w * (y as f64 + 0.5);
-    }
-    (m10 / m00, m01 / m00)
-}
 
 fn lens(tilt: [f64; 2], k: [f64; 5]) -> scenario::Scenario {
     let o = vec![
@@ -65,7 +53,7 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
                 continue; // the disc (partly) out of the frame: nothing to compare
             }
             r.render(&gpu, &spec, None).unwrap();
-            let (cx, cy) = red_centroid(&r.read_full(&gpu).unwrap());
+            let (cx, cy, _) = common::red_centroid(&r.read_full(&gpu).unwrap());
             let e = ((cx - truth[0]).powi(2) + (cy - truth[1]).powi(2)).sqrt();
             worst = worst.max(e);
             assert!(e < 0.05, "{b:?} tilt {tilt:?} k {k:?} θ {theta:?} ψ {psi}: {e} px off");

@@ -8,6 +8,7 @@
 use image::RgbaImage;
 use nalgebra::Vector2;
 mod common;
+use common::red_centroid;
 
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::rect::Rect;
@@ -32,18 +33,6 @@ fn spec(theta: [f64; 2], psi: f64) -> FrameSpec {
 fn render_full(gpu: &Gpu, r: &mut Renderer, s: &FrameSpec) -> RgbaImage {
     r.render(gpu, s, None).unwrap();
     r.read_full(gpu).unwrap()
-}
-
-/// Centroid of the redness R − max(G, B) over the whole image (pixel centres at i + ½).
-fn red_centroid(img: &RgbaImage) -> (f64, f64, f64) {
-    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
-    for (x, y, p) in img.enumerate_pixels() {
-        let w = (p[0] as i32 - p[1].max(p[2]) as i32).max(0) as f64;
-        m00 += w;
-        m10 += w * (x as f64 + 0.5);
-        m01 += w * (y as f64 + 0.5);
-    }
-    (m10 / m00, m01 / m00, m00)
 }
 
 fn golden_cases() -> Vec<(&'static str, [f64; 2], f64)> {

@@ -107,14 +107,10 @@ impl Lane {
         self.pending = Some((sample, m));
     }
 
-    /// Complete the pending sample with `action` (a lane whose episode is over ignores it).
+    /// Complete the pending sample with `action` (checked by [`EpisodeBatch::step`]; a lane
+    /// whose episode is over ignores it).
     fn act(&mut self, action: Action) -> Result<(), Error> {
         let Some((sample, m)) = self.pending.take() else { return Ok(()) };
-        if action.u.len() != self.dim || action.u.iter().any(|v| !v.is_finite()) {
-            let e = Error::input(format!("action: expected {} finite values, got {:?}", self.dim, action.u));
-            self.pending = Some((sample, m));
-            return Err(e);
-        }
         self.stepper.controller_mut().action = action;
         Ok(self.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(()))?)
     }
@@ -210,11 +206,13 @@ impl EpisodeBatch {
     /// render for all, then each lane's tracking in parallel.
     fn measure(&mut self, which: &[usize]) -> Result<(), Error> {
         let n = self.lanes.len();
+        let mut wanted = vec![false; n];
+        which.iter().filter(|&&k| k < n).for_each(|&k| wanted[k] = true);
         let mut chosen: Vec<(usize, &mut Lane)> = self
             .lanes
             .iter_mut()
             .enumerate()
-            .filter(|(k, _)| which.contains(k))
+            .filter(|(k, _)| wanted[*k])
             .filter_map(|(k, l)| l.as_mut().map(|l| (k, l)))
             .collect();
         let planned: Vec<Result<(), Error>> = chosen

@@ -340,14 +340,6 @@ impl FrameSpec {
         FrameSpec { noise_sigma: 0.0, photon: None, ..*self }
     }
 
-    /// The largest |noise| a channel can get, grey levels ([`crate::scene::noise::noise_bound`]).
-    pub fn noise_bound(&self) -> i32 {
-        match &self.photon {
-            Some(p) => noise::noise_bound(p.sigma_at(255) as f64),
-            None => noise::noise_bound(self.noise_sigma),
-        }
-    }
-
     /// The per-frame noise key the shader mixes each pixel into.
     pub(crate) fn noise_key(&self) -> u32 {
         smc_control::rng::mix(self.seed ^ smc_control::rng::mix(self.frame.wrapping_add(0x5EED))) as u32

@@ -94,7 +94,7 @@ fn add_noise_rows(
         for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
             let Some((first, end)) = span(r, row) else { continue };
             let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
-            noise_row_photon(&mut row[first * 4..end * 4], x0, y, key, &sigmas, table);
+            noise_row(&mut row[first * 4..end * 4], x0, y, key, table, |c| sigmas[c as usize]);
         }
         return;
     }
@@ -125,21 +125,13 @@ const MAGIC: f32 = 12_582_912.0;
 /// The noise of one row of pixels starting at column `x0` (the reference the AVX2 kernel is
 /// tested against).
 fn noise_row_scalar(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, table: &[f32; 4096]) {
-    let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
-    for (i, p) in row.chunks_exact_mut(4).enumerate() {
-        let x = x0 + i as u32;
-        let h1 = pcg(key ^ pcg(x ^ (y << 16)));
-        let h2 = pcg(h1 ^ 0x9e37_79b9);
-        let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
-        for c in 0..3 {
-            p[c] = (p[c] as i32 + round(z[c] * sigma)).clamp(0, 255) as u8;
-        }
-    }
+    noise_row(row, x0, y, key, table, |_| sigma);
 }
 
-/// [`noise_row_scalar`] with σ set by each channel's clean grey level (a Poisson–Gaussian
-/// sensor, [`crate::scene::Photon`]).
-fn noise_row_photon(row: &mut [u8], x0: u32, y: u32, key: u32, sigmas: &[f32; 256], table: &[f32; 4096]) {
+/// The scalar kernel with σ a function of each channel's clean grey level (constant for the
+/// Gaussian sensor; [`crate::scene::Photon::sigma_table`] for the Poisson–Gaussian one).
+#[inline(always)]
+fn noise_row(row: &mut [u8], x0: u32, y: u32, key: u32, table: &[f32; 4096], sigma: impl Fn(u8) -> f32) {
     let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
     for (i, p) in row.chunks_exact_mut(4).enumerate() {
         let x = x0 + i as u32;
@@ -147,7 +139,7 @@ fn noise_row_photon(row: &mut [u8], x0: u32, y: u32, key: u32, sigmas: &[f32; 25
         let h2 = pcg(h1 ^ 0x9e37_79b9);
         let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
         for c in 0..3 {
-            p[c] = (p[c] as i32 + round(z[c] * sigmas[p[c] as usize])).clamp(0, 255) as u8;
+            p[c] = (p[c] as i32 + round(z[c] * sigma(p[c]))).clamp(0, 255) as u8;
         }
     }
 }

@@ -85,3 +85,15 @@ pub fn rendered_log(
     .unwrap();
     (csv, res, sensor.look_ahead_counts())
 }
+
+/// Centroid of the redness R − max(G, B) over the whole image (pixel centres at i + ½).
+pub fn red_centroid(img: &image::RgbaImage) -> (f64, f64, f64) {
+    let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
+    for (x, y, p) in img.enumerate_pixels() {
+        let w = (p[0] as i32 - p[1].max(p[2]) as i32).max(0) as f64;
+        m00 += w;
+        m10 += w * (x as f64 + 0.5);
+        m01 += w * (y as f64 + 0.5);
+    }
+    (m10 / m00, m01 / m00, m00)
+}

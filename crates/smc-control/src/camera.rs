@@ -245,22 +245,33 @@ impl Projection {
                 })
                 .collect()
         });
-        let pts: Vec<Vector2<f64>> = rim.iter().map(|u| self.project(centre + radius * u)).collect();
-        polygon_centroid(&pts).unwrap_or_else(|| self.project(centre))
+        centroid_of(rim.iter().map(|u| self.project(centre + radius * u))).unwrap_or_else(|| self.project(centre))
     }
 }
 
 /// The area centroid of a simple polygon (either orientation); None if it has no area.
 pub fn polygon_centroid(pts: &[Vector2<f64>]) -> Option<Vector2<f64>> {
+    centroid_of(pts.iter().copied())
+}
+
+/// [`polygon_centroid`] of the vertices as they come (no allocation: the per-sample truth).
+fn centroid_of(mut pts: impl Iterator<Item = Vector2<f64>>) -> Option<Vector2<f64>> {
     let (mut a, mut cx, mut cy) = (0.0, 0.0, 0.0);
-    let o = *pts.first()?;
-    for k in 0..pts.len() {
-        let (p, q) = (pts[k] - o, pts[(k + 1) % pts.len()] - o);
+    let o = pts.next()?;
+    let mut add = |p: Vector2<f64>, q: Vector2<f64>| {
         let w = p[0] * q[1] - q[0] * p[1];
         a += w;
         cx += (p[0] + q[0]) * w;
         cy += (p[1] + q[1]) * w;
+    };
+    // Relative to the first vertex, whose edges contribute nothing (p or q = 0).
+    let mut prev = Vector2::zeros();
+    for p in pts {
+        let p = p - o;
+        add(prev, p);
+        prev = p;
     }
+    add(prev, Vector2::zeros());
     (a.abs() > 1e-300).then(|| o + Vector2::new(cx / (3.0 * a), cy / (3.0 * a)))
 }
 
