@@ -19,7 +19,7 @@ struct Camera {
     inv_kp: vec4<f32>,    // K_p^{-1} row-major
     y0_size: vec4<f32>,   // y0 (px) in xy, the render target's width and height in zw
     misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), pixel offset (x, y)
-    noise: vec4<u32>,     // hash of (seed, frame), pinhole (1) or affine (0), unused x2
+    noise: vec4<u32>,     // hash of (seed, frame), pinhole (1) or affine (0), unused, arm shapes
     // The perspective camera (`camera::Pinhole`), when noise.y = 1: world → camera rotation
     // rows (r0, r1, r2), t (X_c = R X_w + t) in lens_t.xyz, the optical centre in world mm in
     // lens_c.xyz, (f_x, f_y, c_x, c_y) px in our pixel convention, (k1, k2, p1, p2), (k3, ...).
@@ -31,6 +31,10 @@ struct Camera {
     lens_f: vec4<f32>,
     lens_k: vec4<f32>,
     lens_k3: vec4<f32>,
+    // Through a lens, the arm's shapes for `fs_arm_lens` (noise.w of them, those that can colour
+    // the pass's pixels), four vec4 each: (a, b), (radius, unused x3), colour, the pixel → plane
+    // Jacobian at its middle (row-major).
+    arm: array<vec4<f32>, 20>,
 };
 
 @group(0) @binding(0) var<uniform> cam: Camera;
@@ -39,7 +43,7 @@ struct Camera {
 struct ShapeIn {
     @location(0) a: vec2<f32>,
     @location(1) b: vec2<f32>,
-    @location(2) radius: vec2<f32>, // radius (mm), unused
+    @location(2) radius: vec2<f32>, // radius (mm); through a lens the quad's bow (px, < 0: whole)
     @location(3) colour: vec4<f32>,
 };
 
@@ -139,31 +143,21 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     if (pinhole()) {
         // Perspective maps the rectangle's edges to straight lines and the lens bends them: the
         // quad of its four projected corners, each edge pushed out by the largest bow of any
-        // edge (16 points each) plus 3 px for the ramp; the whole target when a point is
-        // behind the camera (or for the huge capsules outside the plate).
+        // edge (`radius.y`, from the CPU: `FrameSpec::with_lens_bows`, 16 points an edge) plus
+        // 3 px for the ramp; the whole target when a point is behind the camera (bow < 0) or
+        // for the huge capsules outside the plate.
         let c0 = s.a - d * ext - n * ext;
         let eu = ab + d * (2.0 * ext);
         let ev = n * (2.0 * ext);
         var k = array<vec2<f32>, 4>(c0, c0 + eu, c0 + eu + ev, c0 + ev);
         var q: array<vec2<f32>, 4>;
-        var whole = s.radius.x > 1000.0;
+        var whole = s.radius.x > 1000.0 || s.radius.y < 0.0;
         for (var i = 0; i < 4; i = i + 1) {
             let r = lens_project(k[i]);
             whole = whole || r.z < 0.0;
             q[i] = r.xy;
         }
-        var bow = 0.0;
-        for (var e = 0; e < 4; e = e + 1) {
-            let e1 = (e + 1) % 4;
-            let chord = q[e1] - q[e];
-            let len = max(length(chord), 1e-6);
-            let nrm = vec2<f32>(-chord.y, chord.x) / len;
-            for (var i = 1; i < 16; i = i + 1) {
-                let r = lens_project(mix(k[e], k[e1], f32(i) / 16.0));
-                whole = whole || r.z < 0.0;
-                bow = max(bow, abs(dot(r.xy - q[e], nrm)));
-            }
-        }
+        let bow = max(s.radius.y, 0.0);
         let m = bow + 3.0;
         // This vertex's corner: (u, v) = (−1, −1), (1, −1), (1, 1), (−1, 1) ↔ k[0..3].
         var ci = 0;
@@ -249,6 +243,25 @@ fn cover(x: vec2<f32>, inv: mat2x2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32
     let cov = clamp(0.5 - (l - radius) / max(g, 1e-9), 0.0, 1.0) * colour.a;
     // Premultiplied: blended as cov * colour + (1 - cov) * under.
     return vec4<f32>(colour.rgb * cov, cov);
+}
+
+// The arm through a lens, in one pass over the pixels it can colour (`vs_fullscreen`, the
+// scissor): each pixel centre is taken to the plane once, then the arm's shapes are
+// composited over one another in painter's order (premultiplied, in f32) and the result
+// blended over the background — rather than one quad per shape, each pixel undistorted again
+// for each shape.
+@fragment
+fn fs_arm_lens(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
+    let x = lens_unproject(pos.xy + cam.misc.zw);
+    var out = vec4<f32>(0.0);
+    for (var i = 0; i < i32(cam.noise.w); i = i + 1) {
+        let ab = cam.arm[4 * i];
+        let inv = cam.arm[4 * i + 3];
+        let j = mat2x2<f32>(vec2<f32>(inv.x, inv.z), vec2<f32>(inv.y, inv.w));
+        let c = cover(x, j, ab.xy, ab.zw, cam.arm[4 * i + 1].x, cam.arm[4 * i + 2]);
+        out = c + (1.0 - c.a) * out;
+    }
+    return out;
 }
 
 @fragment

@@ -92,8 +92,6 @@ pub struct RenderedConfig {
     pub full: FullFrames,
     /// The scenario's faults ([`crate::faults`]).
     pub faults: Arc<[Fault]>,
-    /// The camera is a perspective one (`camera.model = "pinhole"`): no look-ahead render.
-    pub lens: bool,
     /// A Poisson–Gaussian sensor (`noise.model = "poisson-gaussian"`; `noise_sigma` unused).
     pub photon: Option<crate::scene::Photon>,
 }
@@ -115,7 +113,6 @@ impl RenderedConfig {
             },
             full,
             faults: sc.faults.clone().into(),
-            lens: sc.camera.model == crate::scenario::CameraModel::Pinhole,
             photon: sc.photon(),
         }
     }
@@ -397,11 +394,9 @@ impl<'g> RenderedSensor<'g> {
     /// holds the real next window; otherwise that frame is rendered as usual.
     pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
         let cfg = &self.tracking.cfg;
-        // Through a lens the look-ahead gains nothing (measured: 2 550–2 800 fps with it, only
-        // the disc's part rendered, 2 710–2 780 without; the full window: 2 660 against 3 000),
-        // so it is off there (the same results either way: the batch's lens windows are
-        // checked by `tests/camera.rs`).
-        self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never && !cfg.lens {
+        // (Through a lens too, since its arm is drawn in one pass over the disc's part reading
+        // a plane map: 4 800–6 200 fps with it, 2 600–3 400 without, logs byte-identical.)
+        self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never {
             let frame = (cfg.size[0], cfg.size[1]);
             let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;
             let slot = (n.min(frame.0), n.min(frame.1));
@@ -580,8 +575,12 @@ impl RenderedSensor<'_> {
                 }
                 None => {
                     // Clean window from the GPU, the same noise added on the CPU (bit-identical).
+                    // When only the disc weighs and nobody keeps the window, the arm is drawn
+                    // only where the disc can be (its pixels exact, the rest background grey,
+                    // weighing 0 either way): the measurement is the whole window's.
                     let clean = spec.clean();
-                    let mut win = self.renderer.render_read(self.gpu, &clean, rect)?;
+                    let part = if self.windows.is_none() { self.tracking.disc_part(&spec) } else { None };
+                    let mut win = self.renderer.render_read_part(self.gpu, &clean, rect, part)?;
                     self.keep_window(&spec, sample.t, rect, &win)?;
                     Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
                 }
@@ -651,7 +650,6 @@ mod tests {
             path: TrackerPath::Cpu,
             full: FullFrames::Never,
             faults: sc.faults.clone().into(),
-            lens: false,
             photon: None,
         }
     }

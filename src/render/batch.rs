@@ -360,13 +360,21 @@ impl WindowBatch {
                 aspect: wgpu::TextureAspect::All,
             };
             enc.copy_texture_to_texture(layer(job), at, extent(r));
-            {
-                let mut p = begin_pass(&mut enc, &self.frame_view, wgpu::LoadOp::Load, r, &self.group, true);
-                p.set_pipeline(&self.pipelines.shape);
-                p.set_vertex_buffer(0, self.shapes.slice(..));
+            let lens = job.spec.projection.pinhole.is_some();
+            // Through a lens, the arm in one pass over the pixels it can colour (as a frame's).
+            let scissor = if lens { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&r)) } else { Some(r) };
+            if let Some(sc) = scissor {
+                let mut p = begin_pass(&mut enc, &self.frame_view, wgpu::LoadOp::Load, sc, &self.group, true);
                 p.set_bind_group(0, &self.group, &[(self.stride * 2 * job.slot as u64) as u32]);
-                let first = (ARM * job.slot) as u32;
-                p.draw(0..6, first..first + ARM as u32);
+                if lens {
+                    p.set_pipeline(&self.pipelines.arm_lens);
+                    p.draw(0..3, 0..1);
+                } else {
+                    p.set_pipeline(&self.pipelines.shape);
+                    p.set_vertex_buffer(0, self.shapes.slice(..));
+                    let first = (ARM * job.slot) as u32;
+                    p.draw(0..6, first..first + ARM as u32);
+                }
             }
             if let Some(buf) = &self.large_readback {
                 enc.copy_texture_to_buffer(
@@ -410,13 +418,16 @@ impl WindowBatch {
             let u = job.spec.uniforms(atlas_size, offset)?;
             if job.spec.projection.pinhole.is_some() {
                 // Through a lens the instances' K_p⁻¹ is not the camera: the slot's arm is
-                // drawn with the frame's pipeline (`vs_shape`, the lens in its camera) over
-                // the part, after the instanced draw.
+                // drawn as a frame's is (`fs_arm_lens`, the lens and the arm in its camera) over
+                // the pixels of the part it can colour, after the instanced draw.
+                // (Only the disc's part: the part itself; a whole window: where the arm is.)
+                let arm =
+                    if job.only_disc { Some(w) } else { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&w)) };
                 gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
-                let arm = job.spec.arm_shapes();
-                let at = (ARM * job.slot * std::mem::size_of::<Shape>()) as u64;
-                gpu.queue.write_buffer(&self.shapes, at, bytemuck::cast_slice(&arm));
-                lens_parts.push((job.slot, Rect { x: px, y: py, w: w.w, h: w.h }));
+                if let Some(a) = arm {
+                    let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
+                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }));
+                }
                 parts.push((job.slot, w, (px, py)));
                 continue;
             }
@@ -449,11 +460,9 @@ impl WindowBatch {
             }
             for &(slot, r) in &lens_parts {
                 let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
-                p.set_pipeline(&self.pipelines.shape);
-                p.set_vertex_buffer(0, self.shapes.slice(..));
+                p.set_pipeline(&self.pipelines.arm_lens);
                 p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
-                let first = (ARM * slot) as u32;
-                p.draw(0..6, first..first + ARM as u32);
+                p.draw(0..3, 0..1);
             }
             for (slot, w, (px, py)) in parts {
                 let pitch = padded_row_bytes(w.w);

@@ -71,6 +71,7 @@ impl FrameSpec {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
         let f = |v: f64| v as f32;
+        let (arm, arm_count) = self.lens_arm();
         Ok(Uniforms {
             kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
             inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
@@ -78,9 +79,41 @@ impl FrameSpec {
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
             misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
             // One key per (seed, frame); the shader mixes in the pixel.
-            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
+            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, arm_count],
             lens: lens_uniforms(self.projection.pinhole.as_ref()),
+            arm,
         })
+    }
+
+    /// `Camera.arm` and its count: through a lens, the arm's shapes for `fs_arm_lens` (a, b;
+    /// radius; colour; the pixel → plane Jacobian at each shape's middle, row-major, from
+    /// differences over 0.5 mm of the projection), in painter's order. Zeros for the affine
+    /// camera. (Leaving out the shapes that cannot reach the pass's pixels was tried: no
+    /// measurable gain.)
+    fn lens_arm(&self) -> ([[f32; 4]; 20], u32) {
+        use nalgebra::Vector2;
+        let mut out = [[0.0; 4]; 20];
+        let Some(ph) = &self.projection.pinhole else { return (out, 0) };
+        let inv_kp = self.projection.kp.try_inverse().unwrap_or_else(nalgebra::Matrix2::zeros);
+        let mut n = 0;
+        for s in self.arm_shapes().iter() {
+            let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+            let m = (a + b) / 2.0;
+            let p = |dx: f64, dy: f64| ph.try_project(m + Vector2::new(dx, dy));
+            let inv = match (p(0.0, 0.0), p(0.5, 0.0), p(0.0, 0.5)) {
+                (Some(q0), Some(qx), Some(qy)) => {
+                    nalgebra::Matrix2::from_columns(&[(qx - q0) / 0.5, (qy - q0) / 0.5]).try_inverse()
+                }
+                _ => None,
+            }
+            .unwrap_or(inv_kp);
+            out[4 * n] = [s.a[0], s.a[1], s.b[0], s.b[1]];
+            out[4 * n + 1] = [s.radius[0], 0.0, 0.0, 0.0];
+            out[4 * n + 2] = s.colour;
+            out[4 * n + 3] = [inv[(0, 0)] as f32, inv[(0, 1)] as f32, inv[(1, 0)] as f32, inv[(1, 1)] as f32];
+            n += 1;
+        }
+        (out, n as u32)
     }
 }
 
@@ -97,6 +130,8 @@ struct Uniforms {
     noise: [u32; 4],
     /// The perspective camera (zeros for the affine one): `Camera.lens_*` of the shader.
     lens: [[f32; 4]; 8],
+    /// Through a lens, the arm's five shapes (`Camera.arm`; zeros for the affine camera).
+    arm: [[f32; 4]; 20],
 }
 
 /// `Camera.lens_*`: R's rows, t, the optical centre, (f, c), (k1, k2, p1, p2), (k3).
@@ -124,6 +159,7 @@ const MAX_SHAPES: usize = 4096;
 /// The scene renderer: pipelines, the frame texture and read-back buffers.
 pub struct Renderer {
     shape_pipeline: wgpu::RenderPipeline,
+    arm_lens_pipeline: wgpu::RenderPipeline,
     noise_pipeline: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     /// The noise pass's input: the clean frame.
@@ -224,6 +260,8 @@ fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) ->
 /// bound at a dynamic offset (one buffer of many cameras, for a batch of windows).
 struct Pipelines {
     shape: wgpu::RenderPipeline,
+    /// The arm through a lens: one pass over its pixels (`vs_fullscreen`/`fs_arm_lens`).
+    arm_lens: wgpu::RenderPipeline,
     noise: wgpu::RenderPipeline,
     /// A batch's: every window's shapes in one draw, pre-clipped (`vs_clipped`/`fs_clipped`);
     /// built only with `dynamic`.
@@ -335,6 +373,14 @@ impl Pipelines {
             Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
         );
         let noise_pipeline = pipeline("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None);
+        let arm_lens = pipeline(
+            "arm through a lens",
+            &pipeline_layout,
+            "vs_fullscreen",
+            "fs_arm_lens",
+            &[],
+            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+        );
         let clipped = dynamic.then(|| {
             let attributes = batch::CLIPPED_ATTRIBUTES;
             let layout = wgpu::VertexBufferLayout {
@@ -351,7 +397,7 @@ impl Pipelines {
                 Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
             )
         });
-        Pipelines { shape: shape_pipeline, noise: noise_pipeline, clipped, layout, texture_layout }
+        Pipelines { shape: shape_pipeline, arm_lens, noise: noise_pipeline, clipped, layout, texture_layout }
     }
 }
 
@@ -359,8 +405,14 @@ impl Renderer {
     /// Pipelines and textures for `width`×`height` frames.
     pub fn new(gpu: &Gpu, width: u32, height: u32) -> Result<Self, Error> {
         let device = &gpu.device;
-        let Pipelines { shape: shape_pipeline, noise: noise_pipeline, layout, texture_layout, .. } =
-            Pipelines::new(device, false);
+        let Pipelines {
+            shape: shape_pipeline,
+            arm_lens: arm_lens_pipeline,
+            noise: noise_pipeline,
+            layout,
+            texture_layout,
+            ..
+        } = Pipelines::new(device, false);
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scene uniforms"),
             size: std::mem::size_of::<Uniforms>() as u64,
@@ -409,6 +461,7 @@ impl Renderer {
         });
         Ok(Renderer {
             shape_pipeline,
+            arm_lens_pipeline,
             noise_pipeline,
             bind_group,
             clean_group,
@@ -463,7 +516,7 @@ impl Renderer {
     pub fn render(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Option<Rect>) -> Result<(), Error> {
         let rect = rect.unwrap_or(self.full_rect());
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render") });
-        self.encode(gpu, spec, rect, &mut enc)?;
+        self.encode(gpu, spec, rect, None, &mut enc)?;
         gpu.queue.submit([enc.finish()]);
         Ok(())
     }
@@ -471,20 +524,45 @@ impl Renderer {
     /// Render `spec` inside `rect` and read that rectangle back, in one submission (what the
     /// loop does every frame).
     pub fn render_read(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Rect) -> Result<RgbaImage, Error> {
+        self.render_read_part(gpu, spec, rect, None)
+    }
+
+    /// [`Renderer::render_read`] with the arm drawn only inside `part` (None: all of `rect`):
+    /// the pixels there are exactly those of the whole render, the rest of `rect` is the
+    /// background (what a tracker that can weigh only the disc's pixels needs:
+    /// [`FrameSpec::disc_px_bounds`]; an empty `part`, the disc out of the frame, draws none).
+    pub fn render_read_part(
+        &mut self,
+        gpu: &Gpu,
+        spec: &FrameSpec,
+        rect: Rect,
+        part: Option<Rect>,
+    ) -> Result<RgbaImage, Error> {
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("render+read") });
-        self.encode(gpu, spec, rect, &mut enc)?;
+        self.encode(gpu, spec, rect, part, &mut enc)?;
         self.encode_copy(rect, &mut enc);
         gpu.queue.submit([enc.finish()]);
         self.map_rect(gpu, rect)
     }
 
-    fn encode(&mut self, gpu: &Gpu, spec: &FrameSpec, rect: Rect, enc: &mut wgpu::CommandEncoder) -> Result<(), Error> {
+    fn encode(
+        &mut self,
+        gpu: &Gpu,
+        spec: &FrameSpec,
+        rect: Rect,
+        part: Option<Rect>,
+        enc: &mut wgpu::CommandEncoder,
+    ) -> Result<(), Error> {
         self.check_rect(rect)?;
-        gpu.queue.write_buffer(
-            &self.uniforms,
-            0,
-            bytemuck::bytes_of(&spec.uniforms((self.width, self.height), (0, 0))?),
-        );
+        // The arm is drawn inside `draw`: the rectangle, or its part that is wanted; it can
+        // colour only `drawn` of it.
+        let draw = match part {
+            None => Some(rect),
+            Some(p) => p.intersect(&rect),
+        };
+        let drawn = spec.arm_px_bounds(self.width, self.height).and_then(|a| draw.and_then(|d| a.intersect(&d)));
+        let u = spec.uniforms((self.width, self.height), (0, 0))?;
+        gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&u));
         let key = spec.background_key();
         let arm = spec.arm_shapes();
         // Instance buffer: the arm first (offset 0), then the background's shapes if needed.
@@ -525,7 +603,6 @@ impl Renderer {
         }
         // Now the target is the background in `rect` except where this arm is drawn; outside
         // `rect` it is as before (a superset is kept when the rectangle does not cover it all).
-        let drawn = spec.arm_px_bounds(self.width, self.height).and_then(|a| a.intersect(&rect));
         let before = self.dirty[t].filter(|d| !rect.contains(d));
         self.dirty[t] = match (before, drawn) {
             (Some(a), Some(b)) => Some(a.union(&b)),
@@ -535,11 +612,22 @@ impl Renderer {
             // The noise pass overwrites the frame inside `rect`.
             self.dirty[0] = Some(self.dirty[0].map_or(rect, |d| d.union(&rect)));
         }
-        {
-            let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, rect, &self.bind_group, false);
-            p.set_pipeline(&self.shape_pipeline);
-            p.set_vertex_buffer(0, self.shapes.slice(..arm_bytes.len() as u64));
-            p.draw(0..6, 0..arm.len() as u32);
+        match (spec.projection.pinhole.is_some(), draw) {
+            // Through a lens: one pass over the pixels the arm can colour.
+            (true, _) => {
+                if let Some(d) = drawn {
+                    let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, d, &self.bind_group, false);
+                    p.set_pipeline(&self.arm_lens_pipeline);
+                    p.draw(0..3, 0..1);
+                }
+            }
+            (false, Some(d)) => {
+                let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, d, &self.bind_group, false);
+                p.set_pipeline(&self.shape_pipeline);
+                p.set_vertex_buffer(0, self.shapes.slice(..arm_bytes.len() as u64));
+                p.draw(0..6, 0..arm.len() as u32);
+            }
+            (false, None) => {}
         }
         if noisy {
             let mut p = begin_pass(enc, &self.view, wgpu::LoadOp::Load, rect, &self.bind_group, false);

@@ -130,7 +130,8 @@ pub struct Shape {
     pub a: [f32; 2],
     /// Segment end, world mm.
     pub b: [f32; 2],
-    /// Radius, mm (second value unused, for alignment).
+    /// Radius, mm; then, through a lens, the quad's bow in px ([`FrameSpec::with_lens_bows`];
+    /// else 0).
     pub radius: [f32; 2],
     /// Linear RGBA, 0–1.
     pub colour: [f32; 4],
@@ -235,6 +236,7 @@ impl FrameSpec {
                 k += 1.0;
             }
         }
+        self.with_lens_bows(&mut out);
         Ok(out)
     }
 
@@ -248,6 +250,45 @@ impl FrameSpec {
             shape(self.elbow, self.wrist, l.link2_half_width, grey(LINK2)),
             shape(self.wrist, self.wrist, l.disc_radius, [DISC[0], DISC[1], DISC[2], 1.0]),
         ]
+    }
+
+    /// Through a lens, each shape's bow in `radius[1]` (px), for `vs_shape`: the quad it is
+    /// drawn on is its world rectangle's four projected corners, each edge pushed out by the
+    /// largest distance of the edge's projected points (16 per edge) from its chord — computed
+    /// here once per shape (in f64) rather than by each of its six vertices (the background's
+    /// shapes; the arm through a lens is drawn by `fs_arm_lens`). −1: a point of
+    /// the rectangle is behind the camera (the shape is drawn over the whole target). The
+    /// affine camera leaves the shapes as they are.
+    pub fn with_lens_bows(&self, shapes: &mut [Shape]) {
+        let Some(ph) = &self.projection.pinhole else { return };
+        // The margin `uniforms` gives the shader (misc.x), in f32 as it sees it.
+        let margin = self.projection.kp.try_inverse().map_or(0.0, |inv| (2.0 * inv.norm()) as f32 as f64);
+        for s in shapes.iter_mut() {
+            let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+            let ab = b - a;
+            let len = ab.norm();
+            let d = if len > 1e-6 { ab / len } else { Vector2::new(1.0, 0.0) };
+            let n = Vector2::new(-d[1], d[0]);
+            let ext = s.radius[0] as f64 + margin;
+            let c0 = a - d * ext - n * ext;
+            let (eu, ev) = (ab + d * (2.0 * ext), n * (2.0 * ext));
+            let k = [c0, c0 + eu, c0 + eu + ev, c0 + ev];
+            let q: Option<Vec<Vector2<f64>>> = k.iter().map(|&c| ph.try_project(c)).collect();
+            let bow = q.and_then(|q| {
+                let mut bow: f64 = 0.0;
+                for e in 0..4 {
+                    let e1 = (e + 1) % 4;
+                    let chord = q[e1] - q[e];
+                    let nrm = Vector2::new(-chord[1], chord[0]) / chord.norm().max(1e-6);
+                    for i in 1..16 {
+                        let r = ph.try_project(k[e] + (k[e1] - k[e]) * (i as f64 / 16.0))?;
+                        bow = bow.max((r - q[e]).dot(&nrm).abs());
+                    }
+                }
+                Some(bow)
+            });
+            s.radius[1] = bow.map_or(-1.0, |b| b as f32);
+        }
     }
 
     /// The pixels the arm's quads can touch in a `w`×`h` frame (None: none in the frame).
