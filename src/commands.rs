@@ -349,6 +349,19 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
             s.identity_errors
         );
     }
+    if let Some(j) = &s.joints {
+        let _ = writeln!(
+            out,
+            "joints: {} frames at a joint limit, {} acceleration-limited, {} saturated",
+            j.at_limit_frames, j.accel_limited_frames, s.saturated_frames
+        );
+        if j.blocked {
+            let _ = writeln!(
+                out,
+                "warning: a joint stood at its limit in the last 10 s: the reference asks for motion the joint limits block"
+            );
+        }
+    }
     if let (Some(last), Some(ok)) = (s.estimator_resets.last(), s.estimator_recovered) {
         let verdict = match ok {
             true => "recovered (no reset in the last 10 s)",

@@ -127,8 +127,7 @@ pub fn read_log(path: &Path) -> Result<LogRead, Error> {
         last_k = Some(r.k);
         n += 1;
     })?;
-    let series =
-        s.unwrap_or_else(|| Series::new(report.kind.dim(), report.kind == crate::output::LogKind::VisualServo));
+    let series = s.unwrap_or_else(|| Series::new(report.kind.dim(), report.kind.is_visual_servo()));
     Ok(LogRead { series, rows: report.rows, truncated_at: report.truncated_at })
 }
 

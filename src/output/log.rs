@@ -14,6 +14,7 @@ use std::path::Path;
 use super::LineFile;
 use crate::Error;
 use crate::sim::{FrameRecord, Observer, TrackStatus};
+use smc_control::plant::JointRates;
 
 /// The columns of a visual-servo log, in order.
 pub const LOG_HEADER: &[&str] = &[
@@ -42,11 +43,18 @@ pub const LOG_HEADER: &[&str] = &[
     "damped",
 ];
 
+/// The columns an arm with a servo or joint limits adds after [`LOG_HEADER`]: the joint rates
+/// it is asked for (J⁻¹u after the speed limit, u this sample's command), those it has, and
+/// whether a joint stands at a limit.
+pub const JOINT_COLUMNS: &[&str] = &["qdot_cmd1", "qdot_cmd2", "qdot1", "qdot2", "at_limit"];
+
 /// Which columns a log has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LogKind {
     /// The visual servo ([`LOG_HEADER`]).
     VisualServo,
+    /// The visual servo with a servo or joint limits: [`LOG_HEADER`] then [`JOINT_COLUMNS`].
+    VisualServoJoints,
     /// A normal-form plant with l outputs.
     Plant(usize),
 }
@@ -56,6 +64,7 @@ impl LogKind {
     pub fn columns(&self) -> Vec<String> {
         match *self {
             LogKind::VisualServo => LOG_HEADER.iter().map(|s| s.to_string()).collect(),
+            LogKind::VisualServoJoints => LOG_HEADER.iter().chain(JOINT_COLUMNS).map(|s| s.to_string()).collect(),
             LogKind::Plant(l) => {
                 let mut cols = vec!["t".to_string(), "frame".to_string()];
                 for p in ["y", "ym", "e"] {
@@ -72,9 +81,14 @@ impl LogKind {
     /// Output dimension l.
     pub fn dim(&self) -> usize {
         match *self {
-            LogKind::VisualServo => 2,
+            LogKind::VisualServo | LogKind::VisualServoJoints => 2,
             LogKind::Plant(l) => l,
         }
+    }
+
+    /// A visual servo's log (with or without the joint columns).
+    pub fn is_visual_servo(&self) -> bool {
+        matches!(self, LogKind::VisualServo | LogKind::VisualServoJoints)
     }
 }
 
@@ -95,6 +109,8 @@ pub enum RowExtra {
         saturated: bool,
         /// Damped least squares was used.
         damped: bool,
+        /// An arm with a servo or joint limits: its joint rates ([`JOINT_COLUMNS`]).
+        joints: Option<JointRates>,
     },
     /// Normal-form plant.
     Plant {
@@ -147,6 +163,7 @@ impl LogRow {
                 true_px: [s.truth.y[0], s.truth.y[1]],
                 saturated: r.flags.saturated,
                 damped: r.flags.damped,
+                joints: r.joints,
             },
             None => RowExtra::Plant { eta_norm: s.truth.eta_norm, eta_bar: c.eta_bar },
         };
@@ -169,7 +186,8 @@ impl LogRow {
     /// Its kind of log.
     pub fn kind(&self) -> LogKind {
         match self.extra {
-            RowExtra::VisualServo { .. } => LogKind::VisualServo,
+            RowExtra::VisualServo { joints: None, .. } => LogKind::VisualServo,
+            RowExtra::VisualServo { joints: Some(_), .. } => LogKind::VisualServoJoints,
             RowExtra::Plant { .. } => LogKind::Plant(self.ym.len()),
         }
     }
@@ -202,7 +220,7 @@ impl LogRow {
             let _ = write!(l, ",{v:.6}");
         }
         match &self.extra {
-            RowExtra::VisualServo { theta, psi, status, true_px, saturated, damped } => {
+            RowExtra::VisualServo { theta, psi, status, true_px, saturated, damped, joints } => {
                 let _ = write!(
                     l,
                     ",{:.6},{:.6},{psi:.6},{},{:.4},{:.4},{:.4},{},{}",
@@ -215,6 +233,13 @@ impl LogRow {
                     *saturated as u8,
                     *damped as u8
                 );
+                if let Some(j) = joints {
+                    let _ = write!(
+                        l,
+                        ",{:.6},{:.6},{:.6},{:.6},{}",
+                        j.cmd[0], j.cmd[1], j.actual[0], j.actual[1], j.at_limit as u8
+                    );
+                }
             }
             RowExtra::Plant { eta_norm, eta_bar } => {
                 let _ = write!(l, ",{:.6},{eta_norm:.6},{eta_bar:.6}", self.rho);
@@ -289,7 +314,11 @@ pub fn read(path: &Path, mut each: impl FnMut(LogRow)) -> Result<ReadReport, Err
     if l == 0 {
         return Err(Error::input(format!("{show}: no column `y1`")));
     }
-    let kind = if find("psi").is_some() { LogKind::VisualServo } else { LogKind::Plant(l) };
+    let kind = match (find("psi"), find("qdot1")) {
+        (Some(_), Some(_)) => LogKind::VisualServoJoints,
+        (Some(_), None) => LogKind::VisualServo,
+        _ => LogKind::Plant(l),
+    };
     // The kind's columns lead, in order; columns a later version adds after them are skipped.
     let want = kind.columns();
     if let Some((i, c)) = want.iter().enumerate().find(|(i, c)| headers.get(*i) != Some(c.as_str())) {
@@ -325,10 +354,19 @@ fn parse_row(r: &csv::StringRecord, kind: LogKind) -> Option<LogRow> {
     let b = 2 + 3 * l; // e_norm
     let c = b + 4 + l; // after u
     let extra = match kind {
-        LogKind::VisualServo => {
+        LogKind::VisualServo | LogKind::VisualServoJoints => {
             let flag = |i: usize| match r.get(i)? {
                 "0" => Some(false),
                 "1" => Some(true),
+                _ => None,
+            };
+            let j = c + 9;
+            let joints = match kind {
+                LogKind::VisualServoJoints => Some(JointRates {
+                    cmd: [num(j)?, num(j + 1)?],
+                    actual: [num(j + 2)?, num(j + 3)?],
+                    at_limit: flag(j + 4)?,
+                }),
                 _ => None,
             };
             RowExtra::VisualServo {
@@ -338,12 +376,13 @@ fn parse_row(r: &csv::StringRecord, kind: LogKind) -> Option<LogRow> {
                 true_px: [num(c + 4)?, num(c + 5)?],
                 saturated: flag(c + 7)?,
                 damped: flag(c + 8)?,
+                joints,
             }
         }
         LogKind::Plant(_) => RowExtra::Plant { eta_norm: num(c + 1)?, eta_bar: num(c + 2)? },
     };
     let rho = match kind {
-        LogKind::VisualServo => num(c + 6)?,
+        LogKind::VisualServo | LogKind::VisualServoJoints => num(c + 6)?,
         LogKind::Plant(_) => num(c)?,
     };
     Some(LogRow {
@@ -393,10 +432,25 @@ mod tests {
                 true_px: [330.0625, 275.4375],
                 saturated: false,
                 damped: true,
+                joints: None,
             },
         };
         let lost = LogRow { y: None, frame: 2, t: 0.066667, ..base.clone() };
         vec![base, lost]
+    }
+
+    /// The rows of an arm with a servo: the joint columns after the visual servo's.
+    fn joint_rows() -> Vec<LogRow> {
+        rows()
+            .into_iter()
+            .enumerate()
+            .map(|(i, mut r)| {
+                if let RowExtra::VisualServo { joints, .. } = &mut r.extra {
+                    *joints = Some(JointRates { cmd: [0.5, -0.25], actual: [0.125, -0.0625], at_limit: i == 1 });
+                }
+                r
+            })
+            .collect()
     }
 
     /// What the writer writes, the reader reads back (at the written precision).
@@ -405,6 +459,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         for (kind, rows) in [
             (LogKind::VisualServo, rows()),
+            (LogKind::VisualServoJoints, joint_rows()),
             (
                 LogKind::Plant(1),
                 vec![LogRow {

@@ -144,6 +144,10 @@ pub struct Summary {
     /// Tracked frames measured more than 1 px off the true centroid (a look-alike or a merge
     /// taken for the disc).
     pub identity_errors: u64,
+    /// An arm with a servo or joint limits (`[arm.servo]`, `arm.joint_limits`): what its joints
+    /// did; absent for the paper's kinematic arm.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joints: Option<JointsReport>,
     /// Every reset of the controller's estimate (non-finite or absurd), in order.
     pub estimator_resets: Vec<EstimatorReset>,
     /// After resets: whether the last one left a whole 10-s residual window (the figures are
@@ -159,6 +163,29 @@ pub struct Summary {
     /// Frames in `animation.gif`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub animation_frames: Option<u64>,
+}
+
+/// What an arm's joints did over a run (the summary's `joints`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct JointsReport {
+    /// Frames at which a joint stood at a limit (or was stopped there after the frame).
+    pub at_limit_frames: u64,
+    /// Frames after which the servo's acceleration limit held a joint back.
+    pub accel_limited_frames: u64,
+    /// A joint stood at a limit within the last 10 s: the reference asks for motion the limits
+    /// block, and the residual figures are those of a blocked arm.
+    pub blocked: bool,
+}
+
+impl JointsReport {
+    /// From a run's counts; `end` is its last sample's time.
+    pub fn new(j: &smc_control::sim::JointCounts, end: f64) -> Self {
+        JointsReport {
+            at_limit_frames: j.at_limit_frames,
+            accel_limited_frames: j.accel_limited_frames,
+            blocked: j.last_at_limit_s.is_some_and(|t| end - t < smc_control::sim::RESIDUAL_WINDOW_S),
+        }
+    }
 }
 
 /// One reset of a controller's estimate.
@@ -262,6 +289,7 @@ impl Summary {
             coast_frames: res.coast_frames,
             resumes: res.resumes.clone(),
             identity_errors: res.identity_errors,
+            joints: res.joints.map(|j| JointsReport::new(&j, res.frames.saturating_sub(1) as f64 * period)),
             estimator_resets: res.estimator_resets.iter().map(|&(t, reason)| EstimatorReset { t, reason }).collect(),
             estimator_recovered: res.recovered(res.frames.saturating_sub(1) as f64 * period),
             rendered: None,

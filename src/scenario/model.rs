@@ -134,7 +134,19 @@ impl Scenario {
             psi: PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() },
             theta0: self.theta0(),
             disc_radius: crate::scene::SceneLook::default().disc_radius,
+            joints: self.joints(),
         }
+    }
+
+    /// The arm's joints: servos and limits.
+    pub fn joints(&self) -> smc_control::plant::Joints {
+        use smc_control::plant::{Joints, Servo};
+        let s = &self.arm.servo;
+        let servo = match s.kind {
+            ServoKind::Ideal => Servo::Ideal,
+            ServoKind::FirstOrder => Servo::FirstOrder { tau: s.tau.unwrap_or(0.05), accel_limit: s.accel_limit },
+        };
+        Joints { servo, limits: self.arm.joint_limits }
     }
 
     /// The loop's timing.
@@ -387,6 +399,12 @@ impl Plant for PlantModel {
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
         self.as_plant().observe(t, x, switch_times)
+    }
+    fn constrain(&self, x: &mut DVector<f64>) -> bool {
+        self.as_plant().constrain(x)
+    }
+    fn joint_rates(&self, x: &DVector<f64>, u: &DVector<f64>) -> Option<smc_control::plant::JointRates> {
+        self.as_plant().joint_rates(x, u)
     }
 }
 

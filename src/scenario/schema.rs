@@ -91,6 +91,43 @@ pub struct ArmSpec {
     pub max_joint_speed: f64,
     /// Manipulability |sin θ₂| below which damped least squares replaces J⁻¹.
     pub singular_threshold: f64,
+    /// `[arm.servo]`: the joints' velocity servos (default: the paper's kinematic arm).
+    #[serde(skip_serializing_if = "ServoSpec::is_ideal")]
+    pub servo: ServoSpec,
+    /// `[[lo₁, hi₁], [lo₂, hi₂]]`, rad: the arm stops at a limit and never passes it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joint_limits: Option<[[f64; 2]; 2]>,
+}
+
+/// `[arm.servo]`: how each joint's rate follows the rate it is asked for.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoSpec {
+    /// `"ideal"` (θ̇ is the command, at once) or `"first-order"`.
+    pub kind: ServoKind,
+    /// First order: the time constant, s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tau: Option<f64>,
+    /// First order: the largest joint acceleration, rad/s² (default: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub accel_limit: Option<f64>,
+}
+
+impl ServoSpec {
+    fn is_ideal(&self) -> bool {
+        *self == ServoSpec::default()
+    }
+}
+
+/// `arm.servo.kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ServoKind {
+    /// The paper's kinematic arm.
+    #[default]
+    Ideal,
+    /// ω̇ = (ω_cmd − ω)/τ, cut to the acceleration limit ([`smc_control::plant::Servo`]).
+    FirstOrder,
 }
 
 /// `camera.model`: the paper's affine camera (21) or a perspective one.
@@ -584,6 +621,8 @@ impl Default for ArmSpec {
             theta0: [0.6, 2.2],
             max_joint_speed: a.max_joint_speed,
             singular_threshold: a.singular_threshold,
+            servo: ServoSpec::default(),
+            joint_limits: None,
         }
     }
 }

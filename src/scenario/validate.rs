@@ -165,6 +165,38 @@ impl Scenario {
         if a.singular_threshold >= 1.0 {
             return Err("key `arm.singular_threshold`: must be < 1 (it is a bound on |sin θ₂|)".into());
         }
+        match a.servo.kind {
+            ServoKind::Ideal => {
+                if a.servo.tau.is_some() || a.servo.accel_limit.is_some() {
+                    return Err("key `arm.servo.kind`: `tau` and `accel_limit` need kind = \"first-order\"".into());
+                }
+            }
+            ServoKind::FirstOrder => {
+                let tau = a.servo.tau.ok_or("key `arm.servo.tau`: a first-order servo needs its time constant, s")?;
+                positive("arm.servo.tau", tau)?;
+                if tau > 10.0 {
+                    return Err(format!("key `arm.servo.tau`: at most 10 s (got {tau})"));
+                }
+                if let Some(m) = a.servo.accel_limit {
+                    positive("arm.servo.accel_limit", m)?;
+                }
+            }
+        }
+        if let Some(lim) = &a.joint_limits {
+            for (i, [lo, hi]) in lim.iter().enumerate() {
+                let key = format!("arm.joint_limits[{i}]");
+                all_finite(&key, &[*lo, *hi])?;
+                if lo >= hi {
+                    return Err(format!("key `{key}`: lo must be below hi (got [{lo}, {hi}])"));
+                }
+                if !(*lo..=*hi).contains(&a.theta0[i]) {
+                    return Err(format!(
+                        "key `{key}`: θ(0) = {} rad (arm.theta0[{i}]) is outside [{lo}, {hi}]",
+                        a.theta0[i]
+                    ));
+                }
+            }
+        }
         let c = &self.camera;
         positive("camera.f0", c.f0)?;
         positive("camera.z0", c.z0)?;

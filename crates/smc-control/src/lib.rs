@@ -34,7 +34,7 @@
 //! let mut camera = Camera::default();
 //! camera.axis_world = camera.axis_for(PI, arm.forward(theta0), Vector2::new(330.0, 275.0));
 //! let psi = PsiSchedule { initial: PI, events: vec![PsiEvent::AfterSwitch { switch: 2, delay: 0.1, to: FRAC_PI_2 }] };
-//! let plant = VisualServo { arm, camera, psi, theta0, disc_radius: 20.0 };
+//! let plant = VisualServo { arm, camera, psi, theta0, disc_radius: 20.0, joints: Default::default() };
 //! let reference = ReferenceModel::new(
 //!     DVector::from_element(2, 1.0),
 //!     ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0 },

@@ -28,13 +28,64 @@ pub struct Flags {
     pub saturated: bool,
     /// Damped least squares replaced J⁻¹ near a singularity.
     pub damped: bool,
+    /// A joint stood at one of its limits with its rate toward it cut ([`Joints::limits`]).
+    pub at_limit: bool,
+    /// The servo's acceleration limit held a joint back ([`Servo::FirstOrder`]).
+    pub accel_limited: bool,
 }
 
 impl std::ops::BitOrAssign for Flags {
     fn bitor_assign(&mut self, o: Flags) {
         self.saturated |= o.saturated;
         self.damped |= o.damped;
+        self.at_limit |= o.at_limit;
+        self.accel_limited |= o.accel_limited;
     }
+}
+
+/// The arm's joint velocity servos: how the joint rates follow the rates the arm is asked for,
+/// J(θ)⁻¹u after the speed limit (19).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Servo {
+    /// The paper's kinematic arm: θ̇ is the command, at once (state θ).
+    #[default]
+    Ideal,
+    /// Each joint's rate ω follows its command with time constant `tau`: ω̇ = (ω_cmd − ω)/τ,
+    /// cut to ±`accel_limit` rad/s² when one is given (state θ, ω; ω(0) = 0).
+    FirstOrder {
+        /// Time constant, s.
+        tau: f64,
+        /// Largest |ω̇|, rad/s² (None: no limit).
+        accel_limit: Option<f64>,
+    },
+}
+
+/// The arm's joints: their servos and their limits.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Joints {
+    /// The velocity servos.
+    pub servo: Servo,
+    /// [lo, hi] per joint, rad (None: none): the arm stops at a limit (its rate toward it is cut)
+    /// and never passes it.
+    pub limits: Option<[[f64; 2]; 2]>,
+}
+
+impl Joints {
+    /// The kinematic arm with no limits: the state is θ alone, as in the paper.
+    pub fn is_ideal(&self) -> bool {
+        self.servo == Servo::Ideal && self.limits.is_none()
+    }
+}
+
+/// The joint rates of one sample, for the log: what the arm is asked for and what it does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointRates {
+    /// J(θ)⁻¹u after the speed limit, rad/s (u: the command computed at this sample).
+    pub cmd: [f64; 2],
+    /// The joints' rates, rad/s.
+    pub actual: [f64; 2],
+    /// A joint is at one of its limits.
+    pub at_limit: bool,
 }
 
 /// What the world looks like at one sample, from outside the plant.
@@ -73,6 +124,16 @@ pub trait Plant: Send + Sync {
     /// times of the controller's switches so far: an experiment may tie its schedule to them
     /// (the paper's camera turns a delay after the second switch).
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation;
+    /// Bring the state back within its constraints after an integration step (a joint past
+    /// its limit is put on it, its rate toward it zeroed); whether anything was. Default: none.
+    fn constrain(&self, _x: &mut DVector<f64>) -> bool {
+        false
+    }
+    /// The joint rates at state x under command u, when the plant is an arm whose servo or
+    /// limits make them worth logging (None for the rest, the paper's kinematic arm included).
+    fn joint_rates(&self, _x: &DVector<f64>, _u: &DVector<f64>) -> Option<JointRates> {
+        None
+    }
 }
 
 /// A borrowed plant is a plant (so a loop may own its plant or borrow it).
@@ -88,6 +149,12 @@ impl<P: Plant + ?Sized> Plant for &P {
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
         (**self).observe(t, x, switch_times)
+    }
+    fn constrain(&self, x: &mut DVector<f64>) -> bool {
+        (**self).constrain(x)
+    }
+    fn joint_rates(&self, x: &DVector<f64>, u: &DVector<f64>) -> Option<JointRates> {
+        (**self).joint_rates(x, u)
     }
 }
 
@@ -227,6 +294,8 @@ pub struct VisualServo {
     /// Radius of the tracked disc, mm: under a perspective camera its image's centroid is not
     /// its centre's image ([`crate::camera::Projection::disc_centroid`]).
     pub disc_radius: f64,
+    /// The joints' servos and limits (default: the paper's kinematic arm, no limits).
+    pub joints: Joints,
 }
 
 impl VisualServo {
@@ -237,15 +306,45 @@ impl VisualServo {
     }
 }
 
+impl VisualServo {
+    /// The joint rates θ̇ asked for at θ under u (J⁻¹u after the speed limit, (19)), with the
+    /// rate toward a limit the joint stands at cut.
+    fn commanded(&self, theta: Vector2<f64>, u: Vector2<f64>) -> (Vector2<f64>, Flags) {
+        let c = self.arm.cartesian_to_joint(theta, u);
+        let mut flags = Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() };
+        let mut v = c.v;
+        if let Some(lim) = &self.joints.limits {
+            for i in 0..2 {
+                if (theta[i] <= lim[i][0] && v[i] < 0.0) || (theta[i] >= lim[i][1] && v[i] > 0.0) {
+                    v[i] = 0.0;
+                    flags.at_limit = true;
+                }
+            }
+        }
+        (v, flags)
+    }
+
+    /// Whether θ stands at a limit.
+    fn at_limit(&self, theta: Vector2<f64>) -> bool {
+        self.joints.limits.is_some_and(|lim| (0..2).any(|i| theta[i] <= lim[i][0] || theta[i] >= lim[i][1]))
+    }
+}
+
 impl Plant for VisualServo {
     fn dim(&self) -> usize {
         2
     }
     fn initial_state(&self) -> DVector<f64> {
-        DVector::from_row_slice(self.theta0.as_slice())
+        match self.joints.servo {
+            Servo::Ideal => DVector::from_row_slice(self.theta0.as_slice()),
+            Servo::FirstOrder { .. } => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0]),
+        }
     }
     #[inline]
     fn derivative(&self, _t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+        if !self.joints.is_ideal() {
+            return self.servo_derivative(x, u, dx);
+        }
         let (x, u, dx) = (x.as_slice(), u.as_slice(), dx.as_mut_slice());
         let ([x0, x1, ..], [u0, u1, ..], [d0, d1, ..]) = (x, u, dx) else { return Flags::default() };
         if *u0 == 0.0 && *u1 == 0.0 {
@@ -255,13 +354,88 @@ impl Plant for VisualServo {
         }
         let c = self.arm.cartesian_to_joint(Vector2::new(*x0, *x1), Vector2::new(*u0, *u1));
         (*d0, *d1) = (c.v[0], c.v[1]);
-        Flags { saturated: c.saturated, damped: c.damped }
+        Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() }
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
         let view = self.view(t, Vector2::new(x[0], x[1]), switch_times);
         // The disc image's centroid: what a perfect moment tracker measures (affine: K_p x + y₀).
         let y = view.projection.disc_centroid(view.disc_world, self.disc_radius);
         Observation { y: DVector::from_row_slice(y.as_slice()), eta_norm: 0.0, camera: Some(view) }
+    }
+    fn constrain(&self, x: &mut DVector<f64>) -> bool {
+        let Some(lim) = &self.joints.limits else { return false };
+        let mut hit = false;
+        for i in 0..2 {
+            let c = x[i].clamp(lim[i][0], lim[i][1]);
+            if c != x[i] {
+                x[i] = c;
+                hit = true;
+                // A hard stop: the joint's rate is zero there.
+                if x.len() == 4 {
+                    x[2 + i] = 0.0;
+                }
+            }
+        }
+        hit
+    }
+    fn joint_rates(&self, x: &DVector<f64>, u: &DVector<f64>) -> Option<JointRates> {
+        if self.joints.is_ideal() || x.len() < 2 || u.len() < 2 {
+            return None;
+        }
+        let theta = Vector2::new(x[0], x[1]);
+        let (cmd, _) = self.commanded(theta, Vector2::new(u[0], u[1]));
+        let actual = match x.len() {
+            4 => [x[2], x[3]],
+            _ => [cmd[0], cmd[1]],
+        };
+        // (+ 0.0: a −0 rate logs as 0.)
+        Some(JointRates {
+            cmd: [cmd[0] + 0.0, cmd[1] + 0.0],
+            actual: [actual[0] + 0.0, actual[1] + 0.0],
+            at_limit: self.at_limit(theta),
+        })
+    }
+}
+
+impl VisualServo {
+    /// ẋ with a servo or joint limits: θ̇ = ω_cmd (ideal) or ω, ω̇ = (ω_cmd − ω)/τ cut to the
+    /// acceleration limit (first order); at a limit the rate toward it is cut (the servo's
+    /// velocity state, when it points outward there, is driven to zero by the same cut command
+    /// and [`Plant::constrain`] zeroes it on contact).
+    fn servo_derivative(&self, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+        if x.len() < 2 || u.len() < 2 || dx.len() != x.len() {
+            return Flags::default();
+        }
+        let theta = Vector2::new(x[0], x[1]);
+        let (cmd, mut flags) = self.commanded(theta, Vector2::new(u[0], u[1]));
+        match self.joints.servo {
+            Servo::Ideal => {
+                dx[0] = cmd[0];
+                dx[1] = cmd[1];
+            }
+            Servo::FirstOrder { tau, accel_limit } => {
+                for i in 0..2 {
+                    let mut w = x[2 + i];
+                    // Against a limit the joint cannot move outward.
+                    if let Some(lim) = &self.joints.limits
+                        && ((theta[i] <= lim[i][0] && w < 0.0) || (theta[i] >= lim[i][1] && w > 0.0))
+                    {
+                        w = 0.0;
+                        flags.at_limit = true;
+                    }
+                    let mut a = (cmd[i] - x[2 + i]) / tau;
+                    if let Some(m) = accel_limit
+                        && a.abs() > m
+                    {
+                        a = a.signum() * m;
+                        flags.accel_limited = true;
+                    }
+                    dx[i] = w;
+                    dx[2 + i] = a;
+                }
+            }
+        }
+        flags
     }
 }
 

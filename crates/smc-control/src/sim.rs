@@ -17,7 +17,7 @@ use nalgebra::DVector;
 use crate::Error;
 use crate::control::{ControlStep, Controller, Switch};
 use crate::integrate::Rk4;
-use crate::plant::{Flags, Observation, Plant};
+use crate::plant::{Flags, JointRates, Observation, Plant};
 use crate::rng::Rng;
 
 /// When samples are taken and commands act.
@@ -275,6 +275,9 @@ pub struct FrameRecord {
     pub control: ControlStep,
     /// What limited the input during the integration that followed this sample.
     pub flags: Flags,
+    /// An arm with a servo or joint limits: the joint rates asked for (under this sample's
+    /// command) and those the joints have (None: the paper's kinematic arm, or no arm).
+    pub joints: Option<JointRates>,
 }
 
 /// Receives every sample as the loop runs (log writer, progress, checks).
@@ -379,6 +382,20 @@ pub struct RunResult {
     /// Tracked samples (not ideal ones) whose measurement is more than [`IDENTITY_PX`] off the
     /// true output: the tracker measured something else (a look-alike, a merge).
     pub identity_errors: u64,
+    /// An arm with a servo or joint limits ([`crate::plant::Joints`]): its counts (None: the
+    /// paper's kinematic arm, or no arm).
+    pub joints: Option<JointCounts>,
+}
+
+/// What an arm's joints did over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct JointCounts {
+    /// Samples at which a joint stood at a limit, or after which one was stopped there.
+    pub at_limit_frames: u64,
+    /// Samples after which the servo's acceleration limit held a joint back.
+    pub accel_limited_frames: u64,
+    /// The time of the last sample at a limit, s (None: never).
+    pub last_at_limit_s: Option<f64>,
 }
 
 /// How far (px) a tracked measurement may be from the true centroid before it counts as an
@@ -406,6 +423,7 @@ impl RunResult {
             estimator_resets: Vec::new(),
             identity_errors: 0,
             probe_frames: 0,
+            joints: None,
         }
     }
 
@@ -589,6 +607,7 @@ fn integrate<P: Plant + ?Sized>(
         let h = (seg_end - t) / steps as f64;
         for i in 0..steps {
             rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
+            flags.at_limit |= plant.constrain(x);
         }
         t = seg_end;
     }
@@ -760,6 +779,15 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
         res.damped_frames += flags.damped as u64;
         res.final_q = control.q;
         res.tail.push(t, control.e_norm);
+        let joints = self.lp.plant.joint_rates(&sample.state, &control.u);
+        if let Some(j) = &joints {
+            let c = res.joints.get_or_insert_with(JointCounts::default);
+            if j.at_limit || flags.at_limit {
+                c.at_limit_frames += 1;
+                c.last_at_limit_s = Some(t);
+            }
+            c.accel_limited_frames += flags.accel_limited as u64;
+        }
         // (16) is the monitor's at the samples it judges: those with a measurement (while the
         // target is lost |e| is the last y's against a moving y_m, and nothing is decided).
         if let Some(phi) = control.phi_m.filter(|p| *p > 0.0 && measurement.y.is_some()) {
@@ -770,7 +798,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
         let true_error = if started { (&sample.truth.y - &control.ym).norm() } else { 0.0 };
         res.true_tail.push(t, true_error);
         res.frames += 1;
-        observer.frame(&FrameRecord { sample, measurement, control, flags })?;
+        observer.frame(&FrameRecord { sample, measurement, control, flags, joints })?;
         advanced.map(|_| ())
     }
 
