@@ -148,6 +148,9 @@ pub struct Summary {
     /// did; absent for the paper's kinematic arm.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub joints: Option<JointsReport>,
+    /// The chattering over the last 10 s: of u and, where the joint rates are known, of the
+    /// joints' acceleration ([`crate::sim::Chatter`]).
+    pub chatter: crate::sim::Chatter,
     /// Every reset of the controller's estimate (non-finite or absurd), in order.
     pub estimator_resets: Vec<EstimatorReset>,
     /// After resets: whether the last one left a whole 10-s residual window (the figures are
@@ -289,6 +292,7 @@ impl Summary {
             coast_frames: res.coast_frames,
             resumes: res.resumes.clone(),
             identity_errors: res.identity_errors,
+            chatter: res.chatter(),
             joints: res.joints.map(|j| JointsReport::new(&j, res.frames.saturating_sub(1) as f64 * period)),
             estimator_resets: res.estimator_resets.iter().map(|&(t, reason)| EstimatorReset { t, reason }).collect(),
             estimator_recovered: res.recovered(res.frames.saturating_sub(1) as f64 * period),

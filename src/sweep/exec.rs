@@ -36,6 +36,8 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
         identity_errors: res.identity_errors,
         estimator_resets: res.estimator_resets.len() as u64,
         resumes: res.resumes.len() as u64,
+        chatter_u_rms: Some(res.chatter().u_rms),
+        chatter_accel_rms: res.chatter().joint_accel_rms,
     }
 }
 

@@ -53,6 +53,11 @@ pub struct Outcome {
     pub estimator_resets: u64,
     /// Re-arms of the monitor after a loss.
     pub resumes: u64,
+    /// The chattering over the last 10 s ([`crate::sim::Chatter`]): of u, mm/s, and of the
+    /// joints' acceleration, rad/s² (None: the joint rates are not known, the paper's arm).
+    pub chatter_u_rms: Option<f64>,
+    /// See `chatter_u_rms`.
+    pub chatter_accel_rms: Option<f64>,
 }
 
 impl RunRow {
@@ -103,13 +108,15 @@ pub(super) enum Column {
     IdentityErrors,
     EstimatorResets,
     Resumes,
+    ChatterU,
+    ChatterAccel,
     Success,
     WallS,
     Error,
 }
 
 /// [`Column`]s in file order.
-pub(super) const COLUMNS: [Column; 18] = [
+pub(super) const COLUMNS: [Column; 20] = [
     Column::Seed,
     Column::Switches,
     Column::FinalQ,
@@ -125,6 +132,8 @@ pub(super) const COLUMNS: [Column; 18] = [
     Column::IdentityErrors,
     Column::EstimatorResets,
     Column::Resumes,
+    Column::ChatterU,
+    Column::ChatterAccel,
     Column::Success,
     Column::WallS,
     Column::Error,
@@ -149,6 +158,8 @@ impl Column {
             Column::IdentityErrors => "identity_errors",
             Column::EstimatorResets => "estimator_resets",
             Column::Resumes => "resumes",
+            Column::ChatterU => "chatter_u_rms",
+            Column::ChatterAccel => "chatter_accel_rms",
             Column::Success => "success",
             Column::WallS => "wall_s",
             Column::Error => "error",
@@ -173,6 +184,8 @@ impl Column {
             Column::IdentityErrors => o.identity_errors.to_string(),
             Column::EstimatorResets => o.estimator_resets.to_string(),
             Column::Resumes => o.resumes.to_string(),
+            Column::ChatterU => opt(o.chatter_u_rms, 6),
+            Column::ChatterAccel => opt(o.chatter_accel_rms, 6),
             Column::Seed | Column::Success | Column::WallS | Column::Error => String::new(),
         }
     }
@@ -221,8 +234,14 @@ impl ResultsHeader {
             .collect::<Result<Vec<_>, _>>()?;
         let mut at = BTreeMap::new();
         for c in COLUMNS {
-            let k = find(c.name()).ok_or_else(|| Error::input(format!("results.csv: no column `{}`", c.name())))?;
-            at.insert(c.name(), k);
+            match find(c.name()) {
+                Some(k) => {
+                    at.insert(c.name(), k);
+                }
+                // (A results.csv from before the chattering columns reads without them.)
+                None if matches!(c, Column::ChatterU | Column::ChatterAccel) => {}
+                None => return Err(Error::input(format!("results.csv: no column `{}`", c.name()))),
+            }
         }
         Ok(ResultsHeader { axes, at })
     }
@@ -245,6 +264,8 @@ impl ResultsHeader {
             identity_errors: get(Column::IdentityErrors).parse().unwrap_or(0),
             estimator_resets: get(Column::EstimatorResets).parse().unwrap_or(0),
             resumes: get(Column::Resumes).parse().unwrap_or(0),
+            chatter_u_rms: f(Column::ChatterU),
+            chatter_accel_rms: f(Column::ChatterAccel),
         });
         Ok(RunRow {
             index,

@@ -385,6 +385,31 @@ pub struct RunResult {
     /// An arm with a servo or joint limits ([`crate::plant::Joints`]): its counts (None: the
     /// paper's kinematic arm, or no arm).
     pub joints: Option<JointCounts>,
+    /// What [`RunResult::chatter`] is computed from.
+    pub chatter_track: ChatterTrack,
+}
+
+/// The chattering's windows: of u, per sample `|u[k] − 2u[k−1] + u[k−2]| / √6` (the second
+/// difference, blind to a smooth u, σ for white noise of σ), and of the joints' acceleration,
+/// `|ω[k] − ω[k−1]| / T` rad/s² (only where the joint rates are known: an arm with a servo or
+/// limits), over the last 10 s.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChatterTrack {
+    u: TailWindow,
+    accel: TailWindow,
+    /// The last two commands, and the last joint rates and their time.
+    last_u: [Option<DVector<f64>>; 2],
+    last_qdot: Option<(f64, [f64; 2])>,
+}
+
+/// How much a run chattered over its last 10 s ([`RunResult::chatter`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Chatter {
+    /// RMS of u's high-frequency part (its second difference / √6), u's units (mm/s).
+    pub u_rms: f64,
+    /// RMS of the joints' acceleration, rad/s² (None: the joint rates are not known).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub joint_accel_rms: Option<f64>,
 }
 
 /// What an arm's joints did over a run.
@@ -424,6 +449,12 @@ impl RunResult {
             identity_errors: 0,
             probe_frames: 0,
             joints: None,
+            chatter_track: ChatterTrack {
+                u: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+                accel: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
+                last_u: [None, None],
+                last_qdot: None,
+            },
         }
     }
 
@@ -446,6 +477,35 @@ impl RunResult {
     /// analytic centroid K_p x + y₀ against the reference, what a run is judged by.
     pub fn true_residual(&self) -> Residual {
         self.true_tail.residual()
+    }
+
+    /// The chattering over the last 10 s: of u, and of the joints where their rates are known.
+    pub fn chatter(&self) -> Chatter {
+        let c = &self.chatter_track;
+        Chatter { u_rms: c.u.residual().rms, joint_accel_rms: c.last_qdot.map(|_| c.accel.residual().rms) }
+    }
+}
+
+impl ChatterTrack {
+    /// Take in a sample's command and joint rates (for [`RunResult::chatter`]).
+    fn sample(&mut self, t: f64, u: &DVector<f64>, joints: Option<&JointRates>) {
+        if let [Some(u1), Some(u2)] = &self.last_u
+            && u1.len() == u.len()
+            && u2.len() == u.len()
+        {
+            let d2 = u - u1 * 2.0 + u2;
+            self.u.push(t, d2.norm() / 6f64.sqrt());
+        }
+        self.last_u = [Some(u.clone()), self.last_u[0].take()];
+        if let Some(j) = joints {
+            if let Some((t0, w0)) = self.last_qdot
+                && t > t0
+            {
+                let a = (j.actual[0] - w0[0]).hypot(j.actual[1] - w0[1]) / (t - t0);
+                self.accel.push(t, a);
+            }
+            self.last_qdot = Some((t, j.actual));
+        }
     }
 }
 
@@ -788,6 +848,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
             }
             c.accel_limited_frames += flags.accel_limited as u64;
         }
+        res.chatter_track.sample(t, &control.u, joints.as_ref());
         // (16) is the monitor's at the samples it judges: those with a measurement (while the
         // target is lost |e| is the last y's against a moving y_m, and nothing is decided).
         if let Some(phi) = control.phi_m.filter(|p| *p > 0.0 && measurement.y.is_some()) {
@@ -888,6 +949,40 @@ fn blind_step(l: usize) -> ControlStep {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The chattering figure is blind to a command that changes smoothly (a ramp: 0, a slow
+    /// sine: ≈ 0), reads σ for white noise of σ per axis (√2 σ for the 2-vector's norm), and the
+    /// joints' figure is |Δω| / T.
+    #[test]
+    fn chatter_sees_switching_not_smooth_motion() {
+        let timing = Timing {
+            fps: 100.0,
+            latency: 0.0,
+            inner_step: 0.01,
+            duration: 20.0,
+            jitter: None,
+            frame_jitter: None,
+            loss: LossPolicy::default(),
+        };
+        let track = |u: &dyn Fn(usize) -> [f64; 2]| {
+            let mut r = RunResult::empty(&timing);
+            for k in 0..2000 {
+                let t = k as f64 / 100.0;
+                let rates = JointRates { cmd: [0.0; 2], actual: [0.5 * t, 0.0], at_limit: false };
+                r.chatter_track.sample(t, &DVector::from_row_slice(&u(k)), Some(&rates));
+            }
+            r.chatter()
+        };
+        let ramp = track(&|k| [3.0 * k as f64, -1.0 * k as f64]);
+        assert!(ramp.u_rms < 1e-9, "{ramp:?}");
+        assert!((ramp.joint_accel_rms.unwrap() - 0.5).abs() < 1e-9, "{ramp:?}");
+        let slow = track(&|k| [10.0 * (k as f64 / 100.0).sin(), 0.0]);
+        assert!(slow.u_rms < 1e-3, "{slow:?}");
+        let mut rng = crate::rng::Rng::new(3, 0);
+        let noise: Vec<[f64; 2]> = (0..2000).map(|_| [2.0 * rng.gaussian(), 2.0 * rng.gaussian()]).collect();
+        let white = track(&|k| noise[k]);
+        assert!((white.u_rms - 2.0 * 2f64.sqrt()).abs() < 0.15, "{white:?}");
+    }
     use crate::plant::NormalForm;
     use std::sync::Arc;
 
