@@ -352,7 +352,7 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
     if let Some(j) = &s.joints {
         let _ = writeln!(
             out,
-            "joints: {} frames at a joint limit, {} acceleration-limited, {} saturated",
+            "joints: {} frames at a joint limit, {} held back by the servo's acceleration or torque limit, {} saturated",
             j.at_limit_frames, j.accel_limited_frames, s.saturated_frames
         );
         if j.blocked {

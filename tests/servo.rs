@@ -134,6 +134,31 @@ fn joints_stop_at_their_limits_and_a_blocked_run_says_so() {
 }
 
 #[test]
+fn the_dynamic_servo_runs_the_loop_and_its_torque_limit_holds_it_back() {
+    for (limit, held) in [("[10.0, 4.0]", false), ("[0.05, 0.02]", true)] {
+        let (rows, summary) = run(
+            &format!("dynamic-{held}"),
+            &[
+                "arm.servo.kind=\"dynamic\"",
+                &format!("arm.servo.torque_limit={limit}"),
+                "controller.kind=\"smc-refined\"",
+            ],
+        );
+        for r in &rows {
+            for k in ["theta1", "theta2", "qdot1", "qdot2", "qdot_cmd1", "qdot_cmd2"] {
+                num(r, k);
+            }
+        }
+        let n = summary["joints"]["accel_limited_frames"].as_u64().unwrap();
+        assert_eq!(n > 0, held, "torque limit {limit}: {n} frames held back");
+        let rms = summary["true_error"]["rms_last_10s"].as_f64().unwrap();
+        if !held {
+            assert!(rms < 1.0, "a strong arm: true-error RMS {rms} px");
+        }
+    }
+}
+
+#[test]
 fn the_paper_arm_logs_as_before() {
     let (rows, summary) = run("ideal", &[]);
     assert!(!rows[0].contains_key("qdot1"), "the kinematic arm's log has no joint columns");
@@ -154,6 +179,15 @@ fn bad_servo_settings_are_refused_at_their_key() {
             .contains("accel_limit")
     );
     assert!(err(&["arm.servo.kind=\"second-order\""]).contains("arm.servo.kind"));
+    assert!(
+        err(&["arm.servo.kind=\"first-order\"", "arm.servo.tau=0.1", "arm.servo.kp=[1.0, 1.0]"]).contains("dynamic")
+    );
+    assert!(err(&["arm.servo.kind=\"dynamic\"", "arm.servo.tau=0.1"]).contains("first-order"));
+    assert!(
+        err(&["arm.servo.kind=\"dynamic\"", "arm.servo.torque_limit=[1.0, 0.0]"]).contains("arm.servo.torque_limit[1]")
+    );
+    assert!(err(&["arm.servo.kind=\"dynamic\"", "arm.servo.masses=[1.0, -2.0]"]).contains("arm.servo.masses[1]"));
+    assert!(err(&["arm.servo.kind=\"dynamic\"", "arm.servo.friction=[inf, 0.0]"]).contains("arm.servo.friction[0]"));
     assert!(err(&["arm.joint_limits=[[1.0, 0.5], [0.0, 3.0]]"]).contains("arm.joint_limits[0]"));
     assert!(err(&["arm.joint_limits=[[0.0, 1.0], [0.0, 2.0]]"]).contains("arm.theta0[1]"));
     assert!(err(&["arm.joint_limits=[[0.0, nan], [0.0, 3.0]]"]).contains("arm.joint_limits[0]"));

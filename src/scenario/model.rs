@@ -145,6 +145,20 @@ impl Scenario {
         let servo = match s.kind {
             ServoKind::Ideal => Servo::Ideal,
             ServoKind::FirstOrder => Servo::FirstOrder { tau: s.tau.unwrap_or(0.05), accel_limit: s.accel_limit },
+            ServoKind::Dynamic => {
+                let d = smc_control::plant::RigidArm::small(self.arm.l1, self.arm.l2);
+                let masses = s.masses.unwrap_or(d.masses);
+                let (l1, l2) = (self.arm.l1 / 1000.0, self.arm.l2 / 1000.0);
+                Servo::Dynamic(smc_control::plant::RigidArm {
+                    masses,
+                    inertias: s.inertias.unwrap_or([masses[0] * l1 * l1 / 12.0, masses[1] * l2 * l2 / 12.0]),
+                    friction: s.friction.unwrap_or(d.friction),
+                    kp: s.kp.unwrap_or(d.kp),
+                    ki: s.ki.unwrap_or(d.ki),
+                    torque_limit: s.torque_limit.unwrap_or(d.torque_limit),
+                    gravity: s.gravity.unwrap_or(d.gravity),
+                })
+            }
         };
         Joints { servo, limits: self.arm.joint_limits }
     }
@@ -363,6 +377,8 @@ pub struct RunSettings {
 }
 
 /// The plant of a run.
+// (One per run, matched on every derivative call: the arm stays inline rather than boxed.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
 pub enum PlantModel {
     /// The arm seen by the camera.

@@ -111,6 +111,41 @@ pub struct ServoSpec {
     /// First order: the largest joint acceleration, rad/s² (default: none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub accel_limit: Option<f64>,
+    /// Dynamic: link masses, kg (default [1.5, 1.0]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub masses: Option<[f64; 2]>,
+    /// Dynamic: link inertias about their centres, kg·m² (default: uniform rods, m l²/12).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertias: Option<[f64; 2]>,
+    /// Dynamic: viscous joint friction, N·m·s/rad (default [0.1, 0.05]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction: Option<[f64; 2]>,
+    /// Dynamic: the velocity loops' proportional gains, N·m·s/rad (default [3.0, 0.6]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kp: Option<[f64; 2]>,
+    /// Dynamic: the velocity loops' integral gains, N·m/rad (default [30.0, 6.0]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ki: Option<[f64; 2]>,
+    /// Dynamic: torque limits, N·m (default [10.0, 4.0]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<[f64; 2]>,
+    /// Dynamic: gravity along the plane's −y, m/s² (default 0: the paper's horizontal arm;
+    /// 9.81 for a vertical one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<f64>,
+}
+
+impl ServoSpec {
+    /// The dynamic servo's keys that are set.
+    pub(crate) fn dynamic_keys_set(&self) -> bool {
+        self.masses.is_some()
+            || self.inertias.is_some()
+            || self.friction.is_some()
+            || self.kp.is_some()
+            || self.ki.is_some()
+            || self.torque_limit.is_some()
+            || self.gravity.is_some()
+    }
 }
 
 impl ServoSpec {
@@ -128,6 +163,9 @@ pub enum ServoKind {
     Ideal,
     /// ω̇ = (ω_cmd − ω)/τ, cut to the acceleration limit ([`smc_control::plant::Servo`]).
     FirstOrder,
+    /// Rigid links driven by velocity PI loops with torque limits
+    /// ([`smc_control::plant::RigidArm`]).
+    Dynamic,
 }
 
 /// `camera.model`: the paper's affine camera (21) or a perspective one.

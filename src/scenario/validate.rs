@@ -165,10 +165,33 @@ impl Scenario {
         if a.singular_threshold >= 1.0 {
             return Err("key `arm.singular_threshold`: must be < 1 (it is a bound on |sin θ₂|)".into());
         }
+        if a.servo.kind != ServoKind::Dynamic && a.servo.dynamic_keys_set() {
+            return Err("key `arm.servo.kind`: masses, inertias, friction, kp, ki, torque_limit and gravity need kind = \"dynamic\"".into());
+        }
         match a.servo.kind {
-            ServoKind::Ideal => {
+            ServoKind::Ideal | ServoKind::Dynamic => {
                 if a.servo.tau.is_some() || a.servo.accel_limit.is_some() {
                     return Err("key `arm.servo.kind`: `tau` and `accel_limit` need kind = \"first-order\"".into());
+                }
+                let sv = &a.servo;
+                for (key, v) in [
+                    ("masses", sv.masses),
+                    ("inertias", sv.inertias),
+                    ("kp", sv.kp),
+                    ("ki", sv.ki),
+                    ("torque_limit", sv.torque_limit),
+                ] {
+                    if let Some(v) = v {
+                        positive(&format!("arm.servo.{key}[0]"), v[0])?;
+                        positive(&format!("arm.servo.{key}[1]"), v[1])?;
+                    }
+                }
+                if let Some(f) = sv.friction {
+                    non_negative("arm.servo.friction[0]", f[0])?;
+                    non_negative("arm.servo.friction[1]", f[1])?;
+                }
+                if let Some(g) = sv.gravity {
+                    non_negative("arm.servo.gravity", g)?;
                 }
             }
             ServoKind::FirstOrder => {

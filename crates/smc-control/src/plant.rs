@@ -30,7 +30,8 @@ pub struct Flags {
     pub damped: bool,
     /// A joint stood at one of its limits with its rate toward it cut ([`Joints::limits`]).
     pub at_limit: bool,
-    /// The servo's acceleration limit held a joint back ([`Servo::FirstOrder`]).
+    /// The servo's limit held a joint back: its acceleration limit ([`Servo::FirstOrder`]) or
+    /// torque limit ([`Servo::Dynamic`]).
     pub accel_limited: bool,
 }
 
@@ -58,6 +59,104 @@ pub enum Servo {
         /// Largest |ω̇|, rad/s² (None: no limit).
         accel_limit: Option<f64>,
     },
+    /// The two links as rigid bodies driven by per-joint velocity PI loops with torque limits
+    /// ([`RigidArm`]; state θ, ω and the loops' integrals ξ, all 0 at t = 0 but θ).
+    Dynamic(RigidArm),
+}
+
+/// A two-link arm in its plane as rigid bodies, each joint driven by a velocity PI loop:
+/// τ_i = k_p,i (ω_cmd,i − ω_i) + k_i,i ξ_i cut to ±τ_max,i, ξ̇_i = ω_cmd,i − ω_i (held while the
+/// torque is cut in its direction: no wind-up), and M(θ) ω̇ + C(θ, ω) ω + B ω + G(θ) = τ with
+/// the links' masses at their middles (link lengths from [`Arm`], mm → m):
+/// M₁₁ = a₁ + 2a₂ cos θ₂, M₁₂ = a₃ + a₂ cos θ₂, M₂₂ = a₃, a₁ = I₁ + m₁c₁² + I₂ + m₂(l₁² + c₂²),
+/// a₂ = m₂l₁c₂, a₃ = I₂ + m₂c₂² (c_i = l_i/2); C ω = a₂ sin θ₂ (−2ω₁ω₂ − ω₂², ω₁²); gravity g
+/// along the plane's −y (0 for the paper's horizontal arm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidArm {
+    /// Link masses, kg.
+    pub masses: [f64; 2],
+    /// Link inertias about their centres, kg·m².
+    pub inertias: [f64; 2],
+    /// Viscous friction at the joints, N·m·s/rad.
+    pub friction: [f64; 2],
+    /// The velocity loops' proportional gains, N·m·s/rad.
+    pub kp: [f64; 2],
+    /// The velocity loops' integral gains, N·m/rad.
+    pub ki: [f64; 2],
+    /// Torque limits, N·m.
+    pub torque_limit: [f64; 2],
+    /// Gravity along the plane's −y, m/s² (0: a horizontal arm).
+    pub gravity: f64,
+}
+
+impl RigidArm {
+    /// A small arm's plausible parameters for links of `l1`, `l2` mm: uniform rods of 1.5 and
+    /// 1.0 kg, friction 0.1 and 0.05 N·m·s/rad, loops of about 25 rad/s bandwidth at the
+    /// paper's pose (k_p 3 and 0.6 N·m·s/rad, k_i 30 and 6 N·m/rad), torque limits 10 and 4 N·m,
+    /// horizontal.
+    pub fn small(l1: f64, l2: f64) -> Self {
+        let (l1, l2) = (l1 / 1000.0, l2 / 1000.0);
+        let masses = [1.5, 1.0];
+        RigidArm {
+            masses,
+            inertias: [masses[0] * l1 * l1 / 12.0, masses[1] * l2 * l2 / 12.0],
+            friction: [0.1, 0.05],
+            kp: [3.0, 0.6],
+            ki: [30.0, 6.0],
+            torque_limit: [10.0, 4.0],
+            gravity: 0.0,
+        }
+    }
+
+    /// M(θ), kg·m², for links of `l` mm.
+    pub fn mass_matrix(&self, l: [f64; 2], theta2: f64) -> nalgebra::Matrix2<f64> {
+        let (a1, a2, a3) = self.constants(l);
+        let c = theta2.cos();
+        nalgebra::Matrix2::new(a1 + 2.0 * a2 * c, a3 + a2 * c, a3 + a2 * c, a3)
+    }
+
+    fn constants(&self, l: [f64; 2]) -> (f64, f64, f64) {
+        let (l1, l2) = (l[0] / 1000.0, l[1] / 1000.0);
+        let ([m1, m2], [i1, i2]) = (self.masses, self.inertias);
+        let (c1, c2) = (l1 / 2.0, l2 / 2.0);
+        (i1 + m1 * c1 * c1 + i2 + m2 * (l1 * l1 + c2 * c2), m2 * l1 * c2, i2 + m2 * c2 * c2)
+    }
+
+    /// (ω̇, ξ̇) at θ, ω, ξ under the commanded rates `cmd`, and whether a torque was cut.
+    pub fn derivative(
+        &self,
+        l: [f64; 2],
+        theta: Vector2<f64>,
+        omega: Vector2<f64>,
+        xi: Vector2<f64>,
+        cmd: Vector2<f64>,
+    ) -> (Vector2<f64>, Vector2<f64>, bool) {
+        let (mut torque, mut xi_dot, mut cut) = (Vector2::zeros(), cmd - omega, false);
+        for i in 0..2 {
+            let want = self.kp[i] * (cmd[i] - omega[i]) + self.ki[i] * xi[i];
+            let lim = self.torque_limit[i];
+            torque[i] = want.clamp(-lim, lim);
+            if torque[i] != want {
+                cut = true;
+                // Conditional integration: no wind-up while the torque is cut that way.
+                if xi_dot[i] * want > 0.0 {
+                    xi_dot[i] = 0.0;
+                }
+            }
+        }
+        let (_, a2, _) = self.constants(l);
+        let h = a2 * theta[1].sin();
+        let coriolis = Vector2::new(-h * (2.0 * omega[0] * omega[1] + omega[1] * omega[1]), h * omega[0] * omega[0]);
+        let friction = Vector2::new(self.friction[0] * omega[0], self.friction[1] * omega[1]);
+        let (l1, l2) = (l[0] / 1000.0, l[1] / 1000.0);
+        let ([m1, m2], g) = (self.masses, self.gravity);
+        let g12 = m2 * l2 / 2.0 * g * (theta[0] + theta[1]).cos();
+        let gravity = Vector2::new((m1 * l1 / 2.0 + m2 * l1) * g * theta[0].cos() + g12, g12);
+        let m = self.mass_matrix(l, theta[1]);
+        // M is symmetric positive definite for positive masses and inertias.
+        let acc = m.try_inverse().map_or(Vector2::zeros(), |inv| inv * (torque - coriolis - friction - gravity));
+        (acc, xi_dot, cut)
+    }
 }
 
 /// The arm's joints: their servos and their limits.
@@ -338,6 +437,7 @@ impl Plant for VisualServo {
         match self.joints.servo {
             Servo::Ideal => DVector::from_row_slice(self.theta0.as_slice()),
             Servo::FirstOrder { .. } => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0]),
+            Servo::Dynamic(_) => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0, 0.0, 0.0]),
         }
     }
     #[inline]
@@ -370,9 +470,13 @@ impl Plant for VisualServo {
             if c != x[i] {
                 x[i] = c;
                 hit = true;
-                // A hard stop: the joint's rate is zero there.
-                if x.len() == 4 {
+                // A hard stop: the joint's rate is zero there (and its loop's integral, that
+                // would wind up against the stop).
+                if x.len() >= 4 {
                     x[2 + i] = 0.0;
+                }
+                if x.len() == 6 {
+                    x[4 + i] = 0.0;
                 }
             }
         }
@@ -385,7 +489,7 @@ impl Plant for VisualServo {
         let theta = Vector2::new(x[0], x[1]);
         let (cmd, _) = self.commanded(theta, Vector2::new(u[0], u[1]));
         let actual = match x.len() {
-            4 => [x[2], x[3]],
+            4 | 6 => [x[2], x[3]],
             _ => [cmd[0], cmd[1]],
         };
         // (+ 0.0: a −0 rate logs as 0.)
@@ -434,6 +538,24 @@ impl VisualServo {
                     dx[2 + i] = a;
                 }
             }
+            Servo::Dynamic(rigid) => {
+                let (omega, xi) = (Vector2::new(x[2], x[3]), Vector2::new(x[4], x[5]));
+                let l = [self.arm.l1, self.arm.l2];
+                let (acc, xi_dot, cut) = rigid.derivative(l, theta, omega, xi, cmd);
+                flags.accel_limited = cut;
+                for i in 0..2 {
+                    let mut w = omega[i];
+                    if let Some(lim) = &self.joints.limits
+                        && ((theta[i] <= lim[i][0] && w < 0.0) || (theta[i] >= lim[i][1] && w > 0.0))
+                    {
+                        w = 0.0;
+                        flags.at_limit = true;
+                    }
+                    dx[i] = w;
+                    dx[2 + i] = acc[i];
+                    dx[4 + i] = xi_dot[i];
+                }
+            }
         }
         flags
     }
@@ -446,6 +568,102 @@ pub const IMAGE_PLANE_ANGLES: [f64; 4] = [-PI / 2.0, 0.0, PI / 2.0, PI];
 mod tests {
     use super::*;
     use crate::control::{NormObserver, PlantBounds};
+    use crate::integrate::Rk4;
+
+    /// Rise time (10 → 90 % of the final value) and overshoot (fraction of it) of a sampled
+    /// step response.
+    fn rise_and_overshoot(t: &[f64], y: &[f64], fin: f64) -> (f64, f64) {
+        let at = |f: f64| t[y.iter().position(|v| v / fin >= f).unwrap_or(y.len() - 1)];
+        let peak = y.iter().map(|v| v / fin).fold(f64::MIN, f64::max);
+        (at(0.9) - at(0.1), (peak - 1.0).max(0.0))
+    }
+
+    /// The dynamic servo tracks a step of commanded rate as its linearised loop predicts: at a
+    /// fixed pose, for small rates (C(θ, ω) ∝ ω² negligible), ż = A z + b with z = (ω, ξ),
+    /// A = [[−M⁻¹(B + K_p), M⁻¹K_i], [−I, 0]], b = (M⁻¹K_p c, c): z(t) = (e^{At} − I) A⁻¹ b in
+    /// closed form. Each joint's step, and a larger one whose torque is cut (slower, no
+    /// overshoot from wind-up beyond the unsaturated one's).
+    #[test]
+    fn the_dynamic_servo_follows_its_linearised_loop() {
+        use nalgebra::{Matrix2, Matrix4, Vector4};
+        let l = [300.0, 250.0];
+        for (rigid, theta) in [
+            (RigidArm::small(l[0], l[1]), Vector2::new(0.6, 2.2)),
+            (RigidArm { kp: [1.5, 0.3], ki: [40.0, 8.0], ..RigidArm::small(l[0], l[1]) }, Vector2::new(0.2, 1.2)),
+        ] {
+            let m_inv = rigid.mass_matrix(l, theta[1]).try_inverse().unwrap();
+            let kp = Matrix2::from_diagonal(&Vector2::from(rigid.kp));
+            let ki = Matrix2::from_diagonal(&Vector2::from(rigid.ki));
+            let b = Matrix2::from_diagonal(&Vector2::from(rigid.friction));
+            let mut a = Matrix4::zeros();
+            a.fixed_view_mut::<2, 2>(0, 0).copy_from(&(-m_inv * (b + kp)));
+            a.fixed_view_mut::<2, 2>(0, 2).copy_from(&(m_inv * ki));
+            a.fixed_view_mut::<2, 2>(2, 0).copy_from(&(-Matrix2::identity()));
+            for joint in 0..2 {
+                let mut c = Vector2::zeros();
+                c[joint] = 0.02; // rad/s: small, so the loop stays linear
+                let mk = m_inv * kp * c;
+                let bv = Vector4::new(mk[0], mk[1], c[0], c[1]);
+                let a_inv_b = a.try_inverse().unwrap() * bv;
+                let (h, n) = (1e-4, 6000);
+                let mut x = DVector::from_row_slice(&[theta[0], theta[1], 0.0, 0.0, 0.0, 0.0]);
+                let mut rk4 = Rk4::new(6);
+                let (mut ts, mut sim, mut lin, mut worst) = (vec![], vec![], vec![], 0.0f64);
+                for k in 0..=n {
+                    let t = k as f64 * h;
+                    let z = ((a * t).exp() - Matrix4::identity()) * a_inv_b;
+                    ts.push(t);
+                    sim.push(x[2 + joint]);
+                    lin.push(z[joint]);
+                    worst = worst.max((x[2 + joint] - z[joint]).abs());
+                    rk4.step(t, h, &mut x, |_, xs, d| {
+                        let th = Vector2::new(xs[0], xs[1]);
+                        let (acc, xid, _) =
+                            rigid.derivative(l, th, Vector2::new(xs[2], xs[3]), Vector2::new(xs[4], xs[5]), c);
+                        (d[0], d[1], d[2], d[3], d[4], d[5]) = (xs[2], xs[3], acc[0], acc[1], xid[0], xid[1]);
+                    });
+                }
+                let (rs, os) = rise_and_overshoot(&ts, &sim, c[joint]);
+                let (rl, ol) = rise_and_overshoot(&ts, &lin, c[joint]);
+                eprintln!(
+                    "joint {joint}: rise {rs:.4} s (linear {rl:.4}), overshoot {os:.4} ({ol:.4}), worst {worst:.2e}"
+                );
+                assert!((rs - rl).abs() < 0.03 * rl, "joint {joint}: rise {rs} s, linear loop {rl} s");
+                assert!((os - ol).abs() < 0.01, "joint {joint}: overshoot {os}, linear loop {ol}");
+                assert!(worst < 0.01 * c[joint], "joint {joint}: {worst} rad/s off the closed form");
+                // It settles on the command (the integral removes the friction's offset).
+                assert!((sim[n] - c[joint]).abs() < 0.01 * c[joint], "joint {joint}: ends at {}", sim[n]);
+            }
+        }
+        // A step the torque limit cuts: it rises more slowly than the unsaturated loop, and
+        // the integrator does not wind up (the overshoot stays below 20 %).
+        let rigid = RigidArm { torque_limit: [0.5, 0.2], ..RigidArm::small(l[0], l[1]) };
+        let c = Vector2::new(2.0, 0.0);
+        let mut x = DVector::from_row_slice(&[0.6, 2.2, 0.0, 0.0, 0.0, 0.0]);
+        let mut rk4 = Rk4::new(6);
+        let (mut ts, mut w, mut cut_seen) = (vec![], vec![], false);
+        for k in 0..=20_000 {
+            let t = k as f64 * 1e-4;
+            ts.push(t);
+            w.push(x[2]);
+            rk4.step(t, 1e-4, &mut x, |_, xs, d| {
+                let (acc, xid, cut) = rigid.derivative(
+                    l,
+                    Vector2::new(xs[0], xs[1]),
+                    Vector2::new(xs[2], xs[3]),
+                    Vector2::new(xs[4], xs[5]),
+                    c,
+                );
+                cut_seen |= cut;
+                (d[0], d[1], d[2], d[3], d[4], d[5]) = (xs[2], xs[3], acc[0], acc[1], xid[0], xid[1]);
+            });
+        }
+        let (rise, over) = rise_and_overshoot(&ts, &w, c[0]);
+        eprintln!("torque-limited: rise {rise:.4} s, overshoot {over:.4}");
+        assert!(cut_seen && rise > 0.1, "cut {cut_seen}, rise {rise} s");
+        assert!(over < 0.2, "overshoot {over} after the torque limit");
+        assert!(w.iter().all(|v| v.is_finite()));
+    }
 
     #[test]
     fn norm_observer_bounds_eta_for_the_nonlinear_plant() {
