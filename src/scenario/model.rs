@@ -144,7 +144,9 @@ impl Scenario {
         let s = &self.arm.servo;
         let servo = match s.kind {
             ServoKind::Ideal => Servo::Ideal,
-            ServoKind::FirstOrder => Servo::FirstOrder { tau: s.tau.unwrap_or(0.05), accel_limit: s.accel_limit },
+            ServoKind::FirstOrder => {
+                Servo::FirstOrder { tau: s.tau.unwrap_or(DEFAULT_SERVO_TAU), accel_limit: s.accel_limit }
+            }
             ServoKind::Dynamic => {
                 let d = smc_control::plant::RigidArm::small(self.arm.l1, self.arm.l2);
                 let masses = s.masses.unwrap_or(d.masses);

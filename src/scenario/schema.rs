@@ -99,13 +99,16 @@ pub struct ArmSpec {
     pub joint_limits: Option<[[f64; 2]; 2]>,
 }
 
+/// A first-order servo's time constant when `arm.servo.tau` is not given, s.
+pub const DEFAULT_SERVO_TAU: f64 = 0.05;
+
 /// `[arm.servo]`: how each joint's rate follows the rate it is asked for.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoSpec {
     /// `"ideal"` (θ̇ is the command, at once) or `"first-order"`.
     pub kind: ServoKind,
-    /// First order: the time constant, s.
+    /// First order: the time constant, s (default [`DEFAULT_SERVO_TAU`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tau: Option<f64>,
     /// First order: the largest joint acceleration, rad/s² (default: none).

@@ -195,7 +195,9 @@ impl Scenario {
                 }
             }
             ServoKind::FirstOrder => {
-                let tau = a.servo.tau.ok_or("key `arm.servo.tau`: a first-order servo needs its time constant, s")?;
+                // (Optional, default 0.05 s: so that `kind` can be set before `tau`, one key at a
+                // time, as the Python API does.)
+                let tau = a.servo.tau.unwrap_or(DEFAULT_SERVO_TAU);
                 positive("arm.servo.tau", tau)?;
                 if tau > 10.0 {
                     return Err(format!("key `arm.servo.tau`: at most 10 s (got {tau})"));
