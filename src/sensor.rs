@@ -107,12 +107,12 @@ impl RenderedConfig {
             tracker: sc.tracker_config(),
             // Faults are painted on the CPU, so their frames are tracked there; so is a
             // Poisson–Gaussian sensor's noise (the GPU noise pass is Gaussian only).
-            path: match sc.faults.iter().any(Fault::paints) || sc.photon().is_some() {
+            path: match sc.sensor_faults().iter().any(Fault::paints) || sc.photon().is_some() {
                 true => TrackerPath::Cpu,
                 false => TrackerPath::choose(sc.tracker.path, gpu),
             },
             full,
-            faults: sc.faults.clone().into(),
+            faults: sc.sensor_faults().into(),
             photon: sc.photon(),
         }
     }

@@ -97,7 +97,21 @@ impl Scenario {
         (n.model == NoiseModel::PoissonGaussian).then(|| crate::scene::Photon {
             full_well: n.full_well.unwrap_or(10_000.0),
             read_noise: n.read_noise.unwrap_or(10.0),
+            scale: match (n.exposure, n.exposure_ref) {
+                (Some(e), Some(r)) => e / r,
+                _ => 1.0,
+            },
         })
+    }
+
+    /// The faults the rendered sensor paints: the scenario's, and a `blur` over the whole run
+    /// when `noise.exposure` is set (the shutter's own motion blur).
+    pub fn sensor_faults(&self) -> Vec<Fault> {
+        let mut f = self.faults.clone();
+        if let Some(exposure) = self.noise.exposure {
+            f.push(Fault::Blur { t0: 0.0, t1: None, exposure });
+        }
+        f
     }
 
     /// The camera, with x_c derived from `initial_image` when that is given.

@@ -549,6 +549,15 @@ pub struct NoiseSpec {
     /// Poisson–Gaussian: read noise, e⁻ rms (default 10).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub read_noise: Option<f64>,
+    /// The shutter time, s (default: none, an instantaneous image): each rendered frame is the
+    /// mean over the exposure before its time, the disc moving at its image velocity (the
+    /// `blur` fault's model, over the whole run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure: Option<f64>,
+    /// Poisson–Gaussian: the exposure at which the sensor collects the scene's grey levels as
+    /// rendered, s (default: `exposure`); the light collected scales by exposure / exposure_ref.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_ref: Option<f64>,
 }
 
 /// `noise.model`.
@@ -752,6 +761,8 @@ impl Default for NoiseSpec {
             model: NoiseModel::Gaussian,
             full_well: None,
             read_noise: None,
+            exposure: None,
+            exposure_ref: None,
         }
     }
 }

@@ -80,6 +80,24 @@ impl Scenario {
         {
             return Err("key `noise.model`: `full_well` and `read_noise` need model = \"poisson-gaussian\"".into());
         }
+        if let Some(e) = self.noise.exposure {
+            positive("noise.exposure", e)?;
+            if e > 1.0 {
+                return Err(format!("key `noise.exposure`: at most 1 s (got {e})"));
+            }
+            if self.faults.iter().any(|f| f.kind() == "blur") {
+                return Err("key `noise.exposure`: a `blur` fault sets the exposure itself; use one of them".into());
+            }
+        }
+        if let Some(r) = self.noise.exposure_ref {
+            positive("noise.exposure_ref", r)?;
+            if r > 10.0 {
+                return Err(format!("key `noise.exposure_ref`: at most 10 s (got {r})"));
+            }
+            if self.noise.model != NoiseModel::PoissonGaussian || self.noise.exposure.is_none() {
+                return Err("key `noise.exposure_ref`: needs model = \"poisson-gaussian\" and an `exposure`".into());
+            }
+        }
         if self.noise.model == NoiseModel::PoissonGaussian && self.tracker.path == TrackerPathChoice::Gpu {
             return Err(
                 "key `tracker.path`: a Poisson–Gaussian sensor's noise is added on the CPU; use \"cpu\" or \"auto\""

@@ -85,24 +85,41 @@ pub struct FrameSpec {
 /// channel: mean c, variance c / g + (σ_r / g)² — drawn as a normal deviate of that σ (the
 /// Gaussian limit of the Poisson count, exact in mean and variance; its skew, ≈ 1/√S, is left
 /// out), then rounded to an integer grey level and clipped to 0–255.
+///
+/// With an exposure other than the scene's reference (`noise.exposure`, `noise.exposure_ref`)
+/// the light collected scales by k = exposure / exposure_ref: a pixel the scene draws at grey c
+/// collects S = k·c·g e⁻, read as the level ℓ = min(round(k c), 255) (the well full at 255),
+/// mean ℓ and variance ℓ/g + (σ_r/g)². k = 1 is the rendered image's own levels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Photon {
     /// Full-well capacity, e⁻ (at grey level 255).
     pub full_well: f64,
     /// Read noise, e⁻ rms.
     pub read_noise: f64,
+    /// k: the exposure over the scene's reference exposure (1: the levels as rendered).
+    pub scale: f64,
 }
 
 impl Photon {
+    /// The level ℓ a pixel the scene draws at grey `c` reads on average: min(round(k c), 255).
+    pub fn level(&self, c: u8) -> u8 {
+        (c as f64 * self.scale).round().clamp(0.0, 255.0) as u8
+    }
+
+    /// [`Photon::level`] for every grey level.
+    pub fn level_table(&self) -> [u8; 256] {
+        std::array::from_fn(|c| self.level(c as u8))
+    }
+
     /// g, e⁻ per grey level.
     pub fn gain(&self) -> f64 {
         self.full_well / 255.0
     }
 
-    /// σ in grey levels at clean grey level `c`: √(c/g + (σ_r/g)²).
+    /// σ in grey levels at clean grey level `c`: √(ℓ/g + (σ_r/g)²), ℓ = [`Photon::level`] of c.
     pub fn sigma_at(&self, c: u8) -> f32 {
         let g = self.gain();
-        (c as f64 / g + (self.read_noise / g).powi(2)).sqrt() as f32
+        (self.level(c) as f64 / g + (self.read_noise / g).powi(2)).sqrt() as f32
     }
 
     /// [`Photon::sigma_at`] for every grey level.

@@ -88,13 +88,15 @@ fn add_noise_rows(
     let table = normal_table();
     let key = spec.noise_key();
     if let Some(photon) = &spec.photon {
-        // Poisson–Gaussian: σ per clean grey level, the same hash and table (scalar only).
-        let sigmas = photon.sigma_table();
+        // Poisson–Gaussian: the level and σ per clean grey level, the same hash and table
+        // (scalar only).
+        let (sigmas, levels) = (photon.sigma_table(), photon.level_table());
         let w = img.width() as usize;
         for (r, row) in img.chunks_exact_mut(w * 4).enumerate() {
             let Some((first, end)) = span(r, row) else { continue };
             let (x0, y) = (origin.0 + first as u32, origin.1 + r as u32);
-            noise_row(&mut row[first * 4..end * 4], x0, y, key, table, |c| sigmas[c as usize]);
+            let (level, sigma) = (|c: u8| levels[c as usize], |c: u8| sigmas[c as usize]);
+            noise_row(&mut row[first * 4..end * 4], x0, y, key, table, level, sigma);
         }
         return;
     }
@@ -125,13 +127,22 @@ const MAGIC: f32 = 12_582_912.0;
 /// The noise of one row of pixels starting at column `x0` (the reference the AVX2 kernel is
 /// tested against).
 fn noise_row_scalar(row: &mut [u8], x0: u32, y: u32, key: u32, sigma: f32, table: &[f32; 4096]) {
-    noise_row(row, x0, y, key, table, |_| sigma);
+    noise_row(row, x0, y, key, table, |c| c, |_| sigma);
 }
 
-/// The scalar kernel with σ a function of each channel's clean grey level (constant for the
-/// Gaussian sensor; [`crate::scene::Photon::sigma_table`] for the Poisson–Gaussian one).
+/// The scalar kernel with the mean level and σ functions of each channel's clean grey level
+/// (the level itself and a constant for the Gaussian sensor; [`crate::scene::Photon`]'s tables
+/// for the Poisson–Gaussian one).
 #[inline(always)]
-fn noise_row(row: &mut [u8], x0: u32, y: u32, key: u32, table: &[f32; 4096], sigma: impl Fn(u8) -> f32) {
+fn noise_row(
+    row: &mut [u8],
+    x0: u32,
+    y: u32,
+    key: u32,
+    table: &[f32; 4096],
+    level: impl Fn(u8) -> u8,
+    sigma: impl Fn(u8) -> f32,
+) {
     let round = |v: f32| ((v + MAGIC) - MAGIC) as i32;
     for (i, p) in row.chunks_exact_mut(4).enumerate() {
         let x = x0 + i as u32;
@@ -139,7 +150,7 @@ fn noise_row(row: &mut [u8], x0: u32, y: u32, key: u32, table: &[f32; 4096], sig
         let h2 = pcg(h1 ^ 0x9e37_79b9);
         let z = [table[(h1 & 4095) as usize], table[((h1 >> 12) & 4095) as usize], table[(h2 & 4095) as usize]];
         for c in 0..3 {
-            p[c] = (p[c] as i32 + round(z[c] * sigma(p[c]))).clamp(0, 255) as u8;
+            p[c] = (level(p[c]) as i32 + round(z[c] * sigma(p[c]))).clamp(0, 255) as u8;
         }
     }
 }
@@ -205,13 +216,22 @@ mod tests {
         use crate::scene::Photon;
         let arm = smc_control::kinematics::Arm::default();
         let cam = smc_control::camera::Camera::default();
-        for (full_well, read_noise) in [(10_000.0, 10.0), (2_000.0, 3.0), (40_000.0, 25.0)] {
-            let photon = Photon { full_well, read_noise };
-            for level in [12u8, 60, 128, 200] {
+        for (full_well, read_noise, scale) in [
+            (10_000.0, 10.0, 1.0),
+            (2_000.0, 3.0, 1.0),
+            (40_000.0, 25.0, 1.0),
+            (10_000.0, 10.0, 0.4),
+            (5_000.0, 5.0, 1.7),
+        ] {
+            let photon = Photon { full_well, read_noise, scale };
+            for clean in [12u8, 60, 128, 200] {
+                // The level it reads: k c, the well full at 255.
+                let level = photon.level(clean);
+                assert_eq!(level as f64, (clean as f64 * scale).round().min(255.0));
                 let mut spec = FrameSpec::new(&arm, nalgebra::Vector2::new(0.5, 1.5), cam.projection(0.3));
                 spec.photon = Some(photon);
-                spec.seed = level as u64 + full_well as u64;
-                let mut img = RgbaImage::from_pixel(640, 480, image::Rgba([level, level, level, 255]));
+                spec.seed = clean as u64 + full_well as u64;
+                let mut img = RgbaImage::from_pixel(640, 480, image::Rgba([clean, clean, clean, 255]));
                 add_noise(&mut img, (0, 0), &spec);
                 let v: Vec<f64> = img.pixels().flat_map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
                 let n = v.len() as f64;
@@ -221,20 +241,24 @@ mod tests {
                 let model = level as f64 / g + (read_noise / g).powi(2);
                 // Quantised to integer grey levels: the variance of round(z σ) over the
                 // deviates the noise draws from (Sheppard's σ² + 1/12 once σ ≳ 1 grey level).
-                let sigma = photon.sigma_at(level);
+                let sigma = photon.sigma_at(clean);
                 let round = |v: f32| ((v + MAGIC) - MAGIC) as f64;
-                let want = normal_table().iter().map(|z| round(z * sigma).powi(2)).sum::<f64>() / 4096.0;
-                if model >= 1.0 {
+                // (Saturated levels are clipped at 255: the variance of the clipped deviates.)
+                let clip = |z: &f32| (level as f64 + round(z * sigma)).clamp(0.0, 255.0) - level as f64;
+                let want = normal_table().iter().map(|z| clip(z).powi(2)).sum::<f64>() / 4096.0;
+                let bias = normal_table().iter().map(clip).sum::<f64>() / 4096.0;
+                let want = want - bias * bias;
+                if model >= 1.0 && level < 240 {
                     assert!((want - model - 1.0 / 12.0).abs() < 0.02 * model, "{want} vs {model} + 1/12");
                 }
                 let (se_mean, se_var) = ((want / n).sqrt(), want * (2.0 / n).sqrt());
                 assert!(
-                    (mean - level as f64).abs() < 3.0 * se_mean,
-                    "fw {full_well} σr {read_noise} c {level}: mean {mean} (se {se_mean})"
+                    (mean - level as f64 - bias).abs() < 3.0 * se_mean,
+                    "fw {full_well} σr {read_noise} k {scale} c {clean}: mean {mean} (se {se_mean})"
                 );
                 assert!(
                     (var - want).abs() < 3.0 * se_var,
-                    "fw {full_well} σr {read_noise} c {level}: variance {var}, formula {want} (se {se_var})"
+                    "fw {full_well} σr {read_noise} k {scale} c {clean}: variance {var}, formula {want} (se {se_var})"
                 );
             }
         }
