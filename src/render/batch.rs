@@ -1,5 +1,6 @@
 //! Many runs' tracking windows in one GPU submission: B slots, each with its own camera and
-//! background (a layer of an array texture, re-rendered only when that slot's camera changes),
+//! background (a layer of an array texture, rendered only around the windows that need it and
+//! again only when that slot's camera changes or a window leaves what was rendered),
 //! drawn into one atlas in one instanced draw, read back with one map. Each instance is one
 //! shape of one window, drawn over the rectangle where it can colour a pixel
 //! ([`FrameSpec::px_bounds`]) cut to the window's wanted pixels (all, or only those the disc can
@@ -22,6 +23,9 @@ use crate::Error;
 use crate::gpu::Gpu;
 use crate::rect::Rect;
 use crate::scene::{FrameSpec, Shape};
+
+/// Pixels a slot's background is rendered beyond the window that needs it, on each side.
+const BACKGROUND_MARGIN: u32 = 64;
 
 /// One window to render: the slot (the run's place in the batch), its frame and its window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,7 +83,9 @@ pub struct WindowBatch {
     instances: wgpu::Buffer,
     backgrounds: wgpu::Texture,
     background_views: Vec<wgpu::TextureView>,
-    background_for: Vec<Option<BackgroundKey>>,
+    /// Per slot: the camera its background layer was rendered for, and the rectangle rendered
+    /// (the rest of the layer is not kept: only what windows need is drawn).
+    background_for: Vec<Option<(BackgroundKey, Rect)>>,
     atlas: wgpu::Texture,
     atlas_view: wgpu::TextureView,
     readback: wgpu::Buffer,
@@ -286,9 +292,17 @@ impl WindowBatch {
         // writes before a submission land before its commands).
         for job in jobs {
             let key = job.spec.background_key();
-            if self.background_for[job.slot] == Some(key) {
+            let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
+            if have.is_some_and(|r| r.contains(&job.rect)) {
                 continue;
             }
+            // Only the part windows need, grown so that a moving window stays inside it a while
+            // (with what was there, for the same camera): a scissored render's pixels are the
+            // full render's, and through a lens a whole frame's background costs as much as
+            // many frames.
+            let (fw, fh) = self.frame;
+            let want = job.rect.grown_within(BACKGROUND_MARGIN, fw, fh);
+            let rect = have.map_or(want, |r| r.union(&want));
             let mut bg = job.spec.background_shapes(self.frame.0, self.frame.1)?;
             bg.truncate(MAX_SHAPES);
             let bg_at = (ARM * self.slots() * std::mem::size_of::<Shape>()) as u64;
@@ -298,15 +312,14 @@ impl WindowBatch {
             let mut enc =
                 gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch bg") });
             {
-                let full = Rect { x: 0, y: 0, w: self.frame.0, h: self.frame.1 };
                 let view = &self.background_views[job.slot];
-                let mut p = background_pass(&mut enc, view, full, &self.group, Some(u_at as u32));
+                let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
                 p.set_pipeline(&self.pipelines.shape);
                 p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
                 p.draw(0..6, 0..bg.len() as u32);
             }
             gpu.queue.submit([enc.finish()]);
-            self.background_for[job.slot] = Some(key);
+            self.background_for[job.slot] = Some((key, rect));
         }
         let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         // What each job wants rendered (None: nothing), and whether that fits a slot.
