@@ -10,6 +10,11 @@
 // weighted centroid is K_p x_disc + y0. Every colour but the disc's is neutral grey (R = G = B),
 // so the disc's redness R - max(G, B) is coverage x (disc redness) whatever lies under its edge.
 //
+// Through a perspective camera (`pinhole()`) the background's shapes are drawn the same way on
+// quads grown by the lens's bow, each pixel mapped back to the plane exactly (`lens_unproject`),
+// and the arm in one pass over its pixels (`fs_arm_lens`): each pixel undistorted once, the five
+// shapes composited in f32.
+//
 // Pass 2 (`vs_fullscreen`/`fs_noise`, only when sigma > 0): adds Gaussian sensor noise per pixel
 // and channel, from a hash of (seed, frame, pixel) so it is reproducible and independent
 // between pixels and frames (deviates from a table of normal quantiles, see `normal`).
@@ -19,7 +24,7 @@ struct Camera {
     inv_kp: vec4<f32>,    // K_p^{-1} row-major
     y0_size: vec4<f32>,   // y0 (px) in xy, the render target's width and height in zw
     misc: vec4<f32>,      // quad margin (mm), noise sigma (grey levels), pixel offset (x, y)
-    noise: vec4<u32>,     // hash of (seed, frame), pinhole (1) or affine (0), unused, arm shapes
+    noise: vec4<u32>,     // hash of (seed, frame), pinhole (1) or affine (0), unused x2
     // The perspective camera (`camera::Pinhole`), when noise.y = 1: world → camera rotation
     // rows (r0, r1, r2), t (X_c = R X_w + t) in lens_t.xyz, the optical centre in world mm in
     // lens_c.xyz, (f_x, f_y, c_x, c_y) px in our pixel convention, (k1, k2, p1, p2), (k3, ...).
@@ -31,9 +36,8 @@ struct Camera {
     lens_f: vec4<f32>,
     lens_k: vec4<f32>,
     lens_k3: vec4<f32>,
-    // Through a lens, the arm's shapes for `fs_arm_lens` (noise.w of them, those that can colour
-    // the pass's pixels), four vec4 each: (a, b), (radius, unused x3), colour, the pixel → plane
-    // Jacobian at its middle (row-major).
+    // Through a lens, the arm's five shapes for `fs_arm_lens`, four vec4 each: (a, b), (radius,
+    // unused x3), colour, the pixel → plane Jacobian at its middle (row-major).
     arm: array<vec4<f32>, 20>,
 };
 
@@ -254,7 +258,7 @@ fn cover(x: vec2<f32>, inv: mat2x2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32
 fn fs_arm_lens(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     let x = lens_unproject(pos.xy + cam.misc.zw);
     var out = vec4<f32>(0.0);
-    for (var i = 0; i < i32(cam.noise.w); i = i + 1) {
+    for (var i = 0; i < 5; i = i + 1) {
         let ab = cam.arm[4 * i];
         let inv = cam.arm[4 * i + 3];
         let j = mat2x2<f32>(vec2<f32>(inv.x, inv.z), vec2<f32>(inv.y, inv.w));

@@ -99,6 +99,7 @@ pub struct RenderedConfig {
 impl RenderedConfig {
     /// The scenario's camera size, arm, image noise, seed and tracker, on this adapter.
     pub fn from_scenario(sc: &crate::scenario::Scenario, gpu: &Gpu, full: FullFrames) -> Self {
+        let faults = sc.sensor_faults();
         RenderedConfig {
             size: [sc.camera.width, sc.camera.height],
             arm: sc.arm(),
@@ -107,12 +108,12 @@ impl RenderedConfig {
             tracker: sc.tracker_config(),
             // Faults are painted on the CPU, so their frames are tracked there; so is a
             // Poisson–Gaussian sensor's noise (the GPU noise pass is Gaussian only).
-            path: match sc.sensor_faults().iter().any(Fault::paints) || sc.photon().is_some() {
+            path: match faults.iter().any(Fault::paints) || sc.photon().is_some() {
                 true => TrackerPath::Cpu,
                 false => TrackerPath::choose(sc.tracker.path, gpu),
             },
             full,
-            faults: sc.sensor_faults().into(),
+            faults: faults.into(),
             photon: sc.photon(),
         }
     }
@@ -394,8 +395,8 @@ impl<'g> RenderedSensor<'g> {
     /// holds the real next window; otherwise that frame is rendered as usual.
     pub fn with_look_ahead(mut self, on: bool) -> Result<Self, Error> {
         let cfg = &self.tracking.cfg;
-        // (Through a lens too, since its arm is drawn in one pass over the disc's part reading
-        // a plane map: 4 800–6 200 fps with it, 2 600–3 400 without, logs byte-identical.)
+        // (Through a lens too, since its arm is drawn in one pass over the disc's part: 4 800–
+        // 6 200 fps with it, 2 600–3 400 without, logs byte-identical.)
         self.ahead = if on && cfg.path == TrackerPath::Cpu && cfg.full == FullFrames::Never {
             let frame = (cfg.size[0], cfg.size[1]);
             let n = cfg.tracker.window + 2 * LOOK_AHEAD_MARGIN;

@@ -71,7 +71,7 @@ impl FrameSpec {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
         let f = |v: f64| v as f32;
-        let (arm, arm_count) = self.lens_arm();
+        let arm = self.lens_arm();
         Ok(Uniforms {
             kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
             inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
@@ -79,24 +79,23 @@ impl FrameSpec {
             // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
             misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
             // One key per (seed, frame); the shader mixes in the pixel.
-            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, arm_count],
+            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
             lens: lens_uniforms(self.projection.pinhole.as_ref()),
             arm,
         })
     }
 
-    /// `Camera.arm` and its count: through a lens, the arm's shapes for `fs_arm_lens` (a, b;
+    /// `Camera.arm`: through a lens, the arm's five shapes for `fs_arm_lens` (a, b;
     /// radius; colour; the pixel → plane Jacobian at each shape's middle, row-major, from
     /// differences over 0.5 mm of the projection), in painter's order. Zeros for the affine
     /// camera. (Leaving out the shapes that cannot reach the pass's pixels was tried: no
     /// measurable gain.)
-    fn lens_arm(&self) -> ([[f32; 4]; 20], u32) {
+    fn lens_arm(&self) -> [[f32; 4]; 20] {
         use nalgebra::Vector2;
         let mut out = [[0.0; 4]; 20];
-        let Some(ph) = &self.projection.pinhole else { return (out, 0) };
+        let Some(ph) = &self.projection.pinhole else { return out };
         let inv_kp = self.projection.kp.try_inverse().unwrap_or_else(nalgebra::Matrix2::zeros);
-        let mut n = 0;
-        for s in self.arm_shapes().iter() {
+        for (n, s) in self.arm_shapes().iter().enumerate() {
             let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
             let m = (a + b) / 2.0;
             let p = |dx: f64, dy: f64| ph.try_project(m + Vector2::new(dx, dy));
@@ -111,9 +110,8 @@ impl FrameSpec {
             out[4 * n + 1] = [s.radius[0], 0.0, 0.0, 0.0];
             out[4 * n + 2] = s.colour;
             out[4 * n + 3] = [inv[(0, 0)] as f32, inv[(0, 1)] as f32, inv[(1, 0)] as f32, inv[(1, 1)] as f32];
-            n += 1;
         }
-        (out, n as u32)
+        out
     }
 }
 

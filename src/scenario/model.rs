@@ -164,10 +164,10 @@ impl Scenario {
             ServoKind::Dynamic => {
                 let d = smc_control::plant::RigidArm::small(self.arm.l1, self.arm.l2);
                 let masses = s.masses.unwrap_or(d.masses);
-                let (l1, l2) = (self.arm.l1 / 1000.0, self.arm.l2 / 1000.0);
+                let rods = smc_control::plant::RigidArm::rod_inertias([self.arm.l1, self.arm.l2], masses);
                 Servo::Dynamic(smc_control::plant::RigidArm {
                     masses,
-                    inertias: s.inertias.unwrap_or([masses[0] * l1 * l1 / 12.0, masses[1] * l2 * l2 / 12.0]),
+                    inertias: s.inertias.unwrap_or(rods),
                     friction: s.friction.unwrap_or(d.friction),
                     kp: s.kp.unwrap_or(d.kp),
                     ki: s.ki.unwrap_or(d.ki),

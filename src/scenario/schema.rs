@@ -149,9 +149,7 @@ impl ServoSpec {
             || self.torque_limit.is_some()
             || self.gravity.is_some()
     }
-}
 
-impl ServoSpec {
     fn is_ideal(&self) -> bool {
         *self == ServoSpec::default()
     }

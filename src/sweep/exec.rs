@@ -22,7 +22,7 @@ use crate::sensor::Tracking;
 use crate::sim::{self, FrameRecord};
 
 fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
-    let (r, t) = (res.residual(), res.true_residual());
+    let (r, t, chatter) = (res.residual(), res.true_residual(), res.chatter());
     Outcome {
         switches: res.switches.len(),
         final_q: res.final_q,
@@ -36,8 +36,8 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
         identity_errors: res.identity_errors,
         estimator_resets: res.estimator_resets.len() as u64,
         resumes: res.resumes.len() as u64,
-        chatter_u_rms: Some(res.chatter().u_rms),
-        chatter_accel_rms: res.chatter().joint_accel_rms,
+        chatter_u_rms: Some(chatter.u_rms),
+        chatter_accel_rms: chatter.joint_accel_rms,
     }
 }
 

@@ -95,11 +95,10 @@ impl RigidArm {
     /// paper's pose (k_p 3 and 0.6 N·m·s/rad, k_i 30 and 6 N·m/rad), torque limits 10 and 4 N·m,
     /// horizontal.
     pub fn small(l1: f64, l2: f64) -> Self {
-        let (l1, l2) = (l1 / 1000.0, l2 / 1000.0);
         let masses = [1.5, 1.0];
         RigidArm {
             masses,
-            inertias: [masses[0] * l1 * l1 / 12.0, masses[1] * l2 * l2 / 12.0],
+            inertias: Self::rod_inertias([l1, l2], masses),
             friction: [0.1, 0.05],
             kp: [3.0, 0.6],
             ki: [30.0, 6.0],
@@ -108,9 +107,19 @@ impl RigidArm {
         }
     }
 
+    /// The inertias about their centres of uniform rods of lengths `l` mm and `masses` kg:
+    /// m l² / 12, kg·m².
+    pub fn rod_inertias(l: [f64; 2], masses: [f64; 2]) -> [f64; 2] {
+        let (l1, l2) = (l[0] / 1000.0, l[1] / 1000.0);
+        [masses[0] * l1 * l1 / 12.0, masses[1] * l2 * l2 / 12.0]
+    }
+
     /// M(θ), kg·m², for links of `l` mm.
     pub fn mass_matrix(&self, l: [f64; 2], theta2: f64) -> nalgebra::Matrix2<f64> {
-        let (a1, a2, a3) = self.constants(l);
+        Self::mass_matrix_of(self.constants(l), theta2)
+    }
+
+    fn mass_matrix_of((a1, a2, a3): (f64, f64, f64), theta2: f64) -> nalgebra::Matrix2<f64> {
         let c = theta2.cos();
         nalgebra::Matrix2::new(a1 + 2.0 * a2 * c, a3 + a2 * c, a3 + a2 * c, a3)
     }
@@ -144,15 +153,15 @@ impl RigidArm {
                 }
             }
         }
-        let (_, a2, _) = self.constants(l);
-        let h = a2 * theta[1].sin();
+        let consts = self.constants(l);
+        let h = consts.1 * theta[1].sin();
         let coriolis = Vector2::new(-h * (2.0 * omega[0] * omega[1] + omega[1] * omega[1]), h * omega[0] * omega[0]);
         let friction = Vector2::new(self.friction[0] * omega[0], self.friction[1] * omega[1]);
         let (l1, l2) = (l[0] / 1000.0, l[1] / 1000.0);
         let ([m1, m2], g) = (self.masses, self.gravity);
         let g12 = m2 * l2 / 2.0 * g * (theta[0] + theta[1]).cos();
         let gravity = Vector2::new((m1 * l1 / 2.0 + m2 * l1) * g * theta[0].cos() + g12, g12);
-        let m = self.mass_matrix(l, theta[1]);
+        let m = Self::mass_matrix_of(consts, theta[1]);
         // M is symmetric positive definite for positive masses and inertias.
         let acc = m.try_inverse().map_or(Vector2::zeros(), |inv| inv * (torque - coriolis - friction - gravity));
         (acc, xi_dot, cut)
@@ -411,16 +420,21 @@ impl VisualServo {
     fn commanded(&self, theta: Vector2<f64>, u: Vector2<f64>) -> (Vector2<f64>, Flags) {
         let c = self.arm.cartesian_to_joint(theta, u);
         let mut flags = Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() };
-        let mut v = c.v;
+        let v = self.cut_at_limits(theta, c.v, &mut flags);
+        (v, flags)
+    }
+
+    /// `rates` with each joint's rate toward a limit it stands at cut to 0 (and `at_limit` set).
+    fn cut_at_limits(&self, theta: Vector2<f64>, mut rates: Vector2<f64>, flags: &mut Flags) -> Vector2<f64> {
         if let Some(lim) = &self.joints.limits {
             for i in 0..2 {
-                if (theta[i] <= lim[i][0] && v[i] < 0.0) || (theta[i] >= lim[i][1] && v[i] > 0.0) {
-                    v[i] = 0.0;
+                if (theta[i] <= lim[i][0] && rates[i] < 0.0) || (theta[i] >= lim[i][1] && rates[i] > 0.0) {
+                    rates[i] = 0.0;
                     flags.at_limit = true;
                 }
             }
         }
-        (v, flags)
+        rates
     }
 
     /// Whether θ stands at a limit.
@@ -518,15 +532,9 @@ impl VisualServo {
                 dx[1] = cmd[1];
             }
             Servo::FirstOrder { tau, accel_limit } => {
+                // Against a limit the joint cannot move outward.
+                let w = self.cut_at_limits(theta, Vector2::new(x[2], x[3]), &mut flags);
                 for i in 0..2 {
-                    let mut w = x[2 + i];
-                    // Against a limit the joint cannot move outward.
-                    if let Some(lim) = &self.joints.limits
-                        && ((theta[i] <= lim[i][0] && w < 0.0) || (theta[i] >= lim[i][1] && w > 0.0))
-                    {
-                        w = 0.0;
-                        flags.at_limit = true;
-                    }
                     let mut a = (cmd[i] - x[2 + i]) / tau;
                     if let Some(m) = accel_limit
                         && a.abs() > m
@@ -534,7 +542,7 @@ impl VisualServo {
                         a = a.signum() * m;
                         flags.accel_limited = true;
                     }
-                    dx[i] = w;
+                    dx[i] = w[i];
                     dx[2 + i] = a;
                 }
             }
@@ -543,15 +551,9 @@ impl VisualServo {
                 let l = [self.arm.l1, self.arm.l2];
                 let (acc, xi_dot, cut) = rigid.derivative(l, theta, omega, xi, cmd);
                 flags.accel_limited = cut;
+                let w = self.cut_at_limits(theta, omega, &mut flags);
                 for i in 0..2 {
-                    let mut w = omega[i];
-                    if let Some(lim) = &self.joints.limits
-                        && ((theta[i] <= lim[i][0] && w < 0.0) || (theta[i] >= lim[i][1] && w > 0.0))
-                    {
-                        w = 0.0;
-                        flags.at_limit = true;
-                    }
-                    dx[i] = w;
+                    dx[i] = w[i];
                     dx[2 + i] = acc[i];
                     dx[4 + i] = xi_dot[i];
                 }
@@ -663,6 +665,50 @@ mod tests {
         assert!(cut_seen && rise > 0.1, "cut {cut_seen}, rise {rise} s");
         assert!(over < 0.2, "overshoot {over} after the torque limit");
         assert!(w.iter().all(|v| v.is_finite()));
+    }
+
+    /// A vertical arm (gravity on): told to hold still, the velocity loops' integrals come to
+    /// carry the links' weight, k_i ξ = G(θ), and the joints stop, having sagged by G(θ)/k_i;
+    /// at two poses.
+    #[test]
+    fn the_dynamic_servo_holds_a_vertical_arm_against_gravity() {
+        let l = [300.0, 250.0];
+        let rigid = RigidArm { gravity: 9.81, ..RigidArm::small(l[0], l[1]) };
+        for theta0 in [Vector2::new(0.6, 2.2), Vector2::new(-0.3, 1.0)] {
+            let mut x = DVector::from_row_slice(&[theta0[0], theta0[1], 0.0, 0.0, 0.0, 0.0]);
+            let mut rk4 = Rk4::new(6);
+            for k in 0..30_000 {
+                rk4.step(k as f64 * 1e-4, 1e-4, &mut x, |_, xs, d| {
+                    let (acc, xid, _) = rigid.derivative(
+                        l,
+                        Vector2::new(xs[0], xs[1]),
+                        Vector2::new(xs[2], xs[3]),
+                        Vector2::new(xs[4], xs[5]),
+                        Vector2::zeros(),
+                    );
+                    (d[0], d[1], d[2], d[3], d[4], d[5]) = (xs[2], xs[3], acc[0], acc[1], xid[0], xid[1]);
+                });
+            }
+            let th = Vector2::new(x[0], x[1]);
+            // G(θ) at the end: the torque the static arm needs.
+            let (l1, l2) = (l[0] / 1000.0, l[1] / 1000.0);
+            let [m1, m2] = rigid.masses;
+            let g12 = m2 * l2 / 2.0 * 9.81 * (th[0] + th[1]).cos();
+            let g = [(m1 * l1 / 2.0 + m2 * l1) * 9.81 * th[0].cos() + g12, g12];
+            for i in 0..2 {
+                assert!(x[2 + i].abs() < 1e-4, "θ(0) {theta0:?}: joint {i} still moves at {} rad/s", x[2 + i]);
+                let held = rigid.ki[i] * x[4 + i] - rigid.kp[i] * x[2 + i];
+                assert!((held - g[i]).abs() < 1e-3 * g[i].abs().max(0.1), "joint {i}: torque {held}, gravity {}", g[i]);
+                // ξ = −(θ − θ(0)) (ξ̇ = 0 − ω): a velocity PI loop is a position loop of gain
+                // k_i, so the arm sags by G/k_i.
+                let sag = th[i] - theta0[i];
+                assert!(
+                    (sag + g[i] / rigid.ki[i]).abs() < 1e-4,
+                    "joint {i} sagged {sag} rad, G/k_i {}",
+                    g[i] / rigid.ki[i]
+                );
+            }
+        }
     }
 
     #[test]

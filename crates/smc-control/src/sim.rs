@@ -397,8 +397,10 @@ pub struct RunResult {
 pub struct ChatterTrack {
     u: TailWindow,
     accel: TailWindow,
-    /// The last two commands, and the last joint rates and their time.
-    last_u: [Option<DVector<f64>>; 2],
+    /// The last two commands (reused, not reallocated each sample) and how many were seen,
+    /// and the last joint rates and their time.
+    last_u: [DVector<f64>; 2],
+    seen_u: usize,
     last_qdot: Option<(f64, [f64; 2])>,
 }
 
@@ -417,7 +419,8 @@ pub struct Chatter {
 pub struct JointCounts {
     /// Samples at which a joint stood at a limit, or after which one was stopped there.
     pub at_limit_frames: u64,
-    /// Samples after which the servo's acceleration limit held a joint back.
+    /// Samples after which the servo's limit held a joint back (its acceleration limit, or a
+    /// dynamic servo's torque limit).
     pub accel_limited_frames: u64,
     /// The time of the last sample at a limit, s (None: never).
     pub last_at_limit_s: Option<f64>,
@@ -452,7 +455,8 @@ impl RunResult {
             chatter_track: ChatterTrack {
                 u: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
                 accel: TailWindow::new(RESIDUAL_WINDOW_S, timing.fps, frames),
-                last_u: [None, None],
+                last_u: [DVector::zeros(0), DVector::zeros(0)],
+                seen_u: 0,
                 last_qdot: None,
             },
         }
@@ -489,14 +493,18 @@ impl RunResult {
 impl ChatterTrack {
     /// Take in a sample's command and joint rates (for [`RunResult::chatter`]).
     fn sample(&mut self, t: f64, u: &DVector<f64>, joints: Option<&JointRates>) {
-        if let [Some(u1), Some(u2)] = &self.last_u
-            && u1.len() == u.len()
-            && u2.len() == u.len()
-        {
-            let d2 = u - u1 * 2.0 + u2;
-            self.u.push(t, d2.norm() / 6f64.sqrt());
+        let [u1, u2] = &mut self.last_u;
+        if u1.len() != u.len() {
+            // (The first sample, or a command of another size: start again.)
+            (*u1, *u2, self.seen_u) = (DVector::zeros(u.len()), DVector::zeros(u.len()), 0);
         }
-        self.last_u = [Some(u.clone()), self.last_u[0].take()];
+        if self.seen_u >= 2 {
+            let d2 = (0..u.len()).map(|i| (u[i] - 2.0 * u1[i] + u2[i]).powi(2)).sum::<f64>().sqrt();
+            self.u.push(t, d2 / 6f64.sqrt());
+        }
+        std::mem::swap(u1, u2);
+        u1.copy_from(u);
+        self.seen_u += 1;
         if let Some(j) = joints {
             if let Some((t0, w0)) = self.last_qdot
                 && t > t0
