@@ -981,7 +981,7 @@ mod tests {
             }
             r.chatter()
         };
-        let ramp = track(&|k| [3.0 * k as f64, -1.0 * k as f64]);
+        let ramp = track(&|k| [3.0 * k as f64, -(k as f64)]);
         assert!(ramp.u_rms < 1e-9, "{ramp:?}");
         assert!((ramp.joint_accel_rms.unwrap() - 0.5).abs() < 1e-9, "{ramp:?}");
         let slow = track(&|k| [10.0 * (k as f64 / 100.0).sin(), 0.0]);
