@@ -187,9 +187,12 @@ pub struct Projection {
     pub pinhole: Option<Pinhole>,
 }
 
-/// Points on a disc's rim for its image's centroid: enough that the polygon's centroid is the
-/// curve's to far below 10⁻³ px for discs of tens of px.
-const RIM_POINTS: usize = 512;
+/// Points on a disc's rim for its image's centroid. The inscribed polygon's moments converge
+/// as h², h⁴, … in the angle step h (the chord rule is odd in h, so only even powers remain);
+/// one Richardson step over these points and every second one leaves O(h⁴): for a 60 mm
+/// disc under 25° of tilt and k₁ = −0.3, 7·10⁻⁷ px from the curve's centroid (the plain
+/// 512-point polygon: 2·10⁻⁵ px), at a quarter of its projections.
+const RIM_POINTS: usize = 128;
 
 impl Projection {
     /// The affine projection y = K_p x + y₀ (21).
@@ -229,8 +232,9 @@ impl Projection {
 
     /// The centroid of the image of the disc of `radius` (mm) centred at `centre`: what a
     /// perfect moment tracker measures. Affine: K_p centre + y₀ exactly; perspective: the
-    /// area centroid of its projected rim (Green's theorem on a polygon of 512 points),
-    /// which under tilt is not the projected centre (Heikkilä 2000).
+    /// area centroid of its projected rim (Green's theorem on polygons of 128 and 64 of its
+    /// points, extrapolated: [`RIM_POINTS`]), which under tilt is not the projected centre
+    /// (Heikkilä 2000).
     pub fn disc_centroid(&self, centre: Vector2<f64>, radius: f64) -> Vector2<f64> {
         if self.pinhole.is_none() || radius <= 0.0 {
             return self.project(centre);
@@ -245,8 +249,39 @@ impl Projection {
                 })
                 .collect()
         });
-        centroid_of(rim.iter().map(|u| self.project(centre + radius * u))).unwrap_or_else(|| self.project(centre))
+        extrapolated_centroid(rim.iter().map(|u| self.project(centre + radius * u)))
+            .unwrap_or_else(|| self.project(centre))
     }
+}
+
+/// The area centroid of a smooth closed curve from an even number of points at equal steps of
+/// its parameter: the polygon's moments through them (h) and through every second one (2h)
+/// extrapolated to h → 0, (4 M_h − M_2h)/3 ([`RIM_POINTS`]); None if it has no area.
+fn extrapolated_centroid(mut pts: impl Iterator<Item = Vector2<f64>>) -> Option<Vector2<f64>> {
+    // [area, x moment, y moment] ×2, relative to the first point (whose edges add nothing).
+    let (mut fine, mut coarse) = ([0.0f64; 3], [0.0f64; 3]);
+    let add = |m: &mut [f64; 3], p: Vector2<f64>, q: Vector2<f64>| {
+        let w = p[0] * q[1] - q[0] * p[1];
+        m[0] += w;
+        m[1] += (p[0] + q[0]) * w;
+        m[2] += (p[1] + q[1]) * w;
+    };
+    let o = pts.next()?;
+    let (mut prev, mut prev_even) = (Vector2::zeros(), Vector2::zeros());
+    for (k, p) in pts.enumerate() {
+        let p = p - o;
+        add(&mut fine, prev, p);
+        prev = p;
+        // Points 2, 4, … (k + 1 even).
+        if k % 2 == 1 {
+            add(&mut coarse, prev_even, p);
+            prev_even = p;
+        }
+    }
+    add(&mut fine, prev, Vector2::zeros());
+    add(&mut coarse, prev_even, Vector2::zeros());
+    let m = [0, 1, 2].map(|i| (4.0 * fine[i] - coarse[i]) / 3.0);
+    (m[0].abs() > 1e-300).then(|| o + Vector2::new(m[1] / (3.0 * m[0]), m[2] / (3.0 * m[0])))
 }
 
 /// The area centroid of a simple polygon (either orientation); None if it has no area.
@@ -526,6 +561,32 @@ mod tests {
                 let cv = project_points(ph.camera_matrix(), ph.dist, ph.rvec(), ph.t, Vector3::new(x[0], x[1], 0.0));
                 assert!((cv + Vector2::new(0.5, 0.5) - p.project(x)).norm() < 1e-9, "ψ {psi} {x:?}");
             }
+        }
+    }
+
+    #[test]
+    fn the_extrapolated_rim_centroid_is_the_curves() {
+        // Against a polygon of 2¹⁷ rim points (its own error ~10⁻¹⁰ px), over tilts,
+        // distortions (radial and tangential), angles, positions and radii.
+        let mut rng = crate::rng::Rng::new(11, 0);
+        let mut u = |lo: f64, hi: f64| lo + (hi - lo) * rng.uniform();
+        for _ in 0..24 {
+            let lens = Lens {
+                tilt: [u(-0.45, 0.45), u(-0.45, 0.45)],
+                distortion: [u(-0.3, 0.2), u(-0.05, 0.05), u(-2e-3, 2e-3), u(-2e-3, 2e-3), u(-0.02, 0.02)],
+            };
+            let p = Camera { lens: Some(lens), ..Camera::default() }.projection(u(-3.0, 3.0));
+            let (c, r) = (Vector2::new(u(-150.0, 150.0), u(250.0, 550.0)), u(2.0, 60.0));
+            let n = 1 << 17;
+            let pts: Vec<_> = (0..n)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / n as f64;
+                    p.project(c + r * Vector2::new(a.cos(), a.sin()))
+                })
+                .collect();
+            let want = polygon_centroid(&pts).unwrap();
+            let got = p.disc_centroid(c, r);
+            assert!((got - want).norm() < 1e-5, "{lens:?} c {c:?} r {r}: {got:?} against {want:?}");
         }
     }
 

@@ -530,6 +530,11 @@ pub struct ClosedLoop<P: Plant> {
     n: u64,
     switch_times: Vec<f64>,
     rk4: Rk4,
+    /// The last [`ClosedLoop::peek_next`] and the switches it saw: the next [`ClosedLoop::sample`]
+    /// is that very sample when it is at the same frame and state with no switch since (what
+    /// the plant shows is a function of t, x and the switch times), so a camera's truth —
+    /// through a lens a polygon of projections — is not computed twice a frame.
+    peeked: Option<(Sample, usize)>,
 }
 
 impl std::fmt::Debug for dyn Plant + '_ {
@@ -553,6 +558,7 @@ impl<P: Plant> ClosedLoop<P> {
             n: 0,
             switch_times: Vec::new(),
             rk4: Rk4::new(n),
+            peeked: None,
         }
     }
 
@@ -590,6 +596,13 @@ impl<P: Plant> ClosedLoop<P> {
 
     /// The world at the current sample.
     pub fn sample(&self) -> Sample {
+        if let Some((s, switches)) = &self.peeked
+            && s.frame == self.n
+            && *switches == self.switch_times.len()
+            && s.state == self.x
+        {
+            return s.clone();
+        }
         let t = self.t();
         Sample { t, frame: self.n, state: self.x.clone(), truth: self.plant.observe(t, &self.x, &self.switch_times) }
     }
@@ -630,7 +643,7 @@ impl<P: Plant> ClosedLoop<P> {
     /// it), but what the plant *shows* may still follow a switch made at this sample, so a
     /// user of the look-ahead compares it with the real next sample before trusting it.
     /// None when L < T, at the last sample, or when the state would not be finite.
-    pub fn peek_next(&self) -> Option<Sample> {
+    pub fn peek_next(&mut self) -> Option<Sample> {
         if self.timing.latency < self.timing.period() || self.n + 1 >= self.timing.frames() {
             return None;
         }
@@ -644,7 +657,9 @@ impl<P: Plant> ClosedLoop<P> {
         }
         let t = self.time_of(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
-        Some(Sample { t, frame: self.n + 1, state: x, truth })
+        let next = Sample { t, frame: self.n + 1, state: x, truth };
+        self.peeked = Some((next.clone(), self.switch_times.len()));
+        Some(next)
     }
 }
 
@@ -873,7 +888,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
 
     /// The next sample, if it cannot depend on the command the current one will produce
     /// ([`ClosedLoop::peek_next`]).
-    pub fn peek_next(&self) -> Option<Sample> {
+    pub fn peek_next(&mut self) -> Option<Sample> {
         if self.done() { None } else { self.lp.peek_next() }
     }
 
