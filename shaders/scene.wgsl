@@ -121,6 +121,48 @@ fn lens_unproject(p: vec2<f32>) -> vec2<f32> {
     return cam.lens_c.xy + l * ray.xy;
 }
 
+// Pieces of the strip a shape is drawn on through a lens (`vs_shape`; the CPU draws
+// 6 · LENS_PIECES vertices per shape then: `render::LENS_PIECES`).
+const LENS_PIECES: u32 = 16u;
+
+// Node k (0..=LENS_PIECES) of a strip on `side` (0 or 1) of the rectangle c0 + eu·t + ev·s:
+// its projection pushed out by m px — away from the other side and, at the two ends, away
+// from the strip — by the miter of its two outer edges (the side's chords on each side of
+// it, or the side's chord and the end's).
+fn strip_node(c0: vec2<f32>, eu: vec2<f32>, ev: vec2<f32>, k: u32, side: f32, m: f32) -> vec2<f32> {
+    let step = 1.0 / f32(LENS_PIECES);
+    let t = f32(k) * step;
+    let here = lens_project(c0 + eu * t + ev * side).xy;
+    let across = lens_project(c0 + eu * t + ev * (1.0 - side)).xy;
+    // The strip's two outer edges at this node: the side's chords to the previous and the
+    // next node, or at an end, the end's (to the other side's node).
+    var prev = across;
+    var next = across;
+    if (k > 0u) {
+        prev = lens_project(c0 + eu * (t - step) + ev * side).xy;
+    }
+    if (k < LENS_PIECES) {
+        next = lens_project(c0 + eu * (t + step) + ev * side).xy;
+    }
+    // A side's chord points out away from the other side; an end's, away from the strip.
+    let along = select(prev, next, k == 0u);
+    var push = vec2<f32>(0.0);
+    for (var i = 0; i < 2; i = i + 1) {
+        let other = select(next, prev, i == 0);
+        let end = (i == 0 && k == 0u) || (i == 1 && k == LENS_PIECES);
+        let inside = select(across, along, end);
+        let edge = other - here;
+        var nrm = normalize(vec2<f32>(-edge.y, edge.x) + vec2<f32>(1e-9, 0.0));
+        if (dot(nrm, inside - here) > 0.0) {
+            nrm = -nrm;
+        }
+        push = push + nrm;
+    }
+    // Miter: each of the two edges moves out by m (1 + n1·n2 > 0 but at a hairpin).
+    let n1n2 = dot(push, push) * 0.5 - 1.0;
+    return here + push * (m / max(1.0 + n1n2, 0.05));
+}
+
 @vertex
 fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     // A world-space rectangle around the capsule, grown by a margin of a couple of pixels so the
@@ -137,55 +179,40 @@ fn vs_shape(@builtin(vertex_index) vi: u32, s: ShapeIn) -> ShapeOut {
     var u = array<f32, 6>(-1.0, 1.0, 1.0, -1.0, 1.0, -1.0);
     var v = array<f32, 6>(-1.0, -1.0, 1.0, -1.0, 1.0, 1.0);
     var x = s.a - d * ext;
-    if (u[vi] > 0.0) {
+    // (A lens draws several quads per shape, each six vertices.)
+    let corner = vi % 6u;
+    if (u[corner] > 0.0) {
         x = s.b + d * ext;
     }
-    x = x + n * (ext * v[vi]);
+    x = x + n * (ext * v[corner]);
     // Frame pixels → target pixels: the target is the frame itself (offset 0) or an atlas slot
     // whose pixel (i, j) is the frame's (i, j) + offset (integers: exact in f32).
     var p = kp() * x + cam.y0_size.xy - cam.misc.zw;
     if (pinhole()) {
         // Perspective maps the rectangle's edges to straight lines and the lens bends them: the
-        // quad of its four projected corners, each edge pushed out by the largest bow of any
-        // edge (`radius.y`, from the CPU: `FrameSpec::with_lens_bows`, 16 points an edge) plus
-        // 3 px for the ramp; the whole target when a point is behind the camera (bow < 0) or
+        // rectangle is drawn as a strip of LENS_PIECES quads along the segment (six vertices
+        // each: vertex vi is piece vi / 6), between the projections of its sides' points at
+        // t = k / LENS_PIECES, each outer edge pushed out by the largest bow of any piece's
+        // edge (`radius.y`, from the CPU: `FrameSpec::with_lens_bows`) plus 3 px for the ramp —
+        // a long grid line's single quad would be pushed out by its whole bow (tens of px).
+        // A node's position is a function of (shape, k, side) alone, so neighbouring pieces
+        // share their cut edge bit for bit and no pixel is drawn twice or missed. The whole
+        // target (piece 0; the others empty) when a point is behind the camera (bow < 0) or
         // for the huge capsules outside the plate.
+        let piece = vi / 6u;
+        let k = piece + select(0u, 1u, u[corner] > 0.0);
+        let side = select(0.0, 1.0, v[corner] > 0.0);
         let c0 = s.a - d * ext - n * ext;
         let eu = ab + d * (2.0 * ext);
         let ev = n * (2.0 * ext);
-        var k = array<vec2<f32>, 4>(c0, c0 + eu, c0 + eu + ev, c0 + ev);
-        var q: array<vec2<f32>, 4>;
-        var whole = s.radius.x > 1000.0 || s.radius.y < 0.0;
-        for (var i = 0; i < 4; i = i + 1) {
-            let r = lens_project(k[i]);
-            whole = whole || r.z < 0.0;
-            q[i] = r.xy;
-        }
-        let bow = max(s.radius.y, 0.0);
-        let m = bow + 3.0;
-        // This vertex's corner: (u, v) = (−1, −1), (1, −1), (1, 1), (−1, 1) ↔ k[0..3].
-        var ci = 0;
-        if (u[vi] > 0.0 && v[vi] < 0.0) { ci = 1; }
-        if (u[vi] > 0.0 && v[vi] > 0.0) { ci = 2; }
-        if (u[vi] < 0.0 && v[vi] > 0.0) { ci = 3; }
-        let centre = 0.25 * (q[0] + q[1] + q[2] + q[3]);
-        let here = q[ci];
-        var push = vec2<f32>(0.0);
-        for (var t = 0; t < 2; t = t + 1) {
-            let other = q[(ci + select(3, 1, t == 0)) % 4];
-            let edge = other - here;
-            var nrm = normalize(vec2<f32>(-edge.y, edge.x) + vec2<f32>(1e-9, 0.0));
-            if (dot(nrm, centre - here) > 0.0) {
-                nrm = -nrm;
-            }
-            push = push + nrm;
-        }
-        // Miter: each adjacent edge moves out by m (for a convex quad, 1 + n1·n2 > 0).
-        let n1n2 = dot(push, push) * 0.5 - 1.0;
-        p = here + push * (m / max(1.0 + n1n2, 0.05)) - cam.misc.zw;
+        p = strip_node(c0, eu, ev, k, side, max(s.radius.y, 0.0) + 3.0) - cam.misc.zw;
+        let whole = s.radius.x > 1000.0 || s.radius.y < 0.0;
         if (whole) {
             let size = cam.y0_size.zw;
-            p = vec2<f32>(select(0.0, size.x, u[vi] > 0.0), select(0.0, size.y, v[vi] > 0.0));
+            p = vec2<f32>(select(0.0, size.x, u[corner] > 0.0), select(0.0, size.y, v[corner] > 0.0));
+            if (piece > 0u) {
+                p = vec2<f32>(0.0);
+            }
         }
     }
     // The ramp's scale through the lens: the inverse of the forward Jacobian at the middle

@@ -426,6 +426,9 @@ impl<'g> RenderedSensor<'g> {
         // look-ahead, so no one sees the rest).
         job.only_disc = self.tracking.only_the_disc_weighs();
         a.turn = 1 - a.turn;
+        // The background this frame's camera already has in the renderer (an acquisition's
+        // whole frame draws it), rather than the batch rendering its own part of it again.
+        a.batches[a.turn].share_background(self.gpu, 0, &self.renderer, &job.spec)?;
         a.batches[a.turn].submit(self.gpu, std::slice::from_ref(&job))?;
         a.in_flight = Some((a.turn, job));
         Ok(())

@@ -247,6 +247,46 @@ impl WindowBatch {
         })
     }
 
+    /// Give `slot` the background `renderer` already holds for `spec`'s camera, if it holds it
+    /// and the slot does not: a copy of the whole frame, where rendering it again (through a
+    /// lens each pixel undistorted for each shape over it) costs as much as many frames. The
+    /// same bytes: a scissored render's pixels are the full render's, and both draw the
+    /// background with the same shader and shapes. Returns whether it copied.
+    pub fn share_background(
+        &mut self,
+        gpu: &Gpu,
+        slot: usize,
+        renderer: &super::Renderer,
+        spec: &FrameSpec,
+    ) -> Result<bool, Error> {
+        if slot >= self.slots() {
+            return Err(Error::Runtime(format!("batch: slot {slot} of {}", self.slots())));
+        }
+        let key = spec.background_key();
+        let full = Rect { x: 0, y: 0, w: self.frame.0, h: self.frame.1 };
+        let have = self.background_for[slot].is_some_and(|(k, r)| k == key && r.contains(&full));
+        let Some(texture) = renderer.background_of(spec).filter(|_| !have && renderer.full_rect() == full) else {
+            return Ok(false);
+        };
+        // Not while a submission may still read the layer.
+        self.wait(gpu)?;
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("shared bg") });
+        let at = |texture, z| wgpu::TexelCopyTextureInfo {
+            texture,
+            mip_level: 0,
+            origin: wgpu::Origin3d { x: 0, y: 0, z },
+            aspect: wgpu::TextureAspect::All,
+        };
+        enc.copy_texture_to_texture(
+            at(texture, 0),
+            at(&self.backgrounds, slot as u32),
+            wgpu::Extent3d { width: full.w, height: full.h, depth_or_array_layers: 1 },
+        );
+        gpu.queue.submit([enc.finish()]);
+        self.background_for[slot] = Some((key, full));
+        Ok(true)
+    }
+
     /// Number of slots.
     pub fn slots(&self) -> usize {
         self.background_for.len()
@@ -316,7 +356,7 @@ impl WindowBatch {
                 let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
                 p.set_pipeline(&self.pipelines.shape);
                 p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
-                p.draw(0..6, 0..bg.len() as u32);
+                p.draw(0..super::background_vertices(&job.spec), 0..bg.len() as u32);
             }
             gpu.queue.submit([enc.finish()]);
             self.background_for[job.slot] = Some((key, rect));

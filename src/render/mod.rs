@@ -233,6 +233,15 @@ fn background_pass<'a>(
     p
 }
 
+/// Vertices per background shape: one quad (six) for the affine camera, a strip of
+/// [`crate::scene::LENS_PIECES`] quads through a lens (`vs_shape`).
+fn background_vertices(spec: &FrameSpec) -> u32 {
+    match spec.projection.pinhole {
+        None => 6,
+        Some(_) => 6 * crate::scene::LENS_PIECES as u32,
+    }
+}
+
 /// Bytes per row of a `width`-pixel RGBA8 copy, padded to wgpu's 256-byte alignment.
 pub fn padded_row_bytes(width: u32) -> u32 {
     (width * 4).div_ceil(ROW_ALIGN) * ROW_ALIGN
@@ -491,6 +500,12 @@ impl Renderer {
         &self.texture
     }
 
+    /// The cached whole-frame background, if it is `spec`'s camera's (for a batch to copy
+    /// rather than render again: [`WindowBatch::share_background`]).
+    pub(crate) fn background_of(&self, spec: &FrameSpec) -> Option<&wgpu::Texture> {
+        (self.background_for == Some(spec.background_key())).then_some(&self.background)
+    }
+
     /// The whole frame as a rectangle.
     pub fn full_rect(&self) -> Rect {
         Rect { x: 0, y: 0, w: self.width, h: self.height }
@@ -574,7 +589,7 @@ impl Renderer {
             let mut p = background_pass(enc, &self.background_view, self.full_rect(), &self.bind_group, None);
             p.set_pipeline(&self.shape_pipeline);
             p.set_vertex_buffer(0, shapes);
-            p.draw(0..6, 0..bg.len() as u32);
+            p.draw(0..background_vertices(spec), 0..bg.len() as u32);
             drop(p);
             self.background_for = Some(key);
             self.dirty = [Some(self.full_rect()); 2];

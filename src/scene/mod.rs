@@ -138,6 +138,11 @@ pub(crate) const JOINT: f32 = 0.30;
 pub(crate) const LINK2: f32 = 0.56;
 pub(crate) const DISC: [f32; 3] = [0.86, 0.12, 0.12];
 
+/// Through a lens, the quads along a background shape that `vs_shape` draws it on (its
+/// `LENS_PIECES` in `shaders/scene.wgsl`): a long grid line bows by tens of px, a sixteenth of
+/// it by a fraction of one.
+pub const LENS_PIECES: usize = 16;
+
 /// One capsule (segment a→b, radius r, world mm); a circle has a = b. Instance data of the
 /// shape pass.
 #[repr(C)]
@@ -269,17 +274,30 @@ impl FrameSpec {
         ]
     }
 
-    /// Through a lens, each shape's bow in `radius[1]` (px), for `vs_shape`: the quad it is
-    /// drawn on is its world rectangle's four projected corners, each edge pushed out by the
-    /// largest distance of the edge's projected points (16 per edge) from its chord — computed
-    /// here once per shape (in f64) rather than by each of its six vertices (the background's
-    /// shapes; the arm through a lens is drawn by `fs_arm_lens`). −1: a point of
+    /// Through a lens, each shape's bow in `radius[1]` (px), for `vs_shape`: the shape is drawn
+    /// on a strip of [`LENS_PIECES`] quads between its world rectangle's projected sides at
+    /// equal steps along it, each outer edge (a side's piece, or an end) pushed out by the
+    /// largest distance of any such edge's projected points (8 per edge) from its chord —
+    /// computed here once per shape (in f64) rather than by each of its vertices (the
+    /// background's shapes; the arm through a lens is drawn by `fs_arm_lens`). −1: a point of
     /// the rectangle is behind the camera (the shape is drawn over the whole target). The
     /// affine camera leaves the shapes as they are.
     pub fn with_lens_bows(&self, shapes: &mut [Shape]) {
         let Some(ph) = &self.projection.pinhole else { return };
         // The margin `uniforms` gives the shader (misc.x), in f32 as it sees it.
         let margin = self.projection.kp.try_inverse().map_or(0.0, |inv| (2.0 * inv.norm()) as f32 as f64);
+        // The largest distance of the projected points of world edge p → q from their chord.
+        let edge_bow = |p: Vector2<f64>, q: Vector2<f64>| -> Option<f64> {
+            let (pp, pq) = (ph.try_project(p)?, ph.try_project(q)?);
+            let chord = pq - pp;
+            let nrm = Vector2::new(-chord[1], chord[0]) / chord.norm().max(1e-6);
+            let mut bow: f64 = 0.0;
+            for i in 1..8 {
+                let r = ph.try_project(p + (q - p) * (i as f64 / 8.0))?;
+                bow = bow.max((r - pp).dot(&nrm).abs());
+            }
+            Some(bow)
+        };
         for s in shapes.iter_mut() {
             let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
             let ab = b - a;
@@ -289,21 +307,16 @@ impl FrameSpec {
             let ext = s.radius[0] as f64 + margin;
             let c0 = a - d * ext - n * ext;
             let (eu, ev) = (ab + d * (2.0 * ext), n * (2.0 * ext));
-            let k = [c0, c0 + eu, c0 + eu + ev, c0 + ev];
-            let q: Option<Vec<Vector2<f64>>> = k.iter().map(|&c| ph.try_project(c)).collect();
-            let bow = q.and_then(|q| {
-                let mut bow: f64 = 0.0;
-                for e in 0..4 {
-                    let e1 = (e + 1) % 4;
-                    let chord = q[e1] - q[e];
-                    let nrm = Vector2::new(-chord[1], chord[0]) / chord.norm().max(1e-6);
-                    for i in 1..16 {
-                        let r = ph.try_project(k[e] + (k[e1] - k[e]) * (i as f64 / 16.0))?;
-                        bow = bow.max((r - q[e]).dot(&nrm).abs());
-                    }
+            let at = |k: usize, side: f64| c0 + eu * (k as f64 / LENS_PIECES as f64) + ev * side;
+            let mut bow = Some(0.0f64);
+            for side in [0.0, 1.0] {
+                for k in 0..LENS_PIECES {
+                    bow = bow.and_then(|b| Some(b.max(edge_bow(at(k, side), at(k + 1, side))?)));
                 }
-                Some(bow)
-            });
+            }
+            for k in [0, LENS_PIECES] {
+                bow = bow.and_then(|b| Some(b.max(edge_bow(at(k, 0.0), at(k, 1.0))?)));
+            }
             s.radius[1] = bow.map_or(-1.0, |b| b as f32);
         }
     }
