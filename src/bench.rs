@@ -168,6 +168,20 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     Ok(m)
 }
 
+/// One pipelined rendered run of `sc` (as `run` makes it: look-ahead on, no files), frames
+/// per second of the loop (set-up excluded).
+fn pipelined_fps(gpu: &Gpu, sc: &Scenario) -> Result<f64, Error> {
+    use crate::runner::{self, Assembled, MeasurementKind, Wants};
+    let timing = sc.timing();
+    let wants = Wants { look_ahead: true, ..Wants::default() };
+    let Assembled { model, mut sensor, .. } = runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), wants)?;
+    let mut c = model.controller;
+    let start = Instant::now();
+    let mut obs = |_: &crate::sim::FrameRecord| -> Result<(), smc_control::Error> { Ok(()) };
+    crate::sim::run(&timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None)?;
+    Ok(timing.frames() as f64 / start.elapsed().as_secs_f64())
+}
+
 /// The whole loop's figures on the `paper` scenario (its 40 s, 1 201 frames — 10 s for the
 /// dump —, median of `runs`): `loop_rendered_fps` (render window + track + control, no dump), `loop_dump_fps`
 /// (whole frames rendered, read back and written as PNG by the encoder threads),
@@ -293,6 +307,20 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
             m.insert(k.replace("loop_", "loop_pinhole_"), v.clone());
         }
     }
+    // Their ratio from runs taken in turn (affine, pinhole, affine, …; the median of each), so
+    // that a machine whose speed drifts over the bench (a shared VM's does, by ±25 %) slows
+    // both alike.
+    let (mut a, mut p) = (Vec::new(), Vec::new());
+    for _ in 0..if quick { 3 } else { 5 } {
+        a.push(pipelined_fps(gpu, &sc)?);
+        p.push(pipelined_fps(gpu, &lens)?);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    m.insert("loop_affine_in_turn_fps".into(), json!(median(&mut a)));
+    m.insert("loop_pinhole_in_turn_fps".into(), json!(median(&mut p)));
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
     let fig = |k: &str| m.get(k).and_then(Value::as_f64);
@@ -312,8 +340,8 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
         ratios.insert("sweep_rendered_over_loop".into(), json!(sweep / fps));
         ratios.insert("sweep_rendered_over_pipelined".into(), json!(sweep / piped));
     }
-    if let (Some(a), Some(p)) = (fig("loop_pipelined_fps"), fig("loop_pinhole_pipelined_fps")) {
-        // The perspective camera's cost, as `run` runs it (target ≤ 1.5).
+    if let (Some(a), Some(p)) = (fig("loop_affine_in_turn_fps"), fig("loop_pinhole_in_turn_fps")) {
+        // The perspective camera's cost, as `run` runs it (target ≤ 1.5), from runs in turn.
         ratios.insert("affine_over_pinhole_loop".into(), json!(a / p));
     }
     m.extend(ratios);
