@@ -740,3 +740,15 @@ impl Renderer {
         self.map_rect(gpu, full)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// The strip `vs_shape` draws a shape on through a lens has the pieces the CPU draws
+    /// vertices for and computes bows over.
+    #[test]
+    fn the_shader_and_the_cpu_agree_on_the_lens_pieces() {
+        let src = include_str!("../../shaders/scene.wgsl");
+        let want = format!("const LENS_PIECES: u32 = {}u;", crate::scene::LENS_PIECES);
+        assert!(src.contains(&want), "shaders/scene.wgsl lacks `{want}`");
+    }
+}
