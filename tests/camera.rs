@@ -62,6 +62,74 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
     eprintln!("worst rendered-vs-analytic centroid through a lens: {worst:.4} px");
 }
 
+/// Through a lens, outside `FrameSpec::disc_px_bounds` every pixel of a full render is neutral
+/// grey (redness 0), over random tilts up to 25°, lenses (k1 in [−0.3, 0.2], k2, p1, p2, k3),
+/// poses and ψ — a window's part is rendered only there — and outside `arm_px_bounds` every
+/// pixel is the background's (the arm's lens pass is scissored to it); the disc's box is within
+/// 6 px a side of its red pixels' box, so the part is not the loose box it once was.
+#[test]
+fn through_a_lens_the_disc_and_arm_colour_only_within_their_bounds() {
+    use smc_servo::rect::Rect;
+    let Some(gpu) =
+        common::gpu_for("through_a_lens_the_disc_and_arm_colour_only_within_their_bounds", BackendChoice::Auto)
+    else {
+        return;
+    };
+    let mut r = Renderer::new(&gpu, 640, 480).unwrap();
+    let mut rng = Rng::new(31, 2);
+    let mut checked = 0;
+    for case in 0..16 {
+        let u = |rng: &mut Rng, a: f64, b: f64| a + (b - a) * rng.uniform();
+        let tilt = [u(&mut rng, -0.436, 0.436), u(&mut rng, -0.436, 0.436)];
+        let k = [
+            u(&mut rng, -0.3, 0.2),
+            u(&mut rng, -0.03, 0.03),
+            u(&mut rng, -2e-3, 2e-3),
+            u(&mut rng, -2e-3, 2e-3),
+            u(&mut rng, -0.01, 0.01),
+        ];
+        let sc = lens(tilt, k);
+        let theta = Vector2::new(u(&mut rng, -0.5, 1.5), u(&mut rng, 0.8, 2.6));
+        let psi = u(&mut rng, -3.1, 3.1);
+        let spec = FrameSpec::new(&sc.arm(), theta, sc.camera().projection(psi));
+        r.render(&gpu, &spec, None).unwrap();
+        let img = r.read_full(&gpu).unwrap();
+        // The same frame without the arm: what every pixel outside the arm's bounds must be.
+        let mut bare = spec;
+        bare.wrist = Vector2::new(1e5, 1e5);
+        bare.elbow = bare.wrist;
+        bare.base = bare.wrist;
+        r.render(&gpu, &bare, None).unwrap();
+        let background = r.read_full(&gpu).unwrap();
+        let (disc, arm) = (spec.disc_px_bounds(640, 480), spec.arm_px_bounds(640, 480));
+        let inside = |b: Option<Rect>, i: u32, j: u32| b.is_some_and(|b| b.contains(&Rect { x: i, y: j, w: 1, h: 1 }));
+        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+        for (i, j, p) in img.enumerate_pixels() {
+            if p[0] > p[1].max(p[2]) {
+                (x0, y0, x1, y1) = (x0.min(i), y0.min(j), x1.max(i + 1), y1.max(j + 1));
+            }
+            if !inside(disc, i, j) {
+                assert!(
+                    p[0] == p[1] && p[1] == p[2],
+                    "case {case}: pixel ({i}, {j}) {p:?} outside the disc's {disc:?}"
+                );
+            }
+            if !inside(arm, i, j) {
+                let q = background.get_pixel(i, j);
+                assert_eq!(p, q, "case {case}: pixel ({i}, {j}) outside the arm's {arm:?} is not the background's");
+            }
+        }
+        let t = spec.disc_centroid_px();
+        if let Some(d) = disc.filter(|_| (40.0..600.0).contains(&t[0]) && (40.0..440.0).contains(&t[1])) {
+            assert!(x1 > x0, "case {case}: no red pixel");
+            let slack = [x0 - d.x, y0 - d.y, d.x + d.w - x1, d.y + d.h - y1];
+            assert!(slack.iter().all(|&s| s <= 6), "case {case}: {d:?} around red ({x0}, {y0})–({x1}, {y1})");
+            checked += 1;
+        }
+    }
+    assert!(checked >= 8, "only {checked} cases had the disc in view");
+}
+
 /// The acceptance case: through tilt (0.35, −0.2) rad and k1 = −0.25, rendered, smc and
 /// smc-refined converge (true error < 5 px over the last 10 s), K_p varying over the image.
 #[test]

@@ -361,34 +361,43 @@ impl FrameSpec {
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
     }
 
-    /// [`FrameSpec::px_bounds`] through a perspective camera: the box of 64 points around each
-    /// capsule's outline (grown by the ramp), projected, plus 3 px for the ramp and the lens's
-    /// bow between points — the box `vs_shape` draws, or larger.
+    /// [`FrameSpec::px_bounds`] through a perspective camera. Coverage reaches ½ |J⁻ᵀ n| ≤
+    /// ½ ‖J⁻¹‖ mm (Frobenius) past a shape's radius, J the camera's local Jacobian at the
+    /// shape's middle (`fs_arm_lens` and `vs_shape` take theirs there by differences over
+    /// 0.5 mm: within a few % of this one), so the capsule grown by ‖J⁻¹‖ (twice that) holds
+    /// every pixel centre it can colour: its two end circles (as circumscribed 32-gons, which
+    /// hold them) and its two sides (17 points each, which the lens bows) are projected, and
+    /// their box grown by 2 px — for the bow of the projected chords between points (far below
+    /// a pixel) and for rounding. A rectangle's box instead of the circles' would be up to
+    /// √2 wider at 45°: the pixels a lens window's part draws and reads.
     fn lens_px_bounds(&self, shapes: &[Shape], w: u32, h: u32) -> Option<Rect> {
+        const SIDES: usize = 32;
+        let whole = Some(Rect { x: 0, y: 0, w, h });
+        let Some(ph) = self.projection.pinhole.as_ref() else { return whole };
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        let circumscribed = 1.0 / (std::f64::consts::PI / SIDES as f64).cos();
         for s in shapes {
             let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
-            let c = (a + b) / 2.0;
-            let j = self.projection.local_kp(c);
-            let ramp = 2.0 * j.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
-            let ext = s.radius[0] as f64 + ramp;
+            let j = self.projection.local_kp((a + b) / 2.0);
+            let ext = s.radius[0] as f64 + j.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
             let ab = b - a;
-            let d = if ab.norm() > 1e-9 { ab / ab.norm() } else { Vector2::new(1.0, 0.0) };
-            let n = Vector2::new(-d[1], d[0]);
-            let c0 = a - d * ext - n * ext;
-            let (eu, ev) = (ab + d * (2.0 * ext), n * (2.0 * ext));
-            for k in 0..=16 {
-                let f = k as f64 / 16.0;
-                for p in [c0 + eu * f, c0 + ev + eu * f, c0 + ev * f, c0 + eu + ev * f] {
-                    let Some(q) = self.projection.pinhole.as_ref().and_then(|ph| ph.try_project(p)) else {
-                        return Some(Rect { x: 0, y: 0, w, h });
-                    };
-                    (x0, y0, x1, y1) = (x0.min(q[0] - 3.0), y0.min(q[1] - 3.0), x1.max(q[0] + 3.0), y1.max(q[1] + 3.0));
-                }
+            let n = if ab.norm() > 1e-9 { Vector2::new(-ab[1], ab[0]) / ab.norm() } else { Vector2::zeros() };
+            let circle = (0..SIDES).flat_map(|k| {
+                let t = k as f64 * std::f64::consts::TAU / SIDES as f64;
+                let u = Vector2::new(t.cos(), t.sin()) * (ext * circumscribed);
+                [a + u, b + u]
+            });
+            let sides = (0..=16).flat_map(|k| {
+                let m = a + ab * (k as f64 / 16.0);
+                [m + n * ext, m - n * ext]
+            });
+            for p in circle.chain(sides) {
+                let Some(q) = ph.try_project(p) else { return whole };
+                (x0, y0, x1, y1) = (x0.min(q[0] - 2.0), y0.min(q[1] - 2.0), x1.max(q[0] + 2.0), y1.max(q[1] + 2.0));
             }
         }
         if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
-            return Some(Rect { x: 0, y: 0, w, h });
+            return whole;
         }
         let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
         let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
