@@ -320,11 +320,18 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
         s.residual.max,
         if s.interrupted { "  (interrupted)" } else { "" }
     );
-    let _ = writeln!(
-        out,
-        "true error |y_true − y_m| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit} ({} controller)",
-        s.true_error.rms, s.true_error.max, s.controller
-    );
+    if s.true_error.rms.is_finite() {
+        let _ = writeln!(
+            out,
+            "true error |y_true − y_m| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit} ({} controller)",
+            s.true_error.rms, s.true_error.max, s.controller
+        );
+    } else {
+        let _ = writeln!(
+            out,
+            "warning: the target was never measured: no reference started and no true error (null in summary.json; a sweep counts this run a failure)"
+        );
+    }
     if let (Some(r), Some(t)) = (&s.rendered, &s.tracking_error_px) {
         let _ = writeln!(
             out,

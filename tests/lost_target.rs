@@ -78,3 +78,61 @@ fn a_lost_or_look_alike_target_costs_frames_never_the_run() {
     assert_eq!(faulted, 6 * 2 * 4 * 7);
     assert!(failures.is_empty(), "{} of {faulted} runs:\n{}", failures.len(), failures.join("\n"));
 }
+
+/// A target hidden for the whole run is never measured: the run has no true error (NaN in
+/// `results.csv`, null in `summary.json`, a warning on the terminal), and a sweep counts it a
+/// failure — never a perfect 0 px success — while its neighbours' quantiles stay finite. The
+/// same for every controller (their reference never starts).
+#[test]
+fn a_target_never_seen_is_a_failure_not_a_perfect_run() {
+    if common::gpu_for("a_target_never_seen_is_a_failure_not_a_perfect_run", BackendChoice::Auto).is_none() {
+        return;
+    }
+    let dir = common::fresh_dir("lost_target", "never_seen");
+    let plan = Plan::parse(
+        "never-seen.toml",
+        r#"
+scenario = "paper-fixed"
+measurement = "rendered"
+duration = 12.0
+seeds = 1
+success_px = 5.0
+[set]
+"camera.psi.events" = []
+[axes]
+"faults" = [[], [{ kind = "occlusion", t0 = 0.0, t1 = 100.0 }]]
+"controller.kind" = ["smc-refined", "kalman"]
+"#,
+    )
+    .unwrap();
+    let req = SweepRequest { out: Some(dir.clone()), force: true, ..SweepRequest::new(plan) };
+    let out = sweep::run(&req, None, &mut |_| {}).unwrap();
+    assert_eq!((out.succeeded, out.failed), (2, 0), "{out:?}");
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    let head = reader.headers().unwrap().clone();
+    let col = |k: &str| head.iter().position(|h| h == k).unwrap();
+    for r in reader.records().map(|r| r.unwrap()) {
+        let hidden = &r[col("faults")] != "[]";
+        let rms: f64 = r[col("true_rms")].parse().unwrap();
+        assert_eq!(rms.is_nan(), hidden, "{r:?}");
+        assert_eq!(&r[col("success")], if hidden { "0" } else { "1" }, "{r:?}");
+    }
+    let summary = std::fs::read_to_string(dir.join("summary.csv")).unwrap();
+    assert!(!summary.to_lowercase().contains("nan"), "{summary}");
+
+    // `run` says so, and writes null rather than 0.
+    let run_dir = common::fresh_dir("lost_target", "never_seen_run");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        .args(["run", "--scenario", "paper-fixed", "--force", "--out", run_dir.to_str().unwrap()])
+        .args(["--set", "duration=6.0", "--set", "faults=[{ kind = \"occlusion\", t0 = 0.0, t1 = 100.0 }]"])
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("the target was never measured"), "{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap();
+    assert!(s["true_error"]["rms_last_10s"].is_null(), "{}", s["true_error"]);
+}

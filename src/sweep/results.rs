@@ -307,7 +307,8 @@ impl Groups {
         let g = self.groups.entry(key).or_default();
         g.0 += 1;
         g.1 += row.success(success_px) as u64;
-        if let Some(o) = row.outcome {
+        // (A run that never measured the target has no true error: a failure, not a quantile.)
+        if let Some(o) = row.outcome.filter(|o| o.true_error.0.is_finite()) {
             g.2.push(o.true_error.0);
         }
     }

@@ -331,6 +331,11 @@ impl TailWindow {
         self.ring.push_back((t, v));
     }
 
+    /// Whether nothing was added.
+    pub fn is_empty(&self) -> bool {
+        self.ring.is_empty()
+    }
+
     /// RMS and max of the values with t ≥ t_last − window (zeros when empty).
     pub fn residual(&self) -> Residual {
         let Some(&(t_end, _)) = self.ring.back() else { return Residual::default() };
@@ -478,9 +483,15 @@ impl RunResult {
     }
 
     /// RMS and largest true error |y_true − y_m| over the last 10 s: for the visual servo the
-    /// analytic centroid K_p x + y₀ against the reference, what a run is judged by.
+    /// analytic centroid K_p x + y₀ against the reference, what a run is judged by — over the
+    /// samples since the target was first measured (the reference starts there). NaN, both,
+    /// when it never was: no reference, nothing to judge (a sweep counts the run a failure,
+    /// `summary.json` writes null).
     pub fn true_residual(&self) -> Residual {
-        self.true_tail.residual()
+        match self.true_tail.is_empty() {
+            true => Residual { rms: f64::NAN, max: f64::NAN },
+            false => self.true_tail.residual(),
+        }
     }
 
     /// The chattering over the last 10 s: of u, and of the joints where their rates are known.
@@ -878,9 +889,12 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
             let r = control.e_norm / phi;
             res.max_e_over_phi = Some(res.max_e_over_phi.map_or(r, |m| m.max(r)));
         }
-        // Before the reference model has started there is no y_m to be off from.
-        let true_error = if started { (&sample.truth.y - &control.ym).norm() } else { 0.0 };
-        res.true_tail.push(t, true_error);
+        // Before the reference model has started there is no y_m to be off from: those samples
+        // are left out of the true error's window rather than counted as 0 (a run that never
+        // measured the target has no true error at all, not a perfect one).
+        if started {
+            res.true_tail.push(t, (&sample.truth.y - &control.ym).norm());
+        }
         res.frames += 1;
         observer.frame(&FrameRecord { sample, measurement, control, flags, joints })?;
         advanced.map(|_| ())
@@ -1197,6 +1211,43 @@ mod tests {
 
     fn timing(loss: LossPolicy) -> Timing {
         Timing { fps: 30.0, latency: 0.035, inner_step: 0.002, duration: 30.0, jitter: None, frame_jitter: None, loss }
+    }
+
+    /// A run's true error is judged from the first measurement on: a run that never measures the
+    /// target has none (NaN, not a perfect 0), and one first measured late has the RMS of its
+    /// samples since then within the last 10 s, not that RMS diluted by zeros for the samples
+    /// before (for every first-measured time, at several angles).
+    #[test]
+    fn the_true_error_starts_with_the_first_measurement() {
+        for deg in [-135.0, 0.0, 60.0] {
+            let plant = rotated(deg);
+            let mut c = paper_smc();
+            let never =
+                run_plain(&plant, &mut c, &mut Blinking { lost: (0.0, f64::INFINITY), status: TrackStatus::Lost });
+            let t = never.true_residual();
+            assert!(t.rms.is_nan() && t.max.is_nan(), "{deg}°: never measured, true error {t:?}");
+            for first in [5.0, 22.0, 26.5, 29.5] {
+                let mut c = paper_smc();
+                let mut sensor = Blinking { lost: (0.0, first), status: TrackStatus::Lost };
+                let mut errs = Vec::new();
+                let mut keep = |r: &FrameRecord| {
+                    if r.sample.t >= first - 1e-9 {
+                        errs.push((r.sample.t, (&r.sample.truth.y - &r.control.ym).norm()));
+                    }
+                    Ok(())
+                };
+                let res = run(&timing(LossPolicy::default()), &plant, &mut c, &mut sensor, &mut keep, None).unwrap();
+                let end = errs.last().unwrap().0;
+                let tail: Vec<f64> = errs.iter().filter(|(t, _)| *t >= end - RESIDUAL_WINDOW_S).map(|e| e.1).collect();
+                let want = (tail.iter().map(|e| e * e).sum::<f64>() / tail.len() as f64).sqrt();
+                let got = res.true_residual();
+                assert!(
+                    (got.rms - want).abs() <= 1e-12 * want.max(1.0),
+                    "{deg}°, first at {first} s: {got:?}, want {want}"
+                );
+                assert!(got.rms.is_finite() && got.max >= got.rms, "{deg}°, first at {first} s: {got:?}");
+            }
+        }
     }
 
     /// A loss of 0.6–2 s once the monitor has settled costs no switch, at any angle and for a lost
