@@ -230,8 +230,10 @@ class Run:
 
     @property
     def true_rms(self) -> float:
-        """RMS of the true error |y_true − y_m| over the last 10 s."""
-        return self.summary["true_error"]["rms_last_10s"]
+        """RMS of the true error |y_true − y_m| over the last 10 s; NaN when the target was never
+        measured (``summary.json`` writes null: there is no reference to be off from)."""
+        v = self.summary["true_error"]["rms_last_10s"]
+        return float("nan") if v is None else v
 
     def to_pandas(self):
         """The log as a pandas DataFrame (needs pandas)."""

@@ -166,3 +166,21 @@ def test_ctrl_c_stops_a_run_cleanly(tmp_path):
     assert time.monotonic() - started < 10.0
     summary = json.loads((tmp_path / "long" / "summary.json").read_text())
     assert summary["interrupted"] is True and 0 < summary["frames"] < 90001
+
+
+def test_a_target_never_seen_has_no_true_error(gpu):
+    # The disc hidden for the whole run: no measurement, no reference, so no true error — NaN
+    # (null in summary.json), never a perfect 0 — and nothing crashes on it: the repr, a
+    # Gymnasium episode's info.
+    import gymnasium
+
+    sc = Scenario.builtin("paper-fixed").set("duration", 4.0)
+    sc.set("faults", [{"kind": "occlusion", "t0": 0.0, "t1": 100.0}])
+    r = smc_servo.run(sc)
+    assert r.summary["true_error"]["rms_last_10s"] is None
+    assert math.isnan(r.true_rms) and "nan" in repr(r)
+    env = gymnasium.make("smc_servo/VisualServo-v0", scenario=sc, psi_range=None)
+    env.reset(seed=1)
+    for _ in range(5):
+        _, reward, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        assert math.isfinite(reward) and math.isnan(info["true_rms"])
