@@ -233,7 +233,7 @@ impl Projection {
     /// The centroid of the image of the disc of `radius` (mm) centred at `centre`: what a
     /// perfect moment tracker measures. Affine: K_p centre + y₀ exactly; perspective: the
     /// area centroid of its projected rim (Green's theorem on polygons of 128 and 64 of its
-    /// points, extrapolated: [`RIM_POINTS`]), which under tilt is not the projected centre
+    /// points, extrapolated: `RIM_POINTS`), which under tilt is not the projected centre
     /// (Heikkilä 2000).
     pub fn disc_centroid(&self, centre: Vector2<f64>, radius: f64) -> Vector2<f64> {
         if self.pinhole.is_none() || radius <= 0.0 {
