@@ -288,7 +288,9 @@ pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Resul
 /// `loop_frame_over_bare` (a rendered loop frame against the naive full-frame round trip),
 /// `loop_over_bare_rate` (pipelined loop frames per bare round trip), `pipelined_over_loop`,
 /// the batched rendered sweep against the single run unpipelined and pipelined
-/// (`sweep_rendered_over_loop`, `sweep_rendered_over_pipelined`). `quick`: fewer repetitions.
+/// (`sweep_rendered_over_loop`, `sweep_rendered_over_pipelined`), and the affine loop against
+/// the same loop through a lens (`affine_over_pinhole_loop`, from runs taken in turn:
+/// `loop_affine_in_turn_fps`, `loop_pinhole_in_turn_fps`). `quick`: fewer repetitions.
 pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> {
     let sc = crate::scenario::builtin("paper")?;
     let iters = if quick { 30 } else { 300 };
