@@ -11,7 +11,8 @@
 // so the disc's redness R - max(G, B) is coverage x (disc redness) whatever lies under its edge.
 //
 // Through a perspective camera (`pinhole()`) the background's shapes are drawn the same way on
-// quads grown by the lens's bow, each pixel mapped back to the plane exactly (`lens_unproject`),
+// strips of quads along them grown by the lens's bow (`strip_node`), each pixel mapped back to
+// the plane exactly (`lens_unproject`),
 // and the arm in one pass over its pixels (`fs_arm_lens`): each pixel undistorted once, the five
 // shapes composited in f32.
 //

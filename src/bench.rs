@@ -12,6 +12,12 @@ use crate::scenario::Scenario;
 use crate::scene::FrameSpec;
 use crate::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
 
+/// The median of `v` (the upper one of an even count), for the figures' repetitions.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 /// Median wall time of `f` in µs over `iters` runs, after `iters / 10 + 1` warm-up runs.
 pub fn median_us(iters: usize, mut f: impl FnMut() -> Result<(), Error>) -> Result<f64, Error> {
     for _ in 0..iters / 10 + 1 {
@@ -23,8 +29,7 @@ pub fn median_us(iters: usize, mut f: impl FnMut() -> Result<(), Error>) -> Resu
         f()?;
         t.push(s.elapsed().as_secs_f64() * 1e6);
     }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+    Ok(median(t))
 }
 
 /// Medians of `a` and `b` timed in alternating blocks of `block` calls (the first of each block
@@ -47,11 +52,7 @@ pub fn paired_medians_us(
             }
         }
     }
-    let median = |t: &mut Vec<f64>| {
-        t.sort_by(f64::total_cmp);
-        t[t.len() / 2]
-    };
-    Ok((median(&mut ta), median(&mut tb)))
+    Ok((median(ta), median(tb)))
 }
 
 /// The renderer's figures: `render_frame_us` (scene render, waited for), `render_readback_us`
@@ -168,18 +169,59 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     Ok(m)
 }
 
-/// One pipelined rendered run of `sc` (as `run` makes it: look-ahead on, no files), frames
-/// per second of the loop (set-up excluded).
-fn pipelined_fps(gpu: &Gpu, sc: &Scenario) -> Result<f64, Error> {
+/// How a loop figure's run is made ([`loop_fps`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LoopMode {
+    /// Ideal measurement.
+    Ideal,
+    /// Window-only render + track + control, one frame at a time.
+    Rendered,
+    /// Whole frames rendered, read back and written as PNG (10 s of the scenario).
+    Dump,
+    /// As `Rendered`, the next frame rendered while this one is tracked: what `run` does.
+    Pipelined,
+}
+
+/// Frames per wall-clock second of one run of `sc` made as `mode` says (set-up excluded; a
+/// dump writes under `tmp`).
+fn loop_fps(gpu: &Gpu, sc: &Scenario, mode: LoopMode, tmp: &std::path::Path) -> Result<f64, Error> {
     use crate::runner::{self, Assembled, MeasurementKind, Wants};
+    use crate::sensor::FullFrames;
+    use crate::sim::{self, FrameRecord};
+    let mut sc = sc.clone();
+    // (A dump of 10 s already takes seconds.)
+    if mode == LoopMode::Dump {
+        sc.duration = 10.0;
+    }
     let timing = sc.timing();
-    let wants = Wants { look_ahead: true, ..Wants::default() };
-    let Assembled { model, mut sensor, .. } = runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), wants)?;
+    let frames = timing.frames() as f64;
+    let kind = if mode == LoopMode::Ideal { MeasurementKind::Ideal } else { MeasurementKind::Rendered };
+    let wants = Wants {
+        frames: if mode == LoopMode::Dump { FullFrames::Every(1) } else { FullFrames::Never },
+        look_ahead: mode == LoopMode::Pipelined,
+        ..Wants::default()
+    };
+    let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), wants)?;
     let mut c = model.controller;
+    let dumper = if mode == LoopMode::Dump { Some(crate::output::FrameDumper::new(tmp)?) } else { None };
     let start = Instant::now();
-    let mut obs = |_: &crate::sim::FrameRecord| -> Result<(), smc_control::Error> { Ok(()) };
-    crate::sim::run(&timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None)?;
-    Ok(timing.frames() as f64 / start.elapsed().as_secs_f64())
+    let mut obs = |_: &FrameRecord| -> Result<(), smc_control::Error> {
+        let frame = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
+        match (&dumper, frame) {
+            (Some(d), Some(f)) => Ok(d.push(f)?),
+            _ => Ok(()),
+        }
+    };
+    sim::run(&timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None)?;
+    if let Some(d) = dumper {
+        d.finish()?;
+    }
+    Ok(frames / start.elapsed().as_secs_f64())
+}
+
+/// A scratch folder for the dump figure.
+fn bench_tmp() -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()))
 }
 
 /// The whole loop's figures on the `paper` scenario (its 40 s, 1 201 frames — 10 s for the
@@ -189,50 +231,14 @@ fn pipelined_fps(gpu: &Gpu, sc: &Scenario) -> Result<f64, Error> {
 /// tracked and controlled: what `run` does),
 /// `loop_ideal_fps` (ideal measurement). Frames per wall-clock second.
 pub fn loop_figures(gpu: &Gpu, sc: &Scenario, runs: usize) -> Result<Map<String, Value>, Error> {
-    use crate::runner::{self, Assembled, MeasurementKind, Wants};
-    use crate::sensor::FullFrames;
-    use crate::sim::{self, FrameRecord};
-    let tmp = std::env::temp_dir().join(format!("smc-servo-bench-{}", std::process::id()));
-    let once = |mode: u8| -> Result<f64, Error> {
-        let mut sc = sc.clone();
-        // (A dump of 10 s already takes seconds.)
-        if mode == 2 {
-            sc.duration = 10.0;
-        }
-        let timing = sc.timing();
-        let frames = timing.frames() as f64;
-        let kind = if mode == 0 { MeasurementKind::Ideal } else { MeasurementKind::Rendered };
-        let wants = Wants {
-            frames: if mode == 2 { FullFrames::Every(1) } else { FullFrames::Never },
-            look_ahead: mode == 3,
-            ..Wants::default()
-        };
-        let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), wants)?;
-        let mut c = model.controller;
-        let dumper = if mode == 2 { Some(crate::output::FrameDumper::new(&tmp)?) } else { None };
-        let start = Instant::now();
-        let mut obs = |_: &FrameRecord| -> Result<(), smc_control::Error> {
-            let frame = slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
-            match (&dumper, frame) {
-                (Some(d), Some(f)) => Ok(d.push(f)?),
-                _ => Ok(()),
-            }
-        };
-        sim::run(&timing, model.plant.as_plant(), &mut c, &mut sensor, &mut obs, None)?;
-        if let Some(d) = dumper {
-            d.finish()?;
-        }
-        Ok(frames / start.elapsed().as_secs_f64())
+    let tmp = bench_tmp();
+    let of = |mode: LoopMode| -> Result<f64, Error> {
+        Ok(median((0..runs.max(1)).map(|_| loop_fps(gpu, sc, mode, &tmp)).collect::<Result<Vec<_>, _>>()?))
     };
-    let median = |mode: u8| -> Result<f64, Error> {
-        let mut v = (0..runs.max(1)).map(|_| once(mode)).collect::<Result<Vec<_>, _>>()?;
-        v.sort_by(f64::total_cmp);
-        Ok(v[v.len() / 2])
-    };
-    let ideal = median(0)?;
-    let rendered = median(1)?;
-    let pipelined = median(3)?;
-    let dump = median(2);
+    let ideal = of(LoopMode::Ideal)?;
+    let rendered = of(LoopMode::Rendered)?;
+    let pipelined = of(LoopMode::Pipelined)?;
+    let dump = of(LoopMode::Dump);
     let _ = std::fs::remove_dir_all(&tmp);
     let mut m = Map::new();
     m.insert("loop_ideal_fps".into(), json!(ideal));
@@ -311,18 +317,15 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     }
     // Their ratio from runs taken in turn (affine, pinhole, affine, …; the median of each), so
     // that a machine whose speed drifts over the bench (a shared VM's does, by ±25 %) slows
-    // both alike.
+    // both alike — as `paired_medians_us` does for the µs figures.
     let (mut a, mut p) = (Vec::new(), Vec::new());
+    let tmp = bench_tmp();
     for _ in 0..if quick { 3 } else { 5 } {
-        a.push(pipelined_fps(gpu, &sc)?);
-        p.push(pipelined_fps(gpu, &lens)?);
+        a.push(loop_fps(gpu, &sc, LoopMode::Pipelined, &tmp)?);
+        p.push(loop_fps(gpu, &lens, LoopMode::Pipelined, &tmp)?);
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    m.insert("loop_affine_in_turn_fps".into(), json!(median(&mut a)));
-    m.insert("loop_pinhole_in_turn_fps".into(), json!(median(&mut p)));
+    m.insert("loop_affine_in_turn_fps".into(), json!(median(a)));
+    m.insert("loop_pinhole_in_turn_fps".into(), json!(median(p)));
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::sweep::DEFAULT_BATCH, jobs)?);
     let fig = |k: &str| m.get(k).and_then(Value::as_f64);

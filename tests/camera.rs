@@ -22,6 +22,25 @@ fn lens(tilt: [f64; 2], k: [f64; 5]) -> scenario::Scenario {
     scenario::load("paper", &o).unwrap()
 }
 
+/// A uniform draw in [a, b).
+fn u(rng: &mut Rng, a: f64, b: f64) -> f64 {
+    a + (b - a) * rng.uniform()
+}
+
+/// A random lens: tilt up to 25° about each axis, k1 in [−0.3, 0.2], k2 within ±`k2`, p1 and p2
+/// within ±`p`, k3 within ±`k3` (0: none, and no draw).
+fn random_lens(rng: &mut Rng, k2: f64, p: f64, k3: f64) -> ([f64; 2], [f64; 5]) {
+    let tilt = [u(rng, -0.436, 0.436), u(rng, -0.436, 0.436)];
+    let k = [
+        u(rng, -0.3, 0.2),
+        u(rng, -k2, k2),
+        u(rng, -p, p),
+        u(rng, -p, p),
+        if k3 > 0.0 { u(rng, -k3, k3) } else { 0.0 },
+    ];
+    (tilt, k)
+}
+
 /// Random states with tilt up to 25° and k1 in [−0.3, 0.2] (with small k2, p1, p2), noise 0:
 /// the rendered red weight's centroid within 0.05 px of the disc image's area centroid
 /// (`FrameSpec::disc_centroid_px`, itself checked against OpenCV in Python), on Vulkan and GL.
@@ -35,15 +54,7 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
         };
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         for _ in 0..12 {
-            let u = |rng: &mut Rng, a: f64, b: f64| a + (b - a) * rng.uniform();
-            let tilt = [u(&mut rng, -0.436, 0.436), u(&mut rng, -0.436, 0.436)];
-            let k = [
-                u(&mut rng, -0.3, 0.2),
-                u(&mut rng, -0.02, 0.02),
-                u(&mut rng, -1e-3, 1e-3),
-                u(&mut rng, -1e-3, 1e-3),
-                0.0,
-            ];
+            let (tilt, k) = random_lens(&mut rng, 0.02, 1e-3, 0.0);
             let sc = lens(tilt, k);
             let theta = Vector2::new(u(&mut rng, 0.3, 1.1), u(&mut rng, 1.3, 2.3));
             let psi = u(&mut rng, -3.1, 3.1);
@@ -79,15 +90,7 @@ fn through_a_lens_the_disc_and_arm_colour_only_within_their_bounds() {
     let mut rng = Rng::new(31, 2);
     let mut checked = 0;
     for case in 0..16 {
-        let u = |rng: &mut Rng, a: f64, b: f64| a + (b - a) * rng.uniform();
-        let tilt = [u(&mut rng, -0.436, 0.436), u(&mut rng, -0.436, 0.436)];
-        let k = [
-            u(&mut rng, -0.3, 0.2),
-            u(&mut rng, -0.03, 0.03),
-            u(&mut rng, -2e-3, 2e-3),
-            u(&mut rng, -2e-3, 2e-3),
-            u(&mut rng, -0.01, 0.01),
-        ];
+        let (tilt, k) = random_lens(&mut rng, 0.03, 2e-3, 0.01);
         let sc = lens(tilt, k);
         let theta = Vector2::new(u(&mut rng, -0.5, 1.5), u(&mut rng, 0.8, 2.6));
         let psi = u(&mut rng, -3.1, 3.1);

@@ -264,10 +264,11 @@ impl WindowBatch {
         }
         let key = spec.background_key();
         let full = Rect { x: 0, y: 0, w: self.frame.0, h: self.frame.1 };
-        let have = self.background_for[slot].is_some_and(|(k, r)| k == key && r.contains(&full));
-        let Some(texture) = renderer.background_of(spec).filter(|_| !have && renderer.full_rect() == full) else {
+        if renderer.full_rect() != full || self.background_for[slot].is_some_and(|(k, r)| k == key && r.contains(&full))
+        {
             return Ok(false);
-        };
+        }
+        let Some(texture) = renderer.background_of(key) else { return Ok(false) };
         // Not while a submission may still read the layer.
         self.wait(gpu)?;
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("shared bg") });

@@ -86,26 +86,18 @@ impl FrameSpec {
     }
 
     /// `Camera.arm`: through a lens, the arm's five shapes for `fs_arm_lens` (a, b;
-    /// radius; colour; the pixel → plane Jacobian at each shape's middle, row-major, from
-    /// differences over 0.5 mm of the projection), in painter's order. Zeros for the affine
-    /// camera. (Leaving out the shapes that cannot reach the pass's pixels was tried: no
-    /// measurable gain.)
+    /// radius; colour; the pixel → plane Jacobian at each shape's middle, row-major:
+    /// [`FrameSpec::lens_inv_jacobian`]), in painter's order. Zeros for the affine camera.
+    /// (Leaving out the shapes that cannot reach the pass's pixels was tried: no measurable
+    /// gain.)
     fn lens_arm(&self) -> [[f32; 4]; 20] {
-        use nalgebra::Vector2;
         let mut out = [[0.0; 4]; 20];
-        let Some(ph) = &self.projection.pinhole else { return out };
+        if self.projection.pinhole.is_none() {
+            return out;
+        }
         let inv_kp = self.projection.kp.try_inverse().unwrap_or_else(nalgebra::Matrix2::zeros);
         for (n, s) in self.arm_shapes().iter().enumerate() {
-            let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
-            let m = (a + b) / 2.0;
-            let p = |dx: f64, dy: f64| ph.try_project(m + Vector2::new(dx, dy));
-            let inv = match (p(0.0, 0.0), p(0.5, 0.0), p(0.0, 0.5)) {
-                (Some(q0), Some(qx), Some(qy)) => {
-                    nalgebra::Matrix2::from_columns(&[(qx - q0) / 0.5, (qy - q0) / 0.5]).try_inverse()
-                }
-                _ => None,
-            }
-            .unwrap_or(inv_kp);
+            let inv = self.lens_inv_jacobian(s).unwrap_or(inv_kp);
             out[4 * n] = [s.a[0], s.a[1], s.b[0], s.b[1]];
             out[4 * n + 1] = [s.radius[0], 0.0, 0.0, 0.0];
             out[4 * n + 2] = s.colour;
@@ -500,10 +492,10 @@ impl Renderer {
         &self.texture
     }
 
-    /// The cached whole-frame background, if it is `spec`'s camera's (for a batch to copy
-    /// rather than render again: [`WindowBatch::share_background`]).
-    pub(crate) fn background_of(&self, spec: &FrameSpec) -> Option<&wgpu::Texture> {
-        (self.background_for == Some(spec.background_key())).then_some(&self.background)
+    /// The cached whole-frame background, if it is for the camera of `key` (for a batch to
+    /// copy rather than render again: [`WindowBatch::share_background`]).
+    fn background_of(&self, key: BackgroundKey) -> Option<&wgpu::Texture> {
+        (self.background_for == Some(key)).then_some(&self.background)
     }
 
     /// The whole frame as a rectangle.

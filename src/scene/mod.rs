@@ -152,8 +152,8 @@ pub struct Shape {
     pub a: [f32; 2],
     /// Segment end, world mm.
     pub b: [f32; 2],
-    /// Radius, mm; then, through a lens, the quad's bow in px ([`FrameSpec::with_lens_bows`];
-    /// else 0).
+    /// Radius, mm; then, through a lens, the largest bow of its strip's pieces in px
+    /// ([`FrameSpec::with_lens_bows`]; −1: drawn over the whole target; else 0).
     pub radius: [f32; 2],
     /// Linear RGBA, 0–1.
     pub colour: [f32; 4],
@@ -361,10 +361,22 @@ impl FrameSpec {
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
     }
 
+    /// Through a lens, the plane step per pixel step at the middle of `s`: the inverse of the
+    /// projection's Jacobian there by forward differences over 0.5 mm — what `fs_arm_lens`
+    /// scales an arm shape's ramp by (`vs_shape` computes the background's the same way in
+    /// the shader). None for the affine camera or where a point does not project.
+    pub fn lens_inv_jacobian(&self, s: &Shape) -> Option<nalgebra::Matrix2<f64>> {
+        let ph = self.projection.pinhole.as_ref()?;
+        let m = (Vector2::new(s.a[0] as f64, s.a[1] as f64) + Vector2::new(s.b[0] as f64, s.b[1] as f64)) / 2.0;
+        let p = |dx: f64, dy: f64| ph.try_project(m + Vector2::new(dx, dy));
+        let (q0, qx, qy) = (p(0.0, 0.0)?, p(0.5, 0.0)?, p(0.0, 0.5)?);
+        nalgebra::Matrix2::from_columns(&[(qx - q0) / 0.5, (qy - q0) / 0.5]).try_inverse()
+    }
+
     /// [`FrameSpec::px_bounds`] through a perspective camera. Coverage reaches ½ |J⁻ᵀ n| ≤
-    /// ½ ‖J⁻¹‖ mm (Frobenius) past a shape's radius, J the camera's local Jacobian at the
-    /// shape's middle (`fs_arm_lens` and `vs_shape` take theirs there by differences over
-    /// 0.5 mm: within a few % of this one), so the capsule grown by ‖J⁻¹‖ (twice that) holds
+    /// ½ ‖J⁻¹‖ mm (Frobenius) past a shape's radius, J⁻¹ the shape's own
+    /// ([`FrameSpec::lens_inv_jacobian`], what the shader scales its ramp by), so the capsule
+    /// grown by ‖J⁻¹‖ (twice that, for f32 and the lens's variation over a pixel) holds
     /// every pixel centre it can colour: its two end circles (as circumscribed 32-gons, which
     /// hold them) and its two sides (17 points each, which the lens bows) are projected, and
     /// their box grown by 2 px — for the bow of the projected chords between points (far below
@@ -378,8 +390,7 @@ impl FrameSpec {
         let circumscribed = 1.0 / (std::f64::consts::PI / SIDES as f64).cos();
         for s in shapes {
             let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
-            let j = self.projection.local_kp((a + b) / 2.0);
-            let ext = s.radius[0] as f64 + j.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
+            let ext = s.radius[0] as f64 + self.lens_inv_jacobian(s).map_or(f64::INFINITY, |inv| inv.norm());
             let ab = b - a;
             let n = if ab.norm() > 1e-9 { Vector2::new(-ab[1], ab[0]) / ab.norm() } else { Vector2::zeros() };
             let circle = (0..SIDES).flat_map(|k| {

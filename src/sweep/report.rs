@@ -46,11 +46,8 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
         };
         // (A run that never measured the target has no true error to plot: its failure is in
         // the success rates.)
-        let outcome = row.outcome.filter(|o| o.true_error.0.is_finite());
-        if let Some(o) = outcome
-            && let Some(m) = o.misalignment_deg
-        {
-            misaligned.entry(name.clone()).or_default().push((m, o.true_error.0));
+        if let (Some(t), Some(m)) = (row.true_rms(), row.outcome.and_then(|o| o.misalignment_deg)) {
+            misaligned.entry(name.clone()).or_default().push((m, t));
         }
         let Some(ax) = x_axis else { continue };
         let x = plan.axes[ax].values[idx[ax]]
@@ -58,9 +55,7 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
             .or_else(|| plan.axes[ax].values[idx[ax]].as_integer().map(|i| i as f64))
             .unwrap_or(0.0);
         let p = points.entry((name, idx[ax] as u64)).or_insert((x, Vec::new(), 0, 0));
-        if let Some(o) = outcome {
-            p.1.push(o.true_error.0);
-        }
+        p.1.extend(row.true_rms());
         p.2 += row.success(plan.success_px) as u64;
         p.3 += 1;
     }

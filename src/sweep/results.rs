@@ -60,10 +60,23 @@ pub struct Outcome {
     pub chatter_accel_rms: Option<f64>,
 }
 
+impl Outcome {
+    /// The true-error RMS, if the run has one (None: it never measured the target, NaN in
+    /// `results.csv` — a failure, left out of quantiles and plots).
+    pub fn true_rms(&self) -> Option<f64> {
+        Some(self.true_error.0).filter(|v| v.is_finite())
+    }
+}
+
 impl RunRow {
     /// Whether the run ended normally with a true-error RMS below `success_px`.
     pub fn success(&self, success_px: f64) -> bool {
-        self.error.is_none() && self.outcome.is_some_and(|o| o.true_error.0 < success_px)
+        self.error.is_none() && self.outcome.and_then(|o| o.true_rms()).is_some_and(|t| t < success_px)
+    }
+
+    /// The run's true-error RMS, if it ran and has one ([`Outcome::true_rms`]).
+    pub fn true_rms(&self) -> Option<f64> {
+        self.outcome.and_then(|o| o.true_rms())
     }
 
     /// The row's fields in [`COLUMNS`]' order, the axis values after `run`.
@@ -308,9 +321,7 @@ impl Groups {
         g.0 += 1;
         g.1 += row.success(success_px) as u64;
         // (A run that never measured the target has no true error: a failure, not a quantile.)
-        if let Some(o) = row.outcome.filter(|o| o.true_error.0.is_finite()) {
-            g.2.push(o.true_error.0);
-        }
+        g.2.extend(row.true_rms());
     }
 
     /// `summary.csv`: a row per group, its header's columns in [`SUMMARY_COLUMNS`] after the

@@ -189,9 +189,9 @@ pub struct Projection {
 
 /// Points on a disc's rim for its image's centroid. The inscribed polygon's moments converge
 /// as h², h⁴, … in the angle step h (the chord rule is odd in h, so only even powers remain);
-/// one Richardson step over these points and every second one leaves O(h⁴): for a 60 mm
-/// disc under 25° of tilt and k₁ = −0.3, 7·10⁻⁷ px from the curve's centroid (the plain
-/// 512-point polygon: 2·10⁻⁵ px), at a quarter of its projections.
+/// one Richardson step over these points and every second one leaves O(h⁴): for discs of
+/// 5–60 mm under tilts to 29° and k₁ from −0.3 to 0.2, at most 8·10⁻⁷ px from the curve's
+/// centroid (the plain 512-point polygon: up to 2·10⁻⁵ px), at a quarter of its projections.
 const RIM_POINTS: usize = 128;
 
 impl Projection {
