@@ -77,8 +77,38 @@ fn render(c: &mut Criterion) {
     g.bench_function("acquire_full_frame", |b| {
         b.iter(|| Tracker::new(cfg, cam.size[0], cam.size[1]).unwrap().acquire(&frame))
     });
+    // A rig's tracker step on a window in memory (the disc stands still: the same window).
+    let mut stateful = Tracker::new(cfg, cam.size[0], cam.size[1]).unwrap();
+    stateful.start_at(t[0], t[1]);
+    g.bench_function("update_window", |b| b.iter(|| stateful.update_window(&window, (rect.x, rect.y)).unwrap()));
     g.finish();
 }
 
-criterion_group!(benches, ideal_loop, render);
+/// A rig's `Servo::step` (the paper's smc with its lost-target policy) over the measurements of
+/// the paper's ideal run, replayed (one iteration = the 1 201 steps of the 40 s run).
+fn servo(c: &mut Criterion) {
+    let sc = scenario::builtin("paper").expect("paper");
+    let model = sc.model().expect("model");
+    let mut ys: Vec<(f64, Vec<f64>)> = Vec::new();
+    let mut keep = |r: &FrameRecord| {
+        ys.push((r.sample.t, r.measurement.y.as_ref().map_or(vec![], |y| y.as_slice().to_vec())));
+        Ok(())
+    };
+    let (mut ctl, mut sensor) = (model.controller, IdealSensor::new(model.measurement_sigma, model.seed));
+    sim::run(&model.timing, model.plant.as_plant(), &mut ctl, &mut sensor, &mut keep, None).expect("run");
+    let mut g = c.benchmark_group("servo");
+    g.throughput(criterion::Throughput::Elements(ys.len() as u64));
+    g.bench_function("step_paper_40s", |b| {
+        b.iter(|| {
+            let m = sc.model().expect("model");
+            let mut servo = smc_servo::servo::Servo::new(m.controller, m.timing.loss, m.timing.period());
+            for (t, y) in &ys {
+                std::hint::black_box(servo.step(*t, Some(y)).expect("step"));
+            }
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, ideal_loop, servo, render);
 criterion_main!(benches);

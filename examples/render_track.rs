@@ -26,8 +26,8 @@ fn main() -> Result<(), smc_servo::Error> {
     renderer.render(&gpu, &spec, None)?;
     let frame = renderer.read_full(&gpu)?;
     let mut tracker = Tracker::new(TrackerConfig::default(), cam.size[0], cam.size[1])?;
-    let first = tracker.track_cpu(&frame)?; // whole-frame acquisition
-    let second = tracker.track_cpu(&frame)?; // the 100×100 window
+    let first = tracker.update(&frame)?; // whole-frame acquisition
+    let second = tracker.update(&frame)?; // the 100×100 window
     let truth = spec.disc_px();
     for t in [first, second] {
         let (x, y) = t.centroid.unwrap_or((f64::NAN, f64::NAN));

@@ -155,6 +155,17 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
         }
         Ok(())
     })? / 10.0;
+    // The state machine's whole step on a window in memory (moments, gates, verdict): what a
+    // rig's `Tracker::update_window` costs, batches of 100.
+    let mut stateful = Tracker::new(cfg, cam.size[0], cam.size[1])?;
+    stateful.start_at(t[0], t[1]);
+    let update_window = median_us(iters, || {
+        for _ in 0..100 {
+            // (The disc stands still, so the window it asks for is this one each time.)
+            std::hint::black_box(stateful.update_window(std::hint::black_box(&window), (rect.x, rect.y))?);
+        }
+        Ok(())
+    })? / 100.0;
     let acquire = median_us(iters.min(100), || {
         let mut t = Tracker::new(cfg, cam.size[0], cam.size[1])?;
         std::hint::black_box(t.acquire(&frame));
@@ -166,6 +177,34 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     m.insert("tracker_cpu_readback_us".into(), json!(cpu_readback));
     m.insert("acquire_full_frame_us".into(), json!(acquire));
     m.insert("cpu_noise_window_us".into(), json!(noise_window));
+    m.insert("tracker_update_window_us".into(), json!(update_window));
+    Ok(m)
+}
+
+/// `servo_step_us`: one [`crate::servo::Servo::step`] of the scenario's controller (the paper's
+/// `smc`) with its lost-target policy, over the measurements of the scenario's ideal run (every
+/// step of a 40 s run, replayed; per step, the median of `iters / 10 + 1` replays).
+pub fn servo_figures(sc: &Scenario, iters: usize) -> Result<Map<String, Value>, Error> {
+    use crate::sim::{self, FrameRecord, IdealSensor};
+    let model = sc.model()?;
+    let mut ys: Vec<(f64, Option<Vec<f64>>)> = Vec::new();
+    let mut keep = |r: &FrameRecord| {
+        ys.push((r.sample.t, r.measurement.y.as_ref().map(|y| y.as_slice().to_vec())));
+        Ok(())
+    };
+    let mut c = model.controller;
+    let mut sensor = IdealSensor::new(model.measurement_sigma, model.seed);
+    sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None)?;
+    let n = ys.len().max(1) as f64;
+    let replay = median_us(iters / 10 + 1, || {
+        let mut servo = crate::servo::Servo::new(sc.model()?.controller, model.timing.loss, model.timing.period());
+        for (t, y) in &ys {
+            std::hint::black_box(servo.step(*t, y.as_deref())?);
+        }
+        Ok(())
+    })?;
+    let mut m = Map::new();
+    m.insert("servo_step_us".into(), json!(replay / n));
     Ok(m)
 }
 
@@ -302,6 +341,7 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     let iters = if quick { 30 } else { 300 };
     let mut m = render_figures(gpu, &sc, iters)?;
     m.extend(tracker_figures(gpu, &sc, iters)?);
+    m.extend(servo_figures(&sc, iters)?);
     m.extend(loop_figures(gpu, &sc, if quick { 1 } else { 3 })?);
     // The same loop through a perspective camera (tilt (0.35, −0.2) rad, k1 = −0.25).
     let lens = sc.with_overrides(&[

@@ -172,6 +172,69 @@ pub fn run(
     Ok(RunOutcome { summary, dir })
 }
 
+/// A run of someone else's camera and arm ([`crate::rig::Rig`]) under a scenario's controller,
+/// timing and lost-target policy: what [`run_rig`] runs.
+#[derive(Debug, Clone)]
+pub struct RigRequest {
+    /// The validated scenario: its `[controller]`, `[monitor]`, `[reference]`, `[timing]`
+    /// (fps, latency, duration) and `[loss]`; the camera size for Fig. 5. Its arm, camera and
+    /// noise are the rig's own business.
+    pub scenario: Scenario,
+    /// Output folder (default: a new folder under `runs/`).
+    pub out: Option<PathBuf>,
+    /// Overwrite a non-empty output folder.
+    pub force: bool,
+}
+
+/// Run `rig` as [`run`] runs a scenario ([`crate::rig::run_rig`]: the same timing, latency,
+/// servo and records) into its folder: `log.csv` (θ, ψ and the true centroid empty where the rig
+/// does not report them), `summary.json` (`measurement = "rig"`; the true and tracking errors
+/// only where the rig reports the truth) and `plots/`. `stop` and `progress` as for [`run`].
+pub fn run_rig(
+    req: &RigRequest,
+    rig: &mut dyn crate::rig::Rig,
+    stop: Option<&AtomicBool>,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<RunOutcome, Error> {
+    let sc = &req.scenario;
+    let model = sc.model()?;
+    let timing = model.timing;
+    let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
+    let mut obs = RunObserver {
+        log: LogWriter::create(&dir.join("log.csv"))?,
+        progress,
+        frames: timing.frames(),
+        switches: 0,
+        started: Instant::now(),
+        tracking: (0.0, 0.0, 0),
+        slot: FrameSlot::default(),
+        faults: None,
+        dumper: None,
+        animation: None,
+    };
+    let mut servo = crate::servo::Servo::new(model.controller, timing.loss, timing.period());
+    let started = Instant::now();
+    let res = crate::rig::run_rig(&timing, &mut servo, rig, &mut obs, stop)?;
+    let wall = started.elapsed().as_secs_f64();
+    let label = RunLabel {
+        scenario: sc.name.clone(),
+        seed: sc.seed,
+        measurement: "rig".into(),
+        controller: servo.controller().name().into(),
+    };
+    let mut summary = Summary::from_run(label, &res, timing.period(), wall);
+    if sc.dim() == 2 {
+        summary.frame_size = Some([sc.camera.width, sc.camera.height]);
+    }
+    let (sq, max, n) = obs.tracking;
+    summary.tracking_error_px = (n > 0).then(|| TrackingError { rms: (sq / n as f64).sqrt(), max });
+    output::write_json_atomic(&dir.join("summary.json"), &summary)?;
+    if res.frames > 0 {
+        plot_dir(&dir)?;
+    }
+    Ok(RunOutcome { summary, dir })
+}
+
 /// The run's observer: the log, progress, the tracking error against the true centroid, and
 /// the whole frames (dumps, animation) that the rendered sensor left in the slot.
 struct RunObserver<'a> {
@@ -198,9 +261,12 @@ impl Observer for RunObserver<'_> {
         let y = r.measurement.y.as_ref();
         if let Some(y) = y.filter(|_| r.sample.truth.camera.is_some()) {
             let err = (y - &r.sample.truth.y).norm();
-            self.tracking.0 += err * err;
-            self.tracking.1 = self.tracking.1.max(err);
-            self.tracking.2 += 1;
+            // (NaN where a rig does not know the truth.)
+            if err.is_finite() {
+                self.tracking.0 += err * err;
+                self.tracking.1 = self.tracking.1.max(err);
+                self.tracking.2 += 1;
+            }
         }
         let frame = self.slot.lock().map_err(|_| Error::Runtime("frame slot poisoned".into()))?.take();
         if let (Some(f), Some(d)) = (&frame, &self.dumper) {
@@ -312,6 +378,9 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
         let holds = if r < 1.0 { "|e| < φ_m at every measured sample" } else { "|e| reached φ_m" };
         let _ = writeln!(out, "monitor: {holds} (largest |e|/φ_m {r:.4})");
     }
+    if let Some(m) = s.monitor.filter(|m| !m.settled) {
+        let _ = writeln!(out, "warning: {}", unsettled_warning(m.unsettled_cycles));
+    }
     let unit = s.unit();
     let _ = writeln!(
         out,
@@ -385,6 +454,16 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
     }
     let _ = writeln!(out, "wrote {}", dir.display());
     out
+}
+
+/// What a run whose monitor never settled says (the terminal's and Python's warning).
+pub fn unsettled_warning(cycles: u32) -> String {
+    format!(
+        "the monitor went through all its pre-compensators {cycles} times without one that holds: \
+         no S_q makes −K_p S_q Hurwitz. Is the image mirrored (det K_p < 0: a camera above a z-up \
+         world, a mirror, a sensor read out flipped)? The paper's convention is y = K_p x + y₀ with \
+         the world's z axis pointing away from the camera"
+    )
 }
 
 /// Check that `path` can be written (its folder exists and accepts a file) without leaving
@@ -496,6 +575,7 @@ impl SceneFrame {
         }
         let vs = sc.visual_servo();
         let mut spec = FrameSpec::new(&vs.arm, theta, vs.camera.projection(psi));
+        spec.look = sc.scene_look();
         spec.noise_sigma = sigma;
         // The scenario's Poisson–Gaussian sensor, unless a Gaussian σ was asked for.
         spec.photon = if noise.is_none() { sc.photon() } else { None };

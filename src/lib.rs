@@ -6,8 +6,9 @@
 //! Multivariable Nonlinear Systems Applied to Uncalibrated Robotics Visual Servoing".
 //! Equation numbers (n) in these docs are the paper's.
 //!
-//! The pure core — [`kinematics`], [`camera`], [`control`], [`plant`], the closed loop
-//! [`sim`], its integrator [`integrate`] and the noise streams [`rng`] — is the crate
+//! The pure core — [`kinematics`], [`camera`], [`control`], [`plant`], the caller-stepped
+//! controller [`servo`], the closed loop [`sim`] (and [`rig`], the same loop around someone
+//! else's camera and arm), its integrator [`integrate`] and the noise streams [`rng`] — is the crate
 //! `smc-control`, re-exported here. This crate adds the edges: [`scenario`] (TOML scenarios
 //! and their one conversion into the core's types), the GPU stages ([`gpu`] opens the device,
 //! [`render`] draws the camera's frames, [`tracker`] finds the disc in them, [`sensor`] is the
@@ -41,7 +42,7 @@
 //! [`control::SmcMonitor::with_bounds`] and [`sim::run`]; see `examples/custom_plant.rs`.
 
 pub use error::Error;
-pub use smc_control::{camera, control, integrate, kinematics, plant, rng, sim};
+pub use smc_control::{camera, control, integrate, kinematics, plant, rig, rng, servo, sim};
 
 pub mod bench;
 pub mod commands;

@@ -160,7 +160,7 @@ fn save(buf: &[u8], w: u32, h: u32, path: &Path) -> Result<(), Error> {
 }
 
 /// Draw the figures into `dir` (created if needed): Fig. 3 and Fig. 4 always; Fig. 5 and ψ(t)
-/// for visual-servo logs (l = 2 with a ψ column). `frame` is the image size for Fig. 5.
+/// for visual-servo logs (l = 2 with a ψ column; ψ(t) where ψ is known). `frame` is the image size for Fig. 5.
 pub fn draw_all(s: &Series, dir: &Path, frame: (u32, u32)) -> Result<Vec<PathBuf>, Error> {
     register_font()?;
     std::fs::create_dir_all(dir).map_err(|e| Error::Runtime(format!("{}: {}", dir.display(), crate::io_reason(&e))))?;
@@ -170,8 +170,11 @@ pub fn draw_all(s: &Series, dir: &Path, frame: (u32, u32)) -> Result<Vec<PathBuf
     if let (Some(psi_series), 2) = (&s.psi, s.y.len()) {
         out.push(dir.join("fig5_trajectory.png"));
         fig5(s, &out[2], frame)?;
-        out.push(dir.join("psi.png"));
-        psi(s, psi_series, &out[3])?;
+        // (An external rig that does not know its camera's angle has no ψ to draw.)
+        if psi_series.iter().all(|p| p.is_finite()) {
+            out.push(dir.join("psi.png"));
+            psi(s, psi_series, &out[3])?;
+        }
     }
     Ok(out)
 }

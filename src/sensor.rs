@@ -19,7 +19,7 @@ use crate::render::{Renderer, WindowBatch, WindowJob};
 use crate::scenario::TrackerPathChoice;
 use crate::scene::{FrameSpec, SceneLook, WholeFrame};
 use crate::sim::{Measurement, Sample, Sensor, TrackStatus};
-use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig, moments_cpu};
+use crate::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig};
 
 /// Where the window's moments are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -94,6 +94,8 @@ pub struct RenderedConfig {
     pub faults: Arc<[Fault]>,
     /// A Poisson–Gaussian sensor (`noise.model = "poisson-gaussian"`; `noise_sigma` unused).
     pub photon: Option<crate::scene::Photon>,
+    /// The scene's shapes (the disc's radius is the scenario's `arm.disc_radius`).
+    pub look: SceneLook,
 }
 
 impl RenderedConfig {
@@ -115,6 +117,7 @@ impl RenderedConfig {
             full,
             faults: faults.into(),
             photon: sc.photon(),
+            look: sc.scene_look(),
         }
     }
 }
@@ -150,7 +153,6 @@ pub enum FramePlan {
 pub struct Tracking {
     cfg: RenderedConfig,
     tracker: Tracker,
-    look: SceneLook,
     /// [`crate::scene::noise::noise_bound`] of the image noise.
     noise_bound: i32,
     /// The disc's image at the last frame painted on, and its time (the next frame's velocity,
@@ -167,7 +169,7 @@ impl Tracking {
             Some(p) => crate::scene::noise::noise_bound(p.sigma_at(255) as f64),
             None => crate::scene::noise::noise_bound(cfg.noise_sigma),
         };
-        Ok(Tracking { cfg, tracker, look: SceneLook::default(), noise_bound, painted: None })
+        Ok(Tracking { cfg, tracker, noise_bound, painted: None })
     }
 
     /// The configuration.
@@ -177,11 +179,11 @@ impl Tracking {
 
     /// The frame to render for `sample`, noise included.
     pub fn spec(&self, sample: &Sample) -> Result<FrameSpec, Error> {
-        let Some(view) = sample.truth.camera else {
+        let Some((view, projection)) = sample.truth.camera.and_then(|v| Some((v, v.projection?))) else {
             return Err(Error::input("rendered measurement needs a plant seen by a camera (the visual servo)"));
         };
-        let mut spec = FrameSpec::new(&self.cfg.arm, view.theta, view.projection);
-        spec.look = self.look;
+        let mut spec = FrameSpec::new(&self.cfg.arm, view.theta, projection);
+        spec.look = self.cfg.look;
         spec.noise_sigma = self.cfg.noise_sigma;
         spec.photon = self.cfg.photon;
         spec.seed = self.cfg.seed;
@@ -244,14 +246,12 @@ impl Tracking {
         if painted {
             // Painted pixels may weigh anywhere: the noise goes everywhere.
             crate::scene::noise::add_noise(win, (rect.x, rect.y), spec);
-            let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
-            return measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)));
+            return measurement(self.tracker.window_track(win, (rect.x, rect.y)));
         }
         // When only the disc can weigh, its pixels are looked for only where it can be.
         let only = self.disc_part(spec);
         crate::scene::noise::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
-        let m = moments_cpu(win, (rect.x, rect.y), rect, tau);
-        measurement(self.tracker.accept_window_pixels(&m, win, (rect.x, rect.y)))
+        measurement(self.tracker.window_track(win, (rect.x, rect.y)))
     }
 
     /// The measurement from a window's moments (the GPU path).
@@ -261,7 +261,7 @@ impl Tracking {
 
     /// The measurement from a whole frame (noise included).
     pub fn full(&mut self, img: &RgbaImage) -> Result<Measurement, Error> {
-        Ok(measurement(self.tracker.track_cpu(img)?))
+        Ok(measurement(self.tracker.update(img)?))
     }
 
     /// The measurement from a whole frame rendered without noise: the faults painted at t,
@@ -655,6 +655,7 @@ mod tests {
             full: FullFrames::Never,
             faults: sc.faults.clone().into(),
             photon: None,
+            look: SceneLook::default(),
         }
     }
 

@@ -208,21 +208,21 @@ fn the_window_tracker_takes_the_disc_and_not_what_touches_it() {
         img
     };
     let mut t = Tracker::new(TrackerConfig { min_mass: 100, ..TrackerConfig::default() }, 320, 240).unwrap();
-    let first = t.track_cpu(&frame(&[], None)).unwrap();
+    let first = t.update(&frame(&[], None)).unwrap();
     assert_eq!(first.centroid, Some((160.0, 120.0)));
-    assert!(t.track_cpu(&frame(&[], None)).unwrap().centroid.is_some());
+    assert!(t.update(&frame(&[], None)).unwrap().centroid.is_some());
     // Separate, inside the window: the disc's centroid, exactly.
-    let two = t.track_cpu(&frame(&[(190.0, 140.0, 6.0)], None)).unwrap();
+    let two = t.update(&frame(&[(190.0, 140.0, 6.0)], None)).unwrap();
     assert_eq!(two.centroid, Some((160.0, 120.0)), "{:?}", two.reason);
     // Merged with the disc: lost (the mass bounds alone would take it, 4 px off).
-    let merged = t.track_cpu(&frame(&[(172.0, 120.0, 8.0)], None)).unwrap();
+    let merged = t.update(&frame(&[(172.0, 120.0, 8.0)], None)).unwrap();
     assert!(merged.centroid.is_none(), "a merged blob was taken: {:?}", merged.centroid);
     // Half hidden: lost; whole again (the tracker re-acquires): found.
     let mut t2 = Tracker::new(TrackerConfig { min_mass: 100, ..TrackerConfig::default() }, 320, 240).unwrap();
-    t2.track_cpu(&frame(&[], None)).unwrap();
-    t2.track_cpu(&frame(&[], None)).unwrap();
-    assert!(t2.track_cpu(&frame(&[], Some(160.0))).unwrap().centroid.is_none());
-    assert_eq!(t2.track_cpu(&frame(&[], None)).unwrap().centroid, Some((160.0, 120.0)));
+    t2.update(&frame(&[], None)).unwrap();
+    t2.update(&frame(&[], None)).unwrap();
+    assert!(t2.update(&frame(&[], Some(160.0))).unwrap().centroid.is_none());
+    assert_eq!(t2.update(&frame(&[], None)).unwrap().centroid, Some((160.0, 120.0)));
 }
 
 /// The target leaving the view (a reference far outside the image), the arm started at its

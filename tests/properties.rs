@@ -225,7 +225,7 @@ proptest! {
                 .map(|&(x, y, r, c)| (x + step.0 * k as f64, y + step.1 * k as f64, r, c))
                 .collect();
             let img = frame(w, h, fill, &moved, noise, seed.wrapping_add(k));
-            let t = tracker.track_cpu(&img).unwrap();
+            let t = tracker.update(&img).unwrap();
             if let Some((x, y)) = t.centroid {
                 prop_assert!(x.is_finite() && y.is_finite());
                 prop_assert!((0.0..=w as f64).contains(&x) && (0.0..=h as f64).contains(&y), "({x}, {y}) outside {w}×{h}");
@@ -244,6 +244,6 @@ fn a_single_red_pixel_is_a_blob() {
     assert_eq!(b.len(), 1);
     assert_eq!((b[0].mass, b[0].m10, b[0].m01), (210, 210 * 15, 210 * 19));
     let cfg = TrackerConfig { window: 20, min_mass: 1, ..TrackerConfig::default() };
-    let t = Tracker::new(cfg, 40, 30).unwrap().track_cpu(&img).unwrap();
+    let t = Tracker::new(cfg, 40, 30).unwrap().update(&img).unwrap();
     assert_eq!(t.centroid, Some((7.5, 9.5)));
 }

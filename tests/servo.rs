@@ -173,7 +173,7 @@ fn bad_servo_settings_are_refused_at_their_key() {
     };
     // (τ defaults to 0.05 s, so `kind` alone is a valid first step.)
     let sc = scenario::load("paper", &["arm.servo.kind=\"first-order\"".to_string()]).unwrap();
-    assert_eq!(sc.joints().servo, smc_servo::plant::Servo::FirstOrder { tau: 0.05, accel_limit: None });
+    assert_eq!(sc.joints().servo, smc_servo::plant::JointServo::FirstOrder { tau: 0.05, accel_limit: None });
     assert!(err(&["arm.servo.kind=\"first-order\"", "arm.servo.tau=-0.1"]).contains("arm.servo.tau"));
     assert!(err(&["arm.servo.tau=0.1"]).contains("arm.servo.kind"));
     assert!(

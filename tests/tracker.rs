@@ -89,11 +89,11 @@ fn accuracy(gpu: &Gpu, sigma: f64, n: usize) -> (f64, f64) {
         // Window path: a window placed from a prediction a few px off.
         let mut tr = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
         tr.start_at(t[0] + rng.uniform() * 10.0 - 5.0, t[1] + rng.uniform() * 10.0 - 5.0);
-        let track = tr.track_cpu(&frame).unwrap();
+        let track = tr.update(&frame).unwrap();
         assert_eq!(track.status, Status::Ok, "{:?}", track.reason);
         // Acquisition path.
         let mut acq = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
-        let a = acq.track_cpu(&frame).unwrap();
+        let a = acq.update(&frame).unwrap();
         assert_eq!(a.status, Status::Acquired, "{:?}", a.reason);
         for c in [track.centroid.unwrap(), a.centroid.unwrap()] {
             let e = ((c.0 - t[0]).powi(2) + (c.1 - t[1]).powi(2)).sqrt();
@@ -167,20 +167,20 @@ fn disc_partly_outside_the_frame_is_lost_not_biased() {
         let img = synthetic(&[((cx, cy), 14.0)]);
         // Acquisition refuses a blob cut by the frame's edge.
         let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
-        let a = t.track_cpu(&img).unwrap();
+        let a = t.update(&img).unwrap();
         assert_eq!(a.status, Status::Lost, "acquire at ({cx}, {cy})");
         assert!(a.centroid.is_none());
         // A window clamped at the edge sees the blob on its border.
         let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
         t.start_at(cx, cy);
-        let w = t.track_cpu(&img).unwrap();
+        let w = t.update(&img).unwrap();
         assert_eq!(w.status, Status::Lost, "window at ({cx}, {cy}): {:?}", w.reason);
     }
     // Entirely inside but touching the window's own border (window placed off-centre).
     let img = synthetic(&[((300.0, 240.0), 14.0)]);
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
     t.start_at(300.0 + 45.0, 240.0);
-    assert_eq!(t.track_cpu(&img).unwrap().status, Status::Lost);
+    assert_eq!(t.update(&img).unwrap().status, Status::Lost);
 }
 
 #[test]
@@ -189,29 +189,29 @@ fn distractors_are_handled_as_documented() {
     // A smaller red blob elsewhere is not taken at acquisition.
     let img = synthetic(&[disc, ((500.0, 100.0), 9.0)]);
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
-    let a = t.track_cpu(&img).unwrap();
+    let a = t.update(&img).unwrap();
     let c = a.centroid.unwrap();
     assert_eq!(a.status, Status::Acquired);
     assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "{c:?}");
     // … nor in the window (it is outside it).
-    let w = t.track_cpu(&img).unwrap();
+    let w = t.update(&img).unwrap();
     assert_eq!(w.status, Status::Ok);
     assert!((w.centroid.unwrap().0 - 300.0).abs() < 0.05);
     // A larger red blob entering the window (CPU path: the window's pixels are at hand): the
     // disc's own blob is taken, its centroid exact — never a blended one.
     let img2b = synthetic(&[disc, ((340.0, 280.0), 22.0)]);
-    let l = t.track_cpu(&img2b).unwrap();
+    let l = t.update(&img2b).unwrap();
     assert_eq!(l.status, Status::Ok, "{:?}", l.reason);
     let c = l.centroid.unwrap();
     assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "{c:?}");
     // Merged with the disc: lost; the next frame re-acquires the blob whose mass and shape
     // match the disc's.
     let merged = synthetic(&[disc, ((318.0, 240.0), 9.0)]);
-    let l = t.track_cpu(&merged).unwrap();
+    let l = t.update(&merged).unwrap();
     assert_eq!(l.status, Status::Lost, "{:?}", l.centroid);
     assert!(l.centroid.is_none());
     let img2 = synthetic(&[disc, ((330.0, 250.0), 9.0), ((500.0, 300.0), 25.0)]);
-    let again = t.track_cpu(&img2).unwrap();
+    let again = t.update(&img2).unwrap();
     assert_eq!(again.status, Status::Acquired);
     let c = again.centroid.unwrap();
     assert!((c.0 - 300.0).abs() < 0.05 && (c.1 - 240.0).abs() < 0.05, "re-acquired {c:?}");
@@ -221,11 +221,11 @@ fn distractors_are_handled_as_documented() {
 fn empty_frame_is_lost_without_nan() {
     let img = synthetic(&[]);
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
-    let a = t.track_cpu(&img).unwrap();
+    let a = t.update(&img).unwrap();
     assert_eq!(a.status, Status::Lost);
     assert!(a.centroid.is_none());
     t.start_at(320.0, 240.0);
-    let w = t.track_cpu(&img).unwrap();
+    let w = t.update(&img).unwrap();
     assert_eq!((w.status, w.m00), (Status::Lost, 0));
     let m = moments_cpu(&img, (0, 0), Rect { x: 0, y: 0, w: 100, h: 100 }, 40);
     assert!(m.centroid().is_none());
@@ -263,7 +263,7 @@ fn a_look_alike_far_from_the_lost_target_is_refused() {
             let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
             for k in 0..4 {
                 let c = (disc.0 + 0.7 * k as f64, disc.1);
-                assert!(t.track_cpu(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+                assert!(t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
             }
             let last = (disc.0 + 2.1, disc.1);
             for k in 0..40 {
@@ -271,10 +271,10 @@ fn a_look_alike_far_from_the_lost_target_is_refused() {
                     true => hide_left(synthetic(&[(last, 14.0), (alike, 14.0)]), last, 14.0, last.0),
                     false => synthetic(&[(alike, 14.0)]),
                 };
-                let tr = t.track_cpu(&img).unwrap();
+                let tr = t.update(&img).unwrap();
                 assert_eq!(tr.status, Status::Lost, "{disc:?} half {half}, frame {k}: took {:?}", tr.centroid);
             }
-            let back = t.track_cpu(&synthetic(&[(last, 14.0), (alike, 14.0)])).unwrap();
+            let back = t.update(&synthetic(&[(last, 14.0), (alike, 14.0)])).unwrap();
             let c = back.centroid.unwrap();
             assert!((c.0 - last.0).abs() < 0.05 && (c.1 - last.1).abs() < 0.05, "{disc:?}: back at {c:?}");
         }
@@ -282,10 +282,10 @@ fn a_look_alike_far_from_the_lost_target_is_refused() {
     // The camera jumps: one frame without the disc, then the disc alone 84 px away.
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
     for k in 0..3 {
-        t.track_cpu(&synthetic(&[((300.0 - 2.0 * k as f64, 290.0), 14.0)])).unwrap();
+        t.update(&synthetic(&[((300.0 - 2.0 * k as f64, 290.0), 14.0)])).unwrap();
     }
-    assert_eq!(t.track_cpu(&synthetic(&[])).unwrap().status, Status::Lost);
-    let j = t.track_cpu(&synthetic(&[((374.0, 255.6), 14.0)])).unwrap();
+    assert_eq!(t.update(&synthetic(&[])).unwrap().status, Status::Lost);
+    let j = t.update(&synthetic(&[((374.0, 255.6), 14.0)])).unwrap();
     assert_eq!(j.status, Status::Acquired, "{:?}", j.reason);
 }
 
@@ -298,11 +298,11 @@ fn among_look_alikes_at_the_start_the_one_that_moves_is_the_disc() {
     for (a, b, a_moves) in [((300.0, 240.0), (450.0, 300.0), true), ((200.0, 350.0), (500.0, 120.0), false)] {
         let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
         for _ in 0..3 {
-            let tr = t.track_cpu(&synthetic(&[(a, 14.0), (b, 14.2)])).unwrap();
+            let tr = t.update(&synthetic(&[(a, 14.0), (b, 14.2)])).unwrap();
             assert!(tr.status == Status::Lost && tr.ambiguous, "{:?}", tr.reason);
         }
         let (a2, b2) = if a_moves { ((a.0 + 1.5, a.1), b) } else { (a, (b.0, b.1 - 1.5)) };
-        let tr = t.track_cpu(&synthetic(&[(a2, 14.0), (b2, 14.2)])).unwrap();
+        let tr = t.update(&synthetic(&[(a2, 14.0), (b2, 14.2)])).unwrap();
         let want = if a_moves { a2 } else { b2 };
         let c = tr.centroid.unwrap();
         assert_eq!(tr.status, Status::Acquired);
@@ -311,7 +311,7 @@ fn among_look_alikes_at_the_start_the_one_that_moves_is_the_disc() {
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
     let mut taken = None;
     for _ in 0..=smc_servo::tracker::CONFIRM_FRAMES {
-        taken = t.track_cpu(&synthetic(&[((300.0, 240.0), 14.0), ((450.0, 300.0), 14.5)])).unwrap().centroid;
+        taken = t.update(&synthetic(&[((300.0, 240.0), 14.0), ((450.0, 300.0), 14.5)])).unwrap().centroid;
     }
     let c = taken.expect("the largest is taken after the confirmation");
     assert!((c.0 - 450.0).abs() < 0.05, "{c:?}");
@@ -325,11 +325,11 @@ fn a_look_alike_crossing_the_disc_never_takes_its_place() {
     let disc = (320.0, 240.0);
     for (speed, dy, r) in [(2.0, 0.0, 14.0), (3.5, 6.0, 14.0), (1.0, -10.0, 10.0), (5.0, 3.0, 16.0)] {
         let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
-        t.track_cpu(&synthetic(&[(disc, 14.0)])).unwrap();
+        t.update(&synthetic(&[(disc, 14.0)])).unwrap();
         let (mut lost, mut measured) = (0, 0);
         let mut x = disc.0 - 90.0;
         while x < disc.0 + 90.0 {
-            let tr = t.track_cpu(&synthetic(&[(disc, 14.0), ((x, disc.1 + dy), r)])).unwrap();
+            let tr = t.update(&synthetic(&[(disc, 14.0), ((x, disc.1 + dy), r)])).unwrap();
             match tr.centroid {
                 Some(c) => {
                     measured += 1;
@@ -343,7 +343,7 @@ fn a_look_alike_crossing_the_disc_never_takes_its_place() {
             }
             x += speed;
         }
-        let end = t.track_cpu(&synthetic(&[(disc, 14.0), ((disc.0 + 95.0, disc.1 + dy), r)])).unwrap();
+        let end = t.update(&synthetic(&[(disc, 14.0), ((disc.0 + 95.0, disc.1 + dy), r)])).unwrap();
         assert!(end.centroid.is_some(), "speed {speed}: not tracked again ({:?})", end.reason);
         assert!(lost > 0 && measured > lost, "speed {speed}, dy {dy}: {lost} lost, {measured} measured");
     }

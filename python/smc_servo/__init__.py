@@ -14,6 +14,10 @@ messages (``ValueError`` naming the key) and the same results.
 - :func:`run`: one closed-loop run → :class:`Run` (log as numpy arrays, summary, switches);
 - :func:`sweep`: a sweep plan → its results table;
 - :class:`Renderer` and :func:`track`: camera frames as numpy arrays, and the tracker on them;
+- your own rig (:mod:`smc_servo.rig`): :class:`Servo` (the controller with its lost-target
+  policy, stepped by you), :class:`Tracker` (the window tracker, frame by frame), :class:`Arm`
+  (the Cartesian → joint map) and :class:`ExternalLoop` (the project's loop around your camera
+  and arm, with its log, summary and figures);
 - ``smc_servo/VisualServo-v0``: a Gymnasium environment (registered when gymnasium is
   installed; see :mod:`smc_servo.env`), and :class:`smc_servo.policies.SmcMonitor`, the paper's
   controller as its policy.
@@ -27,7 +31,7 @@ import numbers
 import importlib.util as _util
 import os
 import sys
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -40,7 +44,25 @@ from . import _native  # noqa: E402
 
 __version__ = _native.__version__
 
-__all__ = ["Scenario", "Run", "run", "sweep", "Renderer", "track", "Sweep", "toml_value"]
+__all__ = [
+    "Scenario",
+    "Run",
+    "run",
+    "sweep",
+    "Renderer",
+    "track",
+    "Sweep",
+    "toml_value",
+    "Servo",
+    "ServoStep",
+    "Tracker",
+    "Track",
+    "Arm",
+    "JointCommand",
+    "Reading",
+    "ExternalLoop",
+    "CameraInfo",
+]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -141,6 +163,36 @@ class Scenario:
         """Samples per run: t = 0, T, … ≤ duration."""
         return self._inner.frames
 
+    @property
+    def latency(self) -> float:
+        """The command latency L, s: the command computed from a sample acts L later."""
+        return self._inner.latency
+
+    @property
+    def dim(self) -> int:
+        """The output (and command) dimension l (2 for the visual servo)."""
+        return self._inner.dim
+
+    @property
+    def arm(self) -> "Arm":
+        """The arm's kinematics (``[arm]``: l1, l2, the joint-speed limit, the DLS threshold)."""
+        return Arm._wrap(_native.Arm.for_scenario(self._inner))
+
+    @property
+    def theta0(self) -> Tuple[float, float]:
+        """θ(0), rad."""
+        return self._inner.theta0
+
+    @property
+    def disc_radius(self) -> float:
+        """The red disc's radius on the wrist, mm (``arm.disc_radius``)."""
+        return self._inner.disc_radius
+
+    @property
+    def camera(self) -> "CameraInfo":
+        """The camera of (21) as a rig needs it: intrinsics, where it looks, ψ(0)."""
+        return CameraInfo(**self._inner.camera)
+
     def __reduce__(self):
         # A scenario pickles as its complete TOML, validated again when unpickled (so subprocess
         # vector environments can take one).
@@ -148,6 +200,37 @@ class Scenario:
 
     def __repr__(self) -> str:
         return repr(self._inner)
+
+
+class CameraInfo(NamedTuple):
+    """A scenario's camera (``Scenario.camera``): K_p = f₀/(f₀+z₀) diag(α) R(ψ), y₀ = c − K_p x_c."""
+
+    model: str
+    """``"affine"`` (the paper's) or ``"pinhole"``."""
+    width: int
+    """Frame width, px."""
+    height: int
+    """Frame height, px."""
+    f0: float
+    """Focal length f₀, mm."""
+    z0: float
+    """Depth z₀, mm."""
+    alpha: Tuple[float, float]
+    """Scale factors (α₁, α₂), px/mm."""
+    focal_px: Tuple[float, float]
+    """Focal lengths (f₀α₁, f₀α₂), px: a pinhole camera at ``distance_mm`` with these sees K_p."""
+    centre: Tuple[float, float]
+    """The principal point c, px (pixel i's centre at i + ½)."""
+    distance_mm: float
+    """The optical centre's height above the workspace plane, f₀ + z₀, mm."""
+    axis_world: Tuple[float, float]
+    """The workspace point x_c on the optical axis, mm (derived from ``initial_image``)."""
+    psi0: float
+    """ψ(0), rad."""
+    tilt: Tuple[float, float]
+    """Pinhole: the optical axis's tilt, rad."""
+    distortion: Tuple[float, float, float, float, float]
+    """Pinhole: Brown–Conrady (k1, k2, p1, p2, k3)."""
 
 
 def _unpickle_scenario(text: str) -> Scenario:
@@ -268,7 +351,13 @@ def run(
     summary, log, d = _native.run(
         sc._inner, measurement, None if out is None else os.fspath(out), backend, force
     )
-    return Run(json.loads(summary), log, None if d is None else str(d))
+    s = json.loads(summary)
+    m = s.get("monitor")
+    if m is not None and not m["settled"]:
+        import warnings
+
+        warnings.warn(_native.unsettled_warning(m["unsettled_cycles"]), RuntimeWarning, stacklevel=2)
+    return Run(s, log, None if d is None else str(d))
 
 
 class Sweep:
@@ -394,6 +483,8 @@ def track(
     cx, cy, m00, status = _native.track(arrays, None if init is None else _pair(init), window, threshold)
     return {"cx": np.asarray(cx), "cy": np.asarray(cy), "m00": np.asarray(m00, dtype=np.uint64), "status": status}
 
+
+from .rig import Arm, ExternalLoop, JointCommand, Reading, Servo, ServoStep, Track, Tracker  # noqa: E402
 
 if _util.find_spec("gymnasium") is not None:  # The Gymnasium environment, when installed.
     from .env import register as _register

@@ -16,13 +16,15 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from . import Scenario, _native
+from . import Scenario
+from .rig import Servo
 
 
 class SmcMonitor:
     """The episode scenario's own controller — by default the paper's unit vector control with
     the monitoring function (``controller.kind = "smc"``; ``kind`` picks another, e.g.
-    ``"smc-refined"``) — acting on the measured centroid in ``info``. It sees what the
+    ``"smc-refined"``) — as a :class:`smc_servo.Servo` (with its lost-target policy: hold,
+    coast, resume) acting on the measured centroid in ``info``. It sees what the
     environment's agent sees (t and the measured y), and reports its switches to the
     environment, so the camera schedule of the paper's scenario follows them as in a
     ``smc_servo.run``: with ``normalize=False`` (mm/s actions) the same scenario and seed give
@@ -34,24 +36,24 @@ class SmcMonitor:
     def __init__(self, env, kind: Optional[str] = None):
         self.env = env.unwrapped
         self.kind = kind
-        self._controller: Optional[_native.Controller] = None
+        self._servo: Optional[Servo] = None
 
     def reset(self) -> None:
         """Start afresh (done by itself at an episode's first frame)."""
         sc: Scenario = self.env.scenario
         if self.kind is not None:
             sc = sc.copy().set("controller.kind", self.kind)
-        self._controller = _native.Controller(sc._inner)
+        self._servo = Servo(sc)
 
     def __call__(self, obs: Any, info: Dict[str, Any]) -> np.ndarray:
-        if self._controller is None or info["frame"] == 0:
+        if self._servo is None or info["frame"] == 0:
             self.reset()
-        u, switch = self._controller.act(info["t"], info["y"])
-        if switch is not None:
-            self.env.record_switch(switch)
+        step = self._servo.step(info["t"], info["y"])
+        if step.switch is not None:
+            self.env.record_switch(step.switch)
         # In the environment's action units: mm/s as is (normalize=False: bit for bit the
         # command line's run), else over the arm's top speed as float32.
-        return self.env.action_for(np.asarray(u, dtype=np.float64))
+        return self.env.action_for(step.u)
 
 
 class SmcMonitorVector:
@@ -64,17 +66,18 @@ class SmcMonitorVector:
     def __init__(self, venv, kind: Optional[str] = None):
         self.venv = venv.unwrapped if hasattr(venv, "unwrapped") else venv
         self.kind = kind
-        self._controllers: list = [None] * self.venv.num_envs
+        self._servos: list = [None] * self.venv.num_envs
 
     def __call__(self, obs: Any, info: Dict[str, Any]) -> np.ndarray:
         n = self.venv.num_envs
         u = np.zeros((n, 2))
         for i in range(n):
-            if self._controllers[i] is None or info["frame"][i] == 0:
+            if self._servos[i] is None or info["frame"][i] == 0:
                 sc = self.venv.scenario(i)
                 if self.kind is not None:
                     sc = sc.copy().set("controller.kind", self.kind)
-                self._controllers[i] = _native.Controller(sc._inner)
+                self._servos[i] = Servo(sc)
             y = info["y"][i]
-            u[i], _ = self._controllers[i].act(float(info["t"][i]), None if np.isnan(y[0]) else [float(y[0]), float(y[1])])
+            y = None if np.isnan(y[0]) else [float(y[0]), float(y[1])]
+            u[i] = self._servos[i].step(float(info["t"][i]), y).u
         return self.venv.action_for(u)

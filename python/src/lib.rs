@@ -31,12 +31,12 @@ use smc_servo::scenario::{self, Scenario};
 use smc_servo::sensor::FullFrames;
 use smc_servo::tracker::{SequenceTracker, TrackerConfig};
 
+mod rig;
+
 /// A switch as Python sees it: (t, k, from, to).
 type SwitchTuple = (f64, usize, usize, usize);
 /// What `track` returns: cx, cy, m00 and status per image.
 type TrackedColumns = (Vec<f64>, Vec<f64>, Vec<u64>, Vec<String>);
-/// A controller and the last measurement it was given.
-type HeldController = (Box<dyn Controller + Send>, Option<DVector<f64>>);
 
 /// An error as Python's exception, its message in Python's words.
 fn py_err(e: Error) -> PyErr {
@@ -166,6 +166,52 @@ impl PyScenario {
     fn max_speed(&self) -> f64 {
         let a = &self.inner.arm;
         a.max_joint_speed * (a.l1 + a.l2)
+    }
+
+    /// The command latency L, s.
+    #[getter]
+    fn latency(&self) -> f64 {
+        self.inner.timing.latency
+    }
+
+    /// The output dimension l.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+
+    /// θ(0), rad.
+    #[getter]
+    fn theta0(&self) -> (f64, f64) {
+        (self.inner.arm.theta0[0], self.inner.arm.theta0[1])
+    }
+
+    /// The disc's radius, mm.
+    #[getter]
+    fn disc_radius(&self) -> f64 {
+        self.inner.arm.disc_radius
+    }
+
+    /// The camera's intrinsics and placement (the keys of `smc_servo.CameraInfo`).
+    #[getter]
+    fn camera<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (spec, cam) = (&self.inner.camera, self.inner.camera());
+        let d = PyDict::new(py);
+        d.set_item("model", if cam.lens.is_some() { "pinhole" } else { "affine" })?;
+        d.set_item("width", spec.width)?;
+        d.set_item("height", spec.height)?;
+        d.set_item("f0", cam.f0)?;
+        d.set_item("z0", cam.z0)?;
+        d.set_item("alpha", (cam.alpha[0], cam.alpha[1]))?;
+        d.set_item("focal_px", (cam.f0 * cam.alpha[0], cam.f0 * cam.alpha[1]))?;
+        d.set_item("centre", (cam.centre[0], cam.centre[1]))?;
+        d.set_item("distance_mm", cam.f0 + cam.z0)?;
+        d.set_item("axis_world", (cam.axis_world[0], cam.axis_world[1]))?;
+        d.set_item("psi0", spec.psi.initial)?;
+        d.set_item("tilt", (spec.tilt[0], spec.tilt[1]))?;
+        let k = spec.distortion;
+        d.set_item("distortion", (k[0], k[1], k[2], k[3], k[4]))?;
+        Ok(d)
     }
 
     fn __repr__(&self) -> String {
@@ -452,60 +498,6 @@ fn track(
         }
         Ok(out)
     })
-}
-
-// ---- the controller as a policy -----------------------------------------------------------
-
-/// A scenario's controller (the paper's `smc` by default) stepped from Python: what the
-/// Gymnasium policy `smc_servo.policies.SmcMonitor` calls.
-#[pyclass(name = "Controller", module = "smc_servo._native")]
-struct PyController {
-    inner: Mutex<HeldController>,
-}
-
-#[pymethods]
-impl PyController {
-    /// The controller of `scenario` (its `[controller]` and `[monitor]`).
-    #[new]
-    fn new(scenario: &PyScenario) -> PyResult<Self> {
-        let model = scenario.inner.model().map_err(py_err)?;
-        Ok(PyController { inner: Mutex::new((model.controller, None)) })
-    }
-
-    /// The command u for the measurement y at time t (None: no measurement — the controller
-    /// holds on the last one, or commands 0 before the first), and the switch it made as
-    /// (t, k, from, to) or None.
-    #[pyo3(signature = (t, y=None))]
-    fn act(&self, t: f64, y: Option<Vec<f64>>) -> PyResult<(Vec<f64>, Option<SwitchTuple>)> {
-        if !t.is_finite() {
-            return Err(PyValueError::new_err(format!("t: must be finite (got {t})")));
-        }
-        let mut guard = self.inner.lock().map_err(|_| PyRuntimeError::new_err("the controller is poisoned"))?;
-        let (inner, last_y) = &mut *guard;
-        let l = inner.dim();
-        let step = match y {
-            Some(y) => {
-                if y.len() != l || y.iter().any(|v| !v.is_finite()) {
-                    return Err(PyValueError::new_err(format!("y: expected {l} finite values, got {y:?}")));
-                }
-                let y = DVector::from_vec(y);
-                let s = inner.step(t, &y);
-                *last_y = Some(y);
-                s
-            }
-            None => match last_y {
-                Some(prev) => inner.hold(t, prev),
-                None => return Ok((vec![0.0; l], None)),
-            },
-        };
-        Ok((step.u.as_slice().to_vec(), step.switch.as_ref().map(switch_tuple)))
-    }
-
-    /// The controller's name ("smc", "smc-refined", ...).
-    #[getter]
-    fn name(&self) -> String {
-        self.inner.lock().map(|g| g.0.name().to_string()).unwrap_or_default()
-    }
 }
 
 // ---- the environment's loop ---------------------------------------------------------------
@@ -835,7 +827,13 @@ impl PyVecLoop {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_class::<PyRenderer>()?;
-    m.add_class::<PyController>()?;
+    m.add_class::<rig::PyServo>()?;
+    m.add_class::<rig::PyServoStep>()?;
+    m.add_class::<rig::PyTracker>()?;
+    m.add_class::<rig::PyTrack>()?;
+    m.add_class::<rig::PyArm>()?;
+    m.add_function(wrap_pyfunction!(rig::run_rig, m)?)?;
+    m.add_function(wrap_pyfunction!(rig::unsettled_warning, m)?)?;
     m.add_class::<PyLoop>()?;
     m.add_class::<PyVecLoop>()?;
     m.add_function(wrap_pyfunction!(run, m)?)?;

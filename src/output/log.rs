@@ -95,7 +95,8 @@ impl LogKind {
 /// The columns only one kind of log has.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RowExtra {
-    /// Visual servo.
+    /// Visual servo (an external rig's too: NaN, an empty cell, where it does not know θ, ψ or
+    /// the true centroid).
     VisualServo {
         /// θ, rad.
         theta: [f64; 2],
@@ -221,18 +222,21 @@ impl LogRow {
         }
         match &self.extra {
             RowExtra::VisualServo { theta, psi, status, true_px, saturated, damped, joints } => {
-                let _ = write!(
-                    l,
-                    ",{:.6},{:.6},{psi:.6},{},{:.4},{:.4},{:.4},{},{}",
-                    theta[0],
-                    theta[1],
-                    status.as_str(),
-                    true_px[0],
-                    true_px[1],
-                    self.rho,
-                    *saturated as u8,
-                    *damped as u8
-                );
+                // θ, ψ and the true centroid are NaN where an external rig does not know them:
+                // empty cells (a simulated run always knows them).
+                let known = |l: &mut String, v: f64, p: usize| match v.is_finite() {
+                    true => {
+                        let _ = write!(l, ",{v:.p$}");
+                    }
+                    false => l.push(','),
+                };
+                known(l, theta[0], 6);
+                known(l, theta[1], 6);
+                known(l, *psi, 6);
+                let _ = write!(l, ",{}", status.as_str());
+                known(l, true_px[0], 4);
+                known(l, true_px[1], 4);
+                let _ = write!(l, ",{:.4},{},{}", self.rho, *saturated as u8, *damped as u8);
                 if let Some(j) = joints {
                     let _ = write!(
                         l,
@@ -369,11 +373,13 @@ fn parse_row(r: &csv::StringRecord, kind: LogKind) -> Option<LogRow> {
                 }),
                 _ => None,
             };
+            // An empty θ, ψ or true centroid: what an external rig did not know (NaN).
+            let known = |i: usize| if r.get(i) == Some("") { Some(f64::NAN) } else { num(i) };
             RowExtra::VisualServo {
-                theta: [num(c)?, num(c + 1)?],
-                psi: num(c + 2)?,
+                theta: [known(c)?, known(c + 1)?],
+                psi: known(c + 2)?,
                 status: r.get(c + 3)?.parse().ok()?,
-                true_px: [num(c + 4)?, num(c + 5)?],
+                true_px: [known(c + 4)?, known(c + 5)?],
                 saturated: flag(c + 7)?,
                 damped: flag(c + 8)?,
                 joints,
@@ -489,6 +495,29 @@ mod tests {
             assert_eq!((rep.kind, rep.rows, rep.truncated_at), (kind, rows.len() as u64, None));
             assert_eq!(back, rows);
         }
+    }
+
+    /// An external rig's row: θ, ψ and the true centroid it does not know are empty cells and
+    /// read back as NaN; everything else as any row.
+    #[test]
+    fn a_rigs_unknowns_are_empty_cells() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.csv");
+        let mut row = rows().remove(0);
+        if let RowExtra::VisualServo { theta, psi, true_px, .. } = &mut row.extra {
+            (*theta, *psi, *true_px) = ([0.5, f64::NAN], f64::NAN, [f64::NAN, f64::NAN]);
+        }
+        let mut w = LogWriter::create(&path).unwrap();
+        w.row(&row).unwrap();
+        drop(w);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let line = text.lines().nth(1).unwrap();
+        assert!(line.contains(",0.500000,,,ok,,,") && !line.contains("NaN"), "{line}");
+        let mut back = Vec::new();
+        read(&path, |r| back.push(r)).unwrap();
+        let RowExtra::VisualServo { theta, psi, true_px, .. } = back[0].extra else { panic!("{:?}", back[0]) };
+        assert!(theta[0] == 0.5 && theta[1].is_nan() && psi.is_nan() && true_px.iter().all(|v| v.is_nan()));
+        assert_eq!((back[0].y.clone(), back[0].u.clone()), (row.y, row.u));
     }
 
     #[test]

@@ -122,6 +122,10 @@ pub struct Summary {
     /// a controller without a monitoring function).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_e_over_phi: Option<f64>,
+    /// Whether the monitoring function settled on a pre-compensator (absent for a controller
+    /// without one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub monitor: Option<MonitorReport>,
     /// The rendered sensor: adapter, tracker path and settings, image noise.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub rendered: Option<SensorReport>,
@@ -166,6 +170,16 @@ pub struct Summary {
     /// Frames in `animation.gif`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub animation_frames: Option<u64>,
+}
+
+/// Whether the monitoring function found a pre-compensator that works (the summary's
+/// `monitor`; [`crate::servo::ServoStep::unsettled_cycles`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct MonitorReport {
+    /// It never went through the whole set twice in a row without one that held.
+    pub settled: bool,
+    /// The most whole cycles through the set without settling (a working run: at most 1).
+    pub unsettled_cycles: u32,
 }
 
 /// What an arm's joints did over a run (the summary's `joints`).
@@ -289,6 +303,10 @@ impl Summary {
             lost_frames: res.lost_frames,
             dropped_frames: res.dropped_frames,
             max_e_over_phi: res.max_e_over_phi,
+            // φ_m is reported exactly by the controllers with a monitoring function.
+            monitor: res
+                .max_e_over_phi
+                .map(|_| MonitorReport { settled: res.settled(), unsettled_cycles: res.unsettled_cycles }),
             coast_frames: res.coast_frames,
             resumes: res.resumes.clone(),
             identity_errors: res.identity_errors,

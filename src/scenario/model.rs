@@ -86,6 +86,11 @@ impl Scenario {
         Arm { l1: a.l1, l2: a.l2, max_joint_speed: a.max_joint_speed, singular_threshold: a.singular_threshold }
     }
 
+    /// How the scene is drawn: the paper's shapes with the scenario's disc (`arm.disc_radius`).
+    pub fn scene_look(&self) -> crate::scene::SceneLook {
+        crate::scene::SceneLook { disc_radius: self.arm.disc_radius, ..Default::default() }
+    }
+
     /// θ(0), rad.
     pub fn theta0(&self) -> Vector2<f64> {
         Vector2::from(self.arm.theta0)
@@ -147,25 +152,25 @@ impl Scenario {
             camera: self.camera(),
             psi: PsiSchedule { initial: self.camera.psi.initial, events: self.camera.psi.events.clone() },
             theta0: self.theta0(),
-            disc_radius: crate::scene::SceneLook::default().disc_radius,
+            disc_radius: self.arm.disc_radius,
             joints: self.joints(),
         }
     }
 
     /// The arm's joints: servos and limits.
     pub fn joints(&self) -> smc_control::plant::Joints {
-        use smc_control::plant::{Joints, Servo};
+        use smc_control::plant::{JointServo, Joints};
         let s = &self.arm.servo;
         let servo = match s.kind {
-            ServoKind::Ideal => Servo::Ideal,
+            ServoKind::Ideal => JointServo::Ideal,
             ServoKind::FirstOrder => {
-                Servo::FirstOrder { tau: s.tau.unwrap_or(DEFAULT_SERVO_TAU), accel_limit: s.accel_limit }
+                JointServo::FirstOrder { tau: s.tau.unwrap_or(DEFAULT_SERVO_TAU), accel_limit: s.accel_limit }
             }
             ServoKind::Dynamic => {
                 let d = smc_control::plant::RigidArm::small(self.arm.l1, self.arm.l2);
                 let masses = s.masses.unwrap_or(d.masses);
                 let rods = smc_control::plant::RigidArm::rod_inertias([self.arm.l1, self.arm.l2], masses);
-                Servo::Dynamic(smc_control::plant::RigidArm {
+                JointServo::Dynamic(smc_control::plant::RigidArm {
                     masses,
                     inertias: s.inertias.unwrap_or(rods),
                     friction: s.friction.unwrap_or(d.friction),

@@ -91,6 +91,9 @@ pub struct ArmSpec {
     pub max_joint_speed: f64,
     /// Manipulability |sin θ₂| below which damped least squares replaces J⁻¹.
     pub singular_threshold: f64,
+    /// Radius of the red disc on the wrist, mm: what the camera sees and the tracker follows
+    /// (a perspective camera's image of it has its area centroid off its centre's image).
+    pub disc_radius: f64,
     /// `[arm.servo]`: the joints' velocity servos (default: the paper's kinematic arm).
     #[serde(skip_serializing_if = "ServoSpec::is_ideal")]
     pub servo: ServoSpec,
@@ -162,7 +165,7 @@ pub enum ServoKind {
     /// The paper's kinematic arm.
     #[default]
     Ideal,
-    /// ω̇ = (ω_cmd − ω)/τ, cut to the acceleration limit ([`smc_control::plant::Servo`]).
+    /// ω̇ = (ω_cmd − ω)/τ, cut to the acceleration limit ([`smc_control::plant::JointServo`]).
     FirstOrder,
     /// Rigid links driven by velocity PI loops with torque limits
     /// ([`smc_control::plant::RigidArm`]).
@@ -669,6 +672,7 @@ impl Default for ArmSpec {
             theta0: [0.6, 2.2],
             max_joint_speed: a.max_joint_speed,
             singular_threshold: a.singular_threshold,
+            disc_radius: crate::scene::SceneLook::default().disc_radius,
             servo: ServoSpec::default(),
             joint_limits: None,
         }

@@ -3,6 +3,9 @@
 use super::*;
 
 /// Validation helpers: each returns "key: what is wrong (got X)".
+/// The largest disc radius accepted, mm: beyond it the disc covers the links it sits on.
+const MAX_DISC_RADIUS: f64 = 150.0;
+
 fn finite(key: &str, v: f64) -> Result<(), String> {
     if v.is_finite() { Ok(()) } else { Err(format!("key `{key}`: must be a finite number (got {v})")) }
 }
@@ -180,6 +183,10 @@ impl Scenario {
         all_finite("arm.theta0", &a.theta0)?;
         positive("arm.max_joint_speed", a.max_joint_speed)?;
         positive("arm.singular_threshold", a.singular_threshold)?;
+        positive("arm.disc_radius", a.disc_radius)?;
+        if a.disc_radius > MAX_DISC_RADIUS {
+            return Err(format!("key `arm.disc_radius`: at most {MAX_DISC_RADIUS} mm (got {})", a.disc_radius));
+        }
         if a.singular_threshold >= 1.0 {
             return Err("key `arm.singular_threshold`: must be < 1 (it is a bound on |sin θ₂|)".into());
         }

@@ -101,6 +101,9 @@ pub struct Track {
     /// Lost because several candidates look like the target and none has moved yet (the first
     /// acquisition is being confirmed).
     pub ambiguous: bool,
+    /// Where the tracker wants to measure the next frame ([`Tracker::next_window`]); None: it
+    /// must see the whole next frame (acquisition).
+    pub next_window: Option<Rect>,
 }
 
 /// Whether an N×N window is allowed (8..=8192 px) and fits the frame (when its size is known);
@@ -115,8 +118,11 @@ pub fn check_window(n: u32, frame: Option<(u32, u32)>) -> Result<(), String> {
     }
 }
 
-/// The tracking state machine. It does not own frames: the caller asks [`Tracker::next_window`]
-/// and measures moments there (CPU or GPU), or hands a whole frame to [`Tracker::acquire`].
+/// The tracking state machine, one frame at a time: [`Tracker::update`] with a whole frame,
+/// [`Tracker::update_window`] with the pixels of the window it asked for
+/// ([`Tracker::next_window`], also in each [`Track`]), or [`Tracker::accept_window`] with the
+/// moments measured there (the GPU path). It owns no frames. The loop's rendered sensor steps
+/// this very tracker, so a caller who steps it over a run's frames gets the run's centroids.
 #[derive(Debug, Clone)]
 pub struct Tracker {
     cfg: TrackerConfig,
@@ -270,7 +276,8 @@ impl Tracker {
         self.lost_frames += self.last_seen.is_some() as u64;
         self.history.clear();
         self.frame += 1;
-        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason), ambiguous: false }
+        let next_window = self.next_window();
+        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason), ambiguous: false, next_window }
     }
 
     fn found(&mut self, c: (f64, f64), m00: u64, status: Status) -> Track {
@@ -285,7 +292,8 @@ impl Tracker {
         }
         self.lost_frames = 0;
         self.frame += 1;
-        Track { centroid: Some(c), status, m00, reason: None, ambiguous: false }
+        let next_window = self.next_window();
+        Track { centroid: Some(c), status, m00, reason: None, ambiguous: false, next_window }
     }
 
     /// The target's image velocity from the last two measurements (else as last known), px/frame.
@@ -437,12 +445,13 @@ impl Tracker {
         mass_ok && self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE)
     }
 
-    /// Moments of the next window of `frame` (a whole frame in memory) and its verdict, or a
-    /// whole-frame acquisition when there is no window: one frame of CPU tracking.
-    pub fn track_cpu(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
+    /// One frame of tracking on a whole frame in memory: the moments of the next window
+    /// ([`Tracker::next_window`]) and their verdict, or a whole-frame acquisition when there is
+    /// no window. The frame must have the size the tracker was made for.
+    pub fn update(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
         if frame.dimensions() != (self.width, self.height) {
             return Err(Error::input(format!(
-                "frame is {}×{}, the tracker expects {}×{}",
+                "frame: is {}×{}, the tracker expects {}×{}",
                 frame.width(),
                 frame.height(),
                 self.width,
@@ -460,6 +469,44 @@ impl Tracker {
             }
             None => self.acquire(frame),
         })
+    }
+
+    /// One frame of tracking on the pixels of a window only: `pixels` hold the frame from
+    /// `origin` (normally the rectangle of [`Tracker::next_window`], cut out of the camera's
+    /// frame; another rectangle inside the frame is measured as given). The same verdict as
+    /// [`Tracker::update`] on the whole frame when the window is `next_window`'s. When the
+    /// tracker has no window (it must acquire), only the whole frame will do: a window that is
+    /// not the whole frame is then an input error.
+    pub fn update_window(&mut self, pixels: &RgbaImage, origin: (u32, u32)) -> Result<Track, Error> {
+        let (w, h) = pixels.dimensions();
+        let fits = w > 0
+            && h > 0
+            && origin.0.checked_add(w).is_some_and(|x| x <= self.width)
+            && origin.1.checked_add(h).is_some_and(|y| y <= self.height);
+        if !fits {
+            return Err(Error::input(format!(
+                "window: {w}×{h} px at ({}, {}) is not inside the {}×{} frame",
+                origin.0, origin.1, self.width, self.height
+            )));
+        }
+        if self.next_window().is_none() {
+            if (w, h) == (self.width, self.height) {
+                return Ok(self.acquire(pixels));
+            }
+            return Err(Error::input(
+                "window: the tracker must search the whole frame now (acquisition: next_window is None); give it the frame",
+            ));
+        }
+        Ok(self.window_track(pixels, origin))
+    }
+
+    /// The verdict on a window's pixels (`win` holds the frame from `origin`, inside it): its
+    /// moments, then [`Tracker::accept_window_pixels`]. What the loop's CPU path does with the
+    /// window it read back.
+    pub fn window_track(&mut self, win: &RgbaImage, origin: (u32, u32)) -> Track {
+        let rect = Rect { x: origin.0, y: origin.1, w: win.width(), h: win.height() };
+        let m = moments_cpu(win, origin, rect, self.cfg.threshold);
+        self.accept_window_pixels(&m, win, origin)
     }
 
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
@@ -808,6 +855,6 @@ impl SequenceTracker {
             self.tracker = Some(t);
         }
         let t = self.tracker.as_mut().ok_or_else(|| Error::runtime("no tracker"))?;
-        Ok(Tracked { track: t.track_cpu(img)?, resized, size: (w, h) })
+        Ok(Tracked { track: t.update(img)?, resized, size: (w, h) })
     }
 }

@@ -12,7 +12,10 @@
 //!   pre-compensators, the monitoring function (13)–(15), the norm observer (5) and the
 //!   plant's bounds (A2)–(A3), combined in [`control::SmcMonitor`];
 //! - [`plant`]: plants in the normal form (1)–(2), and the visual servo (arm + camera) as one;
-//! - [`sim`]: the one closed loop (sample → sensor → controller → plant) for every plant;
+//! - [`servo`]: the controller stepped by the caller with the lost-target policy around it
+//!   ([`servo::Servo`]): what the loop steps, and what a user with their own rig steps;
+//! - [`sim`]: the one closed loop (sample → sensor → servo → plant) for every plant;
+//! - [`rig`]: the same loop around someone else's camera and arm ([`rig::run_rig`]);
 //! - [`integrate`]: the one fixed-step integrator (RK4) that the loop and the reference model use;
 //! - [`rng`]: the noise streams, reproducible from a seed on every platform.
 //!
@@ -65,7 +68,9 @@ pub mod control;
 pub mod integrate;
 pub mod kinematics;
 pub mod plant;
+pub mod rig;
 pub mod rng;
+pub mod servo;
 pub mod sim;
 
 /// Errors of the core. `Input` is the caller's to fix (a bad value given to a constructor or a

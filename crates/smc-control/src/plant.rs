@@ -30,8 +30,8 @@ pub struct Flags {
     pub damped: bool,
     /// A joint stood at one of its limits with its rate toward it cut ([`Joints::limits`]).
     pub at_limit: bool,
-    /// The servo's limit held a joint back: its acceleration limit ([`Servo::FirstOrder`]) or
-    /// torque limit ([`Servo::Dynamic`]).
+    /// The servo's limit held a joint back: its acceleration limit ([`JointServo::FirstOrder`]) or
+    /// torque limit ([`JointServo::Dynamic`]).
     pub accel_limited: bool,
 }
 
@@ -47,7 +47,7 @@ impl std::ops::BitOrAssign for Flags {
 /// The arm's joint velocity servos: how the joint rates follow the rates the arm is asked for,
 /// J(θ)⁻¹u after the speed limit (19).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum Servo {
+pub enum JointServo {
     /// The paper's kinematic arm: θ̇ is the command, at once (state θ).
     #[default]
     Ideal,
@@ -172,7 +172,7 @@ impl RigidArm {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Joints {
     /// The velocity servos.
-    pub servo: Servo,
+    pub servo: JointServo,
     /// [lo, hi] per joint, rad (None: none): the arm stops at a limit (its rate toward it is cut)
     /// and never passes it.
     pub limits: Option<[[f64; 2]; 2]>,
@@ -181,7 +181,7 @@ pub struct Joints {
 impl Joints {
     /// The kinematic arm with no limits: the state is θ alone, as in the paper.
     pub fn is_ideal(&self) -> bool {
-        self.servo == Servo::Ideal && self.limits.is_none()
+        self.servo == JointServo::Ideal && self.limits.is_none()
     }
 }
 
@@ -207,15 +207,17 @@ pub struct Observation {
     pub camera: Option<CameraView>,
 }
 
-/// The visual servo's scene at one sample: what a renderer needs to draw the frame.
+/// The visual servo's scene at one sample: what a renderer needs to draw the frame. For an
+/// external rig ([`crate::rig`]) it is what the rig reports: NaN where it does not know (ψ, θ,
+/// the disc's world position) and no camera map.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraView {
     /// Joint angles θ, rad.
     pub theta: Vector2<f64>,
     /// Camera angle ψ, rad.
     pub psi: f64,
-    /// The camera map at ψ.
-    pub projection: Projection,
+    /// The camera map at ψ (None: a rig's camera, whose model is not known).
+    pub projection: Option<Projection>,
     /// Disc centre (wrist) in world mm.
     pub disc_world: Vector2<f64>,
 }
@@ -410,7 +412,7 @@ impl VisualServo {
     /// The camera's view at time t with the arm at θ.
     pub fn view(&self, t: f64, theta: Vector2<f64>, switch_times: &[f64]) -> CameraView {
         let psi = self.psi.at(t, switch_times);
-        CameraView { theta, psi, projection: self.camera.projection(psi), disc_world: self.arm.forward(theta) }
+        CameraView { theta, psi, projection: Some(self.camera.projection(psi)), disc_world: self.arm.forward(theta) }
     }
 }
 
@@ -449,9 +451,9 @@ impl Plant for VisualServo {
     }
     fn initial_state(&self) -> DVector<f64> {
         match self.joints.servo {
-            Servo::Ideal => DVector::from_row_slice(self.theta0.as_slice()),
-            Servo::FirstOrder { .. } => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0]),
-            Servo::Dynamic(_) => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0, 0.0, 0.0]),
+            JointServo::Ideal => DVector::from_row_slice(self.theta0.as_slice()),
+            JointServo::FirstOrder { .. } => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0]),
+            JointServo::Dynamic(_) => DVector::from_row_slice(&[self.theta0[0], self.theta0[1], 0.0, 0.0, 0.0, 0.0]),
         }
     }
     #[inline]
@@ -471,9 +473,13 @@ impl Plant for VisualServo {
         Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() }
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
-        let view = self.view(t, Vector2::new(x[0], x[1]), switch_times);
+        let theta = Vector2::new(x[0], x[1]);
+        let psi = self.psi.at(t, switch_times);
+        let projection = self.camera.projection(psi);
+        let disc_world = self.arm.forward(theta);
+        let view = CameraView { theta, psi, projection: Some(projection), disc_world };
         // The disc image's centroid: what a perfect moment tracker measures (affine: K_p x + y₀).
-        let y = view.projection.disc_centroid(view.disc_world, self.disc_radius);
+        let y = projection.disc_centroid(disc_world, self.disc_radius);
         Observation { y: DVector::from_row_slice(y.as_slice()), eta_norm: 0.0, camera: Some(view) }
     }
     fn constrain(&self, x: &mut DVector<f64>) -> bool {
@@ -527,11 +533,11 @@ impl VisualServo {
         let theta = Vector2::new(x[0], x[1]);
         let (cmd, mut flags) = self.commanded(theta, Vector2::new(u[0], u[1]));
         match self.joints.servo {
-            Servo::Ideal => {
+            JointServo::Ideal => {
                 dx[0] = cmd[0];
                 dx[1] = cmd[1];
             }
-            Servo::FirstOrder { tau, accel_limit } => {
+            JointServo::FirstOrder { tau, accel_limit } => {
                 // Against a limit the joint cannot move outward.
                 let w = self.cut_at_limits(theta, Vector2::new(x[2], x[3]), &mut flags);
                 for i in 0..2 {
@@ -546,7 +552,7 @@ impl VisualServo {
                     dx[2 + i] = a;
                 }
             }
-            Servo::Dynamic(rigid) => {
+            JointServo::Dynamic(rigid) => {
                 let (omega, xi) = (Vector2::new(x[2], x[3]), Vector2::new(x[4], x[5]));
                 let l = [self.arm.l1, self.arm.l2];
                 let (acc, xi_dot, cut) = rigid.derivative(l, theta, omega, xi, cmd);

@@ -19,6 +19,7 @@ use crate::control::{ControlStep, Controller, Switch};
 use crate::integrate::Rk4;
 use crate::plant::{Flags, JointRates, Observation, Plant};
 use crate::rng::Rng;
+pub use crate::servo::{LossPolicy, Measurement, Servo, ServoStatus, ServoStep, TrackStatus};
 
 /// When samples are taken and commands act.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,49 +38,6 @@ pub struct Timing {
     pub frame_jitter: Option<FrameJitter>,
     /// What the loop does while the target is lost.
     pub loss: LossPolicy,
-}
-
-/// What the loop does while the target is lost (after it was first seen), so that a loss costs
-/// frames, not the run:
-///
-/// - The first lost sample holds u = 0, as it always did (most single losses are one-offs: a
-///   camera jump, a dropped frame). From the second on, the loop **coasts**: it repeats the
-///   mean of the commands of the last whole `coast_window` s of measured samples (after a
-///   re-acquisition too brief to fill one, the motion that carried the target out of the loss
-///   before goes on) — for the paper's
-///   controller the mean of the unit vector control over its chattering, i.e. about its
-///   equivalent control, the motion that kept the target on the reference — for at most
-///   `coast` s of the loss; then u = 0. The reference model runs on, and the controller makes
-///   no switching decision. Coasting carries the target through what hides it or merges with
-///   it (a red look-alike on its path) instead of freezing it there; its motion is bounded
-///   (`coast` s at the target's recent speed).
-/// - Before the first measurement, when the sensor sees several candidates it cannot tell apart
-///   ([`Measurement::ambiguous`]), the loop probes: `probe_speed` along each input axis in
-///   turn, back and forth, until one candidate moves with it.
-/// - After a loss of at least `resume_after` s (losses of two samples or more with only brief
-///   re-acquisitions between them, shorter than `coast_window`, add up; single lost samples
-///   are one-offs and do not count) the controller resumes at the first measurement
-///   ([`Controller::resume`]): its reference model starts again there (y_m = y, as at t = 0)
-///   and the monitoring function is re-armed ([`crate::control::MonitoringFunction::rearm`]),
-///   so the error that grew while nothing was measured does not count against S_q.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LossPolicy {
-    /// Longest coasting per loss, s (0: never coast, u = 0 while lost).
-    pub coast: f64,
-    /// The commands averaged for coasting: those of the last this many s before the loss.
-    pub coast_window: f64,
-    /// Shortest loss after which the controller resumes ([`Controller::resume`]), s.
-    pub resume_after: f64,
-    /// Speed of the probe while the sensor cannot tell the target from look-alikes at the
-    /// start (the plant's input unit: mm/s for the visual servo).
-    pub probe_speed: f64,
-}
-
-impl Default for LossPolicy {
-    /// Coast for up to 3 s on the last 0.3 s of commands; re-arm after 0.2 s; probe at 60.
-    fn default() -> Self {
-        LossPolicy { coast: 3.0, coast_window: 0.3, resume_after: 0.2, probe_speed: 60.0 }
-    }
 }
 
 /// Frame-time jitter: sample n, nominally at nT in [t0, t1), is taken at nT + δ, δ Gaussian of
@@ -143,6 +101,77 @@ impl Timing {
     pub fn frames(&self) -> u64 {
         (self.duration * self.fps + 1e-9).floor() as u64 + 1
     }
+
+    /// When sample `n` is taken: n T, or with frame jitter its jittered time.
+    pub fn sample_time(&self, n: u64) -> f64 {
+        match self.frame_jitter {
+            Some(j) => j.time(n, self.period()),
+            None => n as f64 * self.period(),
+        }
+    }
+
+    /// Where the period from sample `n` at `t` (its [`Timing::sample_time`]) ends: t + T
+    /// exactly without frame jitter, else the next sample's jittered time.
+    pub fn period_end(&self, n: u64, t: f64) -> f64 {
+        match self.frame_jitter {
+            Some(_) => self.sample_time(n + 1),
+            None => t + self.period(),
+        }
+    }
+}
+
+/// The commands on their way to the plant: each acts from its activation time (the sample's
+/// time + the latency L, + a jitter's delay, never before the one queued before it) until the
+/// next one does. The latency's bookkeeping of [`ClosedLoop`] and of [`crate::rig::run_rig`]:
+/// the same pieces of constant command for a plant integrated here and for a rig's own.
+#[derive(Debug, Clone)]
+pub struct CommandQueue {
+    pending: VecDeque<(f64, DVector<f64>)>,
+    u_now: DVector<f64>,
+}
+
+impl CommandQueue {
+    /// No command yet: u = 0 (of dimension l) until the first acts.
+    pub fn new(l: usize) -> Self {
+        CommandQueue { pending: VecDeque::new(), u_now: DVector::zeros(l) }
+    }
+
+    /// Queue `u`, computed at sample `n` (time `t0`), to act after `timing`'s latency.
+    pub fn push(&mut self, timing: &Timing, n: u64, t0: f64, u: DVector<f64>) {
+        let jitter = timing.jitter.map_or(0.0, |j| j.delay(n, t0));
+        // (Never before the command queued before it.)
+        let ta =
+            self.pending.back().map_or(t0 + timing.latency + jitter, |(tb, _)| tb.max(t0 + timing.latency + jitter));
+        self.pending.push_back((ta, u));
+    }
+
+    /// The command acting now.
+    pub fn acting(&self) -> &DVector<f64> {
+        &self.u_now
+    }
+
+    /// Hand each piece of [t0, t1) over which one command acts to `f(start, end, u)`, in order,
+    /// taking in the commands that activate on the way.
+    pub fn pieces<E>(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        mut f: impl FnMut(f64, f64, &DVector<f64>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        const EPS: f64 = 1e-12;
+        let mut t = t0;
+        while t < t1 - EPS {
+            while self.pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
+                if let Some((_, u)) = self.pending.pop_front() {
+                    self.u_now = u;
+                }
+            }
+            let seg_end = self.pending.front().map_or(t1, |(ta, _)| ta.min(t1));
+            f(t, seg_end, &self.u_now)?;
+            t = seg_end;
+        }
+        Ok(())
+    }
 }
 
 /// The world at one sample, as the sensor may look at it.
@@ -156,64 +185,6 @@ pub struct Sample {
     pub state: DVector<f64>,
     /// The true output and what else the plant shows (the camera's view).
     pub truth: Observation,
-}
-
-/// How a measurement was obtained.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TrackStatus {
-    /// Exact output (+ noise), no image.
-    Ideal,
-    /// Found by a search over the whole frame.
-    Acquired,
-    /// Found in the tracking window.
-    Ok,
-    /// No trustworthy measurement this frame.
-    Lost,
-    /// The frame never arrived (a fault): no image, no measurement.
-    Dropped,
-}
-
-impl std::str::FromStr for TrackStatus {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        [TrackStatus::Ideal, TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost, TrackStatus::Dropped]
-            .into_iter()
-            .find(|k| k.as_str() == s)
-            .ok_or_else(|| format!("unknown track status '{s}'"))
-    }
-}
-
-impl TrackStatus {
-    /// As written in `log.csv`.
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            TrackStatus::Ideal => "ideal",
-            TrackStatus::Acquired => "acquired",
-            TrackStatus::Ok => "ok",
-            TrackStatus::Lost => "lost",
-            TrackStatus::Dropped => "dropped",
-        }
-    }
-}
-
-/// A sensor's output for one sample: the measured y (None when lost) and how it was obtained.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Measurement {
-    /// The measured output (None when lost).
-    pub y: Option<DVector<f64>>,
-    /// How it was measured.
-    pub status: TrackStatus,
-    /// No measurement because the sensor cannot yet tell the target from look-alikes (before
-    /// the first acquisition): the loop probes ([`LossPolicy::probe_speed`]) so that the target
-    /// shows itself by moving.
-    pub ambiguous: bool,
-}
-
-impl Measurement {
-    /// A measurement (`ambiguous` false).
-    pub fn new(y: Option<DVector<f64>>, status: TrackStatus) -> Self {
-        Measurement { y, status, ambiguous: false }
-    }
 }
 
 /// Produces the measured output y at a sample.
@@ -392,6 +363,9 @@ pub struct RunResult {
     pub joints: Option<JointCounts>,
     /// What [`RunResult::chatter`] is computed from.
     pub chatter_track: ChatterTrack,
+    /// The most whole cycles the monitor made through its pre-compensators without settling
+    /// ([`ServoStep::unsettled_cycles`]): 2 or more, no S_q worked ([`RunResult::settled`]).
+    pub unsettled_cycles: u32,
 }
 
 /// The chattering's windows: of u, per sample `|u[k] − 2u[k−1] + u[k−2]| / √6` (the second
@@ -464,7 +438,83 @@ impl RunResult {
                 seen_u: 0,
                 last_qdot: None,
             },
+            unsettled_cycles: 0,
         }
+    }
+
+    /// Take in one sample: its time, the true output when it is known (None: a rig that
+    /// cannot know it; then no true error or identity check), what was measured, what the
+    /// servo did, what limited the input after it and the joints' rates. The one bookkeeping of
+    /// every loop ([`Stepper`], [`crate::rig::run_rig`]).
+    pub fn record(
+        &mut self,
+        t: f64,
+        truth: Option<&DVector<f64>>,
+        measurement: &Measurement,
+        step: &ServoStep,
+        flags: Flags,
+        joints: Option<&JointRates>,
+    ) {
+        let control = &step.control;
+        if step.resumed {
+            self.resumes.push(t);
+        }
+        match step.status {
+            ServoStatus::Coasting => self.coast_frames += 1,
+            ServoStatus::Probing => self.probe_frames += 1,
+            _ => {}
+        }
+        if let Some(why) = control.reset {
+            self.estimator_resets.push((t, why));
+        }
+        match &measurement.y {
+            Some(y) => {
+                if let Some(truth) = truth {
+                    let tracked = matches!(measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
+                    let off = y.iter().zip(truth.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+                    self.identity_errors += (tracked && off > IDENTITY_PX) as u64;
+                }
+            }
+            None if measurement.status == TrackStatus::Dropped => self.dropped_frames += 1,
+            None => self.lost_frames += 1,
+        }
+        if let Some(sw) = control.switch {
+            self.switches.push(sw);
+        }
+        self.saturated_frames += flags.saturated as u64;
+        self.damped_frames += flags.damped as u64;
+        self.final_q = control.q;
+        self.tail.push(t, control.e_norm);
+        if let Some(j) = joints {
+            let c = self.joints.get_or_insert_with(JointCounts::default);
+            if j.at_limit || flags.at_limit {
+                c.at_limit_frames += 1;
+                c.last_at_limit_s = Some(t);
+            }
+            c.accel_limited_frames += flags.accel_limited as u64;
+        }
+        self.chatter_track.sample(t, &control.u, joints);
+        // (16) is the monitor's at the samples it judges: those with a measurement (while the
+        // target is lost |e| is the last y's against a moving y_m, and nothing is decided).
+        if let Some(phi) = control.phi_m.filter(|p| *p > 0.0 && measurement.y.is_some()) {
+            let r = control.e_norm / phi;
+            self.max_e_over_phi = Some(self.max_e_over_phi.map_or(r, |m| m.max(r)));
+        }
+        // Before the reference model has started there is no y_m to be off from: those samples
+        // are left out of the true error's window rather than counted as 0 (a run that never
+        // measured the target has no true error at all, not a perfect one).
+        if let (true, Some(truth)) = (step.status.started(), truth) {
+            self.true_tail.push(t, (truth - &control.ym).norm());
+        }
+        self.unsettled_cycles = self.unsettled_cycles.max(step.unsettled_cycles);
+        self.frames += 1;
+    }
+
+    /// Whether the monitor settled: it never went through its pre-compensators twice in a row
+    /// without a working one (false: no S_q worked — a mirrored image, det K_p < 0, for the
+    /// paper's 𝒬; see [`crate::servo`]).
+    pub fn settled(&self) -> bool {
+        self.unsettled_cycles < 2
     }
 
     /// Whether every reset of the estimate was followed by a whole residual window
@@ -536,8 +586,7 @@ pub struct ClosedLoop<P: Plant> {
     plant: P,
     timing: Timing,
     x: DVector<f64>,
-    pending: VecDeque<(f64, DVector<f64>)>,
-    u_now: DVector<f64>,
+    commands: CommandQueue,
     n: u64,
     switch_times: Vec<f64>,
     rk4: Rk4,
@@ -559,18 +608,8 @@ impl<P: Plant> ClosedLoop<P> {
     pub fn new(plant: P, timing: Timing) -> Self {
         let x = plant.initial_state();
         let n = x.len();
-        let u_now = DVector::zeros(plant.dim());
-        ClosedLoop {
-            plant,
-            timing,
-            x,
-            pending: VecDeque::new(),
-            u_now,
-            n: 0,
-            switch_times: Vec::new(),
-            rk4: Rk4::new(n),
-            peeked: None,
-        }
+        let commands = CommandQueue::new(plant.dim());
+        ClosedLoop { plant, timing, x, commands, n: 0, switch_times: Vec::new(), rk4: Rk4::new(n), peeked: None }
     }
 
     /// Index of the current sample.
@@ -580,24 +619,7 @@ impl<P: Plant> ClosedLoop<P> {
 
     /// Time of the current sample, s.
     pub fn t(&self) -> f64 {
-        self.time_of(self.n)
-    }
-
-    /// Where the integration from the current sample ends: the next sample's time (t + T
-    /// exactly without frame jitter, as it always was).
-    fn next_t(&self) -> f64 {
-        match self.timing.frame_jitter {
-            Some(_) => self.time_of(self.n + 1),
-            None => self.t() + self.timing.period(),
-        }
-    }
-
-    /// When sample `n` is taken.
-    fn time_of(&self, n: u64) -> f64 {
-        match self.timing.frame_jitter {
-            Some(j) => j.time(n, self.timing.period()),
-            None => n as f64 * self.timing.period(),
-        }
+        self.timing.sample_time(self.n)
     }
 
     /// Whether every sample of the duration has been taken.
@@ -628,16 +650,10 @@ impl<P: Plant> ClosedLoop<P> {
     /// the state leaves the finite numbers (a finite escape), so no NaN reaches the outputs.
     pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
         let t0 = self.t();
-        let t1 = self.next_t();
-        let jitter = self.timing.jitter.map_or(0.0, |j| j.delay(self.n, t0));
-        // (Never before the command queued before it.)
-        let ta = self
-            .pending
-            .back()
-            .map_or(t0 + self.timing.latency + jitter, |(tb, _)| tb.max(t0 + self.timing.latency + jitter));
-        self.pending.push_back((ta, u));
-        let ClosedLoop { plant, timing, x, pending, u_now, rk4, .. } = self;
-        let flags = integrate(&*plant, timing, x, pending, u_now, rk4, t0, t1);
+        let t1 = self.timing.period_end(self.n, t0);
+        self.commands.push(&self.timing, self.n, t0, u);
+        let ClosedLoop { plant, timing, x, commands, rk4, .. } = self;
+        let flags = integrate(&*plant, timing, x, commands, rk4, t0, t1);
         self.n += 1;
         if self.x.iter().any(|v| !v.is_finite()) {
             return Err(Error::Runtime(format!(
@@ -659,14 +675,13 @@ impl<P: Plant> ClosedLoop<P> {
             return None;
         }
         let t0 = self.t();
-        let t1 = self.next_t();
-        let (mut x, mut pending, mut u_now, mut rk4) =
-            (self.x.clone(), self.pending.clone(), self.u_now.clone(), self.rk4.clone());
-        integrate(&self.plant, &self.timing, &mut x, &mut pending, &mut u_now, &mut rk4, t0, t1);
+        let t1 = self.timing.period_end(self.n, t0);
+        let (mut x, mut commands, mut rk4) = (self.x.clone(), self.commands.clone(), self.rk4.clone());
+        integrate(&self.plant, &self.timing, &mut x, &mut commands, &mut rk4, t0, t1);
         if x.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let t = self.time_of(self.n + 1);
+        let t = self.timing.sample_time(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
         let next = Sample { t, frame: self.n + 1, state: x, truth };
         self.peeked = Some((next.clone(), self.switch_times.len()));
@@ -674,67 +689,42 @@ impl<P: Plant> ClosedLoop<P> {
     }
 }
 
-/// The plant from t0 to t1 under the held command `u_now` and the `pending` ones, each from
-/// its activation time (the step size is chosen per segment between activations).
-#[allow(clippy::too_many_arguments)]
+/// The plant from t0 to t1 under the queued commands, each from its activation time (the step
+/// size is chosen per piece between activations).
 fn integrate<P: Plant + ?Sized>(
     plant: &P,
     timing: &Timing,
     x: &mut DVector<f64>,
-    pending: &mut VecDeque<(f64, DVector<f64>)>,
-    u_now: &mut DVector<f64>,
+    commands: &mut CommandQueue,
     rk4: &mut Rk4,
     t0: f64,
     t1: f64,
 ) -> Flags {
     const EPS: f64 = 1e-12;
     let mut flags = Flags::default();
-    let mut t = t0;
-    while t < t1 - EPS {
-        while pending.front().is_some_and(|(ta, _)| *ta <= t + EPS) {
-            if let Some((_, u)) = pending.pop_front() {
-                *u_now = u;
-            }
-        }
-        let seg_end = pending.front().map_or(t1, |(ta, _)| ta.min(t1));
+    let _ = commands.pieces(t0, t1, |t, seg_end, u_now| {
         let steps = ((seg_end - t) / timing.inner_step - EPS).ceil().max(1.0) as usize;
         let h = (seg_end - t) / steps as f64;
         for i in 0..steps {
             rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
             flags.at_limit |= plant.constrain(x);
         }
-        t = seg_end;
-    }
+        Ok::<(), ()>(())
+    });
     flags
 }
 
 /// One run of the closed loop, taken a sample at a time: [`Stepper::sample`] gives the world at
 /// the current sample, the caller measures it however it likes, and [`Stepper::complete`] turns
-/// the measurement into a command and advances the plant. [`run`] is this with one sensor; a
-/// batched sweep drives many steppers in lock step (their renders in one GPU submission), and
-/// since every run goes through the same two calls, a run's results do not depend on how it
-/// was driven.
-///
-/// Lost-target policy: a sample without a measurement gives u = 0 and no switching decision
-/// ([`Controller::hold`] on the last good y); before the first good measurement the loop waits
-/// with u = 0 and the reference model not started.
+/// the measurement into a command (through the run's [`Servo`]: the controller and the
+/// lost-target policy) and advances the plant. [`run`] is this with one sensor; a batched sweep
+/// drives many steppers in lock step (their renders in one GPU submission), and since every run
+/// goes through the same two calls, a run's results do not depend on how it was driven.
 pub struct Stepper<P: Plant, C: Controller> {
     lp: ClosedLoop<P>,
-    controller: C,
+    servo: Servo<C>,
     res: RunResult,
-    last_y: Option<DVector<f64>>,
     failed: bool,
-    /// Commands at the last measured samples (time, u), for coasting.
-    recent: VecDeque<(f64, DVector<f64>)>,
-    /// The mean of the last whole window of them: what coasting repeats.
-    steady: Option<DVector<f64>>,
-    /// Measured samples in a row.
-    measured_run: usize,
-    /// Time lost in losses of two samples or more since the target was last measured for a
-    /// whole coasting window (or since the last resume), s.
-    lost_time: f64,
-    /// The current loss: its first sample's time and its samples so far.
-    loss: Option<(f64, u64)>,
 }
 
 impl<P: Plant, C: Controller> Stepper<P, C> {
@@ -744,21 +734,10 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     pub fn new(timing: &Timing, plant: P, controller: C) -> Self {
         Stepper {
             lp: ClosedLoop::new(plant, *timing),
-            controller,
+            servo: Servo::new(controller, timing.loss, timing.period()),
             res: RunResult::empty(timing),
-            last_y: None,
             failed: false,
-            recent: VecDeque::new(),
-            steady: None,
-            measured_run: 0,
-            lost_time: 0.0,
-            loss: None,
         }
-    }
-
-    /// Measured samples in a whole coasting window.
-    fn full_window(&self) -> usize {
-        ((self.lp.timing.loss.coast_window / self.lp.timing.period()).round() as usize).max(1)
     }
 
     /// Whether the run is over: every sample taken, or a step failed.
@@ -771,9 +750,9 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
         (!self.done()).then(|| self.lp.sample())
     }
 
-    /// The controller's step on `measurement` of `sample` (the one [`Stepper::sample`] gave),
-    /// the plant integrated to the next sample, and the record handed to `observer`. An error
-    /// (a finite escape, the observer's) ends the run.
+    /// The servo's step on `measurement` of `sample` (the one [`Stepper::sample`] gave), the
+    /// plant integrated to the next sample, and the record handed to `observer`. An error (a
+    /// finite escape, the observer's) ends the run.
     pub fn complete(
         &mut self,
         sample: Sample,
@@ -786,116 +765,15 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     }
 
     fn step(&mut self, sample: Sample, measurement: Measurement, observer: &mut dyn Observer) -> Result<(), Error> {
-        let t = sample.t;
-        let policy = self.lp.timing.loss;
-        let (control, started) = match (&measurement.y, &self.last_y) {
-            (Some(y), _) => {
-                // A loss, or losses with only brief re-acquisitions between them, that lasted
-                // long enough: the controller resumes here.
-                if let Some((_, n)) = self.loss.take() {
-                    // Single lost samples are one-offs; longer losses add up.
-                    if n >= 2 {
-                        self.lost_time += n as f64 * self.lp.timing.period();
-                    }
-                    if self.lost_time >= policy.resume_after - 1e-9 {
-                        self.lost_time = 0.0;
-                        self.controller.resume();
-                        self.res.resumes.push(t);
-                    }
-                }
-                let c = self.controller.step(t, y);
-                self.recent.push_back((t, c.u.clone()));
-                while self.recent.front().is_some_and(|(tr, _)| *tr < t - policy.coast_window) {
-                    self.recent.pop_front();
-                }
-                self.measured_run += 1;
-                if self.measured_run >= self.full_window() {
-                    self.lost_time = 0.0;
-                }
-                (c, true)
-            }
-            (None, Some(prev)) => {
-                // Coasting repeats a whole window of steady commands, not the catch-up of a
-                // brief re-acquisition: after one, the motion that carried the target out of
-                // the last loss goes on. (Averaged once, when a loss starts.)
-                if self.loss.is_none() && self.measured_run >= self.full_window() {
-                    self.steady = mean(&self.recent);
-                }
-                self.measured_run = 0;
-                let (t0, n) = self.loss.get_or_insert((t, 0));
-                *n += 1;
-                let coast = *n >= 2 && t - *t0 < policy.coast && self.controller.coasts();
-                let mut c = self.controller.hold(t, prev);
-                if let (true, Some(u)) = (coast, self.steady.clone()) {
-                    self.controller.coasting(t, &u);
-                    c.u = u;
-                    self.res.coast_frames += 1;
-                }
-                (c, true)
-            }
-            (None, None) => {
-                let mut c = blind_step(self.controller.dim());
-                if measurement.ambiguous && self.controller.coasts() {
-                    c.u = probe(c.u.len(), self.res.probe_frames, policy.probe_speed);
-                    self.res.probe_frames += 1;
-                }
-                (c, false)
-            }
-        };
-        if control.u.iter().any(|v| !v.is_finite()) {
-            // Never turned into a silent 0: a non-finite command ends the run with its name.
-            return Err(Error::Runtime(format!(
-                "{} gave a non-finite command at t = {t:.4} s",
-                self.controller.name()
-            )));
-        }
-        let res = &mut self.res;
-        if let Some(why) = control.reset {
-            res.estimator_resets.push((t, why));
-        }
-        match &measurement.y {
-            Some(y) => {
-                let tracked = matches!(measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
-                let off = y.iter().zip(sample.truth.y.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
-                res.identity_errors += (tracked && off > IDENTITY_PX) as u64;
-                self.last_y = Some(y.clone());
-            }
-            None if measurement.status == TrackStatus::Dropped => res.dropped_frames += 1,
-            None => res.lost_frames += 1,
-        }
-        if let Some(sw) = control.switch {
+        let step = self.servo.step_measurement(sample.t, &measurement)?;
+        if let Some(sw) = step.control.switch {
             self.lp.switched(sw.t);
-            res.switches.push(sw);
         }
-        let advanced = self.lp.advance(control.u.clone());
+        let advanced = self.lp.advance(step.control.u.clone());
         let flags = advanced.as_ref().copied().unwrap_or_default();
-        res.saturated_frames += flags.saturated as u64;
-        res.damped_frames += flags.damped as u64;
-        res.final_q = control.q;
-        res.tail.push(t, control.e_norm);
-        let joints = self.lp.plant.joint_rates(&sample.state, &control.u);
-        if let Some(j) = &joints {
-            let c = res.joints.get_or_insert_with(JointCounts::default);
-            if j.at_limit || flags.at_limit {
-                c.at_limit_frames += 1;
-                c.last_at_limit_s = Some(t);
-            }
-            c.accel_limited_frames += flags.accel_limited as u64;
-        }
-        res.chatter_track.sample(t, &control.u, joints.as_ref());
-        // (16) is the monitor's at the samples it judges: those with a measurement (while the
-        // target is lost |e| is the last y's against a moving y_m, and nothing is decided).
-        if let Some(phi) = control.phi_m.filter(|p| *p > 0.0 && measurement.y.is_some()) {
-            let r = control.e_norm / phi;
-            res.max_e_over_phi = Some(res.max_e_over_phi.map_or(r, |m| m.max(r)));
-        }
-        // Before the reference model has started there is no y_m to be off from: those samples
-        // are left out of the true error's window rather than counted as 0 (a run that never
-        // measured the target has no true error at all, not a perfect one).
-        if started {
-            res.true_tail.push(t, (&sample.truth.y - &control.ym).norm());
-        }
-        res.frames += 1;
+        let joints = self.lp.plant.joint_rates(&sample.state, &step.control.u);
+        self.res.record(sample.t, Some(&sample.truth.y), &measurement, step, flags, joints.as_ref());
+        let control = step.control.clone();
         observer.frame(&FrameRecord { sample, measurement, control, flags, joints })?;
         advanced.map(|_| ())
     }
@@ -911,14 +789,19 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
         self.res.interrupted = true;
     }
 
+    /// The servo: the controller and the lost-target policy.
+    pub fn servo(&self) -> &Servo<C> {
+        &self.servo
+    }
+
     /// The controller.
     pub fn controller(&self) -> &C {
-        &self.controller
+        self.servo.controller()
     }
 
     /// The controller, to change what it will do (an external policy's next action).
     pub fn controller_mut(&mut self) -> &mut C {
-        &mut self.controller
+        self.servo.controller_mut()
     }
 
     /// What the run produced so far.
@@ -934,7 +817,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
 
 /// Run the closed loop for the timing's duration. `plant` may be a concrete plant (its
 /// derivative then inlines into the integrator) or a `&dyn Plant`. `stop`, when set, ends the run cleanly after
-/// the current sample (the result says `interrupted`). The lost-target policy is [`Stepper`]'s.
+/// the current sample (the result says `interrupted`). The lost-target policy is [`Servo`]'s.
 pub fn run<P: Plant + ?Sized>(
     timing: &Timing,
     plant: &P,
@@ -954,33 +837,6 @@ pub fn run<P: Plant + ?Sized>(
         st.complete(sample, measurement, observer)?;
     }
     Ok(st.finish())
-}
-
-/// The probe at the n-th ambiguous sample: `speed` along each axis in turn for 5 samples, then
-/// back, so that the arm returns to where it was after every 10 samples of an axis.
-fn probe(l: usize, n: u64, speed: f64) -> DVector<f64> {
-    let mut u = DVector::zeros(l);
-    if l > 0 {
-        let axis = (n / 10) as usize % l;
-        u[axis] = if n % 10 < 5 { speed } else { -speed };
-    }
-    u
-}
-
-/// The mean of the commands (None when there are none).
-fn mean(commands: &VecDeque<(f64, DVector<f64>)>) -> Option<DVector<f64>> {
-    let (_, first) = commands.front()?;
-    let mut sum = DVector::zeros(first.len());
-    for (_, u) in commands {
-        sum += u;
-    }
-    Some(sum / commands.len() as f64)
-}
-
-/// Lost before the first good measurement: nothing to hold on to.
-fn blind_step(l: usize) -> ControlStep {
-    let zeros = DVector::zeros(l);
-    ControlStep { phi_m: Some(0.0), ..ControlStep::plain(zeros.clone(), zeros.clone(), zeros) }
 }
 
 #[cfg(test)]

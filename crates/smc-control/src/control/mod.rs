@@ -118,15 +118,30 @@ pub trait Controller {
     /// No measurement at time t (target lost): advance the internal state, command u = 0 and
     /// make no switching decision. `last_y` is the last good measurement, for the log.
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep;
+    /// [`Controller::step`] written into `out` (the same values, bit for bit), reusing its
+    /// vectors where the controller can: what [`crate::servo::Servo`] calls, so that a
+    /// controller that overrides it steps without allocating.
+    fn step_into(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep) {
+        *out = self.step(t, y);
+    }
+    /// [`Controller::hold`] written into `out` (see [`Controller::step_into`]).
+    fn hold_into(&mut self, t: f64, last_y: &DVector<f64>, out: &mut ControlStep) {
+        *out = self.hold(t, last_y);
+    }
+    /// The number of pre-compensators its monitoring function cycles through (None: it has
+    /// none), for [`crate::servo::ServoStep::unsettled_cycles`].
+    fn candidates(&self) -> Option<usize> {
+        None
+    }
     /// The next measurement follows a loss of the target long enough to count
-    /// ([`crate::sim::LossPolicy::resume_after`]): start the reference model again at it (y_m = y,
+    /// ([`crate::servo::LossPolicy::resume_after`]): start the reference model again at it (y_m = y,
     /// as at the first measurement) and re-arm the monitoring function there
     /// ([`MonitoringFunction::rearm`]); q, k and estimates are kept. The error that grew while
     /// nothing was measured is then not the controller's to answer for. A controller that
     /// leaves this to its policy (an agent) ignores it.
     fn resume(&mut self) {}
     /// Whether the loop may coast on this controller's recent commands while the target is
-    /// lost ([`crate::sim::LossPolicy`]); false for a controller that decides itself what to
+    /// lost ([`crate::servo::LossPolicy`]); false for a controller that decides itself what to
     /// do without a measurement (an agent).
     fn coasts(&self) -> bool {
         true
@@ -196,6 +211,15 @@ macro_rules! forward_controller {
             }
             fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
                 (**self).hold(t, last_y)
+            }
+            fn step_into(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep) {
+                (**self).step_into(t, y, out)
+            }
+            fn hold_into(&mut self, t: f64, last_y: &DVector<f64>, out: &mut ControlStep) {
+                (**self).hold_into(t, last_y, out)
+            }
+            fn candidates(&self) -> Option<usize> {
+                (**self).candidates()
             }
             fn resume(&mut self) {
                 (**self).resume()

@@ -89,7 +89,7 @@ impl ReferenceModel {
             self.start(t0, y0);
         } else if std::mem::take(&mut self.resume) {
             self.advance_to(t0);
-            self.ym = y0.clone();
+            self.ym.copy_from(y0);
         }
     }
 
@@ -114,6 +114,15 @@ impl ReferenceModel {
     /// A_m y + r(t), the signal whose norm enters the modulation (8).
     pub fn am_y_plus_r(&self, y: &DVector<f64>, t: f64) -> DVector<f64> {
         self.r(t) - y.component_mul(&self.gamma)
+    }
+
+    /// [`ReferenceModel::am_y_plus_r`] into `out` (of y's length), the same values bit for bit.
+    pub fn am_y_plus_r_into(&self, y: &DVector<f64>, t: f64, out: &mut DVector<f64>) {
+        let off = offsets(&self.signal, t);
+        for (i, o) in out.iter_mut().enumerate() {
+            // r_i = w_i γ_i with w_i = y_i(0) + offset_i, minus y_i γ_i: as `am_y_plus_r`.
+            *o = (self.y_init[i] + off(i)) * self.gamma[i] - y[i] * self.gamma[i];
+        }
     }
 
     /// Integrate y_m to time t (RK4, steps ≤ 5 ms) and return it.

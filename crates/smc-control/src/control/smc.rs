@@ -31,6 +31,8 @@ pub struct SmcMonitor {
     bounds: Option<(Arc<dyn PlantBounds>, NormObserver)>,
     /// Resume at the next measurement ([`Controller::resume`]).
     resume_pending: bool,
+    /// A_m y + r of the modulation, reused each step.
+    scratch: DVector<f64>,
 }
 
 impl std::fmt::Debug for SmcMonitor {
@@ -67,6 +69,7 @@ impl SmcMonitor {
             switching: true,
             bounds: None,
             resume_pending: false,
+            scratch: DVector::zeros(0),
         }
     }
 
@@ -109,6 +112,14 @@ impl SmcMonitor {
     }
 }
 
+/// `v`, at length `l` (reallocated only when its length differs).
+fn resize(v: &mut DVector<f64>, l: usize) -> &mut DVector<f64> {
+    if v.len() != l {
+        *v = DVector::zeros(l);
+    }
+    v
+}
+
 impl Controller for SmcMonitor {
     fn dim(&self) -> usize {
         self.reference.dim()
@@ -119,18 +130,37 @@ impl Controller for SmcMonitor {
     }
 
     fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        let mut out = ControlStep::plain(DVector::zeros(0), DVector::zeros(0), DVector::zeros(0));
+        self.step_into(t, y, &mut out);
+        out
+    }
+
+    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+        let mut out = ControlStep::plain(DVector::zeros(0), DVector::zeros(0), DVector::zeros(0));
+        self.hold_into(t, last_y, &mut out);
+        out
+    }
+
+    /// Without allocating once `out` and the scratch vector have the output's size.
+    fn step_into(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep) {
         if std::mem::take(&mut self.resume_pending) {
             // The error the loss left (y against the running y_m) re-arms the monitor, and y_m
             // goes on from y: the catch-up toward w(t) is bounded by the re-armed φ_m, as the
             // transient after a switch is; q and k are kept.
-            let left = (y - self.reference.advance_to(t)).norm();
+            let d = resize(&mut self.scratch, y.len());
+            d.copy_from(y);
+            *d -= self.reference.advance_to(t);
+            let left = d.norm();
             self.reference.ensure_started(t, y);
             self.monitor.rearm(t, left);
         }
         self.init(t, y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = y - &ym;
-        let e_norm = e.norm();
+        let l = y.len();
+        resize(&mut out.ym, l).copy_from(self.reference.advance_to(t));
+        let e = resize(&mut out.e, l);
+        e.copy_from(y);
+        *e -= &out.ym;
+        let e_norm = out.e.norm();
         let mon = match self.switching {
             true => Some(self.monitor.update(t, e_norm)),
             false => None,
@@ -141,41 +171,40 @@ impl Controller for SmcMonitor {
             Switch { t, k: self.monitor.k(), from, to: self.q }
         });
         let (bound, eta_bar) = self.bound_terms(t, y);
-        let rho = self.modulation.rho(self.reference.am_y_plus_r(y, t).norm(), bound);
-        let u = self.uvc.apply(self.precompensators.get(self.q), rho, &e);
-        ControlStep {
-            u,
-            ym,
-            e,
-            e_norm,
-            phi_m: mon.map(|m| m.phi),
-            q: self.q,
-            k: self.monitor.k(),
-            rho,
-            eta_bar,
-            switch,
-            reset: None,
-        }
+        self.reference.am_y_plus_r_into(y, t, resize(&mut self.scratch, l));
+        let rho = self.modulation.rho(self.scratch.norm(), bound);
+        self.uvc.apply_into(self.precompensators.get(self.q), rho, &out.e, resize(&mut out.u, l));
+        out.e_norm = e_norm;
+        out.phi_m = mon.map(|m| m.phi);
+        out.q = self.q;
+        out.k = self.monitor.k();
+        out.rho = rho;
+        out.eta_bar = eta_bar;
+        out.switch = switch;
+        out.reset = None;
     }
 
-    fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
+    fn hold_into(&mut self, t: f64, last_y: &DVector<f64>, out: &mut ControlStep) {
         self.init(t, last_y);
-        let ym = self.reference.advance_to(t).clone();
-        let e = last_y - &ym;
+        let l = last_y.len();
+        resize(&mut out.ym, l).copy_from(self.reference.advance_to(t));
+        let e = resize(&mut out.e, l);
+        e.copy_from(last_y);
+        *e -= &out.ym;
         let (_, eta_bar) = self.bound_terms(t, last_y);
-        ControlStep {
-            eta_bar,
-            u: DVector::zeros(self.dim()),
-            e_norm: e.norm(),
-            ym,
-            e,
-            phi_m: self.switching.then(|| self.monitor.phi(t)),
-            q: self.q,
-            k: self.monitor.k(),
-            rho: 0.0,
-            switch: None,
-            reset: None,
-        }
+        resize(&mut out.u, l).fill(0.0);
+        out.eta_bar = eta_bar;
+        out.e_norm = out.e.norm();
+        out.phi_m = self.switching.then(|| self.monitor.phi(t));
+        out.q = self.q;
+        out.k = self.monitor.k();
+        out.rho = 0.0;
+        out.switch = None;
+        out.reset = None;
+    }
+
+    fn candidates(&self) -> Option<usize> {
+        self.switching.then(|| self.precompensators.len())
     }
 
     fn resume(&mut self) {

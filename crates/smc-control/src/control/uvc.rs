@@ -18,4 +18,17 @@ impl UnitVectorControl {
         }
         -(s * e) * (rho / den)
     }
+
+    /// [`UnitVectorControl::apply`] into `out` (of e's length), the same values bit for bit.
+    pub fn apply_into(&self, s: &DMatrix<f64>, rho: f64, e: &DVector<f64>, out: &mut DVector<f64>) {
+        let den = e.norm() + self.epsilon;
+        if den <= 0.0 {
+            out.fill(0.0);
+            return;
+        }
+        // (`s * e` is this very product: nalgebra's operator calls the same kernel.)
+        s.mul_to(e, out);
+        out.neg_mut();
+        *out *= rho / den;
+    }
 }
