@@ -279,7 +279,7 @@ fn a_mirrored_rig_says_the_monitor_never_settled() {
                 "ψ = {psi}, mirrored {mirror}: {m:?}, {} switches",
                 out.summary.switches.len()
             );
-            assert_eq!(text.contains("Is the image mirrored"), mirror, "{text}");
+            assert_eq!(text.contains("is the image mirrored"), mirror, "{text}");
         }
     }
 }

@@ -129,12 +129,11 @@ class Servo:
 
     def step(self, t: float, y: Optional[Sequence[float]] = None, *, ambiguous: bool = False) -> "ServoStep":
         """The command for the measurement ``y`` at time ``t`` (None: lost)."""
-        if y is not None and not isinstance(y, (list, tuple)):
+        if not isinstance(t, float):
+            t = _time("t", t)
+        if y is not None and not (isinstance(y, (list, tuple)) and all(isinstance(v, float) for v in y)):
             y = _vector("y", y, self._inner.dim)
-        try:
-            s = self._inner.step(t, y, bool(ambiguous))
-        except TypeError as e:
-            raise ValueError(f"t, y: expected a time in s and {self._inner.dim} numbers ({e})") from None
+        s = self._inner.step(t, y, bool(ambiguous))
         if s.unsettled_cycles >= 2 and not self._warned:
             self._warned = True
             warnings.warn(_native.unsettled_warning(s.unsettled_cycles), RuntimeWarning, stacklevel=2)

@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 
-use nalgebra::{DVector, Vector2};
+use nalgebra::Vector2;
 use numpy::ndarray::Array3;
 use numpy::{IntoPyArray, PyArray1, PyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -20,7 +20,7 @@ use pyo3::types::{PyDict, PyList};
 
 use smc_servo::Error;
 use smc_servo::commands::{self, RunRequest, SceneFrame};
-use smc_servo::control::{Controller, Switch};
+use smc_servo::control::Switch;
 use smc_servo::error::{Keywords, Param};
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::render::Renderer as FrameRenderer;

@@ -4,9 +4,10 @@
 //! `tracker::Tracker`, `kinematics::Arm`, `commands::run_rig`.
 
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 use nalgebra::{DVector, Vector2};
-use numpy::ndarray::ArrayViewD;
+use numpy::ndarray::{ArrayViewD, Ix3, s};
 use numpy::{PyArray1, PyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -20,7 +21,7 @@ use smc_servo::plant::Flags;
 use smc_servo::rect::Rect;
 use smc_servo::rig::{Rig, RigSample};
 use smc_servo::servo::{Measurement, ServoStatus, TrackStatus};
-use smc_servo::tracker::{Status, Track, Tracker, TrackerConfig};
+use smc_servo::tracker::{Track, Tracker, TrackerConfig};
 
 use crate::{PyScenario, SwitchTuple, csv_columns, out_dir, py_err, switch_tuple};
 
@@ -45,7 +46,7 @@ fn pair(arg: &str, v: Vec<f64>) -> PyResult<Vector2<f64>> {
 /// A scenario's controller with the lost-target policy, stepped by the caller.
 #[pyclass(name = "Servo", module = "smc_servo._native")]
 pub struct PyServo {
-    inner: smc_servo::servo::Servo<Box<dyn Controller + Send>>,
+    inner: Mutex<smc_servo::servo::Servo<Box<dyn Controller + Send>>>,
     name: String,
 }
 
@@ -65,12 +66,13 @@ impl PyServo {
         let model = scenario.inner.model().map_err(py_err)?;
         let name = model.controller.name().to_string();
         let inner = smc_servo::servo::Servo::new(model.controller, model.timing.loss, model.timing.period());
-        Ok(PyServo { inner, name })
+        Ok(PyServo { inner: Mutex::new(inner), name })
     }
 
     #[pyo3(signature = (t, y=None, ambiguous=false))]
-    fn step(&mut self, t: f64, y: Option<Vec<f64>>, ambiguous: bool) -> PyResult<PyServoStep> {
-        let s = self.inner.step_with(t, y.as_deref(), ambiguous).map_err(py_err)?;
+    fn step(&self, t: f64, y: Option<Vec<f64>>, ambiguous: bool) -> PyResult<PyServoStep> {
+        let mut servo = self.servo()?;
+        let s = servo.step_with(t, y.as_deref(), ambiguous).map_err(|e| py_err(e.into()))?;
         Ok(PyServoStep {
             control: s.control.clone(),
             status: s.status,
@@ -80,8 +82,8 @@ impl PyServo {
     }
 
     #[getter]
-    fn dim(&self) -> usize {
-        self.inner.dim()
+    fn dim(&self) -> PyResult<usize> {
+        Ok(self.servo()?.dim())
     }
 
     #[getter]
@@ -90,13 +92,19 @@ impl PyServo {
     }
 
     #[getter]
-    fn period(&self) -> f64 {
-        self.inner.period()
+    fn period(&self) -> PyResult<f64> {
+        Ok(self.servo()?.period())
     }
 
     #[getter]
-    fn cycle_length(&self) -> Option<usize> {
-        self.inner.cycle_length()
+    fn cycle_length(&self) -> PyResult<Option<usize>> {
+        Ok(self.servo()?.cycle_length())
+    }
+}
+
+impl PyServo {
+    fn servo(&self) -> PyResult<std::sync::MutexGuard<'_, smc_servo::servo::Servo<Box<dyn Controller + Send>>>> {
+        self.inner.lock().map_err(|_| PyRuntimeError::new_err("the servo is poisoned (a step panicked)"))
     }
 }
 
@@ -166,6 +174,20 @@ impl PyServoStep {
     fn unsettled_cycles(&self) -> u32 {
         self.unsettled_cycles
     }
+
+    fn __repr__(&self) -> String {
+        let c = &self.control;
+        let phi = c.phi_m.map_or("None".to_string(), |p| format!("{p:.3}"));
+        format!(
+            "ServoStep({}, u={:?}, e_norm={:.3}, phi_m={phi}, q={}, k={}{})",
+            self.status.as_str(),
+            c.u.as_slice(),
+            c.e_norm,
+            c.q,
+            c.k,
+            if c.switch.is_some() { ", switched" } else { "" }
+        )
+    }
 }
 
 // ---- Tracker --------------------------------------------------------------------------------
@@ -182,19 +204,34 @@ pub struct PyTrack {
     track: Track,
 }
 
-/// The pixels of `view` (H, W, 3 or 4) over `rect` as an RGBA image (only that part is read).
-fn rgba_part(view: &ArrayViewD<'_, u8>, rect: Rect) -> image::RgbaImage {
-    let c = view.shape()[2];
-    let mut img = image::RgbaImage::new(rect.w, rect.h);
-    for (j, row) in img.rows_mut().enumerate() {
-        let y = rect.y as usize + j;
-        for (i, px) in row.enumerate() {
-            let x = rect.x as usize + i;
-            let a = if c == 4 { view[[y, x, 3]] } else { 255 };
-            *px = image::Rgba([view[[y, x, 0]], view[[y, x, 1]], view[[y, x, 2]], a]);
+/// The pixels of `view` (H, W, 3 or 4; its shape checked) over `rect` as an RGBA image: only
+/// that part is read, a row at a time where the array's rows are contiguous.
+fn rgba_part(view: &ArrayViewD<'_, u8>, rect: Rect) -> PyResult<image::RgbaImage> {
+    let v = view.view().into_dimensionality::<Ix3>().map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let c = v.shape()[2];
+    let (x0, y0, w) = (rect.x as usize, rect.y as usize, rect.w as usize);
+    let mut buf = vec![0u8; w * rect.h as usize * 4];
+    for (j, out) in buf.chunks_exact_mut(w * 4).enumerate() {
+        let row = v.slice(s![y0 + j, x0..x0 + w, ..]);
+        match (row.as_slice(), c) {
+            (Some(src), 4) => out.copy_from_slice(src),
+            (Some(src), _) => {
+                for (d, p) in out.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
+                    d[..3].copy_from_slice(p);
+                    d[3] = 255;
+                }
+            }
+            (None, _) => {
+                for (i, d) in out.chunks_exact_mut(4).enumerate() {
+                    for k in 0..3 {
+                        d[k] = row[[i, k]];
+                    }
+                    d[3] = if c == 4 { row[[i, 3]] } else { 255 };
+                }
+            }
         }
     }
-    img
+    image::RgbaImage::from_raw(rect.w, rect.h, buf).ok_or_else(|| PyRuntimeError::new_err("window buffer size"))
 }
 
 /// `arr`'s shape as an image's (H, W, 3 or 4), or a ValueError naming `arg`.
@@ -238,29 +275,25 @@ impl PyTracker {
         let track = match self.inner.next_window() {
             // Only the window is read out of the frame.
             Some(rect) => {
-                let win = rgba_part(&view, rect);
-                py.detach(|| self.inner.window_track(&win, (rect.x, rect.y)))
+                let win = rgba_part(&view, rect)?;
+                self.inner.window_track(&win, (rect.x, rect.y))
             }
             None => {
-                let img = rgba_part(&view, Rect { x: 0, y: 0, w: size.0, h: size.1 });
+                let img = rgba_part(&view, Rect { x: 0, y: 0, w: size.0, h: size.1 })?;
                 py.detach(|| self.inner.update(&img)).map_err(py_err)?
             }
         };
         Ok(PyTrack { track })
     }
 
-    fn update_window(
-        &mut self,
-        pixels: PyReadonlyArrayDyn<'_, u8>,
-        origin: (i64, i64),
-    ) -> PyResult<PyTrack> {
+    fn update_window(&mut self, pixels: PyReadonlyArrayDyn<'_, u8>, origin: (i64, i64)) -> PyResult<PyTrack> {
         let (w, h) = image_shape("pixels", &pixels)?;
         let (x, y) = origin;
         let (fw, fh) = self.inner.frame_size();
         if x < 0 || y < 0 || x + w as i64 > fw as i64 || y + h as i64 > fh as i64 {
             return Err(bad("origin", format!("a {w}×{h} window at ({x}, {y}) is not inside the {fw}×{fh} frame")));
         }
-        let img = rgba_part(&pixels.as_array(), Rect { x: 0, y: 0, w, h });
+        let img = rgba_part(&pixels.as_array(), Rect { x: 0, y: 0, w, h })?;
         let track = self.inner.update_window(&img, (x as u32, y as u32)).map_err(py_err)?;
         Ok(PyTrack { track })
     }
@@ -321,6 +354,14 @@ impl PyTrack {
     #[getter]
     fn next_window(&self) -> Option<(u32, u32, u32, u32)> {
         self.track.next_window.map(|r| (r.x, r.y, r.w, r.h))
+    }
+
+    fn __repr__(&self) -> String {
+        let t = &self.track;
+        match (t.centroid, t.reason) {
+            (Some((x, y)), _) => format!("Track({}, centroid=({x:.3}, {y:.3}), m00={})", t.status.as_str(), t.m00),
+            (None, r) => format!("Track(lost, reason={:?}, m00={})", r.unwrap_or(""), t.m00),
+        }
     }
 }
 
@@ -437,7 +478,9 @@ impl Rig for PyRig<'_> {
         let status: TrackStatus = status.parse().map_err(|m| Error::input(format!("measure: status: {m}")))?;
         let theta = match theta {
             Some(th) if th.len() == 2 => Some(Vector2::new(th[0], th[1])),
-            Some(th) => return Err(Error::input(format!("measure: theta: expected two joint angles, got {th:?}")).into()),
+            Some(th) => {
+                return Err(Error::input(format!("measure: theta: expected two joint angles, got {th:?}")).into());
+            }
             None => None,
         };
         let measurement = Measurement { y: y.map(DVector::from_vec), status, ambiguous };
@@ -485,9 +528,4 @@ pub fn run_rig<'py>(
 #[pyfunction]
 pub fn unsettled_warning(cycles: u32) -> String {
     commands::unsettled_warning(cycles)
-}
-
-/// Status names as `Track.status` spells them.
-pub fn status_str(s: Status) -> &'static str {
-    s.as_str()
 }

@@ -103,7 +103,8 @@ impl Lane {
     }
 
     fn measured(&mut self, sample: Sample, m: Measurement) {
-        self.obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs);
+        let resumes = self.stepper.servo().resumes_if_measured();
+        self.obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs, resumes);
         self.pending = Some((sample, m));
     }
 

@@ -118,6 +118,11 @@ impl Controller for Agent {
         // The policy decides what to do while the target is lost.
         false
     }
+    fn resume(&mut self) {
+        // The records' y_m restarts where a controller's would (the loop's loss policy), so an
+        // episode's true error is the run's; what to command is still the policy's.
+        self.reference.resume();
+    }
 }
 
 /// A run stepped by a policy (see [`with_episode`]).
@@ -210,7 +215,8 @@ impl Episode<'_, '_> {
             return Ok(());
         };
         let m = self.sensor.measure(&sample)?;
-        let mut obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs);
+        let resumes = self.stepper.servo().resumes_if_measured();
+        let mut obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs, resumes);
         obs.image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
         obs.window = self.windows.lock().ok().and_then(|mut s| s.take());
         self.obs = obs;
@@ -236,10 +242,21 @@ pub(crate) fn finished(res: &RunResult, dim: usize) -> Observation {
 }
 
 /// What an agent observes of `sample` measured as `m` (no pixels), the run so far being `res`;
-/// `ref_obs` (the agent's reference model, started at the first measurement) gives y_m.
-pub(crate) fn describe(res: &RunResult, sample: &Sample, m: &Measurement, ref_obs: &mut ReferenceModel) -> Observation {
+/// `ref_obs` (the agent's reference model, started at the first measurement) gives y_m; it
+/// restarts at y where the loop's servo will resume the agent (`resumes`: a measurement after a
+/// long loss), as the agent's own reference does.
+pub(crate) fn describe(
+    res: &RunResult,
+    sample: &Sample,
+    m: &Measurement,
+    ref_obs: &mut ReferenceModel,
+    resumes: bool,
+) -> Observation {
     let dim = ref_obs.dim();
     if let Some(y) = &m.y {
+        if resumes {
+            ref_obs.resume();
+        }
         ref_obs.ensure_started(sample.t, y);
     }
     let ym = if ref_obs.started() { ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; dim] };

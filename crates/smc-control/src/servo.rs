@@ -378,6 +378,17 @@ impl<C: Controller> Servo<C> {
         self.step_with(t, m.y.as_ref().map(|y| y.as_slice()), m.ambiguous)
     }
 
+    /// Whether a measurement at the next step would resume the controller (the loss so far is
+    /// long enough, [`LossPolicy::resume_after`]): for an observer that keeps its own copy of the
+    /// reference model (an environment's observation) and must restart it where the
+    /// controller's restarts.
+    pub fn resumes_if_measured(&self) -> bool {
+        let Some((_, n)) = self.loss else { return false };
+        // (The sum the step makes.)
+        let lost = if n >= 2 { self.lost_time + n as f64 * self.period } else { self.lost_time };
+        lost >= self.policy.resume_after - 1e-9
+    }
+
     /// Measured samples in a whole coasting window.
     fn full_window(&self) -> usize {
         ((self.policy.coast_window / self.period).round() as usize).max(1)
@@ -604,6 +615,31 @@ mod tests {
         // A single lost sample is a one-off: no resume after it.
         s.step(91.0 * period, None).unwrap();
         assert!(!s.step(92.0 * period, Some(&y(92))).unwrap().resumed);
+    }
+
+    /// `resumes_if_measured` says before each step whether a measurement there resumes: over
+    /// losses of every length from 1 to 20 samples, with brief re-acquisitions between some.
+    #[test]
+    fn resumes_if_measured_predicts_the_resume() {
+        let period = 1.0 / 30.0;
+        let mut s = Servo::new(smc(), LossPolicy::default(), period);
+        let mut rng = crate::rng::Rng::new(5, 0);
+        let (mut n, mut resumes) = (0u64, 0);
+        for _ in 0..60 {
+            let (lost, seen) = ((rng.uniform() * 20.0) as u64 + 1, (rng.uniform() * 12.0) as u64 + 1);
+            for k in 0..lost + seen {
+                let predicted = s.resumes_if_measured();
+                let measured = k >= lost;
+                let y = [330.0 + n as f64 * 0.01, 275.0];
+                let st = s.step(n as f64 * period, measured.then_some(&y[..])).unwrap();
+                if measured {
+                    assert_eq!(st.resumed, predicted, "sample {n}");
+                    resumes += st.resumed as u32;
+                }
+                n += 1;
+            }
+        }
+        assert!(resumes > 10, "only {resumes} resumes");
     }
 
     /// Before the first measurement: waiting (u = 0, nothing started), probing among
