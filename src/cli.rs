@@ -96,6 +96,10 @@ pub struct RunArgs {
     /// render starts first when the latency is at least one frame; the results are the same).
     #[arg(long)]
     pub no_look_ahead: bool,
+    /// Exit with code 3 when the run's health is not ok (degraded or failed: summary.json's
+    /// `health` says why) — for scripts that must not take a ruined run for a result.
+    #[arg(long)]
+    pub strict: bool,
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,

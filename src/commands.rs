@@ -452,6 +452,9 @@ pub fn summary_text(s: &Summary, dir: &Path) -> String {
             last.reason
         );
     }
+    if s.health.status != crate::sim::HealthStatus::Ok {
+        let _ = writeln!(out, "warning: health {}: {}", s.health.status.as_str(), s.health.reasons.join("; "));
+    }
     let _ = writeln!(out, "wrote {}", dir.display());
     out
 }

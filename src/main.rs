@@ -39,6 +39,8 @@ fn main() -> ExitCode {
     };
     match dispatch(cli) {
         Ok(()) if SIGNAL.load(Ordering::SeqCst) != 0 => interrupted_code(),
+        // `run --strict` of a run whose health is not ok.
+        Ok(()) if UNHEALTHY.load(Ordering::SeqCst) => ExitCode::from(3),
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", e.render(&Flags));
@@ -167,8 +169,14 @@ fn cmd_run(a: RunArgs) -> Result<(), Error> {
     bar.finish_and_clear();
     let out = out?;
     print!("{}", commands::summary_text(&out.summary, &out.dir));
+    if a.strict && out.summary.health.status != smc_servo::sim::HealthStatus::Ok {
+        UNHEALTHY.store(true, Ordering::SeqCst);
+    }
     Ok(())
 }
+
+/// Set by `run --strict` when the run's health is not ok: the exit code is then 3.
+static UNHEALTHY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     if let Some(SweepAction::Merge { dirs, out, force }) = a.action {

@@ -338,7 +338,7 @@ fn measurement(track: Track) -> Measurement {
         Status::Lost => TrackStatus::Lost,
     };
     let y = track.centroid.map(|(x, y)| DVector::from_row_slice(&[x, y]));
-    Measurement { y, status, ambiguous: track.ambiguous }
+    Measurement { y, status, ambiguous: track.ambiguous, reason: track.reason }
 }
 
 /// Render + track as a [`Sensor`].

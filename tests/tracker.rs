@@ -348,3 +348,46 @@ fn a_look_alike_crossing_the_disc_never_takes_its_place() {
         assert!(lost > 0 && measured > lost, "speed {speed}, dy {dy}: {lost} lost, {measured} measured");
     }
 }
+
+/// After a loss longer than coasting can explain, the target is searched for in the whole
+/// frame and never given up: a single look-alike standing still is never taken (the frames are
+/// ambiguous, so the loop probes, for as long as it stands still); when the disc comes back far
+/// away beside it, the one that moves (with the probe) is taken — wherever it is, for losses of
+/// several lengths.
+#[test]
+fn after_a_long_loss_only_a_candidate_that_moves_is_taken() {
+    for (disc, alike, back, lost) in [
+        ((300.0, 240.0), (560.0, 400.0), (120.0, 90.0), 120),
+        ((420.0, 260.0), (80.0, 60.0), (500.0, 420.0), 200),
+        ((200.0, 300.0), (330.0, 120.0), (600.0, 80.0), 95),
+    ] {
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        for k in 0..4 {
+            let c = (disc.0 + 0.7 * k as f64, disc.1);
+            assert!(t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+        }
+        // Hidden, a look-alike far away standing still: never taken, ambiguous once the loss is long.
+        let mut ambiguous = 0;
+        for k in 0..lost + 60 {
+            let tr = t.update(&synthetic(&[(alike, 14.0)])).unwrap();
+            assert_eq!(tr.status, Status::Lost, "{disc:?}: frame {k} took {:?}", tr.centroid);
+            ambiguous += tr.ambiguous as u32;
+        }
+        assert!(ambiguous >= 50, "{disc:?}: only {ambiguous} ambiguous frames");
+        // The disc comes back far from where it was lost, and moves (the probe); the look-alike stands.
+        let mut taken = None;
+        for k in 0..40 {
+            let c = (back.0 + 0.9 * k as f64, back.1 + 0.4 * k as f64);
+            let tr = t.update(&synthetic(&[(alike, 14.0), (c, 14.0)])).unwrap();
+            if let Some(got) = tr.centroid {
+                assert!(
+                    (got.0 - c.0).abs() < 0.05 && (got.1 - c.1).abs() < 0.05,
+                    "{disc:?}: took {got:?}, the disc at {c:?}"
+                );
+                taken = Some(k);
+                break;
+            }
+        }
+        assert!(taken.is_some_and(|k| k <= 31), "{disc:?}: the disc never taken ({taken:?})");
+    }
+}

@@ -207,6 +207,8 @@ class CameraInfo(NamedTuple):
 
     model: str
     """``"affine"`` (the paper's) or ``"pinhole"``."""
+    mirror: bool
+    """The image is mirrored (det K_p < 0: ``camera.mirror``)."""
     width: int
     """Frame width, px."""
     height: int
@@ -310,6 +312,11 @@ class Run:
     def residual_rms(self) -> float:
         """RMS of the measured |e| over the last 10 s."""
         return self.summary["residual"]["rms_last_10s"]
+
+    @property
+    def health(self) -> Dict[str, Any]:
+        """How the run went: ``{"status": "ok" | "degraded" | "failed", "reasons": [...]}``."""
+        return self.summary["health"]
 
     @property
     def true_rms(self) -> float:

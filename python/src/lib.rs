@@ -198,6 +198,7 @@ impl PyScenario {
         let (spec, cam) = (&self.inner.camera, self.inner.camera());
         let d = PyDict::new(py);
         d.set_item("model", if cam.lens.is_some() { "pinhole" } else { "affine" })?;
+        d.set_item("mirror", cam.mirror)?;
         d.set_item("width", spec.width)?;
         d.set_item("height", spec.height)?;
         d.set_item("f0", cam.f0)?;

@@ -483,7 +483,7 @@ impl Rig for PyRig<'_> {
             }
             None => None,
         };
-        let measurement = Measurement { y: y.map(DVector::from_vec), status, ambiguous };
+        let measurement = Measurement { ambiguous, ..Measurement::new(y.map(DVector::from_vec), status) };
         Ok(RigSample { measurement, truth: truth.map(DVector::from_vec), theta, psi })
     }
 

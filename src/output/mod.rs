@@ -118,10 +118,17 @@ pub struct Summary {
     pub lost_frames: u64,
     /// Frames that never came (a `drop` fault).
     pub dropped_frames: u64,
+    /// Why frames were lost: the tracker's reasons with their frame counts.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub lost_reasons: Vec<LostReason>,
+    /// The longest stretch without a measurement after the first one, s.
+    pub longest_loss_s: f64,
     /// The largest |e| / φ_m over the run's measured samples (< 1 where (16) holds; absent for
     /// a controller without a monitoring function).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_e_over_phi: Option<f64>,
+    /// How the run went: ok, degraded or failed, and why ([`crate::sim::RunResult::health`]).
+    pub health: crate::sim::Health,
     /// Whether the monitoring function settled on a pre-compensator (absent for a controller
     /// without one).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -170,6 +177,15 @@ pub struct Summary {
     /// Frames in `animation.gif`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub animation_frames: Option<u64>,
+}
+
+/// Frames lost for one reason (the summary's `lost_reasons`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct LostReason {
+    /// The tracker's words.
+    pub reason: &'static str,
+    /// Frames lost for it.
+    pub frames: u64,
 }
 
 /// Whether the monitoring function found a pre-compensator that works (the summary's
@@ -302,7 +318,10 @@ impl Summary {
             damped_frames: res.damped_frames,
             lost_frames: res.lost_frames,
             dropped_frames: res.dropped_frames,
+            lost_reasons: res.lost_reasons.iter().map(|&(reason, frames)| LostReason { reason, frames }).collect(),
+            longest_loss_s: res.longest_loss_s,
             max_e_over_phi: res.max_e_over_phi,
+            health: res.health(),
             // φ_m is reported exactly by the controllers with a monitoring function.
             monitor: res
                 .max_e_over_phi

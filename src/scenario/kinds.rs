@@ -79,7 +79,10 @@ impl TryFrom<toml::Value> for PreCompSpec {
             toml::Value::String(s) => match s.as_str() {
                 "image-plane" => Ok(PreCompSpec::Named(PreCompSet::ImagePlane)),
                 "sign" => Ok(PreCompSpec::Named(PreCompSet::Sign)),
-                _ => Err(format!("unknown set '{s}' (image-plane, sign, or a list of matrices)")),
+                "image-plane-with-reflections" => Ok(PreCompSpec::Named(PreCompSet::ImagePlaneWithReflections)),
+                _ => Err(format!(
+                    "unknown set '{s}' (image-plane, image-plane-with-reflections, sign, or a list of matrices)"
+                )),
             },
             toml::Value::Array(_) => v
                 .try_into::<Vec<Vec<Vec<f64>>>>()

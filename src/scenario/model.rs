@@ -64,6 +64,7 @@ impl Scenario {
         match spec {
             PreCompSpec::Named(PreCompSet::ImagePlane) => Ok(PreCompensators::image_plane()),
             PreCompSpec::Named(PreCompSet::Sign) => Ok(PreCompensators::sign()),
+            PreCompSpec::Named(PreCompSet::ImagePlaneWithReflections) => Ok(PreCompensators::with_reflections()),
             PreCompSpec::Explicit(list) => {
                 let mut mats = Vec::new();
                 for (i, rows) in list.iter().enumerate() {
@@ -133,6 +134,7 @@ impl Scenario {
                 CameraModel::Affine => None,
                 CameraModel::Pinhole => Some(Lens { tilt: c.tilt, distortion: c.distortion }),
             },
+            mirror: c.mirror,
         };
         let disc0 = self.arm().forward(self.theta0());
         cam.axis_world = match (c.axis_world, c.initial_image) {

@@ -216,6 +216,10 @@ pub struct CameraSpec {
     pub width: u32,
     /// Image height, px.
     pub height: u32,
+    /// The image is mirrored about the principal point's row (det K_p < 0): a camera whose
+    /// world's z axis points toward it, a mirror, a flipped sensor.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub mirror: bool,
     /// Principal point c, px (default: image centre).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub centre: Option<[f64; 2]>,
@@ -514,6 +518,9 @@ pub enum PreCompSet {
     ImagePlane,
     /// S = −1, +1 (l = 1).
     Sign,
+    /// The four rotations, then each composed with the reflection diag(1, −1) (l = 2): for an
+    /// image of unknown handedness (`camera.mirror`, det K_p < 0).
+    ImagePlaneWithReflections,
 }
 
 /// `[monitor]`: the monitoring function (13)–(15).
@@ -691,6 +698,7 @@ impl Default for CameraSpec {
             alpha: c.alpha,
             width: c.size[0],
             height: c.size[1],
+            mirror: false,
             centre: None,
             axis_world: None,
             initial_image: Some([330.0, 275.0]),

@@ -38,6 +38,7 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
         resumes: res.resumes.len() as u64,
         chatter_u_rms: Some(chatter.u_rms),
         chatter_accel_rms: chatter.joint_accel_rms,
+        health: res.health().status,
     }
 }
 

@@ -58,6 +58,8 @@ pub struct Outcome {
     pub chatter_u_rms: Option<f64>,
     /// See `chatter_u_rms`.
     pub chatter_accel_rms: Option<f64>,
+    /// The run's health ([`crate::sim::RunResult::health`]): a failed run is never a success.
+    pub health: crate::sim::HealthStatus,
 }
 
 impl Outcome {
@@ -69,9 +71,12 @@ impl Outcome {
 }
 
 impl RunRow {
-    /// Whether the run ended normally with a true-error RMS below `success_px`.
+    /// Whether the run ended normally with a true-error RMS below `success_px` and a health
+    /// that is not failed (a monitor that never settled, the target lost at the end, …).
     pub fn success(&self, success_px: f64) -> bool {
-        self.error.is_none() && self.outcome.and_then(|o| o.true_rms()).is_some_and(|t| t < success_px)
+        self.error.is_none()
+            && self.outcome.is_some_and(|o| o.health != crate::sim::HealthStatus::Failed)
+            && self.outcome.and_then(|o| o.true_rms()).is_some_and(|t| t < success_px)
     }
 
     /// The run's true-error RMS, if it ran and has one ([`Outcome::true_rms`]).
@@ -123,13 +128,14 @@ pub(super) enum Column {
     Resumes,
     ChatterU,
     ChatterAccel,
+    Health,
     Success,
     WallS,
     Error,
 }
 
 /// [`Column`]s in file order.
-pub(super) const COLUMNS: [Column; 20] = [
+pub(super) const COLUMNS: [Column; 21] = [
     Column::Seed,
     Column::Switches,
     Column::FinalQ,
@@ -147,6 +153,7 @@ pub(super) const COLUMNS: [Column; 20] = [
     Column::Resumes,
     Column::ChatterU,
     Column::ChatterAccel,
+    Column::Health,
     Column::Success,
     Column::WallS,
     Column::Error,
@@ -173,6 +180,7 @@ impl Column {
             Column::Resumes => "resumes",
             Column::ChatterU => "chatter_u_rms",
             Column::ChatterAccel => "chatter_accel_rms",
+            Column::Health => "health",
             Column::Success => "success",
             Column::WallS => "wall_s",
             Column::Error => "error",
@@ -199,6 +207,7 @@ impl Column {
             Column::Resumes => o.resumes.to_string(),
             Column::ChatterU => opt(o.chatter_u_rms, 6),
             Column::ChatterAccel => opt(o.chatter_accel_rms, 6),
+            Column::Health => o.health.as_str().to_string(),
             Column::Seed | Column::Success | Column::WallS | Column::Error => String::new(),
         }
     }
@@ -251,8 +260,8 @@ impl ResultsHeader {
                 Some(k) => {
                     at.insert(c.name(), k);
                 }
-                // (A results.csv from before the chattering columns reads without them.)
-                None if matches!(c, Column::ChatterU | Column::ChatterAccel) => {}
+                // (A results.csv from before the chattering or health columns reads without them.)
+                None if matches!(c, Column::ChatterU | Column::ChatterAccel | Column::Health) => {}
                 None => return Err(Error::input(format!("results.csv: no column `{}`", c.name()))),
             }
         }
@@ -279,6 +288,11 @@ impl ResultsHeader {
             resumes: get(Column::Resumes).parse().unwrap_or(0),
             chatter_u_rms: f(Column::ChatterU),
             chatter_accel_rms: f(Column::ChatterAccel),
+            health: match get(Column::Health) {
+                "failed" => crate::sim::HealthStatus::Failed,
+                "degraded" => crate::sim::HealthStatus::Degraded,
+                _ => crate::sim::HealthStatus::Ok,
+            },
         });
         Ok(RunRow {
             index,

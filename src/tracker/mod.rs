@@ -357,6 +357,9 @@ impl Tracker {
     /// (the disc merged with something red, or partly hidden) the frame is lost.
     pub fn accept_window_pixels(&mut self, m: &Moments, win: &RgbaImage, origin: (u32, u32)) -> Track {
         if m.m00 == 0 {
+            if is_dark(win) {
+                return self.lose(0, TOO_DARK);
+            }
             return self.accept_window(m);
         }
         if self.is_plainly_the_disc(m) {
@@ -380,7 +383,7 @@ impl Tracker {
             return t;
         };
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
-        if (spread / e - 1.0).abs() <= SPREAD_TOLERANCE && !jumped {
+        if self.shape_ok(spread, m.m00) && !jumped {
             let t = self.accept_window(m);
             if self.cfg.follow_size && t.centroid.is_some() {
                 self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
@@ -442,7 +445,21 @@ impl Tracker {
             let r = b.mass as f64 / e as f64;
             r >= self.cfg.mass_low && r <= self.cfg.mass_high
         });
-        mass_ok && self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE)
+        mass_ok && self.shape_ok(b.spread(), b.mass)
+    }
+
+    /// Whether a weight of spread `spread` and mass `m00` has the disc's shape (true while the
+    /// disc's is unknown): its spread within [`SPREAD_TOLERANCE`] of the disc's — with
+    /// `follow_size`, of the disc's at this mass (a disc's spread and mass both grow with its
+    /// image's area, so their ratio is the same at any size: under perspective, the disc found
+    /// elsewhere after a loss has another size but the same shape).
+    fn shape_ok(&self, spread: f64, m00: u64) -> bool {
+        let Some(e) = self.expected_spread else { return true };
+        let expected = match (self.cfg.follow_size, self.expected_mass) {
+            (true, Some(em)) if em > 0 => e * m00 as f64 / em as f64,
+            _ => e,
+        };
+        (spread / expected - 1.0).abs() <= SPREAD_TOLERANCE
     }
 
     /// One frame of tracking on a whole frame in memory: the moments of the next window
@@ -518,7 +535,7 @@ impl Tracker {
         // Once the disc's spread is known, a blob of another shape (the disc merged with a red
         // object, or partly hidden) is not taken for it; nor is a blob where a look-alike was
         // seen beside the target.
-        let shaped = |b: &&Blob| self.expected_spread.is_none_or(|e| (b.spread() / e - 1.0).abs() <= SPREAD_TOLERANCE);
+        let shaped = |b: &&Blob| self.shape_ok(b.spread(), b.mass);
         let candidates: Vec<&Blob> = blobs
             .iter()
             .filter(|b| b.mass >= self.cfg.min_mass)
@@ -551,6 +568,22 @@ impl Tracker {
                 candidates = near;
                 candidates.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
                 nearest_first = true;
+            } else if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
+                // A loss longer than coasting can explain (a camera turned, an arm moved by
+                // someone else): the target may be anywhere, and these may be look-alikes. It is
+                // searched for among them by motion — frames reported ambiguous, so that the
+                // loop probes, until one of them moves with the probe while the others stand
+                // still; the search never gives up while the run lasts.
+                let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+                if !all.is_empty() {
+                    self.confirm = Some(Confirm {
+                        left: CONFIRM_FRAMES,
+                        candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
+                        after_loss: true,
+                    });
+                    return self.undecided();
+                }
+                return self.lose(0, "only look-alikes far from where the target was");
             } else if !candidates.is_empty() {
                 return self.lose(0, "only look-alikes far from where the target was");
             }
@@ -573,7 +606,8 @@ impl Tracker {
             None => candidates.iter().max_by_key(|b| b.mass).copied(),
         };
         let Some(b) = chosen else {
-            return self.lose(0, "no red blob in the frame");
+            let why = if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" };
+            return self.lose(0, why);
         };
         if b.touches_edge {
             return self.lose(b.mass, "the blob is cut by the frame's edge");
@@ -590,8 +624,11 @@ impl Tracker {
             };
             let all: Vec<Blob> = candidates.iter().filter(alike).map(|o| **o).collect();
             if all.len() > 1 {
-                self.confirm =
-                    Some(Confirm { left: CONFIRM_FRAMES, candidates: all.iter().map(|o| (o.centre(), *o)).collect() });
+                self.confirm = Some(Confirm {
+                    left: CONFIRM_FRAMES,
+                    candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
+                    after_loss: false,
+                });
                 return self.undecided();
             }
         } else {
@@ -600,7 +637,12 @@ impl Tracker {
             others.into_iter().for_each(|c| self.saw_look_alike(c));
         }
         // The target's mass is the one first acquired: a re-acquisition (maybe of a partly
-        // occluded disc) does not replace it, or a later search would prefer a smaller blob.
+        // occluded disc) does not replace it, or a later search would prefer a smaller blob —
+        // unless the disc's size follows the camera (`follow_size`): then the blob passed the
+        // shape gate at its own size, and that is the disc's size where it is now.
+        if self.cfg.follow_size {
+            (self.expected_mass, self.expected_spread) = (Some(b.mass), Some(b.spread()));
+        }
         self.expected_mass.get_or_insert(b.mass);
         self.expected_spread.get_or_insert(b.spread());
         self.history.clear();
@@ -628,6 +670,28 @@ impl Tracker {
                 .filter(|b| dist(b.centre(), from) <= JUMP_PX)
                 .copied()
         };
+        // After a long loss the target may come back while others are watched: a new blob of
+        // the disc's mass and shape starts the search again with it (next frame, whole).
+        if cf.after_loss {
+            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o)| dist(o.centre(), b.centre()) <= JUMP_PX);
+            let in_mass = |b: &Blob| {
+                self.expected_mass.is_none_or(|e| {
+                    let r = b.mass as f64 / e as f64;
+                    r >= self.cfg.mass_low && r <= self.cfg.mass_high
+                })
+            };
+            let fresh = blobs.iter().any(|b| {
+                b.mass >= self.cfg.min_mass
+                    && !b.touches_edge
+                    && in_mass(b)
+                    && self.shape_ok(b.spread(), b.mass)
+                    && !self.is_look_alike(b.centre())
+                    && !watched(b)
+            });
+            if fresh {
+                return self.undecided();
+            }
+        }
         // Candidates that left the search are dropped.
         cf.candidates =
             cf.candidates.iter().filter_map(|(start, last)| follow(last.centre()).map(|b| (*start, b))).collect();
@@ -638,8 +702,13 @@ impl Tracker {
         cf.left = cf.left.saturating_sub(1);
         let pick = match (cf.candidates.len(), movers.as_slice()) {
             (0, _) => return self.lose(0, "no red blob in the frame"),
-            (1, _) => Some(0),
+            (1, _) if !cf.after_loss => Some(0),
             (_, [k]) if still(*k) => Some(*k),
+            _ if cf.left == 0 && cf.after_loss => {
+                // Nothing moved with the probe: look again at what the next frame holds (the
+                // target may have come back since), as long as the run lasts.
+                return self.undecided();
+            }
             _ if cf.left == 0 => {
                 let most = (0..cf.candidates.len())
                     .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
@@ -695,6 +764,18 @@ impl Tracker {
     }
 }
 
+/// Why a frame is lost when it has no red weight and is dark ([`is_dark`]): the disc's red may
+/// be there, below the redness threshold τ.
+pub const TOO_DARK: &str = "too dark: no red weight in a dim image (mean grey below 60 of 255; the disc's redness falls under the threshold τ)";
+
+/// Whether an image is dim: its mean grey level (R + G + B)/3 below 60 of 255 (the paper's
+/// scene: about 190). Only looked at for a frame already lost, to say why.
+pub fn is_dark(img: &RgbaImage) -> bool {
+    let n = (img.width() as u64 * img.height() as u64).max(1);
+    let sum: u64 = img.as_raw().chunks_exact(4).map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum();
+    sum < 3 * 60 * n
+}
+
 /// Frames a first acquisition among look-alikes is confirmed for, at most (1 s at 30 fps).
 pub const CONFIRM_FRAMES: u32 = 30;
 /// A candidate that moved this far (px) since the first search behaves like the disc.
@@ -711,6 +792,10 @@ const MAX_LOOK_ALIKES: usize = 8;
 struct Confirm {
     left: u32,
     candidates: Vec<((f64, f64), Blob)>,
+    /// After a long loss (the target was seen before): a candidate is taken only once it moves
+    /// (one alone too: it may be a look-alike while the target is still hidden), and the search
+    /// starts again rather than falling back to the largest.
+    after_loss: bool,
 }
 
 /// A disc-like blob seen while the target was tracked elsewhere: where, at which frame, and

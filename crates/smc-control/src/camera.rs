@@ -33,6 +33,11 @@ pub struct Camera {
     pub axis_world: Vector2<f64>,
     /// None: the paper's affine camera (21). Some: a perspective camera ([`Lens`]).
     pub lens: Option<Lens>,
+    /// The image is mirrored (its rows read out bottom up about the principal point): a camera
+    /// whose world's z axis points *toward* it, a mirror in the path, a flipped sensor.
+    /// K_p = f₀/(f₀+z₀) · diag(α₁, −α₂) · R(ψ), det K_p < 0 — beyond the paper's (21), which no
+    /// rotation S_q of the paper's 𝒬 handles ([`crate::control::PreCompensators::with_reflections`]).
+    pub mirror: bool,
 }
 
 /// A perspective camera's pose and lens (`camera.model = "pinhole"`). Its optical centre is at
@@ -170,6 +175,7 @@ impl Default for Camera {
             centre: Vector2::new(320.0, 240.0),
             axis_world: Vector2::zeros(),
             lens: None,
+            mirror: false,
         }
     }
 }
@@ -316,10 +322,15 @@ impl Camera {
         self.f0 / (self.f0 + self.z0)
     }
 
-    /// K_p = f₀/(f₀+z₀) · diag(α₁, α₂) · R(ψ) (21).
+    /// K_p = f₀/(f₀+z₀) · diag(α₁, α₂) · R(ψ) (21); mirrored, diag(α₁, −α₂).
     pub fn kp(&self, psi: f64) -> Matrix2<f64> {
-        let d = Matrix2::new(self.alpha[0], 0.0, 0.0, self.alpha[1]);
+        let d = Matrix2::new(self.alpha[0], 0.0, 0.0, self.alpha[1] * self.flip());
         d * rotation(psi) * self.scale()
+    }
+
+    /// −1 for a mirrored image's rows, else 1.
+    fn flip(&self) -> f64 {
+        if self.mirror { -1.0 } else { 1.0 }
     }
 
     /// The projection at angle ψ: K_p(ψ) and y₀ = c − K_p x_c, and with a lens its
@@ -337,7 +348,7 @@ impl Camera {
         let pinhole = Pinhole {
             rot,
             t: -(rot * centre),
-            f: [self.f0 * self.alpha[0], self.f0 * self.alpha[1]],
+            f: [self.f0 * self.alpha[0], self.f0 * self.alpha[1] * self.flip()],
             c: [self.centre[0], self.centre[1]],
             dist: lens.distortion,
         };

@@ -94,12 +94,14 @@ pub struct Measurement {
     /// the first acquisition): the servo probes ([`LossPolicy::probe_speed`]) so that the
     /// target shows itself by moving.
     pub ambiguous: bool,
+    /// Why there is no measurement, when the sensor says (a tracker's reason for a lost frame).
+    pub reason: Option<&'static str>,
 }
 
 impl Measurement {
-    /// A measurement (`ambiguous` false).
+    /// A measurement (`ambiguous` false, no reason).
     pub fn new(y: Option<DVector<f64>>, status: TrackStatus) -> Self {
-        Measurement { y, status, ambiguous: false }
+        Measurement { y, status, ambiguous: false, reason: None }
     }
 }
 
@@ -116,9 +118,9 @@ impl Measurement {
 ///   makes no switching decision ([`Controller::hold`]). Coasting carries the target through
 ///   what hides it or merges with it (a red look-alike on its path) instead of freezing it
 ///   there; its motion is bounded (`coast` s at the target's recent speed).
-/// - Before the first measurement, when the sensor sees several candidates it cannot tell apart
-///   ([`Measurement::ambiguous`]), the servo probes: `probe_speed` along each input axis in
-///   turn, back and forth, until one candidate moves with it.
+/// - When the sensor sees several candidates it cannot tell apart ([`Measurement::ambiguous`]:
+///   before the first measurement, or after a long loss), the servo probes: `probe_speed` along
+///   each input axis in turn, back and forth, until one candidate moves with it.
 /// - After a loss of at least `resume_after` s (losses of two samples or more with only brief
 ///   re-acquisitions between them, shorter than `coast_window`, add up; single lost samples
 ///   are one-offs and do not count) the controller resumes at the first measurement
@@ -157,7 +159,8 @@ pub enum ServoStatus {
     Coasting,
     /// Before the first measurement: u = 0, the reference model not started.
     Waiting,
-    /// Before the first measurement, among look-alikes: the probe ([`LossPolicy::probe_speed`]).
+    /// Among look-alikes the sensor cannot tell apart (before the first measurement, or after
+    /// a long loss): the probe ([`LossPolicy::probe_speed`]), no switching decision.
     Probing,
 }
 
@@ -172,12 +175,6 @@ impl ServoStatus {
             ServoStatus::Probing => "probing",
         }
     }
-
-    /// Whether the reference model has started (a target was measured at or before this
-    /// sample): only then is there a y_m to be off from.
-    pub fn started(&self) -> bool {
-        !matches!(self, ServoStatus::Waiting | ServoStatus::Probing)
-    }
 }
 
 /// One step of a [`Servo`].
@@ -190,6 +187,9 @@ pub struct ServoStep {
     pub status: ServoStatus,
     /// The controller resumed at this sample after a long loss ([`LossPolicy::resume_after`]).
     pub resumed: bool,
+    /// The reference model has started (the target was measured at or before this sample):
+    /// only then is there a y_m to be off from.
+    pub started: bool,
     /// Whole cycles the monitor has made through its set of pre-compensators without settling
     /// on one ([`Servo::cycle_length`] switches in a row, none of them followed by
     /// [`SETTLED_AFTER_S`] without a switch). A working run makes at most one (the paper's:
@@ -317,6 +317,7 @@ impl<C: Controller> Servo<C> {
                 control: ControlStep { phi_m: Some(0.0), ..ControlStep::plain(zeros.clone(), zeros.clone(), zeros) },
                 status: ServoStatus::Waiting,
                 resumed: false,
+                started: false,
                 unsettled_cycles: 0,
             },
         }
@@ -419,6 +420,7 @@ impl<C: Controller> Servo<C> {
         let full_window = self.full_window();
         let Servo { controller, out, last_y, recent, .. } = self;
         out.resumed = false;
+        out.started = y.is_some() || last_y.is_some();
         match (y, last_y.is_some()) {
             (Some(y), _) => {
                 // A loss, or losses with only brief re-acquisitions between them, that lasted
@@ -464,7 +466,13 @@ impl<C: Controller> Servo<C> {
                     controller.hold_into(t, prev, &mut out.control);
                 }
                 out.status = ServoStatus::Holding;
-                if coast && self.has_steady {
+                if ambiguous && controller.coasts() {
+                    // After a long loss, among candidates the sensor cannot tell apart: the
+                    // probe, so that the target shows itself by moving.
+                    probe(&mut out.control.u, self.probes, policy.probe_speed);
+                    self.probes += 1;
+                    out.status = ServoStatus::Probing;
+                } else if coast && self.has_steady {
                     controller.coasting(t, &self.steady);
                     out.control.u.copy_from(&self.steady);
                     out.status = ServoStatus::Coasting;
@@ -648,9 +656,9 @@ mod tests {
     fn before_the_first_measurement_it_waits_or_probes() {
         let mut s = Servo::new(smc(), LossPolicy::default(), 1.0 / 30.0);
         let st = s.step(0.0, None).unwrap();
-        assert_eq!((st.status, st.status.started()), (ServoStatus::Waiting, false));
+        assert_eq!((st.status, st.started), (ServoStatus::Waiting, false));
         assert_eq!(st.control.u, DVector::zeros(2));
-        let m = Measurement { y: None, status: TrackStatus::Lost, ambiguous: true };
+        let m = Measurement { ambiguous: true, ..Measurement::new(None, TrackStatus::Lost) };
         let us: Vec<DVector<f64>> =
             (1..=20).map(|n| s.step_measurement(n as f64 / 30.0, &m).unwrap().control.u.clone()).collect();
         assert_eq!(us[0], DVector::from_row_slice(&[60.0, 0.0]));

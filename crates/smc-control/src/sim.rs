@@ -366,6 +366,19 @@ pub struct RunResult {
     /// The most whole cycles the monitor made through its pre-compensators without settling
     /// ([`ServoStep::unsettled_cycles`]): 2 or more, no S_q worked ([`RunResult::settled`]).
     pub unsettled_cycles: u32,
+    /// Lost samples by the sensor's reason ([`Measurement::reason`]; "unknown" without one), in
+    /// the order first met.
+    pub lost_reasons: Vec<(&'static str, u64)>,
+    /// The longest run of samples without a measurement (lost or dropped) after the first
+    /// measurement, s (its samples × T).
+    pub longest_loss_s: f64,
+    /// The samples without a measurement at the end of the run, in a row (0: the last one was
+    /// measured).
+    pub lost_at_end: u64,
+    /// The sample period T, s.
+    pub period: f64,
+    /// The loss policy's longest coasting, s.
+    pub coast: f64,
 }
 
 /// The chattering's windows: of u, per sample `|u[k] − 2u[k−1] + u[k−2]| / √6` (the second
@@ -409,6 +422,46 @@ pub struct JointCounts {
 /// identity error: the tracker's own error is about 0.02 px RMS.
 pub const IDENTITY_PX: f64 = 1.0;
 
+/// A run whose error over the last 10 s is above this is degraded, px (the paper's run: 1.5).
+pub const HEALTH_PX: f64 = 5.0;
+
+/// ... and above this failed: the error never came back, px.
+pub const HEALTH_FAILED_PX: f64 = 20.0;
+
+/// How a run went ([`RunResult::health`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HealthStatus {
+    /// Nothing to report.
+    Ok,
+    /// It tracked, with a caveat: an error above [`HEALTH_PX`], a loss longer than coasting, a
+    /// look-alike measured, a reset estimate, a blocked joint.
+    Degraded,
+    /// It did not do its job: never measured the target, an error above
+    /// [`HEALTH_FAILED_PX`], a monitor that never settled, the target lost at the end.
+    Failed,
+}
+
+impl HealthStatus {
+    /// "ok", "degraded", "failed".
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            HealthStatus::Ok => "ok",
+            HealthStatus::Degraded => "degraded",
+            HealthStatus::Failed => "failed",
+        }
+    }
+}
+
+/// A run's health: its status and why (the failures' reasons first).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Health {
+    /// ok, degraded or failed.
+    pub status: HealthStatus,
+    /// What made it so, one sentence each.
+    pub reasons: Vec<String>,
+}
+
 impl RunResult {
     /// A run of `timing` before its first sample.
     pub fn empty(timing: &Timing) -> Self {
@@ -439,6 +492,11 @@ impl RunResult {
                 last_qdot: None,
             },
             unsettled_cycles: 0,
+            lost_reasons: Vec::new(),
+            longest_loss_s: 0.0,
+            lost_at_end: 0,
+            period: timing.period(),
+            coast: timing.loss.coast,
         }
     }
 
@@ -476,7 +534,22 @@ impl RunResult {
                 }
             }
             None if measurement.status == TrackStatus::Dropped => self.dropped_frames += 1,
-            None => self.lost_frames += 1,
+            None => {
+                self.lost_frames += 1;
+                let why = measurement.reason.unwrap_or("unknown");
+                match self.lost_reasons.iter_mut().find(|(r, _)| *r == why) {
+                    Some((_, n)) => *n += 1,
+                    None => self.lost_reasons.push((why, 1)),
+                }
+            }
+        }
+        match (&measurement.y, step.started) {
+            (Some(_), _) => self.lost_at_end = 0,
+            (None, true) => {
+                self.lost_at_end += 1;
+                self.longest_loss_s = self.longest_loss_s.max(self.lost_at_end as f64 * self.period);
+            }
+            (None, false) => {}
         }
         if let Some(sw) = control.switch {
             self.switches.push(sw);
@@ -503,11 +576,68 @@ impl RunResult {
         // Before the reference model has started there is no y_m to be off from: those samples
         // are left out of the true error's window rather than counted as 0 (a run that never
         // measured the target has no true error at all, not a perfect one).
-        if let (true, Some(truth)) = (step.status.started(), truth) {
+        if let (true, Some(truth)) = (step.started, truth) {
             self.true_tail.push(t, (truth - &control.ym).norm());
         }
         self.unsettled_cycles = self.unsettled_cycles.max(step.unsettled_cycles);
         self.frames += 1;
+    }
+
+    /// The run's health ([`Health`]): what went wrong, if anything, judged from this result
+    /// alone — the true error where the truth is known (else the measured one), the monitor,
+    /// the losses (beyond the loss policy's coasting a loss holds still), the tracker's
+    /// identity, the estimate, the joints.
+    pub fn health(&self) -> Health {
+        let end = self.frames.saturating_sub(1) as f64 * self.period;
+        let coast = self.coast;
+        let (mut failed, mut degraded) = (Vec::new(), Vec::new());
+        // (A rig that does not know the truth is judged on the error it measured.)
+        let (rms, what) = match self.true_tail.is_empty() {
+            false => (self.true_residual().rms, "true"),
+            true => (self.residual().rms, "measured"),
+        };
+        if self.frames <= self.lost_frames + self.dropped_frames {
+            failed.push("the target was never measured".to_string());
+        } else if rms > HEALTH_FAILED_PX {
+            failed.push(format!(
+                "the {what} error over the last 10 s is {rms:.1} px (> {HEALTH_FAILED_PX} px: it never came back)"
+            ));
+        } else if rms > HEALTH_PX {
+            degraded.push(format!("the {what} error over the last 10 s is {rms:.2} px (> {HEALTH_PX} px)"));
+        }
+        if !self.settled() {
+            failed.push(format!(
+                "the monitor never settled ({} whole cycles through its pre-compensators)",
+                self.unsettled_cycles
+            ));
+        }
+        let lost_end = self.lost_at_end as f64 * self.period;
+        if lost_end >= RESIDUAL_WINDOW_S / 2.0 {
+            failed.push(format!("the target was lost for the last {lost_end:.1} s"));
+        } else if self.longest_loss_s > coast + 1e-9 {
+            degraded.push(format!(
+                "the target was lost for {:.1} s at a stretch (longer than the {coast} s of coasting)",
+                self.longest_loss_s
+            ));
+        }
+        if self.identity_errors > 0 {
+            degraded.push(format!(
+                "{} frames measured more than {IDENTITY_PX} px off the target (a look-alike or a merge taken for it)",
+                self.identity_errors
+            ));
+        }
+        if self.recovered(end) == Some(false) {
+            degraded.push("the controller's estimate was reset in the last 10 s".to_string());
+        }
+        if let Some(t) = self.joints.and_then(|j| j.last_at_limit_s).filter(|t| end - t < RESIDUAL_WINDOW_S) {
+            degraded.push(format!("a joint stood at its limit at {t:.1} s, in the last 10 s"));
+        }
+        let status = match (failed.is_empty(), degraded.is_empty()) {
+            (false, _) => HealthStatus::Failed,
+            (true, false) => HealthStatus::Degraded,
+            (true, true) => HealthStatus::Ok,
+        };
+        Health { status, reasons: failed.into_iter().chain(degraded).collect() }
     }
 
     /// Whether the monitor settled: it never went through its pre-compensators twice in a row

@@ -18,6 +18,21 @@ impl PreCompensators {
         }
     }
 
+    /// For an image of unknown handedness (beyond the paper): the paper's four rotations, then
+    /// each composed with the reflection M = diag(1, −1), S₄₊q = S_q M. A rotation has det 1, so
+    /// with det K_p < 0 (a mirrored image) det(K_p S_q) < 0 and −K_p S_q has an eigenvalue of
+    /// each sign — never Hurwitz; det(S_q M) = −1 gives det(K_p S_q M) > 0, and for
+    /// K_p = λ M D R(ψ), K_p S_q M = λ D R(−(ψ + θ_q)) (M R(a) M = R(−a)): Hurwitz exactly when
+    /// cos(ψ + θ_q) > 0, as S_q for the unmirrored camera. An unmirrored camera is handled by
+    /// the first four as in the paper (the same switches while one of them works); a mirrored
+    /// one costs the four failing rotations first (at least four more switches).
+    pub fn with_reflections() -> Self {
+        let rotations = Self::image_plane().set;
+        let m = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+        let reflected: Vec<DMatrix<f64>> = rotations.iter().map(|s| s * &m).collect();
+        PreCompensators { set: rotations.into_iter().chain(reflected).collect() }
+    }
+
     /// The SISO set of the paper's remark on (A1): S₀ = −1, S₁ = +1.
     pub fn sign() -> Self {
         PreCompensators { set: vec![DMatrix::from_element(1, 1, -1.0), DMatrix::from_element(1, 1, 1.0)] }
@@ -79,6 +94,31 @@ pub fn is_hurwitz(m: &DMatrix<f64>) -> bool {
 
 #[cfg(test)]
 mod tests {
+    /// Every K_p = λ diag(α) R(ψ), mirrored or not (det of either sign), has a Hurwitz
+    /// −K_p S in the set with reflections, at every ψ; the paper's rotations have one exactly
+    /// when det K_p > 0; an unmirrored K_p is first served by a rotation.
+    #[test]
+    fn the_set_with_reflections_covers_either_handedness() {
+        use super::*;
+        let (q4, q8) = (PreCompensators::image_plane(), PreCompensators::with_reflections());
+        assert_eq!(q8.len(), 8);
+        assert_eq!(&q8.matrices()[..4], q4.matrices());
+        for k in 0..72 {
+            let psi = -std::f64::consts::PI + k as f64 * 5f64.to_radians() + 0.013;
+            let (s, c) = psi.sin_cos();
+            for mirror in [1.0, -1.0] {
+                let kp = DMatrix::from_row_slice(2, 2, &[0.71 * c, -0.71 * s, mirror * 0.61 * s, mirror * 0.61 * c]);
+                let works = |set: &PreCompensators| -> Vec<usize> {
+                    (0..set.len()).filter(|&q| is_hurwitz(&(-(&kp * set.get(q))))).collect()
+                };
+                let (w4, w8) = (works(&q4), works(&q8));
+                assert_eq!(w4.is_empty(), mirror < 0.0, "ψ = {psi}, mirror {mirror}: {w4:?}");
+                assert!(!w8.is_empty(), "ψ = {psi}, mirror {mirror}: none of the 8");
+                assert_eq!(w8[0] < 4, mirror > 0.0, "ψ = {psi}, mirror {mirror}: {w8:?}");
+            }
+        }
+    }
+
     use super::*;
     use crate::camera::Camera;
 

@@ -1,0 +1,214 @@
+//! Beyond the paper's assumptions: a mirrored camera (det K_p < 0) and the pre-compensator set
+//! with reflections, a long loss through a perspective camera, and every ruined run saying so
+//! (`health`, `run --strict`, a sweep's success). The rendered tests need a GPU adapter
+//! (lavapipe in CI); elsewhere, without one, they say they skipped.
+
+mod common;
+
+use std::process::Command;
+
+use smc_servo::gpu::BackendChoice;
+use smc_servo::runner::{self, Assembled, MeasurementKind, Wants};
+use smc_servo::scenario::{self, Scenario};
+use smc_servo::sim::{self, FrameRecord, HealthStatus, RunResult};
+
+fn paper_at(psi: f64, sets: &[String]) -> Scenario {
+    let mut all = vec!["camera.psi.events=[]".to_string(), format!("camera.psi.initial={psi}")];
+    all.extend_from_slice(sets);
+    scenario::builtin("paper-fixed").unwrap().with_overrides(&all).unwrap()
+}
+
+fn run(sc: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::gpu::Gpu>) -> RunResult {
+    let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, Wants::default()).unwrap();
+    let mut c = model.controller;
+    sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).unwrap()
+}
+
+/// A mirrored camera at 12 ψ: with the paper's 𝒬 the monitor never settles (health failed);
+/// with the set with reflections every run settles on a reflection, costs 4 more switches
+/// than the unmirrored camera, smc-refined converges (< 0.5 px), and smc's residual is the
+/// unmirrored camera's with the paper's 𝒬 at the same ψ (the reflected S_q is exactly as far
+/// from aligned), within 0.5 px.
+#[test]
+fn a_mirrored_camera_is_handled_by_the_set_with_reflections() {
+    let q8 = "controller.precompensators=\"image-plane-with-reflections\"".to_string();
+    for k in 0..12 {
+        let psi = -std::f64::consts::PI + k as f64 * std::f64::consts::PI / 6.0 + 0.05;
+        let mirrored = |extra: &[String]| {
+            let mut sets = vec!["camera.mirror=true".to_string()];
+            sets.extend_from_slice(extra);
+            paper_at(psi, &sets)
+        };
+        let plain = run(&mirrored(&[]), MeasurementKind::Ideal, None);
+        assert!(!plain.settled(), "ψ = {psi:.2}: the paper's 𝒬 settled on a mirrored image");
+        assert_eq!(plain.health().status, HealthStatus::Failed);
+        let with = run(&mirrored(std::slice::from_ref(&q8)), MeasurementKind::Ideal, None);
+        let unmirrored = run(&paper_at(psi, &[]), MeasurementKind::Ideal, None);
+        assert!(with.settled() && with.final_q >= 4, "ψ = {psi:.2}: final q {}", with.final_q);
+        assert_eq!(with.switches.len(), unmirrored.switches.len() + 4, "ψ = {psi:.2}");
+        let (a, b) = (with.true_residual().rms, unmirrored.true_residual().rms);
+        assert!((a - b).abs() < 0.5, "ψ = {psi:.2}: mirrored {a} vs unmirrored {b}");
+        let refined =
+            run(&mirrored(&["controller.kind=\"smc-refined\"".into(), q8.clone()]), MeasurementKind::Ideal, None);
+        // (Ideal measurement with the scenario's 0.3 px of noise: measured 0.14–0.15 px.)
+        assert!(refined.true_residual().rms < 0.5, "ψ = {psi:.2}: smc-refined {:?}", refined.true_residual());
+        // An unmirrored camera with the set with reflections is the paper's run.
+        let un8 = run(&paper_at(psi, std::slice::from_ref(&q8)), MeasurementKind::Ideal, None);
+        assert_eq!(un8.switches, unmirrored.switches, "ψ = {psi:.2}");
+    }
+}
+
+/// The mirrored camera is drawn mirrored: its rendered disc's centroid is the analytic one
+/// (K_p x + y₀ with det K_p < 0; through a lens the disc image's area centroid), for the affine
+/// camera and perspective ones, as for the unmirrored camera.
+#[test]
+fn a_mirrored_camera_renders_its_mirrored_image() {
+    let Some(gpu) = common::gpu_for("a_mirrored_camera_renders_its_mirrored_image", BackendChoice::Auto) else {
+        return;
+    };
+    let mut worst = 0.0f64;
+    for (lens, tilt, k1) in
+        [(false, "[0, 0]", 0.0), (true, "[0, 0]", -0.2), (true, "[0.25, -0.15]", -0.2), (true, "[-0.4, 0.2]", 0.15)]
+    {
+        let mut sets = vec!["camera.mirror=true".to_string()];
+        if lens {
+            sets.extend([
+                "camera.model=\"pinhole\"".into(),
+                format!("camera.tilt={tilt}"),
+                format!("camera.distortion=[{k1}, 0, 0, 0, 0]"),
+            ]);
+        }
+        let sc = paper_at(0.7, &sets);
+        let kp = sc.camera().projection(0.7).kp;
+        assert!(kp.determinant() < 0.0, "lens {lens}: det K_p = {}", kp.determinant());
+        let mut r = smc_servo::render::Renderer::new(&gpu, sc.camera.width, sc.camera.height).unwrap();
+        for (i, theta) in [(0.6, 2.2), (0.2, 1.5), (1.1, 1.9), (-0.3, 2.4)].into_iter().enumerate() {
+            let th = Some(nalgebra::Vector2::new(theta.0, theta.1));
+            let frame = smc_servo::commands::SceneFrame::new(&sc, th, None, Some(0.0), None, i as u64).unwrap();
+            let full = r.full_rect();
+            let img = r.render_read(&gpu, &frame.spec, full).unwrap();
+            let mut t =
+                smc_servo::tracker::Tracker::new(sc.tracker_config(), sc.camera.width, sc.camera.height).unwrap();
+            let c = t.update(&img).unwrap().centroid.unwrap();
+            let want = frame.spec.disc_centroid_px();
+            let off = (c.0 - want[0]).hypot(c.1 - want[1]);
+            assert!(off < 0.05, "lens {lens} {tilt} {k1}, θ = {theta:?}: centroid {c:?} vs {want:?}");
+            worst = worst.max(off);
+        }
+    }
+    eprintln!("mirrored: rendered centroid within {worst:.4} px of the analytic");
+}
+
+/// The disc hidden for 1–10 s through perspective cameras (tilts to 30°, k1 from −0.3 to 0.2)
+/// at 8 ψ: re-acquired within 1 s of its return, the residual within 1.25× the fault-free
+/// twin's (or under 1 px), and the run's health says the loss was longer than coasting.
+#[test]
+fn a_long_loss_through_a_lens_is_recovered() {
+    let Some(gpu) = common::gpu_for("a_long_loss_through_a_lens_is_recovered", BackendChoice::Auto) else { return };
+    let lenses = [([0.35, -0.2], -0.25), ([0.5, 0.1], 0.2), ([-0.2, 0.45], -0.3), ([0.0, -0.52], 0.1)];
+    let (mut worst_reacq, mut n) = (0.0f64, 0);
+    let mut twins: std::collections::HashMap<(usize, usize), f64> = std::collections::HashMap::new();
+    for (k, (tilt, k1)) in lenses.iter().enumerate() {
+        for (j, len) in [1.0, 2.0, 3.0, 5.0, 10.0].iter().enumerate() {
+            // Two of the 8 angles per lens and length (all 8 over the grid).
+            for psi_k in [(k + j) % 8, (k + j + 4) % 8] {
+                let psi = -std::f64::consts::PI + psi_k as f64 * std::f64::consts::PI / 4.0 + 0.1;
+                let lens = vec![
+                    "camera.model=\"pinhole\"".to_string(),
+                    format!("camera.tilt=[{}, {}]", tilt[0], tilt[1]),
+                    format!("camera.distortion=[{k1}, 0, 0, 0, 0]"),
+                ];
+                let t0 = 14.0;
+                let mut faulted = lens.clone();
+                faulted.push(format!("faults=[{{kind=\"occlusion\",t0={t0},t1={}}}]", t0 + len));
+                let twin = *twins.entry((k, psi_k)).or_insert_with(|| {
+                    run(&paper_at(psi, &lens), MeasurementKind::Rendered, Some(&gpu)).true_residual().rms
+                });
+                let sc = paper_at(psi, &faulted);
+                let Assembled { model, mut sensor, .. } =
+                    runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
+                let mut back: Option<f64> = None;
+                let mut watch = |r: &FrameRecord| {
+                    if r.sample.t >= t0 + len && back.is_none() && r.measurement.y.is_some() {
+                        back = Some(r.sample.t - (t0 + len));
+                    }
+                    Ok(())
+                };
+                let mut c = model.controller;
+                let res =
+                    sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut watch, None).unwrap();
+                let back = back.unwrap_or(f64::INFINITY);
+                let (a, b) = (res.true_residual().rms, twin);
+                let what = format!("tilt {tilt:?}, k1 {k1}, ψ = {psi:.2}, {len} s: re-acquired after {back:.3} s");
+                assert!(back <= 1.0, "{what}");
+                assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+                if *len > 3.0 {
+                    assert_eq!(res.health().status, HealthStatus::Degraded, "{what}: {:?}", res.health());
+                }
+                worst_reacq = worst_reacq.max(back);
+                n += 1;
+            }
+        }
+    }
+    eprintln!("{n} runs: re-acquired at most {worst_reacq:.3} s after the disc's return");
+}
+
+/// A ruined run says so: `run` prints the health warning, `--strict` exits 3 (0 for a healthy
+/// run), and a sweep does not count a failed run a success.
+#[test]
+fn a_ruined_run_says_so_and_strict_exits_nonzero() {
+    let dir = common::fresh_dir("beyond", "strict");
+    let exe = env!("CARGO_BIN_EXE_smc-servo");
+    let go = |extra: &[&str], name: &str| {
+        let mut args = vec!["run", "--measurement", "ideal", "--strict", "--force", "--out"];
+        let out = dir.join(name);
+        let out_s = out.to_string_lossy().to_string();
+        args.push(&out_s);
+        args.extend_from_slice(extra);
+        Command::new(exe).args(&args).output().unwrap()
+    };
+    let ok = go(&[], "paper");
+    assert_eq!(ok.status.code(), Some(0), "{}", String::from_utf8_lossy(&ok.stderr));
+    let bad = go(&["--set", "camera.mirror=true"], "mirrored");
+    let text = String::from_utf8_lossy(&bad.stdout);
+    assert_eq!(bad.status.code(), Some(3), "{text}");
+    assert!(text.contains("warning: health failed") && text.contains("never settled"), "{text}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("mirrored/summary.json")).unwrap()).unwrap();
+    assert_eq!(json["health"]["status"], "failed");
+    assert_eq!(json["monitor"]["settled"], false);
+    // A sweep: the mirrored runs fail, whatever their error.
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "scenario = \"paper\"\nmeasurement = \"ideal\"\nduration = 40.0\nsuccess_px = 1000.0\n[axes]\n\"camera.mirror\" = [false, true]\n",
+    )
+    .unwrap();
+    let s = Command::new(exe)
+        .args(["sweep", &plan.to_string_lossy(), "--out", &dir.join("sweep").to_string_lossy(), "--force"])
+        .output()
+        .unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let results = std::fs::read_to_string(dir.join("sweep/results.csv")).unwrap();
+    let mut rows = csv::Reader::from_reader(results.as_bytes());
+    let head = rows.headers().unwrap().clone();
+    let col = |n: &str| head.iter().position(|h| h == n).unwrap();
+    let rows: Vec<csv::StringRecord> = rows.records().map(Result::unwrap).collect();
+    assert_eq!((&rows[0][col("health")], &rows[0][col("success")]), ("ok", "1"));
+    assert_eq!((&rows[1][col("health")], &rows[1][col("success")]), ("failed", "0"));
+}
+
+/// A scene too dark for the disc's red to weigh loses the frames and says why (too dark), and
+/// the light's return gives the target back.
+#[test]
+fn a_dark_scene_says_it_is_too_dark() {
+    let Some(gpu) = common::gpu_for("a_dark_scene_says_it_is_too_dark", BackendChoice::Auto) else { return };
+    for gain in [0.1, 0.2] {
+        let sets =
+            vec![format!("faults=[{{kind=\"illumination\",t0=10.0,t1=13.0,gain={gain}}}]"), "duration=20".into()];
+        let res = run(&paper_at(1.0, &sets), MeasurementKind::Rendered, Some(&gpu));
+        let dark = res.lost_reasons.iter().find(|(r, _)| *r == smc_servo::tracker::TOO_DARK).map_or(0, |r| r.1);
+        assert!(dark >= 85, "gain {gain}: {:?}", res.lost_reasons);
+        assert!(res.lost_frames <= 92 && res.lost_at_end == 0, "gain {gain}: {} lost", res.lost_frames);
+    }
+}
