@@ -493,6 +493,16 @@ def track(
 
 from .rig import Arm, ExternalLoop, JointCommand, Reading, Servo, ServoStep, Track, Tracker  # noqa: E402
 
+def __getattr__(name: str):
+    # `smc_servo.sb3` without `import smc_servo.sb3` first (it needs stable-baselines3, so it
+    # is not imported with the package).
+    if name in ("sb3", "env", "vector", "policies"):
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'smc_servo' has no attribute {name!r}")
+
+
 if _util.find_spec("gymnasium") is not None:  # The Gymnasium environment, when installed.
     from .env import register as _register
 

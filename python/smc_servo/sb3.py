@@ -45,7 +45,13 @@ class VecEnvAdapter(VecEnv):
         self._actions = None
         dones = terminated | truncated
         infos = self._split(info, np.ones(self.num_envs, dtype=bool))
+        # A finished episode's info is its own (its true RMS, switches, lost frames and
+        # `is_success`, what Monitor and EvalCallback read), not the next episode's first.
+        final = self._split(info["final_info"], info["_final_info"]) if "final_info" in info else None
         for i in np.flatnonzero(dones):
+            if final is not None and final[i]:
+                infos[i] = final[i]
+                infos[i]["is_success"] = bool(infos[i]["is_success"])
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         return obs, reward.astype(np.float32), dones, infos
@@ -81,5 +87,6 @@ class VecEnvAdapter(VecEnv):
 
 def make_vec_env(num_envs: int = 8, **kwargs) -> VecEnvAdapter:
     """SB3's ``VecEnv`` of ``num_envs`` loops in lock step; ``kwargs`` are the environment's
-    (``scenario``, ``measurement``, ``psi_range``, ``normalize``, ...)."""
+    (``scenario``, ``measurement``, ``obs``, ``psi_range``, ``action_scale``, ...; the
+    same-step autoreset SB3 expects)."""
     return VecEnvAdapter(VisualServoVectorEnv(num_envs=num_envs, **kwargs))

@@ -8,16 +8,24 @@ the GIL released. Sub-env i is the single environment with the same arguments, r
 ``seed + i`` (Gymnasium's convention): the same ψ, the same noise, the same observations,
 rewards and ends, bit for bit (tested).
 
-- Observations: ``"centroid"`` only (for ``"window"`` and ``"image"`` use
+- Observations: ``"state"`` and ``"centroid"`` (for ``"window"`` and ``"image"`` use
   ``vectorization_mode="sync"`` or ``"async"``, which step single environments).
-- ``metadata["autoreset_mode"]`` is ``AutoresetMode.SAME_STEP`` (Gymnasium ≥ 1.1): a sub-env
-  that terminates or truncates is reset within the same step; the observation returned is the
-  new episode's first, the last one is in ``info["final_obs"]`` and its info in
-  ``info["final_info"]`` (masks ``info["_final_obs"]``, ``info["_final_info"]``).
+- ``autoreset_mode`` (``metadata["autoreset_mode"]``): ``AutoresetMode.SAME_STEP`` (default) — a
+  sub-env that terminates or truncates is reset within the same step; the observation returned
+  is the new episode's first, the last one is in ``info["final_obs"]`` and its info (with the
+  finished episode's figures and ``is_success``) in ``info["final_info"]`` (masks
+  ``info["_final_obs"]``, ``info["_final_info"]``). ``AutoresetMode.NEXT_STEP`` (what
+  Gymnasium's vector wrappers such as ``NormalizeObservation`` ask for): the step that ends an
+  episode returns its last observation and info (``is_success`` among them); the next step
+  resets that sub-env, ignores its action and returns the new episode's first observation with
+  reward 0.
+- ``max_episode_steps`` (what ``gymnasium.make_vec`` passes from the registration, 1201):
+  an episode is also truncated after that many steps.
 - ``info`` (arrays, one entry per sub-env, with Gymnasium's ``_key`` masks): ``t``, ``frame``,
   ``seed`` (the episode's noise seed, the command line's), ``psi``, ``true_y``, ``y`` (NaN when
   lost), ``status`` (codes into :data:`smc_servo._spec.STATUS_NAMES`), ``true_rms``,
-  ``residual_rms``, ``lost_frames``, ``switches`` (a count).
+  ``residual_rms``, ``lost_frames``, ``switches`` (a count); at an episode's end
+  ``is_success`` (the true RMS below 5 px and the disc never out of view).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import Scenario, _before_gl, _native
-from ._spec import EnvSpec, check_int, check_options
+from ._spec import EnvSpec, StateFeatures, check_int, check_options
 
 INFO_KEYS = ("t", "frame", "psi", "true_y", "y", "status", "true_rms", "residual_rms", "lost_frames", "switches")
 
@@ -53,17 +61,29 @@ class VisualServoVectorEnv(VectorEnv):
         backend: str = "auto",
         render_mode: Optional[str] = None,
         normalize: bool = True,
-        leave_penalty: Union[str, float] = "worst",
+        leave_penalty: Union[str, float] = "bounded",
+        action_scale: Union[str, float] = 100.0,
+        max_episode_steps: Optional[int] = None,
+        autoreset_mode: Union[str, AutoresetMode] = AutoresetMode.SAME_STEP,
     ):
         n = check_int("num_envs", num_envs, 1)
-        if obs != "centroid":
+        if obs not in ("centroid", "state"):
             raise ValueError(
-                f"obs={obs!r}: the vector environment observes 'centroid' only "
+                f"obs={obs!r}: the vector environment observes 'state' or 'centroid' only "
                 "(for windows and images use vectorization_mode='sync' or 'async')"
             )
         if render_mode is not None:
             raise ValueError(f"render_mode: the vector environment renders nothing to show (got {render_mode!r})")
-        self._cfg = EnvSpec(scenario, measurement, obs, reward, psi_range, normalize, leave_penalty)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode: expected SAME_STEP or NEXT_STEP, got {autoreset_mode!r}") from None
+        if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
+            raise ValueError(f"autoreset_mode: expected SAME_STEP or NEXT_STEP, got {autoreset_mode!r}")
+        self.metadata = {"autoreset_mode": mode, "render_modes": []}
+        self._cfg = EnvSpec(
+            scenario, measurement, obs, reward, psi_range, normalize, leave_penalty, action_scale, max_episode_steps
+        )
         self.num_envs = n
         self.render_mode = None
         self.single_action_space = self._cfg.action_space()
@@ -79,6 +99,10 @@ class VisualServoVectorEnv(VectorEnv):
         self._last_y = np.zeros((n, 2))
         self._state: Optional[Dict[str, np.ndarray]] = None
         self._live = np.zeros(n, dtype=bool)
+        self._features = StateFeatures(self._cfg, n)
+        self._steps = np.zeros(n, dtype=np.int64)
+        #: NEXT_STEP: the sub-envs whose episode ended at the last step, reset at the next.
+        self._pending = np.zeros(n, dtype=bool)
 
     # -- helpers -------------------------------------------------------------------------
 
@@ -116,7 +140,16 @@ class VisualServoVectorEnv(VectorEnv):
         have = ~np.isnan(y[:, 0])
         self._last_y[lanes] = np.where(have[:, None], y, ty)[lanes]
         self._live[lanes] = True
+        self._steps[lanes] = 0
+        self._features.start(lanes, s["ym"], y)
+        self._features.observe(lanes, self._last_y, y, s["ym"], None)
         return s
+
+    def _obs(self, ym: np.ndarray) -> np.ndarray:
+        """Every sub-env's observation (the state features as last updated)."""
+        if self._cfg.obs_mode == "state":
+            return self._features.last.copy()
+        return self._cfg.centroid(self._last_y, ym)
 
     def _merge(self, state: Dict[str, np.ndarray], lanes: np.ndarray) -> None:
         """Keep ``state``'s rows of ``lanes`` as the current state."""
@@ -144,52 +177,70 @@ class VisualServoVectorEnv(VectorEnv):
         self._seed_rngs(seed)
         all_lanes = np.ones(self.num_envs, dtype=bool)
         self._state = None
+        self._pending[:] = False
         s = self._start(all_lanes, options)
         self._merge(s, all_lanes)
-        obs = self._cfg.centroid(self._last_y, s["ym"])
-        return obs, self._infos(self._state)
+        return self._obs(self._state["ym"]), self._infos(self._state)
 
     def step(self, actions):
         if self._state is None or not self._live.all():
             raise RuntimeError("step before reset: call reset() first")
         n = self.num_envs
-        u = self._cfg.command(actions, (n, 2))
+        a = self._cfg.clipped(self._cfg.check_action(actions, (n, 2)))
+        u = a * self._cfg.action_scale if self._cfg.normalize else a
         prev = self._state
-        s = self._loop.step(np.ascontiguousarray(u, dtype=np.float64))
-        done = s["done"]  # truncated: the last sample's command was the episode's last
-        going = ~done
+        # NEXT_STEP: the sub-envs that ended at the last step start anew now, their action
+        # ignored (held in the loop while the others step).
+        fresh = self._pending.copy()
+        self._pending[:] = False
+        if fresh.any():
+            self._start(fresh, None)
+        s = self._loop.step(np.ascontiguousarray(u, dtype=np.float64), fresh.tolist() if fresh.any() else None)
+        done = s["done"] & ~fresh  # truncated: the last sample's command was the episode's last
+        going = ~done & ~fresh
         y = s["y"]
         have = going & ~np.isnan(y[:, 0])
         self._last_y[have] = y[have]
         # A truncated sub-env shows its last sample again, with the episode's final figures.
-        cur = {k: np.where(going.reshape((-1,) + (1,) * (v.ndim - 1)), v, prev[k]) for k, v in s.items()}
+        cur = {k: np.where((~done).reshape((-1,) + (1,) * (v.ndim - 1)), v, prev[k]) for k, v in s.items()}
         for k in ("true_rms", "residual_rms", "lost_frames", "switches"):
             cur[k] = s[k]
         self._state = cur
-        obs = self._cfg.centroid(self._last_y, cur["ym"])
+        self._steps[going] += 1
+        self._features.observe(going, self._last_y, cur["y"], cur["ym"], a)
+        obs = self._obs(cur["ym"])
         yr = cur["true_y"] if self._cfg.reward_mode == "true" else self._last_y
         reward = -self._cfg.cost(yr, cur["ym"])
         terminated = going & self._cfg.outside(cur["true_y"])
         if terminated.any():
             reward[terminated] -= self._cfg.penalty(cur["frame"][terminated])
         truncated = done.copy()
+        if self._cfg.max_episode_steps is not None:
+            truncated |= going & ~terminated & (self._steps >= self._cfg.max_episode_steps)
+        reward[fresh] = 0.0
         infos = self._infos(cur)
         ended = terminated | truncated
         if ended.any():
-            # Same-step autoreset: the ended sub-envs start anew in one batched reset.
-            final_obs = np.empty(n, dtype=object)
-            for i in np.flatnonzero(ended):
-                final_obs[i] = obs[i].copy()
-            final_info = {k: v.copy() for k, v in infos.items()}
-            for k in list(final_info):
-                if k.startswith("_"):
-                    final_info[k] = ended.copy()
-            fresh = self._start(ended, None)
-            self._merge(fresh, ended)
-            obs = self._cfg.centroid(self._last_y, self._state["ym"])
-            infos = self._infos(self._state)
-            infos["final_obs"], infos["_final_obs"] = final_obs, ended
-            infos["final_info"], infos["_final_info"] = final_info, ended
+            success = self._cfg.success(cur["true_rms"], terminated) & ended
+            if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+                # Same-step autoreset: the ended sub-envs start anew in one batched reset.
+                final_obs = np.empty(n, dtype=object)
+                for i in np.flatnonzero(ended):
+                    final_obs[i] = obs[i].copy()
+                final_info = {k: v.copy() for k, v in infos.items()}
+                for k in list(final_info):
+                    if k.startswith("_"):
+                        final_info[k] = ended.copy()
+                final_info["is_success"], final_info["_is_success"] = success, ended.copy()
+                fresh_now = self._start(ended, None)
+                self._merge(fresh_now, ended)
+                obs = self._obs(self._state["ym"])
+                infos = self._infos(self._state)
+                infos["final_obs"], infos["_final_obs"] = final_obs, ended
+                infos["final_info"], infos["_final_info"] = final_info, ended
+            else:
+                infos["is_success"], infos["_is_success"] = success, ended.copy()
+                self._pending = ended.copy()
         return obs, reward.astype(np.float64), terminated, truncated, infos
 
     def scenario(self, i: int) -> Scenario:

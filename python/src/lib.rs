@@ -796,13 +796,21 @@ impl PyVecLoop {
         self.state(py)
     }
 
-    /// One step of every lane: `u` is an (n, 2) float64 array of commands, mm/s.
-    fn step<'py>(&mut self, py: Python<'py>, u: numpy::PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+    /// One step of every lane: `u` is an (n, 2) float64 array of commands, mm/s; the lanes
+    /// where `hold` is true (a list of n bools) are left as they are.
+    #[pyo3(signature = (u, hold=None))]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        u: numpy::PyReadonlyArray2<'py, f64>,
+        hold: Option<Vec<bool>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let a = u.as_array();
         let actions: Vec<Action> =
             a.outer_iter().map(|r| Action { u: r.iter().copied().collect(), switch: None }).collect();
         let b = self.batch()?;
-        py.detach(|| b.step(actions)).map_err(py_err)?;
+        let hold = hold.unwrap_or_else(|| vec![false; b.len()]);
+        py.detach(|| b.step_holding(actions, &hold)).map_err(py_err)?;
         self.state(py)
     }
 

@@ -23,15 +23,19 @@ ENV = "smc_servo/VisualServo-v0"
 
 def p_law(obs):
     """A proportional law in the image: right for small ψ, wrong past ±π/2 (those episodes
-    leave the view), so episodes end both ways."""
+    leave the view), so episodes end both ways. For ``obs="state"`` (11 entries, e first) the
+    same law on the error."""
     o = np.asarray(obs, dtype=np.float64)
+    if o.shape[-1] == 11:
+        return np.clip(-4.0 * o[..., 0:2], -1, 1).astype(np.float32)
     return np.clip(4.0 * (o[..., 2:4] - o[..., 0:2]), -1, 1).astype(np.float32)
 
 
-def vector_equals_singles(measurement, n, steps, seed):
-    # 3 s episodes: several truncations and terminations within `steps`.
+def vector_equals_singles(measurement, n, steps, seed, obs="centroid"):
+    # 3 s episodes: several truncations and terminations within `steps` (at the arm's top speed
+    # per action unit, so that the wrong-way episodes leave the view soon).
     sc = Scenario.builtin("paper").set("duration", 3.0)
-    kw = dict(scenario=sc, measurement=measurement, psi_range=(-math.pi, math.pi))
+    kw = dict(scenario=sc, measurement=measurement, psi_range=(-math.pi, math.pi), obs=obs, action_scale="max")
     venv = gymnasium.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     assert type(venv.unwrapped).__name__ == "VisualServoVectorEnv"
     assert venv.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
@@ -70,8 +74,17 @@ def test_the_vector_env_is_the_single_envs_ideal():
     vector_equals_singles("ideal", 16, 200, seed=7)
 
 
+def test_the_vector_env_is_the_single_envs_with_the_state_observation(gpu):
+    vector_equals_singles("ideal", 16, 200, seed=11, obs="state")
+    vector_equals_singles("rendered", 16, 120, seed=3, obs="state")
+
+
 def test_the_vector_env_runs_the_papers_controller():
-    venv = gymnasium.make_vec(ENV, num_envs=8, vectorization_mode="vector_entry_point", measurement="ideal")
+    # (At the arm's top speed per action unit, so that no command of the paper's controller is
+    # clipped: its transients reach 190 mm/s, beyond the default 100 mm/s a unit.)
+    venv = gymnasium.make_vec(
+        ENV, num_envs=8, vectorization_mode="vector_entry_point", measurement="ideal", action_scale="max"
+    )
     policy = SmcMonitorVector(venv)
     obs, info = venv.reset(seed=3)
     psi, seeds = info["psi"].copy(), info["seed"].copy()

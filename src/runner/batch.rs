@@ -177,8 +177,19 @@ impl EpisodeBatch {
     /// action changes nothing in any lane.
     pub fn step(&mut self, actions: Vec<Action>) -> Result<(), Error> {
         let n = self.lanes.len();
+        self.step_holding(actions, &vec![false; n])
+    }
+
+    /// [`EpisodeBatch::step`] with the lanes where `hold[k]` left as they are (their pending
+    /// sample waits, their action ignored): what a vector environment's next-step autoreset
+    /// needs for the lanes it resets instead.
+    pub fn step_holding(&mut self, actions: Vec<Action>, hold: &[bool]) -> Result<(), Error> {
+        let n = self.lanes.len();
         if actions.len() != n {
             return Err(Error::input(format!("actions: expected {n}, got {}", actions.len())));
+        }
+        if hold.len() != n {
+            return Err(Error::input(format!("hold: expected {n} flags, got {}", hold.len())));
         }
         for (k, a) in actions.iter().enumerate() {
             if let Some(l) = &self.lanes[k]
@@ -191,10 +202,14 @@ impl EpisodeBatch {
             .lanes
             .par_iter_mut()
             .zip(actions.into_par_iter())
-            .map(|(l, a)| l.as_mut().map_or(Ok(()), |l| l.act(a)))
+            .zip(hold.par_iter())
+            .map(|((l, a), h)| match (l.as_mut(), h) {
+                (Some(l), false) => l.act(a),
+                _ => Ok(()),
+            })
             .collect();
         first_error(results)?;
-        let all: Vec<usize> = (0..n).filter(|k| self.lanes[*k].is_some()).collect();
+        let all: Vec<usize> = (0..n).filter(|k| self.lanes[*k].is_some() && !hold[*k]).collect();
         self.measure(&all)
     }
 

@@ -1,0 +1,187 @@
+"""What standard RL tooling needs of the environment: an action unit of the task's size, a Markov
+state observation, a bounded leave penalty, the finished episode's figures and ``is_success``
+(single env, vector env, SB3 adapter), Gymnasium's ``max_episode_steps`` and next-step
+autoreset (its vector wrappers), SB3's ``make_vec_env`` with ideal measurement."""
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+
+import smc_servo
+from smc_servo import Scenario
+from smc_servo._spec import STATE_NAMES
+
+ENV = "smc_servo/VisualServo-v0"
+
+
+def test_the_action_unit_is_the_tasks_size():
+    env = gymnasium.make(ENV, measurement="ideal", psi_range=None)
+    assert env.unwrapped._cfg.action_scale == 100.0
+    _, info = env.reset(seed=1)
+    theta0 = np.array(info["theta"])
+    env.step(np.array([1.0, 0.0], np.float32))
+    env.step(np.array([0.0, 0.0], np.float32))
+    _, _, _, _, info = env.step(np.array([0.0, 0.0], np.float32))
+    # One unit for one period (acting 35 ms late, until the next command acts): 100 mm/s × T.
+    arm = env.unwrapped.scenario.arm
+    moved = np.linalg.norm(arm.forward(info["theta"]) - arm.forward(theta0))
+    assert moved == pytest.approx(100.0 / 30.0, rel=0.05), moved
+    env.close()
+    for bad in (0.0, -5.0, float("nan"), "fast", True):
+        with pytest.raises(ValueError, match="action_scale"):
+            gymnasium.make(ENV, measurement="ideal", action_scale=bad)
+    top = gymnasium.make(ENV, measurement="ideal", action_scale="max")
+    assert top.unwrapped._cfg.action_scale == pytest.approx(1100.0)
+    top.close()
+
+
+def test_the_state_observation_says_what_it_is():
+    """e = y − y_m in 10 px, ẏ_m and ẏ in 30 px/s, the last two actions, the lost flag."""
+    env = gymnasium.make(ENV, measurement="ideal", obs="state", psi_range=None)
+    assert env.observation_space.shape == (len(STATE_NAMES),) == (11,)
+    o, info = env.reset(seed=2, options={"noise_seed": 1})
+    assert np.allclose(o[2:10], 0.0) and o[10] == 0.0
+    a1, a2 = np.array([0.3, -0.2], np.float32), np.array([-0.1, 0.4], np.float32)
+    o1, _, _, _, i1 = env.step(a1)
+    o2, _, _, _, i2 = env.step(a2)
+    assert np.allclose(o2[6:8], a2) and np.allclose(o2[8:10], a1)
+    y1, y2 = np.array(i1["y"]), np.array(i2["y"])
+    assert np.allclose(o2[4:6], (y2 - y1) * 30.0 / 30.0, atol=1e-4)
+    ym = y2 - 10.0 * o2[0:2].astype(np.float64)
+    assert np.all(np.abs(ym - np.array([330.0, 275.0])) < 5.0)  # the reference near y(0)
+    env.close()
+
+
+def test_leaving_costs_a_bounded_penalty():
+    env = gymnasium.make(ENV, measurement="ideal", psi_range=None, action_scale="max")
+    for d in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        env.reset(seed=1)
+        for _ in range(300):
+            _, r, te, tr, info = env.step(np.array(d, np.float32))
+            if te or tr:
+                break
+        if te:
+            break
+    assert te and info["is_success"] is False
+    assert -101.5 < r <= -100.0, r  # 100 × the largest step cost (1), plus that step's
+    env.close()
+
+
+def test_the_finished_episodes_figures_and_success():
+    sc = Scenario.builtin("paper").set("duration", 2.0)
+    env = gymnasium.make(ENV, scenario=sc, measurement="ideal", psi_range=None)
+    env.reset(seed=1)
+    while True:
+        _, _, te, tr, info = env.step(np.zeros(2, np.float32))
+        if te or tr:
+            break
+    assert tr and "is_success" in info and math.isfinite(info["true_rms"])
+    env.close()
+    # The vector env's final_info, and the SB3 adapter's info at the episode's end.
+    venv = gymnasium.make_vec(ENV, num_envs=3, vectorization_mode="vector_entry_point", scenario=sc, measurement="ideal")
+    venv.reset(seed=4)
+    for _ in range(80):
+        _, _, te, tr, info = venv.step(np.zeros((3, 2), np.float32))
+        if tr.any():
+            break
+    assert tr.all() and info["_final_info"].all()
+    fi = info["final_info"]
+    assert np.all(np.isfinite(fi["true_rms"])) and fi["is_success"].dtype == bool
+    assert np.all(fi["t"] > 1.9) and np.all(info["t"] == 0.0)  # the finished episodes', not the next
+    venv.close()
+
+
+def test_max_episode_steps_is_registered_and_the_vector_env_takes_it():
+    assert gymnasium.spec(ENV).max_episode_steps == 1201
+    venv = gymnasium.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point", measurement="ideal", max_episode_steps=100)
+    venv.reset(seed=1)
+    ends = []
+    for k in range(250):
+        _, _, te, tr, _ = venv.step(np.zeros((2, 2), np.float32))
+        if tr.any():
+            ends.append(k + 1)
+    assert ends[:2] == [100, 200], ends
+    venv.close()
+
+
+def test_next_step_autoreset_works_with_gymnasiums_vector_wrappers():
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.wrappers.vector import NormalizeObservation
+
+    sc = Scenario.builtin("paper").set("duration", 1.0)
+    kw = dict(scenario=sc, measurement="ideal", psi_range=None, obs="state")
+    venv = gymnasium.make_vec(
+        ENV, num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.NEXT_STEP, **kw
+    )
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    env = gymnasium.make(ENV, **kw)
+    obs, _ = venv.reset(seed=9)
+    o, _ = env.reset(seed=9)
+    assert np.array_equal(o, obs[0])
+    ended = False
+    for k in range(70):
+        a = np.full((2, 2), 0.1, np.float32)
+        obs, r, te, tr, info = venv.step(a)
+        if ended:
+            # The step after an end: the new episode's first observation, reward 0, its action ignored.
+            o, _ = env.reset()
+            assert np.array_equal(o, obs[0]) and r[0] == 0.0 and not (te[0] or tr[0]), k
+            ended = False
+            continue
+        o, rr, tte, ttr, ii = env.step(a[0])
+        assert np.array_equal(o, obs[0]) and rr == r[0] and (tte, ttr) == (te[0], tr[0]), k
+        if tte or ttr:
+            assert info["_is_success"][0] and info["is_success"][0] == ii["is_success"]
+            ended = True
+    env.close()
+    normed = NormalizeObservation(venv)
+    normed.reset(seed=1)
+    for _ in range(40):
+        normed.step(np.zeros((2, 2), np.float32))
+    normed.close()
+
+
+def test_smc_servo_sb3_is_an_attribute():
+    pytest.importorskip("stable_baselines3", reason="SKIPPED: stable-baselines3 is not installed")
+    import importlib
+
+    import smc_servo as s
+
+    importlib.reload(s)
+    assert callable(s.sb3.make_vec_env)
+
+
+def test_sb3_conventions_ideal_and_success():
+    pytest.importorskip("stable_baselines3", reason="SKIPPED: stable-baselines3 is not installed")
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.monitor import Monitor
+
+    # SB3 asks for render_mode='rgb_array' and retries without it on a TypeError.
+    venv = make_vec_env(ENV, n_envs=2, env_kwargs={"measurement": "ideal", "psi_range": None})
+    venv.reset()
+    venv.close()
+    with pytest.raises(TypeError, match="render_mode"):
+        gymnasium.make(ENV, measurement="ideal", render_mode="rgb_array")
+    # Monitor reports success from the episode's last info.
+    sc = Scenario.builtin("paper").set("duration", 1.0)
+    env = Monitor(gymnasium.make(ENV, scenario=sc, measurement="ideal", psi_range=None), info_keywords=("is_success",))
+    env.reset(seed=1)
+    while True:
+        _, _, te, tr, info = env.step(np.zeros(2, np.float32))
+        if te or tr:
+            break
+    assert "episode" in info and "is_success" in info["episode"]
+    env.close()
+    # The SB3 adapter: the finished episode's own info at its end.
+    ad = smc_servo.sb3.make_vec_env(2, scenario=sc, measurement="ideal", psi_range=None)
+    ad.reset()
+    for _ in range(40):
+        _, _, dones, infos = ad.step(np.zeros((2, 2), np.float32))
+        if dones.any():
+            break
+    assert dones.all()
+    for i in infos:
+        assert "is_success" in i and i["t"] > 0.9 and "terminal_observation" in i
+    ad.close()
