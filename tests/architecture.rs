@@ -124,3 +124,63 @@ fn modules_import_only_lower_layers() {
         }
     }
 }
+
+/// Every relative link of the docs (README, ARCHITECTURE, the guide) points at a file that
+/// exists and, with a `#fragment`, at a heading of it (GitHub's slugs).
+#[test]
+fn the_docs_links_resolve() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![root.join("README.md"), root.join("ARCHITECTURE.md")];
+    for entry in std::fs::read_dir(root.join("docs/guide")).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "md") {
+            files.push(p);
+        }
+    }
+    assert!(files.len() >= 10, "{files:?}");
+    let slug = |h: &str| -> String {
+        h.trim()
+            .chars()
+            .filter_map(|c| match c {
+                ' ' => Some('-'),
+                c if c.is_alphanumeric() || c == '-' || c == '_' => Some(c.to_lowercase().next().unwrap_or(c)),
+                _ => None,
+            })
+            .collect()
+    };
+    let anchors = |p: &Path| -> BTreeSet<String> {
+        let text = std::fs::read_to_string(p).unwrap_or_default();
+        let mut in_code = false;
+        let mut out = BTreeSet::new();
+        for line in text.lines() {
+            if line.starts_with("```") {
+                in_code = !in_code;
+            }
+            if !in_code && line.starts_with('#') {
+                out.insert(slug(line.trim_start_matches('#')));
+            }
+        }
+        out
+    };
+    let mut bad = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        let mut rest = text.as_str();
+        while let Some(i) = rest.find("](") {
+            rest = &rest[i + 2..];
+            let Some(end) = rest.find(')') else { break };
+            let target = &rest[..end];
+            if target.starts_with("http://") || target.starts_with("https://") || target.starts_with("mailto:") {
+                continue;
+            }
+            let (path, frag) = target.split_once('#').unwrap_or((target, ""));
+            let file = if path.is_empty() { f.clone() } else { f.parent().unwrap().join(path) };
+            if !file.exists() {
+                bad.push(format!("{}: {target}: no such file", f.display()));
+            } else if !frag.is_empty() && !anchors(&file).contains(frag) {
+                bad.push(format!("{}: {target}: no heading #{frag}", f.display()));
+            }
+        }
+    }
+    assert!(bad.is_empty(), "dead links:\n{}", bad.join("\n"));
+}

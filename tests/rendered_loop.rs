@@ -204,21 +204,36 @@ fn memory_does_not_grow_with_the_duration() {
         line.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(0)
     };
     let log = d.join("log.csv");
-    let mut samples = Vec::new();
-    for _ in 0..40 {
+    let log_mb = || std::fs::metadata(&log).map_or(0.0, |m| m.len() as f64 / 1e6);
+    // The loop's only state that grows is its 10-s rings (residuals, chattering), sized by the
+    // frame rate: full after 10 s simulated, 100 000 rows here (about 15 MB of log). So the
+    // resident set is sampled against the rows written, not the clock: from 30 MB of log (the
+    // rings long full) to 60 MB (190 000 rows more), however slow a loaded machine runs it;
+    // a leak of 8 bytes a row would add 1.5 MB over that stretch.
+    let started = std::time::Instant::now();
+    let mut samples: Vec<(f64, u64)> = Vec::new();
+    while log_mb() < 60.0 && started.elapsed().as_secs() < 120 {
         std::thread::sleep(std::time::Duration::from_millis(50));
-        samples.push(rss_kb("VmRSS:"));
+        samples.push((log_mb(), rss_kb("VmRSS:")));
     }
     let peak = rss_kb("VmHWM:");
-    let rows_then = std::fs::read_to_string(&log).map(|t| t.lines().count()).unwrap_or(0);
     let ok = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(ok.success());
     let exit = child.wait().unwrap();
     assert_eq!(exit.code(), Some(130), "Ctrl-C's exit code: {exit:?}");
-    assert!(rows_then > 10_000, "the run had written {rows_then} rows in 2 s");
-    // Flat: the last samples are no larger than the early ones by more than a few MB.
-    let (early, late) = (samples[5], *samples.last().unwrap());
-    assert!(late < early + 4_000, "resident set grew from {early} kB to {late} kB in 2 s");
+    let median = |v: &[(f64, u64)]| -> u64 {
+        let mut r: Vec<u64> = v.iter().map(|s| s.1).collect();
+        r.sort_unstable();
+        r[r.len() / 2]
+    };
+    let warm: Vec<(f64, u64)> = samples.iter().copied().filter(|(mb, _)| *mb >= 30.0).collect();
+    assert!(warm.len() >= 10 && warm.last().unwrap().0 >= 59.0, "the run wrote too little to judge: {samples:?}");
+    let k = (warm.len() / 4).max(3);
+    let (early, late) = (median(&warm[..k]), median(&warm[warm.len() - k..]));
+    assert!(
+        late < early + 1_500,
+        "resident set grew from {early} kB to {late} kB between 30 and 60 MB of log (a leak per row?)"
+    );
     assert!(peak < 100_000, "peak resident set {peak} kB");
     let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["interrupted"], serde_json::json!(true));

@@ -159,7 +159,7 @@ fn the_dynamic_servo_runs_the_loop_and_its_torque_limit_holds_it_back() {
 }
 
 #[test]
-fn the_paper_arm_logs_as_before() {
+fn the_paper_arm_has_no_joint_columns() {
     let (rows, summary) = run("ideal", &[]);
     assert!(!rows[0].contains_key("qdot1"), "the kinematic arm's log has no joint columns");
     assert!(summary.get("joints").is_none());

@@ -8,7 +8,7 @@ optical axis, unknown to the agent) and tracked.
 - **normalize** (default True): actions ``Box(-1, 1, (2,), float32)`` in units of
   ``action_scale`` mm/s (default 100: the size of what the task needs — the paper's SMC commands
   about 50 mm/s — so SB3's initial exploration is of the task's size; ``"max"``: the wrist's top
-  speed, 1100 mm/s for the paper's arm, the former unit); observations float32; rewards in
+  speed, 1100 mm/s for the paper's arm); observations float32; rewards in
   frame diagonals. ``normalize=False``: mm/s actions ``Box(-v, v, float64)`` (v the top speed),
   px observations, px rewards. Actions outside the box are clipped to it; an action that is not
   exactly shape (2,) raises ValueError.

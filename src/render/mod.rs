@@ -607,7 +607,7 @@ impl Renderer {
             );
         }
         // Now the target is the background in `rect` except where this arm is drawn; outside
-        // `rect` it is as before (a superset is kept when the rectangle does not cover it all).
+        // `rect` it is what it was (a superset is kept when the rectangle does not cover it all).
         let before = self.dirty[t].filter(|d| !rect.contains(d));
         self.dirty[t] = match (before, drawn) {
             (Some(a), Some(b)) => Some(a.union(&b)),

@@ -175,7 +175,7 @@ pub enum RefinedMode {
 /// the noise σ enters the true error as σ √(λT/(2 − λT)).
 ///
 /// The guarantee: the monitor sees every sample's |e| exactly as in `smc` and alone decides
-/// the switches, so |e| < φ_m at every sample (16) as before. The refined law acts only while
+/// the switches, so |e| < φ_m at every sample (16) as for smc. The refined law acts only while
 /// |e| < κ φ_m; at κ φ_m the paper's unit vector control acts with the monitor's S_q (and the
 /// estimate starts afresh), so the error's growth toward φ_m is met by the paper's law, which
 /// either brings it back or lets the monitor switch. Switches stop as in `smc`: a switch needs
