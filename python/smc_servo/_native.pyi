@@ -6,6 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+STATUS_NAMES: List[str]
 
 SwitchTuple = Tuple[float, int, int, int]
 

@@ -12,15 +12,16 @@ from typing import Any, Mapping, Optional, Tuple, Union
 import numpy as np
 from gymnasium import spaces
 
-from . import Scenario, _scenario
+from . import Scenario, _native, _scenario
 from . import _check_int as check_int
 
 #: Normalised centroid observations lie in ±OBS_BOUND (half frame widths from the centre);
 #: beyond that they are clipped (a reference that far out of the view carries no information).
 OBS_BOUND = 4.0
 
-#: Track status codes of the vector environment's ``info["status"]``.
-STATUS_NAMES = ("acquired", "ok", "lost", "dropped", "ideal")
+#: Track status codes of the vector environment's ``info["status"]`` (the library's names, in
+#: the order of their codes).
+STATUS_NAMES = tuple(_native.STATUS_NAMES)
 
 OPTION_KEYS = ("psi", "noise_seed", "psi_range", "duration", "radius")
 

@@ -29,6 +29,7 @@ use smc_servo::runner::episode::{self, Action, Observation};
 use smc_servo::runner::{MeasurementKind, Wants};
 use smc_servo::scenario::{self, Scenario};
 use smc_servo::sensor::FullFrames;
+use smc_servo::servo::TrackStatus;
 use smc_servo::tracker::{SequenceTracker, TrackerConfig};
 
 mod rig;
@@ -694,16 +695,10 @@ impl Drop for PyLoop {
 
 // ---- the vector environment's loop ----------------------------------------------------------
 
-/// Track statuses as the vector loop's codes (the order of `STATUS_NAMES` in Python).
+/// A track status's code in the vector loop's arrays: its index in `TrackStatus::ALL`, whose
+/// names are `_native.STATUS_NAMES` (one spelling, the library's).
 fn status_code(s: &str) -> u8 {
-    match s {
-        "acquired" => 0,
-        "ok" => 1,
-        "lost" => 2,
-        "dropped" => 3,
-        "ideal" => 4,
-        _ => 255,
-    }
+    s.parse::<TrackStatus>().map_or(255, |t| t.code())
 }
 
 /// N episodes in lock step ([`EpisodeBatch`]): one render for all per step, the GIL released.
@@ -849,5 +844,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("STATUS_NAMES", TrackStatus::ALL.map(|s| s.as_str()).to_vec())?;
     Ok(())
 }
