@@ -71,8 +71,13 @@ fn inv_kp() -> mat2x2<f32> {
     return mat2x2<f32>(vec2<f32>(cam.inv_kp.x, cam.inv_kp.z), vec2<f32>(cam.inv_kp.y, cam.inv_kp.w));
 }
 
+// Whether this pipeline may draw through a lens: the affine camera's pipelines are made with
+// LENS = false, so the lens code below is constant-folded out of them (llvmpipe compiles and
+// runs none of it for the paper's camera); the lens pipelines keep the per-frame flag.
+override LENS: bool = true;
+
 fn pinhole() -> bool {
-    return cam.noise.y == 1u;
+    return LENS && cam.noise.y == 1u;
 }
 
 // R^T (camera → world directions): its columns are R's rows.

@@ -350,9 +350,17 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
         "camera.distortion=[-0.25, 0.0, 0.0, 0.0, 0.0]".into(),
     ])?;
     let pin = loop_figures(gpu, &lens, if quick { 1 } else { 3 })?;
-    for k in ["loop_rendered_fps", "loop_pipelined_fps"] {
+    for k in ["loop_rendered_fps", "loop_pipelined_fps", "loop_dump_fps"] {
         if let Some(v) = pin.get(k) {
             m.insert(k.replace("loop_", "loop_pinhole_"), v.clone());
+        }
+    }
+    // The renderer through the lens, so that a cost of either camera's path on the other's
+    // shows: the whole frame, cached and cold.
+    let pin_render = render_figures(gpu, &lens, iters)?;
+    for k in ["render_frame_us", "render_frame_cold_us", "render_readback_us"] {
+        if let Some(v) = pin_render.get(k) {
+            m.insert(k.replace("render_", "render_pinhole_"), v.clone());
         }
     }
     // Their ratio from runs taken in turn (affine, pinhole, affine, …; the median of each), so
@@ -391,6 +399,31 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     }
     m.extend(ratios);
     Ok(m)
+}
+
+/// The figures beside a saved run's (`smc-servo bench --json` output): per key both values and
+/// their ratio now / then, for the keys both have (a ratio above 1 is larger now: slower for
+/// `_us` keys, faster for `_fps` ones).
+pub fn compare_table(now: &Map<String, Value>, then: &Map<String, Value>) -> String {
+    let mut out = format!("{:<32} {:>12} {:>12} {:>9}\n", "key", "now", "then", "now/then");
+    for (k, v) in now {
+        if let (Some(a), Some(b)) = (v.as_f64(), then.get(k).and_then(Value::as_f64)) {
+            let r = if b != 0.0 { format!("{:>9.3}", a / b) } else { format!("{:>9}", "—") };
+            out.push_str(&format!("{k:<32} {a:>12.2} {b:>12.2} {r}\n"));
+        }
+    }
+    out
+}
+
+/// A saved `smc-servo bench --json` run, to compare with.
+pub fn read_saved(path: &std::path::Path) -> Result<Map<String, Value>, Error> {
+    let at = |what: String| Error::input(format!("{}: {what}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| at(crate::io_reason(&e)))?;
+    match serde_json::from_str::<Value>(&text) {
+        Ok(Value::Object(m)) => Ok(m),
+        Ok(_) => Err(at("not a JSON object (expected the output of `smc-servo bench --json`)".into())),
+        Err(e) => Err(at(format!("not JSON: {e}"))),
+    }
 }
 
 /// The figures as a table, one per line (what `smc-servo bench` prints without `--json`).

@@ -39,6 +39,9 @@ pub enum Command {
         /// GPU backend (default: $SMC_SERVO_BACKEND, else auto).
         #[arg(long, value_enum)]
         backend: Option<Backend>,
+        /// A saved `bench --json` output: print each figure beside it, with their ratio.
+        #[arg(long, value_name = "OLD.json")]
+        compare: Option<PathBuf>,
     },
     /// Redraw the plots of a run folder from its log.csv.
     Plot {

@@ -126,12 +126,15 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
             plotted.files.iter().for_each(|f| println!("wrote {}", f.display()));
             Ok(())
         }
-        Command::Bench { json, quick, backend } => {
+        Command::Bench { json, quick, backend, compare } => {
+            // (The saved run is read first: a bad file is one line, before minutes of timing.)
+            let then = compare.as_deref().map(smc_servo::bench::read_saved).transpose()?;
             let gpu = Gpu::open(self::backend(backend)?)?;
             let m = smc_servo::bench::all_figures(&gpu, quick)?;
-            match json {
-                true => println!("{}", serde_json::Value::Object(m)),
-                false => print!("{}", smc_servo::bench::table(&m)),
+            match (json, then) {
+                (true, _) => println!("{}", serde_json::Value::Object(m)),
+                (false, Some(then)) => print!("{}", smc_servo::bench::compare_table(&m, &then)),
+                (false, None) => print!("{}", smc_servo::bench::table(&m)),
             }
             Ok(())
         }

@@ -355,7 +355,10 @@ impl WindowBatch {
             {
                 let view = &self.background_views[job.slot];
                 let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
-                p.set_pipeline(&self.pipelines.shape);
+                p.set_pipeline(match job.spec.projection.pinhole.is_some() {
+                    true => &self.pipelines.shape_lens,
+                    false => &self.pipelines.shape,
+                });
                 p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
                 p.draw(0..super::background_vertices(&job.spec), 0..bg.len() as u32);
             }

@@ -149,6 +149,7 @@ const MAX_SHAPES: usize = 4096;
 /// The scene renderer: pipelines, the frame texture and read-back buffers.
 pub struct Renderer {
     shape_pipeline: wgpu::RenderPipeline,
+    shape_lens_pipeline: wgpu::RenderPipeline,
     arm_lens_pipeline: wgpu::RenderPipeline,
     noise_pipeline: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
@@ -258,7 +259,10 @@ fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) ->
 /// The scene's two pipelines and their bind-group layouts. `dynamic`: the camera uniforms are
 /// bound at a dynamic offset (one buffer of many cameras, for a batch of windows).
 struct Pipelines {
+    /// The shapes through the affine camera (made with the shader's `LENS` off).
     shape: wgpu::RenderPipeline,
+    /// The shapes through a lens (the background's strips).
+    shape_lens: wgpu::RenderPipeline,
     /// The arm through a lens: one pass over its pixels (`vs_fullscreen`/`fs_arm_lens`).
     arm_lens: wgpu::RenderPipeline,
     noise: wgpu::RenderPipeline,
@@ -335,15 +339,18 @@ impl Pipelines {
             step_mode: wgpu::VertexStepMode::Instance,
             attributes: &attributes,
         };
-        // The two pipelines differ in their entry points, vertex input, layout and blending.
-        let pipeline = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend| {
+        // The pipelines differ in their entry points, vertex input, layout, blending and whether
+        // they may draw through a lens (the shader's `LENS`).
+        let pipeline_for = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend, lens: bool| {
+            let constants: &[(&str, f64)] = if lens { &[] } else { &[("LENS", 0.0)] };
+            let options = || wgpu::PipelineCompilationOptions { constants, ..Default::default() };
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(layout),
                 vertex: wgpu::VertexState {
                     module: &shader,
                     entry_point: Some(vs),
-                    compilation_options: Default::default(),
+                    compilation_options: options(),
                     buffers,
                 },
                 primitive: wgpu::PrimitiveState::default(),
@@ -352,7 +359,7 @@ impl Pipelines {
                 fragment: Some(wgpu::FragmentState {
                     module: &shader,
                     entry_point: Some(fs),
-                    compilation_options: Default::default(),
+                    compilation_options: options(),
                     targets: &[Some(wgpu::ColorTargetState {
                         format: FORMAT,
                         blend,
@@ -363,22 +370,35 @@ impl Pipelines {
                 cache: None,
             })
         };
+        let pipeline = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend| {
+            pipeline_for(label, layout, vs, fs, buffers, blend, false)
+        };
         let shape_pipeline = pipeline(
             "shapes",
             &pipeline_layout,
             "vs_shape",
             "fs_shape",
-            &[Some(instance_layout)],
+            &[Some(instance_layout.clone())],
             Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
         );
+        let shape_lens = pipeline_for(
+            "shapes through a lens",
+            &pipeline_layout,
+            "vs_shape",
+            "fs_shape",
+            &[Some(instance_layout)],
+            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+            true,
+        );
         let noise_pipeline = pipeline("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None);
-        let arm_lens = pipeline(
+        let arm_lens = pipeline_for(
             "arm through a lens",
             &pipeline_layout,
             "vs_fullscreen",
             "fs_arm_lens",
             &[],
             Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
+            true,
         );
         let clipped = dynamic.then(|| {
             let attributes = batch::CLIPPED_ATTRIBUTES;
@@ -396,7 +416,15 @@ impl Pipelines {
                 Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
             )
         });
-        Pipelines { shape: shape_pipeline, arm_lens, noise: noise_pipeline, clipped, layout, texture_layout }
+        Pipelines {
+            shape: shape_pipeline,
+            shape_lens,
+            arm_lens,
+            noise: noise_pipeline,
+            clipped,
+            layout,
+            texture_layout,
+        }
     }
 }
 
@@ -406,6 +434,7 @@ impl Renderer {
         let device = &gpu.device;
         let Pipelines {
             shape: shape_pipeline,
+            shape_lens: shape_lens_pipeline,
             arm_lens: arm_lens_pipeline,
             noise: noise_pipeline,
             layout,
@@ -460,6 +489,7 @@ impl Renderer {
         });
         Ok(Renderer {
             shape_pipeline,
+            shape_lens_pipeline,
             arm_lens_pipeline,
             noise_pipeline,
             bind_group,
@@ -579,7 +609,10 @@ impl Renderer {
             gpu.queue.write_buffer(&self.shapes, arm_bytes.len() as u64, bytemuck::cast_slice(&bg));
             let shapes = self.shapes.slice(arm_bytes.len() as u64..);
             let mut p = background_pass(enc, &self.background_view, self.full_rect(), &self.bind_group, None);
-            p.set_pipeline(&self.shape_pipeline);
+            p.set_pipeline(match spec.projection.pinhole.is_some() {
+                true => &self.shape_lens_pipeline,
+                false => &self.shape_pipeline,
+            });
             p.set_vertex_buffer(0, shapes);
             p.draw(0..background_vertices(spec), 0..bg.len() as u32);
             drop(p);
