@@ -54,10 +54,10 @@ pub enum TrackStatus {
 }
 
 impl TrackStatus {
-    /// Every status, in the order of their codes (what [`TrackStatus::as_str`] writes, and the
-    /// index a numeric column uses).
+    /// Every status, in the order of their codes ([`TrackStatus::code`]: the vector
+    /// environment's `info["status"]` indexes these names).
     pub const ALL: [TrackStatus; 5] =
-        [TrackStatus::Ideal, TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost, TrackStatus::Dropped];
+        [TrackStatus::Acquired, TrackStatus::Ok, TrackStatus::Lost, TrackStatus::Dropped, TrackStatus::Ideal];
 
     /// As written in `log.csv`.
     pub fn as_str(&self) -> &'static str {
