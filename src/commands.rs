@@ -212,7 +212,8 @@ pub fn run_rig(
         dumper: None,
         animation: None,
     };
-    let mut servo = crate::servo::Servo::new(model.controller, timing.loss, timing.period());
+    let mut servo =
+        crate::servo::Servo::new(model.controller, timing.loss, timing.period()).with_latency(timing.latency);
     let started = Instant::now();
     let res = crate::rig::run_rig(&timing, &mut servo, rig, &mut obs, stop)?;
     let wall = started.elapsed().as_secs_f64();

@@ -193,7 +193,10 @@ impl Tracking {
 
     /// What to render for `sample`: the window when the tracker has one and nobody wants the
     /// whole frame, else the whole frame.
-    pub fn plan(&self, sample: &Sample) -> Result<FramePlan, Error> {
+    pub fn plan(&mut self, sample: &Sample) -> Result<FramePlan, Error> {
+        if sample.unanswered {
+            self.tracker.doubt();
+        }
         let spec = self.spec(sample)?;
         if crate::faults::dropped(&self.cfg.faults, self.cfg.seed, sample.frame, sample.t) {
             return Ok(FramePlan::Dropped);

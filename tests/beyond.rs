@@ -212,3 +212,52 @@ fn a_dark_scene_says_it_is_too_dark() {
         assert!(res.lost_frames <= 92 && res.lost_at_end == 0, "gain {gain}: {} lost", res.lost_frames);
     }
 }
+
+/// A look-alike that appears exactly where the disc vanishes (the disc hidden for 2 s) at
+/// several times, angles and controllers: the image alone cannot tell it from the disc (same
+/// place, no jump), but it stands still while the commands should move it, so the servo
+/// doubts it (`ServoStep::unanswered`) and the tracker takes back only a candidate that moves.
+/// Then no switch is added to the fault-free twin's, at most a few frames are measured on the
+/// look-alike, and the residual stays within 1.25× the twin's (or under 1 px).
+#[test]
+fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
+    let Some(gpu) = common::gpu_for("a_look_alike_where_the_disc_vanished_is_doubted_and_dropped", BackendChoice::Auto)
+    else {
+        return;
+    };
+    let mut doubted = 0;
+    for (i, psi) in [-2.36, -0.6, 0.9, 2.6].into_iter().enumerate() {
+        for kind in ["smc", "smc-refined"] {
+            let ctrl = format!("controller.kind=\"{kind}\"");
+            let sc = paper_at(psi, std::slice::from_ref(&ctrl));
+            let Assembled { model, mut sensor, .. } =
+                runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
+            let mut truth = Vec::new();
+            let mut keep = |r: &FrameRecord| {
+                truth.push((r.sample.t, r.sample.truth.y.clone()));
+                Ok(())
+            };
+            let mut c = model.controller;
+            let twin = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None).unwrap();
+            for t0 in [12.0 + i as f64, 15.0, 21.5] {
+                let at = &truth.iter().find(|(t, _)| *t >= t0).unwrap().1;
+                let faults = format!(
+                    "faults=[{{kind=\"occlusion\",t0={t0},t1={t1}}}, {{kind=\"distractor\",t0={t0},t1={t1},image_px=[{x},{y}],radius=13.0}}]",
+                    t1 = t0 + 2.0,
+                    x = at[0],
+                    y = at[1]
+                );
+                let res = run(&paper_at(psi, &[ctrl.clone(), faults]), MeasurementKind::Rendered, Some(&gpu));
+                let what = format!("ψ = {psi}, {kind}, vanished at {t0} s");
+                assert_eq!(res.switches.len(), twin.switches.len(), "{what}: {:?}", res.switches);
+                assert!(res.identity_errors <= 15, "{what}: {} frames on the look-alike", res.identity_errors);
+                let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
+                assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+                doubted += !res.doubts.is_empty() as u32;
+            }
+        }
+    }
+    // The look-alike is taken for the disc (and then doubted) in some of these runs, not all.
+    assert!(doubted > 0, "never doubted: the test no longer exercises the check");
+    eprintln!("{doubted} of 24 runs doubted the look-alike");
+}

@@ -196,7 +196,7 @@ impl Rig for SimRig {
             truth.y[1] = h - truth.y[1];
         }
         let view = truth.camera.unwrap();
-        let sample = sim::Sample { t, frame, state: self.x.clone(), truth };
+        let sample = sim::Sample { t, frame, state: self.x.clone(), truth, unanswered: false };
         use smc_servo::sim::Sensor;
         let measurement = self.sensor.measure(&sample)?;
         Ok(RigSample {

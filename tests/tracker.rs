@@ -391,3 +391,62 @@ fn after_a_long_loss_only_a_candidate_that_moves_is_taken() {
         assert!(taken.is_some_and(|k| k <= 31), "{disc:?}: the disc never taken ({taken:?})");
     }
 }
+
+/// A look-alike standing exactly where the disc vanished is followed without a jump (the image
+/// alone cannot tell); once the loop doubts it ([`Tracker::doubt`]: it stopped answering the
+/// commands) it is never taken again while it stands still, and the disc is taken back once it
+/// moves — wherever it comes back. A doubted disc that moves again (a blocked arm, then the
+/// probe) is taken back too.
+#[test]
+fn a_doubted_target_is_taken_back_only_once_it_moves() {
+    for (disc, back, wait) in [((300.0, 240.0), (340.0, 200.0), 20), ((420.0, 260.0), (150.0, 380.0), 70)] {
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let mut c = disc;
+        for _ in 0..6 {
+            c.0 += 0.8;
+            assert!(t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+        }
+        // The disc hidden, a look-alike where it was: followed, as the image allows.
+        let twin = c;
+        for _ in 0..5 {
+            assert!(t.update(&synthetic(&[(twin, 14.0)])).unwrap().centroid.is_some());
+        }
+        t.doubt();
+        for k in 0..wait {
+            let tr = t.update(&synthetic(&[(twin, 14.0)])).unwrap();
+            assert_eq!(tr.status, Status::Lost, "{disc:?}: frame {k} took {:?}", tr.centroid);
+            assert!(tr.ambiguous && tr.reason.is_some(), "{disc:?}: frame {k} not ambiguous");
+        }
+        let mut taken = None;
+        for k in 0..40 {
+            let c = (back.0 + 0.9 * k as f64, back.1 - 0.3 * k as f64);
+            let tr = t.update(&synthetic(&[(twin, 14.0), (c, 14.0)])).unwrap();
+            if let Some(got) = tr.centroid {
+                assert!((got.0 - c.0).abs() < 0.05 && (got.1 - c.1).abs() < 0.05, "{disc:?}: took {got:?}, not {c:?}");
+                taken = Some(k);
+                break;
+            }
+        }
+        assert!(taken.is_some_and(|k| k <= 31), "{disc:?}: the disc never taken back ({taken:?})");
+    }
+    // The disc itself doubted (its arm was blocked): taken back as soon as it moves.
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let mut c = (250.0, 250.0);
+    for _ in 0..6 {
+        c.1 += 0.5;
+        assert!(t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+    }
+    t.doubt();
+    for _ in 0..3 {
+        assert_eq!(t.update(&synthetic(&[(c, 14.0)])).unwrap().status, Status::Lost);
+    }
+    let mut back = None;
+    for k in 0..10 {
+        c.0 += 1.2;
+        if t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some() {
+            back = Some(k);
+            break;
+        }
+    }
+    assert!(back.is_some_and(|k| k <= 2), "the moving disc not taken back ({back:?})");
+}

@@ -105,7 +105,10 @@ class Servo:
     ``ym``, the error ``e`` and ``e_norm``, the monitoring function ``phi_m``, the
     pre-compensator index ``q``, the switch count ``k``, the modulation ``rho``, ``switched``
     (and ``switch`` = (t, k, from, to)), ``status`` (``"tracking"``, ``"holding"``,
-    ``"coasting"``, ``"waiting"``, ``"probing"``), ``resumed`` and ``unsettled_cycles``.
+    ``"coasting"``, ``"waiting"``, ``"probing"``), ``resumed``, ``unsettled_cycles`` and
+    ``unanswered`` (the measured output stopped answering the commands — it stands still where
+    they should have moved it, as a look-alike where the target vanished does: call your
+    :meth:`Tracker.doubt`).
 
     While lost it *holds* (no switching decision, the reference runs on, u = 0 at the loss's
     first sample), then *coasts* on the mean of the last 0.3 s of commands for up to
@@ -226,6 +229,12 @@ class Tracker:
     def start_at(self, x: float, y: float) -> None:
         """Start with a window centred at (x, y) px instead of a whole-frame search."""
         self._inner.start_at(float(x), float(y))
+
+    def doubt(self) -> None:
+        """Doubt the target followed (``ServoStep.unanswered``): the next frames are searched
+        whole, and a candidate — that one too — is taken only once it moves with the servo's
+        probe while the others stand still (those frames are lost and ``ambiguous``)."""
+        self._inner.doubt()
 
     @property
     def next_window(self) -> Optional[Tuple[int, int, int, int]]:
@@ -356,6 +365,9 @@ class ExternalLoop:
     integrate your arm over [t0, t1); a real rig whose latency is physical runs with the
     scenario's ``timing.latency = 0`` and sends ``u`` at once. It may return the
     :class:`JointCommand` it applied (its ``saturated`` and ``damped`` go into the log).
+    ``doubt()``, if given (your :meth:`Tracker.doubt`), is called when the measured output
+    stops answering the commands (``ServoStep.unanswered``: a look-alike where the target
+    vanished, most likely).
 
     :meth:`run` steps the scenario's :class:`Servo` for ``duration`` s and writes ``log.csv``,
     ``summary.json`` and ``plots/`` into ``out`` (a temporary folder when None) as
@@ -370,6 +382,7 @@ class ExternalLoop:
         actuate: Callable[[float, float, np.ndarray], Any],
         out: Optional[Union[str, "os.PathLike[str]"]] = None,
         force: bool = False,
+        doubt: Optional[Callable[[], Any]] = None,
     ):
         from . import _scenario
 
@@ -377,6 +390,9 @@ class ExternalLoop:
             raise ValueError(f"measure: expected a callable, got {type(measure).__name__}")
         if not callable(actuate):
             raise ValueError(f"actuate: expected a callable, got {type(actuate).__name__}")
+        if doubt is not None and not callable(doubt):
+            raise ValueError(f"doubt: expected a callable or None, got {type(doubt).__name__}")
+        self.doubt = doubt
         self.scenario = _scenario(scenario)
         self.measure, self.actuate, self.out, self.force = measure, actuate, out, bool(force)
 
@@ -393,6 +409,7 @@ class ExternalLoop:
             lambda t0, t1, u: _flags(self.actuate(t0, t1, u)),
             None if self.out is None else os.fspath(self.out),
             self.force,
+            self.doubt,
         )
         s = json.loads(summary)
         m = s.get("monitor")

@@ -57,6 +57,7 @@ pub struct PyServoStep {
     status: ServoStatus,
     resumed: bool,
     unsettled_cycles: u32,
+    unanswered: bool,
 }
 
 #[pymethods]
@@ -65,7 +66,8 @@ impl PyServo {
     fn new(scenario: &PyScenario) -> PyResult<Self> {
         let model = scenario.inner.model().map_err(py_err)?;
         let name = model.controller.name().to_string();
-        let inner = smc_servo::servo::Servo::new(model.controller, model.timing.loss, model.timing.period());
+        let inner = smc_servo::servo::Servo::new(model.controller, model.timing.loss, model.timing.period())
+            .with_latency(model.timing.latency);
         Ok(PyServo { inner: Mutex::new(inner), name })
     }
 
@@ -78,6 +80,7 @@ impl PyServo {
             status: s.status,
             resumed: s.resumed,
             unsettled_cycles: s.unsettled_cycles,
+            unanswered: s.unanswered,
         })
     }
 
@@ -173,6 +176,10 @@ impl PyServoStep {
     #[getter]
     fn unsettled_cycles(&self) -> u32 {
         self.unsettled_cycles
+    }
+    #[getter]
+    fn unanswered(&self) -> bool {
+        self.unanswered
     }
 
     fn __repr__(&self) -> String {
@@ -301,6 +308,10 @@ impl PyTracker {
     fn start_at(&mut self, x: f64, y: f64) -> PyResult<()> {
         self.inner.start_at(finite("x", x)?, finite("y", y)?);
         Ok(())
+    }
+
+    fn doubt(&mut self) {
+        self.inner.doubt();
     }
 
     #[getter]
@@ -452,6 +463,7 @@ struct PyRig<'py> {
     py: Python<'py>,
     measure: Bound<'py, PyAny>,
     actuate: Bound<'py, PyAny>,
+    doubt: Option<Bound<'py, PyAny>>,
     raised: Option<PyErr>,
 }
 
@@ -497,12 +509,19 @@ impl Rig for PyRig<'_> {
             Err(e) => Err(self.fail(e).into()),
         }
     }
+
+    fn unanswered(&mut self) -> Result<(), smc_control::Error> {
+        match self.doubt.as_ref().map(|d| d.call0()) {
+            Some(Err(e)) => Err(self.fail(e).into()),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// Run a rig through the project's loop: returns (summary JSON, log columns, run folder or
 /// None).
 #[pyfunction]
-#[pyo3(signature = (scenario, measure, actuate, out=None, force=false))]
+#[pyo3(signature = (scenario, measure, actuate, out=None, force=false, doubt=None))]
 pub fn run_rig<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
@@ -510,10 +529,11 @@ pub fn run_rig<'py>(
     actuate: Bound<'py, PyAny>,
     out: Option<PathBuf>,
     force: bool,
+    doubt: Option<Bound<'py, PyAny>>,
 ) -> PyResult<(String, Bound<'py, PyDict>, Option<PathBuf>)> {
     let (dir, _tmp) = out_dir(out.as_deref(), "rig")?;
     let req = RigRequest { scenario: scenario.inner.clone(), out: Some(dir), force };
-    let mut rig = PyRig { py, measure, actuate, raised: None };
+    let mut rig = PyRig { py, measure, actuate, doubt, raised: None };
     let outcome = commands::run_rig(&req, &mut rig, None, &mut |_| {});
     if let Some(e) = rig.raised.take() {
         return Err(e);

@@ -328,6 +328,58 @@ def test_a_lost_reading_holds_then_coasts():
     assert not run.switches  # S0 is right at ψ = π/2, and the loss costs no switch
 
 
+@pytest.mark.parametrize("psi, freeze", [(0.3, 300), (-2.0, 450), (2.8, 620)])
+def test_an_output_that_stops_answering_is_doubted(psi, freeze):
+    """From sample ``freeze`` the rig's measurement stands still (a look-alike where the target
+    vanished) while the arm goes on moving: the loop calls ``doubt`` within half a second, says
+    when in the summary, and a step by hand says ``unanswered``; an answering rig never is."""
+    rig, calls = LineRig(psi), []
+    frozen = {}
+
+    def measure(t, n):
+        r = rig.measure(t, n)
+        if n >= freeze:
+            frozen.setdefault("y", r.y)
+            return smc_servo.Reading(y=frozen["y"], psi=0.0)
+        return r
+
+    with pytest.warns(RuntimeWarning, match="cannot follow"):  # a frozen output never settles either
+        run = smc_servo.ExternalLoop(paper_at(psi), measure, rig.actuate, doubt=lambda: calls.append(1)).run()
+    first = run.summary["doubted_at_s"][0]
+    assert calls and freeze / 30 < first <= freeze / 30 + 0.5, (first, len(calls))
+    assert run.summary["health"]["status"] != "ok"
+    plain = LineRig(psi)
+    answering = smc_servo.ExternalLoop(paper_at(psi), plain.measure, plain.actuate).run()
+    assert "doubted_at_s" not in answering.summary
+    servo, rig2 = smc_servo.Servo(paper_at(psi)), LineRig(psi)
+    pending, said = np.zeros(2), []
+    for n in range(freeze + 30):
+        y = tuple(rig2.y) if n < freeze else frozen["y"]
+        s = servo.step(n / 30, y)
+        said += [n] if s.unanswered else []
+        rig2.actuate(0, 1 / 30, pending)
+        pending = s.u
+    assert said and freeze < said[0] <= freeze + 15, said
+
+
+def test_a_doubt_callbacks_error_is_passed_on():
+    rig = LineRig(0.3)
+
+    class Broken(Exception):
+        pass
+
+    def doubt():
+        raise Broken("no tracker here")
+
+    def measure(t, n):
+        return rig.measure(t, n) if n < 300 else smc_servo.Reading(y=(300.0, 200.0))
+
+    with pytest.raises(Broken, match="no tracker"):
+        smc_servo.ExternalLoop(paper_at(0.3), measure, rig.actuate, doubt=doubt).run()
+    with pytest.raises(ValueError, match="doubt: expected a callable"):
+        smc_servo.ExternalLoop("paper", rig.measure, rig.actuate, doubt=3)
+
+
 # ---- the MuJoCo rig ---------------------------------------------------------------------------
 
 

@@ -123,6 +123,10 @@ pub struct Summary {
     pub lost_reasons: Vec<LostReason>,
     /// The longest stretch without a measurement after the first one, s.
     pub longest_loss_s: f64,
+    /// When the measured target stopped answering the commands (a look-alike taken for it;
+    /// the tracker searched again), s.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub doubted_at_s: Vec<f64>,
     /// The largest |e| / φ_m over the run's measured samples (< 1 where (16) holds; absent for
     /// a controller without a monitoring function).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -320,6 +324,7 @@ impl Summary {
             dropped_frames: res.dropped_frames,
             lost_reasons: res.lost_reasons.iter().map(|&(reason, frames)| LostReason { reason, frames }).collect(),
             longest_loss_s: res.longest_loss_s,
+            doubted_at_s: res.doubts.clone(),
             max_e_over_phi: res.max_e_over_phi,
             health: res.health(),
             // φ_m is reported exactly by the controllers with a monitoring function.

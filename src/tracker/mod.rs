@@ -144,6 +144,9 @@ pub struct Tracker {
     looks: Vec<LookAlike>,
     /// The first acquisition, while it is confirmed.
     confirm: Option<Confirm>,
+    /// The target followed was doubted ([`Tracker::doubt`]): the next whole frame is searched
+    /// by motion.
+    doubted: bool,
 }
 
 /// How far (px) a window's centroid may be from the prediction (plus the target's speed in
@@ -215,6 +218,7 @@ impl Tracker {
             frame: 0,
             looks: Vec::new(),
             confirm: None,
+            doubted: false,
         })
     }
 
@@ -237,6 +241,25 @@ impl Tracker {
         self.lost_frames = 0;
         self.looks.clear();
         self.confirm = None;
+        self.doubted = false;
+    }
+
+    /// Doubt the target being followed: the loop found that it stopped answering the commands
+    /// ([`smc_control::servo::ServoStep::unanswered`]), as a look-alike standing where the
+    /// target vanished does. The frame is searched whole, and, as after a long loss, a
+    /// candidate — the one followed until now among them — is taken only once it moves with
+    /// the loop's probe while the others stand still; the frames until then are lost and
+    /// ambiguous. Nothing happens unless a target is being followed.
+    pub fn doubt(&mut self) {
+        let Some(&c) = self.history.last() else { return };
+        if self.confirm.is_some() {
+            return;
+        }
+        self.last_seen = Some((c, self.velocity()));
+        self.history.clear();
+        self.lost_frames = 0;
+        self.looks.clear();
+        self.doubted = true;
     }
 
     /// The predicted centroid: constant velocity from the last two, else the last one.
@@ -251,7 +274,7 @@ impl Tracker {
     /// The window for this frame, centred on the prediction and clamped to the frame; None when
     /// the frame must be searched whole ([`Tracker::acquire`]).
     pub fn next_window(&self) -> Option<Rect> {
-        if self.confirm.is_some() {
+        if self.confirm.is_some() || self.doubted {
             return None;
         }
         let (px, py) = self.prediction()?;
@@ -542,6 +565,26 @@ impl Tracker {
             .filter(shaped)
             .filter(|b| !self.is_look_alike(b.centre()))
             .collect();
+        if self.doubted {
+            // The target followed stopped answering the commands: every blob of the disc's
+            // looks, that one too, is watched until one moves with the probe
+            // ([`Tracker::doubt`]); the look-alike memory, made while following it, is not used.
+            let all: Vec<Blob> = blobs
+                .iter()
+                .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
+                .copied()
+                .collect();
+            if !all.is_empty() {
+                self.confirm = Some(Confirm {
+                    left: CONFIRM_FRAMES,
+                    candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
+                    after_loss: true,
+                });
+            }
+            let mut t = self.lose(0, DOUBTED);
+            t.ambiguous = true;
+            return t;
+        }
         // After a loss: only where the target can be since it was last seen (a window's side
         // around it, growing with the frames lost as far as it can have coasted), the nearest
         // to where it would have coasted — a look-alike elsewhere while the target is hidden
@@ -732,6 +775,7 @@ impl Tracker {
         self.expected_mass = Some(b.mass);
         self.expected_spread = Some(b.spread());
         self.history.clear();
+        self.doubted = false;
         self.found(b.centre(), b.mass, Status::Acquired)
     }
 
@@ -763,6 +807,9 @@ impl Tracker {
         })
     }
 }
+
+/// Why a frame is lost while the target it followed is doubted ([`Tracker::doubt`]).
+pub const DOUBTED: &str = "the blob followed stopped answering the commands (a look-alike?): searching by motion";
 
 /// Why a frame is lost when it has no red weight and is dark ([`is_dark`]): the disc's red may
 /// be there, below the redness threshold τ.

@@ -41,6 +41,13 @@ pub trait Rig {
     /// over which one command acts (the command computed at sample n acts from t_n + L). What
     /// limited the motion (the joint-speed limit, damped least squares) goes into the log.
     fn actuate(&mut self, t0: f64, t1: f64, u: &DVector<f64>) -> Result<Flags, Error>;
+    /// The servo found that the measured output stopped answering its commands
+    /// ([`crate::servo::ServoStep::unanswered`]): a rig whose tracker follows a target should
+    /// doubt it (a look-alike where the target vanished) and search again, taking only a
+    /// candidate that moves. Nothing by default; an error ends the run.
+    fn unanswered(&mut self) -> Result<(), Error> {
+        Ok(())
+    }
 }
 
 /// Run `rig` for `timing`'s duration under `servo` (a fresh one: its controller's reference
@@ -90,8 +97,14 @@ pub fn run_rig<C: Controller>(
             Some(th) => DVector::from_row_slice(th.as_slice()),
             None => DVector::zeros(0),
         };
-        let sample = Sample { t, frame: n, state, truth };
-        let control = step.control.clone();
+        let sample = Sample { t, frame: n, state, truth, unanswered: false };
+        let (control, unanswered) = (step.control.clone(), step.unanswered);
+        if flags.saturated || flags.damped || flags.at_limit || flags.accel_limited {
+            servo.limited();
+        }
+        if unanswered {
+            rig.unanswered()?;
+        }
         observer.frame(&FrameRecord { sample, measurement: rs.measurement, control, flags, joints: None })?;
     }
     Ok(res)
@@ -152,7 +165,7 @@ mod tests {
     impl Rig for SimRig<'_> {
         fn observe(&mut self, t: f64, frame: u64) -> Result<RigSample, Error> {
             let truth = self.plant.observe(t, &self.x, &self.switches);
-            let sample = Sample { t, frame, state: self.x.clone(), truth };
+            let sample = Sample { t, frame, state: self.x.clone(), truth, unanswered: false };
             let measurement = self.sensor.measure(&sample)?;
             let view = sample.truth.camera.unwrap();
             Ok(RigSample { measurement, truth: Some(sample.truth.y), theta: Some(view.theta), psi: Some(view.psi) })
@@ -219,7 +232,7 @@ mod tests {
                 switches: Vec::new(),
                 rk4: crate::integrate::Rk4::new(2),
             };
-            let mut servo = Servo::new(smc(), timing.loss, timing.period());
+            let mut servo = Servo::new(smc(), timing.loss, timing.period()).with_latency(timing.latency);
             let got = run_rig(&timing, &mut servo, &mut rig, &mut keep2, None).unwrap();
             assert_eq!(got.switches, want.switches, "ψ = {psi}");
             assert_eq!(got_u, us, "ψ = {psi}: the commands differ");
@@ -259,7 +272,7 @@ mod tests {
             loss: LossPolicy::default(),
         };
         for (k, what) in [(0, "truth:"), (1, "theta:"), (2, "psi:"), (3, "y:")] {
-            let mut servo = Servo::new(smc(), timing.loss, timing.period());
+            let mut servo = Servo::new(smc(), timing.loss, timing.period()).with_latency(timing.latency);
             let e = run_rig(&timing, &mut servo, &mut Bad(k), &mut |_: &FrameRecord| Ok(()), None).unwrap_err();
             assert!(matches!(e, Error::Input(_)) && e.to_string().starts_with(what), "{e}");
         }

@@ -42,6 +42,11 @@ pub struct Sample {
     pub state: DVector<f64>,
     /// The true output and what else the plant shows (the camera's view).
     pub truth: Observation,
+    /// The servo found at the previous sample that the measured output stopped answering its
+    /// commands ([`crate::servo::ServoStep::unanswered`]): a sensor that tracks a target
+    /// should doubt the one it follows (a look-alike where the target vanished) and search
+    /// again, taking only a candidate that moves.
+    pub unanswered: bool,
 }
 
 /// Produces the measured output y at a sample.
@@ -109,6 +114,8 @@ pub struct ClosedLoop<P: Plant> {
     /// the plant shows is a function of t, x and the switch times), so a camera's truth —
     /// through a lens a polygon of projections — is not computed twice a frame.
     peeked: Option<(Sample, usize)>,
+    /// The servo's last step said the output stopped answering (the next sample says so).
+    unanswered: bool,
 }
 
 impl std::fmt::Debug for dyn Plant + '_ {
@@ -123,7 +130,17 @@ impl<P: Plant> ClosedLoop<P> {
         let x = plant.initial_state();
         let n = x.len();
         let commands = CommandQueue::new(plant.dim());
-        ClosedLoop { plant, timing, x, commands, n: 0, switch_times: Vec::new(), rk4: Rk4::new(n), peeked: None }
+        ClosedLoop {
+            plant,
+            timing,
+            x,
+            commands,
+            n: 0,
+            switch_times: Vec::new(),
+            rk4: Rk4::new(n),
+            peeked: None,
+            unanswered: false,
+        }
     }
 
     /// Index of the current sample.
@@ -148,10 +165,11 @@ impl<P: Plant> ClosedLoop<P> {
             && *switches == self.switch_times.len()
             && s.state == self.x
         {
-            return s.clone();
+            return Sample { unanswered: self.unanswered, ..s.clone() };
         }
         let t = self.t();
-        Sample { t, frame: self.n, state: self.x.clone(), truth: self.plant.observe(t, &self.x, &self.switch_times) }
+        let truth = self.plant.observe(t, &self.x, &self.switch_times);
+        Sample { t, frame: self.n, state: self.x.clone(), truth, unanswered: self.unanswered }
     }
 
     /// Record a switch of the controller (the plant's schedule may follow it).
@@ -197,7 +215,7 @@ impl<P: Plant> ClosedLoop<P> {
         }
         let t = self.timing.sample_time(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
-        let next = Sample { t, frame: self.n + 1, state: x, truth };
+        let next = Sample { t, frame: self.n + 1, state: x, truth, unanswered: false };
         self.peeked = Some((next.clone(), self.switch_times.len()));
         Some(next)
     }
@@ -248,7 +266,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     pub fn new(timing: &Timing, plant: P, controller: C) -> Self {
         Stepper {
             lp: ClosedLoop::new(plant, *timing),
-            servo: Servo::new(controller, timing.loss, timing.period()),
+            servo: Servo::new(controller, timing.loss, timing.period()).with_latency(timing.latency),
             res: RunResult::empty(timing),
             failed: false,
         }
@@ -283,11 +301,16 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
         if let Some(sw) = step.control.switch {
             self.lp.switched(sw.t);
         }
+        self.lp.unanswered = step.unanswered;
         let advanced = self.lp.advance(step.control.u.clone());
         let flags = advanced.as_ref().copied().unwrap_or_default();
         let joints = self.lp.plant.joint_rates(&sample.state, &step.control.u);
         self.res.record(sample.t, Some(&sample.truth.y), &measurement, step, flags, joints.as_ref());
         let control = step.control.clone();
+        if flags.saturated || flags.damped || flags.at_limit || flags.accel_limited {
+            // The output could not answer this command in full.
+            self.servo.limited();
+        }
         observer.frame(&FrameRecord { sample, measurement, control, flags, joints })?;
         advanced.map(|_| ())
     }

@@ -136,6 +136,9 @@ pub struct RunResult {
     /// Tracked samples (not ideal ones) whose measurement is more than [`IDENTITY_PX`] off the
     /// true output: the tracker measured something else (a look-alike, a merge).
     pub identity_errors: u64,
+    /// When the measured output stopped answering the commands ([`ServoStep::unanswered`]: a
+    /// look-alike taken for the target, most likely; the sensor searched again), s.
+    pub doubts: Vec<f64>,
     /// An arm with a servo or joint limits ([`crate::plant::Joints`]): its counts (None: the
     /// paper's kinematic arm, or no arm).
     pub joints: Option<JointCounts>,
@@ -260,6 +263,7 @@ impl RunResult {
             resumes: Vec::new(),
             estimator_resets: Vec::new(),
             identity_errors: 0,
+            doubts: Vec::new(),
             probe_frames: 0,
             joints: None,
             chatter_track: ChatterTrack {
@@ -302,6 +306,9 @@ impl RunResult {
         }
         if let Some(why) = control.reset {
             self.estimator_resets.push((t, why));
+        }
+        if step.unanswered {
+            self.doubts.push(t);
         }
         match &measurement.y {
             Some(y) => {
@@ -402,6 +409,12 @@ impl RunResult {
             degraded.push(format!(
                 "{} frames measured more than {IDENTITY_PX} px off the target (a look-alike or a merge taken for it)",
                 self.identity_errors
+            ));
+        }
+        if let Some(t) = self.doubts.first() {
+            degraded.push(format!(
+                "the measured target stopped answering the commands {} times, first at {t:.1} s (a look-alike taken for it: searched again)",
+                self.doubts.len()
             ));
         }
         if self.recovered(end) == Some(false) {

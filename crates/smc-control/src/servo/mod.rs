@@ -35,6 +35,10 @@ use std::collections::VecDeque;
 
 use nalgebra::DVector;
 
+pub mod response;
+
+pub use response::ResponseCheck;
+
 use crate::Error;
 use crate::control::{ControlStep, Controller};
 
@@ -197,6 +201,12 @@ pub struct ServoStep {
     /// paper's 𝒬 (four rotations) in practice a mirrored image (det K_p < 0, see the module
     /// docs) or a plant whose high-frequency gain is outside what 𝒬 covers.
     pub unsettled_cycles: u32,
+    /// The measured output has stopped answering the commands ([`ResponseCheck`]): it stands
+    /// still where the commands should have moved it — a look-alike where the target vanished,
+    /// most likely. The servo's command is unchanged; a tracking sensor should doubt its target
+    /// and search again, taking only a candidate that moves
+    /// ([`crate::sim::Sample::unanswered`]). True at one sample per doubt.
+    pub unanswered: bool,
 }
 
 /// The commands at the last measured samples, in a ring whose vectors are reused (no
@@ -284,6 +294,7 @@ pub struct Servo<C: Controller> {
     streak: usize,
     /// The time of the last switch.
     last_switch: Option<f64>,
+    response: ResponseCheck,
     out: ServoStep,
 }
 
@@ -313,14 +324,34 @@ impl<C: Controller> Servo<C> {
             last_t: None,
             streak: 0,
             last_switch: None,
+            response: ResponseCheck::new(l, period, period),
             out: ServoStep {
                 control: ControlStep { phi_m: Some(0.0), ..ControlStep::plain(zeros.clone(), zeros.clone(), zeros) },
                 status: ServoStatus::Waiting,
                 resumed: false,
                 started: false,
                 unsettled_cycles: 0,
+                unanswered: false,
             },
         }
+    }
+
+    /// The servo for commands that act `latency` s after their sample (the default: one
+    /// period): what [`ResponseCheck`] compares the output's motion with.
+    pub fn with_latency(mut self, latency: f64) -> Self {
+        self.response = ResponseCheck::new(self.dim(), self.period, latency);
+        self
+    }
+
+    /// The plant limited the last step's command (a joint-speed limit, damping near a
+    /// singularity, a joint at its limit): the output's motion is not held against it.
+    pub fn limited(&mut self) {
+        self.response.limited();
+    }
+
+    /// The check of whether the output answers the commands.
+    pub fn response(&self) -> &ResponseCheck {
+        &self.response
     }
 
     /// The output (and input) dimension l.
@@ -503,6 +534,9 @@ impl<C: Controller> Servo<C> {
             Some(n) if n > 0 => (self.streak / n) as u32,
             _ => 0,
         };
+        // A probe's or an ambiguous sample's output is not the tracked target's.
+        let trusted = if ambiguous { None } else { y };
+        out.unanswered = self.response.step(trusted, &out.control.u);
         Ok(&self.out)
     }
 
