@@ -184,3 +184,50 @@ fn the_docs_links_resolve() {
     }
     assert!(bad.is_empty(), "dead links:\n{}", bad.join("\n"));
 }
+
+/// Each crate's features as `cargo tree` resolves them for `args` run in `dir` (name and
+/// version → the sorted feature list), or None when cargo cannot say (no cargo on PATH).
+fn resolved_features(dir: &Path, args: &[&str]) -> Option<BTreeMap<String, BTreeSet<String>>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .current_dir(dir)
+        .args(["tree", "--offline", "--locked", "--target", "all", "--prefix", "none", "-f", "{p}|{f}"])
+        .args(args)
+        .output()
+        .ok()?;
+    assert!(out.status.success(), "cargo tree in {}: {}", dir.display(), String::from_utf8_lossy(&out.stderr));
+    let mut map: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let Some((name, features)) = line.trim_end_matches(" (*)").split_once('|') else { continue };
+        // (Crates of the package itself differ by their path; Windows' are never built here.)
+        let name = name.split(" (").next().unwrap_or(name).trim().to_string();
+        if !name.starts_with("windows") {
+            map.entry(name).or_default().insert(features.trim().to_string());
+        }
+    }
+    Some(map)
+}
+
+/// The Python package's build (its own workspace) turns on the same features of every crate it
+/// shares with the root's build and the root's test build, so that with one `target/` the
+/// wheel compiles none of them again (the root Cargo.toml lists the crates that keep it so).
+#[test]
+fn the_wheel_and_the_tests_share_every_dependency_build() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let base = ["-p", "smc-servo", "-p", "smc-control", "-e"];
+    let (Some(normal), Some(test), Some(python)) = (
+        resolved_features(root, &[&base[..], &["normal,build"]].concat()),
+        resolved_features(root, &[&base[..], &["normal,build,dev"]].concat()),
+        resolved_features(&root.join("python"), &["-e", "normal,build"]),
+    ) else {
+        eprintln!("skipped: cargo is not on PATH");
+        return;
+    };
+    for (what, other) in [("the root's build", &normal), ("the root's test build", &test)] {
+        let differ: Vec<String> = python
+            .iter()
+            .filter_map(|(k, f)| other.get(k).filter(|g| *g != f).map(|g| format!("{k}: python {f:?}, {what} {g:?}")))
+            .collect();
+        assert!(differ.is_empty(), "features differ, so the wheel would compile these again:\n{}", differ.join("\n"));
+    }
+}
