@@ -23,7 +23,7 @@ OBS_BOUND = 4.0
 #: the order of their codes).
 STATUS_NAMES = tuple(_native.STATUS_NAMES)
 
-OPTION_KEYS = ("psi", "noise_seed", "psi_range", "duration", "radius")
+OPTION_KEYS = ("psi", "noise_seed", "psi_range", "duration", "radius", "phase", "theta0")
 
 #: What one action unit commands by default (``normalize=True``), mm/s: the controllers that
 #: succeed command 10–110 mm/s (the paper's SMC: 50 mm/s median, 75–105 at the 99th
@@ -163,11 +163,17 @@ class EnvSpec:
         elif psi_range is not None:
             psi = float(rng.uniform(*psi_range))
         sc = self.base.copy().set("seed", noise_seed)
-        # Task variety: the episode's length and the reference circle's radius.
+        # Task variety: the episode's length, the reference circle's radius and phase (its
+        # direction from where the disc starts), the arm's first pose (where the disc starts).
         if "duration" in opts:
             sc.set("duration", check_positive("options['duration']", opts["duration"]))
         if "radius" in opts:
             sc.set("reference.radius", check_positive("options['radius']", opts["radius"]))
+        if "phase" in opts:
+            sc.set("reference.phase", check_finite("options['phase']", opts["phase"]))
+        if "theta0" in opts:
+            t0 = check_range("options['theta0']", opts["theta0"], ordered=False)
+            sc.set("arm.theta0", [t0[0], t0[1]])
         if psi is not None:
             sc.set("camera.psi.initial", psi).set("camera.psi.events", [])
         else:
@@ -291,14 +297,24 @@ class StateFeatures:
         return self.last.copy()
 
 
-def check_range(name: str, r: Any) -> Tuple[float, float]:
+def check_range(name: str, r: Any, ordered: bool = True) -> Tuple[float, float]:
+    """Two finite numbers (low ≤ high unless not ``ordered``)."""
+    what = "(low, high) or None" if ordered else "two numbers"
     try:
+        if isinstance(r, (str, bytes)) or len(r) != 2:
+            raise ValueError
         lo, hi = (float(r[0]), float(r[1]))
     except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{name}: expected (low, high) or None, got {r!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-        raise ValueError(f"{name}: expected finite (low, high) with low ≤ high, got {r!r}")
+        raise ValueError(f"{name}: expected {what}, got {r!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and (lo <= hi or not ordered)):
+        raise ValueError(f"{name}: expected finite {what}{' with low ≤ high' if ordered else ''}, got {r!r}")
     return (lo, hi)
+
+
+def check_finite(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(float(v)):
+        raise ValueError(f"{name}: expected a finite number, got {v!r}")
+    return float(v)
 
 
 def check_positive(name: str, v: Any) -> float:

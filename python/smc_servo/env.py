@@ -45,7 +45,10 @@ optical axis, unknown to the agent) and tracked.
   ``{"psi": ψ}`` fixes the angle, ``{"psi_range": (lo, hi)}`` draws it there this episode,
   ``{"noise_seed": n}`` the noise seed (``n`` = the scenario's own seed reproduces the command
   line's run of it), ``{"duration": s}`` the episode's length, ``{"radius": px}`` the
-  reference circle's radius.
+  reference circle's radius, ``{"phase": rad}`` its direction from where the disc starts (the
+  circle turned about y(0)), ``{"theta0": (θ1, θ2)}`` the arm's first pose (rad: where the disc
+  starts in the image). ``psi_range`` is also an attribute, settable between episodes (a
+  curriculum widening it as training goes).
 - ``info``: ``t``, ``frame``, ``y`` (measured, None when lost), ``status``, ``true_y``,
   ``theta``, ``psi``, ``seed``, ``window_origin`` (``obs="window"``: the window's top-left
   pixel), and the episode so far: ``switches``, ``true_rms``, ``residual_rms`` (over the last
@@ -70,7 +73,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import Scenario, _before_gl, _native
-from ._spec import EnvSpec, StateFeatures, check_int, check_options
+from ._spec import EnvSpec, StateFeatures, check_int, check_options, check_range
 
 ENV_ID = "smc_servo/VisualServo-v0"
 
@@ -172,6 +175,17 @@ class VisualServoEnv(gym.Env):
         return -float(self._cfg.cost(y, ym))
 
     # -- the Gymnasium API -------------------------------------------------------------
+
+    @property
+    def psi_range(self) -> Optional[Tuple[float, float]]:
+        """Where each episode draws ψ (uniformly), unless its options fix it; None: the
+        scenario's own ψ and events. Settable between episodes — a curriculum widens it as
+        training goes (SB3: ``venv.set_attr("psi_range", (lo, hi))``)."""
+        return self._cfg.psi_range
+
+    @psi_range.setter
+    def psi_range(self, r: Optional[Tuple[float, float]]) -> None:
+        self._cfg.psi_range = None if r is None else check_range("psi_range", r)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode: its noise seed and then ψ drawn from the environment's generator

@@ -39,7 +39,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import Scenario, _before_gl, _native
-from ._spec import EnvSpec, StateFeatures, check_int, check_options
+from ._spec import EnvSpec, StateFeatures, check_int, check_options, check_range
 
 INFO_KEYS = ("t", "frame", "psi", "true_y", "y", "status", "true_rms", "residual_rms", "lost_frames", "switches")
 
@@ -168,6 +168,17 @@ class VisualServoVectorEnv(VectorEnv):
         return info
 
     # -- the Gymnasium API ---------------------------------------------------------------
+
+    @property
+    def psi_range(self) -> Optional[Tuple[float, float]]:
+        """Where each episode draws ψ (uniformly), unless its options fix it; None: the
+        scenario's own ψ and events. Settable between episodes — a curriculum widens it as
+        training goes (SB3: ``venv.set_attr("psi_range", (lo, hi))``)."""
+        return self._cfg.psi_range
+
+    @psi_range.setter
+    def psi_range(self, r: Optional[Tuple[float, float]]) -> None:
+        self._cfg.psi_range = None if r is None else check_range("psi_range", r)
 
     def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None, options: Optional[Dict[str, Any]] = None):
         """New episodes in every sub-env: sub-env i's generator seeded with ``seed + i`` (or

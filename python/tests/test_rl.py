@@ -185,3 +185,55 @@ def test_sb3_conventions_ideal_and_success():
     for i in infos:
         assert "is_success" in i and i["t"] > 0.9 and "terminal_observation" in i
     ad.close()
+
+
+@pytest.mark.parametrize("phase", [0.0, math.pi / 2, -2.4])
+def test_task_options_change_the_episode_as_documented(phase):
+    """``phase`` turns the reference circle about where the disc starts (the paper's starts
+    along +y₂), ``theta0`` is the arm's first pose, ``radius`` the circle's size, ``duration``
+    the episode's length; bad values are a ValueError naming the option."""
+    env = gymnasium.make(ENV, measurement="ideal", obs="centroid", normalize=False, psi_range=None)
+    opts = {"phase": phase, "theta0": (0.7, 2.0), "radius": 25.0, "duration": 2.0}
+    o, info = env.reset(seed=3, options=opts)
+    assert np.allclose(info["theta"], (0.7, 2.0))
+    y0, steps, truncated = o[2:4].copy(), 0, False
+    while not truncated:
+        o, _, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+        assert not terminated
+        steps += 1
+        if steps == 15:  # 0.5 s: y_m has started along the circle's first direction
+            d = o[2:4] - y0
+            want = np.array([-math.sin(phase), math.cos(phase)])
+            assert np.dot(d, want) > 0.9 * np.linalg.norm(d) > 0, (d, want)
+    assert steps in (60, 61) and info["t"] == pytest.approx(2.0, abs=0.04)  # 2 s at 30 fps
+    # The circle of radius 25: y_m stays within its diameter of where it started.
+    assert np.linalg.norm(o[2:4] - y0) < 50.0
+    for bad in ({"phase": float("nan")}, {"theta0": (1.0,)}, {"theta0": "up"}, {"radius": -1}):
+        with pytest.raises(ValueError, match=f"options\\['{next(iter(bad))}'\\]"):
+            env.reset(options=bad)
+    env.close()
+
+
+def test_psi_range_is_a_curriculum_knob():
+    """``psi_range`` set between episodes (single env, vector env, SB3's ``set_attr``) is where
+    the next episodes draw ψ; a malformed range is refused and changes nothing."""
+    env = gymnasium.make(ENV, measurement="ideal")
+    env.unwrapped.psi_range = (1.0, 1.0)
+    assert env.reset(seed=0)[1]["psi"] == 1.0
+    with pytest.raises(ValueError, match="psi_range"):
+        env.unwrapped.psi_range = (2.0, 1.0)
+    assert env.unwrapped.psi_range == (1.0, 1.0)
+    env.close()
+    from smc_servo.vector import VisualServoVectorEnv
+
+    venv = VisualServoVectorEnv(num_envs=4, measurement="ideal")
+    venv.psi_range = (-0.5, -0.5)
+    _, info = venv.reset(seed=0)
+    assert np.allclose(info["psi"], -0.5)
+    venv.close()
+    pytest.importorskip("stable_baselines3")
+    ad = smc_servo.sb3.make_vec_env(2, measurement="ideal")
+    ad.set_attr("psi_range", (0.25, 0.25))
+    ad.reset()
+    assert ad.get_attr("psi_range") == [(0.25, 0.25)] * 2
+    ad.close()

@@ -240,7 +240,7 @@ impl Scenario {
     pub fn reference_model(&self) -> ReferenceModel {
         let r = &self.reference;
         let signal = match r {
-            ReferenceSpec::Circle(c) => ReferenceSignal::Circle { radius: c.radius, omega: c.omega },
+            ReferenceSpec::Circle(c) => ReferenceSignal::Circle { radius: c.radius, omega: c.omega, phase: c.phase },
             ReferenceSpec::Sine(s) => ReferenceSignal::Sine { amplitude: s.amplitude, omega: s.omega },
             ReferenceSpec::Hold(_) => ReferenceSignal::Hold,
         };

@@ -266,6 +266,9 @@ pub struct CircleRef {
     pub radius: f64,
     /// ω_r, rad/s.
     pub omega: f64,
+    /// The circle turned about y(0) by this angle, rad (0: the paper's (24)–(25), starting
+    /// along +y₂).
+    pub phase: f64,
 }
 
 /// `kind = "sine"`.
@@ -721,7 +724,7 @@ impl Default for ReferenceSpec {
 
 impl Default for CircleRef {
     fn default() -> Self {
-        CircleRef { gamma: [1.0, 1.0], radius: 40.0, omega: PI / 5.0 }
+        CircleRef { gamma: [1.0, 1.0], radius: 40.0, omega: PI / 5.0, phase: 0.0 }
     }
 }
 

@@ -323,6 +323,7 @@ impl Scenario {
         match &self.reference {
             ReferenceSpec::Circle(c) => {
                 non_negative("reference.radius", c.radius)?;
+                finite("reference.phase", c.phase)?;
                 finite("reference.omega", c.omega)
             }
             ReferenceSpec::Sine(s) => {

@@ -40,7 +40,7 @@
 //! let plant = VisualServo { arm, camera, psi, theta0, disc_radius: 20.0, joints: Default::default() };
 //! let reference = ReferenceModel::new(
 //!     DVector::from_element(2, 1.0),
-//!     ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0 },
+//!     ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0, phase: 0.0 },
 //! );
 //! let mut controller = SmcMonitor::new(
 //!     reference,

@@ -139,7 +139,7 @@ mod tests {
     fn smc() -> SmcMonitor {
         let reference = ReferenceModel::new(
             DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0 },
+            ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0, phase: 0.0 },
         );
         SmcMonitor::new(
             reference,

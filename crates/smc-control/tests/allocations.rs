@@ -34,7 +34,7 @@ static A: Counting = Counting;
 fn servo_step_allocates_nothing_once_warmed_up() {
     let reference = ReferenceModel::new(
         DVector::from_element(2, 1.0),
-        ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+        ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
     );
     let smc = SmcMonitor::new(
         reference,

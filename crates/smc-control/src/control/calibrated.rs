@@ -70,7 +70,7 @@ mod tests {
             let kp = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]) * &kp_hat;
             let reference = ReferenceModel::new(
                 DVector::from_element(2, 1.0),
-                ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+                ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
             );
             let mut ctl = Calibrated::new(reference, 3.0, &kp_hat).unwrap();
             let mut y = DVector::from_row_slice(&[330.0, 275.0]);

@@ -274,7 +274,7 @@ mod tests {
                 let kp = DMatrix::from_row_slice(2, 2, &[0.7 * c, -0.7 * s, 0.6 * s, 0.6 * c]);
                 let reference = ReferenceModel::new(
                     DVector::from_element(2, 1.0),
-                    ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+                    ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
                 );
                 let mut ctl = EstimatedJacobian::new(reference, 4.5, est.clone(), 100.0, 4, period, 1);
                 let mut y = DVector::from_row_slice(&[330.0, 275.0]);

@@ -7,13 +7,16 @@ use crate::integrate::Rk4;
 /// gain in each component, whatever γ. For the paper's γ = 1, r = w is exactly (24)–(25).
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReferenceSignal {
-    /// The paper's circle (24)–(25): w₁ = y₁(0) + R(1 − cos ω t), w₂ = y₂(0) + R sin ω t.
-    /// Only for l = 2.
+    /// The paper's circle (24)–(25): w₁ = y₁(0) + R(1 − cos ω t), w₂ = y₂(0) + R sin ω t —
+    /// turned about y(0) by `phase` (0 in the paper: the circle starts along +y₂). Only for
+    /// l = 2.
     Circle {
         /// R, px.
         radius: f64,
         /// ω_r, rad/s.
         omega: f64,
+        /// The circle turned about y(0) by this angle, rad (0: the paper's).
+        phase: f64,
     },
     /// w_i = y_i(0) + A sin(ω t) in every component (any l).
     Sine {
@@ -164,8 +167,14 @@ fn trajectory(signal: &ReferenceSignal, y0: &DVector<f64>, t: f64) -> DVector<f6
 /// w(t) − y(0) of `signal`, component by component (its sines computed once).
 fn offsets(signal: &ReferenceSignal, t: f64) -> impl Fn(usize) -> f64 {
     let (first, second, rest) = match *signal {
-        ReferenceSignal::Circle { radius, omega } => {
-            (radius * (1.0 - (omega * t).cos()), radius * (omega * t).sin(), 0.0)
+        ReferenceSignal::Circle { radius, omega, phase } => {
+            let (a, b) = (radius * (1.0 - (omega * t).cos()), radius * (omega * t).sin());
+            if phase == 0.0 {
+                (a, b, 0.0)
+            } else {
+                let (s, c) = phase.sin_cos();
+                (c * a - s * b, s * a + c * b, 0.0)
+            }
         }
         ReferenceSignal::Sine { amplitude, omega } => {
             let s = amplitude * (omega * t).sin();
@@ -184,6 +193,25 @@ fn offsets(signal: &ReferenceSignal, t: f64) -> impl Fn(usize) -> f64 {
 mod tests {
     use super::*;
 
+    /// A phase turns the circle about y(0): w(t; φ) − y(0) = R(φ) (w(t; 0) − y(0)), at every t
+    /// and φ; φ = 0 is the paper's circle bit for bit.
+    #[test]
+    fn a_phase_turns_the_circle_about_its_start() {
+        let y0 = DVector::from_vec(vec![330.0, 275.0]);
+        let circle = |phase| ReferenceSignal::Circle { radius: 40.0, omega: 0.6, phase };
+        for phase in [-2.5, -0.3, 0.0, 1.1, 3.0] {
+            let (s, c) = f64::sin_cos(phase);
+            for k in 0..50 {
+                let t = k as f64 * 0.37;
+                let (a, b) = (trajectory(&circle(0.0), &y0, t) - &y0, trajectory(&circle(phase), &y0, t) - &y0);
+                assert!((b[0] - (c * a[0] - s * a[1])).abs() < 1e-9 && (b[1] - (s * a[0] + c * a[1])).abs() < 1e-9);
+                if phase == 0.0 {
+                    assert_eq!(a, b);
+                }
+            }
+        }
+    }
+
     #[test]
     fn hold_stays_put_and_circle_matches_closed_form() {
         let y0 = DVector::from_vec(vec![330.0, 275.0]);
@@ -195,7 +223,8 @@ mod tests {
         // y_m1 = y1(0) + R(1 − (cos ωt + ω sin ωt − e^{−t})/(1+ω²)) … check it numerically
         // against a fine Euler integration instead of trusting algebra.
         let (radius, omega) = (40.0, std::f64::consts::PI / 5.0);
-        let mut m = ReferenceModel::new(DVector::from_element(2, 1.0), ReferenceSignal::Circle { radius, omega });
+        let mut m =
+            ReferenceModel::new(DVector::from_element(2, 1.0), ReferenceSignal::Circle { radius, omega, phase: 0.0 });
         m.start(0.0, &y0);
         let mut fine = y0.clone();
         let h = 1e-5;
@@ -227,7 +256,7 @@ mod tests {
             amp * g / (g * g + omega * omega)
                 * (g * (omega * t).sin() - omega * (omega * t).cos() + omega * (-g * t).exp())
         };
-        let mut circle = ReferenceModel::new(gamma.clone(), ReferenceSignal::Circle { radius, omega });
+        let mut circle = ReferenceModel::new(gamma.clone(), ReferenceSignal::Circle { radius, omega, phase: 0.0 });
         let mut sin = ReferenceModel::new(gamma.clone(), ReferenceSignal::Sine { amplitude: 7.0, omega });
         let mut hold = ReferenceModel::new(gamma.clone(), ReferenceSignal::Hold);
         for m in [&mut circle, &mut sin, &mut hold] {

@@ -390,7 +390,7 @@ mod tests {
     fn controller(period: f64, latency: f64) -> SmcRefined {
         let reference = ReferenceModel::new(
             DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
         );
         let smc = SmcMonitor::new(
             reference,

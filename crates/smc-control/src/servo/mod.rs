@@ -12,7 +12,7 @@
 //! use nalgebra::DVector;
 //!
 //! let reference = ReferenceModel::new(DVector::from_element(2, 1.0),
-//!     ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 });
+//!     ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 });
 //! let smc = SmcMonitor::new(reference, Modulation::default(), UnitVectorControl::default(),
 //!     PreCompensators::image_plane(), MonitoringFunction::paper(), 0);
 //! let mut servo = Servo::new(smc, LossPolicy::default(), 1.0 / 30.0);
@@ -583,7 +583,7 @@ mod tests {
     fn smc() -> SmcMonitor {
         let reference = ReferenceModel::new(
             DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
         );
         SmcMonitor::new(
             reference,

@@ -522,7 +522,7 @@ mod tests {
         use crate::control::*;
         let reference = ReferenceModel::new(
             DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
         );
         SmcMonitor::new(
             reference,
@@ -664,7 +664,7 @@ mod tests {
                 let plant = rotated(deg);
                 let reference = ReferenceModel::new(
                     DVector::from_element(2, 1.0),
-                    ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0 },
+                    ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
                 );
                 let kalman = EstimatedJacobian::new(
                     reference,
