@@ -237,3 +237,22 @@ def test_psi_range_is_a_curriculum_knob():
     ad.reset()
     assert ad.get_attr("psi_range") == [(0.25, 0.25)] * 2
     ad.close()
+
+
+def test_eval_callback_reports_success(tmp_path):
+    """SB3's EvalCallback reads ``is_success`` from the finished episodes' infos: one success
+    flag per evaluation episode, for both SB3's own vector env and the package's adapter."""
+    pytest.importorskip("stable_baselines3", reason="SKIPPED: stable-baselines3 is not installed")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    sc = Scenario.builtin("paper").set("duration", 1.0)
+    kw = {"scenario": sc, "measurement": "ideal", "obs": "state"}
+    sb3_own = lambda: make_vec_env(ENV, n_envs=1, env_kwargs=kw)  # noqa: E731
+    adapter = lambda: smc_servo.sb3.make_vec_env(1, **kw)  # noqa: E731
+    for make in (sb3_own, adapter):
+        # (It keeps the flags only with a log_path, in evaluations.npz too.)
+        cb = EvalCallback(make(), n_eval_episodes=3, eval_freq=32, log_path=str(tmp_path), verbose=0)
+        PPO("MlpPolicy", make(), n_steps=32, batch_size=32, seed=0).learn(64, callback=cb)
+        assert cb.evaluations_successes and all(len(s) == 3 for s in cb.evaluations_successes), cb.evaluations_successes
