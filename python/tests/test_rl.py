@@ -4,6 +4,8 @@ state observation, a bounded leave penalty, the finished episode's figures and `
 autoreset (its vector wrappers), SB3's ``make_vec_env`` with ideal measurement."""
 
 import math
+import subprocess
+import sys
 
 import gymnasium
 import numpy as np
@@ -239,20 +241,33 @@ def test_psi_range_is_a_curriculum_knob():
     ad.close()
 
 
+EVAL_CALLBACK = r"""
+import sys, smc_servo
+from smc_servo import Scenario
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+ENV = "smc_servo/VisualServo-v0"
+kw = {"scenario": Scenario.builtin("paper").set("duration", 1.0), "measurement": "ideal", "obs": "state"}
+makers = {"sb3": lambda: make_vec_env(ENV, n_envs=1, env_kwargs=kw), "adapter": lambda: smc_servo.sb3.make_vec_env(1, **kw)}
+for name, make in makers.items():
+    # (It keeps the flags only with a log_path, in evaluations.npz too.)
+    cb = EvalCallback(make(), n_eval_episodes=3, eval_freq=32, log_path=sys.argv[1], verbose=0)
+    PPO("MlpPolicy", make(), n_steps=32, batch_size=32, seed=0, device="cpu").learn(64, callback=cb)
+    assert cb.evaluations_successes and all(len(s) == 3 for s in cb.evaluations_successes), cb.evaluations_successes
+    print(name, [list(s) for s in cb.evaluations_successes])
+"""
+
+
 def test_eval_callback_reports_success(tmp_path):
     """SB3's EvalCallback reads ``is_success`` from the finished episodes' infos: one success
-    flag per evaluation episode, for both SB3's own vector env and the package's adapter."""
+    flag per evaluation episode, for both SB3's own vector env and the package's adapter. (In a
+    process of its own: torch loads triton, whose LLVM must not meet a renderer's Mesa in this
+    test process — see test_learning.py.)"""
     pytest.importorskip("stable_baselines3", reason="SKIPPED: stable-baselines3 is not installed")
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import EvalCallback
-    from stable_baselines3.common.env_util import make_vec_env
-
-    sc = Scenario.builtin("paper").set("duration", 1.0)
-    kw = {"scenario": sc, "measurement": "ideal", "obs": "state"}
-    sb3_own = lambda: make_vec_env(ENV, n_envs=1, env_kwargs=kw)  # noqa: E731
-    adapter = lambda: smc_servo.sb3.make_vec_env(1, **kw)  # noqa: E731
-    for make in (sb3_own, adapter):
-        # (It keeps the flags only with a log_path, in evaluations.npz too.)
-        cb = EvalCallback(make(), n_eval_episodes=3, eval_freq=32, log_path=str(tmp_path), verbose=0)
-        PPO("MlpPolicy", make(), n_steps=32, batch_size=32, seed=0).learn(64, callback=cb)
-        assert cb.evaluations_successes and all(len(s) == 3 for s in cb.evaluations_successes), cb.evaluations_successes
+    script = tmp_path / "eval_callback.py"
+    script.write_text(EVAL_CALLBACK)
+    p = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "sb3 [[" in p.stdout and "adapter [[" in p.stdout, p.stdout

@@ -649,7 +649,16 @@ impl Tracker {
             None => candidates.iter().max_by_key(|b| b.mass).copied(),
         };
         let Some(b) = chosen else {
-            let why = if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" };
+            // Why, as nearly as the blobs say: none big enough, none of the disc's shape, or
+            // only where look-alikes were seen.
+            let big: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
+            let why = if big.is_empty() {
+                if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
+            } else if big.iter().all(|b| !self.shape_ok(b.spread(), b.mass)) {
+                "a red blob, but not of the disc's shape (the disc merged with something red, or partly hidden)"
+            } else {
+                "only red blobs where look-alikes were seen"
+            };
             return self.lose(0, why);
         };
         if b.touches_edge {
