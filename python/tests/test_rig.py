@@ -415,3 +415,27 @@ def test_the_mujoco_rig_converges_like_the_projects_run(gpu, psi):
     a, b = _settled_true_rms(mj, 4.0), _settled_true_rms(own, 4.0)
     assert abs(a - b) <= 0.5, (a, b)
     assert mj.summary["tracking_error_px"]["rms"] < 0.2 and mj.summary["lost_frames"] <= 2
+
+
+@pytest.mark.parametrize("psi", [0.9, -2.0])
+def test_the_mujoco_window_peer_tracks_what_the_project_tracks(gpu, psi):
+    """The speed benchmark's peer (``bench_mujoco_peer.py``: MuJoCo rendering only the 100×100
+    window, OpenCV's moments) measures the disc where MuJoCo projects it — within 0.3 px, with
+    its noise, the window following the disc for 3 s — so the benchmark compares like with like."""
+    if importlib.util.find_spec("mujoco") is None or importlib.util.find_spec("cv2") is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail("CI installs mujoco and opencv-python-headless")
+        pytest.skip("SKIPPED: mujoco or cv2 is not installed")
+    sys.path.insert(0, str(EXAMPLES))
+    try:
+        import bench_mujoco_peer
+    finally:
+        sys.path.remove(str(EXAMPLES))
+    sc = paper_at(psi, duration=3.0)
+    peer = bench_mujoco_peer.Peer(sc, psi)
+    try:
+        _, worst, phases = peer.run(91)
+    finally:
+        peer.close()
+    assert worst < 0.3, worst
+    assert set(phases) == {"render", "noise", "moments", "control + kinematics"}
