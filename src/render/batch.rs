@@ -333,16 +333,27 @@ impl WindowBatch {
         // writes before a submission land before its commands).
         for job in jobs {
             let key = job.spec.background_key();
+            let (fw, fh) = self.frame;
+            // The background the job needs: its window's; when only the disc can weigh, only
+            // under the disc's part (its edge pixels blend with it), since elsewhere the plate's
+            // flat grey (the pass clears to it) weighs nothing either — so a whole-frame
+            // acquisition under a new camera (an episode's reset, a ψ step) draws no more of it.
+            let need = match job.only_disc {
+                true => match job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)) {
+                    Some(d) => d,
+                    None => continue,
+                },
+                false => job.rect,
+            };
             let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
-            if have.is_some_and(|r| r.contains(&job.rect)) {
+            if have.is_some_and(|r| r.contains(&need)) {
                 continue;
             }
             // Only the part windows need, grown so that a moving window stays inside it a while
             // (with what was there, for the same camera): a scissored render's pixels are the
             // full render's, and through a lens a whole frame's background costs as much as
             // many frames.
-            let (fw, fh) = self.frame;
-            let want = job.rect.grown_within(BACKGROUND_MARGIN, fw, fh);
+            let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
             let rect = have.map_or(want, |r| r.union(&want));
             let mut bg = job.spec.background_shapes(self.frame.0, self.frame.1)?;
             bg.truncate(MAX_SHAPES);
