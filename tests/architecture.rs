@@ -1,6 +1,7 @@
 //! The invariants of ARCHITECTURE.md that the compiler does not hold, checked on the sources:
 //! the root crate's modules import one another in one direction only (no two import each other,
-//! no cycle), and only the GPU modules name wgpu.
+//! no cycle; grouped imports read too), only the GPU modules name wgpu, the docs' links resolve and
+//! the wheel shares the build's crates.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -32,14 +33,52 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
             continue;
         }
         let deps = graph.entry(top.clone()).or_default();
-        for (i, _) in text.match_indices("crate::") {
-            let name: String = text[i + 7..].chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+        for name in crate_names(&text) {
             if name != top && name.chars().next().is_some_and(|c| c.is_lowercase()) {
                 deps.insert(name);
             }
         }
     }
     graph
+}
+
+/// The first path segment after every `crate::` in `text`, grouped imports included:
+/// `use crate::{a, b::c, d::{e, f}}` names a, b and d.
+fn crate_names(text: &str) -> Vec<String> {
+    let ident =
+        |s: &str| -> String { s.trim_start().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
+    let mut names = Vec::new();
+    for (i, _) in text.match_indices("crate::") {
+        let rest = &text[i + 7..];
+        if !rest.starts_with('{') {
+            names.push(ident(rest));
+            continue;
+        }
+        // The group's items at depth 1, each's first segment.
+        let (mut depth, mut start) = (0usize, 1usize);
+        for (k, c) in rest.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' | ',' if depth == 1 => {
+                    names.push(ident(&rest[start..k]));
+                    start = k + 1;
+                    if c == '}' {
+                        break;
+                    }
+                }
+                '}' => depth -= 1,
+                _ => {}
+            }
+        }
+    }
+    names.retain(|n| !n.is_empty());
+    names
+}
+
+#[test]
+fn grouped_imports_are_read() {
+    let got = crate_names("use crate::{a, b::c, d::{e, f}};\nuse crate::g::H;\nlet x = crate::h(1);");
+    assert_eq!(got, ["a", "b", "d", "g", "h"]);
 }
 
 #[test]
