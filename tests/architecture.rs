@@ -117,9 +117,10 @@ fn root_modules_import_each_other_in_one_direction_only() {
 
 #[test]
 fn only_the_gpu_modules_name_wgpu() {
-    let allowed = ["gpu.rs", "render/mod.rs", "render/batch.rs", "tracker/gpu.rs"];
+    // The modules `gpu`, `render` (every file of it) and `tracker::gpu`.
+    let allowed = |rel: &str| rel == "gpu.rs" || rel.starts_with("render/") || rel == "tracker/gpu.rs";
     for (rel, text) in sources() {
-        assert!(allowed.contains(&rel.as_str()) || !text.contains("wgpu::"), "{rel} names wgpu");
+        assert!(allowed(&rel) || !text.contains("wgpu::"), "{rel} names wgpu");
     }
     // The core crate cannot: wgpu is not among its dependencies.
     let manifest =

@@ -297,6 +297,21 @@ class StateFeatures:
         return self.last.copy()
 
 
+class PsiRangeKnob:
+    """``psi_range`` as an attribute of an environment whose ``_cfg`` is an :class:`EnvSpec`."""
+
+    @property
+    def psi_range(self) -> Optional[Tuple[float, float]]:
+        """Where each episode draws ψ (uniformly), unless its options fix it; None: the
+        scenario's own ψ and events. Settable between episodes — a curriculum widens it as
+        training goes (SB3: ``venv.set_attr("psi_range", (lo, hi))``)."""
+        return self._cfg.psi_range  # type: ignore[attr-defined]
+
+    @psi_range.setter
+    def psi_range(self, r: Optional[Tuple[float, float]]) -> None:
+        self._cfg.psi_range = None if r is None else check_range("psi_range", r)  # type: ignore[attr-defined]
+
+
 def check_range(name: str, r: Any, ordered: bool = True) -> Tuple[float, float]:
     """Two finite numbers (low ≤ high unless not ``ordered``)."""
     what = "(low, high) or None" if ordered else "two numbers"

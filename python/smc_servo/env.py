@@ -73,7 +73,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import Scenario, _before_gl, _native
-from ._spec import EnvSpec, StateFeatures, check_int, check_options, check_range
+from ._spec import EnvSpec, PsiRangeKnob, StateFeatures, check_int, check_options
 
 ENV_ID = "smc_servo/VisualServo-v0"
 
@@ -91,7 +91,7 @@ def register() -> None:
         )
 
 
-class VisualServoEnv(gym.Env):
+class VisualServoEnv(PsiRangeKnob, gym.Env):
     """The rendered (or ideal) visual servo loop; see the module's documentation."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -175,17 +175,6 @@ class VisualServoEnv(gym.Env):
         return -float(self._cfg.cost(y, ym))
 
     # -- the Gymnasium API -------------------------------------------------------------
-
-    @property
-    def psi_range(self) -> Optional[Tuple[float, float]]:
-        """Where each episode draws ψ (uniformly), unless its options fix it; None: the
-        scenario's own ψ and events. Settable between episodes — a curriculum widens it as
-        training goes (SB3: ``venv.set_attr("psi_range", (lo, hi))``)."""
-        return self._cfg.psi_range
-
-    @psi_range.setter
-    def psi_range(self, r: Optional[Tuple[float, float]]) -> None:
-        self._cfg.psi_range = None if r is None else check_range("psi_range", r)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         """Start an episode: its noise seed and then ψ drawn from the environment's generator

@@ -39,12 +39,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import Scenario, _before_gl, _native
-from ._spec import EnvSpec, StateFeatures, check_int, check_options, check_range
+from ._spec import EnvSpec, PsiRangeKnob, StateFeatures, check_int, check_options
 
 INFO_KEYS = ("t", "frame", "psi", "true_y", "y", "status", "true_rms", "residual_rms", "lost_frames", "switches")
 
 
-class VisualServoVectorEnv(VectorEnv):
+class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
     """N visual servo loops in lock step (see the module's documentation). The arguments are
     the single environment's (:class:`smc_servo.env.VisualServoEnv`), and ``num_envs``."""
 
@@ -168,17 +168,6 @@ class VisualServoVectorEnv(VectorEnv):
         return info
 
     # -- the Gymnasium API ---------------------------------------------------------------
-
-    @property
-    def psi_range(self) -> Optional[Tuple[float, float]]:
-        """Where each episode draws ψ (uniformly), unless its options fix it; None: the
-        scenario's own ψ and events. Settable between episodes — a curriculum widens it as
-        training goes (SB3: ``venv.set_attr("psi_range", (lo, hi))``)."""
-        return self._cfg.psi_range
-
-    @psi_range.setter
-    def psi_range(self, r: Optional[Tuple[float, float]]) -> None:
-        self._cfg.psi_range = None if r is None else check_range("psi_range", r)
 
     def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None, options: Optional[Dict[str, Any]] = None):
         """New episodes in every sub-env: sub-env i's generator seeded with ``seed + i`` (or

@@ -23,14 +23,20 @@
 //!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
 //!   re-acquires over the whole frame.
 
+mod blobs;
 mod gpu;
+mod identity;
 mod moments;
+mod sequence;
 
+pub use blobs::{Blob, blobs};
 pub use gpu::GpuMoments;
+pub use identity::{CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX};
+use identity::{Confirm, LookAlike};
 pub use moments::{Moments, moments_cpu, weight};
+pub use sequence::{SequenceTracker, Tracked};
 
 use image::RgbaImage;
-use imageproc::region_labelling::{Connectivity, connected_components};
 
 use crate::Error;
 use crate::rect::Rect;
@@ -575,11 +581,7 @@ impl Tracker {
                 .copied()
                 .collect();
             if !all.is_empty() {
-                self.confirm = Some(Confirm {
-                    left: CONFIRM_FRAMES,
-                    candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
-                    after_loss: true,
-                });
+                self.confirm = Some(Confirm::new(&all, true));
             }
             let mut t = self.lose(0, DOUBTED);
             t.ambiguous = true;
@@ -619,11 +621,7 @@ impl Tracker {
                 // still; the search never gives up while the run lasts.
                 let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
                 if !all.is_empty() {
-                    self.confirm = Some(Confirm {
-                        left: CONFIRM_FRAMES,
-                        candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
-                        after_loss: true,
-                    });
+                    self.confirm = Some(Confirm::new(&all, true));
                     return self.undecided();
                 }
                 return self.lose(0, "only look-alikes far from where the target was");
@@ -676,11 +674,7 @@ impl Tracker {
             };
             let all: Vec<Blob> = candidates.iter().filter(alike).map(|o| **o).collect();
             if all.len() > 1 {
-                self.confirm = Some(Confirm {
-                    left: CONFIRM_FRAMES,
-                    candidates: all.iter().map(|o| (o.centre(), *o)).collect(),
-                    after_loss: false,
-                });
+                self.confirm = Some(Confirm::new(&all, false));
                 return self.undecided();
             }
         } else {
@@ -700,121 +694,6 @@ impl Tracker {
         self.history.clear();
         self.found(c, b.mass, Status::Acquired)
     }
-
-    /// A lost frame while the first acquisition is undecided.
-    fn undecided(&mut self) -> Track {
-        let mut t = self.lose(0, "several look-alike candidates, none has moved yet");
-        t.ambiguous = true;
-        t
-    }
-
-    /// A whole frame while the first acquisition is confirmed ([`Confirm`]): each candidate
-    /// followed from where it was; the one that moves (with the loop's probe) while the others
-    /// stand still is the disc. After [`CONFIRM_FRAMES`] the one that moved most, if any did,
-    /// else the largest.
-    fn confirming(&mut self, blobs: &[Blob]) -> Track {
-        let Some(mut cf) = self.confirm.take() else { return self.lose(0, "no red blob in the frame") };
-        let follow = |from: (f64, f64)| {
-            blobs
-                .iter()
-                .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge)
-                .min_by(|a, b| dist(a.centre(), from).total_cmp(&dist(b.centre(), from)))
-                .filter(|b| dist(b.centre(), from) <= JUMP_PX)
-                .copied()
-        };
-        // After a long loss the target may come back while others are watched: a new blob of
-        // the disc's mass and shape starts the search again with it (next frame, whole).
-        if cf.after_loss {
-            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o)| dist(o.centre(), b.centre()) <= JUMP_PX);
-            let in_mass = |b: &Blob| {
-                self.expected_mass.is_none_or(|e| {
-                    let r = b.mass as f64 / e as f64;
-                    r >= self.cfg.mass_low && r <= self.cfg.mass_high
-                })
-            };
-            let fresh = blobs.iter().any(|b| {
-                b.mass >= self.cfg.min_mass
-                    && !b.touches_edge
-                    && in_mass(b)
-                    && self.shape_ok(b.spread(), b.mass)
-                    && !self.is_look_alike(b.centre())
-                    && !watched(b)
-            });
-            if fresh {
-                return self.undecided();
-            }
-        }
-        // Candidates that left the search are dropped.
-        cf.candidates =
-            cf.candidates.iter().filter_map(|(start, last)| follow(last.centre()).map(|b| (*start, b))).collect();
-        let moved = |(start, b): &((f64, f64), Blob)| dist(b.centre(), *start);
-        let movers: Vec<usize> =
-            (0..cf.candidates.len()).filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX).collect();
-        let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
-        cf.left = cf.left.saturating_sub(1);
-        let pick = match (cf.candidates.len(), movers.as_slice()) {
-            (0, _) => return self.lose(0, "no red blob in the frame"),
-            (1, _) if !cf.after_loss => Some(0),
-            (_, [k]) if still(*k) => Some(*k),
-            _ if cf.left == 0 && cf.after_loss => {
-                // Nothing moved with the probe: look again at what the next frame holds (the
-                // target may have come back since), as long as the run lasts.
-                return self.undecided();
-            }
-            _ if cf.left == 0 => {
-                let most = (0..cf.candidates.len())
-                    .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
-                match most.filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX) {
-                    Some(k) => Some(k),
-                    None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].1.mass),
-                }
-            }
-            _ => None,
-        };
-        let Some(k) = pick else {
-            self.confirm = Some(cf);
-            return self.undecided();
-        };
-        let b = cf.candidates[k].1;
-        for (j, (_, o)) in cf.candidates.iter().enumerate() {
-            if j != k {
-                self.saw_look_alike(o.centre());
-            }
-        }
-        self.expected_mass = Some(b.mass);
-        self.expected_spread = Some(b.spread());
-        self.history.clear();
-        self.doubted = false;
-        self.found(b.centre(), b.mass, Status::Acquired)
-    }
-
-    /// Remember a look-alike seen at `c` this frame (its velocity from the last sighting).
-    fn saw_look_alike(&mut self, c: (f64, f64)) {
-        let frame = self.frame;
-        match self.looks.iter_mut().find(|l| dist(l.predicted(frame), c) <= JUMP_PX) {
-            Some(l) => {
-                let df = frame.saturating_sub(l.frame).max(1) as f64;
-                l.velocity = ((c.0 - l.at.0) / df, (c.1 - l.at.1) / df);
-                l.at = c;
-                l.frame = frame;
-            }
-            None => {
-                if self.looks.len() == MAX_LOOK_ALIKES {
-                    self.looks.remove(0);
-                }
-                self.looks.push(LookAlike { at: c, frame, velocity: (0.0, 0.0) });
-            }
-        }
-    }
-
-    /// Whether a blob centred at `c` is where a look-alike seen in the last [`GATE_FRAMES`]
-    /// frames would be now.
-    fn is_look_alike(&self, c: (f64, f64)) -> bool {
-        self.looks.iter().any(|l| {
-            let df = self.frame.saturating_sub(l.frame);
-            df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= 4.0 + 0.2 * df as f64
-        })
-    }
 }
 
 /// Why a frame is lost while the target it followed is doubted ([`Tracker::doubt`]).
@@ -830,172 +709,4 @@ pub fn is_dark(img: &RgbaImage) -> bool {
     let n = (img.width() as u64 * img.height() as u64).max(1);
     let sum: u64 = img.as_raw().chunks_exact(4).map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum();
     sum < 3 * 60 * n
-}
-
-/// Frames a first acquisition among look-alikes is confirmed for, at most (1 s at 30 fps).
-pub const CONFIRM_FRAMES: u32 = 30;
-/// A candidate that moved this far (px) since the first search behaves like the disc.
-pub const CONFIRM_MOVE_PX: f64 = 1.0;
-/// ... while every other candidate moved less than this (px): a still blob's centroid moves
-/// by about 0.02 px with the image noise.
-pub const CONFIRM_STILL_PX: f64 = 0.3;
-/// Look-alikes remembered at most.
-const MAX_LOOK_ALIKES: usize = 8;
-
-/// The first acquisition being confirmed: frames left, and each candidate's first position
-/// and last blob.
-#[derive(Debug, Clone)]
-struct Confirm {
-    left: u32,
-    candidates: Vec<((f64, f64), Blob)>,
-    /// After a long loss (the target was seen before): a candidate is taken only once it moves
-    /// (one alone too: it may be a look-alike while the target is still hidden), and the search
-    /// starts again rather than falling back to the largest.
-    after_loss: bool,
-}
-
-/// A disc-like blob seen while the target was tracked elsewhere: where, at which frame, and
-/// its image velocity, px/frame.
-#[derive(Debug, Clone, Copy)]
-struct LookAlike {
-    at: (f64, f64),
-    frame: u64,
-    velocity: (f64, f64),
-}
-
-impl LookAlike {
-    /// Where it would be at `frame`.
-    fn predicted(&self, frame: u64) -> (f64, f64) {
-        let df = frame.saturating_sub(self.frame) as f64;
-        (self.at.0 + self.velocity.0 * df, self.at.1 + self.velocity.1 * df)
-    }
-}
-
-/// A connected red blob of a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Blob {
-    /// Σ w over the blob.
-    pub mass: u64,
-    /// Σ w X, Σ w Y (full-frame doubled coordinates, as in [`Moments`]).
-    pub m10: u64,
-    /// Σ w Y (full-frame doubled coordinates).
-    pub m01: u64,
-    /// Some pixel of the blob lies on the frame's outermost rows or columns.
-    pub touches_edge: bool,
-    /// Σ w |p|² over the pixel centres p, px² (for the spread).
-    pub m2: f64,
-}
-
-impl Blob {
-    /// The blob's centroid in the frame's px.
-    pub fn centre(&self) -> (f64, f64) {
-        (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64))
-    }
-
-    /// Σ w r² / Σ w about the blob's centroid, px² (see [`Tracker::accept_window_pixels`]).
-    pub fn spread(&self) -> f64 {
-        if self.mass == 0 {
-            return 0.0;
-        }
-        let (cx, cy) = (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64));
-        (self.m2 / self.mass as f64 - cx * cx - cy * cy).max(0.0)
-    }
-}
-
-/// The 8-connected blobs of positive weight in `frame`.
-pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
-    let (w, h) = frame.dimensions();
-    // Bounding box of weighted pixels first: labelling runs only there.
-    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
-    let raw = frame.as_raw();
-    for y in 0..h {
-        let row = &raw[(y * w * 4) as usize..((y + 1) * w * 4) as usize];
-        for (x, p) in row.chunks_exact(4).enumerate() {
-            if weight(p, tau) > 0 {
-                let x = x as u32;
-                x0 = x0.min(x);
-                x1 = x1.max(x);
-                y0 = y0.min(y);
-                y1 = y1.max(y);
-            }
-        }
-    }
-    if x0 == u32::MAX {
-        return Vec::new();
-    }
-    // One pixel of background around the box: imageproc 0.27's labelling panics on a 1×1
-    // mask (its label 1 overruns a forest of one), i.e. on a frame with one weighted pixel.
-    let (cw, ch) = (x1 - x0 + 3, y1 - y0 + 3);
-    let mask = image::GrayImage::from_fn(cw, ch, |x, y| {
-        let inside = x >= 1 && y >= 1 && x < cw - 1 && y < ch - 1;
-        let on = inside && weight(&frame.get_pixel(x0 + x - 1, y0 + y - 1).0, tau) > 0;
-        image::Luma([if on { 255 } else { 0 }])
-    });
-    let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
-    let mut out: Vec<Blob> = Vec::new();
-    for (x, y, l) in labels.enumerate_pixels() {
-        let l = l[0] as usize;
-        if l == 0 {
-            continue;
-        }
-        if out.len() < l {
-            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0 });
-        }
-        let (fx, fy) = (x0 + x - 1, y0 + y - 1);
-        let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
-        let b = &mut out[l - 1];
-        b.mass += wt;
-        b.m10 += wt * (2 * fx as u64 + 1);
-        b.m01 += wt * (2 * fy as u64 + 1);
-        b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
-        let (px, py) = (fx as f64 + 0.5, fy as f64 + 0.5);
-        b.m2 += wt as f64 * (px * px + py * py);
-    }
-    out
-}
-
-/// A tracker through a sequence of images (recorded frames, files): a new [`Tracker`] whenever
-/// the frame size changes (searching that frame whole), started at `init` on the first frame.
-/// What `smc-servo track` and Python's `track` share.
-pub struct SequenceTracker {
-    cfg: TrackerConfig,
-    init: Option<(f64, f64)>,
-    tracker: Option<Tracker>,
-}
-
-/// What [`SequenceTracker::track`] found in one image.
-pub struct Tracked {
-    /// The track.
-    pub track: Track,
-    /// The image's size differs from the previous one's (it was searched whole).
-    pub resized: bool,
-    /// The image's (width, height), px.
-    pub size: (u32, u32),
-}
-
-impl SequenceTracker {
-    /// A sequence tracker with `cfg`, its window centred at `init` on the first frame (None:
-    /// search the first frame).
-    pub fn new(cfg: TrackerConfig, init: Option<(f64, f64)>) -> Self {
-        SequenceTracker { cfg, init, tracker: None }
-    }
-
-    /// Track the disc in the next image. An image the window does not fit is an input error
-    /// (the next image of another size starts afresh).
-    pub fn track(&mut self, img: &RgbaImage) -> Result<Tracked, Error> {
-        let (w, h) = img.dimensions();
-        let mut resized = false;
-        if self.tracker.as_ref().is_none_or(|t| t.frame_size() != (w, h)) {
-            // After an image that failed, the next starts as the first did.
-            let first = self.tracker.take().is_none();
-            resized = !first;
-            let mut t = Tracker::new(self.cfg, w, h)?;
-            if let (Some((x, y)), true) = (self.init, first) {
-                t.start_at(x, y);
-            }
-            self.tracker = Some(t);
-        }
-        let t = self.tracker.as_mut().ok_or_else(|| Error::runtime("no tracker"))?;
-        Ok(Tracked { track: t.update(img)?, resized, size: (w, h) })
-    }
 }

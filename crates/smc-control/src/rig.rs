@@ -130,25 +130,13 @@ fn check(rs: &RigSample, l: usize) -> Result<(), String> {
 mod tests {
     use super::*;
     use crate::camera::{Camera, PsiEvent, PsiSchedule};
-    use crate::control::*;
     use crate::kinematics::Arm;
     use crate::plant::{Plant, VisualServo};
     use crate::sim::{IdealSensor, LossPolicy, Sensor};
     use std::f64::consts::{FRAC_PI_2, PI};
 
-    fn smc() -> SmcMonitor {
-        let reference = ReferenceModel::new(
-            DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: PI / 5.0, phase: 0.0 },
-        );
-        SmcMonitor::new(
-            reference,
-            Modulation::default(),
-            UnitVectorControl::default(),
-            PreCompensators::image_plane(),
-            MonitoringFunction::paper(),
-            0,
-        )
+    fn smc() -> crate::control::SmcMonitor {
+        crate::control::paper_smc()
     }
 
     /// The paper's visual servo as a rig: its own plant integrated piece by piece with RK4 at

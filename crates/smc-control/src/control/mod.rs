@@ -237,3 +237,21 @@ macro_rules! forward_controller {
 // Borrowed (a loop may own its controller or borrow it) and boxed (`Box<dyn Controller +
 // Send>` goes where `&mut dyn Controller` is asked).
 forward_controller!(&mut C, Box<C>);
+
+/// The paper's controller (circle of 40 px at π/5 rad/s, the image-plane 𝒬, the paper's
+/// monitoring function): the unit tests' one fixture.
+#[cfg(test)]
+pub(crate) fn paper_smc() -> SmcMonitor {
+    let reference = ReferenceModel::new(
+        nalgebra::DVector::from_element(2, 1.0),
+        ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
+    );
+    SmcMonitor::new(
+        reference,
+        Modulation::default(),
+        UnitVectorControl::default(),
+        PreCompensators::image_plane(),
+        MonitoringFunction::paper(),
+        0,
+    )
+}

@@ -578,21 +578,9 @@ fn blind_step(c: &mut ControlStep, l: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::*;
 
-    fn smc() -> SmcMonitor {
-        let reference = ReferenceModel::new(
-            DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
-        );
-        SmcMonitor::new(
-            reference,
-            Modulation::default(),
-            UnitVectorControl::default(),
-            PreCompensators::image_plane(),
-            MonitoringFunction::paper(),
-            0,
-        )
+    fn smc() -> crate::control::SmcMonitor {
+        crate::control::paper_smc()
     }
 
     /// Bad input changes nothing and names the argument; a good step after it is the step a

@@ -519,19 +519,7 @@ mod tests {
     }
 
     fn paper_smc() -> crate::control::SmcMonitor {
-        use crate::control::*;
-        let reference = ReferenceModel::new(
-            DVector::from_element(2, 1.0),
-            ReferenceSignal::Circle { radius: 40.0, omega: std::f64::consts::PI / 5.0, phase: 0.0 },
-        );
-        SmcMonitor::new(
-            reference,
-            Modulation::default(),
-            UnitVectorControl::default(),
-            PreCompensators::image_plane(),
-            MonitoringFunction::paper(),
-            0,
-        )
+        crate::control::paper_smc()
     }
 
     fn run_plain(plant: &NormalForm, c: &mut dyn Controller, sensor: &mut dyn Sensor) -> RunResult {

@@ -1,0 +1,90 @@
+//! The connected red blobs of a frame (a whole-frame search and a window's separation): each
+//! blob's mass, first moments, spread and whether it touches the frame's edge.
+
+use image::RgbaImage;
+use imageproc::region_labelling::{Connectivity, connected_components};
+
+use super::weight;
+
+/// A connected red blob of a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Blob {
+    /// Σ w over the blob.
+    pub mass: u64,
+    /// Σ w X, Σ w Y (full-frame doubled coordinates, as in [`Moments`](super::Moments)).
+    pub m10: u64,
+    /// Σ w Y (full-frame doubled coordinates).
+    pub m01: u64,
+    /// Some pixel of the blob lies on the frame's outermost rows or columns.
+    pub touches_edge: bool,
+    /// Σ w |p|² over the pixel centres p, px² (for the spread).
+    pub m2: f64,
+}
+
+impl Blob {
+    /// The blob's centroid in the frame's px.
+    pub fn centre(&self) -> (f64, f64) {
+        (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64))
+    }
+
+    /// Σ w r² / Σ w about the blob's centroid, px² (see [`super::Tracker::accept_window_pixels`]).
+    pub fn spread(&self) -> f64 {
+        if self.mass == 0 {
+            return 0.0;
+        }
+        let (cx, cy) = (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64));
+        (self.m2 / self.mass as f64 - cx * cx - cy * cy).max(0.0)
+    }
+}
+
+/// The 8-connected blobs of positive weight in `frame`.
+pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
+    let (w, h) = frame.dimensions();
+    // Bounding box of weighted pixels first: labelling runs only there.
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
+    let raw = frame.as_raw();
+    for y in 0..h {
+        let row = &raw[(y * w * 4) as usize..((y + 1) * w * 4) as usize];
+        for (x, p) in row.chunks_exact(4).enumerate() {
+            if weight(p, tau) > 0 {
+                let x = x as u32;
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    if x0 == u32::MAX {
+        return Vec::new();
+    }
+    // One pixel of background around the box: imageproc 0.27's labelling panics on a 1×1
+    // mask (its label 1 overruns a forest of one), i.e. on a frame with one weighted pixel.
+    let (cw, ch) = (x1 - x0 + 3, y1 - y0 + 3);
+    let mask = image::GrayImage::from_fn(cw, ch, |x, y| {
+        let inside = x >= 1 && y >= 1 && x < cw - 1 && y < ch - 1;
+        let on = inside && weight(&frame.get_pixel(x0 + x - 1, y0 + y - 1).0, tau) > 0;
+        image::Luma([if on { 255 } else { 0 }])
+    });
+    let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
+    let mut out: Vec<Blob> = Vec::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        let l = l[0] as usize;
+        if l == 0 {
+            continue;
+        }
+        if out.len() < l {
+            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0 });
+        }
+        let (fx, fy) = (x0 + x - 1, y0 + y - 1);
+        let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
+        let b = &mut out[l - 1];
+        b.mass += wt;
+        b.m10 += wt * (2 * fx as u64 + 1);
+        b.m01 += wt * (2 * fy as u64 + 1);
+        b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
+        let (px, py) = (fx as f64 + 0.5, fy as f64 + 0.5);
+        b.m2 += wt as f64 * (px * px + py * py);
+    }
+    out
+}

@@ -1,0 +1,168 @@
+//! The target's identity among look-alikes: the confirmation by motion (a first acquisition
+//! among candidates alike in mass, a search after a long loss or a doubt) and the look-alikes
+//! remembered where they were seen.
+
+use super::{Blob, GATE_FRAMES, JUMP_PX, Status, Track, Tracker, dist};
+
+impl Tracker {
+    /// A lost frame while the first acquisition is undecided.
+    pub(super) fn undecided(&mut self) -> Track {
+        let mut t = self.lose(0, "several look-alike candidates, none has moved yet");
+        t.ambiguous = true;
+        t
+    }
+
+    /// A whole frame while the first acquisition is confirmed ([`Confirm`]): each candidate
+    /// followed from where it was; the one that moves (with the loop's probe) while the others
+    /// stand still is the disc. After [`CONFIRM_FRAMES`] the one that moved most, if any did,
+    /// else the largest.
+    pub(super) fn confirming(&mut self, blobs: &[Blob]) -> Track {
+        let Some(mut cf) = self.confirm.take() else { return self.lose(0, "no red blob in the frame") };
+        let follow = |from: (f64, f64)| {
+            blobs
+                .iter()
+                .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge)
+                .min_by(|a, b| dist(a.centre(), from).total_cmp(&dist(b.centre(), from)))
+                .filter(|b| dist(b.centre(), from) <= JUMP_PX)
+                .copied()
+        };
+        // After a long loss the target may come back while others are watched: a new blob of
+        // the disc's mass and shape starts the search again with it (next frame, whole).
+        if cf.after_loss {
+            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o)| dist(o.centre(), b.centre()) <= JUMP_PX);
+            let in_mass = |b: &Blob| {
+                self.expected_mass.is_none_or(|e| {
+                    let r = b.mass as f64 / e as f64;
+                    r >= self.cfg.mass_low && r <= self.cfg.mass_high
+                })
+            };
+            let fresh = blobs.iter().any(|b| {
+                b.mass >= self.cfg.min_mass
+                    && !b.touches_edge
+                    && in_mass(b)
+                    && self.shape_ok(b.spread(), b.mass)
+                    && !self.is_look_alike(b.centre())
+                    && !watched(b)
+            });
+            if fresh {
+                return self.undecided();
+            }
+        }
+        // Candidates that left the search are dropped.
+        cf.candidates =
+            cf.candidates.iter().filter_map(|(start, last)| follow(last.centre()).map(|b| (*start, b))).collect();
+        let moved = |(start, b): &((f64, f64), Blob)| dist(b.centre(), *start);
+        let movers: Vec<usize> =
+            (0..cf.candidates.len()).filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX).collect();
+        let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
+        cf.left = cf.left.saturating_sub(1);
+        let pick = match (cf.candidates.len(), movers.as_slice()) {
+            (0, _) => return self.lose(0, "no red blob in the frame"),
+            (1, _) if !cf.after_loss => Some(0),
+            (_, [k]) if still(*k) => Some(*k),
+            _ if cf.left == 0 && cf.after_loss => {
+                // Nothing moved with the probe: look again at what the next frame holds (the
+                // target may have come back since), as long as the run lasts.
+                return self.undecided();
+            }
+            _ if cf.left == 0 => {
+                let most = (0..cf.candidates.len())
+                    .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
+                match most.filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX) {
+                    Some(k) => Some(k),
+                    None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].1.mass),
+                }
+            }
+            _ => None,
+        };
+        let Some(k) = pick else {
+            self.confirm = Some(cf);
+            return self.undecided();
+        };
+        let b = cf.candidates[k].1;
+        for (j, (_, o)) in cf.candidates.iter().enumerate() {
+            if j != k {
+                self.saw_look_alike(o.centre());
+            }
+        }
+        self.expected_mass = Some(b.mass);
+        self.expected_spread = Some(b.spread());
+        self.history.clear();
+        self.doubted = false;
+        self.found(b.centre(), b.mass, Status::Acquired)
+    }
+
+    /// Remember a look-alike seen at `c` this frame (its velocity from the last sighting).
+    pub(super) fn saw_look_alike(&mut self, c: (f64, f64)) {
+        let frame = self.frame;
+        match self.looks.iter_mut().find(|l| dist(l.predicted(frame), c) <= JUMP_PX) {
+            Some(l) => {
+                let df = frame.saturating_sub(l.frame).max(1) as f64;
+                l.velocity = ((c.0 - l.at.0) / df, (c.1 - l.at.1) / df);
+                l.at = c;
+                l.frame = frame;
+            }
+            None => {
+                if self.looks.len() == MAX_LOOK_ALIKES {
+                    self.looks.remove(0);
+                }
+                self.looks.push(LookAlike { at: c, frame, velocity: (0.0, 0.0) });
+            }
+        }
+    }
+
+    /// Whether a blob centred at `c` is where a look-alike seen in the last [`GATE_FRAMES`]
+    /// frames would be now.
+    pub(super) fn is_look_alike(&self, c: (f64, f64)) -> bool {
+        self.looks.iter().any(|l| {
+            let df = self.frame.saturating_sub(l.frame);
+            df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= 4.0 + 0.2 * df as f64
+        })
+    }
+}
+
+/// Frames a first acquisition among look-alikes is confirmed for, at most (1 s at 30 fps).
+pub const CONFIRM_FRAMES: u32 = 30;
+/// A candidate that moved this far (px) since the first search behaves like the disc.
+pub const CONFIRM_MOVE_PX: f64 = 1.0;
+/// ... while every other candidate moved less than this (px): a still blob's centroid moves
+/// by about 0.02 px with the image noise.
+pub const CONFIRM_STILL_PX: f64 = 0.3;
+/// Look-alikes remembered at most.
+pub(super) const MAX_LOOK_ALIKES: usize = 8;
+
+/// The first acquisition being confirmed: frames left, and each candidate's first position
+/// and last blob.
+#[derive(Debug, Clone)]
+pub(super) struct Confirm {
+    left: u32,
+    candidates: Vec<((f64, f64), Blob)>,
+    /// After a long loss (the target was seen before): a candidate is taken only once it moves
+    /// (one alone too: it may be a look-alike while the target is still hidden), and the search
+    /// starts again rather than falling back to the largest.
+    after_loss: bool,
+}
+
+impl Confirm {
+    /// A confirmation among `candidates` from where they are now, for [`CONFIRM_FRAMES`].
+    pub(super) fn new(candidates: &[Blob], after_loss: bool) -> Self {
+        Confirm { left: CONFIRM_FRAMES, candidates: candidates.iter().map(|o| (o.centre(), *o)).collect(), after_loss }
+    }
+}
+
+/// A disc-like blob seen while the target was tracked elsewhere: where, at which frame, and
+/// its image velocity, px/frame.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LookAlike {
+    at: (f64, f64),
+    frame: u64,
+    velocity: (f64, f64),
+}
+
+impl LookAlike {
+    /// Where it would be at `frame`.
+    fn predicted(&self, frame: u64) -> (f64, f64) {
+        let df = frame.saturating_sub(self.frame) as f64;
+        (self.at.0 + self.velocity.0 * df, self.at.1 + self.velocity.1 * df)
+    }
+}
