@@ -4,11 +4,11 @@
 //! rendered tests need a GPU adapter (lavapipe in CI); elsewhere, without one, they say they
 //! skipped.
 
-mod common;
+use crate::common;
 
 use nalgebra::{DVector, Vector2};
 use smc_servo::commands::{self, RigRequest};
-use smc_servo::gpu::BackendChoice;
+
 use smc_servo::plant::{Flags, Plant};
 use smc_servo::rig::{Rig, RigSample};
 use smc_servo::runner::{self, Assembled, MeasurementKind, Wants};
@@ -81,9 +81,7 @@ fn servo_by_hand_is_the_loops_servo_ideal() {
 /// resumes), through the lens camera, and under the paper's schedule.
 #[test]
 fn servo_by_hand_is_the_loops_servo_rendered() {
-    let Some(gpu) = common::gpu_for("servo_by_hand_is_the_loops_servo_rendered", BackendChoice::Auto) else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     for (name, sets) in [
         ("paper", vec![]),
         ("faults", vec![]),
@@ -106,7 +104,7 @@ fn servo_by_hand_is_the_loops_servo_rendered() {
 /// whole frame and by `update_window` on the window it asked for, cut out of the frame.
 #[test]
 fn tracker_by_hand_is_the_loops_tracker() {
-    let Some(gpu) = common::gpu_for("tracker_by_hand_is_the_loops_tracker", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     for (name, sets, duration) in [
         ("paper", vec![], 20.0),
         ("faults", vec![], 40.0),
@@ -293,7 +291,7 @@ fn the_disc_radius_is_a_scenario_key() {
         let msg = e.to_string();
         assert!(msg.contains("arm.disc_radius") && msg.contains(why), "{v}: {msg}");
     }
-    let Some(gpu) = common::gpu_for("the_disc_radius_is_a_scenario_key", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     let mut masses = Vec::new();
     for r in [8.0, 20.0, 35.0] {
         let sc = scenario::builtin("paper").unwrap().with_overrides(&[format!("arm.disc_radius={r}")]).unwrap();

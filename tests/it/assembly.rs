@@ -2,7 +2,7 @@
 //! end's words, and the episode — a run stepped by an external policy — giving the run that the
 //! loop gives when the policy computes what the scenario's controller computes.
 
-mod common;
+use crate::common;
 
 use smc_servo::error::{Flags, Keywords, Param};
 use smc_servo::runner::episode::{Action, with_episode};
@@ -117,11 +117,7 @@ fn an_episode_driven_by_the_scenarios_controller_is_the_loops_run() {
 /// Needs a GPU adapter (lavapipe in CI); elsewhere, without one, says so and skips.
 #[test]
 fn a_rendered_episode_is_the_loops_rendered_run() {
-    let Some(gpu) =
-        common::gpu_for("a_rendered_episode_is_the_loops_rendered_run", smc_servo::gpu::BackendChoice::Auto)
-    else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     for seed in [1u64, 4] {
         let s = sc("paper", &[&format!("seed={seed}"), "duration=8.0"]);
         let [by_loop, by_episode] = loop_and_episode(&s, MeasurementKind::Rendered, Some(&gpu));
@@ -276,11 +272,6 @@ fn a_batch_of_ideal_episodes_is_the_loops_runs_lane_by_lane() {
 /// CI); elsewhere, without one, says so and skips.
 #[test]
 fn a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane() {
-    let Some(gpu) = common::gpu_for(
-        "a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane",
-        smc_servo::gpu::BackendChoice::Auto,
-    ) else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu));
 }

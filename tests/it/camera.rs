@@ -4,7 +4,7 @@
 //! `python/tests/test_camera.py`); the paper's closed loop converges through a tilted,
 //! distorted lens; and a bad lens is refused at its key.
 
-mod common;
+use crate::common;
 
 use nalgebra::Vector2;
 use smc_servo::gpu::BackendChoice;
@@ -49,7 +49,7 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
     let mut rng = Rng::new(25, 0);
     let mut worst: f64 = 0.0;
     for b in [BackendChoice::Vulkan, BackendChoice::Gl] {
-        let Some(gpu) = common::gpu_for("the_rendered_discs_centroid_is_its_projected_images_through_a_lens", b) else {
+        let Some(gpu) = common::gpu_for(common::test_name!(), b) else {
             continue;
         };
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
@@ -81,11 +81,7 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
 #[test]
 fn through_a_lens_the_disc_and_arm_colour_only_within_their_bounds() {
     use smc_servo::rect::Rect;
-    let Some(gpu) =
-        common::gpu_for("through_a_lens_the_disc_and_arm_colour_only_within_their_bounds", BackendChoice::Auto)
-    else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     let mut r = Renderer::new(&gpu, 640, 480).unwrap();
     let mut rng = Rng::new(31, 2);
     let mut checked = 0;
@@ -137,11 +133,7 @@ fn through_a_lens_the_disc_and_arm_colour_only_within_their_bounds() {
 /// smc-refined converge (true error < 5 px over the last 10 s), K_p varying over the image.
 #[test]
 fn smc_and_smc_refined_converge_through_a_tilted_distorted_lens() {
-    let Some(gpu) =
-        common::gpu_for("smc_and_smc_refined_converge_through_a_tilted_distorted_lens", BackendChoice::Auto)
-    else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     for (controller, seed) in [("smc", 1), ("smc-refined", 1), ("smc", 4), ("smc-refined", 5)] {
         let mut sc = lens([0.35, -0.2], [-0.25, 0.0, 0.0, 0.0, 0.0]);
         sc = sc.with_overrides(&[format!("controller.kind=\"{controller}\""), format!("seed={seed}")]).unwrap();
@@ -170,9 +162,7 @@ fn a_lens_that_folds_back_or_a_tilt_too_far_is_refused_at_its_key() {
 /// `vs_shape` in the atlas) as run one at a time (`Renderer`), wall time aside.
 #[test]
 fn a_lens_sweep_is_the_same_batched_and_alone() {
-    if common::gpu_for("a_lens_sweep_is_the_same_batched_and_alone", BackendChoice::Auto).is_none() {
-        return;
-    }
+    common::gpu_or_skip!();
     let dir = common::fresh_dir("camera", "lens_sweep");
     let plan = dir.join("plan.toml");
     std::fs::write(
@@ -185,7 +175,7 @@ fn a_lens_sweep_is_the_same_batched_and_alone() {
     let mut rows = Vec::new();
     for batch in ["8", "1"] {
         let out = dir.join(format!("b{batch}"));
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        let o = common::smc_servo()
             .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap(), "--batch", batch])
             .env("XDG_RUNTIME_DIR", std::env::var("XDG_RUNTIME_DIR").unwrap_or("/tmp".into()))
             .output()

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 
 use smc_servo::gpu::BackendChoice;
 use smc_servo::scenario;
@@ -16,14 +16,14 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_smc-servo")).args(args).output().expect("spawn")
+    common::smc_servo().args(args).output().expect("spawn")
 }
 
 /// The paper's experiment, rendered: S0→S1→S2→S3→S0, (16) at every frame, residual within
 /// 1 px of the ideal-measurement run, tracking error RMS ≤ 0.3 px; on both tracker paths.
 #[test]
 fn paper_rendered_matches_the_ideal_run() {
-    let Some(gpu) = common::gpu_for("paper_rendered_matches_the_ideal_run", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     let sc = scenario::builtin("paper").unwrap();
     let ideal = {
         let m = sc.model().unwrap();
@@ -67,22 +67,13 @@ fn paper_rendered_matches_the_ideal_run() {
     }
 }
 
-fn skip_without_gpu(test: &str, o: &Output) -> bool {
-    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
-        assert!(!common::in_ci(), "CI requires a GPU adapter");
-        common::report_skip(test, "no GPU adapter");
-        return true;
-    }
-    false
-}
-
 /// Dumping frames renders whole frames instead of windows: the results must not change.
 #[test]
 fn dump_frames_does_not_change_the_run_and_outputs_decode() {
     let d = tmp("dump");
     let (a, b) = (d.join("plain"), d.join("dumped"));
     let o = run(&["run", "--duration", "4", "--out", a.to_str().unwrap()]);
-    if skip_without_gpu("dump_frames_does_not_change_the_run_and_outputs_decode", &o) {
+    if common::binary_lacked_gpu(common::test_name!(), &o) {
         return;
     }
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -156,7 +147,7 @@ fn plot_redraws_from_a_truncated_log() {
 #[test]
 fn interrupt_leaves_valid_files() {
     let d = tmp("interrupt").join("out");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+    let mut child = common::smc_servo()
         .args(["run", "--measurement", "ideal", "--duration", "200000", "--out", d.to_str().unwrap()])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -190,7 +181,7 @@ fn interrupt_leaves_valid_files() {
 #[test]
 fn memory_does_not_grow_with_the_duration() {
     let d = tmp("long").join("out");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+    let mut child = common::smc_servo()
         .args(["run", "--measurement", "ideal", "--duration", "1e6", "--out", d.to_str().unwrap()])
         .args(["--set", "timing.fps=10000", "--set", "timing.inner_step=0.0001"])
         .stdout(std::process::Stdio::null())
@@ -264,35 +255,11 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
         o
     };
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
-        let Some(gpu) = common::gpu_for("batched_runs_log_the_bytes_of_lone_runs", backend) else { continue };
-        let log_of = |rows: &[LogRow]| {
-            let mut s = String::new();
-            rows.iter().for_each(|r| {
-                r.write_csv(&mut s);
-                s.push('\n');
-            });
-            s
-        };
+        let Some(gpu) = common::gpu_for(common::test_name!(), backend) else { continue };
         // Alone.
         let sc = base.with(&paper).unwrap();
-        let m = sc.model().unwrap();
-        let mut c = m.controller;
-        let mut sensor =
-            RenderedSensor::new(&gpu, RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never)).unwrap();
-        let mut rows = Vec::new();
-        let alone = sim::run(
-            &m.timing,
-            &m.plant,
-            &mut c,
-            &mut sensor,
-            &mut |r: &FrameRecord| {
-                rows.push(LogRow::from_record(r));
-                Ok(())
-            },
-            None,
-        )
-        .unwrap();
-        let want = log_of(&rows);
+        let (want, alone, _) =
+            common::rendered_log(&gpu, &sc, &RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never), false);
         assert!(
             want.lines().count() == 241 && alone.lost_frames >= 1,
             "the lone run re-acquires at least once ({} lines, {} lost)",
@@ -328,7 +295,7 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
             batcher.run(&mut lanes, &pool).unwrap();
             let results: Vec<_> = lanes.into_iter().map(|l| l.finish().0).collect();
             for &k in &at {
-                let got = log_of(&logs[k].lock().unwrap());
+                let got = common::log_csv(&logs[k].lock().unwrap());
                 assert!(got == want, "{backend:?}: batch of {size}, place {k}: the log differs from the lone run's");
                 let r = results[k].as_ref().unwrap();
                 assert_eq!((r.switches.len(), r.lost_frames), (alone.switches.len(), alone.lost_frames));
@@ -350,36 +317,13 @@ fn batched_window_as_large_as_the_frame() {
     use smc_servo::output::LogRow;
     use smc_servo::sensor::Tracking;
     use std::sync::{Arc, Mutex};
-    let Some(gpu) = common::gpu_for("batched_window_as_large_as_the_frame", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     let o: Vec<String> =
         ["duration=3", "camera.width=480", "camera.height=480", "tracker.window=480"].map(String::from).to_vec();
     let sc = scenario::Base::read("paper").unwrap().with(&o).unwrap();
-    let csv = |rows: &[LogRow]| {
-        let mut s = String::new();
-        rows.iter().for_each(|r| {
-            r.write_csv(&mut s);
-            s.push('\n');
-        });
-        s
-    };
     let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
-    let m = sc.model().unwrap();
-    let mut c = m.controller;
-    let (mut rows, mut statuses) = (Vec::new(), Vec::new());
-    let mut sensor = RenderedSensor::new(&gpu, cfg.clone()).unwrap();
-    sim::run(
-        &m.timing,
-        &m.plant,
-        &mut c,
-        &mut sensor,
-        &mut |r: &FrameRecord| {
-            rows.push(LogRow::from_record(r));
-            statuses.push(r.measurement.status);
-            Ok(())
-        },
-        None,
-    )
-    .unwrap();
+    let mut statuses = Vec::new();
+    let (want, _, _) = common::rendered_run(&gpu, &sc, &cfg, false, &mut |r| statuses.push(r.measurement.status));
     // In its window, but for the camera's turn after the second switch: the disc's image jumps
     // by about 84 px, which the tracker does not take for the disc in the window (it might be a
     // look-alike) but re-acquires at the next frame.
@@ -396,7 +340,7 @@ fn batched_window_as_large_as_the_frame() {
     );
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
     Batcher::new(&gpu, 2).unwrap().run(&mut [lane], &pool).unwrap();
-    assert!(csv(&log.lock().unwrap()) == csv(&rows), "the batched log differs from the lone run's");
+    assert!(common::log_csv(&log.lock().unwrap()) == want, "the batched log differs from the lone run's");
 }
 
 /// Rendering the next frame while this one is tracked (the look-ahead, latency ≥ one period)
@@ -417,7 +361,7 @@ fn look_ahead_logs_the_bytes_of_a_plain_run() {
         ("short latency", &["duration=3", "timing.latency=0.02"]),
     ];
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
-        let Some(gpu) = common::gpu_for("look_ahead_logs_the_bytes_of_a_plain_run", backend) else { continue };
+        let Some(gpu) = common::gpu_for(common::test_name!(), backend) else { continue };
         for (name, o) in cases {
             let sc = base.with(&o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
             let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);

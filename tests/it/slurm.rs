@@ -4,7 +4,7 @@
 //! merge then gives the local sweep's `results.csv` and `summary.csv`. Needs Debian's slurmctld, slurmd, slurm-client and
 //! munge and root (what `.ci/run` installs); elsewhere, without them, it says it skipped.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

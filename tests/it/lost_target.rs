@@ -3,11 +3,10 @@
 //! Angles and seeds here are other than the plan's, so the behaviour, not a tuned case, is
 //! tested.
 
-mod common;
+use crate::common;
 
 use std::collections::HashMap;
 
-use smc_servo::gpu::BackendChoice;
 use smc_servo::sweep::{self, Plan, SweepRequest};
 
 const PLAN: &str = r#"
@@ -40,9 +39,7 @@ success_px = 5.0
 /// 1 px off the disc, no failed run.
 #[test]
 fn a_lost_or_look_alike_target_costs_frames_never_the_run() {
-    if common::gpu_for("a_lost_or_look_alike_target_costs_frames_never_the_run", BackendChoice::Auto).is_none() {
-        return;
-    }
+    common::gpu_or_skip!();
     let dir = common::fresh_dir("lost_target", "grid");
     let plan = Plan::parse("lost-target.toml", PLAN).unwrap();
     let req = SweepRequest { out: Some(dir.clone()), force: true, ..SweepRequest::new(plan) };
@@ -85,9 +82,7 @@ fn a_lost_or_look_alike_target_costs_frames_never_the_run() {
 /// same for every controller (their reference never starts).
 #[test]
 fn a_target_never_seen_is_a_failure_not_a_perfect_run() {
-    if common::gpu_for("a_target_never_seen_is_a_failure_not_a_perfect_run", BackendChoice::Auto).is_none() {
-        return;
-    }
+    common::gpu_or_skip!();
     let dir = common::fresh_dir("lost_target", "never_seen");
     let plan = Plan::parse(
         "never-seen.toml",
@@ -123,7 +118,7 @@ success_px = 5.0
 
     // `run` says so, and writes null rather than 0.
     let run_dir = common::fresh_dir("lost_target", "never_seen_run");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+    let o = common::smc_servo()
         .args(["run", "--scenario", "paper-fixed", "--force", "--out", run_dir.to_str().unwrap()])
         .args(["--set", "duration=6.0", "--set", "faults=[{ kind = \"occlusion\", t0 = 0.0, t1 = 100.0 }]"])
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())

@@ -1,12 +1,8 @@
 //! The program under hostile conditions: killed mid-run, a full disk.
 
-mod common;
+use crate::common;
 
 use std::process::{Command, Stdio};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_smc-servo"))
-}
 
 /// A run killed with SIGKILL (no handler, no clean-up) leaves `log.csv` valid up to its last
 /// whole row: `plot DIR` draws it, and a re-run into the folder without `--force` is refused.
@@ -14,7 +10,7 @@ fn bin() -> Command {
 #[test]
 fn a_killed_run_leaves_a_log_that_plots() {
     let d = common::fresh_dir("hardening", "sigkill").join("out");
-    let mut child = bin()
+    let mut child = common::smc_servo()
         .args(["run", "--measurement", "ideal", "--duration", "200000", "--out", d.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -42,10 +38,10 @@ fn a_killed_run_leaves_a_log_that_plots() {
         assert!(fields[0].parse::<f64>().is_ok_and(f64::is_finite), "{l}");
     }
     assert!(!d.join("summary.json").exists(), "no summary from a killed run");
-    let o = bin().args(["plot", d.to_str().unwrap()]).output().unwrap();
+    let o = common::smc_servo().args(["plot", d.to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "plot: {}", String::from_utf8_lossy(&o.stderr));
     assert!(d.join("plots").join("fig3_monitor.png").exists());
-    let o = bin()
+    let o = common::smc_servo()
         .args(["run", "--measurement", "ideal", "--duration", "1", "--out", d.to_str().unwrap()])
         .output()
         .unwrap();
@@ -77,7 +73,7 @@ fn a_full_disk_is_one_line_naming_the_file() {
     let text = std::fs::read_to_string(d.join("log.csv")).unwrap();
     let whole = text.split_inclusive('\n').filter(|l| l.ends_with('\n')).count();
     assert!(whole > 100, "{whole} whole rows");
-    let o = bin().args(["plot", d.to_str().unwrap()]).output().unwrap();
+    let o = common::smc_servo().args(["plot", d.to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "plot: {}", String::from_utf8_lossy(&o.stderr));
 }
 
@@ -87,13 +83,9 @@ fn a_full_disk_is_one_line_naming_the_file() {
 #[cfg(target_os = "linux")]
 #[test]
 fn a_long_faulty_rendered_run_keeps_its_memory_flat() {
-    if common::gpu_for("a_long_faulty_rendered_run_keeps_its_memory_flat", smc_servo::gpu::BackendChoice::Auto)
-        .is_none()
-    {
-        return;
-    }
+    common::gpu_or_skip!();
     let d = common::fresh_dir("hardening", "soak").join("out");
-    let mut child = bin()
+    let mut child = common::smc_servo()
         .args(["run", "--scenario", "faults", "--duration", "1200", "--out", d.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::null())

@@ -1,7 +1,7 @@
 //! `smc-servo sweep`: results that do not depend on the thread count or on the shard split,
 //! merge, and bad plans refused before any run starts.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -11,7 +11,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_smc-servo")).args(args).output().expect("spawn")
+    common::smc_servo().args(args).output().expect("spawn")
 }
 
 fn ok(o: &Output) {
@@ -108,7 +108,7 @@ seeds = 1
     for backend in ["vulkan", "gl"] {
         if smc_servo::gpu::Gpu::open(backend.parse::<smc_servo::gpu::BackendChoice>().unwrap()).is_err() {
             assert!(!common::in_ci(), "CI requires the {backend} adapter");
-            common::report_skip("batched_rendered_sweep_equals_the_unbatched_one", &format!("no {backend} adapter"));
+            common::report_skip(common::test_name!(), &format!("no {backend} adapter"));
             continue;
         }
         let out = |n: &str| d.join(format!("{backend}-{n}")).to_str().unwrap().to_string();
@@ -212,11 +212,7 @@ fn interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result() {
         ("rendered", "-INT", 130, 150, 60),
     ] {
         if measurement == "rendered"
-            && common::gpu_for(
-                "interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result",
-                smc_servo::gpu::BackendChoice::Auto,
-            )
-            .is_none()
+            && common::gpu_for(common::test_name!(), smc_servo::gpu::BackendChoice::Auto).is_none()
         {
             continue;
         }
@@ -229,7 +225,7 @@ fn interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result() {
         .unwrap();
         let (p, full, part) = (plan.to_str().unwrap(), d.join(format!("{name}-full")), d.join(format!("{name}-part")));
         ok(&run(&["sweep", p, "--out", full.to_str().unwrap(), "--jobs", "1"]));
-        let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+        let mut child = common::smc_servo()
             .args(["sweep", p, "--out", part.to_str().unwrap(), "--jobs", "1"])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
@@ -312,7 +308,7 @@ fn an_infinite_axis_value_is_swept_and_not_plotted_against() {
     )
     .unwrap();
     let out = d.join("out");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+    let mut child = common::smc_servo()
         .args(["sweep", plan.to_str().unwrap(), "--out", out.to_str().unwrap()])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -386,7 +382,7 @@ fn plans_that_say_one_thing_and_run_another_are_refused() {
     for f in ["shard", "plots/old.png", "notes.txt"] {
         std::fs::write(out.join(f), "x").unwrap();
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_smc-servo"))
+    let o = common::smc_servo()
         .args(["sweep", &p, "--out", out.to_str().unwrap(), "--force"])
         .current_dir(std::env::temp_dir())
         .output()

@@ -2,9 +2,8 @@
 //! the tracked centroid trails the disc by half the streak, −v·T_e/2 along the image velocity v
 //! (the `blur` fault's model, over the whole run); without it there is no such lag.
 
-mod common;
+use crate::common;
 
-use smc_servo::gpu::BackendChoice;
 use smc_servo::output::LOG_HEADER;
 use smc_servo::scenario;
 
@@ -37,9 +36,7 @@ fn lag_along_motion(log: &str, exposure: f64) -> (f64, f64) {
 
 #[test]
 fn the_exposure_trails_the_centroid_by_half_the_streak() {
-    let Some(gpu) = common::gpu_for("the_exposure_trails_the_centroid_by_half_the_streak", BackendChoice::Auto) else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     for (exposure, seed) in [(0.0, 1), (0.05, 1), (0.1, 2), (0.05, 3)] {
         let mut sets = vec!["controller.kind=\"smc-refined\"".to_string(), format!("seed={seed}")];
         if exposure > 0.0 {

@@ -1,6 +1,8 @@
 //! The paper's general case: nonlinear MIMO plants with an unmeasured inverse system, and the
 //! SISO unknown-sign case, through the library API.
 
+use crate::common;
+
 use nalgebra::DMatrix;
 use smc_servo::control::is_hurwitz;
 use smc_servo::scenario::{self, PlantSpec, Scenario};
@@ -148,10 +150,7 @@ fn general_scenarios_run_from_the_command_line() {
     for (name, switches) in [("nonlinear-mimo", 2usize), ("siso-unknown-sign", 1)] {
         let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("general").join(name);
         let _ = std::fs::remove_dir_all(&d);
-        let o = std::process::Command::new(env!("CARGO_BIN_EXE_smc-servo"))
-            .args(["run", "--scenario", name, "--out", d.to_str().unwrap()])
-            .output()
-            .unwrap();
+        let o = common::smc_servo().args(["run", "--scenario", name, "--out", d.to_str().unwrap()]).output().unwrap();
         assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
         let s: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();

@@ -1,7 +1,7 @@
 //! Faults in the loop: the scenario's `[[faults]]`, what the tracker and the controller do
 //! under them, and that a run's results do not depend on how it is driven.
 
-mod common;
+use crate::common;
 
 use smc_servo::commands::{self, RunRequest};
 use smc_servo::gpu::BackendChoice;
@@ -52,9 +52,7 @@ fn faults_with_the_ideal_measurement_are_refused() {
 /// 20 %.
 #[test]
 fn the_paper_controller_survives_the_faults_scenario() {
-    if common::gpu_for("the_paper_controller_survives_the_faults_scenario", BackendChoice::Auto).is_none() {
-        return;
-    }
+    common::gpu_or_skip!();
     let run = |name: &str| {
         let mut req = RunRequest::new(scenario::builtin(name).unwrap()).unwrap();
         let dir = common::fresh_dir("faults", name);
@@ -145,7 +143,7 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
     )
     .unwrap();
     for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
-        let Some(gpu) = common::gpu_for("faulty_runs_log_the_same_bytes_however_driven", backend) else { continue };
+        let Some(gpu) = common::gpu_for(common::test_name!(), backend) else { continue };
         let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
         let alone = |ahead: bool| common::rendered_log(&gpu, &sc, &cfg, ahead).0;
         let want = alone(false);
@@ -230,9 +228,7 @@ fn the_window_tracker_takes_the_disc_and_not_what_touches_it() {
 /// the target or saturate as they must, and no NaN or infinity reaches the log or the summary.
 #[test]
 fn leaving_the_view_and_the_singularity_are_survived() {
-    if common::gpu_for("leaving_the_view_and_the_singularity_are_survived", BackendChoice::Auto).is_none() {
-        return;
-    }
+    common::gpu_or_skip!();
     let cases: [(&str, &[&str]); 3] = [
         ("leaves the view", &["reference.radius=600", "duration=20"]),
         ("singular start", &["arm.theta0=[0.3, 0.0]", "duration=10"]),

@@ -1,25 +1,17 @@
 //! Tracker tests: GPU and CPU moments bit for bit on both drivers, accuracy against the
 //! analytic truth, window clamping, lost targets, distractors.
 
+use crate::common;
 use image::{Rgba, RgbaImage};
 use nalgebra::Vector2;
-mod common;
 
-use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::gpu::Gpu;
 use smc_servo::rect::Rect;
 use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
 use smc_servo::scene::FrameSpec;
 use smc_servo::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
-
-/// The adapters of both drivers; each one missing is reported as a skip of `test`.
-fn backends(test: &str) -> Vec<(BackendChoice, Gpu)> {
-    [BackendChoice::Vulkan, BackendChoice::Gl]
-        .iter()
-        .filter_map(|&b| common::gpu_for(test, b).map(|g| (b, g)))
-        .collect()
-}
 
 /// A random state whose disc lies well inside the frame.
 fn random_spec(rng: &mut Rng) -> FrameSpec {
@@ -38,7 +30,7 @@ fn random_spec(rng: &mut Rng) -> FrameSpec {
 
 #[test]
 fn gpu_and_cpu_moments_are_bit_identical() {
-    for (backend, gpu) in backends("gpu_and_cpu_moments_are_bit_identical") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut g = GpuMoments::new(&gpu, r.texture()).unwrap();
         let mut rng = Rng::new(3, 3);
@@ -106,7 +98,7 @@ fn accuracy(gpu: &Gpu, sigma: f64, n: usize) -> (f64, f64) {
 
 #[test]
 fn centroid_accuracy_against_the_analytic_truth() {
-    for (backend, gpu) in backends("centroid_accuracy_against_the_analytic_truth") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let (rms0, max0) = accuracy(&gpu, 0.0, 50);
         let (rms8, max8) = accuracy(&gpu, 8.0, 50);
         eprintln!("{backend:?}: noise-free rms {rms0:.4} max {max0:.4} px; σ = 8: rms {rms8:.4} max {max8:.4} px");

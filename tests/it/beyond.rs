@@ -3,11 +3,10 @@
 //! (`health`, `run --strict`, a sweep's success). The rendered tests need a GPU adapter
 //! (lavapipe in CI); elsewhere, without one, they say they skipped.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 
-use smc_servo::gpu::BackendChoice;
 use smc_servo::runner::{self, Assembled, MeasurementKind, Wants};
 use smc_servo::scenario::{self, Scenario};
 use smc_servo::sim::{self, FrameRecord, HealthStatus, RunResult};
@@ -63,9 +62,7 @@ fn a_mirrored_camera_is_handled_by_the_set_with_reflections() {
 /// camera and perspective ones, as for the unmirrored camera.
 #[test]
 fn a_mirrored_camera_renders_its_mirrored_image() {
-    let Some(gpu) = common::gpu_for("a_mirrored_camera_renders_its_mirrored_image", BackendChoice::Auto) else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     let mut worst = 0.0f64;
     for (lens, tilt, k1) in
         [(false, "[0, 0]", 0.0), (true, "[0, 0]", -0.2), (true, "[0.25, -0.15]", -0.2), (true, "[-0.4, 0.2]", 0.15)]
@@ -104,7 +101,7 @@ fn a_mirrored_camera_renders_its_mirrored_image() {
 /// twin's (or under 1 px), and the run's health says the loss was longer than coasting.
 #[test]
 fn a_long_loss_through_a_lens_is_recovered() {
-    let Some(gpu) = common::gpu_for("a_long_loss_through_a_lens_is_recovered", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     let lenses = [([0.35, -0.2], -0.25), ([0.5, 0.1], 0.2), ([-0.2, 0.45], -0.3), ([0.0, -0.52], 0.1)];
     let (mut worst_reacq, mut n) = (0.0f64, 0);
     let mut twins: std::collections::HashMap<(usize, usize), f64> = std::collections::HashMap::new();
@@ -202,7 +199,7 @@ fn a_ruined_run_says_so_and_strict_exits_nonzero() {
 /// the light's return gives the target back.
 #[test]
 fn a_dark_scene_says_it_is_too_dark() {
-    let Some(gpu) = common::gpu_for("a_dark_scene_says_it_is_too_dark", BackendChoice::Auto) else { return };
+    let gpu = common::gpu_or_skip!();
     for gain in [0.1, 0.2] {
         let sets =
             vec![format!("faults=[{{kind=\"illumination\",t0=10.0,t1=13.0,gain={gain}}}]"), "duration=20".into()];
@@ -221,10 +218,7 @@ fn a_dark_scene_says_it_is_too_dark() {
 /// look-alike, and the residual stays within 1.25× the twin's (or under 1 px).
 #[test]
 fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
-    let Some(gpu) = common::gpu_for("a_look_alike_where_the_disc_vanished_is_doubted_and_dropped", BackendChoice::Auto)
-    else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     let mut doubted = 0;
     for (i, psi) in [-2.36, -0.6, 0.9, 2.6].into_iter().enumerate() {
         for kind in ["smc", "smc-refined"] {

@@ -2,13 +2,13 @@
 //! golden images, the analytic centroid, noise statistics, scissor equality.
 //!
 //! Re-bless the golden images (after a deliberate change of the scene's look) with
-//! `BLESS=1 cargo test --release --test render golden`; it writes `testdata/golden/*.png` from
+//! `BLESS=1 cargo test --release --test it render::golden`; it writes `testdata/golden/*.png` from
 //! the Vulkan backend. Review the new pictures before committing them.
 
+use crate::common;
+use crate::common::red_centroid;
 use image::RgbaImage;
 use nalgebra::Vector2;
-mod common;
-use common::red_centroid;
 
 use smc_servo::gpu::{BackendChoice, Gpu};
 use smc_servo::rect::Rect;
@@ -16,14 +16,6 @@ use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
 use smc_servo::scene::FrameSpec;
-
-/// The adapters of both drivers; each one missing is reported as a skip of `test`.
-fn backends(test: &str) -> Vec<(BackendChoice, Gpu)> {
-    [BackendChoice::Vulkan, BackendChoice::Gl]
-        .iter()
-        .filter_map(|&b| common::gpu_for(test, b).map(|g| (b, g)))
-        .collect()
-}
 
 fn spec(theta: [f64; 2], psi: f64) -> FrameSpec {
     let sc = scenario::builtin("paper").unwrap();
@@ -51,7 +43,7 @@ fn golden_images() {
     let fail_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/golden-failures");
     let bless = std::env::var_os("BLESS").is_some();
     let mut failures = Vec::new();
-    for (backend, gpu) in backends("golden_images") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         for (name, theta, psi) in golden_cases() {
             let img = render_full(&gpu, &mut r, &spec(theta, psi));
@@ -99,7 +91,7 @@ fn golden_images() {
 
 #[test]
 fn disc_centroid_is_the_analytic_projection() {
-    for (backend, gpu) in backends("disc_centroid_is_the_analytic_projection") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut rng = Rng::new(42, 7);
         let mut n = 0;
@@ -130,7 +122,7 @@ fn disc_centroid_is_the_analytic_projection() {
 
 #[test]
 fn noise_statistics_and_reproducibility() {
-    for (backend, gpu) in backends("noise_statistics_and_reproducibility") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], std::f64::consts::PI);
         s.look.grid_spacing = 1e5; // no grid line in view: a flat plate
@@ -164,7 +156,7 @@ fn noise_statistics_and_reproducibility() {
 
 #[test]
 fn scissor_window_equals_full_render() {
-    for (backend, gpu) in backends("scissor_window_equals_full_render") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], 2.3);
         s.noise_sigma = 6.0;
@@ -191,7 +183,7 @@ fn scissor_window_equals_full_render() {
 
 #[test]
 fn plate_edges_and_outside_are_drawn_where_in_view() {
-    for (backend, gpu) in backends("plate_edges_and_outside_are_drawn_where_in_view") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut s = spec([0.6, 2.2], 2.3);
         let inside = s.wrist;
@@ -214,7 +206,7 @@ fn plate_edges_and_outside_are_drawn_where_in_view() {
 /// The CPU's copy of the noise gives exactly the GPU's noisy bytes.
 #[test]
 fn cpu_noise_equals_gpu_noise_byte_for_byte() {
-    for (backend, gpu) in backends("cpu_noise_equals_gpu_noise_byte_for_byte") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         for (sigma, frame) in [(8.0, 3u64), (4.0, 17), (30.0, 1)] {
             let mut s = spec([0.6, 2.2], 2.3);
@@ -247,7 +239,7 @@ fn s_outside(s: &FrameSpec, r: Rect) -> bool {
 #[test]
 fn colour_only_within_the_disc_reach() {
     use nalgebra::Matrix2;
-    for (backend, gpu) in backends("colour_only_within_the_disc_reach") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut r = Renderer::new(&gpu, 640, 480).unwrap();
         let mut rng = Rng::new(9, 4);
         for case in 0..24 {
@@ -288,7 +280,7 @@ fn colour_only_within_the_disc_reach() {
 #[test]
 fn batched_windows_equal_full_renders() {
     use smc_servo::render::{WindowBatch, WindowJob};
-    for (backend, gpu) in backends("batched_windows_equal_full_renders") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut single = Renderer::new(&gpu, 640, 480).unwrap();
         let slots = 13; // not a multiple of the atlas's columns
         let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), slots).unwrap();
@@ -359,7 +351,7 @@ fn batched_windows_equal_full_renders() {
 /// and that must be everywhere an arm was.
 #[test]
 fn a_used_renderer_renders_like_a_fresh_one() {
-    for (backend, gpu) in backends("a_used_renderer_renders_like_a_fresh_one") {
+    for (backend, gpu) in common::backends(common::test_name!()) {
         let mut used = Renderer::new(&gpu, 640, 480).unwrap();
         let mut rng = Rng::new(31, 2);
         for step in 0..40 {

@@ -1,6 +1,6 @@
 //! The examples build with `cargo test` and the quick ones run here.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -40,6 +40,6 @@ fn render_track_runs() {
         assert!(out.contains("acquired") && out.contains("ok"), "{out}");
     } else {
         assert!(!common::in_ci(), "CI requires a GPU adapter");
-        common::report_skip("render_track_runs", "no GPU adapter");
+        common::report_skip(common::test_name!(), "no GPU adapter");
     }
 }

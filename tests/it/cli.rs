@@ -1,23 +1,17 @@
 //! The binary end to end: every bad-input class gives exit code 2 and one line on stderr, the
 //! `scenario show` TOML reproduces the built-in run, outputs are complete.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_smc-servo"));
-    c.env_remove("RUST_BACKTRACE");
-    c
-}
+use std::process::Output;
 
 fn tmp(name: &str) -> PathBuf {
     common::fresh_dir("cli", name)
 }
 
 fn run(args: &[&str]) -> Output {
-    bin().args(args).output().expect("spawn smc-servo")
+    common::smc_servo().args(args).output().expect("spawn smc-servo")
 }
 
 /// stderr lines that are ours (Mesa's loader may add its own warnings on some machines).
@@ -222,7 +216,7 @@ fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
     let d = tmp("render-ok");
     let png = d.join("f.png");
     let o = run(&["render", "--scenario", "paper", "--psi", "2.3", "--noise", "0", "--out", png.to_str().unwrap()]);
-    if gpu_missing("render_writes_png_and_sidecar_whose_truth_matches_the_picture", &o) {
+    if common::binary_lacked_gpu(common::test_name!(), &o) {
         return;
     }
     assert!(o.status.success(), "{:?}", our_lines(&o));
@@ -250,15 +244,6 @@ fn render_writes_png_and_sidecar_whose_truth_matches_the_picture() {
 }
 
 /// The binary found no adapter: a failure in CI, a reported skip elsewhere.
-fn gpu_missing(test: &str, o: &Output) -> bool {
-    if o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("adapter") {
-        assert!(!common::in_ci(), "CI requires a GPU adapter: {:?}", our_lines(o));
-        common::report_skip(test, "no GPU adapter");
-        return true;
-    }
-    false
-}
-
 /// `render` writes a path of states, `track` follows them; a corrupt file in the middle gives
 /// one `error` row and exit code 2, and the others are still right.
 #[test]
@@ -280,7 +265,7 @@ fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
             "--out",
             f.to_str().unwrap(),
         ]);
-        if gpu_missing("track_follows_a_rendered_sequence_and_survives_a_corrupt_file", &o) {
+        if common::binary_lacked_gpu(common::test_name!(), &o) {
             return;
         }
         assert!(o.status.success(), "{:?}", our_lines(&o));
@@ -326,7 +311,7 @@ fn track_follows_a_rendered_sequence_and_survives_a_corrupt_file() {
 #[test]
 fn no_adapter_is_one_line_and_exit_1() {
     let d = tmp("no-adapter").join("out");
-    let o = bin()
+    let o = common::smc_servo()
         .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
         .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
         .args(["run", "--backend", "vulkan", "--out", d.to_str().unwrap()])

@@ -3,19 +3,17 @@
 //! acceleration limit, joints that stop at their limits (and a run that says it was blocked),
 //! and the paper's controllers through a lag, rendered.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
-use std::process::Command;
 
-use smc_servo::gpu::BackendChoice;
 use smc_servo::scenario;
 
 /// `smc-servo run` with `sets`, ideal measurement, into a fresh directory; its log's rows as
 /// (column → value) maps and its summary.
 fn run(name: &str, sets: &[&str]) -> (Vec<std::collections::HashMap<String, String>>, serde_json::Value) {
     let dir = common::fresh_dir("servo", name);
-    let mut c = Command::new(env!("CARGO_BIN_EXE_smc-servo"));
+    let mut c = common::smc_servo();
     c.args(["run", "--measurement", "ideal", "--out", dir.to_str().unwrap()]);
     for s in sets {
         c.args(["--set", s]);
@@ -199,10 +197,7 @@ fn bad_servo_settings_are_refused_at_their_key() {
 /// (true error < 5 px over the last 10 s), on more than one seed.
 #[test]
 fn smc_and_smc_refined_converge_through_a_60_ms_lag_rendered() {
-    let Some(gpu) = common::gpu_for("smc_and_smc_refined_converge_through_a_60_ms_lag_rendered", BackendChoice::Auto)
-    else {
-        return;
-    };
+    let gpu = common::gpu_or_skip!();
     for (controller, seed) in [("smc", 1), ("smc-refined", 1), ("smc", 3), ("smc-refined", 4)] {
         let sc = scenario::load(
             "paper",
