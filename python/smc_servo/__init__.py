@@ -120,6 +120,13 @@ class Scenario:
         self._inner = self._inner.with_overrides([f"{key}={toml_value(value)}"])
         return self
 
+    def with_episode(self, **settings: Any) -> "Scenario":
+        """A new scenario with one episode's settings, set on the typed scenario and validated
+        once (what the environments draw per episode; faster than chained :meth:`set` calls):
+        ``seed``, ``duration``, ``psi`` (fixed, the ψ events dropped), ``radius`` and ``phase``
+        (of a circle reference), ``theta0`` (a pair), ``tracker`` ("cpu", "gpu", "auto")."""
+        return Scenario(self._inner.with_episode(**settings))
+
     def copy(self) -> "Scenario":
         """An independent copy."""
         return Scenario(self._inner.with_overrides([]))

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
 from gymnasium import spaces
@@ -162,24 +162,25 @@ class EnvSpec:
                 raise ValueError(f"options['psi']: expected a finite angle (rad), got {psi!r}")
         elif psi_range is not None:
             psi = float(rng.uniform(*psi_range))
-        sc = self.base.copy().set("seed", noise_seed)
         # Task variety: the episode's length, the reference circle's radius and phase (its
         # direction from where the disc starts), the arm's first pose (where the disc starts).
+        settings: Dict[str, Any] = {"seed": noise_seed}
         if "duration" in opts:
-            sc.set("duration", check_positive("options['duration']", opts["duration"]))
+            settings["duration"] = check_positive("options['duration']", opts["duration"])
         if "radius" in opts:
-            sc.set("reference.radius", check_positive("options['radius']", opts["radius"]))
+            settings["radius"] = check_positive("options['radius']", opts["radius"])
         if "phase" in opts:
-            sc.set("reference.phase", check_finite("options['phase']", opts["phase"]))
+            settings["phase"] = check_finite("options['phase']", opts["phase"])
         if "theta0" in opts:
             t0 = check_range("options['theta0']", opts["theta0"], ordered=False)
-            sc.set("arm.theta0", [t0[0], t0[1]])
+            settings["theta0"] = (t0[0], t0[1])
         if psi is not None:
-            sc.set("camera.psi.initial", psi).set("camera.psi.events", [])
+            settings["psi"] = psi
         else:
             psi = float("nan")  # the scenario's own ψ and events
         if self.obs_mode == "window":
-            sc.set("tracker.path", "cpu")  # the window's pixels are read back on this path
+            settings["tracker"] = "cpu"  # the window's pixels are read back on this path
+        sc = self.base.with_episode(**settings)
         return sc, noise_seed, psi
 
     # -- observations, actions, rewards (arrays: one row per env) ---------------------------

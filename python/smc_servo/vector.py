@@ -75,7 +75,9 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         if render_mode is not None:
             raise ValueError(f"render_mode: the vector environment renders nothing to show (got {render_mode!r})")
         try:
-            mode = AutoresetMode(autoreset_mode)
+            # The mode, its value ("SameStep") or its name ("SAME_STEP").
+            by_name = isinstance(autoreset_mode, str) and autoreset_mode in AutoresetMode.__members__
+            mode = AutoresetMode[autoreset_mode] if by_name else AutoresetMode(autoreset_mode)
         except ValueError:
             raise ValueError(f"autoreset_mode: expected SAME_STEP or NEXT_STEP, got {autoreset_mode!r}") from None
         if mode not in (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP):
@@ -152,12 +154,15 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         return self._cfg.centroid(self._last_y, ym)
 
     def _merge(self, state: Dict[str, np.ndarray], lanes: np.ndarray) -> None:
-        """Keep ``state``'s rows of ``lanes`` as the current state."""
+        """Keep ``state``'s rows of ``lanes`` as the current state (its arrays made at the
+        first reset and updated in place from then on; the native arrays are overwritten by
+        the next call, so what is kept is copied)."""
         if self._state is None:
             self._state = {k: np.array(v, copy=True) for k, v in state.items()}
             return
+        rows = lanes[:, None]
         for k, v in state.items():
-            self._state[k][lanes] = v[lanes]
+            np.copyto(self._state[k], v, where=rows if v.ndim == 2 else lanes)
 
     def _infos(self, s: Dict[str, np.ndarray]) -> Dict[str, Any]:
         info: Dict[str, Any] = {k: np.array(s[k], copy=True) for k in INFO_KEYS}
@@ -176,7 +181,7 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         check_options(options)
         self._seed_rngs(seed)
         all_lanes = np.ones(self.num_envs, dtype=bool)
-        self._state = None
+        self._live[:] = False
         self._pending[:] = False
         s = self._start(all_lanes, options)
         self._merge(s, all_lanes)
@@ -188,7 +193,6 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         n = self.num_envs
         a = self._cfg.clipped(self._cfg.check_action(actions, (n, 2)))
         u = a * self._cfg.action_scale if self._cfg.normalize else a
-        prev = self._state
         # NEXT_STEP: the sub-envs that ended at the last step start anew now, their action
         # ignored (held in the loop while the others step).
         fresh = self._pending.copy()
@@ -202,10 +206,10 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         have = going & ~np.isnan(y[:, 0])
         self._last_y[have] = y[have]
         # A truncated sub-env shows its last sample again, with the episode's final figures.
-        cur = {k: np.where((~done).reshape((-1,) + (1,) * (v.ndim - 1)), v, prev[k]) for k, v in s.items()}
+        self._merge(s, ~done)
+        cur = self._state
         for k in ("true_rms", "residual_rms", "lost_frames", "switches"):
-            cur[k] = s[k]
-        self._state = cur
+            np.copyto(cur[k], s[k])
         self._steps[going] += 1
         self._features.observe(going, self._last_y, cur["y"], cur["ym"], a)
         obs = self._obs(cur["ym"])

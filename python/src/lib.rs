@@ -102,6 +102,30 @@ impl PyScenario {
         Ok(PyScenario { inner: self.inner.with_overrides(&overrides).map_err(py_err)? })
     }
 
+    /// A copy with one episode's settings (`scenario::EpisodeSettings`: typed, validated once;
+    /// None keeps the scenario's value): the noise seed, the duration, a fixed ψ (the ψ events
+    /// dropped), the reference circle's radius and phase, θ(0), the tracker's path.
+    #[pyo3(signature = (*, seed=None, duration=None, psi=None, radius=None, phase=None, theta0=None, tracker=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn with_episode(
+        &self,
+        seed: Option<u64>,
+        duration: Option<f64>,
+        psi: Option<f64>,
+        radius: Option<f64>,
+        phase: Option<f64>,
+        theta0: Option<[f64; 2]>,
+        tracker: Option<&str>,
+    ) -> PyResult<Self> {
+        let tracker = tracker
+            .map(|t| t.parse::<scenario::TrackerPathChoice>())
+            .transpose()
+            .map_err(|e| PyValueError::new_err(format!("tracker: {e}")))?;
+        let run = scenario::RunSettings { seed, duration, tracker };
+        let settings = scenario::EpisodeSettings { run, psi, radius, phase, theta0 };
+        Ok(PyScenario { inner: self.inner.with_episode(&settings).map_err(py_err)? })
+    }
+
     /// The complete TOML of the scenario.
     fn to_toml(&self) -> String {
         self.inner.to_toml()

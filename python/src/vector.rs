@@ -1,6 +1,6 @@
 //! The vector environment's native half: N episodes in lock step (`VecLoop`).
 
-use numpy::{IntoPyArray, PyArray1};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -21,10 +21,110 @@ fn status_code(s: &str) -> u8 {
     s.parse::<TrackStatus>().map_or(255, |t| t.code())
 }
 
+/// Every lane's state in arrays made once, with the environment, and filled in place: `reset`,
+/// `step` and `observe` return the same dict, its arrays overwritten (the Python side copies
+/// what it keeps).
+struct StateArrays {
+    dict: Py<PyDict>,
+    y: Py<PyArray2<f64>>,
+    ym: Py<PyArray2<f64>>,
+    true_y: Py<PyArray2<f64>>,
+    t: Py<PyArray1<f64>>,
+    frame: Py<PyArray1<u64>>,
+    status: Py<PyArray1<u8>>,
+    done: Py<PyArray1<bool>>,
+    psi: Py<PyArray1<f64>>,
+    true_rms: Py<PyArray1<f64>>,
+    residual_rms: Py<PyArray1<f64>>,
+    lost_frames: Py<PyArray1<u64>>,
+    switches: Py<PyArray1<u64>>,
+}
+
+/// A writable view of one of the state's arrays (contiguous: made so by [`StateArrays::new`]).
+fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a mut numpy::PyReadwriteArray<'_, T, D>,
+) -> PyResult<&'a mut [T]> {
+    a.as_slice_mut().map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+impl StateArrays {
+    fn new(py: Python<'_>, n: usize) -> PyResult<Self> {
+        let pair = || PyArray2::<f64>::zeros(py, [n, 2], false).unbind();
+        let one = || PyArray1::<f64>::zeros(py, n, false).unbind();
+        let count = || PyArray1::<u64>::zeros(py, n, false).unbind();
+        let s = StateArrays {
+            dict: PyDict::new(py).unbind(),
+            y: pair(),
+            ym: pair(),
+            true_y: pair(),
+            t: one(),
+            frame: count(),
+            status: PyArray1::<u8>::zeros(py, n, false).unbind(),
+            done: PyArray1::<bool>::zeros(py, n, false).unbind(),
+            psi: one(),
+            true_rms: one(),
+            residual_rms: one(),
+            lost_frames: count(),
+            switches: count(),
+        };
+        let d = s.dict.bind(py);
+        d.set_item("y", &s.y)?;
+        d.set_item("ym", &s.ym)?;
+        d.set_item("true_y", &s.true_y)?;
+        d.set_item("t", &s.t)?;
+        d.set_item("frame", &s.frame)?;
+        d.set_item("status", &s.status)?;
+        d.set_item("done", &s.done)?;
+        d.set_item("psi", &s.psi)?;
+        d.set_item("true_rms", &s.true_rms)?;
+        d.set_item("residual_rms", &s.residual_rms)?;
+        d.set_item("lost_frames", &s.lost_frames)?;
+        d.set_item("switches", &s.switches)?;
+        Ok(s)
+    }
+
+    /// Fill every array from the batch's lanes (a lane never reset: zeros, NaN y, done) and
+    /// return the dict.
+    fn fill<'py>(&self, py: Python<'py>, b: &EpisodeBatch) -> PyResult<Bound<'py, PyDict>> {
+        let (mut y, mut ym, mut ty) =
+            (self.y.bind(py).readwrite(), self.ym.bind(py).readwrite(), self.true_y.bind(py).readwrite());
+        let (mut t, mut frame, mut status) =
+            (self.t.bind(py).readwrite(), self.frame.bind(py).readwrite(), self.status.bind(py).readwrite());
+        let (mut done, mut psi) = (self.done.bind(py).readwrite(), self.psi.bind(py).readwrite());
+        let (mut true_rms, mut res_rms) = (self.true_rms.bind(py).readwrite(), self.residual_rms.bind(py).readwrite());
+        let (mut lost, mut switches) = (self.lost_frames.bind(py).readwrite(), self.switches.bind(py).readwrite());
+        let (y, ym, ty) = (slice(&mut y)?, slice(&mut ym)?, slice(&mut ty)?);
+        let (t, frame, status, done, psi) =
+            (slice(&mut t)?, slice(&mut frame)?, slice(&mut status)?, slice(&mut done)?, slice(&mut psi)?);
+        let (true_rms, res_rms) = (slice(&mut true_rms)?, slice(&mut res_rms)?);
+        let (lost, switches) = (slice(&mut lost)?, slice(&mut switches)?);
+        for k in 0..b.len() {
+            let pair = |v: &[f64]| if v.len() >= 2 { [v[0], v[1]] } else { [0.0; 2] };
+            let Some(o) = b.observation(k) else {
+                y[2 * k..2 * k + 2].fill(f64::NAN);
+                ym[2 * k..2 * k + 2].fill(0.0);
+                ty[2 * k..2 * k + 2].fill(0.0);
+                (t[k], frame[k], status[k], done[k], psi[k]) = (0.0, 0, 255, true, 0.0);
+                (true_rms[k], res_rms[k], lost[k], switches[k]) = (0.0, 0.0, 0, 0);
+                continue;
+            };
+            let yk = o.y.as_deref().map_or([f64::NAN; 2], pair);
+            y[2 * k..2 * k + 2].copy_from_slice(&yk);
+            ym[2 * k..2 * k + 2].copy_from_slice(&pair(&o.ym));
+            ty[2 * k..2 * k + 2].copy_from_slice(&pair(&o.true_y));
+            (t[k], frame[k], status[k], done[k], psi[k]) = (o.t, o.frame, status_code(o.status), o.done, o.psi);
+            (true_rms[k], res_rms[k]) = (o.so_far.true_rms, o.so_far.residual_rms);
+            (lost[k], switches[k]) = (o.so_far.lost_frames, o.so_far.switches.len() as u64);
+        }
+        Ok(self.dict.bind(py).clone())
+    }
+}
+
 /// N episodes in lock step ([`EpisodeBatch`]): one render for all per step, the GIL released.
 #[pyclass(name = "VecLoop", module = "smc_servo._native")]
 pub struct PyVecLoop {
     batch: Option<EpisodeBatch>,
+    out: StateArrays,
 }
 
 impl PyVecLoop {
@@ -32,48 +132,10 @@ impl PyVecLoop {
         self.batch.as_mut().ok_or_else(|| PyRuntimeError::new_err("the environment is closed"))
     }
 
-    /// Every lane's state as arrays (lanes never reset: zeros, NaN y, done).
+    /// Every lane's state, in the arrays made once.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let b = self.batch.as_ref().ok_or_else(|| PyRuntimeError::new_err("the environment is closed"))?;
-        let n = b.len();
-        let (mut y, mut ym, mut ty) = (vec![f64::NAN; 2 * n], vec![0.0; 2 * n], vec![0.0; 2 * n]);
-        let (mut t, mut frame, mut status) = (vec![0.0; n], vec![0u64; n], vec![255u8; n]);
-        let (mut done, mut true_rms, mut res_rms) = (vec![true; n], vec![0.0; n], vec![0.0; n]);
-        let (mut lost, mut switches, mut psi) = (vec![0u64; n], vec![0u64; n], vec![0.0; n]);
-        for k in 0..n {
-            let Some(o) = b.observation(k) else { continue };
-            if let Some(v) = &o.y {
-                y[2 * k..2 * k + 2].copy_from_slice(&v[..2]);
-            }
-            if o.ym.len() >= 2 {
-                ym[2 * k..2 * k + 2].copy_from_slice(&o.ym[..2]);
-            }
-            if o.true_y.len() >= 2 {
-                ty[2 * k..2 * k + 2].copy_from_slice(&o.true_y[..2]);
-            }
-            (t[k], frame[k], status[k], done[k], psi[k]) = (o.t, o.frame, status_code(o.status), o.done, o.psi);
-            (true_rms[k], res_rms[k]) = (o.so_far.true_rms, o.so_far.residual_rms);
-            (lost[k], switches[k]) = (o.so_far.lost_frames, o.so_far.switches.len() as u64);
-        }
-        let d = PyDict::new(py);
-        let pair = |v: Vec<f64>| -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-            Ok(numpy::ndarray::Array2::from_shape_vec((n, 2), v)
-                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
-                .into_pyarray(py))
-        };
-        d.set_item("y", pair(y)?)?;
-        d.set_item("ym", pair(ym)?)?;
-        d.set_item("true_y", pair(ty)?)?;
-        d.set_item("t", PyArray1::from_vec(py, t))?;
-        d.set_item("frame", PyArray1::from_vec(py, frame))?;
-        d.set_item("status", PyArray1::from_vec(py, status))?;
-        d.set_item("done", PyArray1::from_vec(py, done))?;
-        d.set_item("psi", PyArray1::from_vec(py, psi))?;
-        d.set_item("true_rms", PyArray1::from_vec(py, true_rms))?;
-        d.set_item("residual_rms", PyArray1::from_vec(py, res_rms))?;
-        d.set_item("lost_frames", PyArray1::from_vec(py, lost))?;
-        d.set_item("switches", PyArray1::from_vec(py, switches))?;
-        Ok(d)
+        self.out.fill(py, b)
     }
 }
 
@@ -92,7 +154,7 @@ impl PyVecLoop {
             true => Some(py.detach(|| Gpu::open(choice)).map_err(py_err)?),
             false => None,
         };
-        Ok(PyVecLoop { batch: Some(EpisodeBatch::new(n, kind, gpu).map_err(py_err)?) })
+        Ok(PyVecLoop { batch: Some(EpisodeBatch::new(n, kind, gpu).map_err(py_err)?), out: StateArrays::new(py, n)? })
     }
 
     /// New episodes in lanes `which[i]` of `scenarios[i]`; returns every lane's state.

@@ -79,6 +79,70 @@ def test_the_vector_env_is_the_single_envs_with_the_state_observation(gpu):
     vector_equals_singles("rendered", 16, 120, seed=3, obs="state")
 
 
+@pytest.mark.parametrize("mode", ["SAME_STEP", "NEXT_STEP"])
+def test_the_vector_envs_state_arrays_are_made_once(mode):
+    """The native state's arrays and the environment's own are made at the first reset and
+    filled in place afterwards: through steps, autoresets (both modes) and a full reset, the
+    same arrays at the same addresses."""
+    sc = Scenario.builtin("paper").set("duration", 0.5)
+    venv = smc_servo.vector.VisualServoVectorEnv(
+        num_envs=5, scenario=sc, measurement="ideal", action_scale="max", autoreset_mode=mode
+    )
+    obs, _ = venv.reset(seed=3)
+
+    def addresses():
+        native = venv.unwrapped._loop.observe()
+        own = venv.unwrapped._state
+        return (id(native), {k: v.ctypes.data for k, v in native.items()}, {k: v.ctypes.data for k, v in own.items()})
+
+    first = addresses()
+    ends = 0
+    for t in range(40):
+        obs, _, te, tr, _ = venv.step(p_law(obs))
+        ends += int(te.sum() + tr.sum())
+        if t == 25:
+            obs, _ = venv.reset(seed=4)
+        assert addresses() == first, t
+    assert ends >= 5, "the test wants autoresets"
+    # What the environment keeps is its own: the native arrays are overwritten at each call.
+    own = venv.unwrapped._state
+    native = venv.unwrapped._loop.observe()
+    assert all(own[k] is not native[k] for k in own)
+    venv.close()
+
+
+def test_an_episodes_settings_are_the_keys_set_one_by_one():
+    """``Scenario.with_episode`` (typed, one validation) gives the scenario that chained
+    ``set`` calls of the same keys give; bad values are ValueErrors naming the setting."""
+    base = Scenario.builtin("paper")
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        seed, psi, radius, phase = int(rng.integers(0, 2**31)), float(rng.uniform(-3, 3)), float(rng.uniform(20, 90)), float(rng.uniform(-3, 3))
+        theta0 = (float(rng.uniform(0.2, 1.2)), float(rng.uniform(0.3, 1.5)))
+        typed = base.with_episode(seed=seed, psi=psi, radius=radius, phase=phase, theta0=theta0, duration=4.0, tracker="cpu")
+        chained = (
+            base.copy()
+            .set("seed", seed)
+            .set("camera.psi.initial", psi)
+            .set("camera.psi.events", [])
+            .set("reference.radius", radius)
+            .set("reference.phase", phase)
+            .set("arm.theta0", list(theta0))
+            .set("duration", 4.0)
+            .set("tracker.path", "cpu")
+        )
+        assert typed.to_toml() == chained.to_toml()
+    assert base.with_episode().to_toml() == base.to_toml()
+    for kw, key in [
+        (dict(psi=float("nan")), "psi"),
+        (dict(radius=-2.0), "radius"),
+        (dict(duration=0.0), "duration"),
+        (dict(tracker="fpga"), "tracker"),
+    ]:
+        with pytest.raises(ValueError, match=key):
+            base.with_episode(**kw)
+
+
 def test_the_vector_env_runs_the_papers_controller():
     # (At the arm's top speed per action unit, so that no command of the paper's controller is
     # clipped: its transients reach 190 mm/s, beyond the default 100 mm/s a unit.)

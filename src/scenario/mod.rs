@@ -61,6 +61,64 @@ mod tests {
         }
     }
 
+    /// An episode's typed settings give the scenario the TOML overrides of the same keys give
+    /// (any built-in with a circle reference, any values), and bad values are refused by name.
+    #[test]
+    fn episode_settings_are_the_overrides_of_their_keys() {
+        let mut rng = crate::rng::Rng::new(7, 0);
+        for name in ["paper", "paper-fixed", "faults", "aligned"] {
+            let base = builtin(name).unwrap();
+            for _ in 0..6 {
+                let u = |rng: &mut crate::rng::Rng, a: f64, b: f64| a + (b - a) * rng.uniform();
+                let (seed, psi) = ((u(&mut rng, 0.0, 1e9)) as u64, u(&mut rng, -3.1, 3.1));
+                let (radius, phase) = (u(&mut rng, 20.0, 90.0), u(&mut rng, -3.0, 3.0));
+                let theta0 = [u(&mut rng, 0.2, 1.2), u(&mut rng, 0.3, 1.5)];
+                let run = RunSettings { seed: Some(seed), duration: Some(7.5), tracker: Some(TrackerPathChoice::Cpu) };
+                let s = EpisodeSettings {
+                    run,
+                    psi: Some(psi),
+                    radius: Some(radius),
+                    phase: Some(phase),
+                    theta0: Some(theta0),
+                };
+                let typed = base.with_episode(&s).unwrap();
+                let overrides = [
+                    format!("seed={seed}"),
+                    "duration=7.5".into(),
+                    "tracker.path=\"cpu\"".into(),
+                    format!("camera.psi.initial={psi:?}"),
+                    "camera.psi.events=[]".into(),
+                    format!("reference.radius={radius:?}"),
+                    format!("reference.phase={phase:?}"),
+                    format!("arm.theta0=[{:?}, {:?}]", theta0[0], theta0[1]),
+                ];
+                assert_eq!(typed, base.with_overrides(&overrides).unwrap(), "{name}");
+            }
+            assert_eq!(base.with_episode(&EpisodeSettings::default()).unwrap(), base, "{name}: nothing set");
+        }
+        let paper = builtin("paper").unwrap();
+        let bad = [
+            (EpisodeSettings { psi: Some(f64::NAN), ..Default::default() }, "psi"),
+            (EpisodeSettings { radius: Some(-1.0), ..Default::default() }, "radius"),
+            (EpisodeSettings { phase: Some(f64::INFINITY), ..Default::default() }, "phase"),
+            (EpisodeSettings { theta0: Some([0.3, f64::NAN]), ..Default::default() }, "theta0"),
+            (
+                EpisodeSettings {
+                    run: RunSettings { duration: Some(0.0), ..Default::default() },
+                    ..Default::default()
+                },
+                "duration",
+            ),
+        ];
+        for (s, key) in bad {
+            let e = paper.with_episode(&s).unwrap_err().to_string();
+            assert!(e.contains(key) && !e.contains('\n'), "{key}: {e}");
+        }
+        let siso = builtin("siso-unknown-sign").unwrap();
+        let e = siso.with_episode(&EpisodeSettings { radius: Some(30.0), ..Default::default() }).unwrap_err();
+        assert!(e.to_string().contains("not a circle"), "{e}");
+    }
+
     #[test]
     fn errors_name_the_key() {
         let cases = [

@@ -385,6 +385,62 @@ impl Scenario {
         self.validate().map_err(|m| super::load::invalid(&format!("scenario {}", self.name), &m))?;
         Ok(self)
     }
+
+    /// This scenario with one episode's settings (what an environment draws per episode): set
+    /// on the typed scenario, validated once — no TOML round trip.
+    pub fn with_episode(&self, s: &EpisodeSettings) -> Result<Scenario, Error> {
+        let mut sc = self.clone();
+        let bad = |key: &str, v: f64, what: &str| Error::input(format!("episode {key} = {v}: {what}"));
+        if let Some(psi) = s.psi {
+            if !psi.is_finite() {
+                return Err(bad("psi", psi, "must be a finite angle (rad)"));
+            }
+            sc.camera.psi = PsiSpec { initial: psi, events: Vec::new() };
+        }
+        if s.radius.is_some() || s.phase.is_some() {
+            let ReferenceSpec::Circle(c) = &mut sc.reference else {
+                return Err(Error::input(format!(
+                    "episode radius/phase: the scenario {}'s reference is not a circle",
+                    self.name
+                )));
+            };
+            if let Some(r) = s.radius {
+                if !(r.is_finite() && r > 0.0) {
+                    return Err(bad("radius", r, "must be a positive number of pixels"));
+                }
+                c.radius = r;
+            }
+            if let Some(ph) = s.phase {
+                if !ph.is_finite() {
+                    return Err(bad("phase", ph, "must be a finite angle (rad)"));
+                }
+                c.phase = ph;
+            }
+        }
+        if let Some(t0) = s.theta0 {
+            if let Some(v) = t0.iter().find(|v| !v.is_finite()) {
+                return Err(bad("theta0", *v, "must be finite angles (rad)"));
+            }
+            sc.arm.theta0 = t0;
+        }
+        sc.with_run_settings(&s.run)
+    }
+}
+
+/// One episode's settings of a scenario ([`Scenario::with_episode`]; the environments' draw):
+/// the run's own settings and the task's variety. `None` keeps the scenario's value.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EpisodeSettings {
+    /// The noise seed, the duration and the tracker's path.
+    pub run: RunSettings,
+    /// A fixed camera angle ψ, rad (the scenario's ψ events dropped).
+    pub psi: Option<f64>,
+    /// The reference circle's radius R, px.
+    pub radius: Option<f64>,
+    /// The reference circle's phase, rad.
+    pub phase: Option<f64>,
+    /// The arm's first pose θ(0), rad.
+    pub theta0: Option<[f64; 2]>,
 }
 
 /// A run's own settings of a scenario's keys (the command line's `--seed`, `--duration`,
