@@ -210,6 +210,7 @@ impl Scenario {
                 coast_window: self.loss.coast_window,
                 resume_after: self.loss.resume_after,
                 probe_speed: self.loss.probe_speed,
+                reckon: self.loss.reckon,
             },
         }
     }

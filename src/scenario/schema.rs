@@ -63,6 +63,9 @@ pub struct LossSpec {
     pub resume_after: f64,
     /// Speed of the probe while look-alikes at the start are told apart, mm/s.
     pub probe_speed: f64,
+    /// Coast by dead reckoning (the output's motion per command learned from the run) where
+    /// the run has taught it; false: repeat the mean of the recent commands.
+    pub reckon: bool,
 }
 
 impl Default for LossSpec {
@@ -73,6 +76,7 @@ impl Default for LossSpec {
             coast_window: p.coast_window,
             resume_after: p.resume_after,
             probe_speed: p.probe_speed,
+            reckon: p.reckon,
         }
     }
 }

@@ -255,3 +255,58 @@ fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
     assert!(doubted > 0, "never doubted: the test no longer exercises the check");
     eprintln!("{doubted} of 24 runs doubted the look-alike");
 }
+
+/// A look-alike of the disc's size sitting on its path for good (from 10 s, placed where the
+/// fault-free twin's disc is at 13 s, so it is met on every lap): the disc is lost while they
+/// merge, and the servo coasts through by dead reckoning (`loss.reckon`), so the disc comes
+/// out on the reference. No extra switch, no frame on the look-alike, the residual within
+/// 1.25× the twin's (or under 1 px) — where coasting on the mean of the recent commands
+/// (`loss.reckon = false`) leaves each pass's error in the last 10 s.
+#[test]
+fn a_look_alike_on_the_path_for_good_is_coasted_through() {
+    let gpu = common::gpu_or_skip!();
+    let mut worst_off: f64 = 0.0;
+    for (i, psi) in [-2.9, -1.1, 0.4, 2.2].into_iter().enumerate() {
+        let kind = ["smc", "smc-refined", "kalman"][i % 3];
+        let ctrl = format!("controller.kind=\"{kind}\"");
+        let sc = paper_at(psi, std::slice::from_ref(&ctrl));
+        let Assembled { model, mut sensor, .. } =
+            runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
+        let mut truth = Vec::new();
+        let mut keep = |r: &FrameRecord| {
+            truth.push((r.sample.t, r.sample.truth.y.clone()));
+            Ok(())
+        };
+        let mut c = model.controller;
+        let twin = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None).unwrap();
+        let at = &truth.iter().find(|(t, _)| *t >= 13.0).unwrap().1;
+        let faults = format!(
+            "faults=[{{kind=\"distractor\",t0=10.0,t1=1000.0,image_px=[{x},{y}],radius=13.0}}]",
+            x = at[0],
+            y = at[1]
+        );
+        for reckon in [true, false] {
+            if !reckon && i > 0 {
+                continue;
+            }
+            let sets = [ctrl.clone(), faults.clone(), format!("loss.reckon={reckon}")];
+            let res = run(&paper_at(psi, &sets), MeasurementKind::Rendered, Some(&gpu));
+            let what = format!("ψ = {psi}, {kind}, reckon {reckon}");
+            let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
+            assert!(
+                res.lost_frames >= 60,
+                "{what}: {} lost frames: the disc should merge on every lap",
+                res.lost_frames
+            );
+            if reckon {
+                assert_eq!(res.switches.len(), twin.switches.len(), "{what}: {:?}", res.switches);
+                assert!(res.identity_errors <= 2, "{what}: {} frames on the look-alike", res.identity_errors);
+                assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+            } else {
+                worst_off = worst_off.max(a / b.max(0.01));
+            }
+        }
+    }
+    // The case the reckoning is for: without it the pass through the look-alike shows.
+    assert!(worst_off > 1.25, "without dead reckoning the residual stayed within {worst_off:.2}× the twin's");
+}

@@ -80,14 +80,25 @@ fn the_paper_controller_survives_the_faults_scenario() {
         if r[y1].is_empty() {
             unmeasured += 1;
             dropped += (r[st] == "dropped") as u32;
-            // The loss policy: u = 0 at a loss's first sample, then the same coasting command
-            // (the mean of the last commands) or 0.
+            // The loss policy: u = 0 at a loss's first sample, then a coasting command or 0.
+            // Dead reckoning turns it with the reference (1 rad/s: 2° a frame) and a pull, so
+            // it changes smoothly from frame to frame (measured: ≤ 1.2° and 3 %).
             let u = (f(r, u1), f(r, u2));
             match prev.filter(|p| p[y1].is_empty()) {
                 None => assert!(u == (0.0, 0.0), "u ≠ 0 at the first lost sample, t = {}", r[t]),
                 Some(p) => {
                     let before = (f(p, u1), f(p, u2));
-                    assert!(u == (0.0, 0.0) || before == (0.0, 0.0) || u == before, "coasting changed at t = {}", r[t]);
+                    if u != (0.0, 0.0) && before != (0.0, 0.0) {
+                        let turn = (u.1.atan2(u.0) - before.1.atan2(before.0) + std::f64::consts::PI)
+                            .rem_euclid(std::f64::consts::TAU)
+                            - std::f64::consts::PI;
+                        let (n, nb) = (u.0.hypot(u.1), before.0.hypot(before.1));
+                        assert!(
+                            turn.abs() <= 3f64.to_radians() && (n / nb - 1.0).abs() <= 0.05,
+                            "coasting jumped at t = {}: {before:?} → {u:?}",
+                            r[t]
+                        );
+                    }
                     coasting += (u != (0.0, 0.0)) as u32;
                 }
             }

@@ -35,8 +35,10 @@ use std::collections::VecDeque;
 
 use nalgebra::DVector;
 
+pub mod reckon;
 pub mod response;
 
+pub use reckon::Reckoner;
 pub use response::ResponseCheck;
 
 use crate::Error;
@@ -113,15 +115,17 @@ impl Measurement {
 /// frames, not the run:
 ///
 /// - The first lost sample holds u = 0 (most single losses are one-offs: a camera jump, a
-///   dropped frame). From the second on, the servo **coasts**: it repeats the mean of the
-///   commands of the last whole `coast_window` s of measured samples (after a re-acquisition
-///   too brief to fill one, the motion that carried the target out of the loss before goes
-///   on) — for the paper's controller the mean of the unit vector control over its chattering,
-///   i.e. about its equivalent control, the motion that kept the target on the reference — for
-///   at most `coast` s of the loss; then u = 0. The reference model runs on, and the controller
-///   makes no switching decision ([`Controller::hold`]). Coasting carries the target through
-///   what hides it or merges with it (a red look-alike on its path) instead of freezing it
-///   there; its motion is bounded (`coast` s at the target's recent speed).
+///   dropped frame). From the second on, the servo **coasts**, for at most `coast` s of the
+///   loss; then u = 0. Where the run has taught the output's motion per command (`reckon`,
+///   [`Reckoner`]: ẏ ≈ K̂ u fitted over the last measured samples, l = 2), by dead reckoning:
+///   the predicted output is made to follow the reference model. Otherwise it repeats the mean
+///   of the commands of the last whole `coast_window` s of measured samples (after a
+///   re-acquisition too brief to fill one, the motion that carried the target out of the loss
+///   before goes on) — for the paper's controller the mean of the unit vector control over its
+///   chattering, i.e. about its equivalent control. The reference model runs on, and the
+///   controller makes no switching decision ([`Controller::hold`]). Coasting carries the
+///   target through what hides it or merges with it (a red look-alike on its path) instead of
+///   freezing it there; its speed is bounded (1.5 × the reference's or the recent commands').
 /// - When the sensor sees several candidates it cannot tell apart ([`Measurement::ambiguous`]:
 ///   before the first measurement, or after a long loss), the servo probes: `probe_speed` along
 ///   each input axis in turn, back and forth, until one candidate moves with it.
@@ -142,12 +146,17 @@ pub struct LossPolicy {
     /// Speed of the probe while the sensor cannot tell the target from look-alikes at the
     /// start (the plant's input unit: mm/s for the visual servo).
     pub probe_speed: f64,
+    /// Coast by dead reckoning where the run has taught the output's motion per command
+    /// ([`Reckoner`]: the predicted output follows the reference model); otherwise, or when
+    /// false, coasting repeats the mean of the recent commands.
+    pub reckon: bool,
 }
 
 impl Default for LossPolicy {
-    /// Coast for up to 3 s on the last 0.3 s of commands; re-arm after 0.2 s; probe at 60.
+    /// Coast for up to 3 s, by dead reckoning (else on the last 0.3 s of commands); re-arm
+    /// after 0.2 s; probe at 60.
     fn default() -> Self {
-        LossPolicy { coast: 3.0, coast_window: 0.3, resume_after: 0.2, probe_speed: 60.0 }
+        LossPolicy { coast: 3.0, coast_window: 0.3, resume_after: 0.2, probe_speed: 60.0, reckon: true }
     }
 }
 
@@ -295,6 +304,7 @@ pub struct Servo<C: Controller> {
     /// The time of the last switch.
     last_switch: Option<f64>,
     response: ResponseCheck,
+    reckoner: Reckoner,
     out: ServoStep,
 }
 
@@ -325,6 +335,7 @@ impl<C: Controller> Servo<C> {
             streak: 0,
             last_switch: None,
             response: ResponseCheck::new(l, period, period),
+            reckoner: Reckoner::new(l, period, period),
             out: ServoStep {
                 control: ControlStep { phi_m: Some(0.0), ..ControlStep::plain(zeros.clone(), zeros.clone(), zeros) },
                 status: ServoStatus::Waiting,
@@ -340,6 +351,7 @@ impl<C: Controller> Servo<C> {
     /// period): what [`ResponseCheck`] compares the output's motion with.
     pub fn with_latency(mut self, latency: f64) -> Self {
         self.response = ResponseCheck::new(self.dim(), self.period, latency);
+        self.reckoner = Reckoner::new(self.dim(), self.period, latency);
         self
     }
 
@@ -347,6 +359,12 @@ impl<C: Controller> Servo<C> {
     /// singularity, a joint at its limit): the output's motion is not held against it.
     pub fn limited(&mut self) {
         self.response.limited();
+        self.reckoner.limited();
+    }
+
+    /// The dead reckoning through losses ([`LossPolicy::reckon`]).
+    pub fn reckoner(&self) -> &Reckoner {
+        &self.reckoner
     }
 
     /// The check of whether the output answers the commands.
@@ -447,9 +465,11 @@ impl<C: Controller> Servo<C> {
     pub fn step_with(&mut self, t: f64, y: Option<&[f64]>, ambiguous: bool) -> Result<&ServoStep, Error> {
         self.check(t, y)?;
         self.last_t = Some(t);
+        // A probe's or an ambiguous sample's output is not the tracked target's.
+        self.reckoner.observe(if ambiguous { None } else { y });
         let policy = self.policy;
         let full_window = self.full_window();
-        let Servo { controller, out, last_y, recent, .. } = self;
+        let Servo { controller, out, last_y, recent, reckoner, .. } = self;
         out.resumed = false;
         out.started = y.is_some() || last_y.is_some();
         match (y, last_y.is_some()) {
@@ -504,8 +524,13 @@ impl<C: Controller> Servo<C> {
                     self.probes += 1;
                     out.status = ServoStatus::Probing;
                 } else if coast && self.has_steady {
-                    controller.coasting(t, &self.steady);
-                    out.control.u.copy_from(&self.steady);
+                    // By dead reckoning where the run taught the output's motion, else on the
+                    // recent commands.
+                    let reckoned = policy.reckon && reckoner.command(&out.control.ym, &self.steady, &mut out.control.u);
+                    if !reckoned {
+                        out.control.u.copy_from(&self.steady);
+                    }
+                    controller.coasting(t, &out.control.u);
                     out.status = ServoStatus::Coasting;
                 }
             }
@@ -537,6 +562,7 @@ impl<C: Controller> Servo<C> {
         // A probe's or an ambiguous sample's output is not the tracked target's.
         let trusted = if ambiguous { None } else { y };
         out.unanswered = self.response.step(trusted, &out.control.u);
+        self.reckoner.push(&out.control.u, &out.control.ym);
         Ok(&self.out)
     }
 
