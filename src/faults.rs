@@ -23,9 +23,9 @@
 //!   (seed, n); the controller is told the true time. Works with either measurement.
 //! - `illumination {t0, t1, gain = 1, offset = 0, ramp = 0}`: every channel becomes
 //!   round(gain·v + offset), clamped to 0..=255, reached over `ramp` s from t0 and left over
-//!   `ramp` s before t1 (0: steps). The tracker's threshold τ is absolute, so a dark enough
-//!   frame has too little red weight and the target is lost until the light returns (the
-//!   lost-target policy holds u = 0); it does not adapt τ.
+//!   `ramp` s before t1 (0: steps). The tracker's threshold τ is absolute; its expected mass
+//!   follows a disc-shaped window under another light (`tracker::LIGHT_RATIOS`), and a frame
+//!   too dark for that loses the target until the light returns (the lost-target policy).
 //!
 //! Pixel faults are painted on the noise-free frame (or window) before the sensor noise is
 //! added, so the noise is a camera's, on top of what it sees. A fault is active at the samples

@@ -14,7 +14,9 @@
 //!   red blobs (8-connectivity); the one whose mass is closest to the expected mass, else the
 //!   largest, so a smaller red distractor elsewhere is not taken.
 //! - Lost: no weight in the window, mass outside [0.5, 2]× the expected mass (a larger red
-//!   object entering the window, or the disc leaving it), or more than 0.5 % of the mass on the
+//!   object entering the window, or the disc leaving it) — unless, on the CPU path, the
+//!   window's weight has the disc's shape: then the light changed and the expected mass
+//!   follows it ([`LIGHT_RATIOS`]) — or more than 0.5 % of the mass on the
 //!   window's border (the blob is cut, so its centroid would be biased), or (CPU path, where
 //!   the window's pixels are at hand) a spread of the weight unlike the disc's, unless the
 //!   window's blobs hold one like the disc, whole (then that blob's own centroid is taken):
@@ -176,6 +178,12 @@ fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
 /// with 10 % of it hidden or a red blob a tenth its size merged with it changes the spread by
 /// about 10–40 %; noise by well under 1 %.
 pub const SPREAD_TOLERANCE: f64 = 0.08;
+
+/// The mass ratios (to the expected mass) within which a window outside the mass gate is
+/// still taken for the disc under another light when its shape is the disc's (see
+/// [`Tracker::accept_window_pixels`]): a scene at 0.6 of its light leaves the paper's disc
+/// about 0.49 of its mass above τ; below 0.15 the disc is nearly gone into τ and the noise.
+pub const LIGHT_RATIOS: (f64, f64) = (0.15, 4.0);
 
 /// A window whose mass is within this (relative) of the disc's is taken without the spread
 /// check (see [`Tracker::accept_window_pixels`]).
@@ -413,6 +421,9 @@ impl Tracker {
         };
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
         if self.shape_ok(spread, m.m00) && !jumped {
+            if let Some(t) = self.under_other_light(m) {
+                return t;
+            }
             let t = self.accept_window(m);
             if self.cfg.follow_size && t.centroid.is_some() {
                 self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
@@ -459,6 +470,25 @@ impl Tracker {
         matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
             if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
             && m.centroid().is_some_and(|c| !self.jumped(c))
+    }
+
+    /// A window of the disc's shape, not cut by the window nor jumped, whose mass is off the
+    /// expected one by more than [`MASS_TOLERANCE`] but within [`LIGHT_RATIOS`], inside the mass
+    /// gate or not: the light changed (a dimmer or brighter scene scales every redness weight,
+    /// not the shape), so it is the disc, and the expected mass follows it (at [`FOLLOW_GAIN`] a
+    /// frame) — so that a step of the light costs no frame, and the old mass cannot make a
+    /// merge of two dimmed discs look like the disc. Not with `follow_size`, whose shape gate
+    /// reads a change of mass as a change of size (and follows the mass itself).
+    fn under_other_light(&mut self, m: &Moments) -> Option<Track> {
+        let e = self.expected_mass? as f64;
+        let r = m.m00 as f64 / e;
+        let same = (r - 1.0).abs() <= MASS_TOLERANCE;
+        if self.cfg.follow_size || same || !(LIGHT_RATIOS.0..=LIGHT_RATIOS.1).contains(&r) || m.border != 0 {
+            return None;
+        }
+        let c = m.centroid()?;
+        self.expected_mass = Some((e + FOLLOW_GAIN * (m.m00 as f64 - e)).round() as u64);
+        Some(self.found(c, m.m00, Status::Ok))
     }
 
     /// With `follow_size`, the expected mass moves toward this tracked frame's.

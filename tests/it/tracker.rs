@@ -442,3 +442,48 @@ fn a_doubted_target_is_taken_back_only_once_it_moves() {
     }
     assert!(back.is_some_and(|k| k <= 2), "the moving disc not taken back ({back:?})");
 }
+
+/// A frame at `gain` of its light (every channel scaled, as the `illumination` fault does).
+fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
+    for p in img.pixels_mut() {
+        for c in 0..3 {
+            p[c] = (p[c] as f64 * gain).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    img
+}
+
+/// The light changes (a step down to 0.45–0.8 of it, or up to 1.3, as the disc moves): the
+/// disc alone in its window keeps its shape, so it is still tracked on every frame, exactly,
+/// and the expected mass follows it; under the dim light a half-hidden disc or one merged with
+/// a look-alike (another shape) is still lost, and the light's return costs no frame either.
+#[test]
+fn a_change_of_light_costs_no_frame_but_a_merge_is_still_lost() {
+    for gain in [0.45, 0.6, 0.8, 1.3] {
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let at = |k: usize| (250.0 + 1.3 * k as f64, 240.0 + 0.4 * k as f64);
+        for k in 0..50 {
+            let g = if (10..40).contains(&k) { gain } else { 1.0 };
+            let tr = t.update(&dimmed(synthetic(&[(at(k), 14.0)]), g)).unwrap();
+            let c = tr.centroid.unwrap_or_else(|| panic!("gain {gain}, frame {k}: lost ({:?})", tr.reason));
+            let off = (c.0 - at(k).0).hypot(c.1 - at(k).1);
+            assert!(off < 0.3, "gain {gain}, frame {k}: {off:.3} px off");
+            if gain < 1.0 && k == 39 {
+                // Under the dim light: merged with a look-alike beside it, or half hidden.
+                let p = at(k + 1);
+                let mut merged = t.clone();
+                let m = merged.update(&dimmed(synthetic(&[(p, 14.0), ((p.0 + 20.0, p.1), 14.0)]), g)).unwrap();
+                assert!(
+                    m.centroid.is_none(),
+                    "gain {gain}: a merge taken for the disc at {:?} ({:?}, m00 {})",
+                    m.centroid,
+                    m.status,
+                    m.m00
+                );
+                let mut hidden = t.clone();
+                let h = hidden.update(&dimmed(hide_left(synthetic(&[(p, 14.0)]), p, 14.0, p.0), g)).unwrap();
+                assert!(h.centroid.is_none(), "gain {gain}: a half-hidden disc taken at {:?}", h.centroid);
+            }
+        }
+    }
+}
