@@ -197,6 +197,7 @@ impl Tracking {
         if sample.unanswered {
             self.tracker.doubt();
         }
+        self.tracker.expect(sample.predicted.map(|p| (p[0], p[1])));
         let spec = self.spec(sample)?;
         if crate::faults::dropped(&self.cfg.faults, self.cfg.seed, sample.frame, sample.t) {
             return Ok(FramePlan::Dropped);

@@ -155,6 +155,9 @@ pub struct Tracker {
     /// The target followed was doubted ([`Tracker::doubt`]): the next whole frame is searched
     /// by motion.
     doubted: bool,
+    /// Where the loop expects the target at the next frame while it is lost (the servo's dead
+    /// reckoning, [`Tracker::expect`]), for the next acquisition only.
+    hint: Option<(f64, f64)>,
 }
 
 /// How far (px) a window's centroid may be from the prediction (plus the target's speed in
@@ -233,6 +236,7 @@ impl Tracker {
             looks: Vec::new(),
             confirm: None,
             doubted: false,
+            hint: None,
         })
     }
 
@@ -274,6 +278,16 @@ impl Tracker {
         self.lost_frames = 0;
         self.looks.clear();
         self.doubted = true;
+    }
+
+    /// Where the loop expects the target in the next frame while it is lost (the servo's dead
+    /// reckoning, `Sample::predicted`; None: no expectation). A re-acquisition within
+    /// [`GATE_FRAMES`] then takes a candidate within [`JUMP_PX`] + 0.25 px a lost frame of it
+    /// first, and never one that stayed behind where the target was seen while the reckoning
+    /// moved on by more than [`JUMP_PX`] — a look-alike left where the target vanished; it
+    /// holds for the next frame only.
+    pub fn expect(&mut self, at: Option<(f64, f64)>) {
+        self.hint = at.filter(|p| p.0.is_finite() && p.1.is_finite());
     }
 
     /// The predicted centroid: constant velocity from the last two, else the last one.
@@ -623,11 +637,26 @@ impl Tracker {
         // or merged is not taken for it.
         let mut nearest_first = false;
         let mut candidates = candidates;
+        let hint = self.hint.take().filter(|_| self.lost_frames <= GATE_FRAMES);
         if let Some((seen, (vx, vy))) = self.last_seen {
             let n = self.lost_frames.min(GATE_FRAMES) as f64;
             let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
-            let coasted = (seen.0 + vx * n, seen.1 + vy * n);
-            let near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+            let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
+            let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+            if let Some(h) = hint {
+                // Where the loop's dead reckoning expects it: a candidate there is the target
+                // (the nearest to it); else none that stayed behind where the target was while
+                // the target moved on (a look-alike left where it vanished). A target that
+                // jumped (the camera turned) is neither, and is taken as without the hint.
+                let there: Vec<&Blob> =
+                    near.iter().copied().filter(|b| dist(b.centre(), h) <= JUMP_PX + 0.25 * n).collect();
+                if !there.is_empty() {
+                    near = there;
+                    coasted = h;
+                } else {
+                    near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
+                }
+            }
             let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
             // Red weight nearer to where the target would be than any candidate is the target
             // itself, hidden in part or merged: not a reason to take a look-alike instead.

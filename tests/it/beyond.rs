@@ -212,10 +212,12 @@ fn a_dark_scene_says_it_is_too_dark() {
 
 /// A look-alike that appears exactly where the disc vanishes (the disc hidden for 2 s) at
 /// several times, angles and controllers: the image alone cannot tell it from the disc (same
-/// place, no jump), but it stands still while the commands should move it, so the servo
-/// doubts it (`ServoStep::unanswered`) and the tracker takes back only a candidate that moves.
-/// Then no switch is added to the fault-free twin's, at most a few frames are measured on the
-/// look-alike, and the residual stays within 1.25× the twin's (or under 1 px).
+/// place, no jump). The servo's dead reckoning says the disc moved on, so the tracker does not
+/// take what stayed behind (`Tracker::expect`): no frame is measured on the look-alike. Without
+/// reckoning (`loss.reckon = false`) it is taken, but it stands still while the commands
+/// should move it, so the servo doubts it (`ServoStep::unanswered`) and the tracker takes back
+/// only a candidate that moves: at most a few frames on it. Either way no switch is added to
+/// the fault-free twin's and the residual stays within 1.25× the twin's (or under 1 px).
 #[test]
 fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
     let gpu = common::gpu_or_skip!();
@@ -241,19 +243,29 @@ fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
                     x = at[0],
                     y = at[1]
                 );
-                let res = run(&paper_at(psi, &[ctrl.clone(), faults]), MeasurementKind::Rendered, Some(&gpu));
-                let what = format!("ψ = {psi}, {kind}, vanished at {t0} s");
-                assert_eq!(res.switches.len(), twin.switches.len(), "{what}: {:?}", res.switches);
-                assert!(res.identity_errors <= 15, "{what}: {} frames on the look-alike", res.identity_errors);
-                let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
-                assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
-                doubted += !res.doubts.is_empty() as u32;
+                for reckon in [true, false] {
+                    if !reckon && i % 2 == 1 {
+                        continue;
+                    }
+                    let sets = [ctrl.clone(), faults.clone(), format!("loss.reckon={reckon}")];
+                    let res = run(&paper_at(psi, &sets), MeasurementKind::Rendered, Some(&gpu));
+                    let what = format!("ψ = {psi}, {kind}, vanished at {t0} s, reckon {reckon}");
+                    assert_eq!(res.switches.len(), twin.switches.len(), "{what}: {:?}", res.switches);
+                    let most = if reckon { 0 } else { 15 };
+                    assert!(res.identity_errors <= most, "{what}: {} frames on the look-alike", res.identity_errors);
+                    let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
+                    assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+                    if !reckon {
+                        doubted += !res.doubts.is_empty() as u32;
+                    }
+                }
             }
         }
     }
-    // The look-alike is taken for the disc (and then doubted) in some of these runs, not all.
+    // Without reckoning the look-alike is taken for the disc (and then doubted) in some of these
+    // runs, not all.
     assert!(doubted > 0, "never doubted: the test no longer exercises the check");
-    eprintln!("{doubted} of 24 runs doubted the look-alike");
+    eprintln!("{doubted} of 12 runs without reckoning doubted the look-alike");
 }
 
 /// A look-alike of the disc's size sitting on its path for good (from 10 s, placed where the

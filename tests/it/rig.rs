@@ -194,7 +194,7 @@ impl Rig for SimRig {
             truth.y[1] = h - truth.y[1];
         }
         let view = truth.camera.unwrap();
-        let sample = sim::Sample { t, frame, state: self.x.clone(), truth, unanswered: false };
+        let sample = sim::Sample { t, frame, state: self.x.clone(), truth, unanswered: false, predicted: None };
         use smc_servo::sim::Sensor;
         let measurement = self.sensor.measure(&sample)?;
         Ok(RigSample {

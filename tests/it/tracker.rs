@@ -487,3 +487,53 @@ fn a_change_of_light_costs_no_frame_but_a_merge_is_still_lost() {
         }
     }
 }
+
+/// While the disc is hidden and a look-alike stands where it vanished, the loop's expectation
+/// (`Tracker::expect`: the servo's dead reckoning) keeps the tracker off the look-alike, and
+/// the disc is taken back on the first frame it shows where expected; without the expectation
+/// the look-alike is taken. A lone disc that jumped far (the camera turned) is still taken
+/// after a one-frame loss with the expectation beside where it was.
+#[test]
+fn the_loops_expectation_keeps_the_tracker_off_what_stayed_behind() {
+    for (vx, vy, hidden) in [(1.2, 0.3, 45usize), (-0.8, 1.0, 60), (0.5, -1.4, 40)] {
+        for expect in [true, false] {
+            let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+            let at = |k: usize| (300.0 + vx * k as f64, 240.0 + vy * k as f64);
+            for k in 0..10 {
+                assert!(t.update(&synthetic(&[(at(k), 14.0)])).unwrap().centroid.is_some());
+            }
+            let vanished = at(9);
+            let mut on_twin = 0;
+            for k in 10..10 + hidden {
+                t.expect(expect.then(|| at(k)));
+                // The disc hidden; the look-alike where it vanished, once the disc has moved 30 px
+                // on from it (an occluder that follows the disc uncovers it then).
+                let d = (at(k).0 - vanished.0).hypot(at(k).1 - vanished.1);
+                let frame = if d > 30.0 { synthetic(&[(vanished, 14.0)]) } else { synthetic(&[]) };
+                if let Some(c) = t.update(&frame).unwrap().centroid {
+                    on_twin += 1;
+                    assert!(!expect, "taken at {c:?} although the loop expects the disc at {:?}", at(k));
+                }
+            }
+            let k = 10 + hidden;
+            t.expect(expect.then(|| at(k)));
+            let back = t.update(&synthetic(&[(vanished, 14.0), (at(k), 14.0)])).unwrap();
+            if expect {
+                let c = back.centroid.unwrap_or_else(|| panic!("not taken back ({:?})", back.reason));
+                assert!((c.0 - at(k).0).hypot(c.1 - at(k).1) < 0.3, "taken back at {c:?}, not {:?}", at(k));
+            } else {
+                assert!(on_twin > 0, "v ({vx}, {vy}): without the expectation the look-alike should be taken");
+            }
+        }
+    }
+    // The camera turned: one frame lost, then the lone disc 84 px away, the expectation beside
+    // where it was (the servo does not know the camera turned).
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    for k in 0..10 {
+        t.update(&synthetic(&[((300.0 + k as f64, 240.0), 14.0)])).unwrap();
+    }
+    t.update(&synthetic(&[])).unwrap();
+    t.expect(Some((311.0, 240.0)));
+    let c = t.update(&synthetic(&[((380.0, 280.0), 14.0)])).unwrap().centroid;
+    assert!(c.is_some_and(|c| (c.0 - 380.0).hypot(c.1 - 280.0) < 0.3), "the jumped disc: {c:?}");
+}

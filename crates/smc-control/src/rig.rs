@@ -97,7 +97,7 @@ pub fn run_rig<C: Controller>(
             Some(th) => DVector::from_row_slice(th.as_slice()),
             None => DVector::zeros(0),
         };
-        let sample = Sample { t, frame: n, state, truth, unanswered: false };
+        let sample = Sample { t, frame: n, state, truth, unanswered: false, predicted: None };
         let (control, unanswered) = (step.control.clone(), step.unanswered);
         if flags.saturated || flags.damped || flags.at_limit || flags.accel_limited {
             servo.limited();
@@ -153,7 +153,7 @@ mod tests {
     impl Rig for SimRig<'_> {
         fn observe(&mut self, t: f64, frame: u64) -> Result<RigSample, Error> {
             let truth = self.plant.observe(t, &self.x, &self.switches);
-            let sample = Sample { t, frame, state: self.x.clone(), truth, unanswered: false };
+            let sample = Sample { t, frame, state: self.x.clone(), truth, unanswered: false, predicted: None };
             let measurement = self.sensor.measure(&sample)?;
             let view = sample.truth.camera.unwrap();
             Ok(RigSample { measurement, truth: Some(sample.truth.y), theta: Some(view.theta), psi: Some(view.psi) })

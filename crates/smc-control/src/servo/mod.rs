@@ -216,6 +216,10 @@ pub struct ServoStep {
     /// and search again, taking only a candidate that moves
     /// ([`crate::sim::Sample::unanswered`]). True at one sample per doubt.
     pub unanswered: bool,
+    /// While the target is lost and the servo reckons ([`LossPolicy::reckon`], a trusted
+    /// [`Reckoner`]; the image plane, l = 2), where the output will be at the next sample:
+    /// for a sensor to look for the target there.
+    pub predicted: Option<[f64; 2]>,
 }
 
 /// The commands at the last measured samples, in a ring whose vectors are reused (no
@@ -343,6 +347,7 @@ impl<C: Controller> Servo<C> {
                 started: false,
                 unsettled_cycles: 0,
                 unanswered: false,
+                predicted: None,
             },
         }
     }
@@ -563,6 +568,7 @@ impl<C: Controller> Servo<C> {
         let trusted = if ambiguous { None } else { y };
         out.unanswered = self.response.step(trusted, &out.control.u);
         self.reckoner.push(&out.control.u, &out.control.ym);
+        out.predicted = if policy.reckon { self.reckoner.predicted_next() } else { None };
         Ok(&self.out)
     }
 

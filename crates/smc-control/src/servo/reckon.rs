@@ -195,6 +195,17 @@ impl Reckoner {
         self.ym_prev = Some(pair(ym.as_slice()));
     }
 
+    /// While lost (the last sample was), with a trusted model: the output at the next sample —
+    /// the prediction advanced by the command that acts until then. Call after [`Reckoner::push`].
+    pub fn predicted_next(&self) -> Option<[f64; 2]> {
+        if self.prev_y.is_some() {
+            return None;
+        }
+        let (k, y, (u, _)) = (self.model()?, self.y_pred?, self.acting()?);
+        let p = y + k * u * self.period;
+        Some([p[0], p[1]])
+    }
+
     /// The plant limited the last command pushed: its motion teaches nothing.
     pub fn limited(&mut self) {
         if self.pushed > 0 {

@@ -47,6 +47,10 @@ pub struct Sample {
     /// should doubt the one it follows (a look-alike where the target vanished) and search
     /// again, taking only a candidate that moves.
     pub unanswered: bool,
+    /// While the target is lost, where the servo's dead reckoning puts the image-plane output
+    /// at this sample ([`crate::servo::ServoStep::predicted`]): a tracker looks for the target
+    /// there rather than where it would have gone on in a straight line.
+    pub predicted: Option<[f64; 2]>,
 }
 
 /// Produces the measured output y at a sample.
@@ -116,6 +120,8 @@ pub struct ClosedLoop<P: Plant> {
     peeked: Option<(Sample, usize)>,
     /// The servo's last step said the output stopped answering (the next sample says so).
     unanswered: bool,
+    /// The servo's dead-reckoned output for the next sample while lost (the next sample says so).
+    predicted: Option<[f64; 2]>,
 }
 
 impl std::fmt::Debug for dyn Plant + '_ {
@@ -140,6 +146,7 @@ impl<P: Plant> ClosedLoop<P> {
             rk4: Rk4::new(n),
             peeked: None,
             unanswered: false,
+            predicted: None,
         }
     }
 
@@ -165,11 +172,18 @@ impl<P: Plant> ClosedLoop<P> {
             && *switches == self.switch_times.len()
             && s.state == self.x
         {
-            return Sample { unanswered: self.unanswered, ..s.clone() };
+            return Sample { unanswered: self.unanswered, predicted: self.predicted, ..s.clone() };
         }
         let t = self.t();
         let truth = self.plant.observe(t, &self.x, &self.switch_times);
-        Sample { t, frame: self.n, state: self.x.clone(), truth, unanswered: self.unanswered }
+        Sample {
+            t,
+            frame: self.n,
+            state: self.x.clone(),
+            truth,
+            unanswered: self.unanswered,
+            predicted: self.predicted,
+        }
     }
 
     /// Record a switch of the controller (the plant's schedule may follow it).
@@ -215,7 +229,7 @@ impl<P: Plant> ClosedLoop<P> {
         }
         let t = self.timing.sample_time(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
-        let next = Sample { t, frame: self.n + 1, state: x, truth, unanswered: false };
+        let next = Sample { t, frame: self.n + 1, state: x, truth, unanswered: false, predicted: None };
         self.peeked = Some((next.clone(), self.switch_times.len()));
         Some(next)
     }
@@ -302,6 +316,7 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
             self.lp.switched(sw.t);
         }
         self.lp.unanswered = step.unanswered;
+        self.lp.predicted = step.predicted;
         let advanced = self.lp.advance(step.control.u.clone());
         let flags = advanced.as_ref().copied().unwrap_or_default();
         let joints = self.lp.plant.joint_rates(&sample.state, &step.control.u);
