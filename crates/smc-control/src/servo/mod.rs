@@ -553,23 +553,29 @@ impl<C: Controller> Servo<C> {
             // Never turned into a silent 0: a non-finite command ends the run with its name.
             return Err(Error::Runtime(format!("{} gave a non-finite command at t = {t:.4} s", controller.name())));
         }
-        if out.control.switch.is_some() {
+        self.count_unsettled(t);
+        // A probe's or an ambiguous sample's output is not the tracked target's.
+        let trusted = if ambiguous { None } else { y };
+        self.out.unanswered = self.response.step(trusted, &self.out.control.u);
+        self.reckoner.push(&self.out.control.u, &self.out.control.ym);
+        self.out.predicted = if policy.reckon { self.reckoner.predicted_next() } else { None };
+        Ok(&self.out)
+    }
+
+    /// Switches in a row without a settled interval between them, as whole cycles through the
+    /// controller's pre-compensators (`ServoStep::unsettled_cycles`).
+    fn count_unsettled(&mut self, t: f64) {
+        if self.out.control.switch.is_some() {
             let settled = self.last_switch.is_some_and(|ts| t - ts >= SETTLED_AFTER_S);
             self.streak = if settled { 1 } else { self.streak + 1 };
             self.last_switch = Some(t);
         } else if self.last_switch.is_some_and(|ts| t - ts >= SETTLED_AFTER_S) {
             self.streak = 0;
         }
-        out.unsettled_cycles = match controller.candidates() {
+        self.out.unsettled_cycles = match self.controller.candidates() {
             Some(n) if n > 0 => (self.streak / n) as u32,
             _ => 0,
         };
-        // A probe's or an ambiguous sample's output is not the tracked target's.
-        let trusted = if ambiguous { None } else { y };
-        out.unanswered = self.response.step(trusted, &out.control.u);
-        self.reckoner.push(&out.control.u, &out.control.ym);
-        out.predicted = if policy.reckon { self.reckoner.predicted_next() } else { None };
-        Ok(&self.out)
     }
 
     /// The controller, the servo done with.
