@@ -210,6 +210,21 @@ fn a_dark_scene_says_it_is_too_dark() {
     }
 }
 
+/// The fault-free twin of a rendered run, and where its disc truly is at a time (the first
+/// sample at or after it): to place a look-alike on the disc's path.
+fn twin_and_its_path(sc: &Scenario, gpu: &smc_servo::gpu::Gpu) -> (RunResult, impl Fn(f64) -> [f64; 2] + use<>) {
+    let Assembled { model, mut sensor, .. } =
+        runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), Wants::default()).unwrap();
+    let mut truth: Vec<(f64, [f64; 2])> = Vec::new();
+    let mut keep = |r: &FrameRecord| {
+        truth.push((r.sample.t, [r.sample.truth.y[0], r.sample.truth.y[1]]));
+        Ok(())
+    };
+    let mut c = model.controller;
+    let twin = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None).unwrap();
+    (twin, move |t0: f64| truth.iter().find(|(t, _)| *t >= t0).unwrap().1)
+}
+
 /// A look-alike that appears exactly where the disc vanishes (the disc hidden for 2 s) at
 /// several times, angles and controllers: the image alone cannot tell it from the disc (same
 /// place, no jump). The servo's dead reckoning says the disc moved on, so the tracker does not
@@ -225,18 +240,9 @@ fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
     for (i, psi) in [-2.36, -0.6, 0.9, 2.6].into_iter().enumerate() {
         for kind in ["smc", "smc-refined"] {
             let ctrl = format!("controller.kind=\"{kind}\"");
-            let sc = paper_at(psi, std::slice::from_ref(&ctrl));
-            let Assembled { model, mut sensor, .. } =
-                runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
-            let mut truth = Vec::new();
-            let mut keep = |r: &FrameRecord| {
-                truth.push((r.sample.t, r.sample.truth.y.clone()));
-                Ok(())
-            };
-            let mut c = model.controller;
-            let twin = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None).unwrap();
+            let (twin, at_time) = twin_and_its_path(&paper_at(psi, std::slice::from_ref(&ctrl)), &gpu);
             for t0 in [12.0 + i as f64, 15.0, 21.5] {
-                let at = &truth.iter().find(|(t, _)| *t >= t0).unwrap().1;
+                let at = at_time(t0);
                 let faults = format!(
                     "faults=[{{kind=\"occlusion\",t0={t0},t1={t1}}}, {{kind=\"distractor\",t0={t0},t1={t1},image_px=[{x},{y}],radius=13.0}}]",
                     t1 = t0 + 2.0,
@@ -281,17 +287,8 @@ fn a_look_alike_on_the_path_for_good_is_coasted_through() {
     for (i, psi) in [-2.9, -1.1, 0.4, 2.2].into_iter().enumerate() {
         let kind = ["smc", "smc-refined", "kalman"][i % 3];
         let ctrl = format!("controller.kind=\"{kind}\"");
-        let sc = paper_at(psi, std::slice::from_ref(&ctrl));
-        let Assembled { model, mut sensor, .. } =
-            runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
-        let mut truth = Vec::new();
-        let mut keep = |r: &FrameRecord| {
-            truth.push((r.sample.t, r.sample.truth.y.clone()));
-            Ok(())
-        };
-        let mut c = model.controller;
-        let twin = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut keep, None).unwrap();
-        let at = &truth.iter().find(|(t, _)| *t >= 13.0).unwrap().1;
+        let (twin, at_time) = twin_and_its_path(&paper_at(psi, std::slice::from_ref(&ctrl)), &gpu);
+        let at = at_time(13.0);
         let faults = format!(
             "faults=[{{kind=\"distractor\",t0=10.0,t1=1000.0,image_px=[{x},{y}],radius=13.0}}]",
             x = at[0],
