@@ -14,7 +14,7 @@
 //! command is u = K̂⁻¹ (v_m + [`PULL`] (y_m⁺ − y_pred⁺)), v_m the reference model's velocity and
 //! ⁺ the values when the command starts acting (the latency's samples ahead), bounded by
 //! [`BOUND`] times the larger of the feed-forward K̂⁻¹ v_m and the recent mean command. Only for
-//! l = 2 (the image plane); other dimensions coast as before (the mean of recent commands).
+//! l = 2 (the image plane); other dimensions coast on the mean of the recent commands.
 //! Allocation-free.
 
 use nalgebra::{DVector, Matrix2, SymmetricEigen, Vector2};
