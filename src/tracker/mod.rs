@@ -435,7 +435,9 @@ impl Tracker {
         };
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
         if self.shape_ok(spread, m.m00) && !jumped {
-            if let Some(t) = self.under_other_light(m) {
+            if !self.cfg.follow_size
+                && let Some(t) = self.under_other_light(m)
+            {
                 return t;
             }
             let t = self.accept_window(m);
@@ -443,6 +445,15 @@ impl Tracker {
                 self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
                 self.follow_mass(m.m00);
             }
+            return t;
+        }
+        // Under a lens a change of mass at the spread of the disc's image as it is (not grown
+        // with the mass) is the light's, not the size's.
+        if self.cfg.follow_size
+            && !jumped
+            && (spread / e - 1.0).abs() <= SPREAD_TOLERANCE
+            && let Some(t) = self.under_other_light(m)
+        {
             return t;
         }
         // The window's blobs: of those with the disc's mass and shape, not cut by the window and
@@ -491,13 +502,14 @@ impl Tracker {
     /// gate or not: the light changed (a dimmer or brighter scene scales every redness weight,
     /// not the shape), so it is the disc, and the expected mass follows it (at [`FOLLOW_GAIN`] a
     /// frame) — so that a step of the light costs no frame, and the old mass cannot make a
-    /// merge of two dimmed discs look like the disc. Not with `follow_size`, whose shape gate
-    /// reads a change of mass as a change of size (and follows the mass itself).
+    /// merge of two dimmed discs look like the disc. With `follow_size` (a lens) only where
+    /// the spread per mass says no (a change of size is tried first): the spread is the
+    /// disc's image's as it is, at another mass.
     fn under_other_light(&mut self, m: &Moments) -> Option<Track> {
         let e = self.expected_mass? as f64;
         let r = m.m00 as f64 / e;
         let same = (r - 1.0).abs() <= MASS_TOLERANCE;
-        if self.cfg.follow_size || same || !(LIGHT_RATIOS.0..=LIGHT_RATIOS.1).contains(&r) || m.border != 0 {
+        if same || !(LIGHT_RATIOS.0..=LIGHT_RATIOS.1).contains(&r) || m.border != 0 {
             return None;
         }
         let c = m.centroid()?;

@@ -453,19 +453,21 @@ fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
     img
 }
 
-/// The light changes (a step down to 0.45–0.8 of it, or up to 1.3, as the disc moves): the
-/// disc alone in its window keeps its shape, so it is still tracked on every frame, exactly,
-/// and the expected mass follows it; under the dim light a half-hidden disc or one merged with
+/// The light changes (a step down to 0.45–0.8 of it, or up to 1.3, as the disc moves), for the
+/// affine camera and a lens's tracker (`follow_size`): the disc alone in its window keeps its
+/// shape, so it is still tracked on every frame, exactly, and the expected mass follows it; under the dim light a half-hidden disc or one merged with
 /// a look-alike (another shape) is still lost, and the light's return costs no frame either.
 #[test]
 fn a_change_of_light_costs_no_frame_but_a_merge_is_still_lost() {
-    for gain in [0.45, 0.6, 0.8, 1.3] {
-        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    for (gain, follow_size) in [0.45, 0.6, 0.8, 1.3].into_iter().flat_map(|g| [(g, false), (g, true)]) {
+        let cfg = TrackerConfig { follow_size, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
         let at = |k: usize| (250.0 + 1.3 * k as f64, 240.0 + 0.4 * k as f64);
         for k in 0..50 {
             let g = if (10..40).contains(&k) { gain } else { 1.0 };
             let tr = t.update(&dimmed(synthetic(&[(at(k), 14.0)]), g)).unwrap();
-            let c = tr.centroid.unwrap_or_else(|| panic!("gain {gain}, frame {k}: lost ({:?})", tr.reason));
+            let c =
+                tr.centroid.unwrap_or_else(|| panic!("gain {gain} ({follow_size}), frame {k}: lost ({:?})", tr.reason));
             let off = (c.0 - at(k).0).hypot(c.1 - at(k).1);
             assert!(off < 0.3, "gain {gain}, frame {k}: {off:.3} px off");
             if gain < 1.0 && k == 39 {
