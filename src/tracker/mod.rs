@@ -628,78 +628,13 @@ impl Tracker {
             .filter(|b| !self.is_look_alike(b.centre()))
             .collect();
         if self.doubted {
-            // The target followed stopped answering the commands: every blob of the disc's
-            // looks, that one too, is watched until one moves with the probe
-            // ([`Tracker::doubt`]); the look-alike memory, made while following it, is not used.
-            let all: Vec<Blob> = blobs
-                .iter()
-                .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
-                .copied()
-                .collect();
-            if !all.is_empty() {
-                self.confirm = Some(Confirm::new(&all, true));
-            }
-            let mut t = self.lose(0, DOUBTED);
-            t.ambiguous = true;
-            return t;
+            return self.search_doubted(&blobs);
         }
-        // After a loss: only where the target can be since it was last seen (a window's side
-        // around it, growing with the frames lost as far as it can have coasted), the nearest
-        // to where it would have coasted — a look-alike elsewhere while the target is hidden
-        // or merged is not taken for it.
-        let mut nearest_first = false;
-        let mut candidates = candidates;
-        let hint = self.hint.take().filter(|_| self.lost_frames <= GATE_FRAMES);
-        if let Some((seen, (vx, vy))) = self.last_seen {
-            let n = self.lost_frames.min(GATE_FRAMES) as f64;
-            let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
-            let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
-            let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
-            if let Some(h) = hint {
-                // Where the loop's dead reckoning expects it: a candidate there is the target
-                // (the nearest to it); else none that stayed behind where the target was while
-                // the target moved on (a look-alike left where it vanished). A target that
-                // jumped (the camera turned) is neither, and is taken as without the hint.
-                let there: Vec<&Blob> =
-                    near.iter().copied().filter(|b| dist(b.centre(), h) <= JUMP_PX + 0.25 * n).collect();
-                if !there.is_empty() {
-                    near = there;
-                    coasted = h;
-                } else {
-                    near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
-                }
-            }
-            let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
-            // Red weight nearer to where the target would be than any candidate is the target
-            // itself, hidden in part or merged: not a reason to take a look-alike instead.
-            let nearest = |bs: &mut dyn Iterator<Item = &Blob>| {
-                bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min)
-            };
-            let red = nearest(&mut blobs.iter().filter(reddish));
-            if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
-                return self
-                    .lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)");
-            }
-            if !near.is_empty() {
-                candidates = near;
-                candidates.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
-                nearest_first = true;
-            } else if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
-                // A loss longer than coasting can explain (a camera turned, an arm moved by
-                // someone else): the target may be anywhere, and these may be look-alikes. It is
-                // searched for among them by motion — frames reported ambiguous, so that the
-                // loop probes, until one of them moves with the probe while the others stand
-                // still; the search never gives up while the run lasts.
-                let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
-                if !all.is_empty() {
-                    self.confirm = Some(Confirm::new(&all, true));
-                    return self.undecided();
-                }
-                return self.lose(0, "only look-alikes far from where the target was");
-            } else if !candidates.is_empty() {
-                return self.lose(0, "only look-alikes far from where the target was");
-            }
-        }
+        // After a loss: only where the target can be since it was last seen.
+        let (candidates, nearest_first) = match self.after_loss(&blobs, candidates) {
+            Ok(c) => c,
+            Err(t) => return t,
+        };
         let in_mass = |b: &Blob, e: u64| {
             let r = b.mass as f64 / e as f64;
             r >= self.cfg.mass_low && r <= self.cfg.mass_high
@@ -764,6 +699,83 @@ impl Tracker {
         self.expected_spread.get_or_insert(b.spread());
         self.history.clear();
         self.found(c, b.mass, Status::Acquired)
+    }
+
+    /// The target followed stopped answering the commands: every blob of the disc's looks, that
+    /// one too, is watched until one moves with the probe ([`Tracker::doubt`]); the look-alike
+    /// memory, made while following it, is not used. The frame is ambiguous.
+    fn search_doubted(&mut self, blobs: &[Blob]) -> Track {
+        let all: Vec<Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
+            .copied()
+            .collect();
+        if !all.is_empty() {
+            self.confirm = Some(Confirm::new(&all, true));
+        }
+        let mut t = self.lose(0, DOUBTED);
+        t.ambiguous = true;
+        t
+    }
+    /// The candidates of an acquisition after a loss, nearest first to where the target would be
+    /// (true), or an early verdict: only where the target can be since it was last seen (a
+    /// window's side around it, growing with the frames lost as far as it can have coasted), or
+    /// where the loop's dead reckoning expects it ([`Tracker::expect`]) — a look-alike elsewhere
+    /// while the target is hidden or merged is not taken for it. Without a last sighting the
+    /// candidates are returned as they are (false).
+    fn after_loss<'b>(&mut self, blobs: &'b [Blob], candidates: Vec<&'b Blob>) -> Result<(Vec<&'b Blob>, bool), Track> {
+        let hint = self.hint.take().filter(|_| self.lost_frames <= GATE_FRAMES);
+        let Some((seen, (vx, vy))) = self.last_seen else { return Ok((candidates, false)) };
+        let n = self.lost_frames.min(GATE_FRAMES) as f64;
+        let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
+        let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
+        let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+        if let Some(h) = hint {
+            // Where the loop's dead reckoning expects it: a candidate there is the target (the
+            // nearest to it); else none that stayed behind where the target was while the target
+            // moved on (a look-alike left where it vanished). A target that jumped (the camera
+            // turned) is neither, and is taken as without the hint.
+            let there: Vec<&Blob> =
+                near.iter().copied().filter(|b| dist(b.centre(), h) <= JUMP_PX + 0.25 * n).collect();
+            if !there.is_empty() {
+                near = there;
+                coasted = h;
+            } else {
+                near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
+            }
+        }
+        let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
+        // Red weight nearer to where the target would be than any candidate is the target
+        // itself, hidden in part or merged: not a reason to take a look-alike instead.
+        let nearest =
+            |bs: &mut dyn Iterator<Item = &Blob>| bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min);
+        let red = nearest(&mut blobs.iter().filter(reddish));
+        if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
+            return Err(
+                self.lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)")
+            );
+        }
+        if !near.is_empty() {
+            near.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
+            return Ok((near, true));
+        }
+        if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
+            // A loss longer than coasting can explain (a camera turned, an arm moved by someone
+            // else): the target may be anywhere, and these may be look-alikes. It is searched for
+            // among them by motion — frames reported ambiguous, so that the loop probes, until
+            // one of them moves with the probe while the others stand still; the search never
+            // gives up while the run lasts.
+            let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+            if !all.is_empty() {
+                self.confirm = Some(Confirm::new(&all, true));
+                return Err(self.undecided());
+            }
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        if !candidates.is_empty() {
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        Ok((candidates, false))
     }
 }
 
