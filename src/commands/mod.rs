@@ -115,12 +115,6 @@ pub fn run(
         runner::assemble(sc, req.measurement, gpu.as_ref(), wants)?;
     let size = [sc.camera.width, sc.camera.height];
     let mut obs = RunObserver {
-        log: LogWriter::create(&dir.join("log.csv"))?,
-        progress,
-        frames: timing.frames(),
-        switches: 0,
-        started: Instant::now(),
-        tracking: (0.0, 0.0, 0),
         slot,
         faults: (!sc.faults.is_empty()).then(|| FaultStats::new(&sc.faults)),
         dumper: if req.dump_frames { Some(FrameDumper::new(&dir)?) } else { None },
@@ -131,6 +125,7 @@ pub fn run(
             }
             false => None,
         },
+        ..RunObserver::new(&dir, progress, timing.frames())?
     };
     let mut controller = model.controller;
     let started = Instant::now();
@@ -199,18 +194,7 @@ pub fn run_rig(
     let model = sc.model()?;
     let timing = model.timing;
     let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
-    let mut obs = RunObserver {
-        log: LogWriter::create(&dir.join("log.csv"))?,
-        progress,
-        frames: timing.frames(),
-        switches: 0,
-        started: Instant::now(),
-        tracking: (0.0, 0.0, 0),
-        slot: FrameSlot::default(),
-        faults: None,
-        dumper: None,
-        animation: None,
-    };
+    let mut obs = RunObserver::new(&dir, progress, timing.frames())?;
     let mut servo =
         crate::servo::Servo::new(model.controller, timing.loss, timing.period()).with_latency(timing.latency);
     let started = Instant::now();
@@ -249,6 +233,25 @@ struct RunObserver<'a> {
     faults: Option<FaultStats>,
     dumper: Option<FrameDumper>,
     animation: Option<(Animation, u64)>,
+}
+
+impl<'a> RunObserver<'a> {
+    /// An observer that writes `dir/log.csv` and reports progress over `frames` frames: no
+    /// frames kept, no fault statistics, dumps or animation.
+    fn new(dir: &std::path::Path, progress: &'a mut dyn FnMut(&Progress), frames: u64) -> Result<Self, Error> {
+        Ok(RunObserver {
+            log: LogWriter::create(&dir.join("log.csv"))?,
+            progress,
+            frames,
+            switches: 0,
+            started: Instant::now(),
+            tracking: (0.0, 0.0, 0),
+            slot: FrameSlot::default(),
+            faults: None,
+            dumper: None,
+            animation: None,
+        })
+    }
 }
 
 impl Observer for RunObserver<'_> {

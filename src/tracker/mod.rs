@@ -185,7 +185,8 @@ pub const SPREAD_TOLERANCE: f64 = 0.08;
 /// The mass ratios (to the expected mass) within which a window outside the mass gate is
 /// still taken for the disc under another light when its shape is the disc's (see
 /// [`Tracker::accept_window_pixels`]): a scene at 0.6 of its light leaves the paper's disc
-/// about 0.49 of its mass above τ; below 0.15 the disc is nearly gone into τ and the noise.
+/// about half its mass above τ, at the mass gate's edge; below 0.15 the disc is nearly gone
+/// into τ and the noise.
 pub const LIGHT_RATIOS: (f64, f64) = (0.15, 4.0);
 
 /// A window whose mass is within this (relative) of the disc's is taken without the spread

@@ -151,6 +151,25 @@ pub fn rendered_run(
     (csv, res, sensor.look_ahead_counts())
 }
 
+/// A lane of a batch for `m` seen through `tracking`, logging its rows: the lane and its log.
+pub fn logged_lane(
+    m: &mut smc_servo::scenario::Model,
+    tracking: smc_servo::sensor::Tracking,
+) -> (
+    smc_servo::lockstep::Lane<'_, smc_servo::scenario::PlantModel>,
+    std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>>,
+) {
+    let log: std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>> = Default::default();
+    let kept = log.clone();
+    let lane = smc_servo::lockstep::Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking).observed_by(
+        Box::new(move |r: &smc_servo::sim::FrameRecord| {
+            kept.lock().unwrap().push(smc_servo::output::LogRow::from_record(r));
+            Ok(())
+        }),
+    );
+    (lane, log)
+}
+
 /// [`rendered_run`] without a look at the records.
 pub fn rendered_log(
     gpu: &Gpu,

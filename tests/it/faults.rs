@@ -7,7 +7,6 @@ use smc_servo::commands::{self, RunRequest};
 use smc_servo::gpu::BackendChoice;
 use smc_servo::scenario;
 use smc_servo::sensor::{FullFrames, RenderedConfig, Tracking};
-use smc_servo::sim::FrameRecord;
 
 #[test]
 fn faults_parse_and_bad_keys_are_named() {
@@ -138,9 +137,7 @@ fn the_paper_controller_survives_the_faults_scenario() {
 /// bytes alone, with and without the look-ahead, and in lock step in a batch; on both drivers.
 #[test]
 fn faulty_runs_log_the_same_bytes_however_driven() {
-    use smc_servo::lockstep::{Batcher, Lane};
-    use smc_servo::output::LogRow;
-    use std::sync::{Arc, Mutex};
+    use smc_servo::lockstep::Batcher;
     let sc = scenario::from_toml(
         "t.toml",
         "name = \"t\"\nduration = 5.0\n[camera.psi]\nevents = []\n\
@@ -162,25 +159,14 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
         assert!(alone(true) == want, "{backend:?}: the look-ahead changed a faulty run's log");
         let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         let mut models: Vec<_> = (0..3).map(|_| (sc.model().unwrap(), Tracking::new(cfg.clone()).unwrap())).collect();
-        let logs: Vec<Arc<Mutex<String>>> = (0..3).map(|_| Arc::default()).collect();
-        let mut lanes: Vec<_> = models
-            .iter_mut()
-            .zip(&logs)
-            .map(|((m, t), log)| {
-                let log = log.clone();
-                Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone()).observed_by(Box::new(
-                    move |r: &FrameRecord| {
-                        let mut s = log.lock().unwrap();
-                        LogRow::from_record(r).write_csv(&mut s);
-                        s.push('\n');
-                        Ok(())
-                    },
-                ))
-            })
-            .collect();
+        let (mut lanes, logs): (Vec<_>, Vec<_>) =
+            models.iter_mut().map(|(m, t)| common::logged_lane(m, t.clone())).unzip();
         Batcher::new(&gpu, 3).unwrap().run(&mut lanes, &pool).unwrap();
         for (k, log) in logs.iter().enumerate() {
-            assert!(*log.lock().unwrap() == want, "{backend:?}: place {k} of a batch logs other bytes");
+            assert!(
+                common::log_csv(&log.lock().unwrap()) == want,
+                "{backend:?}: place {k} of a batch logs other bytes"
+            );
         }
     }
 }

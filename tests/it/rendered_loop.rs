@@ -238,10 +238,8 @@ fn memory_does_not_grow_with_the_duration() {
 /// and re-acquire it every frame, end early, or fail), on both drivers.
 #[test]
 fn batched_runs_log_the_bytes_of_lone_runs() {
-    use smc_servo::lockstep::{Batcher, Lane};
-    use smc_servo::output::LogRow;
+    use smc_servo::lockstep::Batcher;
     use smc_servo::sensor::Tracking;
-    use std::sync::{Arc, Mutex};
     let base = scenario::Base::read("paper").unwrap();
     let paper = ["duration=8".to_string()];
     let neighbour = |k: usize| -> Vec<String> {
@@ -277,20 +275,8 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
                     )
                 })
                 .collect();
-            let logs: Vec<Arc<Mutex<Vec<LogRow>>>> = (0..size).map(|_| Arc::default()).collect();
-            let mut lanes: Vec<_> = models
-                .iter_mut()
-                .zip(&logs)
-                .map(|((m, t), log)| {
-                    let log = log.clone();
-                    Lane::new(&m.timing, &m.plant, m.controller.as_mut(), t.clone()).observed_by(Box::new(
-                        move |r: &FrameRecord| {
-                            log.lock().unwrap().push(LogRow::from_record(r));
-                            Ok(())
-                        },
-                    ))
-                })
-                .collect();
+            let (mut lanes, logs): (Vec<_>, Vec<_>) =
+                models.iter_mut().map(|(m, t)| common::logged_lane(m, t.clone())).unzip();
             let mut batcher = Batcher::new(&gpu, size).unwrap();
             batcher.run(&mut lanes, &pool).unwrap();
             let results: Vec<_> = lanes.into_iter().map(|l| l.finish().0).collect();
@@ -313,10 +299,8 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
 /// batched run's log is still the lone run's.
 #[test]
 fn batched_window_as_large_as_the_frame() {
-    use smc_servo::lockstep::{Batcher, Lane};
-    use smc_servo::output::LogRow;
+    use smc_servo::lockstep::Batcher;
     use smc_servo::sensor::Tracking;
-    use std::sync::{Arc, Mutex};
     let gpu = common::gpu_or_skip!();
     let o: Vec<String> =
         ["duration=3", "camera.width=480", "camera.height=480", "tracker.window=480"].map(String::from).to_vec();
@@ -330,14 +314,7 @@ fn batched_window_as_large_as_the_frame() {
     let not_ok: Vec<TrackStatus> = statuses.iter().skip(1).copied().filter(|s| *s != TrackStatus::Ok).collect();
     assert_eq!(not_ok, [TrackStatus::Lost, TrackStatus::Acquired], "the lone run tracks in its window: {statuses:?}");
     let mut m = sc.model().unwrap();
-    let log: Arc<Mutex<Vec<LogRow>>> = Arc::default();
-    let l2 = log.clone();
-    let lane = Lane::new(&m.timing, &m.plant, m.controller.as_mut(), Tracking::new(cfg).unwrap()).observed_by(
-        Box::new(move |r: &FrameRecord| {
-            l2.lock().unwrap().push(LogRow::from_record(r));
-            Ok(())
-        }),
-    );
+    let (lane, log) = common::logged_lane(&mut m, Tracking::new(cfg).unwrap());
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
     Batcher::new(&gpu, 2).unwrap().run(&mut [lane], &pool).unwrap();
     assert!(common::log_csv(&log.lock().unwrap()) == want, "the batched log differs from the lone run's");

@@ -59,6 +59,9 @@ pub struct Reckoner {
     forget: f64,
     /// The prediction of y while lost (the last measurement while measured).
     y_pred: Option<Vector2<f64>>,
+    /// K̂ for the current loss: nothing is learned while lost, so it is fitted once, at the
+    /// loss's first sample (None while measured, or without a trusted fit).
+    loss_model: Option<Matrix2<f64>>,
     /// The reference model's output at the last sample.
     ym_prev: Option<Vector2<f64>>,
 }
@@ -88,6 +91,7 @@ impl Reckoner {
             count: 0.0,
             forget: if period > 0.0 { (-period / MEMORY_S).exp() } else { 0.0 },
             y_pred: None,
+            loss_model: None,
             ym_prev: None,
         }
     }
@@ -117,15 +121,15 @@ impl Reckoner {
                 }
                 self.prev_y = Some(y);
                 self.y_pred = Some(y);
+                self.loss_model = None;
             }
             None => {
-                self.prev_y = None;
-                let k = self.model();
-                if let (Some(p), Some((u, _))) = (self.y_pred.as_mut(), acting) {
-                    // Without a trusted model the prediction stands still (and is not used).
-                    if let Some(k) = k {
-                        *p += k * u * self.period;
-                    }
+                if self.prev_y.take().is_some() {
+                    self.loss_model = self.model();
+                }
+                // Without a trusted model the prediction stands still (and is not used).
+                if let (Some(p), Some((u, _)), Some(k)) = (self.y_pred.as_mut(), acting, self.loss_model) {
+                    *p += k * u * self.period;
                 }
             }
         }
@@ -149,13 +153,14 @@ impl Reckoner {
         (fit >= MIN_FIT && k.determinant().abs() > 1e-6 * scale && k.iter().all(|v| v.is_finite())).then_some(k)
     }
 
-    /// The coasting command at a lost sample, given the reference model's output now and the
-    /// recent mean command `steady` (None: no trusted model, or nothing to predict from).
+    /// The coasting command at a lost sample into `out`, given the reference model's output
+    /// now and the recent mean command `steady`; false (`out` untouched): no trusted model for
+    /// this loss, or nothing to predict from.
     pub fn command(&self, ym: &DVector<f64>, steady: &DVector<f64>, out: &mut DVector<f64>) -> bool {
         if !self.active || ym.len() != 2 || out.len() != 2 || steady.len() != 2 {
             return false;
         }
-        let (Some(k), Some(y), Some(ym_prev)) = (self.model(), self.y_pred, self.ym_prev) else { return false };
+        let (Some(k), Some(y), Some(ym_prev)) = (self.loss_model, self.y_pred, self.ym_prev) else { return false };
         let Some(k_inv) = k.try_inverse() else { return false };
         let ym = pair(ym.as_slice());
         let v_m = (ym - ym_prev) / self.period;
@@ -198,10 +203,7 @@ impl Reckoner {
     /// While lost (the last sample was), with a trusted model: the output at the next sample —
     /// the prediction advanced by the command that acts until then. Call after [`Reckoner::push`].
     pub fn predicted_next(&self) -> Option<[f64; 2]> {
-        if self.prev_y.is_some() {
-            return None;
-        }
-        let (k, y, (u, _)) = (self.model()?, self.y_pred?, self.acting()?);
+        let (k, y, (u, _)) = (self.loss_model?, self.y_pred?, self.acting()?);
         let p = y + k * u * self.period;
         Some([p[0], p[1]])
     }
