@@ -145,6 +145,45 @@ pub enum FramePlan {
     },
 }
 
+/// The pixels of a planned frame ([`FramePlan`]) as they came back from the renderer, for
+/// [`Tracking::measure`]. Frames and windows come without noise (the frame's noise is in
+/// `spec`, added on the CPU: the GPU pass's very bytes).
+pub enum Pixels<'a> {
+    /// The tracking window `rect` of the frame `spec` at t.
+    Window {
+        /// The frame, noise included.
+        spec: &'a FrameSpec,
+        /// The sample's time (faults and the blur's velocity depend on it).
+        t: f64,
+        /// Where the window is in the frame.
+        rect: Rect,
+        /// Its pixels.
+        px: &'a mut RgbaImage,
+    },
+    /// The whole frame `spec` at t: the faults are painted on it; tracked in the tracker's
+    /// `window` when it has one (the frame only wanted, not needed: the noise is added to the
+    /// window's copy, the frame's travels with it), else whole — `kept`: the frame goes on to
+    /// whoever keeps it (its noise added everywhere), else only where it can weigh.
+    Frame {
+        /// The frame, noise included.
+        spec: &'a FrameSpec,
+        /// The sample's time.
+        t: f64,
+        /// Its pixels.
+        px: &'a mut RgbaImage,
+        /// The tracker's window in it, if it has one.
+        window: Option<Rect>,
+        /// Whether a frame tracked whole is kept (then its pixels must all be right).
+        kept: bool,
+    },
+    /// A whole frame with its noise (nothing left to add).
+    NoisyFrame(&'a RgbaImage),
+    /// The window's moments, computed on the GPU.
+    Moments(&'a Moments),
+    /// Nothing: the frame never came (a `drop` fault).
+    Dropped,
+}
+
 /// The GPU-free half of the rendered sensor: the tracker, and what it asks the renderer for at
 /// each sample. [`RenderedSensor`] pairs it with one renderer; a batch of runs pairs many with
 /// one atlas ([`crate::render::WindowBatch`]). Either way the same calls turn the same pixels
@@ -212,6 +251,21 @@ impl Tracking {
         })
     }
 
+    /// The measurement of a planned frame from its pixels as they came back from the renderer:
+    /// the one entry point of the tracker's half (what each kind of pixels needs — the faults
+    /// painted, the noise added where it can weigh — is done here).
+    pub fn measure(&mut self, pixels: Pixels<'_>) -> Result<Measurement, Error> {
+        match pixels {
+            Pixels::Window { spec, t, rect, px } => Ok(self.clean_window(spec, t, rect, px)),
+            Pixels::Frame { spec, t, px, window: Some(rect), .. } => Ok(self.clean_frame_window(spec, t, px, rect)),
+            Pixels::Frame { spec, t, px, window: None, kept: true } => self.clean_full(spec, t, px),
+            Pixels::Frame { spec, t, px, window: None, kept: false } => self.clean_full_for_tracking(spec, t, px),
+            Pixels::NoisyFrame(img) => self.full(img),
+            Pixels::Moments(m) => Ok(measurement(self.tracker.accept_window(m))),
+            Pixels::Dropped => Ok(Measurement::new(None, TrackStatus::Dropped)),
+        }
+    }
+
     /// Whether only the pixels the disc colours can weigh in a measurement, so that a window may
     /// be rendered only there ([`crate::render::WindowJob::only_disc`]). Every other shape is
     /// neutral grey (R = G = B), so elsewhere a pixel's redness is 0, and with the noise bounded
@@ -232,14 +286,14 @@ impl Tracking {
     /// the frame's noise is added here (the GPU pass's very bytes) wherever it can change a
     /// redness weight ([`crate::scene::noise::add_noise_for_tracking`]), then the moments — exactly
     /// those of the noisy frame's window.
-    pub fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
+    fn clean_window(&mut self, spec: &FrameSpec, t: f64, rect: Rect, win: &mut RgbaImage) -> Measurement {
         let painted = self.paint_faults(spec, t, win, (rect.x, rect.y));
         self.track_clean_window(spec, rect, win, painted)
     }
 
     /// [`Tracking::clean_window`] for the window `rect` of a whole noise-free frame, the faults
     /// painted on the frame itself (so that whoever keeps the frame sees them too).
-    pub fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
+    fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
         let painted = self.paint_faults(spec, t, img, (0, 0));
         let mut win = image::imageops::crop_imm(img, rect.x, rect.y, rect.w, rect.h).to_image();
         self.track_clean_window(spec, rect, &mut win, painted)
@@ -258,19 +312,14 @@ impl Tracking {
         measurement(self.tracker.window_track(win, (rect.x, rect.y)))
     }
 
-    /// The measurement from a window's moments (the GPU path).
-    pub fn moments(&mut self, m: &Moments) -> Measurement {
-        measurement(self.tracker.accept_window(m))
-    }
-
     /// The measurement from a whole frame (noise included).
-    pub fn full(&mut self, img: &RgbaImage) -> Result<Measurement, Error> {
+    fn full(&mut self, img: &RgbaImage) -> Result<Measurement, Error> {
         Ok(measurement(self.tracker.update(img)?))
     }
 
     /// The measurement from a whole frame rendered without noise: the faults painted at t,
     /// the frame's noise added (the GPU pass's bytes), then tracked.
-    pub fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
+    fn clean_full(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
         self.paint_faults(spec, t, img, (0, 0));
         crate::scene::noise::add_noise(img, (0, 0), spec);
         self.full(img)
@@ -279,12 +328,7 @@ impl Tracking {
     /// [`Tracking::clean_full`] for a frame nobody keeps: when only the disc weighs, the noise
     /// only where it can change a weight ([`crate::scene::noise::add_noise_for_tracking`]), the
     /// measurement exactly that of the noisy frame; its other pixels need not be right.
-    pub fn clean_full_for_tracking(
-        &mut self,
-        spec: &FrameSpec,
-        t: f64,
-        img: &mut RgbaImage,
-    ) -> Result<Measurement, Error> {
+    fn clean_full_for_tracking(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
         let Some(only) = self.disc_part(spec) else { return self.clean_full(spec, t, img) };
         let tau = self.tracker.config().threshold;
         crate::scene::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
@@ -319,11 +363,6 @@ impl Tracking {
     /// Whether any fault paints pixels.
     pub fn paints(&self) -> bool {
         self.cfg.faults.iter().any(Fault::paints)
-    }
-
-    /// The measurement of a frame that never came.
-    pub fn dropped(&self) -> Measurement {
-        Measurement::new(None, TrackStatus::Dropped)
     }
 }
 
@@ -558,7 +597,7 @@ impl RenderedSensor<'_> {
                 let mut win =
                     image::imageops::crop_imm(&grown, rect.x - job.rect.x, rect.y - job.rect.y, rect.w, rect.h)
                         .to_image();
-                Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
+                self.tracking.measure(Pixels::Window { spec: &spec, t: sample.t, rect, px: &mut win })
             }
             None => {
                 a.misses += 1;
@@ -579,7 +618,7 @@ impl RenderedSensor<'_> {
                 Some(g) => {
                     self.renderer.render(self.gpu, &spec, Some(rect))?;
                     let m = g.moments(self.gpu, rect, self.tracking.tracker.config().threshold)?;
-                    Ok(self.tracking.moments(&m))
+                    self.tracking.measure(Pixels::Moments(&m))
                 }
                 None => {
                     // Clean window from the GPU, the same noise added on the CPU (bit-identical).
@@ -590,10 +629,10 @@ impl RenderedSensor<'_> {
                     let part = if self.windows.is_none() { self.tracking.disc_part(&spec) } else { None };
                     let mut win = self.renderer.render_read_part(self.gpu, &clean, rect, part)?;
                     self.keep_window(&spec, sample.t, rect, &win)?;
-                    Ok(self.tracking.clean_window(&spec, sample.t, rect, &mut win))
+                    self.tracking.measure(Pixels::Window { spec: &spec, t: sample.t, rect, px: &mut win })
                 }
             },
-            FramePlan::Dropped => Ok(self.tracking.dropped()),
+            FramePlan::Dropped => self.tracking.measure(Pixels::Dropped),
             FramePlan::Full { spec, keep, window } => {
                 let full = self.renderer.full_rect();
                 let (m, frame) = match (window, self.gpu_moments.is_some()) {
@@ -602,19 +641,31 @@ impl RenderedSensor<'_> {
                     (Some(rect), false) => {
                         let clean = spec.clean();
                         let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
-                        let m = self.tracking.clean_frame_window(&spec, sample.t, &mut img, rect);
+                        let m = self.tracking.measure(Pixels::Frame {
+                            spec: &spec,
+                            t: sample.t,
+                            px: &mut img,
+                            window: Some(rect),
+                            kept: true,
+                        })?;
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: Some(spec) })
                     }
                     // Faults are painted before the noise, so the frame comes clean.
                     _ if self.tracking.paints() => {
                         let clean = spec.clean();
                         let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
-                        let m = self.tracking.clean_full(&spec, sample.t, &mut img)?;
+                        let m = self.tracking.measure(Pixels::Frame {
+                            spec: &spec,
+                            t: sample.t,
+                            px: &mut img,
+                            window: None,
+                            kept: true,
+                        })?;
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
                     }
                     _ => {
                         let img = self.renderer.render_read(self.gpu, &spec, full)?;
-                        let m = self.tracking.full(&img)?;
+                        let m = self.tracking.measure(Pixels::NoisyFrame(&img))?;
                         (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
                     }
                 };

@@ -10,40 +10,23 @@
 
 use rayon::prelude::*;
 
-use super::episode::{Action, Agent, Observation, describe, finished};
+use super::episode::{Action, Agent, Observation, act, check_action, observe};
 use super::{MeasurementKind, Wants, check};
 use crate::Error;
-use crate::control::ReferenceModel;
 use crate::gpu::Gpu;
-use crate::lockstep::Work;
+use crate::lockstep::{Lane, LaneSensor};
 use crate::render::WindowBatch;
 use crate::scenario::{PlantModel, Scenario};
 use crate::sensor::{FullFrames, RenderedConfig, Tracking};
-use crate::sim::{FrameRecord, IdealSensor, Measurement, Sample, Sensor, Stepper};
+use crate::sim::IdealSensor;
 
-/// How a lane measures.
-enum LaneSensor {
-    /// Its renders come from the batch's atlas; this is the tracker's half.
-    Rendered(Box<Tracking>),
-    /// The exact output plus noise.
-    Ideal(IdealSensor),
-}
-
-/// One episode of the batch.
-struct Lane {
-    stepper: Stepper<PlantModel, Agent>,
-    sensor: LaneSensor,
-    /// The observation's y_m (the agent's model, started at the same sample).
-    ref_obs: ReferenceModel,
-    /// The sample measured and waiting for the policy's action.
-    pending: Option<(Sample, Measurement)>,
-    /// This step's render, between the submission and the read-back.
-    work: Option<Work>,
+/// One episode of the batch: its lane and its latest observation.
+struct Slot {
+    lane: Lane<'static, PlantModel, Agent>,
     obs: Observation,
-    dim: usize,
 }
 
-impl Lane {
+impl Slot {
     fn new(sc: &Scenario, kind: MeasurementKind, gpu: Option<&Gpu>) -> Result<Self, Error> {
         check(sc, kind, &Wants::default())?;
         if !sc.has_camera() {
@@ -51,69 +34,18 @@ impl Lane {
         }
         let model = sc.model()?;
         let sensor = match (kind, gpu) {
-            (MeasurementKind::Ideal, _) => LaneSensor::Ideal(IdealSensor::new(model.measurement_sigma, model.seed)),
-            (MeasurementKind::Rendered, Some(gpu)) => LaneSensor::Rendered(Box::new(Tracking::new(
-                RenderedConfig::from_scenario(sc, gpu, FullFrames::Never),
-            )?)),
+            (MeasurementKind::Ideal, _) => {
+                LaneSensor::Own(Box::new(IdealSensor::new(model.measurement_sigma, model.seed)))
+            }
+            (MeasurementKind::Rendered, Some(gpu)) => {
+                LaneSensor::batched(Tracking::new(RenderedConfig::from_scenario(sc, gpu, FullFrames::Never))?)
+            }
             (MeasurementKind::Rendered, None) => {
                 return Err(Error::runtime("rendered measurement needs a GPU adapter"));
             }
         };
-        Ok(Lane {
-            stepper: Stepper::new(&model.timing, model.plant, Agent::new(sc)),
-            sensor,
-            ref_obs: sc.reference_model(),
-            pending: None,
-            work: None,
-            obs: Observation::default(),
-            dim: sc.dim(),
-        })
-    }
-
-    /// The next sample, measured at once (ideal) or planned for the batch's render (rendered).
-    fn start_measure(&mut self, slot: usize) -> Result<(), Error> {
-        self.work = None;
-        let Some(sample) = self.stepper.sample() else {
-            self.obs = finished(self.stepper.result(), self.dim);
-            return Ok(());
-        };
-        match &mut self.sensor {
-            LaneSensor::Ideal(s) => {
-                let m = s.measure(&sample)?;
-                self.measured(sample, m);
-            }
-            LaneSensor::Rendered(t) => {
-                let plan = t.plan(&sample)?;
-                self.work = Some(Work::new(sample, slot, &plan, t));
-            }
-        }
-        Ok(())
-    }
-
-    /// The rendered work's measurement (the atlas has been waited for).
-    fn finish_measure(&mut self, atlas: Option<&WindowBatch>) -> Result<(), Error> {
-        let (Some(work), LaneSensor::Rendered(t)) = (self.work.take(), &mut self.sensor) else { return Ok(()) };
-        let (sample, m) = match (&work.job, atlas) {
-            (Some(_), None) => return Err(Error::runtime("batch: a render without an atlas")),
-            (_, Some(a)) => work.measure(a, t),
-            (None, None) => (work.sample, Ok(t.dropped())),
-        };
-        self.measured(sample, m?);
-        Ok(())
-    }
-
-    fn measured(&mut self, sample: Sample, m: Measurement) {
-        let resumes = self.stepper.servo().resumes_if_measured();
-        self.obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs, resumes);
-        self.pending = Some((sample, m));
-    }
-
-    /// Complete the pending sample with `action` (checked by [`EpisodeBatch::step`]; a lane
-    /// whose episode is over ignores it).
-    fn act(&mut self, action: Action) -> Result<(), Error> {
-        let Some((sample, m)) = self.pending.take() else { return Ok(()) };
-        self.stepper.controller_mut().action = action;
-        Ok(self.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(()))?)
+        let lane = Lane::new(&model.timing, model.plant, Agent::new(sc), sensor);
+        Ok(Slot { lane, obs: Observation::default() })
     }
 }
 
@@ -121,7 +53,7 @@ impl Lane {
 pub struct EpisodeBatch {
     gpu: Option<Gpu>,
     kind: MeasurementKind,
-    lanes: Vec<Option<Lane>>,
+    lanes: Vec<Option<Slot>>,
     /// The atlas, for one frame and window size.
     atlas: Option<((u32, u32), u32, WindowBatch)>,
 }
@@ -164,7 +96,7 @@ impl EpisodeBatch {
             if *k >= n {
                 return Err(Error::input(format!("env {k}: the batch has {n} envs")));
             }
-            let lane = Lane::new(sc, self.kind, self.gpu.as_ref()).map_err(|e| e.context(format!("env {k}")))?;
+            let lane = Slot::new(sc, self.kind, self.gpu.as_ref()).map_err(|e| e.context(format!("env {k}")))?;
             self.lanes[*k] = Some(lane);
             which.push(*k);
         }
@@ -192,10 +124,8 @@ impl EpisodeBatch {
             return Err(Error::input(format!("hold: expected {n} flags, got {}", hold.len())));
         }
         for (k, a) in actions.iter().enumerate() {
-            if let Some(l) = &self.lanes[k]
-                && (a.u.len() != l.dim || a.u.iter().any(|v| !v.is_finite()))
-            {
-                return Err(Error::input(format!("actions[{k}]: expected {} finite values, got {:?}", l.dim, a.u)));
+            if let Some(s) = &self.lanes[k] {
+                check_action(&s.lane, a, &format!("actions[{k}]"))?;
             }
         }
         let results: Vec<Result<(), Error>> = self
@@ -203,8 +133,9 @@ impl EpisodeBatch {
             .par_iter_mut()
             .zip(actions.into_par_iter())
             .zip(hold.par_iter())
-            .map(|((l, a), h)| match (l.as_mut(), h) {
-                (Some(l), false) => l.act(a),
+            .enumerate()
+            .map(|(k, ((s, a), h))| match (s.as_mut(), h) {
+                (Some(s), false) => act(&mut s.lane, a, &format!("actions[{k}]")),
                 _ => Ok(()),
             })
             .collect();
@@ -215,32 +146,29 @@ impl EpisodeBatch {
 
     /// The latest observation of lane `k` (None: never reset).
     pub fn observation(&self, k: usize) -> Option<&Observation> {
-        self.lanes.get(k).and_then(|l| l.as_ref()).map(|l| &l.obs)
+        self.lanes.get(k).and_then(|l| l.as_ref()).map(|s| &s.obs)
     }
 
-    /// Measure the current samples of lanes `which`: plan (ideal lanes measure at once), one
-    /// render for all, then each lane's tracking in parallel.
+    /// Measure the current samples of lanes `which`: each lane started (a lane that measures by
+    /// itself measures now), one render for all, then each lane's tracking and observation in
+    /// parallel.
     fn measure(&mut self, which: &[usize]) -> Result<(), Error> {
         let n = self.lanes.len();
         let mut wanted = vec![false; n];
         which.iter().filter(|&&k| k < n).for_each(|&k| wanted[k] = true);
-        let mut chosen: Vec<(usize, &mut Lane)> = self
+        let mut chosen: Vec<(usize, &mut Slot)> = self
             .lanes
             .iter_mut()
             .enumerate()
             .filter(|(k, _)| wanted[*k])
             .filter_map(|(k, l)| l.as_mut().map(|l| (k, l)))
             .collect();
-        let planned: Vec<Result<(), Error>> = chosen
-            .par_iter_mut()
-            .map(|(k, l)| l.start_measure(*k).map_err(|e| e.context(format!("env {k}"))))
-            .collect();
-        first_error(planned)?;
-        let jobs: Vec<_> = chosen.iter().filter_map(|(_, l)| l.work.as_ref().and_then(|w| w.job)).collect();
-        let mut sizes = chosen.iter().filter_map(|(_, l)| match &l.sensor {
-            LaneSensor::Rendered(t) => Some((t.config().size, t.config().tracker.window)),
-            LaneSensor::Ideal(_) => None,
-        });
+        let planned: Vec<Result<bool, Error>> =
+            chosen.par_iter_mut().map(|(k, s)| s.lane.start(*k).map_err(|e| e.context(format!("env {k}")))).collect();
+        planned.into_iter().collect::<Result<Vec<bool>, Error>>()?;
+        let jobs: Vec<_> = chosen.iter().filter_map(|(_, s)| s.lane.job()).collect();
+        let mut sizes =
+            chosen.iter().filter_map(|(_, s)| s.lane.tracking()).map(|t| (t.config().size, t.config().tracker.window));
         let atlas = match (sizes.next(), &self.gpu) {
             (Some(([w, h], win)), Some(gpu)) => {
                 if sizes.any(|s| s != ([w, h], win)) {
@@ -262,7 +190,11 @@ impl EpisodeBatch {
         };
         let done: Vec<Result<(), Error>> = chosen
             .par_iter_mut()
-            .map(|(k, l)| l.finish_measure(atlas).map_err(|e| e.context(format!("env {k}"))))
+            .map(|(k, s)| {
+                s.lane.read(atlas).map_err(|e| e.context(format!("env {k}")))?;
+                observe(&mut s.lane, &mut s.obs);
+                Ok(())
+            })
             .collect();
         first_error(done)
     }

@@ -12,10 +12,12 @@ use super::{Assembled, MeasurementKind, Wants, assemble};
 use crate::Error;
 use crate::control::{ControlStep, Controller, ReferenceModel, Switch};
 use crate::gpu::Gpu;
+use crate::lockstep::{Lane, LaneSensor};
 use crate::plant::Plant;
 use crate::rect::Rect;
 use crate::scenario::Scenario;
-use crate::sim::{FrameRecord, Measurement, RunResult, Sample, Sensor, Stepper};
+use crate::sensor::{FrameSlot, WindowSlot};
+use crate::sim::{Measurement, RunResult, Sample};
 
 /// What a policy gives the loop for one sample: its command, and a switch to record (a policy
 /// with a monitoring function reports its switches, which the paper's camera schedule follows).
@@ -49,7 +51,7 @@ pub struct Observation {
     pub frame: u64,
     /// The measurement (None: lost or dropped).
     pub y: Option<Vec<f64>>,
-    /// The reference y_m (before the first measurement: 0; once the episode is done: 0).
+    /// The reference y_m (before the first measurement: 0).
     pub ym: Vec<f64>,
     /// The true output.
     pub true_y: Vec<f64>,
@@ -63,14 +65,15 @@ pub struct Observation {
     pub image: Option<Arc<RgbaImage>>,
     /// The tracking window's pixels and rectangle (with [`Wants::windows`]).
     pub window: Option<(Rect, RgbaImage)>,
-    /// The episode is over (its duration reached).
+    /// The episode is over (its duration reached): the observation is the last sample's, with
+    /// the episode's final figures.
     pub done: bool,
     /// The figures so far.
     pub so_far: SoFar,
 }
 
 /// The policy as the loop's controller: it returns the action it was last given; its reference
-/// model gives y_m and e for the records.
+/// model gives y_m and e for the records and the observation's y_m.
 pub(crate) struct Agent {
     reference: ReferenceModel,
     /// The policy's action for the sample being completed.
@@ -85,6 +88,22 @@ impl Agent {
 }
 
 impl Agent {
+    /// The observation's y_m at a sample of time t measured as `y`: the reference started at
+    /// the first measurement, restarted at y where the servo will resume the agent (`resumes`:
+    /// a measurement after a long loss) — what [`Agent::command`] then finds already done.
+    fn observed_ym(&mut self, t: f64, y: Option<&DVector<f64>>, resumes: bool) -> Vec<f64> {
+        if let Some(y) = y {
+            if resumes {
+                self.reference.resume();
+            }
+            self.reference.ensure_started(t, y);
+        }
+        match self.reference.started() {
+            true => self.reference.advance_to(t).as_slice().to_vec(),
+            false => vec![0.0; self.reference.dim()],
+        }
+    }
+
     /// The action's command with y_m and e = y − y_m at t (the reference started at the first y).
     fn command(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
         self.reference.ensure_started(t, y);
@@ -125,18 +144,13 @@ impl Controller for Agent {
     }
 }
 
-/// A run stepped by a policy (see [`with_episode`]).
+/// A run stepped by a policy (see [`with_episode`]): a lane ([`Lane`]) that measures by
+/// itself, with the assembled run's frame and window slots.
 pub struct Episode<'a, 'g> {
-    stepper: Stepper<&'a (dyn Plant + 'a), &'a mut Agent>,
-    sensor: &'a mut super::AnySensor<'g>,
-    frames: crate::sensor::FrameSlot,
-    windows: crate::sensor::WindowSlot,
-    /// The observation's y_m: the same model as the agent's, started at the same sample.
-    ref_obs: ReferenceModel,
-    /// The sample measured and waiting for the policy's action.
-    pending: Option<(Sample, Measurement)>,
+    lane: Lane<'g, &'a (dyn Plant + 'a), Agent>,
+    frames: FrameSlot,
+    windows: WindowSlot,
     obs: Observation,
-    dim: usize,
 }
 
 /// Assemble an episode of `sc` (as [`assemble`] does for every run) and hand it to `f`, with
@@ -151,23 +165,12 @@ pub fn with_episode<R>(
     if !sc.has_camera() {
         return f(Err(Error::input("an episode needs the visual servo plant (plant.kind = \"visual-servo\")")));
     }
-    let Assembled { model, mut sensor, frames, windows, .. } = match assemble(sc, kind, gpu, wants) {
+    let Assembled { model, sensor, frames, windows, .. } = match assemble(sc, kind, gpu, wants) {
         Ok(a) => a,
         Err(e) => return f(Err(e)),
     };
-    let dim = sc.dim();
-    let mut agent = Agent::new(sc);
-    let stepper = Stepper::new(&model.timing, model.plant.as_plant(), &mut agent);
-    let mut ep = Episode {
-        stepper,
-        sensor: &mut sensor,
-        frames,
-        windows,
-        ref_obs: sc.reference_model(),
-        pending: None,
-        obs: Observation::default(),
-        dim,
-    };
+    let lane = Lane::new(&model.timing, model.plant.as_plant(), Agent::new(sc), LaneSensor::Own(Box::new(sensor)));
+    let mut ep = Episode { lane, frames, windows, obs: Observation::default() };
     match ep.observe() {
         Ok(()) => f(Ok(&mut ep)),
         Err(e) => f(Err(e)),
@@ -188,41 +191,66 @@ impl Episode<'_, '_> {
 
     /// The output dimension l (the length of an action).
     pub fn dim(&self) -> usize {
-        self.dim
+        self.lane.stepper().controller().dim()
     }
 
     /// Apply `action` for one period and observe the next sample. A malformed action is an
     /// input error and changes nothing (the same sample waits for a good one).
     pub fn step(&mut self, action: Action) -> Result<&Observation, Error> {
-        let Some((sample, m)) = self.pending.take() else {
+        if self.lane.pending().is_none() {
             return Err(Error::input("the episode is over: reset first"));
-        };
-        if action.u.len() != self.dim || action.u.iter().any(|v| !v.is_finite()) {
-            let e = Error::input(format!("action: expected {} finite values, got {:?}", self.dim, action.u));
-            self.pending = Some((sample, m));
-            return Err(e);
         }
-        self.stepper.controller_mut().action = action;
-        self.stepper.complete(sample, m, &mut |_: &FrameRecord| Ok(()))?;
+        act(&mut self.lane, action, "action")?;
         self.observe()?;
         Ok(&self.obs)
     }
 
     /// Measure the next sample (leaving it pending) and describe it; at the end, say done.
     fn observe(&mut self) -> Result<(), Error> {
-        let Some(sample) = self.stepper.sample() else {
-            self.obs = finished(self.stepper.result(), self.dim);
-            return Ok(());
-        };
-        let m = self.sensor.measure(&sample)?;
-        let resumes = self.stepper.servo().resumes_if_measured();
-        let mut obs = describe(self.stepper.result(), &sample, &m, &mut self.ref_obs, resumes);
-        obs.image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
-        obs.window = self.windows.lock().ok().and_then(|mut s| s.take());
-        self.obs = obs;
-        self.pending = Some((sample, m));
+        self.lane.start(0)?;
+        observe(&mut self.lane, &mut self.obs);
+        if self.lane.pending().is_some() {
+            self.obs.image = self.frames.lock().ok().and_then(|mut s| s.take()).map(|f| f.noisy());
+            self.obs.window = self.windows.lock().ok().and_then(|mut s| s.take());
+        }
         Ok(())
     }
+}
+
+/// Complete the lane's pending sample with `action` (`name`: what the error calls it), checked
+/// first: a malformed action is an input error and changes nothing. Nothing pending (the
+/// episode is over): nothing done.
+pub(crate) fn act<P: Plant>(lane: &mut Lane<'_, P, Agent>, action: Action, name: &str) -> Result<(), Error> {
+    check_action(lane, &action, name)?;
+    if lane.pending().is_some() {
+        lane.controller_mut().action = action;
+        lane.complete()?;
+    }
+    Ok(())
+}
+
+/// Whether `action` fits the lane: l finite values.
+pub(crate) fn check_action<P: Plant>(lane: &Lane<'_, P, Agent>, action: &Action, name: &str) -> Result<(), Error> {
+    let dim = lane.stepper().controller().dim();
+    if action.u.len() != dim || action.u.iter().any(|v| !v.is_finite()) {
+        return Err(Error::input(format!("{name}: expected {dim} finite values, got {:?}", action.u)));
+    }
+    Ok(())
+}
+
+/// `obs` ← what the agent observes of the lane's pending sample (no pixels), or, once the
+/// episode is over, the last observation marked done with the final figures.
+pub(crate) fn observe<P: Plant>(lane: &mut Lane<'_, P, Agent>, obs: &mut Observation) {
+    let res = lane.stepper().result();
+    let Some((sample, m)) = lane.pending() else {
+        let last = std::mem::take(obs);
+        *obs = Observation { done: true, so_far: so_far(res), image: None, window: None, ..last };
+        return;
+    };
+    let resumes = lane.stepper().servo().resumes_if_measured();
+    let mut next = describe(res, sample, m);
+    next.ym = lane.with_pending(|(s, m), agent| agent.observed_ym(s.t, m.y.as_ref(), resumes)).unwrap_or_default();
+    *obs = next;
 }
 
 /// The figures of a run so far.
@@ -235,31 +263,9 @@ fn so_far(res: &RunResult) -> SoFar {
     }
 }
 
-/// The observation once the episode is over (its duration reached).
-pub(crate) fn finished(res: &RunResult, dim: usize) -> Observation {
-    let zeros = vec![0.0; dim];
-    Observation { ym: zeros.clone(), true_y: zeros, done: true, so_far: so_far(res), ..Default::default() }
-}
-
-/// What an agent observes of `sample` measured as `m` (no pixels), the run so far being `res`;
-/// `ref_obs` (the agent's reference model, started at the first measurement) gives y_m; it
-/// restarts at y where the loop's servo will resume the agent (`resumes`: a measurement after a
-/// long loss), as the agent's own reference does.
-pub(crate) fn describe(
-    res: &RunResult,
-    sample: &Sample,
-    m: &Measurement,
-    ref_obs: &mut ReferenceModel,
-    resumes: bool,
-) -> Observation {
-    let dim = ref_obs.dim();
-    if let Some(y) = &m.y {
-        if resumes {
-            ref_obs.resume();
-        }
-        ref_obs.ensure_started(sample.t, y);
-    }
-    let ym = if ref_obs.started() { ref_obs.advance_to(sample.t).as_slice().to_vec() } else { vec![0.0; dim] };
+/// What an agent observes of `sample` measured as `m` but y_m (no pixels), the run so far
+/// being `res`.
+fn describe(res: &RunResult, sample: &Sample, m: &Measurement) -> Observation {
     let (theta, psi) = match &sample.truth.camera {
         Some(c) => ([c.theta[0], c.theta[1]], c.psi),
         None => ([0.0, 0.0], 0.0),
@@ -268,7 +274,7 @@ pub(crate) fn describe(
         t: sample.t,
         frame: sample.frame,
         y: m.y.as_ref().map(|y| y.as_slice().to_vec()),
-        ym,
+        ym: Vec::new(),
         true_y: sample.truth.y.as_slice().to_vec(),
         theta,
         psi,

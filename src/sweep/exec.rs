@@ -14,7 +14,7 @@ use super::report::figures_and_report;
 use super::results::{Groups, Outcome, ResultsHeader, RunRow, results_header, show};
 use crate::Error;
 use crate::gpu::{BackendChoice, Gpu};
-use crate::lockstep::{Batcher, Lane};
+use crate::lockstep::{Batcher, BorrowingLane, Lane, LaneSensor};
 use crate::output;
 use crate::runner::{self, Assembled, Wants};
 use crate::scenario::{Base, Model, Scenario};
@@ -102,10 +102,12 @@ pub fn run_batched(
             Ok((model, tracking, sc))
         })
         .collect();
-    let mut lanes: Vec<Lane<'_, _>> = prepared
+    let mut lanes: Vec<BorrowingLane<'_, _>> = prepared
         .iter_mut()
         .filter_map(|p| p.as_mut().ok())
-        .map(|(m, tracking, _)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking.clone()))
+        .map(|(m, tracking, _)| {
+            Lane::new(&m.timing, &m.plant, m.controller.as_mut(), LaneSensor::batched(tracking.clone()))
+        })
         .collect();
     let gpu_error = batcher.run_until(&mut lanes, pool, stop).err().map(|e| e.to_string());
     // A lane's wall time is its share of the batch's: the batch's time to the run's end,

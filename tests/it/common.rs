@@ -156,12 +156,13 @@ pub fn logged_lane(
     m: &mut smc_servo::scenario::Model,
     tracking: smc_servo::sensor::Tracking,
 ) -> (
-    smc_servo::lockstep::Lane<'_, smc_servo::scenario::PlantModel>,
+    smc_servo::lockstep::BorrowingLane<'_, smc_servo::scenario::PlantModel>,
     std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>>,
 ) {
     let log: std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>> = Default::default();
     let kept = log.clone();
-    let lane = smc_servo::lockstep::Lane::new(&m.timing, &m.plant, m.controller.as_mut(), tracking).observed_by(
+    let sensor = smc_servo::lockstep::LaneSensor::batched(tracking);
+    let lane = smc_servo::lockstep::Lane::new(&m.timing, &m.plant, m.controller.as_mut(), sensor).observed_by(
         Box::new(move |r: &smc_servo::sim::FrameRecord| {
             kept.lock().unwrap().push(smc_servo::output::LogRow::from_record(r));
             Ok(())

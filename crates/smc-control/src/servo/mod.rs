@@ -435,8 +435,8 @@ impl<C: Controller> Servo<C> {
 
     /// Whether a measurement at the next step would resume the controller (the loss so far is
     /// long enough, [`LossPolicy::resume_after`]): for an observer that keeps its own copy of the
-    /// reference model (an environment's observation) and must restart it where the
-    /// controller's restarts.
+    /// reference model, or reads the controller's before the step (an environment's
+    /// observation), and must restart it where the controller's restarts.
     pub fn resumes_if_measured(&self) -> bool {
         let Some((_, n)) = self.loss else { return false };
         // (The sum the step makes.)
