@@ -356,40 +356,7 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
     }
     for f in faults.iter().filter(|f| f.active(t)) {
         if let Fault::Blur { exposure, .. } = *f {
-            // The mean of the image over the exposure, as if everything moved with the disc:
-            // at a time a·exposure earlier the scene stood v·a·exposure behind, so pixel x
-            // sees the frame's x + v·a·exposure (nearest pixel, cut to the image).
-            let [vx, vy] = disc.velocity;
-            let len = vx.hypot(vy) * exposure;
-            if len < 0.5 {
-                continue;
-            }
-            let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
-            let src = img.clone();
-            let offsets: Vec<(f64, f64)> = (0..k)
-                .map(|s| {
-                    let a = s as f64 / (k - 1) as f64;
-                    (vx * exposure * a, vy * exposure * a)
-                })
-                .collect();
-            for y in 0..h {
-                for x in 0..w {
-                    let mut acc = [0u32; 3];
-                    for &(dx, dy) in &offsets {
-                        let sx = (x as f64 + dx).round().clamp(0.0, (w - 1) as f64) as u32;
-                        let sy = (y as f64 + dy).round().clamp(0.0, (h - 1) as f64) as u32;
-                        let p = src.get_pixel(sx, sy).0;
-                        for (a, v) in acc.iter_mut().zip(p) {
-                            *a += v as u32;
-                        }
-                    }
-                    let p = img.get_pixel_mut(x, y);
-                    for (v, a) in p.0.iter_mut().zip(acc) {
-                        *v = ((a + k as u32 / 2) / k as u32) as u8;
-                    }
-                }
-            }
-            painted = true;
+            painted |= blur(img, disc.velocity, exposure);
         }
     }
     for f in faults.iter().filter(|f| f.active(t)) {
@@ -406,6 +373,46 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
         }
     }
     painted
+}
+
+/// The exposure's motion blur on `img` (the scene moving at the disc's image `velocity`, px/s);
+/// whether anything moved far enough to blur.
+fn blur(img: &mut RgbaImage, velocity: [f64; 2], exposure: f64) -> bool {
+    let (w, h) = img.dimensions();
+    // The mean of the image over the exposure, as if everything moved with the disc:
+    // at a time a·exposure earlier the scene stood v·a·exposure behind, so pixel x
+    // sees the frame's x + v·a·exposure (nearest pixel, cut to the image).
+    let [vx, vy] = velocity;
+    let len = vx.hypot(vy) * exposure;
+    if len < 0.5 {
+        return false;
+    }
+    let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
+    let src = img.clone();
+    let offsets: Vec<(f64, f64)> = (0..k)
+        .map(|s| {
+            let a = s as f64 / (k - 1) as f64;
+            (vx * exposure * a, vy * exposure * a)
+        })
+        .collect();
+    for y in 0..h {
+        for x in 0..w {
+            let mut acc = [0u32; 3];
+            for &(dx, dy) in &offsets {
+                let sx = (x as f64 + dx).round().clamp(0.0, (w - 1) as f64) as u32;
+                let sy = (y as f64 + dy).round().clamp(0.0, (h - 1) as f64) as u32;
+                let p = src.get_pixel(sx, sy).0;
+                for (a, v) in acc.iter_mut().zip(p) {
+                    *a += v as u32;
+                }
+            }
+            let p = img.get_pixel_mut(x, y);
+            for (v, a) in p.0.iter_mut().zip(acc) {
+                *v = ((a + k as u32 / 2) / k as u32) as u8;
+            }
+        }
+    }
+    true
 }
 
 /// Per-fault figures of a run, gathered frame by frame: for each fault, the frames in its span,

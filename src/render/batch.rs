@@ -131,6 +131,49 @@ enum Placed {
 /// Arm shapes per slot (base, link 1, elbow, link 2, disc).
 const ARM: usize = 5;
 
+/// A buffer of `size` bytes for `usage`, not mapped.
+fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
+}
+
+/// One background layer of `frame` px per slot (a 2-D array texture) and a view of each.
+fn background_layers(
+    device: &wgpu::Device,
+    frame: (u32, u32),
+    slots: usize,
+) -> (wgpu::Texture, Vec<wgpu::TextureView>) {
+    let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
+        | wgpu::TextureUsages::COPY_SRC
+        | wgpu::TextureUsages::COPY_DST
+        | wgpu::TextureUsages::TEXTURE_BINDING;
+    let backgrounds = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("batch backgrounds"),
+        size: wgpu::Extent3d { width: frame.0, height: frame.1, depth_or_array_layers: slots as u32 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: super::FORMAT,
+        usage,
+        view_formats: &[],
+    });
+    let background_views = (0..slots as u32)
+        .map(|layer| {
+            backgrounds.create_view(&wgpu::TextureViewDescriptor {
+                dimension: Some(wgpu::TextureViewDimension::D2),
+                base_array_layer: layer,
+                array_layer_count: Some(1),
+                ..Default::default()
+            })
+        })
+        .collect();
+    (backgrounds, background_views)
+}
+
+/// A rectangle's size as a copy extent.
+fn extent(r: Rect) -> wgpu::Extent3d {
+    wgpu::Extent3d { width: r.w, height: r.h, depth_or_array_layers: 1 }
+}
+
 impl WindowBatch {
     /// `slots` slots for frames of `frame` (width, height) px and windows of at most
     /// `window` (width, height) px.
@@ -154,12 +197,9 @@ impl WindowBatch {
         let stride = (std::mem::size_of::<Uniforms>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         // Per slot: the window's camera (atlas offset) and the background's (frame itself).
-        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("batch uniforms"),
-            size: stride * 2 * slots as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let copy_dst = wgpu::BufferUsages::COPY_DST;
+        let uniforms =
+            buffer(device, "batch uniforms", stride * 2 * slots as u64, wgpu::BufferUsages::UNIFORM | copy_dst);
         let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("batch camera"),
             layout: &pipelines.layout,
@@ -173,53 +213,19 @@ impl WindowBatch {
             }],
         });
         // The arms of all slots, then room for one background's shapes.
-        let shapes = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("batch shapes"),
-            size: ((ARM * slots + MAX_SHAPES) * std::mem::size_of::<Shape>()) as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let instances = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("batch clipped shapes"),
-            size: (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
-            | wgpu::TextureUsages::COPY_SRC
-            | wgpu::TextureUsages::COPY_DST
-            | wgpu::TextureUsages::TEXTURE_BINDING;
-        let backgrounds = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("batch backgrounds"),
-            size: wgpu::Extent3d { width: frame.0, height: frame.1, depth_or_array_layers: slots as u32 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: super::FORMAT,
-            usage,
-            view_formats: &[],
-        });
-        let background_views = (0..slots as u32)
-            .map(|layer| {
-                backgrounds.create_view(&wgpu::TextureViewDescriptor {
-                    dimension: Some(wgpu::TextureViewDimension::D2),
-                    base_array_layer: layer,
-                    array_layer_count: Some(1),
-                    ..Default::default()
-                })
-            })
-            .collect();
+        let vertex = wgpu::BufferUsages::VERTEX | copy_dst;
+        let shapes_size = ((ARM * slots + MAX_SHAPES) * std::mem::size_of::<Shape>()) as u64;
+        let shapes = buffer(device, "batch shapes", shapes_size, vertex);
+        let instances_size = (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64;
+        let instances = buffer(device, "batch clipped shapes", instances_size, vertex);
+        let (backgrounds, background_views) = background_layers(device, frame, slots);
         let atlas = super::frame_texture(device, "batch atlas", cols * w, rows * h);
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
         let frame_view = frame_texture.create_view(&wgpu::TextureViewDescriptor::default());
         // Each slot's wanted part, one after another.
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("batch readback"),
-            size: padded_row_bytes(w) as u64 * h as u64 * slots as u64,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let readback_size = padded_row_bytes(w) as u64 * h as u64 * slots as u64;
+        let readback = buffer(device, "batch readback", readback_size, wgpu::BufferUsages::MAP_READ | copy_dst);
         Ok(WindowBatch {
             pipelines,
             group,
@@ -329,54 +335,9 @@ impl WindowBatch {
                 return Err(Error::Runtime(format!("batch: two windows for slot {}", job.slot)));
             }
         }
-        // Backgrounds first, each in its own submission (they share one shape region; the
-        // writes before a submission land before its commands).
         for job in jobs {
-            let key = job.spec.background_key();
-            let (fw, fh) = self.frame;
-            // The background the job needs: its window's; when only the disc can weigh, only
-            // under the disc's part (its edge pixels blend with it), since elsewhere the plate's
-            // flat grey (the pass clears to it) weighs nothing either — so a whole-frame
-            // acquisition under a new camera (an episode's reset, a ψ step) draws no more of it.
-            let need = match job.only_disc {
-                true => match job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)) {
-                    Some(d) => d,
-                    None => continue,
-                },
-                false => job.rect,
-            };
-            let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
-            if have.is_some_and(|r| r.contains(&need)) {
-                continue;
-            }
-            // Only the part windows need, grown so that a moving window stays inside it a while
-            // (with what was there, for the same camera): a scissored render's pixels are the
-            // full render's, and through a lens a whole frame's background costs as much as
-            // many frames.
-            let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
-            let rect = have.map_or(want, |r| r.union(&want));
-            let mut bg = job.spec.background_shapes(self.frame.0, self.frame.1)?;
-            bg.truncate(MAX_SHAPES);
-            let bg_at = (ARM * self.slots() * std::mem::size_of::<Shape>()) as u64;
-            gpu.queue.write_buffer(&self.shapes, bg_at, bytemuck::cast_slice(&bg));
-            let u_at = self.stride * (2 * job.slot as u64 + 1);
-            gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
-            let mut enc =
-                gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch bg") });
-            {
-                let view = &self.background_views[job.slot];
-                let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
-                p.set_pipeline(match job.spec.projection.pinhole.is_some() {
-                    true => &self.pipelines.shape_lens,
-                    false => &self.pipelines.shape,
-                });
-                p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
-                p.draw(0..super::background_vertices(&job.spec), 0..bg.len() as u32);
-            }
-            gpu.queue.submit([enc.finish()]);
-            self.background_for[job.slot] = Some((key, rect));
+            self.render_background(gpu, job)?;
         }
-        let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         // What each job wants rendered (None: nothing), and whether that fits a slot.
         let (fw, fh) = self.frame;
         let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
@@ -390,15 +351,95 @@ impl WindowBatch {
                 false => large.push(j),
             }
         }
-        // Large windows' cameras (the frame itself) and arms, for their own draws.
-        for job in &large {
+        self.placed.iter_mut().for_each(|p| *p = None);
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
+        let large_bytes = self.encode_large(gpu, &mut enc, &large)?;
+        let small_bytes = self.encode_small(gpu, &mut enc, &small)?;
+        let index = gpu.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        for (buf, bytes) in [(Some(&self.readback), small_bytes), (self.large_readback.as_ref(), large_bytes)] {
+            if let (Some(buf), true) = (buf, bytes > 0) {
+                let tx = tx.clone();
+                buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
+                    let _ = tx.send(r);
+                });
+            }
+        }
+        self.pending = Some(Pending { index, rx: std::sync::Mutex::new(rx), small_bytes, large_bytes });
+        Ok(())
+    }
+
+    /// The background `job` needs into its slot's layer, when the layer does not hold it yet:
+    /// in its own submission (the jobs' backgrounds share one shape region; the writes before a
+    /// submission land before its commands).
+    fn render_background(&mut self, gpu: &Gpu, job: &WindowJob) -> Result<(), Error> {
+        let key = job.spec.background_key();
+        let (fw, fh) = self.frame;
+        // The background the job needs: its window's; when only the disc can weigh, only
+        // under the disc's part (its edge pixels blend with it), since elsewhere the plate's
+        // flat grey (the pass clears to it) weighs nothing either — so a whole-frame
+        // acquisition under a new camera (an episode's reset, a ψ step) draws no more of it.
+        let need = match job.only_disc {
+            true => match job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)) {
+                Some(d) => d,
+                None => return Ok(()),
+            },
+            false => job.rect,
+        };
+        let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
+        if have.is_some_and(|r| r.contains(&need)) {
+            return Ok(());
+        }
+        // Only the part windows need, grown so that a moving window stays inside it a while
+        // (with what was there, for the same camera): a scissored render's pixels are the
+        // full render's, and through a lens a whole frame's background costs as much as
+        // many frames.
+        let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
+        let rect = have.map_or(want, |r| r.union(&want));
+        let mut bg = job.spec.background_shapes(self.frame.0, self.frame.1)?;
+        bg.truncate(MAX_SHAPES);
+        let bg_at = (ARM * self.slots() * std::mem::size_of::<Shape>()) as u64;
+        gpu.queue.write_buffer(&self.shapes, bg_at, bytemuck::cast_slice(&bg));
+        let u_at = self.stride * (2 * job.slot as u64 + 1);
+        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch bg") });
+        {
+            let view = &self.background_views[job.slot];
+            let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
+            p.set_pipeline(match job.spec.projection.pinhole.is_some() {
+                true => &self.pipelines.shape_lens,
+                false => &self.pipelines.shape,
+            });
+            p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
+            p.draw(0..super::background_vertices(&job.spec), 0..bg.len() as u32);
+        }
+        gpu.queue.submit([enc.finish()]);
+        self.background_for[job.slot] = Some((key, rect));
+        Ok(())
+    }
+
+    /// The slot's background layer at `rect`, as a copy source.
+    fn layer(&self, slot: usize, rect: Rect) -> wgpu::TexelCopyTextureInfo<'_> {
+        wgpu::TexelCopyTextureInfo {
+            texture: &self.backgrounds,
+            mip_level: 0,
+            origin: wgpu::Origin3d { x: rect.x, y: rect.y, z: slot as u32 },
+            aspect: wgpu::TextureAspect::All,
+        }
+    }
+
+    /// Windows larger than a slot: each through the frame texture (its background, then its
+    /// arm), to its part of the large read-back. The bytes to read back.
+    fn encode_large(&mut self, gpu: &Gpu, enc: &mut wgpu::CommandEncoder, large: &[&WindowJob]) -> Result<u64, Error> {
+        let (fw, fh) = self.frame;
+        // The windows' cameras (the frame itself) and arms, for their own draws.
+        for job in large {
             let u = job.spec.uniforms(self.frame, (0, 0))?;
             gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
             let arm = job.spec.arm_shapes();
             let at = (ARM * job.slot * std::mem::size_of::<Shape>()) as u64;
             gpu.queue.write_buffer(&self.shapes, at, bytemuck::cast_slice(&arm));
         }
-        // Large windows: each through the frame texture, to its part of the large read-back.
         let frame_pitch = padded_row_bytes(self.frame.0) as u64;
         let large_bytes = large.iter().map(|j| frame_pitch * j.rect.h as u64).sum::<u64>();
         if large_bytes > self.large_readback.as_ref().map_or(0, |b| b.size()) {
@@ -409,17 +450,8 @@ impl WindowBatch {
                 mapped_at_creation: false,
             }));
         }
-        self.placed.iter_mut().for_each(|p| *p = None);
-        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
-        let layer = |job: &WindowJob| wgpu::TexelCopyTextureInfo {
-            texture: &self.backgrounds,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: job.rect.x, y: job.rect.y, z: job.slot as u32 },
-            aspect: wgpu::TextureAspect::All,
-        };
-        let extent = |r: Rect| wgpu::Extent3d { width: r.w, height: r.h, depth_or_array_layers: 1 };
         let mut offset = 0u64;
-        for job in &large {
+        for job in large {
             let r = job.rect;
             let at = wgpu::TexelCopyTextureInfo {
                 texture: &self.frame_texture,
@@ -427,12 +459,12 @@ impl WindowBatch {
                 origin: wgpu::Origin3d { x: r.x, y: r.y, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(layer(job), at, extent(r));
+            enc.copy_texture_to_texture(self.layer(job.slot, r), at, extent(r));
             let lens = job.spec.projection.pinhole.is_some();
             // Through a lens, the arm in one pass over the pixels it can colour (as a frame's).
             let scissor = if lens { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&r)) } else { Some(r) };
             if let Some(sc) = scissor {
-                let mut p = begin_pass(&mut enc, &self.frame_view, wgpu::LoadOp::Load, sc, &self.group, true);
+                let mut p = begin_pass(enc, &self.frame_view, wgpu::LoadOp::Load, sc, &self.group, true);
                 p.set_bind_group(0, &self.group, &[(self.stride * 2 * job.slot as u64) as u32]);
                 if lens {
                     p.set_pipeline(&self.pipelines.arm_lens);
@@ -445,30 +477,35 @@ impl WindowBatch {
                 }
             }
             if let Some(buf) = &self.large_readback {
-                enc.copy_texture_to_buffer(
-                    at,
-                    wgpu::TexelCopyBufferInfo {
-                        buffer: buf,
-                        layout: wgpu::TexelCopyBufferLayout {
-                            offset,
-                            bytes_per_row: Some(frame_pitch as u32),
-                            rows_per_image: None,
-                        },
-                    },
-                    extent(r),
-                );
+                let layout = wgpu::TexelCopyBufferLayout {
+                    offset,
+                    bytes_per_row: Some(frame_pitch as u32),
+                    rows_per_image: None,
+                };
+                enc.copy_texture_to_buffer(at, wgpu::TexelCopyBufferInfo { buffer: buf, layout }, extent(r));
             }
             self.placed[job.slot] = Some(Placed::Large { offset: offset as usize });
             offset += frame_pitch * r.h as u64;
         }
-        // Small windows: the background under each wanted part into its slot's corner; every
-        // window's shapes, each over its rectangle within the part, in one instanced draw (a
-        // window's in painter's order; windows do not overlap); each part copied to the
-        // read-back.
+        Ok(offset)
+    }
+
+    /// Windows that fit a slot: the background under each wanted part into its slot's corner;
+    /// every window's shapes, each over its rectangle within the part, in one instanced draw (a
+    /// window's in painter's order; windows do not overlap); through a lens the arm in a pass
+    /// of its own; each part copied to the read-back. The bytes to read back.
+    fn encode_small(
+        &mut self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        small: &[(&WindowJob, Option<Rect>)],
+    ) -> Result<u64, Error> {
+        let (fw, fh) = self.frame;
+        let atlas_size = (self.cols * self.slot_size.0, self.rows * self.slot_size.1);
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
         let mut lens_parts = Vec::new();
-        for &(job, part) in &small {
+        for &(job, part) in small {
             let Some(w) = part else {
                 self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
                 continue;
@@ -481,9 +518,10 @@ impl WindowBatch {
                 origin: wgpu::Origin3d { x: px, y: py, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(layer(&WindowJob { rect: w, ..*job }), at, extent(w));
+            enc.copy_texture_to_texture(self.layer(job.slot, w), at, extent(w));
             let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
             let u = job.spec.uniforms(atlas_size, offset)?;
+            parts.push((job.slot, w, (px, py)));
             if job.spec.projection.pinhole.is_some() {
                 // Through a lens the instances' K_p⁻¹ is not the camera: the slot's arm is
                 // drawn as a frame's is (`fs_arm_lens`, the lens and the arm in its camera) over
@@ -496,7 +534,6 @@ impl WindowBatch {
                     let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
                     lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }));
                 }
-                parts.push((job.slot, w, (px, py)));
                 continue;
             }
             // In painter's order: instances are drawn in the order given.
@@ -512,61 +549,42 @@ impl WindowBatch {
                     size: [atlas_size.0 as f32, atlas_size.1 as f32, 0.0, 0.0],
                 });
             }
-            parts.push((job.slot, w, (px, py)));
+        }
+        if parts.is_empty() {
+            return Ok(0);
+        }
+        if !instances.is_empty() {
+            gpu.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&instances));
+            let all = Rect { x: 0, y: 0, w: atlas_size.0, h: atlas_size.1 };
+            let mut p = begin_pass(enc, &self.atlas_view, wgpu::LoadOp::Load, all, &self.group, true);
+            if let Some(clipped) = &self.pipelines.clipped {
+                p.set_pipeline(clipped);
+            }
+            p.set_vertex_buffer(0, self.instances.slice(..));
+            p.draw(0..6, 0..instances.len() as u32);
+        }
+        for &(slot, r) in &lens_parts {
+            let mut p = begin_pass(enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
+            p.set_pipeline(&self.pipelines.arm_lens);
+            p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
+            p.draw(0..3, 0..1);
         }
         let mut small_bytes = 0u64;
-        if !parts.is_empty() {
-            if !instances.is_empty() {
-                gpu.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&instances));
-                let all = Rect { x: 0, y: 0, w: atlas_size.0, h: atlas_size.1 };
-                let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, all, &self.group, true);
-                if let Some(clipped) = &self.pipelines.clipped {
-                    p.set_pipeline(clipped);
-                }
-                p.set_vertex_buffer(0, self.instances.slice(..));
-                p.draw(0..6, 0..instances.len() as u32);
-            }
-            for &(slot, r) in &lens_parts {
-                let mut p = begin_pass(&mut enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
-                p.set_pipeline(&self.pipelines.arm_lens);
-                p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
-                p.draw(0..3, 0..1);
-            }
-            for (slot, w, (px, py)) in parts {
-                let pitch = padded_row_bytes(w.w);
-                enc.copy_texture_to_buffer(
-                    wgpu::TexelCopyTextureInfo {
-                        texture: &self.atlas,
-                        mip_level: 0,
-                        origin: wgpu::Origin3d { x: px, y: py, z: 0 },
-                        aspect: wgpu::TextureAspect::All,
-                    },
-                    wgpu::TexelCopyBufferInfo {
-                        buffer: &self.readback,
-                        layout: wgpu::TexelCopyBufferLayout {
-                            offset: small_bytes,
-                            bytes_per_row: Some(pitch),
-                            rows_per_image: None,
-                        },
-                    },
-                    extent(w),
-                );
-                self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset: small_bytes as usize });
-                small_bytes += pitch as u64 * w.h as u64;
-            }
+        for (slot, w, (px, py)) in parts {
+            let pitch = padded_row_bytes(w.w);
+            let from = wgpu::TexelCopyTextureInfo {
+                texture: &self.atlas,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: px, y: py, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            };
+            let layout =
+                wgpu::TexelCopyBufferLayout { offset: small_bytes, bytes_per_row: Some(pitch), rows_per_image: None };
+            enc.copy_texture_to_buffer(from, wgpu::TexelCopyBufferInfo { buffer: &self.readback, layout }, extent(w));
+            self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset: small_bytes as usize });
+            small_bytes += pitch as u64 * w.h as u64;
         }
-        let index = gpu.queue.submit([enc.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        for (buf, bytes) in [(Some(&self.readback), small_bytes), (self.large_readback.as_ref(), offset)] {
-            if let (Some(buf), true) = (buf, bytes > 0) {
-                let tx = tx.clone();
-                buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
-                    let _ = tx.send(r);
-                });
-            }
-        }
-        self.pending = Some(Pending { index, rx: std::sync::Mutex::new(rx), small_bytes, large_bytes: offset });
-        Ok(())
+        Ok(small_bytes)
     }
 
     /// Wait for the last [`WindowBatch::submit`] (only it: a batch submitted after it may

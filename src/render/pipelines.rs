@@ -28,44 +28,7 @@ impl Pipelines {
             label: Some("scene.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../shaders/scene.wgsl").into()),
         });
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("scene"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: dynamic,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
-        });
-        let texture_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("clean frame"),
-            entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-            ],
-        });
+        let (layout, texture_layout) = bind_group_layouts(device, dynamic);
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("scene"),
             bind_group_layouts: &[Some(&layout)],
@@ -88,82 +51,25 @@ impl Pipelines {
             step_mode: wgpu::VertexStepMode::Instance,
             attributes: &attributes,
         };
-        // The pipelines differ in their entry points, vertex input, layout, blending and whether
-        // they may draw through a lens (the shader's `LENS`).
-        let pipeline_for = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend, lens: bool| {
-            let constants: &[(&str, f64)] = if lens { &[] } else { &[("LENS", 0.0)] };
-            let options = || wgpu::PipelineCompilationOptions { constants, ..Default::default() };
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(layout),
-                vertex: wgpu::VertexState {
-                    module: &shader,
-                    entry_point: Some(vs),
-                    compilation_options: options(),
-                    buffers,
-                },
-                primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: None,
-                multisample: wgpu::MultisampleState::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &shader,
-                    entry_point: Some(fs),
-                    compilation_options: options(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: FORMAT,
-                        blend,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let pipeline = |label, layout, vs, fs, buffers: &[Option<wgpu::VertexBufferLayout>], blend| {
-            pipeline_for(label, layout, vs, fs, buffers, blend, false)
-        };
-        let shape_pipeline = pipeline(
-            "shapes",
-            &pipeline_layout,
-            "vs_shape",
-            "fs_shape",
-            &[Some(instance_layout.clone())],
-            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
-        );
-        let shape_lens = pipeline_for(
-            "shapes through a lens",
-            &pipeline_layout,
-            "vs_shape",
-            "fs_shape",
-            &[Some(instance_layout)],
-            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
-            true,
-        );
-        let noise_pipeline = pipeline("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None);
-        let arm_lens = pipeline_for(
-            "arm through a lens",
-            &pipeline_layout,
-            "vs_fullscreen",
-            "fs_arm_lens",
-            &[],
-            Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
-            true,
-        );
+        let blend = Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING);
+        let shapes = [Some(instance_layout)];
+        let stage = |label, layout, vs, fs, buffers, blend, lens| Stage { label, layout, vs, fs, buffers, blend, lens };
+        let shape_pipeline =
+            stage("shapes", &pipeline_layout, "vs_shape", "fs_shape", &shapes, blend, false).pipeline(device, &shader);
+        let shape_lens = stage("shapes through a lens", &pipeline_layout, "vs_shape", "fs_shape", &shapes, blend, true)
+            .pipeline(device, &shader);
+        let noise_pipeline =
+            stage("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None, false).pipeline(device, &shader);
+        let arm_lens = stage("arm through a lens", &pipeline_layout, "vs_fullscreen", "fs_arm_lens", &[], blend, true)
+            .pipeline(device, &shader);
         let clipped = dynamic.then(|| {
-            let attributes = batch::CLIPPED_ATTRIBUTES;
-            let layout = wgpu::VertexBufferLayout {
+            let buffers = [Some(wgpu::VertexBufferLayout {
                 array_stride: std::mem::size_of::<batch::ClippedShape>() as u64,
                 step_mode: wgpu::VertexStepMode::Instance,
-                attributes: &attributes,
-            };
-            pipeline(
-                "clipped shapes",
-                &empty,
-                "vs_clipped",
-                "fs_clipped",
-                &[Some(layout)],
-                Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING),
-            )
+                attributes: &batch::CLIPPED_ATTRIBUTES,
+            })];
+            let (label, layout, vs, fs, lens) = ("clipped shapes", &empty, "vs_clipped", "fs_clipped", false);
+            Stage { label, layout, vs, fs, buffers: &buffers, blend, lens }.pipeline(device, &shader)
         });
         Pipelines {
             shape: shape_pipeline,
@@ -174,5 +80,93 @@ impl Pipelines {
             layout,
             texture_layout,
         }
+    }
+}
+
+/// The camera uniforms' layout (at a dynamic offset with `dynamic`) and the noise pass's (the
+/// clean frame and its noise parameters).
+fn bind_group_layouts(device: &wgpu::Device, dynamic: bool) -> (wgpu::BindGroupLayout, wgpu::BindGroupLayout) {
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("scene"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: dynamic,
+                min_binding_size: None,
+            },
+            count: None,
+        }],
+    });
+    let texture_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("clean frame"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            },
+        ],
+    });
+    (layout, texture_layout)
+}
+
+/// What the scene's pipelines differ in: their entry points, vertex input, layout, blending and
+/// whether they may draw through a lens (the shader's `LENS`).
+struct Stage<'a> {
+    label: &'a str,
+    layout: &'a wgpu::PipelineLayout,
+    vs: &'a str,
+    fs: &'a str,
+    buffers: &'a [Option<wgpu::VertexBufferLayout<'a>>],
+    blend: Option<wgpu::BlendState>,
+    lens: bool,
+}
+
+impl Stage<'_> {
+    fn pipeline(&self, device: &wgpu::Device, shader: &wgpu::ShaderModule) -> wgpu::RenderPipeline {
+        let constants: &[(&str, f64)] = if self.lens { &[] } else { &[("LENS", 0.0)] };
+        let options = || wgpu::PipelineCompilationOptions { constants, ..Default::default() };
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(self.label),
+            layout: Some(self.layout),
+            vertex: wgpu::VertexState {
+                module: shader,
+                entry_point: Some(self.vs),
+                compilation_options: options(),
+                buffers: self.buffers,
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: shader,
+                entry_point: Some(self.fs),
+                compilation_options: options(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: FORMAT,
+                    blend: self.blend,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
     }
 }

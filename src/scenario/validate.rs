@@ -177,6 +177,13 @@ impl Scenario {
     }
 
     fn validate_arm_and_camera(&self) -> Result<(), String> {
+        self.validate_arm()?;
+        self.validate_servo()?;
+        self.validate_camera()?;
+        self.validate_psi_events()
+    }
+
+    fn validate_arm(&self) -> Result<(), String> {
         let a = &self.arm;
         positive("arm.l1", a.l1)?;
         positive("arm.l2", a.l2)?;
@@ -193,6 +200,26 @@ impl Scenario {
         if a.servo.kind != ServoKind::Dynamic && a.servo.dynamic_keys_set() {
             return Err("key `arm.servo.kind`: masses, inertias, friction, kp, ki, torque_limit and gravity need kind = \"dynamic\"".into());
         }
+        if let Some(lim) = &a.joint_limits {
+            for (i, [lo, hi]) in lim.iter().enumerate() {
+                let key = format!("arm.joint_limits[{i}]");
+                all_finite(&key, &[*lo, *hi])?;
+                if lo >= hi {
+                    return Err(format!("key `{key}`: lo must be below hi (got [{lo}, {hi}])"));
+                }
+                if !(*lo..=*hi).contains(&a.theta0[i]) {
+                    return Err(format!(
+                        "key `{key}`: θ(0) = {} rad (arm.theta0[{i}]) is outside [{lo}, {hi}]",
+                        a.theta0[i]
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_servo(&self) -> Result<(), String> {
+        let a = &self.arm;
         match a.servo.kind {
             ServoKind::Ideal | ServoKind::Dynamic => {
                 if a.servo.tau.is_some() || a.servo.accel_limit.is_some() {
@@ -232,21 +259,10 @@ impl Scenario {
                 }
             }
         }
-        if let Some(lim) = &a.joint_limits {
-            for (i, [lo, hi]) in lim.iter().enumerate() {
-                let key = format!("arm.joint_limits[{i}]");
-                all_finite(&key, &[*lo, *hi])?;
-                if lo >= hi {
-                    return Err(format!("key `{key}`: lo must be below hi (got [{lo}, {hi}])"));
-                }
-                if !(*lo..=*hi).contains(&a.theta0[i]) {
-                    return Err(format!(
-                        "key `{key}`: θ(0) = {} rad (arm.theta0[{i}]) is outside [{lo}, {hi}]",
-                        a.theta0[i]
-                    ));
-                }
-            }
-        }
+        Ok(())
+    }
+
+    fn validate_camera(&self) -> Result<(), String> {
         let c = &self.camera;
         positive("camera.f0", c.f0)?;
         positive("camera.z0", c.z0)?;
@@ -270,7 +286,12 @@ impl Scenario {
             return Err("camera: give `axis_world` or `initial_image`, not both".into());
         }
         self.validate_lens()?;
-        finite("camera.psi.initial", c.psi.initial)?;
+        finite("camera.psi.initial", c.psi.initial)
+    }
+
+    /// The ψ events: finite, in order (by time; the switch-triggered ones by switch).
+    fn validate_psi_events(&self) -> Result<(), String> {
+        let c = &self.camera;
         let mut last_t = 0.0f64;
         let mut last_switch = 0usize;
         for (i, ev) in c.psi.events.iter().enumerate() {

@@ -218,30 +218,10 @@ pub fn run(
 ) -> Result<SweepOutcome, Error> {
     let plan = &req.plan;
     let base = Base::read(&plan.scenario)?;
-    let indices: Vec<u64> = match req.shard {
-        Some(s) => (s.index - 1..plan.runs()).step_by(s.count as usize).collect(),
-        None => (0..plan.runs()).collect(),
-    };
-    if indices.is_empty() {
-        let s = req.shard.map(|s| format!("{}/{}", s.index, s.count)).unwrap_or_default();
-        return Err(Error::param(
-            crate::error::Param::Shard,
-            Some(s),
-            format!("holds no run (the plan has {} runs)", plan.runs()),
-        ));
-    }
+    let indices = shard_indices(req)?;
     let (dir, gpu, previous) = match req.resume {
         true => resume_folder(req)?,
-        false => {
-            let (dir, gpu) =
-                runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, plan.measurement, req.backend)?;
-            // --force: nothing of an earlier sweep is left to be taken for this one's.
-            for owned in OWNED {
-                let p = dir.join(owned);
-                let _ = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
-            }
-            (dir, gpu, BTreeMap::new())
-        }
+        false => new_folder(req)?,
     };
     output::write_atomic(&dir.join("scenario.toml"), plan.scenario_toml()?.as_bytes())?;
     let jobs = req.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
@@ -259,23 +239,14 @@ pub fn run(
     // The runs already done (a resume) are kept as written, in run order, before the new ones.
     let header = results_header(plan);
     let results_path = dir.join("results.csv");
-    let mut text = header.clone() + "\n";
-    previous.values().for_each(|l| {
-        text.push_str(l);
-        text.push('\n');
-    });
-    output::write_atomic(&results_path, text.as_bytes())?;
+    write_results(&results_path, &header, previous.values())?;
     let mut results = output::LineFile::append(&results_path)?;
     let todo: Vec<u64> = indices.iter().copied().filter(|i| !previous.contains_key(i)).collect();
     let started = Instant::now();
-    let (mut done, mut succeeded, mut failed) = (previous.len() as u64, 0u64, 0u64);
-    let mut groups = Groups::new(plan);
+    let mut tally = Tally { done: 0, succeeded: 0, failed: 0, groups: Groups::new(plan) };
     let reader = ResultsHeader::read(plan, &header)?;
     for (&i, line) in &previous {
-        let row = reader.row(i, line)?;
-        failed += row.error.is_some() as u64;
-        succeeded += row.success(plan.success_px) as u64;
-        groups.add(&row, plan.success_px);
+        tally.add(&reader.row(i, line)?, plan.success_px);
     }
     let mut new_rows: Vec<(u64, String)> = Vec::new();
     let lanes = match (&gpu, req.batch) {
@@ -303,26 +274,19 @@ pub fn run(
             let line = row.csv_line(plan.success_px);
             results.line(&line)?;
             new_rows.push((row.index, line));
-            done += 1;
-            failed += row.error.is_some() as u64;
-            succeeded += row.success(plan.success_px) as u64;
-            groups.add(&row, plan.success_px);
+            tally.add(&row, plan.success_px);
         }
-        progress(&SweepProgress { done, runs: planned, failed });
+        progress(&SweepProgress { done: tally.done, runs: planned, failed: tally.failed });
     }
     drop(results);
+    let Tally { done, succeeded, failed, mut groups } = tally;
     let interrupted = done < planned;
     // Whole: results.csv in run order, as an uninterrupted sweep writes it (a resume appended
     // its runs after the earlier ones).
     if !previous.is_empty() && !interrupted {
         let mut all: BTreeMap<u64, String> = previous;
         all.extend(new_rows);
-        let mut text = header + "\n";
-        all.values().for_each(|l| {
-            text.push_str(l);
-            text.push('\n');
-        });
-        output::write_atomic(&results_path, text.as_bytes())?;
+        write_results(&results_path, &header, all.values())?;
     }
     let mut summary = groups.csv();
     if interrupted {
@@ -336,11 +300,7 @@ pub fn run(
     info.write(&dir)?;
     let wall_s = started.elapsed().as_secs_f64();
     let outcome = SweepOutcome { done, succeeded, failed, interrupted, planned, wall_s, dir };
-    let machine = match &gpu {
-        Some(g) if lanes > 1 => format!("{jobs} threads, batches of {lanes} runs, adapter {}", g.report),
-        Some(g) => format!("{} threads, adapter {}", jobs, g.report),
-        None => format!("{jobs} threads, ideal measurement (no GPU)"),
-    };
+    let machine = machine(gpu.as_ref(), jobs, lanes);
     let shard = req.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
     let mut facts =
         format!("{done} runs{shard} in {wall_s:.2} s ({:.0} runs/s) on {machine}", done as f64 / wall_s.max(1e-9));
@@ -349,6 +309,73 @@ pub fn run(
     }
     figures_and_report(&outcome.dir, plan, &facts)?;
     Ok(outcome)
+}
+
+/// The runs of a sweep so far: how many, how they ended, and the summary's groups.
+struct Tally {
+    done: u64,
+    succeeded: u64,
+    failed: u64,
+    groups: Groups,
+}
+
+impl Tally {
+    fn add(&mut self, row: &RunRow, success_px: f64) {
+        self.done += 1;
+        self.failed += row.error.is_some() as u64;
+        self.succeeded += row.success(success_px) as u64;
+        self.groups.add(row, success_px);
+    }
+}
+
+/// The runs of the plan this request runs (its shard's, or all).
+fn shard_indices(req: &SweepRequest) -> Result<Vec<u64>, Error> {
+    let runs = req.plan.runs();
+    let indices: Vec<u64> = match req.shard {
+        Some(s) => (s.index - 1..runs).step_by(s.count as usize).collect(),
+        None => (0..runs).collect(),
+    };
+    if indices.is_empty() {
+        let s = req.shard.map(|s| format!("{}/{}", s.index, s.count)).unwrap_or_default();
+        let why = format!("holds no run (the plan has {runs} runs)");
+        return Err(Error::param(crate::error::Param::Shard, Some(s), why));
+    }
+    Ok(indices)
+}
+
+/// The folder of a new sweep (with `--force`, nothing of an earlier sweep left in it to be
+/// taken for this one's) and the GPU.
+#[allow(clippy::type_complexity)]
+fn new_folder(req: &SweepRequest) -> Result<(PathBuf, Option<Gpu>, BTreeMap<u64, String>), Error> {
+    let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, req.plan.measurement, req.backend)?;
+    for owned in OWNED {
+        let p = dir.join(owned);
+        let _ = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
+    }
+    Ok((dir, gpu, BTreeMap::new()))
+}
+
+/// `results.csv` at `path`: the header, then `lines` in the order given.
+fn write_results<'a>(
+    path: &std::path::Path,
+    header: &str,
+    lines: impl Iterator<Item = &'a String>,
+) -> Result<(), Error> {
+    let mut text = header.to_string() + "\n";
+    lines.for_each(|l| {
+        text.push_str(l);
+        text.push('\n');
+    });
+    output::write_atomic(path, text.as_bytes())
+}
+
+/// What ran the sweep, for its report.
+fn machine(gpu: Option<&Gpu>, jobs: usize, lanes: usize) -> String {
+    match gpu {
+        Some(g) if lanes > 1 => format!("{jobs} threads, batches of {lanes} runs, adapter {}", g.report),
+        Some(g) => format!("{jobs} threads, adapter {}", g.report),
+        None => format!("{jobs} threads, ideal measurement (no GPU)"),
+    }
 }
 
 /// The folder of a sweep to resume: its `sweep.json` must be this plan's and shard's; the runs

@@ -21,6 +21,79 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
     let text = std::fs::read_to_string(dir.join("results.csv"))
         .map_err(|e| Error::Runtime(format!("{}: {}", dir.join("results.csv").display(), crate::io_reason(&e))))?;
     let x_axis = plan.axes.iter().position(Axis::plottable);
+    let Read { mut groups, points, misaligned } = read_results(plan, &text, x_axis)?;
+    let plots = dir.join("plots");
+    std::fs::create_dir_all(&plots)
+        .map_err(|e| Error::Runtime(format!("{}: {}", plots.display(), crate::io_reason(&e))))?;
+    let mut images = Vec::new();
+    let mut rate_table = String::new();
+    if let Some(ax) = x_axis {
+        let key = &plan.axes[ax].key;
+        let degrees = key.contains("psi");
+        let mut series: BTreeMap<String, Vec<BandPoint>> = BTreeMap::new();
+        let mut rates: BTreeMap<String, Vec<BandPoint>> = BTreeMap::new();
+        let mut cells: BTreeMap<(u64, String), (u64, u64)> = BTreeMap::new();
+        let mut xs: BTreeMap<u64, f64> = BTreeMap::new();
+        for ((name, xi), (x, mut v, ok, n)) in points {
+            let x = if degrees { x.to_degrees() } else { x };
+            xs.insert(xi, x);
+            cells.insert((xi, name.clone()), (ok, n));
+            let (lo, hi) = wilson(ok, n);
+            rates.entry(name.clone()).or_default().push(BandPoint { x, mid: ok as f64 / n.max(1) as f64, lo, hi });
+            if v.is_empty() {
+                continue;
+            }
+            v.sort_by(f64::total_cmp);
+            let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+            series.entry(name).or_default().push(BandPoint { x, mid: q(0.5), lo: q(0.25), hi: q(0.75) });
+        }
+        let label = axis_label(key, degrees);
+        let series: Vec<(String, Vec<BandPoint>)> = series.into_iter().collect();
+        let path = plots.join("true_rms.png");
+        crate::plot::sweep_lines(&series, &label, plan.success_px, &path)?;
+        images.push(("True-error RMS against ".to_string() + key, path));
+        let rates: Vec<(String, Vec<BandPoint>)> = rates.into_iter().collect();
+        let path = plots.join("success_by_value.png");
+        crate::plot::sweep_rates(&rates, &label, &path)?;
+        images.push((format!("Success rate against {key}"), path));
+        let names: Vec<String> = rates.iter().map(|(n, _)| n.clone()).collect();
+        rate_table = success_table(key, &label, &names, &xs, &cells);
+    }
+    if !misaligned.is_empty() {
+        let series: Vec<(String, Vec<(f64, f64)>)> = misaligned.into_iter().collect();
+        let path = plots.join("true_rms_vs_misalignment.png");
+        crate::plot::sweep_scatter(&series, plan.success_px, &path)?;
+        images.push(("True-error RMS against the final S_q's misalignment".to_string(), path));
+    }
+    let rates: Vec<(String, f64)> = groups
+        .groups
+        .iter()
+        .map(|(k, (n, ok, _))| {
+            (if k.is_empty() { "all".to_string() } else { k.join(" · ") }, *ok as f64 / (*n).max(1) as f64)
+        })
+        .collect();
+    let path = plots.join("success.png");
+    crate::plot::sweep_bars(&rates, &path)?;
+    images.push(("Success rate".to_string(), path));
+    let summary = groups.csv();
+    let provenance = super::info::SweepInfo::read(dir).ok();
+    output::write_atomic(
+        &dir.join("report.html"),
+        report_html(plan, facts, provenance.as_ref(), &summary, &rate_table, &images)?.as_bytes(),
+    )
+}
+
+/// What the figures are drawn from: the summary's groups, the runs per series and x value,
+/// and each group's (misalignment, true-error RMS) of every run that has one.
+struct Read {
+    groups: Groups,
+    points: BTreeMap<(String, u64), Point>,
+    misaligned: BTreeMap<String, Vec<(f64, f64)>>,
+}
+
+/// `results.csv`'s `text` read into [`Read`], a series per group of categorical values, x the
+/// axis `x_axis` (if any).
+fn read_results(plan: &Plan, text: &str, x_axis: Option<usize>) -> Result<Read, Error> {
     let cats: Vec<usize> = (0..plan.axes.len()).filter(|&k| !plan.axes[k].numeric()).collect();
     let mut groups = Groups::new(plan);
     // (series, x) → (x, true-error RMS values, successes, runs).
@@ -59,92 +132,43 @@ pub fn figures_and_report(dir: &Path, plan: &Plan, facts: &str) -> Result<(), Er
         p.2 += row.success(plan.success_px) as u64;
         p.3 += 1;
     }
-    let plots = dir.join("plots");
-    std::fs::create_dir_all(&plots)
-        .map_err(|e| Error::Runtime(format!("{}: {}", plots.display(), crate::io_reason(&e))))?;
-    let mut images = Vec::new();
+    Ok(Read { groups, points, misaligned })
+}
+
+/// The success rates as a table: a row per value of the x axis `key`, a column per series.
+fn success_table(
+    key: &str,
+    label: &str,
+    names: &[String],
+    xs: &BTreeMap<u64, f64>,
+    cells: &BTreeMap<(u64, String), (u64, u64)>,
+) -> String {
     let mut rate_table = String::new();
-    if let Some(ax) = x_axis {
-        let key = &plan.axes[ax].key;
-        let degrees = key.contains("psi");
-        let mut series: BTreeMap<String, Vec<BandPoint>> = BTreeMap::new();
-        let mut rates: BTreeMap<String, Vec<BandPoint>> = BTreeMap::new();
-        let mut cells: BTreeMap<(u64, String), (u64, u64)> = BTreeMap::new();
-        let mut xs: BTreeMap<u64, f64> = BTreeMap::new();
-        for ((name, xi), (x, mut v, ok, n)) in points {
-            let x = if degrees { x.to_degrees() } else { x };
-            xs.insert(xi, x);
-            cells.insert((xi, name.clone()), (ok, n));
-            let (lo, hi) = wilson(ok, n);
-            rates.entry(name.clone()).or_default().push(BandPoint { x, mid: ok as f64 / n.max(1) as f64, lo, hi });
-            if v.is_empty() {
-                continue;
-            }
-            v.sort_by(f64::total_cmp);
-            let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-            series.entry(name).or_default().push(BandPoint { x, mid: q(0.5), lo: q(0.25), hi: q(0.75) });
-        }
-        let label = axis_label(key, degrees);
-        let series: Vec<(String, Vec<BandPoint>)> = series.into_iter().collect();
-        let path = plots.join("true_rms.png");
-        crate::plot::sweep_lines(&series, &label, plan.success_px, &path)?;
-        images.push(("True-error RMS against ".to_string() + key, path));
-        let rates: Vec<(String, Vec<BandPoint>)> = rates.into_iter().collect();
-        let path = plots.join("success_by_value.png");
-        crate::plot::sweep_rates(&rates, &label, &path)?;
-        images.push((format!("Success rate against {key}"), path));
-        // The same as a table: a row per axis value, a column per series.
-        let names: Vec<String> = rates.iter().map(|(n, _)| n.clone()).collect();
-        let _ = write!(
-            rate_table,
-            "<h2>Success by {} and group</h2>\n<table>\n<tr><th>{}</th>",
-            escape(key),
-            escape(&label)
-        );
-        for n in &names {
-            let _ = write!(rate_table, "<th>{}</th>", escape(n));
+    // The same as a table: a row per axis value, a column per series.
+    let _ =
+        write!(rate_table, "<h2>Success by {} and group</h2>\n<table>\n<tr><th>{}</th>", escape(key), escape(label));
+    for n in names {
+        let _ = write!(rate_table, "<th>{}</th>", escape(n));
+    }
+    rate_table.push_str("</tr>\n");
+    for (xi, x) in xs {
+        let _ = write!(rate_table, "<tr><td>{}</td>", fmt_value(*x));
+        for n in names {
+            let (ok, runs) = cells.get(&(*xi, n.clone())).copied().unwrap_or((0, 0));
+            let (lo, hi) = wilson(ok, runs);
+            let _ = write!(
+                rate_table,
+                "<td title=\"90 % interval {:.0}–{:.0} %\">{ok}/{runs}</td>",
+                100.0 * lo,
+                100.0 * hi
+            );
         }
         rate_table.push_str("</tr>\n");
-        for (xi, x) in &xs {
-            let _ = write!(rate_table, "<tr><td>{}</td>", fmt_value(*x));
-            for n in &names {
-                let (ok, runs) = cells.get(&(*xi, n.clone())).copied().unwrap_or((0, 0));
-                let (lo, hi) = wilson(ok, runs);
-                let _ = write!(
-                    rate_table,
-                    "<td title=\"90 % interval {:.0}–{:.0} %\">{ok}/{runs}</td>",
-                    100.0 * lo,
-                    100.0 * hi
-                );
-            }
-            rate_table.push_str("</tr>\n");
-        }
-        rate_table.push_str(
-            "</table>\n<p>Cells: runs that succeeded / runs (hover: the 90 % Wilson interval of the rate).</p>\n",
-        );
     }
-    if !misaligned.is_empty() {
-        let series: Vec<(String, Vec<(f64, f64)>)> = misaligned.into_iter().collect();
-        let path = plots.join("true_rms_vs_misalignment.png");
-        crate::plot::sweep_scatter(&series, plan.success_px, &path)?;
-        images.push(("True-error RMS against the final S_q's misalignment".to_string(), path));
-    }
-    let rates: Vec<(String, f64)> = groups
-        .groups
-        .iter()
-        .map(|(k, (n, ok, _))| {
-            (if k.is_empty() { "all".to_string() } else { k.join(" · ") }, *ok as f64 / (*n).max(1) as f64)
-        })
-        .collect();
-    let path = plots.join("success.png");
-    crate::plot::sweep_bars(&rates, &path)?;
-    images.push(("Success rate".to_string(), path));
-    let summary = groups.csv();
-    let provenance = super::info::SweepInfo::read(dir).ok();
-    output::write_atomic(
-        &dir.join("report.html"),
-        report_html(plan, facts, provenance.as_ref(), &summary, &rate_table, &images)?.as_bytes(),
-    )
+    rate_table.push_str(
+        "</table>\n<p>Cells: runs that succeeded / runs (hover: the 90 % Wilson interval of the rate).</p>\n",
+    );
+    rate_table
 }
 
 /// One series' runs at one value of the x axis: x, their true-error RMS values, successes, runs.
