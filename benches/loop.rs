@@ -26,9 +26,9 @@ fn ideal_loop(c: &mut Criterion) {
 
 /// Renderer figures (skipped with a line on stderr when there is no GPU adapter).
 fn render(c: &mut Criterion) {
-    use smc_servo::gpu::{BackendChoice, Gpu};
-    use smc_servo::render::Renderer;
-    use smc_servo::scene::FrameSpec;
+    use smc_servo::vision::gpu::{BackendChoice, Gpu};
+    use smc_servo::vision::render::Renderer;
+    use smc_servo::vision::scene::FrameSpec;
     let Ok(gpu) = Gpu::open(BackendChoice::resolve(None).unwrap_or(BackendChoice::Auto)) else {
         eprintln!("render benchmarks skipped: no GPU adapter");
         return;
@@ -56,7 +56,7 @@ fn render(c: &mut Criterion) {
     g.finish();
 
     // Tracker: a noisy frame, the window on the disc.
-    use smc_servo::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
+    use smc_servo::vision::tracker::{GpuMoments, Tracker, TrackerConfig, moments_cpu};
     spec.noise_sigma = 8.0;
     r.render(&gpu, &spec, None).unwrap();
     let frame = r.read_full(&gpu).unwrap();

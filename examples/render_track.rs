@@ -4,11 +4,11 @@
 //! `cargo run --release --example render_track` (needs an adapter: on Debian,
 //! `apt-get install mesa-vulkan-drivers`)
 
-use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::render::Renderer;
 use smc_servo::scenario;
-use smc_servo::scene::FrameSpec;
-use smc_servo::tracker::{Tracker, TrackerConfig};
+use smc_servo::vision::gpu::{BackendChoice, Gpu};
+use smc_servo::vision::render::Renderer;
+use smc_servo::vision::scene::FrameSpec;
+use smc_servo::vision::tracker::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), smc_servo::Error> {
     let sc = scenario::builtin("paper")?;

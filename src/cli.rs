@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use smc_servo::gpu::BackendChoice;
-use smc_servo::runner::MeasurementKind;
+use smc_servo::app::runner::MeasurementKind;
 use smc_servo::scenario::TrackerPathChoice;
+use smc_servo::vision::gpu::BackendChoice;
 
-use smc_servo::commands::{number, pair};
-use smc_servo::sweep::Shard;
+use smc_servo::app::commands::{number, pair};
+use smc_servo::app::sweep::Shard;
 
 #[derive(Parser)]
 #[command(version, about)]

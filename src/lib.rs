@@ -9,12 +9,16 @@
 //! The pure core — [`kinematics`], [`camera`], [`control`], [`plant`], the caller-stepped
 //! controller [`servo`], the closed loop [`sim`] (and [`rig`], the same loop around someone
 //! else's camera and arm), its integrator [`integrate`] and the noise streams [`rng`] — is the crate
-//! `smc-control`, re-exported here. This crate adds the edges: [`scenario`] (TOML scenarios
-//! and their one conversion into the core's types), the GPU stages ([`gpu`] opens the device,
-//! [`render`] draws the camera's frames, [`tracker`] finds the disc in them, [`sensor`] is the
-//! two as the loop's rendered measurement, [`rect`] the pixel rectangle they share),
-//! [`faults`] (faults in the loop: occlusion, dropped frames, distractors, light), [`output`] (log, summary, frames), [`plot`] (the paper's figures), [`bench`](mod@bench) and
-//! [`commands`] (what the command line does, as functions).
+//! `smc-control`, re-exported here. This crate adds the edges, in five layers, each a folder
+//! that imports only those before it: [`vision`] (the GPU stages: [`vision::gpu`] opens the
+//! device, [`vision::render`] draws the camera's frames, [`vision::tracker`] finds the disc in
+//! them, [`vision::scene`] what is drawn, [`vision::rect`] the pixel rectangle they share),
+//! [`scenario`] (TOML scenarios, their faults — [`scenario::faults`]: occlusion, dropped
+//! frames, distractors, light — and their one conversion into the core's types), [`run`] (the
+//! rendered measurement [`run::sensor`] and the lock-step lanes [`run::lockstep`]), [`report`]
+//! (log, summary, frames: [`report::output`]; the paper's figures: [`report::plot`]) and
+//! [`app`] (run assembly [`app::runner`], sweeps, benchmarks and what the command line does,
+//! as functions).
 //!
 //! The paper's experiment with ideal measurement (no GPU), from the built-in scenario:
 //!
@@ -44,22 +48,12 @@
 pub use error::Error;
 pub use smc_control::{camera, control, integrate, kinematics, plant, rig, rng, servo, sim};
 
-pub mod bench;
-pub mod commands;
+pub mod app;
 pub mod error;
-pub mod faults;
-pub mod gpu;
-pub mod lockstep;
-pub mod output;
-pub mod plot;
-pub mod rect;
-pub mod render;
-pub mod runner;
+pub mod report;
+pub mod run;
 pub mod scenario;
-pub mod scene;
-pub mod sensor;
-pub mod sweep;
-pub mod tracker;
+pub mod vision;
 
 /// A short reason for an I/O error, without the "(os error N)" noise.
 pub fn io_reason(e: &std::io::Error) -> String {

@@ -1,5 +1,5 @@
 //! The `smc-servo` command line: flags, the terminal and exit codes. What each command does is
-//! a library function in `smc_servo::commands`.
+//! a library function in `smc_servo::app::commands`.
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
@@ -10,12 +10,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 mod cli;
 use cli::{Cli, Command, RunArgs, ScenarioAction, SweepAction, SweepArgs};
 
-use smc_servo::commands::{self, RenderRequest, RunRequest, TrackRequest};
+use smc_servo::app::commands::{self, RenderRequest, RunRequest, TrackRequest};
+use smc_servo::app::runner::MeasurementKind;
 use smc_servo::error::Flags;
-use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::runner::MeasurementKind;
 use smc_servo::scenario::RunSettings;
-use smc_servo::{Error, scenario, tracker::TrackerConfig};
+use smc_servo::vision::gpu::{BackendChoice, Gpu};
+use smc_servo::vision::tracker::TrackerConfig;
+use smc_servo::{Error, scenario};
 
 fn main() -> ExitCode {
     // A file-size limit (`ulimit -f`) would kill the process with SIGXFSZ mid-write; ignored,
@@ -81,7 +82,7 @@ fn interrupted_code() -> ExitCode {
 /// thread, the SIGINT/SIGTERM handlers that set the stop flag, and a progress bar (hidden
 /// when stderr is not a terminal).
 fn terminal(window_only: bool, len: u64, template: &str) -> (&'static AtomicBool, ProgressBar) {
-    if let Some(v) = smc_servo::gpu::llvmpipe_threads(window_only) {
+    if let Some(v) = smc_servo::vision::gpu::llvmpipe_threads(window_only) {
         // SAFETY: no other thread exists yet.
         unsafe { std::env::set_var("LP_NUM_THREADS", v) };
     }
@@ -128,13 +129,13 @@ fn dispatch(cli: Cli) -> Result<(), Error> {
         }
         Command::Bench { json, quick, backend, compare } => {
             // (The saved run is read first: a bad file is one line, before minutes of timing.)
-            let then = compare.as_deref().map(smc_servo::bench::read_saved).transpose()?;
+            let then = compare.as_deref().map(smc_servo::app::bench::read_saved).transpose()?;
             let gpu = Gpu::open(self::backend(backend)?)?;
-            let m = smc_servo::bench::all_figures(&gpu, quick)?;
+            let m = smc_servo::app::bench::all_figures(&gpu, quick)?;
             match (json, then) {
                 (true, _) => println!("{}", serde_json::Value::Object(m)),
-                (false, Some(then)) => print!("{}", smc_servo::bench::compare_table(&m, &then)),
-                (false, None) => print!("{}", smc_servo::bench::table(&m)),
+                (false, Some(then)) => print!("{}", smc_servo::app::bench::compare_table(&m, &then)),
+                (false, None) => print!("{}", smc_servo::app::bench::table(&m)),
             }
             Ok(())
         }
@@ -183,7 +184,7 @@ static UNHEALTHY: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool:
 
 fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     if let Some(SweepAction::Merge { dirs, out, force }) = a.action {
-        let n = smc_servo::sweep::merge(&dirs, &out, force)?;
+        let n = smc_servo::app::sweep::merge(&dirs, &out, force)?;
         println!("merged {n} runs from {} folders into {}", dirs.len(), out.display());
         return Ok(());
     }
@@ -191,8 +192,8 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
     let origin = path.display().to_string();
     let text =
         std::fs::read_to_string(&path).map_err(|e| Error::input(format!("{origin}: {}", smc_servo::io_reason(&e))))?;
-    let plan = smc_servo::sweep::Plan::parse(&origin, &text)?;
-    let req = smc_servo::sweep::SweepRequest {
+    let plan = smc_servo::app::sweep::Plan::parse(&origin, &text)?;
+    let req = smc_servo::app::sweep::SweepRequest {
         out: a.out,
         force: a.force,
         jobs: a.jobs.map(|j| j as usize),
@@ -200,11 +201,11 @@ fn cmd_sweep(a: SweepArgs) -> Result<(), Error> {
         backend: backend(a.backend)?,
         batch: a.batch.map(usize::from),
         resume: a.resume,
-        ..smc_servo::sweep::SweepRequest::new(plan)
+        ..smc_servo::app::sweep::SweepRequest::new(plan)
     };
     let rendered = req.plan.measurement == MeasurementKind::Rendered;
     let (stop, bar) = terminal(rendered, req.plan.runs(), "{bar:40} {pos}/{len} runs  {msg}  ETA {eta}");
-    let o = smc_servo::sweep::run(&req, Some(stop), &mut |p| {
+    let o = smc_servo::app::sweep::run(&req, Some(stop), &mut |p| {
         bar.set_length(p.runs);
         bar.set_position(p.done);
         bar.set_message(format!("{} failed", p.failed));

@@ -19,17 +19,17 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
 use smc_servo::Error;
-use smc_servo::commands::{self, RunRequest, SceneFrame};
+use smc_servo::app::commands::{self, RunRequest, SceneFrame};
+use smc_servo::app::runner::episode::{self, Action, Observation};
+use smc_servo::app::runner::{MeasurementKind, Wants};
 use smc_servo::control::Switch;
 use smc_servo::error::{Keywords, Param};
-use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::render::Renderer as FrameRenderer;
-use smc_servo::runner::episode::{self, Action, Observation};
-use smc_servo::runner::{MeasurementKind, Wants};
+use smc_servo::run::sensor::FullFrames;
 use smc_servo::scenario::{self, Scenario};
-use smc_servo::sensor::FullFrames;
 use smc_servo::servo::TrackStatus;
-use smc_servo::tracker::{SequenceTracker, TrackerConfig};
+use smc_servo::vision::gpu::{BackendChoice, Gpu};
+use smc_servo::vision::render::Renderer as FrameRenderer;
+use smc_servo::vision::tracker::{SequenceTracker, TrackerConfig};
 
 mod rig;
 mod vector;
@@ -361,20 +361,21 @@ fn sweep<'py>(
     } else {
         ("plan".to_string(), plan.to_string())
     };
-    let plan = smc_servo::sweep::Plan::parse(&origin, &text).map_err(py_err)?;
+    let plan = smc_servo::app::sweep::Plan::parse(&origin, &text).map_err(py_err)?;
     if batch == Some(0) || jobs == Some(0) {
         return Err(PyValueError::new_err("batch and jobs must be ≥ 1"));
     }
     let (dir, _tmp) = out_dir(out.as_deref(), "sweep")?;
-    let req = smc_servo::sweep::SweepRequest {
+    let req = smc_servo::app::sweep::SweepRequest {
         out: Some(dir),
         force,
         jobs,
         backend: self::backend(backend)?,
         batch,
-        ..smc_servo::sweep::SweepRequest::new(plan)
+        ..smc_servo::app::sweep::SweepRequest::new(plan)
     };
-    let outcome = interruptible(py, |stop| smc_servo::sweep::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
+    let outcome =
+        interruptible(py, |stop| smc_servo::app::sweep::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
     let results = csv_columns(py, &outcome.dir.join("results.csv"))?;
     let summary = csv_columns(py, &outcome.dir.join("summary.csv"))?;
     Ok((results, summary, out.map(|_| outcome.dir)))

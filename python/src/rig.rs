@@ -14,14 +14,14 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use smc_servo::Error;
-use smc_servo::commands::{self, RigRequest};
+use smc_servo::app::commands::{self, RigRequest};
 use smc_servo::control::{ControlStep, Controller};
 use smc_servo::kinematics;
 use smc_servo::plant::Flags;
-use smc_servo::rect::Rect;
 use smc_servo::rig::{Rig, RigSample};
 use smc_servo::servo::{Measurement, ServoStatus, TrackStatus};
-use smc_servo::tracker::{Track, Tracker, TrackerConfig};
+use smc_servo::vision::rect::Rect;
+use smc_servo::vision::tracker::{Track, Tracker, TrackerConfig};
 
 use crate::{PyScenario, SwitchTuple, csv_columns, out_dir, py_err, switch_tuple};
 

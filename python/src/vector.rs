@@ -5,11 +5,11 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use smc_servo::gpu::Gpu;
-use smc_servo::runner::MeasurementKind;
-use smc_servo::runner::batch::EpisodeBatch;
-use smc_servo::runner::episode::Action;
+use smc_servo::app::runner::MeasurementKind;
+use smc_servo::app::runner::batch::EpisodeBatch;
+use smc_servo::app::runner::episode::Action;
 use smc_servo::scenario::Scenario;
+use smc_servo::vision::gpu::Gpu;
 
 use smc_servo::servo::TrackStatus;
 

@@ -9,6 +9,7 @@
 //! the key (or file) and what is wrong.
 
 mod builtins;
+pub mod faults;
 mod kinds;
 mod load;
 mod model;
@@ -41,11 +42,11 @@ use crate::control::{
     MonitoringFunction, PreCompensators, ReferenceModel, ReferenceSignal, Refinement, SmcMonitor, SmcRefined,
     UnitVectorControl,
 };
-use crate::faults::Fault;
 use crate::kinematics::Arm;
 use crate::plant::{Flags, NormalForm, Observation, Plant, VisualServo};
+use crate::scenario::faults::Fault;
 use crate::sim::{FrameJitter, LatencyJitter, LossPolicy, Timing};
-use crate::tracker::TrackerConfig;
+use crate::vision::tracker::TrackerConfig;
 
 #[cfg(test)]
 mod tests {

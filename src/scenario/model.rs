@@ -88,8 +88,8 @@ impl Scenario {
     }
 
     /// How the scene is drawn: the paper's shapes with the scenario's disc (`arm.disc_radius`).
-    pub fn scene_look(&self) -> crate::scene::SceneLook {
-        crate::scene::SceneLook { disc_radius: self.arm.disc_radius, ..Default::default() }
+    pub fn scene_look(&self) -> crate::vision::scene::SceneLook {
+        crate::vision::scene::SceneLook { disc_radius: self.arm.disc_radius, ..Default::default() }
     }
 
     /// θ(0), rad.
@@ -98,9 +98,9 @@ impl Scenario {
     }
 
     /// The Poisson–Gaussian image sensor, if `noise.model` asks for one.
-    pub fn photon(&self) -> Option<crate::scene::Photon> {
+    pub fn photon(&self) -> Option<crate::vision::scene::Photon> {
         let n = &self.noise;
-        (n.model == NoiseModel::PoissonGaussian).then(|| crate::scene::Photon {
+        (n.model == NoiseModel::PoissonGaussian).then(|| crate::vision::scene::Photon {
             full_well: n.full_well.unwrap_or(10_000.0),
             read_noise: n.read_noise.unwrap_or(10.0),
             scale: match (n.exposure, n.exposure_ref) {

@@ -34,7 +34,7 @@ pub struct Scenario {
     pub loss: LossSpec,
     /// Which plant the loop drives.
     pub plant: PlantSpec,
-    /// Faults in the loop (`[[faults]]`, rendered measurement): see [`crate::faults`].
+    /// Faults in the loop (`[[faults]]`, rendered measurement): see [`crate::scenario::faults`].
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<Fault>,
 }
@@ -555,7 +555,7 @@ pub struct NoiseSpec {
     /// σ of per-pixel image noise for rendered measurement, grey levels (the Gaussian model).
     pub image_sigma: f64,
     /// The image sensor: `"gaussian"` (σ = `image_sigma`, the default) or
-    /// `"poisson-gaussian"` (shot noise and read noise: [`crate::scene::Photon`]).
+    /// `"poisson-gaussian"` (shot noise and read noise: [`crate::vision::scene::Photon`]).
     #[serde(skip_serializing_if = "is_gaussian")]
     pub model: NoiseModel,
     /// Poisson–Gaussian: full-well capacity, e⁻ (at grey level 255; default 10 000).
@@ -582,7 +582,7 @@ pub enum NoiseModel {
     /// Per-pixel Gaussian noise of σ = `image_sigma` grey levels.
     #[default]
     Gaussian,
-    /// Photon shot noise and read noise ([`crate::scene::Photon`]).
+    /// Photon shot noise and read noise ([`crate::vision::scene::Photon`]).
     PoissonGaussian,
 }
 
@@ -686,7 +686,7 @@ impl Default for ArmSpec {
             theta0: [0.6, 2.2],
             max_joint_speed: a.max_joint_speed,
             singular_threshold: a.singular_threshold,
-            disc_radius: crate::scene::SceneLook::default().disc_radius,
+            disc_radius: crate::vision::scene::SceneLook::default().disc_radius,
             servo: ServoSpec::default(),
             joint_limits: None,
         }

@@ -110,7 +110,7 @@ impl Scenario {
         if self.noise.image_sigma > 128.0 {
             return Err(format!("key `noise.image_sigma`: at most 128 grey levels (got {})", self.noise.image_sigma));
         }
-        crate::tracker::check_window(self.tracker.window, Some((self.camera.width, self.camera.height)))
+        crate::vision::tracker::check_window(self.tracker.window, Some((self.camera.width, self.camera.height)))
             .map_err(|m| format!("key `tracker.window`: {m}"))?;
         self.validate_plant()
     }

@@ -1,7 +1,7 @@
 //! The invariants of ARCHITECTURE.md that the compiler does not hold, checked on the sources:
-//! the root crate's modules import one another in one direction only (no two import each other,
-//! no cycle; grouped imports read too), only the GPU modules name wgpu, the docs' links resolve and
-//! the wheel shares the build's crates.
+//! the root crate's layers (the folders under `src/`) and the modules inside each import one
+//! another in one direction only, downward (no cycle; grouped imports read too), only the GPU
+//! modules name wgpu, the docs' links resolve and the wheel shares the build's crates.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -24,17 +24,25 @@ fn sources() -> Vec<(String, String)> {
     files
 }
 
-/// Top-level module of the root crate → the top-level modules its files name as `crate::X`.
-fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
+/// The root crate's import graph at `depth` 1 (its layers: the folders and files under `src/`)
+/// or 2 (the modules inside a layer's folder, `vision::render`): unit → the units of the same
+/// depth its files name as `crate::…`.
+fn module_graph(depth: usize) -> BTreeMap<String, BTreeSet<String>> {
     let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for (rel, text) in sources() {
-        let top = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
-        if top == "main" || top == "lib" || top == "cli" {
+        let parts: Vec<&str> = rel.trim_end_matches(".rs").split('/').collect();
+        if matches!(parts[0], "main" | "lib" | "cli") || parts.len() < depth || (depth == 2 && parts[1] == "mod") {
             continue;
         }
-        let deps = graph.entry(top.clone()).or_default();
-        for name in crate_names(&text) {
-            if name != top && name.chars().next().is_some_and(|c| c.is_lowercase()) {
+        let unit = parts[..depth].join("::");
+        let deps = graph.entry(unit.clone()).or_default();
+        for path in crate_paths(&text) {
+            let segs: Vec<&str> = path.split("::").collect();
+            if segs.len() < depth || !segs[0].chars().next().is_some_and(|c| c.is_lowercase()) {
+                continue;
+            }
+            let name = segs[..depth].join("::");
+            if name != unit && (depth == 1 || segs[0] == parts[0]) {
                 deps.insert(name);
             }
         }
@@ -42,83 +50,110 @@ fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
     graph
 }
 
-/// The first path segment after every `crate::` in `text`, grouped imports included:
-/// `use crate::{a, b::c, d::{e, f}}` names a, b and d.
-fn crate_names(text: &str) -> Vec<String> {
-    let ident =
-        |s: &str| -> String { s.trim_start().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
-    let mut names = Vec::new();
+/// Every path after `crate::` in `text`, grouped imports included, as far as it names modules
+/// (lower-case segments): `use crate::{a, b::c, d::{e, f}}` names a, b::c, d::e and d::f.
+fn crate_paths(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
     for (i, _) in text.match_indices("crate::") {
-        let rest = &text[i + 7..];
-        if !rest.starts_with('{') {
-            names.push(ident(rest));
-            continue;
-        }
-        // The group's items at depth 1, each's first segment.
-        let (mut depth, mut start) = (0usize, 1usize);
-        for (k, c) in rest.char_indices() {
-            match c {
-                '{' => depth += 1,
-                '}' | ',' if depth == 1 => {
-                    names.push(ident(&rest[start..k]));
-                    start = k + 1;
-                    if c == '}' {
-                        break;
+        expand(&text[i + 7..], String::new(), &mut out);
+    }
+    out.retain(|n| !n.is_empty());
+    out
+}
+
+/// The module paths of the use-tree at the start of `rest`, each after `prefix`.
+fn expand(rest: &str, prefix: String, out: &mut Vec<String>) {
+    let mut path = prefix;
+    let mut rest = rest.trim_start();
+    loop {
+        let seg: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+        if seg.is_empty() {
+            if let Some(group) = rest.strip_prefix('{') {
+                // The group's items at depth 1, each expanded after the path so far.
+                let (mut depth, mut start) = (1usize, 0usize);
+                for (k, c) in group.char_indices() {
+                    match c {
+                        '{' => depth += 1,
+                        '}' if depth == 1 => {
+                            expand(&group[start..k], path.clone(), out);
+                            return;
+                        }
+                        ',' if depth == 1 => {
+                            expand(&group[start..k], path.clone(), out);
+                            start = k + 1;
+                        }
+                        '}' => depth -= 1,
+                        _ => {}
                     }
                 }
-                '}' => depth -= 1,
-                _ => {}
+            }
+            out.push(path);
+            return;
+        }
+        if !seg.chars().next().is_some_and(|c| c.is_lowercase()) || seg == "self" {
+            out.push(path);
+            return;
+        }
+        path = if path.is_empty() { seg.clone() } else { format!("{path}::{seg}") };
+        rest = &rest[seg.len()..];
+        match rest.strip_prefix("::") {
+            Some(r) => rest = r.trim_start(),
+            None => {
+                out.push(path);
+                return;
             }
         }
     }
-    names.retain(|n| !n.is_empty());
-    names
 }
 
 #[test]
 fn grouped_imports_are_read() {
-    let got = crate_names("use crate::{a, b::c, d::{e, f}};\nuse crate::g::H;\nlet x = crate::h(1);");
-    assert_eq!(got, ["a", "b", "d", "g", "h"]);
+    let got = crate_paths("use crate::{a, b::c, d::{e, f::G}};\nuse crate::g::H;\nlet x = crate::h(1);");
+    assert_eq!(got, ["a", "b::c", "d::e", "d::f", "g", "h"]);
+    let got = crate_paths("use crate::vision::{gpu::Gpu, render};\nuse crate::{Error, run::{sensor, lockstep::Lane}};");
+    assert_eq!(got, ["vision::gpu", "vision::render", "run::sensor", "run::lockstep"]);
 }
 
 #[test]
 fn root_modules_import_each_other_in_one_direction_only() {
-    let graph = module_graph();
-    let local: BTreeSet<&String> = graph.keys().collect();
-    assert!(local.len() >= 10, "found modules {local:?}");
-    // Depth-first search for a cycle among the crate's own modules (re-exports of the core and
-    // the crate root's items are not modules of this crate).
-    fn visit<'a>(
-        m: &'a str,
-        graph: &'a BTreeMap<String, BTreeSet<String>>,
-        path: &mut Vec<&'a str>,
-        done: &mut BTreeSet<&'a str>,
-    ) {
-        if done.contains(m) {
-            return;
-        }
-        if let Some(at) = path.iter().position(|p| *p == m) {
-            panic!("import cycle: {} → {m}", path[at..].join(" → "));
-        }
-        path.push(m);
-        for d in graph.get(m).into_iter().flatten() {
-            if graph.contains_key(d) {
-                visit(d, graph, path, done);
+    for depth in [1, 2] {
+        let graph = module_graph(depth);
+        assert!(graph.len() >= 5 * depth, "found units {:?}", graph.keys());
+        // Depth-first search for a cycle among the crate's own units (re-exports of the core
+        // and the crate root's items are not units of this crate).
+        fn visit<'a>(
+            m: &'a str,
+            graph: &'a BTreeMap<String, BTreeSet<String>>,
+            path: &mut Vec<&'a str>,
+            done: &mut BTreeSet<&'a str>,
+        ) {
+            if done.contains(m) {
+                return;
             }
+            if let Some(at) = path.iter().position(|p| *p == m) {
+                panic!("import cycle: {} → {m}", path[at..].join(" → "));
+            }
+            path.push(m);
+            for d in graph.get(m).into_iter().flatten() {
+                if graph.contains_key(d) {
+                    visit(d, graph, path, done);
+                }
+            }
+            path.pop();
+            done.insert(m);
         }
-        path.pop();
-        done.insert(m);
-    }
-    let mut done = BTreeSet::new();
-    for m in graph.keys() {
-        visit(m, &graph, &mut Vec::new(), &mut done);
+        let mut done = BTreeSet::new();
+        for m in graph.keys() {
+            visit(m, &graph, &mut Vec::new(), &mut done);
+        }
     }
 }
 
 #[test]
 fn only_the_gpu_modules_name_wgpu() {
-    // The modules `gpu`, `render` (every file of it) and `tracker::gpu`.
-    let allowed = |rel: &str| rel == "gpu.rs" || rel.starts_with("render/") || rel == "tracker/gpu.rs";
+    // The modules `vision::gpu`, `vision::render` (every file of it) and `vision::tracker::gpu`.
+    let allowed =
+        |rel: &str| rel == "vision/gpu.rs" || rel.starts_with("vision/render/") || rel == "vision/tracker/gpu.rs";
     for (rel, text) in sources() {
         assert!(allowed(&rel) || !text.contains("wgpu::"), "{rel} names wgpu");
     }
@@ -131,38 +166,79 @@ fn only_the_gpu_modules_name_wgpu() {
     }
 }
 
-/// The layers of ARCHITECTURE.md, bottom first: a module may import only modules of its own
-/// layer's lower layers (and none of its own layer but those listed before it in it).
-const LAYERS: &[&[&str]] = &[
-    &["error", "rect", "scene"],
-    &["gpu"],
-    &["render", "tracker"],
-    &["faults", "scenario"],
-    &["sensor", "output", "plot"],
-    &["lockstep", "runner"],
-    &["commands", "sweep"],
-    &["bench"],
+/// The layers of ARCHITECTURE.md, bottom first: each a folder (or file) under `src/` that may
+/// import only the layers before it; and inside a folder its modules' floors, bottom first: a
+/// module may import only the modules of its folder on lower floors.
+const LAYERS: &[(&str, &[&[&str]])] = &[
+    ("error", &[]),
+    ("vision", &[&["rect"], &["scene", "gpu"], &["render", "tracker"]]),
+    // (The scenario's private modules name each other through `super::`.)
+    ("scenario", &[&["faults"], &["builtins", "kinds", "load", "model", "overrides", "schema", "validate"]]),
+    ("run", &[&["sensor"], &["lockstep"]]),
+    ("report", &[&["output"], &["plot"]]),
+    ("app", &[&["runner"], &["commands", "sweep"], &["bench"]]),
 ];
+
+/// What goes against [`LAYERS`] in the graphs of the layers (`units`, depth 1) and of the
+/// modules inside them (`modules`, depth 2).
+fn layer_violations(
+    units: &BTreeMap<String, BTreeSet<String>>,
+    modules: &BTreeMap<String, BTreeSet<String>>,
+) -> Vec<String> {
+    let mut bad = Vec::new();
+    let layer = |m: &str| LAYERS.iter().position(|(name, _)| *name == m);
+    for (m, deps) in units {
+        let Some(lm) = layer(m) else {
+            bad.push(format!("{m} is in no layer of ARCHITECTURE.md (add it to LAYERS)"));
+            continue;
+        };
+        for d in deps.iter().filter(|d| units.contains_key(*d)) {
+            match layer(d) {
+                Some(ld) if ld < lm => {}
+                ld => bad.push(format!("{m} (layer {lm}) imports {d} (layer {ld:?}): against the layer order")),
+            }
+        }
+    }
+    let floor = |m: &str| -> Option<usize> {
+        let (unit, module) = m.split_once("::")?;
+        let (_, floors) = LAYERS.iter().find(|(name, _)| *name == unit)?;
+        floors.iter().position(|f| f.contains(&module))
+    };
+    for (m, deps) in modules {
+        let Some(fm) = floor(m) else {
+            bad.push(format!("{m} is on no floor of its layer in LAYERS"));
+            continue;
+        };
+        for d in deps.iter().filter(|d| modules.contains_key(*d)) {
+            match floor(d) {
+                Some(fd) if fd < fm => {}
+                fd => bad.push(format!("{m} (floor {fm}) imports {d} (floor {fd:?}): against its layer's floors")),
+            }
+        }
+    }
+    bad
+}
 
 #[test]
 fn modules_import_only_lower_layers() {
-    let graph = module_graph();
-    let pos = |m: &str| -> Option<(usize, usize)> {
-        LAYERS.iter().enumerate().find_map(|(l, ms)| ms.iter().position(|x| *x == m).map(|i| (l, i)))
-    };
-    for m in graph.keys() {
-        assert!(pos(m).is_some(), "module {m} is in no layer of ARCHITECTURE.md (add it to LAYERS)");
+    let bad = layer_violations(&module_graph(1), &module_graph(2));
+    assert!(bad.is_empty(), "{}", bad.join("\n"));
+}
+
+/// The check fails on an import against the order, grouped or not: the crate's graphs with a
+/// lower layer naming a higher one (`use crate::{Error, app::runner::Wants}` in `vision`) and
+/// a module naming one of its own floor.
+#[test]
+fn an_upward_import_is_caught() {
+    let (mut units, mut modules) = (module_graph(1), module_graph(2));
+    for path in crate_paths("use crate::{Error, app::runner::Wants};") {
+        units.entry("vision".into()).or_default().insert(path.split("::").next().unwrap().to_string());
     }
-    for (m, deps) in &graph {
-        let Some((lm, im)) = pos(m) else { continue };
-        for d in deps.iter().filter(|d| graph.contains_key(*d)) {
-            let Some((ld, id)) = pos(d) else { continue };
-            assert!(
-                ld < lm || (ld == lm && id < im),
-                "{m} (layer {lm}) imports {d} (layer {ld}): against the layer order"
-            );
-        }
-    }
+    modules.entry("vision::render".into()).or_default().insert("vision::tracker".into());
+    let bad = layer_violations(&units, &modules);
+    assert_eq!(bad.len(), 2, "{bad:?}");
+    assert!(bad[0].starts_with("vision (layer 1) imports app"), "{bad:?}");
+    assert!(bad[1].starts_with("vision::render (floor 2) imports vision::tracker"), "{bad:?}");
 }
 
 /// Every relative link of the docs (README, ARCHITECTURE, the guide) points at a file that

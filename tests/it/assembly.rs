@@ -4,11 +4,11 @@
 
 use crate::common;
 
+use smc_servo::app::runner::episode::{Action, with_episode};
+use smc_servo::app::runner::{self, MeasurementKind, Wants};
 use smc_servo::error::{Flags, Keywords, Param};
-use smc_servo::runner::episode::{Action, with_episode};
-use smc_servo::runner::{self, MeasurementKind, Wants};
+use smc_servo::run::sensor::FullFrames;
 use smc_servo::scenario::{self, Scenario};
-use smc_servo::sensor::FullFrames;
 use smc_servo::sim::{self, FrameRecord};
 
 fn sc(name: &str, overrides: &[&str]) -> Scenario {
@@ -53,7 +53,7 @@ fn scenario_errors_carry_their_key_and_overrides_their_text() {
 
 /// The loop's run of `s` measured as `kind`, and the same run stepped as an episode whose policy
 /// is the scenario's own controller: (switches, lost frames, residual RMS bits, true RMS bits).
-fn loop_and_episode(s: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::gpu::Gpu>) -> [Summary; 2] {
+fn loop_and_episode(s: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::vision::gpu::Gpu>) -> [Summary; 2] {
     let by_loop = {
         let runner::Assembled { model, mut sensor, .. } = runner::assemble(s, kind, gpu, Wants::default()).unwrap();
         let mut c = model.controller;
@@ -153,7 +153,7 @@ fn a_bad_action_is_refused_and_the_sample_waits() {
 /// the run recovered (no reset in its last 10 s) — not only its numbers.
 #[test]
 fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
-    use smc_servo::output::{RunLabel, Summary};
+    use smc_servo::report::output::{RunLabel, Summary};
     use smc_servo::sim::RunResult;
     let timing = scenario::builtin("paper").unwrap().timing();
     let result = |resets: Vec<(f64, &'static str)>| RunResult {
@@ -174,7 +174,7 @@ fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
         assert_eq!(s.estimator_recovered, recovered);
         let json = serde_json::to_value(&s).unwrap();
         assert_eq!(json["estimator_resets"].as_array().unwrap().len(), n);
-        let text = smc_servo::commands::summary_text(&s, dir);
+        let text = smc_servo::app::commands::summary_text(&s, dir);
         match says {
             None => assert!(!text.contains("reset"), "{text}"),
             Some(w) => {
@@ -185,12 +185,12 @@ fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
     }
 }
 
-/// A batch of episodes ([`smc_servo::runner::batch::EpisodeBatch`]), each lane's policy its
+/// A batch of episodes ([`smc_servo::app::runner::batch::EpisodeBatch`]), each lane's policy its
 /// scenario's controller: every lane's run is the loop's run of its scenario, bit for bit,
 /// whatever the other lanes do — lanes of different angles, seeds, controllers and durations
 /// (so they end apart), one reset again with another scenario when its first episode ends.
-fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::gpu::Gpu>) {
-    use smc_servo::runner::batch::EpisodeBatch;
+fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::vision::gpu::Gpu>) {
+    use smc_servo::app::runner::batch::EpisodeBatch;
     let cases = [
         ("paper", "seed=1", "duration=6.0", "controller.kind=\"smc\""),
         ("paper-fixed", "seed=2", "duration=4.0", "camera.psi.initial=-2.4"),

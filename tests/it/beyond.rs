@@ -7,7 +7,7 @@ use crate::common;
 
 use std::process::Command;
 
-use smc_servo::runner::{self, Assembled, MeasurementKind, Wants};
+use smc_servo::app::runner::{self, Assembled, MeasurementKind, Wants};
 use smc_servo::scenario::{self, Scenario};
 use smc_servo::sim::{self, FrameRecord, HealthStatus, RunResult};
 
@@ -17,7 +17,7 @@ fn paper_at(psi: f64, sets: &[String]) -> Scenario {
     scenario::builtin("paper-fixed").unwrap().with_overrides(&all).unwrap()
 }
 
-fn run(sc: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::gpu::Gpu>) -> RunResult {
+fn run(sc: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::vision::gpu::Gpu>) -> RunResult {
     let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, Wants::default()).unwrap();
     let mut c = model.controller;
     sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).unwrap()
@@ -78,14 +78,15 @@ fn a_mirrored_camera_renders_its_mirrored_image() {
         let sc = paper_at(0.7, &sets);
         let kp = sc.camera().projection(0.7).kp;
         assert!(kp.determinant() < 0.0, "lens {lens}: det K_p = {}", kp.determinant());
-        let mut r = smc_servo::render::Renderer::new(&gpu, sc.camera.width, sc.camera.height).unwrap();
+        let mut r = smc_servo::vision::render::Renderer::new(&gpu, sc.camera.width, sc.camera.height).unwrap();
         for (i, theta) in [(0.6, 2.2), (0.2, 1.5), (1.1, 1.9), (-0.3, 2.4)].into_iter().enumerate() {
             let th = Some(nalgebra::Vector2::new(theta.0, theta.1));
-            let frame = smc_servo::commands::SceneFrame::new(&sc, th, None, Some(0.0), None, i as u64).unwrap();
+            let frame = smc_servo::app::commands::SceneFrame::new(&sc, th, None, Some(0.0), None, i as u64).unwrap();
             let full = r.full_rect();
             let img = r.render_read(&gpu, &frame.spec, full).unwrap();
             let mut t =
-                smc_servo::tracker::Tracker::new(sc.tracker_config(), sc.camera.width, sc.camera.height).unwrap();
+                smc_servo::vision::tracker::Tracker::new(sc.tracker_config(), sc.camera.width, sc.camera.height)
+                    .unwrap();
             let c = t.update(&img).unwrap().centroid.unwrap();
             let want = frame.spec.disc_centroid_px();
             let off = (c.0 - want[0]).hypot(c.1 - want[1]);
@@ -204,7 +205,7 @@ fn a_dark_scene_says_it_is_too_dark() {
         let sets =
             vec![format!("faults=[{{kind=\"illumination\",t0=10.0,t1=13.0,gain={gain}}}]"), "duration=20".into()];
         let res = run(&paper_at(1.0, &sets), MeasurementKind::Rendered, Some(&gpu));
-        let dark = res.lost_reasons.iter().find(|(r, _)| *r == smc_servo::tracker::TOO_DARK).map_or(0, |r| r.1);
+        let dark = res.lost_reasons.iter().find(|(r, _)| *r == smc_servo::vision::tracker::TOO_DARK).map_or(0, |r| r.1);
         assert!(dark >= 85, "gain {gain}: {:?}", res.lost_reasons);
         assert!(res.lost_frames <= 92 && res.lost_at_end == 0, "gain {gain}: {} lost", res.lost_frames);
     }
@@ -212,7 +213,10 @@ fn a_dark_scene_says_it_is_too_dark() {
 
 /// The fault-free twin of a rendered run, and where its disc truly is at a time (the first
 /// sample at or after it): to place a look-alike on the disc's path.
-fn twin_and_its_path(sc: &Scenario, gpu: &smc_servo::gpu::Gpu) -> (RunResult, impl Fn(f64) -> [f64; 2] + use<>) {
+fn twin_and_its_path(
+    sc: &Scenario,
+    gpu: &smc_servo::vision::gpu::Gpu,
+) -> (RunResult, impl Fn(f64) -> [f64; 2] + use<>) {
     let Assembled { model, mut sensor, .. } =
         runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), Wants::default()).unwrap();
     let mut truth: Vec<(f64, [f64; 2])> = Vec::new();

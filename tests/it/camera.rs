@@ -7,11 +7,11 @@
 use crate::common;
 
 use nalgebra::Vector2;
-use smc_servo::gpu::BackendChoice;
-use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
-use smc_servo::scene::FrameSpec;
+use smc_servo::vision::gpu::BackendChoice;
+use smc_servo::vision::render::Renderer;
+use smc_servo::vision::scene::FrameSpec;
 
 fn lens(tilt: [f64; 2], k: [f64; 5]) -> scenario::Scenario {
     let o = vec![
@@ -80,7 +80,7 @@ fn the_rendered_discs_centroid_is_its_projected_images_through_a_lens() {
 /// 6 px a side of its red pixels' box, so the part is not the loose box it once was.
 #[test]
 fn through_a_lens_the_disc_and_arm_colour_only_within_their_bounds() {
-    use smc_servo::rect::Rect;
+    use smc_servo::vision::rect::Rect;
     let gpu = common::gpu_or_skip!();
     let mut r = Renderer::new(&gpu, 640, 480).unwrap();
     let mut rng = Rng::new(31, 2);
@@ -137,7 +137,8 @@ fn smc_and_smc_refined_converge_through_a_tilted_distorted_lens() {
     for (controller, seed) in [("smc", 1), ("smc-refined", 1), ("smc", 4), ("smc-refined", 5)] {
         let mut sc = lens([0.35, -0.2], [-0.25, 0.0, 0.0, 0.0, 0.0]);
         sc = sc.with_overrides(&[format!("controller.kind=\"{controller}\""), format!("seed={seed}")]).unwrap();
-        let cfg = smc_servo::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::sensor::FullFrames::Never);
+        let cfg =
+            smc_servo::run::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::run::sensor::FullFrames::Never);
         let (_, r, _) = common::rendered_log(&gpu, &sc, &cfg, true);
         let rms = r.true_residual().rms;
         assert!(rms < 5.0, "{controller} seed {seed}: true-error RMS {rms} px");

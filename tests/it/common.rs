@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use smc_servo::gpu::{BackendChoice, Gpu};
+use smc_servo::vision::gpu::{BackendChoice, Gpu};
 
 /// Whether this is CI, where GPU tests must run.
 pub fn in_ci() -> bool {
@@ -48,7 +48,7 @@ pub(crate) use test_name;
 /// is no adapter: reported as skipped, and a failure in CI (see [`gpu_for`]).
 macro_rules! gpu_or_skip {
     () => {
-        $crate::common::gpu_or_skip!(smc_servo::gpu::BackendChoice::Auto)
+        $crate::common::gpu_or_skip!(smc_servo::vision::gpu::BackendChoice::Auto)
     };
     ($choice:expr) => {
         match $crate::common::gpu_for($crate::common::test_name!(), $choice) {
@@ -108,7 +108,7 @@ pub fn results_without_wall(dir: &Path) -> String {
 }
 
 /// A log's rows as `log.csv` holds them, without the header.
-pub fn log_csv(rows: &[smc_servo::output::LogRow]) -> String {
+pub fn log_csv(rows: &[smc_servo::report::output::LogRow]) -> String {
     let mut s = String::new();
     for r in rows {
         r.write_csv(&mut s);
@@ -123,16 +123,16 @@ pub fn log_csv(rows: &[smc_servo::output::LogRow]) -> String {
 pub fn rendered_run(
     gpu: &Gpu,
     sc: &smc_servo::scenario::Scenario,
-    cfg: &smc_servo::sensor::RenderedConfig,
+    cfg: &smc_servo::run::sensor::RenderedConfig,
     look_ahead: bool,
     each: &mut dyn FnMut(&smc_servo::sim::FrameRecord),
 ) -> (String, smc_servo::sim::RunResult, Option<(u64, u64)>) {
-    use smc_servo::output::LogRow;
+    use smc_servo::report::output::LogRow;
     use smc_servo::sim::FrameRecord;
     let m = sc.model().unwrap();
     let mut c = m.controller;
     let mut sensor =
-        smc_servo::sensor::RenderedSensor::new(gpu, cfg.clone()).unwrap().with_look_ahead(look_ahead).unwrap();
+        smc_servo::run::sensor::RenderedSensor::new(gpu, cfg.clone()).unwrap().with_look_ahead(look_ahead).unwrap();
     let mut csv = String::new();
     let res = smc_servo::sim::run(
         &m.timing,
@@ -154,17 +154,17 @@ pub fn rendered_run(
 /// A lane of a batch for `m` seen through `tracking`, logging its rows: the lane and its log.
 pub fn logged_lane(
     m: &mut smc_servo::scenario::Model,
-    tracking: smc_servo::sensor::Tracking,
+    tracking: smc_servo::run::sensor::Tracking,
 ) -> (
-    smc_servo::lockstep::BorrowingLane<'_, smc_servo::scenario::PlantModel>,
-    std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>>,
+    smc_servo::run::lockstep::BorrowingLane<'_, smc_servo::scenario::PlantModel>,
+    std::sync::Arc<std::sync::Mutex<Vec<smc_servo::report::output::LogRow>>>,
 ) {
-    let log: std::sync::Arc<std::sync::Mutex<Vec<smc_servo::output::LogRow>>> = Default::default();
+    let log: std::sync::Arc<std::sync::Mutex<Vec<smc_servo::report::output::LogRow>>> = Default::default();
     let kept = log.clone();
-    let sensor = smc_servo::lockstep::LaneSensor::batched(tracking);
-    let lane = smc_servo::lockstep::Lane::new(&m.timing, &m.plant, m.controller.as_mut(), sensor).observed_by(
+    let sensor = smc_servo::run::lockstep::LaneSensor::batched(tracking);
+    let lane = smc_servo::run::lockstep::Lane::new(&m.timing, &m.plant, m.controller.as_mut(), sensor).observed_by(
         Box::new(move |r: &smc_servo::sim::FrameRecord| {
-            kept.lock().unwrap().push(smc_servo::output::LogRow::from_record(r));
+            kept.lock().unwrap().push(smc_servo::report::output::LogRow::from_record(r));
             Ok(())
         }),
     );
@@ -175,7 +175,7 @@ pub fn logged_lane(
 pub fn rendered_log(
     gpu: &Gpu,
     sc: &smc_servo::scenario::Scenario,
-    cfg: &smc_servo::sensor::RenderedConfig,
+    cfg: &smc_servo::run::sensor::RenderedConfig,
     look_ahead: bool,
 ) -> (String, smc_servo::sim::RunResult, Option<(u64, u64)>) {
     rendered_run(gpu, sc, cfg, look_ahead, &mut |_| {})

@@ -4,7 +4,7 @@
 
 use crate::common;
 
-use smc_servo::output::LOG_HEADER;
+use smc_servo::report::output::LOG_HEADER;
 use smc_servo::scenario;
 
 /// The mean tracking error along the disc's image velocity, px, and the lag −|v|·T_e/2 the
@@ -43,7 +43,8 @@ fn the_exposure_trails_the_centroid_by_half_the_streak() {
             sets.push(format!("noise.exposure={exposure}"));
         }
         let sc = scenario::load("paper-fixed", &sets).unwrap();
-        let cfg = smc_servo::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::sensor::FullFrames::Never);
+        let cfg =
+            smc_servo::run::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::run::sensor::FullFrames::Never);
         let (log, _, _) = common::rendered_log(&gpu, &sc, &cfg, true);
         let (lag, want) = lag_along_motion(&log, exposure);
         if exposure == 0.0 {

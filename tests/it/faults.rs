@@ -3,10 +3,10 @@
 
 use crate::common;
 
-use smc_servo::commands::{self, RunRequest};
-use smc_servo::gpu::BackendChoice;
+use smc_servo::app::commands::{self, RunRequest};
+use smc_servo::run::sensor::{FullFrames, RenderedConfig, Tracking};
 use smc_servo::scenario;
-use smc_servo::sensor::{FullFrames, RenderedConfig, Tracking};
+use smc_servo::vision::gpu::BackendChoice;
 
 #[test]
 fn faults_parse_and_bad_keys_are_named() {
@@ -34,7 +34,7 @@ fn faults_parse_and_bad_keys_are_named() {
 #[test]
 fn faults_with_the_ideal_measurement_are_refused() {
     let mut req = RunRequest::new(scenario::builtin("faults").unwrap()).unwrap();
-    req.measurement = smc_servo::runner::MeasurementKind::Ideal;
+    req.measurement = smc_servo::app::runner::MeasurementKind::Ideal;
     let dir = common::fresh_dir("faults", "ideal");
     req.out = Some(dir.clone());
     let e = commands::run(&req, None, &mut |_| {}).unwrap_err().to_string();
@@ -137,7 +137,7 @@ fn the_paper_controller_survives_the_faults_scenario() {
 /// bytes alone, with and without the look-ahead, and in lock step in a batch; on both drivers.
 #[test]
 fn faulty_runs_log_the_same_bytes_however_driven() {
-    use smc_servo::lockstep::Batcher;
+    use smc_servo::run::lockstep::Batcher;
     let sc = scenario::from_toml(
         "t.toml",
         "name = \"t\"\nduration = 5.0\n[camera.psi]\nevents = []\n\
@@ -176,7 +176,7 @@ fn faulty_runs_log_the_same_bytes_however_driven() {
 #[test]
 fn the_window_tracker_takes_the_disc_and_not_what_touches_it() {
     use image::{Rgba, RgbaImage};
-    use smc_servo::tracker::{Tracker, TrackerConfig};
+    use smc_servo::vision::tracker::{Tracker, TrackerConfig};
     let paint = |img: &mut RgbaImage, cx: f64, cy: f64, r: f64| {
         for y in 0..img.height() {
             for x in 0..img.width() {
@@ -265,7 +265,7 @@ fn latency_jitter_delays_commands_reproducibly() {
     let run = |o: &[&str]| {
         let sc = scenario::load("paper-fixed", &o.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
         let mut req = RunRequest::new(sc).unwrap();
-        req.measurement = smc_servo::runner::MeasurementKind::Ideal;
+        req.measurement = smc_servo::app::runner::MeasurementKind::Ideal;
         let dir = common::fresh_dir("faults", &format!("jitter-{}", o.len()));
         req.out = Some(dir.clone());
         req.force = true;

@@ -7,7 +7,7 @@ use crate::common;
 
 use std::collections::HashMap;
 
-use smc_servo::sweep::{self, Plan, SweepRequest};
+use smc_servo::app::sweep::{self, Plan, SweepRequest};
 
 const PLAN: &str = r#"
 scenario = "paper-fixed"

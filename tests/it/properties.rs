@@ -7,7 +7,7 @@
 use image::{Rgba, RgbaImage};
 use proptest::prelude::*;
 use smc_servo::scenario;
-use smc_servo::tracker::{Tracker, TrackerConfig};
+use smc_servo::vision::tracker::{Tracker, TrackerConfig};
 
 /// `cases` cases from a fixed seed, so that CI runs the same cases every time (they passed 25
 /// runs from random seeds when written); `PROPTEST_RNG_SEED=N` explores others.
@@ -240,7 +240,7 @@ proptest! {
 fn a_single_red_pixel_is_a_blob() {
     let mut img = RgbaImage::from_pixel(40, 30, Rgba([0, 0, 0, 255]));
     img.put_pixel(7, 9, Rgba([250, 0, 0, 255]));
-    let b = smc_servo::tracker::blobs(&img, 40);
+    let b = smc_servo::vision::tracker::blobs(&img, 40);
     assert_eq!(b.len(), 1);
     assert_eq!((b[0].mass, b[0].m10, b[0].m01), (210, 210 * 15, 210 * 19));
     let cfg = TrackerConfig { window: 20, min_mass: 1, ..TrackerConfig::default() };

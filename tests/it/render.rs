@@ -10,12 +10,12 @@ use crate::common::red_centroid;
 use image::RgbaImage;
 use nalgebra::Vector2;
 
-use smc_servo::gpu::{BackendChoice, Gpu};
-use smc_servo::rect::Rect;
-use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
-use smc_servo::scene::FrameSpec;
+use smc_servo::vision::gpu::{BackendChoice, Gpu};
+use smc_servo::vision::rect::Rect;
+use smc_servo::vision::render::Renderer;
+use smc_servo::vision::scene::FrameSpec;
 
 fn spec(theta: [f64; 2], psi: f64) -> FrameSpec {
     let sc = scenario::builtin("paper").unwrap();
@@ -197,7 +197,7 @@ fn plate_edges_and_outside_are_drawn_where_in_view() {
         let plate = img.get_pixel(p[0] as u32, p[1] as u32);
         assert!(plate[0] > 150, "{backend:?}: inside the plate should be light, got {plate:?}");
         // Changing only the plate must not reuse the cached background.
-        s.look.plate = smc_servo::scene::SceneLook::default().plate;
+        s.look.plate = smc_servo::vision::scene::SceneLook::default().plate;
         let img2 = render_full(&gpu, &mut r, &s);
         assert!(img2.get_pixel(2, 2)[0] > 150, "{backend:?}: stale background");
     }
@@ -215,13 +215,13 @@ fn cpu_noise_equals_gpu_noise_byte_for_byte() {
             s.seed = 12;
             s.frame = frame;
             let noisy = render_full(&gpu, &mut r, &s);
-            smc_servo::scene::noise::add_noise(&mut clean, (0, 0), &s);
+            smc_servo::vision::scene::noise::add_noise(&mut clean, (0, 0), &s);
             let diff = clean.pixels().zip(noisy.pixels()).filter(|(a, b)| a != b).count();
             assert_eq!(diff, 0, "{backend:?} σ = {sigma}: {diff} pixels differ");
             // A window made noisy on its own equals the same window of the noisy frame.
             let rect = Rect { x: 300, y: 200, w: 100, h: 100 };
             let mut win = r.render_read(&gpu, &FrameSpec { noise_sigma: 0.0, ..s }, rect).unwrap();
-            smc_servo::scene::noise::add_noise(&mut win, (rect.x, rect.y), &s);
+            smc_servo::vision::scene::noise::add_noise(&mut win, (rect.x, rect.y), &s);
             assert!(win == image::imageops::crop_imm(&noisy, 300, 200, 100, 100).to_image(), "{backend:?}");
         }
     }
@@ -279,7 +279,7 @@ fn colour_only_within_the_disc_reach() {
 /// what the disc colours (a window or a whole frame), those bytes, the rest grey.
 #[test]
 fn batched_windows_equal_full_renders() {
-    use smc_servo::render::{WindowBatch, WindowJob};
+    use smc_servo::vision::render::{WindowBatch, WindowJob};
     for (backend, gpu) in common::backends(common::test_name!()) {
         let mut single = Renderer::new(&gpu, 640, 480).unwrap();
         let slots = 13; // not a multiple of the atlas's columns

@@ -6,10 +6,10 @@ use std::process::{Command, Output};
 
 use crate::common;
 
-use smc_servo::gpu::BackendChoice;
+use smc_servo::run::sensor::{FullFrames, RenderedConfig, RenderedSensor, TrackerPath};
 use smc_servo::scenario;
-use smc_servo::sensor::{FullFrames, RenderedConfig, RenderedSensor, TrackerPath};
 use smc_servo::sim::{self, FrameRecord, IdealSensor, TrackStatus};
+use smc_servo::vision::gpu::BackendChoice;
 
 fn tmp(name: &str) -> PathBuf {
     common::fresh_dir("loop", name)
@@ -238,8 +238,8 @@ fn memory_does_not_grow_with_the_duration() {
 /// and re-acquire it every frame, end early, or fail), on both drivers.
 #[test]
 fn batched_runs_log_the_bytes_of_lone_runs() {
-    use smc_servo::lockstep::Batcher;
-    use smc_servo::sensor::Tracking;
+    use smc_servo::run::lockstep::Batcher;
+    use smc_servo::run::sensor::Tracking;
     let base = scenario::Base::read("paper").unwrap();
     let paper = ["duration=8".to_string()];
     let neighbour = |k: usize| -> Vec<String> {
@@ -299,8 +299,8 @@ fn batched_runs_log_the_bytes_of_lone_runs() {
 /// batched run's log is still the lone run's.
 #[test]
 fn batched_window_as_large_as_the_frame() {
-    use smc_servo::lockstep::Batcher;
-    use smc_servo::sensor::Tracking;
+    use smc_servo::run::lockstep::Batcher;
+    use smc_servo::run::sensor::Tracking;
     let gpu = common::gpu_or_skip!();
     let o: Vec<String> =
         ["duration=3", "camera.width=480", "camera.height=480", "tracker.window=480"].map(String::from).to_vec();

@@ -7,22 +7,22 @@
 use crate::common;
 
 use nalgebra::{DVector, Vector2};
-use smc_servo::commands::{self, RigRequest};
+use smc_servo::app::commands::{self, RigRequest};
 
+use smc_servo::app::runner::{self, Assembled, MeasurementKind, Wants};
 use smc_servo::plant::{Flags, Plant};
 use smc_servo::rig::{Rig, RigSample};
-use smc_servo::runner::{self, Assembled, MeasurementKind, Wants};
+use smc_servo::run::sensor::FullFrames;
 use smc_servo::scenario::{self, Scenario};
-use smc_servo::sensor::FullFrames;
 use smc_servo::servo::{Measurement, Servo, TrackStatus};
 use smc_servo::sim::{self, FrameRecord};
-use smc_servo::tracker::Tracker;
+use smc_servo::vision::tracker::Tracker;
 
 /// (t, measurement, u) of every sample of a run of `sc` measured as `kind`.
 fn recorded(
     sc: &Scenario,
     kind: MeasurementKind,
-    gpu: Option<&smc_servo::gpu::Gpu>,
+    gpu: Option<&smc_servo::vision::gpu::Gpu>,
 ) -> Vec<(f64, Measurement, DVector<f64>)> {
     let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, Wants::default()).unwrap();
     let mut out = Vec::new();
@@ -297,7 +297,7 @@ fn the_disc_radius_is_a_scenario_key() {
         let sc = scenario::builtin("paper").unwrap().with_overrides(&[format!("arm.disc_radius={r}")]).unwrap();
         let frame =
             commands::SceneFrame::new(&sc, Some(Vector2::new(0.4, 1.9)), Some(0.7), Some(0.0), None, 0).unwrap();
-        let mut renderer = smc_servo::render::Renderer::new(&gpu, sc.camera.width, sc.camera.height).unwrap();
+        let mut renderer = smc_servo::vision::render::Renderer::new(&gpu, sc.camera.width, sc.camera.height).unwrap();
         let full = renderer.full_rect();
         let img = renderer.render_read(&gpu, &frame.spec, full).unwrap();
         let mut t = Tracker::new(sc.tracker_config(), sc.camera.width, sc.camera.height).unwrap();

@@ -209,7 +209,8 @@ fn smc_and_smc_refined_converge_through_a_60_ms_lag_rendered() {
             ],
         )
         .unwrap();
-        let cfg = smc_servo::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::sensor::FullFrames::Never);
+        let cfg =
+            smc_servo::run::sensor::RenderedConfig::from_scenario(&sc, &gpu, smc_servo::run::sensor::FullFrames::Never);
         let (log, r, _) = common::rendered_log(&gpu, &sc, &cfg, true);
         assert!(log.lines().next().is_some_and(|l| l.split(',').count() == 28), "the joint columns are logged");
         let rms = r.true_residual().rms;

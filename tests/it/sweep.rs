@@ -106,7 +106,8 @@ seeds = 1
     .unwrap();
     let p = plan.to_str().unwrap();
     for backend in ["vulkan", "gl"] {
-        if smc_servo::gpu::Gpu::open(backend.parse::<smc_servo::gpu::BackendChoice>().unwrap()).is_err() {
+        if smc_servo::vision::gpu::Gpu::open(backend.parse::<smc_servo::vision::gpu::BackendChoice>().unwrap()).is_err()
+        {
             assert!(!common::in_ci(), "CI requires the {backend} adapter");
             common::report_skip(common::test_name!(), &format!("no {backend} adapter"));
             continue;
@@ -212,7 +213,7 @@ fn interrupted_sweeps_say_so_and_resume_to_the_uninterrupted_result() {
         ("rendered", "-INT", 130, 150, 60),
     ] {
         if measurement == "rendered"
-            && common::gpu_for(common::test_name!(), smc_servo::gpu::BackendChoice::Auto).is_none()
+            && common::gpu_for(common::test_name!(), smc_servo::vision::gpu::BackendChoice::Auto).is_none()
         {
             continue;
         }

@@ -5,13 +5,13 @@ use crate::common;
 use image::{Rgba, RgbaImage};
 use nalgebra::Vector2;
 
-use smc_servo::gpu::Gpu;
-use smc_servo::rect::Rect;
-use smc_servo::render::Renderer;
 use smc_servo::rng::Rng;
 use smc_servo::scenario;
-use smc_servo::scene::FrameSpec;
-use smc_servo::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
+use smc_servo::vision::gpu::Gpu;
+use smc_servo::vision::rect::Rect;
+use smc_servo::vision::render::Renderer;
+use smc_servo::vision::scene::FrameSpec;
+use smc_servo::vision::tracker::{GpuMoments, Status, Tracker, TrackerConfig, moments_cpu};
 
 /// A random state whose disc lies well inside the frame.
 fn random_spec(rng: &mut Rng) -> FrameSpec {
@@ -302,7 +302,7 @@ fn among_look_alikes_at_the_start_the_one_that_moves_is_the_disc() {
     }
     let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
     let mut taken = None;
-    for _ in 0..=smc_servo::tracker::CONFIRM_FRAMES {
+    for _ in 0..=smc_servo::vision::tracker::CONFIRM_FRAMES {
         taken = t.update(&synthetic(&[((300.0, 240.0), 14.0), ((450.0, 300.0), 14.5)])).unwrap().centroid;
     }
     let c = taken.expect("the largest is taken after the confirmation");

@@ -1,0 +1,796 @@
+//! The window tracker: the red disc's centroid from image moments in an N×N window (default
+//! 100, the paper's), after a first estimate over the whole frame.
+//!
+//! - Weight of a pixel: w = max(0, R − max(G, B) − τ); τ = 40 grey levels by default, about 5σ
+//!   of the redness of a neutral pixel under σ = 8 image noise, so noise alone almost never
+//!   weighs. A grey (R = G = B) pixel weighs nothing, whatever its brightness.
+//! - Moments ([`Moments`]): exact integers, pixel centres at (i + ½, j + ½) in full-frame
+//!   coordinates. Two paths give identical integers: [`moments_cpu`] over any in-memory image
+//!   (a window read back from the GPU, or a frame from disk), and [`GpuMoments`], a compute
+//!   shader over the rendered texture that reads back only per-tile sums.
+//! - Window: centred on the prediction (constant velocity from the last two centroids),
+//!   clamped to the frame.
+//! - Acquisition (first frame, and the frame after a loss): over the whole frame, the connected
+//!   red blobs (8-connectivity); the one whose mass is closest to the expected mass, else the
+//!   largest, so a smaller red distractor elsewhere is not taken.
+//! - Lost: no weight in the window, mass outside [0.5, 2]× the expected mass (a larger red
+//!   object entering the window, or the disc leaving it) — unless, on the CPU path, the
+//!   window's weight has the disc's shape: then the light changed and the expected mass
+//!   follows it ([`LIGHT_RATIOS`]) — or more than 0.5 % of the mass on the
+//!   window's border (the blob is cut, so its centroid would be biased), or (CPU path, where
+//!   the window's pixels are at hand) a spread of the weight unlike the disc's, unless the
+//!   window's blobs hold one like the disc, whole (then that blob's own centroid is taken):
+//!   something red beside the disc, or the disc partly hidden, would pull the centroid (the GPU
+//!   path sees only sums); at acquisition, a
+//!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
+//!   re-acquires over the whole frame.
+
+mod blobs;
+mod gpu;
+mod identity;
+mod moments;
+mod sequence;
+
+pub use blobs::{Blob, blobs};
+pub use gpu::GpuMoments;
+pub use identity::{CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX};
+use identity::{Confirm, LookAlike};
+pub use moments::{Moments, moments_cpu, weight};
+pub use sequence::{SequenceTracker, Tracked};
+
+use image::RgbaImage;
+
+use crate::Error;
+use crate::vision::rect::Rect;
+
+/// Tracker settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// Window side N, px (the paper: 100).
+    pub window: u32,
+    /// Redness threshold τ, grey levels.
+    pub threshold: u8,
+    /// The window is lost when m00 leaves [low, high] × the expected mass.
+    pub mass_low: f64,
+    /// Upper bound of the mass ratio.
+    pub mass_high: f64,
+    /// Smallest blob mass (Σ w) taken for a target.
+    pub min_mass: u64,
+    /// Follow the disc's mass and spread as it is tracked (a perspective camera's image of the
+    /// disc grows and shrinks over the frame); off, they are the ones first seen (the affine
+    /// camera's disc has one size everywhere).
+    pub follow_size: bool,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig { window: 100, threshold: 40, mass_low: 0.5, mass_high: 2.0, min_mass: 2000, follow_size: false }
+    }
+}
+
+/// How much of a tracked frame's mass and spread goes into the expected ones per frame, with
+/// `TrackerConfig::follow_size`: slow against noise, fast against the ~0.1 %/frame a disc's
+/// image changes by under the perspective cameras swept here.
+const FOLLOW_GAIN: f64 = 0.2;
+
+/// How a frame was tracked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Found by the whole-frame search.
+    Acquired,
+    /// Found in the window.
+    Ok,
+    /// No trustworthy centroid this frame.
+    Lost,
+}
+
+impl Status {
+    /// As written in logs and CSV.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Status::Acquired => "acquired",
+            Status::Ok => "ok",
+            Status::Lost => "lost",
+        }
+    }
+}
+
+/// The result for one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Track {
+    /// Centroid in full-frame px; None when lost.
+    pub centroid: Option<(f64, f64)>,
+    /// How the frame was tracked.
+    pub status: Status,
+    /// Mass Σ w of what was measured (window, or chosen blob).
+    pub m00: u64,
+    /// Why it was lost.
+    pub reason: Option<&'static str>,
+    /// Lost because several candidates look like the target and none has moved yet (the first
+    /// acquisition is being confirmed).
+    pub ambiguous: bool,
+    /// Where the tracker wants to measure the next frame ([`Tracker::next_window`]); None: it
+    /// must see the whole next frame (acquisition).
+    pub next_window: Option<Rect>,
+}
+
+/// Whether an N×N window is allowed (8..=8192 px) and fits the frame (when its size is known);
+/// the reason if not. The one check of the window size, for scenarios, flags and the tracker.
+pub fn check_window(n: u32, frame: Option<(u32, u32)>) -> Result<(), String> {
+    match frame {
+        _ if !(8..=8192).contains(&n) => Err(format!("must be in 8..=8192 px (got {n})")),
+        Some((w, h)) if n > w.min(h) => {
+            Err(format!("{n} px does not fit the {w}×{h} frame (at most its smaller side, {} px)", w.min(h)))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// The tracking state machine, one frame at a time: [`Tracker::update`] with a whole frame,
+/// [`Tracker::update_window`] with the pixels of the window it asked for
+/// ([`Tracker::next_window`], also in each [`Track`]), or [`Tracker::accept_window`] with the
+/// moments measured there (the GPU path). It owns no frames. The loop's rendered sensor steps
+/// this very tracker, so a caller who steps it over a run's frames gets the run's centroids.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    cfg: TrackerConfig,
+    width: u32,
+    height: u32,
+    /// The last (at most two) centroids, oldest first.
+    history: Vec<(f64, f64)>,
+    /// The target's mass as first acquired (or first seen in a window after `start_at`).
+    expected_mass: Option<u64>,
+    /// The target's spread Σ w r² / Σ w as first seen in a window (CPU path), px².
+    expected_spread: Option<f64>,
+    /// Where the target was last measured, and its image velocity then, px/frame.
+    last_seen: Option<((f64, f64), (f64, f64))>,
+    /// Frames lost since it was last measured.
+    lost_frames: u64,
+    /// Frames judged so far.
+    frame: u64,
+    /// Look-alikes seen beside the target.
+    looks: Vec<LookAlike>,
+    /// The first acquisition, while it is confirmed.
+    confirm: Option<Confirm>,
+    /// The target followed was doubted ([`Tracker::doubt`]): the next whole frame is searched
+    /// by motion.
+    doubted: bool,
+    /// Where the loop expects the target at the next frame while it is lost (the servo's dead
+    /// reckoning, [`Tracker::expect`]), for the next acquisition only.
+    hint: Option<(f64, f64)>,
+}
+
+/// How far (px) a window's centroid may be from the prediction (plus the target's speed in
+/// px/frame) before it is taken for something else: the prediction (constant velocity)
+/// misses the disc by at most about 7 px in the paper's runs, right after a switch; a
+/// look-alike entering or leaving the window moves the centroid by tens of px.
+pub const JUMP_PX: f64 = 15.0;
+
+/// A re-acquisition after a loss looks for the target within N + n (1.5 |v| + 0.25) px of
+/// where it was last seen (n frames lost, at most this many counted; v its image velocity
+/// then, px/frame): as far as it can have coasted ([`crate::sim::LossPolicy`]: 3 s, 90 frames
+/// at 30 fps), not farther.
+pub const GATE_FRAMES: u64 = 90;
+
+/// Distance between two image points, px.
+fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0).hypot(a.1 - b.1)
+}
+
+/// How far (relative) a window's spread may be from the disc's before it is lost: a disc
+/// with 10 % of it hidden or a red blob a tenth its size merged with it changes the spread by
+/// about 10–40 %; noise by well under 1 %.
+pub const SPREAD_TOLERANCE: f64 = 0.08;
+
+/// The mass ratios (to the expected mass) within which a window outside the mass gate is
+/// still taken for the disc under another light when its shape is the disc's (see
+/// [`Tracker::accept_window_pixels`]): a scene at 0.6 of its light leaves the paper's disc
+/// about half its mass above τ, at the mass gate's edge; below 0.15 the disc is nearly gone
+/// into τ and the noise.
+pub const LIGHT_RATIOS: (f64, f64) = (0.15, 4.0);
+
+/// A window whose mass is within this (relative) of the disc's is taken without the spread
+/// check (see [`Tracker::accept_window_pixels`]).
+pub const MASS_TOLERANCE: f64 = 0.01;
+
+/// Σ w r² / Σ w about the moments' centroid, over `win` (the frame from `origin`), px².
+/// Sums of w X² and w Y² in the moments' doubled coordinates X = 2x + 1, exact in u64.
+fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
+    let Some((cx, cy)) = m.centroid() else { return 0.0 };
+    let w = win.width() as usize;
+    let (mut sw, mut sxx, mut syy) = (0u64, 0u64, 0u64);
+    for (j, row) in win.as_raw().chunks_exact(w * 4).enumerate() {
+        let big_y = 2 * (origin.1 as u64 + j as u64) + 1;
+        let mut row_w = 0u64;
+        for (i, p) in row.chunks_exact(4).enumerate() {
+            let wt = weight(p, tau) as u64;
+            if wt > 0 {
+                let big_x = 2 * (origin.0 as u64 + i as u64) + 1;
+                row_w += wt;
+                sxx += wt * big_x * big_x;
+            }
+        }
+        sw += row_w;
+        syy += row_w * big_y * big_y;
+    }
+    if sw == 0 {
+        return 0.0;
+    }
+    let n = sw as f64;
+    ((sxx as f64 / n + syy as f64 / n) / 4.0 - cx * cx - cy * cy).max(0.0)
+}
+
+impl Tracker {
+    /// A tracker for `width`×`height` frames; the window must fit.
+    pub fn new(cfg: TrackerConfig, width: u32, height: u32) -> Result<Self, Error> {
+        check_window(cfg.window, Some((width, height))).map_err(|m| Error::input(format!("window: {m}")))?;
+        Ok(Tracker {
+            cfg,
+            width,
+            height,
+            history: Vec::new(),
+            expected_mass: None,
+            expected_spread: None,
+            last_seen: None,
+            lost_frames: 0,
+            frame: 0,
+            looks: Vec::new(),
+            confirm: None,
+            doubted: false,
+            hint: None,
+        })
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    /// The frame size it was made for.
+    pub fn frame_size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Start in a window centred at (x, y) instead of with a whole-frame acquisition.
+    pub fn start_at(&mut self, x: f64, y: f64) {
+        self.history = vec![(x, y)];
+        self.expected_mass = None;
+        self.expected_spread = None;
+        self.last_seen = None;
+        self.lost_frames = 0;
+        self.looks.clear();
+        self.confirm = None;
+        self.doubted = false;
+    }
+
+    /// Doubt the target being followed: the loop found that it stopped answering the commands
+    /// ([`smc_control::servo::ServoStep::unanswered`]), as a look-alike standing where the
+    /// target vanished does. The frame is searched whole, and, as after a long loss, a
+    /// candidate — the one followed until now among them — is taken only once it moves with
+    /// the loop's probe while the others stand still; the frames until then are lost and
+    /// ambiguous. Nothing happens unless a target is being followed.
+    pub fn doubt(&mut self) {
+        let Some(&c) = self.history.last() else { return };
+        if self.confirm.is_some() {
+            return;
+        }
+        self.last_seen = Some((c, self.velocity()));
+        self.history.clear();
+        self.lost_frames = 0;
+        self.looks.clear();
+        self.doubted = true;
+    }
+
+    /// Where the loop expects the target in the next frame while it is lost (the servo's dead
+    /// reckoning, `Sample::predicted`; None: no expectation). A re-acquisition within
+    /// [`GATE_FRAMES`] then takes a candidate within [`JUMP_PX`] + 0.25 px a lost frame of it
+    /// first, and never one that stayed behind where the target was seen while the reckoning
+    /// moved on by more than [`JUMP_PX`] — a look-alike left where the target vanished; it
+    /// holds for the next frame only.
+    pub fn expect(&mut self, at: Option<(f64, f64)>) {
+        self.hint = at.filter(|p| p.0.is_finite() && p.1.is_finite());
+    }
+
+    /// The predicted centroid: constant velocity from the last two, else the last one.
+    pub fn prediction(&self) -> Option<(f64, f64)> {
+        match self.history.as_slice() {
+            [] => None,
+            [p] => Some(*p),
+            [.., a, b] => Some((2.0 * b.0 - a.0, 2.0 * b.1 - a.1)),
+        }
+    }
+
+    /// The window for this frame, centred on the prediction and clamped to the frame; None when
+    /// the frame must be searched whole ([`Tracker::acquire`]).
+    pub fn next_window(&self) -> Option<Rect> {
+        if self.confirm.is_some() || self.doubted {
+            return None;
+        }
+        let (px, py) = self.prediction()?;
+        Some(self.window_at(px, py))
+    }
+
+    /// The N×N window centred (as nearly as whole pixels allow) at (x, y), clamped to the frame.
+    pub fn window_at(&self, x: f64, y: f64) -> Rect {
+        let n = self.cfg.window;
+        let clamp = |c: f64, size: u32| -> u32 {
+            let o = (c - n as f64 / 2.0).round();
+            if o.is_nan() { 0 } else { o.clamp(0.0, (size - n) as f64) as u32 }
+        };
+        Rect { x: clamp(x, self.width), y: clamp(y, self.height), w: n, h: n }
+    }
+
+    fn lose(&mut self, m00: u64, reason: &'static str) -> Track {
+        if let Some(&c) = self.history.last() {
+            self.last_seen = Some((c, self.velocity()));
+            self.lost_frames = 0;
+        }
+        self.lost_frames += self.last_seen.is_some() as u64;
+        self.history.clear();
+        self.frame += 1;
+        let next_window = self.next_window();
+        Track { centroid: None, status: Status::Lost, m00, reason: Some(reason), ambiguous: false, next_window }
+    }
+
+    fn found(&mut self, c: (f64, f64), m00: u64, status: Status) -> Track {
+        if let (true, Some((p, _))) = (self.history.is_empty(), self.last_seen) {
+            // The velocity over the gap, until two measurements in a row give it again.
+            let n = (self.lost_frames + 1) as f64;
+            self.last_seen = Some((c, ((c.0 - p.0) / n, (c.1 - p.1) / n)));
+        }
+        self.history.push(c);
+        if self.history.len() > 2 {
+            self.history.remove(0);
+        }
+        self.lost_frames = 0;
+        self.frame += 1;
+        let next_window = self.next_window();
+        Track { centroid: Some(c), status, m00, reason: None, ambiguous: false, next_window }
+    }
+
+    /// The target's image velocity from the last two measurements (else as last known), px/frame.
+    fn velocity(&self) -> (f64, f64) {
+        match self.history.as_slice() {
+            [.., a, b] => (b.0 - a.0, b.1 - a.1),
+            _ => self.last_seen.map_or((0.0, 0.0), |(_, v)| v),
+        }
+    }
+
+    /// Whether a centroid at `c` is too far from the prediction to be the target ([`JUMP_PX`]);
+    /// never before two measurements in a row give a velocity.
+    fn jumped(&self, c: (f64, f64)) -> bool {
+        match (self.history.len() >= 2, self.prediction()) {
+            (true, Some(p)) => {
+                let (vx, vy) = self.velocity();
+                dist(c, p) > JUMP_PX + vx.hypot(vy)
+            }
+            _ => false,
+        }
+    }
+
+    /// Judge the moments measured in `rect` (the window returned by `next_window`).
+    pub fn accept_window(&mut self, m: &Moments) -> Track {
+        if m.m00 == 0 {
+            return self.lose(0, "no red weight in the window");
+        }
+        if m.border * 200 > m.m00 {
+            return self.lose(m.m00, "the blob touches the window border");
+        }
+        match self.expected_mass {
+            Some(e) if (m.m00 as f64) < self.cfg.mass_low * e as f64 => {
+                return self.lose(m.m00, "too little red weight in the window");
+            }
+            Some(e) if (m.m00 as f64) > self.cfg.mass_high * e as f64 => {
+                return self.lose(m.m00, "too much red weight in the window (another red object?)");
+            }
+            None if m.m00 < self.cfg.min_mass => return self.lose(m.m00, "too little red weight in the window"),
+            None => self.expected_mass = Some(m.m00),
+            _ => {}
+        }
+        // m00 > 0 here, so the centroid exists.
+        let c = m.centroid().unwrap_or_default();
+        if self.jumped(c) {
+            return self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)");
+        }
+        self.found(c, m.m00, Status::Ok)
+    }
+
+    /// [`Tracker::accept_window`] with the window's pixels at hand (the CPU path; `win` holds
+    /// the frame from `origin`). A window whose mass is within `MASS_TOLERANCE` (1 %) of the
+    /// disc's, with no weight on its border, is taken as [`Tracker::accept_window`] would: nothing else in it can hold more
+    /// than about 1 % of the weight, so it moves the centroid by < 1 % of its distance. Else
+    /// the weight's spread about its centroid is checked,
+    /// s = Σ w r² / Σ w, against the disc's (as first seen). Anything red beside the disc in
+    /// the window raises it: a share f of the weight at a distance d adds about f d², so
+    /// within `SPREAD_TOLERANCE` (8 %) of the disc's s₀ it pulls the centroid by f d ≤ 0.08 s₀/d
+    /// (s₀ ≈ 98 px² for the paper's disc: ≤ 0.5 px for a separate blob, d ≥ 15 px). When the
+    /// spread is off, the window's blobs are separated: the one blob with the disc's mass and
+    /// spread, not cut by the window, is the disc (its own centroid, exact); if there is none
+    /// (the disc merged with something red, or partly hidden) the frame is lost.
+    pub fn accept_window_pixels(&mut self, m: &Moments, win: &RgbaImage, origin: (u32, u32)) -> Track {
+        if m.m00 == 0 {
+            if is_dark(win) {
+                return self.lose(0, TOO_DARK);
+            }
+            return self.accept_window(m);
+        }
+        if self.is_plainly_the_disc(m) {
+            let before = self.expected_mass;
+            let t = self.accept_window(m);
+            if self.cfg.follow_size && t.centroid.is_some() {
+                // The disc's image grows or shrinks: its spread with its area (∝ mass).
+                self.follow_mass(m.m00);
+                if let (Some(b), Some(a), Some(s)) = (before, self.expected_mass, self.expected_spread) {
+                    self.expected_spread = Some(s * a as f64 / b.max(1) as f64);
+                }
+            }
+            return t;
+        }
+        let spread = spread(win, origin, m, self.cfg.threshold);
+        let Some(e) = self.expected_spread else {
+            let t = self.accept_window(m);
+            if t.centroid.is_some() {
+                self.expected_spread = Some(spread);
+            }
+            return t;
+        };
+        let jumped = m.centroid().is_some_and(|c| self.jumped(c));
+        if self.shape_ok(spread, m.m00) && !jumped {
+            if !self.cfg.follow_size
+                && let Some(t) = self.under_other_light(m)
+            {
+                return t;
+            }
+            let t = self.accept_window(m);
+            if self.cfg.follow_size && t.centroid.is_some() {
+                self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
+                self.follow_mass(m.m00);
+            }
+            return t;
+        }
+        // Under a lens a change of mass at the spread of the disc's image as it is (not grown
+        // with the mass) is the light's, not the size's.
+        if self.cfg.follow_size
+            && !jumped
+            && (spread / e - 1.0).abs() <= SPREAD_TOLERANCE
+            && let Some(t) = self.under_other_light(m)
+        {
+            return t;
+        }
+        // The window's blobs: of those with the disc's mass and shape, not cut by the window and
+        // where the prediction allows, the nearest to it is the disc (its own centroid, exact).
+        let found = blobs(win, self.cfg.threshold);
+        let at = |b: &Blob| {
+            (
+                origin.0 as f64 + b.m10 as f64 / (2.0 * b.mass as f64),
+                origin.1 as f64 + b.m01 as f64 / (2.0 * b.mass as f64),
+            )
+        };
+        let target = self.prediction().unwrap_or_default();
+        let disc = found
+            .iter()
+            .filter(|b| !b.touches_edge && self.is_disc(b) && !self.jumped(at(b)) && !self.is_look_alike(at(b)))
+            .min_by(|a, b| dist(at(a), target).total_cmp(&dist(at(b), target)));
+        match disc {
+            Some(b) if found.len() > 1 || jumped => {
+                // The other blobs of the disc's looks are look-alikes, remembered where they are.
+                let others: Vec<(f64, f64)> = found
+                    .iter()
+                    .filter(|o| !std::ptr::eq(*o, b) && !o.touches_edge && self.is_disc(o))
+                    .map(at)
+                    .collect();
+                others.into_iter().for_each(|c| self.saw_look_alike(c));
+                self.found(at(b), b.mass, Status::Ok)
+            }
+            _ if jumped => self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)"),
+            _ => self.lose(m.m00, "the red weight in the window is not the disc's shape (merged or partly hidden)"),
+        }
+    }
+
+    /// Whether a window's moments alone say it holds the disc and nothing else that counts:
+    /// within 1 % of the disc's mass nothing else can weigh more than 1 % of the window, which
+    /// would pull the centroid by < 1 % of its distance (< 1 px); no pass over the pixels is
+    /// needed. (Not when the border has weight: that may be something else cut by the window,
+    /// which the blobs can set apart from the disc instead of losing the frame.)
+    fn is_plainly_the_disc(&self, m: &Moments) -> bool {
+        matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
+            if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
+            && m.centroid().is_some_and(|c| !self.jumped(c))
+    }
+
+    /// A window of the disc's shape, not cut by the window nor jumped, whose mass is off the
+    /// expected one by more than [`MASS_TOLERANCE`] but within [`LIGHT_RATIOS`], inside the mass
+    /// gate or not: the light changed (a dimmer or brighter scene scales every redness weight,
+    /// not the shape), so it is the disc, and the expected mass follows it (at [`FOLLOW_GAIN`] a
+    /// frame) — so that a step of the light costs no frame, and the old mass cannot make a
+    /// merge of two dimmed discs look like the disc. With `follow_size` (a lens) only where
+    /// the spread per mass says no (a change of size is tried first): the spread is the
+    /// disc's image's as it is, at another mass.
+    fn under_other_light(&mut self, m: &Moments) -> Option<Track> {
+        let e = self.expected_mass? as f64;
+        let r = m.m00 as f64 / e;
+        let same = (r - 1.0).abs() <= MASS_TOLERANCE;
+        if same || !(LIGHT_RATIOS.0..=LIGHT_RATIOS.1).contains(&r) || m.border != 0 {
+            return None;
+        }
+        let c = m.centroid()?;
+        self.expected_mass = Some((e + FOLLOW_GAIN * (m.m00 as f64 - e)).round() as u64);
+        Some(self.found(c, m.m00, Status::Ok))
+    }
+
+    /// With `follow_size`, the expected mass moves toward this tracked frame's.
+    fn follow_mass(&mut self, m00: u64) {
+        if let Some(e) = self.expected_mass {
+            self.expected_mass = Some((e as f64 + FOLLOW_GAIN * (m00 as f64 - e as f64)).round() as u64);
+        }
+    }
+
+    /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
+    fn is_disc(&self, b: &Blob) -> bool {
+        let mass_ok = self.expected_mass.is_none_or(|e| {
+            let r = b.mass as f64 / e as f64;
+            r >= self.cfg.mass_low && r <= self.cfg.mass_high
+        });
+        mass_ok && self.shape_ok(b.spread(), b.mass)
+    }
+
+    /// Whether a weight of spread `spread` and mass `m00` has the disc's shape (true while the
+    /// disc's is unknown): its spread within [`SPREAD_TOLERANCE`] of the disc's — with
+    /// `follow_size`, of the disc's at this mass (a disc's spread and mass both grow with its
+    /// image's area, so their ratio is the same at any size: under perspective, the disc found
+    /// elsewhere after a loss has another size but the same shape).
+    fn shape_ok(&self, spread: f64, m00: u64) -> bool {
+        let Some(e) = self.expected_spread else { return true };
+        let expected = match (self.cfg.follow_size, self.expected_mass) {
+            (true, Some(em)) if em > 0 => e * m00 as f64 / em as f64,
+            _ => e,
+        };
+        (spread / expected - 1.0).abs() <= SPREAD_TOLERANCE
+    }
+
+    /// One frame of tracking on a whole frame in memory: the moments of the next window
+    /// ([`Tracker::next_window`]) and their verdict, or a whole-frame acquisition when there is
+    /// no window. The frame must have the size the tracker was made for.
+    pub fn update(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
+        if frame.dimensions() != (self.width, self.height) {
+            return Err(Error::input(format!(
+                "frame: is {}×{}, the tracker expects {}×{}",
+                frame.width(),
+                frame.height(),
+                self.width,
+                self.height
+            )));
+        }
+        Ok(match self.next_window() {
+            Some(rect) => {
+                let m = moments_cpu(frame, (0, 0), rect, self.cfg.threshold);
+                if self.is_plainly_the_disc(&m) {
+                    return Ok(self.accept_window(&m));
+                }
+                let win = image::imageops::crop_imm(frame, rect.x, rect.y, rect.w, rect.h).to_image();
+                self.accept_window_pixels(&m, &win, (rect.x, rect.y))
+            }
+            None => self.acquire(frame),
+        })
+    }
+
+    /// One frame of tracking on the pixels of a window only: `pixels` hold the frame from
+    /// `origin` (normally the rectangle of [`Tracker::next_window`], cut out of the camera's
+    /// frame; another rectangle inside the frame is measured as given). The same verdict as
+    /// [`Tracker::update`] on the whole frame when the window is `next_window`'s. When the
+    /// tracker has no window (it must acquire), only the whole frame will do: a window that is
+    /// not the whole frame is then an input error.
+    pub fn update_window(&mut self, pixels: &RgbaImage, origin: (u32, u32)) -> Result<Track, Error> {
+        let (w, h) = pixels.dimensions();
+        let fits = w > 0
+            && h > 0
+            && origin.0.checked_add(w).is_some_and(|x| x <= self.width)
+            && origin.1.checked_add(h).is_some_and(|y| y <= self.height);
+        if !fits {
+            return Err(Error::input(format!(
+                "window: {w}×{h} px at ({}, {}) is not inside the {}×{} frame",
+                origin.0, origin.1, self.width, self.height
+            )));
+        }
+        if self.next_window().is_none() {
+            if (w, h) == (self.width, self.height) {
+                return Ok(self.acquire(pixels));
+            }
+            return Err(Error::input(
+                "window: the tracker must search the whole frame now (acquisition: next_window is None); give it the frame",
+            ));
+        }
+        Ok(self.window_track(pixels, origin))
+    }
+
+    /// The verdict on a window's pixels (`win` holds the frame from `origin`, inside it): its
+    /// moments, then [`Tracker::accept_window_pixels`]. What the loop's CPU path does with the
+    /// window it read back.
+    pub fn window_track(&mut self, win: &RgbaImage, origin: (u32, u32)) -> Track {
+        let rect = Rect { x: origin.0, y: origin.1, w: win.width(), h: win.height() };
+        let m = moments_cpu(win, origin, rect, self.cfg.threshold);
+        self.accept_window_pixels(&m, win, origin)
+    }
+
+    /// Search the whole frame for the target blob (see the module docs) and start tracking it.
+    pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
+        let blobs = blobs(frame, self.cfg.threshold);
+        if self.confirm.is_some() {
+            return self.confirming(&blobs);
+        }
+        // Once the disc's spread is known, a blob of another shape (the disc merged with a red
+        // object, or partly hidden) is not taken for it; nor is a blob where a look-alike was
+        // seen beside the target.
+        let shaped = |b: &&Blob| self.shape_ok(b.spread(), b.mass);
+        let candidates: Vec<&Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass)
+            .filter(shaped)
+            .filter(|b| !self.is_look_alike(b.centre()))
+            .collect();
+        if self.doubted {
+            return self.search_doubted(&blobs);
+        }
+        // After a loss: only where the target can be since it was last seen.
+        let (candidates, nearest_first) = match self.after_loss(&blobs, candidates) {
+            Ok(c) => c,
+            Err(t) => return t,
+        };
+        let in_mass = |b: &Blob, e: u64| {
+            let r = b.mass as f64 / e as f64;
+            r >= self.cfg.mass_low && r <= self.cfg.mass_high
+        };
+        let chosen = match self.expected_mass {
+            Some(e) if nearest_first => candidates.iter().find(|b| in_mass(b, e)).or(candidates.first()).copied(),
+            Some(e) => {
+                let ok: Vec<&&Blob> = candidates.iter().filter(|b| in_mass(b, e)).collect();
+                let closest = ok.into_iter().min_by(|a, b| {
+                    let da = (a.mass as f64 / e as f64).ln().abs();
+                    let db = (b.mass as f64 / e as f64).ln().abs();
+                    da.total_cmp(&db)
+                });
+                closest.copied().or_else(|| candidates.iter().max_by_key(|b| b.mass).copied())
+            }
+            None => candidates.iter().max_by_key(|b| b.mass).copied(),
+        };
+        let Some(b) = chosen else {
+            // Why, as nearly as the blobs say: none big enough, none of the disc's shape, or
+            // only where look-alikes were seen.
+            let big: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
+            let why = if big.is_empty() {
+                if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
+            } else if big.iter().all(|b| !self.shape_ok(b.spread(), b.mass)) {
+                "a red blob, but not of the disc's shape (the disc merged with something red, or partly hidden)"
+            } else {
+                "only red blobs where look-alikes were seen"
+            };
+            return self.lose(0, why);
+        };
+        if b.touches_edge {
+            return self.lose(b.mass, "the blob is cut by the frame's edge");
+        }
+        let c = b.centre();
+        // The first acquisition among blobs alike in mass cannot tell the disc by its looks:
+        // the next frames are searched whole (and reported ambiguous, so the loop probes) until
+        // one of them moves — the disc moves with the arm, a look-alike does not.
+        let first = self.expected_mass.is_none() && self.last_seen.is_none() && self.history.is_empty();
+        if first {
+            let alike = |o: &&&Blob| {
+                let r = o.mass as f64 / b.mass as f64;
+                !o.touches_edge && r >= self.cfg.mass_low && r <= self.cfg.mass_high
+            };
+            let all: Vec<Blob> = candidates.iter().filter(alike).map(|o| **o).collect();
+            if all.len() > 1 {
+                self.confirm = Some(Confirm::new(&all, false));
+                return self.undecided();
+            }
+        } else {
+            let others: Vec<(f64, f64)> =
+                candidates.iter().filter(|o| !std::ptr::eq(**o, b) && self.is_disc(o)).map(|o| o.centre()).collect();
+            others.into_iter().for_each(|c| self.saw_look_alike(c));
+        }
+        // The target's mass is the one first acquired: a re-acquisition (maybe of a partly
+        // occluded disc) does not replace it, or a later search would prefer a smaller blob —
+        // unless the disc's size follows the camera (`follow_size`): then the blob passed the
+        // shape gate at its own size, and that is the disc's size where it is now.
+        if self.cfg.follow_size {
+            (self.expected_mass, self.expected_spread) = (Some(b.mass), Some(b.spread()));
+        }
+        self.expected_mass.get_or_insert(b.mass);
+        self.expected_spread.get_or_insert(b.spread());
+        self.history.clear();
+        self.found(c, b.mass, Status::Acquired)
+    }
+
+    /// The target followed stopped answering the commands: every blob of the disc's looks, that
+    /// one too, is watched until one moves with the probe ([`Tracker::doubt`]); the look-alike
+    /// memory, made while following it, is not used. The frame is ambiguous.
+    fn search_doubted(&mut self, blobs: &[Blob]) -> Track {
+        let all: Vec<Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
+            .copied()
+            .collect();
+        if !all.is_empty() {
+            self.confirm = Some(Confirm::new(&all, true));
+        }
+        let mut t = self.lose(0, DOUBTED);
+        t.ambiguous = true;
+        t
+    }
+    /// The candidates of an acquisition after a loss, nearest first to where the target would be
+    /// (true), or an early verdict: only where the target can be since it was last seen (a
+    /// window's side around it, growing with the frames lost as far as it can have coasted), or
+    /// where the loop's dead reckoning expects it ([`Tracker::expect`]) — a look-alike elsewhere
+    /// while the target is hidden or merged is not taken for it. Without a last sighting the
+    /// candidates are returned as they are (false).
+    fn after_loss<'b>(&mut self, blobs: &'b [Blob], candidates: Vec<&'b Blob>) -> Result<(Vec<&'b Blob>, bool), Track> {
+        let hint = self.hint.take().filter(|_| self.lost_frames <= GATE_FRAMES);
+        let Some((seen, (vx, vy))) = self.last_seen else { return Ok((candidates, false)) };
+        let n = self.lost_frames.min(GATE_FRAMES) as f64;
+        let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
+        let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
+        let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+        if let Some(h) = hint {
+            // Where the loop's dead reckoning expects it: a candidate there is the target (the
+            // nearest to it); else none that stayed behind where the target was while the target
+            // moved on (a look-alike left where it vanished). A target that jumped (the camera
+            // turned) is neither, and is taken as without the hint.
+            let there: Vec<&Blob> =
+                near.iter().copied().filter(|b| dist(b.centre(), h) <= JUMP_PX + 0.25 * n).collect();
+            if !there.is_empty() {
+                near = there;
+                coasted = h;
+            } else {
+                near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
+            }
+        }
+        let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
+        // Red weight nearer to where the target would be than any candidate is the target
+        // itself, hidden in part or merged: not a reason to take a look-alike instead.
+        let nearest =
+            |bs: &mut dyn Iterator<Item = &Blob>| bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min);
+        let red = nearest(&mut blobs.iter().filter(reddish));
+        if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
+            return Err(
+                self.lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)")
+            );
+        }
+        if !near.is_empty() {
+            near.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
+            return Ok((near, true));
+        }
+        if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
+            // A loss longer than coasting can explain (a camera turned, an arm moved by someone
+            // else): the target may be anywhere, and these may be look-alikes. It is searched for
+            // among them by motion — frames reported ambiguous, so that the loop probes, until
+            // one of them moves with the probe while the others stand still; the search never
+            // gives up while the run lasts.
+            let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+            if !all.is_empty() {
+                self.confirm = Some(Confirm::new(&all, true));
+                return Err(self.undecided());
+            }
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        if !candidates.is_empty() {
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        Ok((candidates, false))
+    }
+}
+
+/// Why a frame is lost while the target it followed is doubted ([`Tracker::doubt`]).
+pub const DOUBTED: &str = "the blob followed stopped answering the commands (a look-alike?): searching by motion";
+
+/// Why a frame is lost when it has no red weight and is dark ([`is_dark`]): the disc's red may
+/// be there, below the redness threshold τ.
+pub const TOO_DARK: &str = "too dark: no red weight in a dim image (mean grey below 60 of 255; the disc's redness falls under the threshold τ)";
+
+/// Whether an image is dim: its mean grey level (R + G + B)/3 below 60 of 255 (the paper's
+/// scene: about 190). Only looked at for a frame already lost, to say why.
+pub fn is_dark(img: &RgbaImage) -> bool {
+    let n = (img.width() as u64 * img.height() as u64).max(1);
+    let sum: u64 = img.as_raw().chunks_exact(4).map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum();
+    sum < 3 * 60 * n
+}
