@@ -8,7 +8,6 @@ use smc_servo::app::runner::MeasurementKind;
 use smc_servo::scenario::TrackerPathChoice;
 use smc_servo::vision::gpu::BackendChoice;
 
-use smc_servo::app::commands::{number, pair};
 use smc_servo::app::sweep::Shard;
 
 #[derive(Parser)]
@@ -270,4 +269,38 @@ impl From<TrackerPath> for TrackerPathChoice {
             TrackerPath::Auto => TrackerPathChoice::Auto,
         }
     }
+}
+
+/// A finite number from a flag's text (a clap value parser).
+pub fn number(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err("must be finite".into()),
+        Err(_) => Err("not a number".into()),
+    }
+}
+
+/// Two finite numbers `A,B` from a flag's text (a clap value parser).
+pub fn pair(text: &str) -> Result<(f64, f64), String> {
+    match text.split(',').collect::<Vec<_>>()[..] {
+        [a, b] => Ok((number(a)?, number(b)?)),
+        _ => Err("expected two numbers A,B".into()),
+    }
+}
+
+/// A multi-line error message (clap's) as one line: its first line, joined with the next when
+/// the first ends in ':' (the flag is named there).
+pub fn one_line(text: &str) -> String {
+    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+    let first = lines.next().unwrap_or("error: bad command line");
+    let rest: Vec<&str> = lines.collect();
+    let mut line = match (first.ends_with(':'), rest.first()) {
+        (true, Some(next)) => format!("{first} {next}"),
+        _ => first.to_string(),
+    };
+    // A value enum's choices: `[possible values: auto, vulkan, gl]`.
+    if let Some(values) = rest.iter().find_map(|l| l.strip_prefix("[possible values: ")) {
+        line.push_str(&format!(": expected one of {}", values.trim_end_matches(']')));
+    }
+    line
 }

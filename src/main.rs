@@ -34,7 +34,7 @@ fn main() -> ExitCode {
                 let _ = e.print();
                 return ExitCode::from(if e.kind() == DisplayHelpOnMissingArgumentOrSubcommand { 2 } else { 0 });
             }
-            eprintln!("{}", commands::one_line(&e.render().to_string()));
+            eprintln!("{}", cli::one_line(&e.render().to_string()));
             return ExitCode::from(2);
         }
     };

@@ -21,7 +21,7 @@ use pyo3::types::{PyDict, PyList};
 use smc_servo::Error;
 use smc_servo::app::commands::{self, RunRequest, SceneFrame};
 use smc_servo::app::runner::episode::{self, Action, Observation};
-use smc_servo::app::runner::{MeasurementKind, Wants};
+use smc_servo::app::runner::{MeasurementKind, RunOptions};
 use smc_servo::control::Switch;
 use smc_servo::error::{Keywords, Param};
 use smc_servo::run::sensor::FullFrames;
@@ -570,7 +570,7 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
                     }
                 }
                 let kind = if rendered { MeasurementKind::Rendered } else { MeasurementKind::Ideal };
-                let wants = Wants {
+                let wants = RunOptions {
                     frames: if frames { FullFrames::Every(1) } else { FullFrames::Never },
                     frames_by: Param::Frames,
                     windows,

@@ -224,7 +224,7 @@ enum LoopMode {
 /// Frames per wall-clock second of one run of `sc` made as `mode` says (set-up excluded; a
 /// dump writes under `tmp`).
 fn loop_fps(gpu: &Gpu, sc: &Scenario, mode: LoopMode, tmp: &std::path::Path) -> Result<f64, Error> {
-    use crate::app::runner::{self, Assembled, MeasurementKind, Wants};
+    use crate::app::runner::{self, Assembled, MeasurementKind, RunOptions};
     use crate::run::sensor::FullFrames;
     use crate::sim::{self, FrameRecord};
     let mut sc = sc.clone();
@@ -235,10 +235,10 @@ fn loop_fps(gpu: &Gpu, sc: &Scenario, mode: LoopMode, tmp: &std::path::Path) -> 
     let timing = sc.timing();
     let frames = timing.frames() as f64;
     let kind = if mode == LoopMode::Ideal { MeasurementKind::Ideal } else { MeasurementKind::Rendered };
-    let wants = Wants {
+    let wants = RunOptions {
         frames: if mode == LoopMode::Dump { FullFrames::Every(1) } else { FullFrames::Never },
         look_ahead: mode == LoopMode::Pipelined,
-        ..Wants::default()
+        ..RunOptions::default()
     };
     let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), wants)?;
     let mut c = model.controller;
@@ -303,7 +303,7 @@ pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Resul
             tau = std::f64::consts::PI,
         ),
     )?;
-    let base = crate::scenario::Base::read(&plan.scenario)?;
+    let base = crate::scenario::ScenarioTree::read(&plan.scenario)?;
     let frames_per_run = base.with(&plan.overrides(0))?.timing().frames();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))

@@ -56,7 +56,7 @@ pub struct Lane<'o, P: Plant, C: Controller> {
     sensor: LaneSensor<'o>,
     observer: Option<Box<dyn Observer + Send + Sync + 'o>>,
     /// This frame's render, between the submission and the read-back.
-    work: Option<Work>,
+    work: Option<LaneRender>,
     /// The sample measured and waiting to be completed.
     pending: Option<(Sample, Measurement)>,
     error: Option<Error>,
@@ -113,7 +113,7 @@ impl<'o, P: Plant, C: Controller> Lane<'o, P, C> {
             }
             LaneSensor::Batched(t) => {
                 let plan = t.plan(&sample)?;
-                self.work = Some(Work::new(sample, slot, &plan, t));
+                self.work = Some(LaneRender::new(sample, slot, &plan, t));
             }
         }
         Ok(true)
@@ -191,14 +191,14 @@ pub struct Batcher<'g> {
 /// What a lane renders this frame: the sample, what is rendered for it (without noise), and
 /// whether that is a whole frame to acquire in (else the tracker's window, which may be as
 /// large as a small frame).
-struct Work {
+struct LaneRender {
     sample: Sample,
     /// None: the frame is dropped (a fault), nothing to render.
     job: Option<WindowJob>,
     whole: bool,
 }
 
-impl Work {
+impl LaneRender {
     /// The render of `plan`, without its noise (added on the CPU, the GPU pass's very bytes).
     /// Of a window or a whole frame (nobody keeps a lane's frames), only what the disc colours
     /// when nothing else can weigh ([`Tracking::only_the_disc_weighs`]).
@@ -208,16 +208,16 @@ impl Work {
         let (spec, rect, whole) = match *plan {
             FramePlan::Window { spec, rect } => (spec, rect, false),
             FramePlan::Full { spec, .. } => (spec, Rect { x: 0, y: 0, w, h }, true),
-            FramePlan::Dropped => return Work { sample, job: None, whole: false },
+            FramePlan::Dropped => return LaneRender { sample, job: None, whole: false },
         };
         let spec = spec.clean();
-        Work { sample, job: Some(WindowJob { slot, spec, rect, only_disc }), whole }
+        LaneRender { sample, job: Some(WindowJob { slot, spec, rect, only_disc }), whole }
     }
 
     /// The measurement of the rendered work: its pixels from `atlas` (rendered and waited for),
     /// the noise added on the CPU, tracked by `tracking`.
     fn measure(self, atlas: &WindowBatch, tracking: &mut Tracking) -> (Sample, Result<Measurement, Error>) {
-        let Work { sample, job, whole } = self;
+        let LaneRender { sample, job, whole } = self;
         let measured = match job {
             None => tracking.measure(Pixels::Dropped),
             Some(job) => atlas.window(&job).and_then(|mut px| {

@@ -5,30 +5,30 @@ use super::*;
 /// Load a scenario by built-in name or file path (a path is anything with a `/` or a `.toml`
 /// suffix, or an existing file), apply `KEY=VALUE` overrides, and validate.
 pub fn load(spec: &str, overrides: &[String]) -> Result<Scenario, Error> {
-    let base = Base::read(spec)?;
+    let base = ScenarioTree::read(spec)?;
     base.with(overrides)
 }
 
-/// A scenario's TOML tree before overrides: read once, then [`Base::with`] each set of
+/// A scenario's TOML tree before overrides: read once, then [`ScenarioTree::with`] each set of
 /// overrides (what a sweep does for each of its runs).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Base {
+pub struct ScenarioTree {
     origin: String,
     table: toml::Table,
 }
 
-impl Base {
+impl ScenarioTree {
     /// A built-in name or a file (see [`load`]).
     pub fn read(spec: &str) -> Result<Self, Error> {
         if spec.ends_with(".toml") || spec.contains('/') || Path::new(spec).is_file() {
             let text = std::fs::read_to_string(spec)
                 .map_err(|e| Error::input(format!("scenario file {spec}: {}", crate::io_reason(&e))))?;
             let table: toml::Table = toml::from_str(&text).map_err(|e| toml_error(spec, &text, &e))?;
-            Ok(Base { origin: spec.to_string(), table })
+            Ok(ScenarioTree { origin: spec.to_string(), table })
         } else {
             let sc = builtin(spec)?;
             let table = toml::Table::try_from(&sc).map_err(|e| Error::input(format!("scenario {spec}: {e}")))?;
-            Ok(Base { origin: format!("scenario {spec}"), table })
+            Ok(ScenarioTree { origin: format!("scenario {spec}"), table })
         }
     }
 

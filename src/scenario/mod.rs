@@ -23,7 +23,7 @@ use overrides::apply_override;
 
 pub use builtins::{builtin, builtins};
 pub use kinds::{CONTROLLER_KINDS, PLANT_KINDS, REFERENCE_KINDS};
-pub use load::{Base, from_toml, load};
+pub use load::{ScenarioTree, from_toml, load};
 pub use model::*;
 pub use schema::*;
 

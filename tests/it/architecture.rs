@@ -226,12 +226,12 @@ fn modules_import_only_lower_layers() {
 }
 
 /// The check fails on an import against the order, grouped or not: the crate's graphs with a
-/// lower layer naming a higher one (`use crate::{Error, app::runner::Wants}` in `vision`) and
+/// lower layer naming a higher one (`use crate::{Error, app::runner::RunOptions}` in `vision`) and
 /// a module naming one of its own floor.
 #[test]
 fn an_upward_import_is_caught() {
     let (mut units, mut modules) = (module_graph(1), module_graph(2));
-    for path in crate_paths("use crate::{Error, app::runner::Wants};") {
+    for path in crate_paths("use crate::{Error, app::runner::RunOptions};") {
         units.entry("vision".into()).or_default().insert(path.split("::").next().unwrap().to_string());
     }
     modules.entry("vision::render".into()).or_default().insert("vision::tracker".into());

@@ -5,7 +5,7 @@
 use crate::common;
 
 use smc_servo::app::runner::episode::{Action, with_episode};
-use smc_servo::app::runner::{self, MeasurementKind, Wants};
+use smc_servo::app::runner::{self, MeasurementKind, RunOptions};
 use smc_servo::error::{Flags, Keywords, Param};
 use smc_servo::run::sensor::FullFrames;
 use smc_servo::scenario::{self, Scenario};
@@ -19,25 +19,25 @@ fn sc(name: &str, overrides: &[&str]) -> Scenario {
 #[test]
 fn cross_checks_name_the_parameter_in_each_front_ends_words() {
     let siso = sc("siso-unknown-sign", &[]);
-    let e = runner::check(&siso, MeasurementKind::Rendered, &Wants::default()).unwrap_err();
+    let e = runner::check(&siso, MeasurementKind::Rendered, &RunOptions::default()).unwrap_err();
     assert!(e.is_input());
     assert!(e.render(&Flags).starts_with("--measurement rendered:"), "{}", e.render(&Flags));
     assert!(e.render(&Flags).contains("use --measurement ideal"));
     assert!(e.render(&Keywords).starts_with("measurement=\"rendered\":"), "{}", e.render(&Keywords));
     assert!(!e.render(&Keywords).contains("--"));
     let paper = sc("paper", &[]);
-    let dump = Wants { frames: FullFrames::Every(1), frames_by: Param::DumpFrames, ..Wants::default() };
+    let dump = RunOptions { frames: FullFrames::Every(1), frames_by: Param::DumpFrames, ..RunOptions::default() };
     let e = runner::check(&paper, MeasurementKind::Ideal, &dump).unwrap_err();
     assert!(e.render(&Flags).starts_with("--dump-frames:"), "{}", e.render(&Flags));
-    let windows = Wants { windows: true, ..Wants::default() };
+    let windows = RunOptions { windows: true, ..RunOptions::default() };
     let gpu_path = sc("paper", &["tracker.path=\"gpu\""]);
     let e = runner::check(&gpu_path, MeasurementKind::Rendered, &windows).unwrap_err();
     assert!(e.render(&Keywords).starts_with("windows=True:"), "{}", e.render(&Keywords));
     let faults = sc("faults", &[]);
-    assert!(runner::check(&faults, MeasurementKind::Ideal, &Wants::default()).is_err());
-    assert!(runner::check(&faults, MeasurementKind::Rendered, &Wants::default()).is_ok());
+    assert!(runner::check(&faults, MeasurementKind::Ideal, &RunOptions::default()).is_err());
+    assert!(runner::check(&faults, MeasurementKind::Rendered, &RunOptions::default()).is_ok());
     // Rendered measurement without a GPU is a runtime error, not a panic.
-    let r = runner::assemble(&paper, MeasurementKind::Rendered, None, Wants::default());
+    let r = runner::assemble(&paper, MeasurementKind::Rendered, None, RunOptions::default());
     assert!(matches!(r, Err(ref e) if !e.is_input()));
 }
 
@@ -55,7 +55,8 @@ fn scenario_errors_carry_their_key_and_overrides_their_text() {
 /// is the scenario's own controller: (switches, lost frames, residual RMS bits, true RMS bits).
 fn loop_and_episode(s: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::vision::gpu::Gpu>) -> [Summary; 2] {
     let by_loop = {
-        let runner::Assembled { model, mut sensor, .. } = runner::assemble(s, kind, gpu, Wants::default()).unwrap();
+        let runner::Assembled { model, mut sensor, .. } =
+            runner::assemble(s, kind, gpu, RunOptions::default()).unwrap();
         let mut c = model.controller;
         let r =
             sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)
@@ -64,7 +65,7 @@ fn loop_and_episode(s: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo:
     };
     let mut policy = s.model().unwrap().controller;
     let mut last_y: Option<nalgebra::DVector<f64>> = None;
-    let by_episode = with_episode(s, kind, gpu, Wants::default(), |ep| {
+    let by_episode = with_episode(s, kind, gpu, RunOptions::default(), |ep| {
         let ep = ep.unwrap();
         loop {
             let o = ep.take_observation();
@@ -129,7 +130,7 @@ fn a_rendered_episode_is_the_loops_rendered_run() {
 #[test]
 fn a_bad_action_is_refused_and_the_sample_waits() {
     let s = sc("paper", &["duration=1.0"]);
-    with_episode(&s, MeasurementKind::Ideal, None, Wants::default(), |ep| {
+    with_episode(&s, MeasurementKind::Ideal, None, RunOptions::default(), |ep| {
         let ep = ep.unwrap();
         let first = ep.observation().clone();
         for bad in [vec![1.0], vec![f64::NAN, 0.0], vec![0.0, f64::INFINITY]] {
@@ -146,7 +147,7 @@ fn a_bad_action_is_refused_and_the_sample_waits() {
     });
     // A plant without a camera is not an episode.
     let siso = sc("siso-unknown-sign", &[]);
-    assert!(with_episode(&siso, MeasurementKind::Ideal, None, Wants::default(), |ep| ep.is_err()));
+    assert!(with_episode(&siso, MeasurementKind::Ideal, None, RunOptions::default(), |ep| ep.is_err()));
 }
 
 /// Resets of a controller's estimate reach the summary and the terminal, which says whether
@@ -201,7 +202,7 @@ fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::
     let scs: Vec<Scenario> = cases.iter().map(|(n, a, b, c)| sc(n, &[a, b, c])).collect();
     let by_loop = |s: &Scenario| {
         let runner::Assembled { model, mut sensor, .. } =
-            runner::assemble(s, kind, gpu.as_ref(), Wants::default()).unwrap();
+            runner::assemble(s, kind, gpu.as_ref(), RunOptions::default()).unwrap();
         let mut c = model.controller;
         let r =
             sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None)

@@ -7,7 +7,7 @@ use crate::common;
 
 use std::process::Command;
 
-use smc_servo::app::runner::{self, Assembled, MeasurementKind, Wants};
+use smc_servo::app::runner::{self, Assembled, MeasurementKind, RunOptions};
 use smc_servo::scenario::{self, Scenario};
 use smc_servo::sim::{self, FrameRecord, HealthStatus, RunResult};
 
@@ -18,7 +18,7 @@ fn paper_at(psi: f64, sets: &[String]) -> Scenario {
 }
 
 fn run(sc: &Scenario, kind: MeasurementKind, gpu: Option<&smc_servo::vision::gpu::Gpu>) -> RunResult {
-    let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, Wants::default()).unwrap();
+    let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, RunOptions::default()).unwrap();
     let mut c = model.controller;
     sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), None).unwrap()
 }
@@ -124,7 +124,7 @@ fn a_long_loss_through_a_lens_is_recovered() {
                 });
                 let sc = paper_at(psi, &faulted);
                 let Assembled { model, mut sensor, .. } =
-                    runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), Wants::default()).unwrap();
+                    runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), RunOptions::default()).unwrap();
                 let mut back: Option<f64> = None;
                 let mut watch = |r: &FrameRecord| {
                     if r.sample.t >= t0 + len && back.is_none() && r.measurement.y.is_some() {
@@ -218,7 +218,7 @@ fn twin_and_its_path(
     gpu: &smc_servo::vision::gpu::Gpu,
 ) -> (RunResult, impl Fn(f64) -> [f64; 2] + use<>) {
     let Assembled { model, mut sensor, .. } =
-        runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), Wants::default()).unwrap();
+        runner::assemble(sc, MeasurementKind::Rendered, Some(gpu), RunOptions::default()).unwrap();
     let mut truth: Vec<(f64, [f64; 2])> = Vec::new();
     let mut keep = |r: &FrameRecord| {
         truth.push((r.sample.t, [r.sample.truth.y[0], r.sample.truth.y[1]]));

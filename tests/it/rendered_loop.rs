@@ -240,7 +240,7 @@ fn memory_does_not_grow_with_the_duration() {
 fn batched_runs_log_the_bytes_of_lone_runs() {
     use smc_servo::run::lockstep::Batcher;
     use smc_servo::run::sensor::Tracking;
-    let base = scenario::Base::read("paper").unwrap();
+    let base = scenario::ScenarioTree::read("paper").unwrap();
     let paper = ["duration=8".to_string()];
     let neighbour = |k: usize| -> Vec<String> {
         let psi = -3.0 + 0.1 * k as f64;
@@ -304,7 +304,7 @@ fn batched_window_as_large_as_the_frame() {
     let gpu = common::gpu_or_skip!();
     let o: Vec<String> =
         ["duration=3", "camera.width=480", "camera.height=480", "tracker.window=480"].map(String::from).to_vec();
-    let sc = scenario::Base::read("paper").unwrap().with(&o).unwrap();
+    let sc = scenario::ScenarioTree::read("paper").unwrap().with(&o).unwrap();
     let cfg = RenderedConfig::from_scenario(&sc, &gpu, FullFrames::Never);
     let mut statuses = Vec::new();
     let (want, _, _) = common::rendered_run(&gpu, &sc, &cfg, false, &mut |r| statuses.push(r.measurement.status));
@@ -327,7 +327,7 @@ fn batched_window_as_large_as_the_frame() {
 /// (no look-ahead at all).
 #[test]
 fn look_ahead_logs_the_bytes_of_a_plain_run() {
-    let base = scenario::Base::read("paper").unwrap();
+    let base = scenario::ScenarioTree::read("paper").unwrap();
     let cases: [(&str, &[&str]); 4] = [
         ("paper", &["duration=8"]),
         (

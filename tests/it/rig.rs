@@ -9,7 +9,7 @@ use crate::common;
 use nalgebra::{DVector, Vector2};
 use smc_servo::app::commands::{self, RigRequest};
 
-use smc_servo::app::runner::{self, Assembled, MeasurementKind, Wants};
+use smc_servo::app::runner::{self, Assembled, MeasurementKind, RunOptions};
 use smc_servo::plant::{Flags, Plant};
 use smc_servo::rig::{Rig, RigSample};
 use smc_servo::run::sensor::FullFrames;
@@ -24,7 +24,7 @@ fn recorded(
     kind: MeasurementKind,
     gpu: Option<&smc_servo::vision::gpu::Gpu>,
 ) -> Vec<(f64, Measurement, DVector<f64>)> {
-    let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, Wants::default()).unwrap();
+    let Assembled { model, mut sensor, .. } = runner::assemble(sc, kind, gpu, RunOptions::default()).unwrap();
     let mut out = Vec::new();
     let mut keep = |r: &FrameRecord| {
         out.push((r.sample.t, r.measurement.clone(), r.control.u.clone()));
@@ -115,7 +115,7 @@ fn tracker_by_hand_is_the_loops_tracker() {
             .with_overrides(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())
             .unwrap();
         sc.duration = duration;
-        let wants = Wants { frames: FullFrames::Every(1), ..Wants::default() };
+        let wants = RunOptions { frames: FullFrames::Every(1), ..RunOptions::default() };
         let Assembled { model, mut sensor, frames: slot, .. } =
             runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), wants).unwrap();
         let (w, h) = (sc.camera.width, sc.camera.height);

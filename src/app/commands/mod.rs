@@ -6,13 +6,12 @@
 //! terminal (progress bar, Ctrl-C, printing) stays in `main.rs`: these report progress through
 //! a callback and stop when a flag is set.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use crate::Error;
-use crate::app::runner::{self, Assembled, MeasurementKind, Wants};
+use crate::app::runner::{self, Assembled, MeasurementKind, RunOptions};
 use crate::error::Param;
 use crate::report::output::{
     self, Animation, FrameDumper, LogWriter, LookAheadCounts, RunLabel, Summary, TrackingError,
@@ -22,11 +21,18 @@ use crate::scenario::Scenario;
 use crate::scenario::faults::FaultStats;
 use crate::sim::{self, FrameRecord, Observer, Sensor};
 use crate::vision::gpu::BackendChoice;
-use crate::vision::tracker::{SequenceTracker, Tracked, TrackerConfig};
 
 mod render;
+mod replot;
+mod rig;
+mod text;
+mod track;
 
 pub use render::{RenderRequest, Rendered, SceneFrame, render_frame};
+pub use replot::{Plotted, plot_dir};
+pub use rig::{RigRequest, run_rig};
+pub use text::{summary_text, unsettled_warning};
+pub use track::{TrackRequest, check_sequence, track_files};
 
 /// One run: what to run and where its files go.
 #[derive(Debug, Clone)]
@@ -82,7 +88,7 @@ pub struct Progress {
 
 /// A finished (or interrupted) run.
 #[derive(Debug, Clone)]
-pub struct RunOutcome {
+pub struct FinishedRun {
     /// What `summary.json` says.
     pub summary: Summary,
     /// The run folder.
@@ -96,12 +102,12 @@ pub fn run(
     req: &RunRequest,
     stop: Option<&AtomicBool>,
     progress: &mut dyn FnMut(&Progress),
-) -> Result<RunOutcome, Error> {
+) -> Result<FinishedRun, Error> {
     let sc = &req.scenario;
     let timing = sc.timing();
     // The animation shows about 10 frames per simulated second.
     let anim_every = ((timing.fps / 10.0).round() as u64).max(1);
-    let wants = Wants {
+    let wants = RunOptions {
         frames: match (req.dump_frames, req.animation) {
             (true, _) => FullFrames::Every(1),
             (false, true) => FullFrames::Every(anim_every),
@@ -165,60 +171,7 @@ pub fn run(
     if res.frames > 0 {
         plot_dir(&dir)?;
     }
-    Ok(RunOutcome { summary, dir })
-}
-
-/// A run of someone else's camera and arm ([`crate::rig::Rig`]) under a scenario's controller,
-/// timing and lost-target policy: what [`run_rig`] runs.
-#[derive(Debug, Clone)]
-pub struct RigRequest {
-    /// The validated scenario: its `[controller]`, `[monitor]`, `[reference]`, `[timing]`
-    /// (fps, latency, duration) and `[loss]`; the camera size for Fig. 5. Its arm, camera and
-    /// noise are the rig's own business.
-    pub scenario: Scenario,
-    /// Output folder (default: a new folder under `runs/`).
-    pub out: Option<PathBuf>,
-    /// Overwrite a non-empty output folder.
-    pub force: bool,
-}
-
-/// Run `rig` as [`run`] runs a scenario ([`crate::rig::run_rig`]: the same timing, latency,
-/// servo and records) into its folder: `log.csv` (θ, ψ and the true centroid empty where the rig
-/// does not report them), `summary.json` (`measurement = "rig"`; the true and tracking errors
-/// only where the rig reports the truth) and `plots/`. `stop` and `progress` as for [`run`].
-pub fn run_rig(
-    req: &RigRequest,
-    rig: &mut dyn crate::rig::Rig,
-    stop: Option<&AtomicBool>,
-    progress: &mut dyn FnMut(&Progress),
-) -> Result<RunOutcome, Error> {
-    let sc = &req.scenario;
-    let model = sc.model()?;
-    let timing = model.timing;
-    let dir = output::prepare_dir(req.out.as_deref(), &sc.name, req.force)?;
-    let mut obs = RunObserver::new(&dir, progress, timing.frames())?;
-    let mut servo =
-        crate::servo::Servo::new(model.controller, timing.loss, timing.period()).with_latency(timing.latency);
-    let started = Instant::now();
-    let res = crate::rig::run_rig(&timing, &mut servo, rig, &mut obs, stop)?;
-    let wall = started.elapsed().as_secs_f64();
-    let label = RunLabel {
-        scenario: sc.name.clone(),
-        seed: sc.seed,
-        measurement: "rig".into(),
-        controller: servo.controller().name().into(),
-    };
-    let mut summary = Summary::from_run(label, &res, timing.period(), wall);
-    if sc.dim() == 2 {
-        summary.frame_size = Some([sc.camera.width, sc.camera.height]);
-    }
-    let (sq, max, n) = obs.tracking;
-    summary.tracking_error_px = (n > 0).then(|| TrackingError { rms: (sq / n as f64).sqrt(), max });
-    output::write_json_atomic(&dir.join("summary.json"), &summary)?;
-    if res.frames > 0 {
-        plot_dir(&dir)?;
-    }
-    Ok(RunOutcome { summary, dir })
+    Ok(FinishedRun { summary, dir })
 }
 
 /// The run's observer: the log, progress, the tracking error against the true centroid, and
@@ -294,187 +247,6 @@ impl Observer for RunObserver<'_> {
     }
 }
 
-/// What [`plot_dir`] drew.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Plotted {
-    /// The figures written.
-    pub files: Vec<PathBuf>,
-    /// A note for the user when the log ended in a partial or malformed row.
-    pub note: Option<String>,
-}
-
-/// Draw a run folder's plots from its `log.csv` (frame size from `summary.json`, else
-/// 640×480).
-pub fn plot_dir(dir: &Path) -> Result<Plotted, Error> {
-    let log_path = dir.join("log.csv");
-    if !log_path.is_file() {
-        return Err(Error::input(format!("{}: no log.csv in this folder", dir.display())));
-    }
-    let log = crate::report::plot::read_log(&log_path)?;
-    if log.series.t.is_empty() {
-        return Err(Error::input(format!("{}: no complete row to plot", log_path.display())));
-    }
-    let size = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| Some((v["frame_size"][0].as_u64()? as u32, v["frame_size"][1].as_u64()? as u32)))
-        .unwrap_or((640, 480));
-    let files = crate::report::plot::draw_all(&log.series, &dir.join("plots"), size)?;
-    let note = log.truncated_at.map(|line| {
-        format!(
-            "note: {}: ends in a partial or malformed row at line {line}: plotted the {} rows before it",
-            log_path.display(),
-            log.rows
-        )
-    });
-    Ok(Plotted { files, note })
-}
-
-/// A finite number from a flag's text (a clap value parser).
-pub fn number(text: &str) -> Result<f64, String> {
-    match text.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err("must be finite".into()),
-        Err(_) => Err("not a number".into()),
-    }
-}
-
-/// Two finite numbers `A,B` from a flag's text (a clap value parser).
-pub fn pair(text: &str) -> Result<(f64, f64), String> {
-    match text.split(',').collect::<Vec<_>>()[..] {
-        [a, b] => Ok((number(a)?, number(b)?)),
-        _ => Err("expected two numbers A,B".into()),
-    }
-}
-
-/// A multi-line error message (clap's) as one line: its first line, joined with the next when
-/// the first ends in ':' (the flag is named there).
-pub fn one_line(text: &str) -> String {
-    let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
-    let first = lines.next().unwrap_or("error: bad command line");
-    let rest: Vec<&str> = lines.collect();
-    let mut line = match (first.ends_with(':'), rest.first()) {
-        (true, Some(next)) => format!("{first} {next}"),
-        _ => first.to_string(),
-    };
-    // A value enum's choices: `[possible values: auto, vulkan, gl]`.
-    if let Some(values) = rest.iter().find_map(|l| l.strip_prefix("[possible values: ")) {
-        line.push_str(&format!(": expected one of {}", values.trim_end_matches(']')));
-    }
-    line
-}
-
-/// What `run` prints: the switch sequence and times, the residual, the rendering facts.
-pub fn summary_text(s: &Summary, dir: &Path) -> String {
-    use std::fmt::Write as _;
-    let mut out = String::new();
-    let mut seq = vec![s.switches.first().map_or(s.final_q, |w| w.from).to_string()];
-    seq.extend(s.switches.iter().map(|w| w.to.to_string()));
-    let _ = writeln!(
-        out,
-        "scenario {} ({} measurement, seed {}): {} frames, {:.1} s simulated in {:.3} s",
-        s.scenario, s.measurement, s.seed, s.frames, s.duration_s, s.wall_s
-    );
-    let _ = writeln!(out, "switch sequence: {}", seq.join("→"));
-    for w in &s.switches {
-        let _ = writeln!(out, "  t = {:7.3} s  switch {}: S{} → S{}", w.t, w.k, w.from, w.to);
-    }
-    if let Some(r) = s.max_e_over_phi {
-        let holds = if r < 1.0 { "|e| < φ_m at every measured sample" } else { "|e| reached φ_m" };
-        let _ = writeln!(out, "monitor: {holds} (largest |e|/φ_m {r:.4})");
-    }
-    if let Some(m) = s.monitor.filter(|m| !m.settled) {
-        let _ = writeln!(out, "warning: {}", unsettled_warning(m.unsettled_cycles));
-    }
-    let unit = s.unit();
-    let _ = writeln!(
-        out,
-        "residual |e| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit}{}",
-        s.residual.rms,
-        s.residual.max,
-        if s.interrupted { "  (interrupted)" } else { "" }
-    );
-    if s.true_error.rms.is_finite() {
-        let _ = writeln!(
-            out,
-            "true error |y_true − y_m| over the last 10 s: rms {:.4}{unit}, max {:.4}{unit} ({} controller)",
-            s.true_error.rms, s.true_error.max, s.controller
-        );
-    } else {
-        let _ = writeln!(
-            out,
-            "warning: the target was never measured: no reference started and no true error (null in summary.json; a sweep counts this run a failure)"
-        );
-    }
-    if let (Some(r), Some(t)) = (&s.rendered, &s.tracking_error_px) {
-        let _ = writeln!(
-            out,
-            "rendered on {} ({}), tracker {}: tracking error rms {:.3} px, max {:.3} px, {} lost frames, {:.0} fps",
-            r.adapter.name,
-            r.adapter.backend,
-            r.tracker_path.as_str(),
-            t.rms,
-            t.max,
-            s.lost_frames,
-            s.fps
-        );
-    }
-    if s.lost_frames + s.dropped_frames > 0 {
-        let _ = writeln!(
-            out,
-            "target lost {} frames ({} dropped): coasted {}, monitor re-armed {} times, {} frames measured > 1 px off the disc",
-            s.lost_frames + s.dropped_frames,
-            s.dropped_frames,
-            s.coast_frames,
-            s.resumes.len(),
-            s.identity_errors
-        );
-    }
-    if let Some(j) = &s.joints {
-        let _ = writeln!(
-            out,
-            "joints: {} frames at a joint limit, {} held back by the servo's acceleration or torque limit, {} saturated",
-            j.at_limit_frames, j.accel_limited_frames, s.saturated_frames
-        );
-        if j.blocked {
-            let _ = writeln!(
-                out,
-                "warning: a joint stood at its limit in the last 10 s: the reference asks for motion the joint limits block"
-            );
-        }
-    }
-    if let (Some(last), Some(ok)) = (s.estimator_resets.last(), s.estimator_recovered) {
-        let verdict = match ok {
-            true => "recovered (no reset in the last 10 s)",
-            false => "did NOT recover: a reset in the last 10 s, the residual figures are not a tracking controller's",
-        };
-        let _ = writeln!(
-            out,
-            "warning: {}'s estimate was reset {} times (last at {:.2} s: {}); {verdict}",
-            s.controller,
-            s.estimator_resets.len(),
-            last.t,
-            last.reason
-        );
-    }
-    if s.health.status != crate::sim::HealthStatus::Ok {
-        let _ = writeln!(out, "warning: health {}: {}", s.health.status.as_str(), s.health.reasons.join("; "));
-    }
-    let _ = writeln!(out, "wrote {}", dir.display());
-    out
-}
-
-/// What a run whose monitor never settled says (the terminal's and Python's warning).
-pub fn unsettled_warning(cycles: u32) -> String {
-    format!(
-        "the monitor went through all its pre-compensators {cycles} times without one that holds: \
-         either no S_q makes −K_p S_q Hurwitz — is the image mirrored (det K_p < 0: a camera above \
-         a z-up world, a mirror, a sensor read out flipped)? The paper's convention is y = K_p x + \
-         y₀ with the world's z axis pointing away from the camera — or the arm cannot follow its \
-         commands (blocked at a joint limit, held back by its servo)"
-    )
-}
-
 /// Check that `path` can be written (its folder exists and accepts a file) without leaving
 /// anything behind.
 fn check_writable(param: Param, path: &Path) -> Result<(), Error> {
@@ -490,71 +262,4 @@ fn check_writable(param: Param, path: &Path) -> Result<(), Error> {
         return Err(at(format!("folder {} does not exist", parent.display())));
     }
     output::probe_writable(&parent).map_err(|why| at(format!("cannot write there ({why})")))
-}
-
-/// Check a sequence tracker's settings (the window's side, a finite start).
-pub fn check_sequence(cfg: &TrackerConfig, init: Option<(f64, f64)>) -> Result<(), Error> {
-    crate::vision::tracker::check_window(cfg.window, None)
-        .map_err(|m| Error::param(Param::Window, Some(cfg.window.to_string()), m))?;
-    if let Some((x, y)) = init.filter(|(x, y)| !x.is_finite() || !y.is_finite()) {
-        return Err(Error::param(Param::Init, None, format!("must be finite (got {x}, {y})")));
-    }
-    Ok(())
-}
-
-/// Image files to track, in order.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrackRequest {
-    /// PNG or JPEG files.
-    pub files: Vec<PathBuf>,
-    /// Start with the window centred here instead of searching the first frame, px.
-    pub init: Option<(f64, f64)>,
-    /// The tracker's settings.
-    pub tracker: TrackerConfig,
-}
-
-/// Track the disc through image files (CPU path), writing `file,cx,cy,m00,status` CSV to
-/// `out`. A file that cannot be read gets an `error` row and a line through `warn`, and the
-/// others are still tracked; the result is then an input error naming how many failed.
-pub fn track_files(req: &TrackRequest, out: &mut dyn Write, warn: &mut dyn FnMut(&str)) -> Result<(), Error> {
-    check_sequence(&req.tracker, req.init)?;
-    let mut csv = csv::Writer::from_writer(out);
-    let csv_err = |e: csv::Error| Error::Runtime(format!("output: {e}"));
-    csv.write_record(["file", "cx", "cy", "m00", "status"]).map_err(csv_err)?;
-    let mut tracker = SequenceTracker::new(req.tracker, req.init);
-    let mut failed = 0usize;
-    for file in &req.files {
-        let name = file.display().to_string();
-        let decoded = image::ImageReader::open(file)
-            .map_err(|e| crate::io_reason(&e))
-            .and_then(|r| r.with_guessed_format().map_err(|e| crate::io_reason(&e)))
-            .and_then(|r| r.decode().map_err(|e| e.to_string()));
-        let tracked = match decoded {
-            Ok(img) => tracker.track(&img.to_rgba8()).map_err(|e| e.to_string()),
-            Err(why) => Err(why),
-        };
-        let Tracked { track, resized, size: (w, h) } = match tracked {
-            Ok(t) => t,
-            Err(why) => {
-                warn(&format!("error: {name}: {why}"));
-                csv.write_record([name.as_str(), "", "", "", "error"]).map_err(csv_err)?;
-                failed += 1;
-                continue;
-            }
-        };
-        if resized {
-            warn(&format!("note: {name}: {w}×{h} differs from the previous frame's size; searching it whole"));
-        }
-        let (cx, cy) = match track.centroid {
-            Some((x, y)) => (format!("{x:.4}"), format!("{y:.4}")),
-            None => (String::new(), String::new()),
-        };
-        csv.write_record([name.as_str(), &cx, &cy, &track.m00.to_string(), track.status.as_str()]).map_err(csv_err)?;
-        csv.flush().map_err(|e| Error::Runtime(format!("output: {e}")))?;
-    }
-    csv.flush().map_err(|e| Error::Runtime(format!("output: {e}")))?;
-    if failed > 0 {
-        return Err(Error::input(format!("{failed} of {} files could not be read", req.files.len())));
-    }
-    Ok(())
 }

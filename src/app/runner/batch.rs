@@ -11,7 +11,7 @@
 use rayon::prelude::*;
 
 use super::episode::{Action, Agent, Observation, act, check_action, observe};
-use super::{MeasurementKind, Wants, check};
+use super::{MeasurementKind, RunOptions, check};
 use crate::Error;
 use crate::run::lockstep::{Lane, LaneSensor};
 use crate::run::sensor::{FullFrames, RenderedConfig, Tracking};
@@ -28,7 +28,7 @@ struct Slot {
 
 impl Slot {
     fn new(sc: &Scenario, kind: MeasurementKind, gpu: Option<&Gpu>) -> Result<Self, Error> {
-        check(sc, kind, &Wants::default())?;
+        check(sc, kind, &RunOptions::default())?;
         if !sc.has_camera() {
             return Err(Error::input("an episode needs the visual servo plant (plant.kind = \"visual-servo\")"));
         }

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use image::RgbaImage;
 use nalgebra::DVector;
 
-use super::{Assembled, MeasurementKind, Wants, assemble};
+use super::{Assembled, MeasurementKind, RunOptions, assemble};
 use crate::Error;
 use crate::control::{ControlStep, Controller, ReferenceModel, Switch};
 use crate::plant::Plant;
@@ -31,7 +31,7 @@ pub struct Action {
 
 /// An episode's figures so far.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SoFar {
+pub struct EpisodeFigures {
     /// RMS of the measured |e| over the last 10 s.
     pub residual_rms: f64,
     /// RMS of the true error |y_true − y_m| over the last 10 s.
@@ -61,15 +61,15 @@ pub struct Observation {
     pub psi: f64,
     /// The tracker's status.
     pub status: &'static str,
-    /// The camera's whole frame (with [`Wants::frames`]).
+    /// The camera's whole frame (with [`RunOptions::frames`]).
     pub image: Option<Arc<RgbaImage>>,
-    /// The tracking window's pixels and rectangle (with [`Wants::windows`]).
+    /// The tracking window's pixels and rectangle (with [`RunOptions::windows`]).
     pub window: Option<(Rect, RgbaImage)>,
     /// The episode is over (its duration reached): the observation is the last sample's, with
     /// the episode's final figures.
     pub done: bool,
     /// The figures so far.
-    pub so_far: SoFar,
+    pub so_far: EpisodeFigures,
 }
 
 /// The policy as the loop's controller: it returns the action it was last given; its reference
@@ -159,7 +159,7 @@ pub fn with_episode<R>(
     sc: &Scenario,
     kind: MeasurementKind,
     gpu: Option<&Gpu>,
-    wants: Wants,
+    wants: RunOptions,
     f: impl FnOnce(Result<&mut Episode<'_, '_>, Error>) -> R,
 ) -> R {
     if !sc.has_camera() {
@@ -254,8 +254,8 @@ pub(crate) fn observe<P: Plant>(lane: &mut Lane<'_, P, Agent>, obs: &mut Observa
 }
 
 /// The figures of a run so far.
-fn so_far(res: &RunResult) -> SoFar {
-    SoFar {
+fn so_far(res: &RunResult) -> EpisodeFigures {
+    EpisodeFigures {
         residual_rms: res.residual().rms,
         true_rms: res.true_residual().rms,
         switches: res.switches.clone(),

@@ -59,7 +59,7 @@ impl FromStr for MeasurementKind {
 
 /// What a caller wants of a run besides its records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Wants {
+pub struct RunOptions {
     /// Whole frames rendered and left in the frame slot (dumps, animation, image observations).
     pub frames: FullFrames,
     /// The parameter that asked for whole frames (named when they cannot be had).
@@ -71,16 +71,16 @@ pub struct Wants {
     pub look_ahead: bool,
 }
 
-impl Default for Wants {
+impl Default for RunOptions {
     /// The records alone: no frames, no windows, no look-ahead.
     fn default() -> Self {
-        Wants { frames: FullFrames::Never, frames_by: Param::Frames, windows: false, look_ahead: false }
+        RunOptions { frames: FullFrames::Never, frames_by: Param::Frames, windows: false, look_ahead: false }
     }
 }
 
 /// Every cross-check between the scenario, the measurement and what is wanted, before any GPU
 /// or file is touched.
-pub fn check(sc: &Scenario, kind: MeasurementKind, wants: &Wants) -> Result<(), Error> {
+pub fn check(sc: &Scenario, kind: MeasurementKind, wants: &RunOptions) -> Result<(), Error> {
     match kind {
         MeasurementKind::Rendered if !sc.has_camera() => Err(Error::param(
             Param::Measurement,
@@ -205,9 +205,9 @@ pub struct Assembled<'g> {
     pub model: Model,
     /// How y is measured.
     pub sensor: AnySensor<'g>,
-    /// Whole frames, when [`Wants::frames`] asks for them.
+    /// Whole frames, when [`RunOptions::frames`] asks for them.
     pub frames: FrameSlot,
-    /// The tracking window's pixels, when [`Wants::windows`] asks for them.
+    /// The tracking window's pixels, when [`RunOptions::windows`] asks for them.
     pub windows: WindowSlot,
     /// What the summary says of the rendered sensor (None for ideal measurement).
     pub report: Option<SensorReport>,
@@ -219,7 +219,7 @@ pub fn assemble<'g>(
     sc: &Scenario,
     kind: MeasurementKind,
     gpu: Option<&'g Gpu>,
-    wants: Wants,
+    wants: RunOptions,
 ) -> Result<Assembled<'g>, Error> {
     check(sc, kind, &wants)?;
     let model = sc.model()?;
@@ -245,7 +245,7 @@ pub fn assemble<'g>(
 /// The parts of a rendered run that a lock-step batch steps ([`crate::run::lockstep::Lane`]): the
 /// model and the GPU-free half of the sensor.
 pub fn lane(sc: &Scenario, gpu: &Gpu) -> Result<(Model, Tracking), Error> {
-    check(sc, MeasurementKind::Rendered, &Wants::default())?;
+    check(sc, MeasurementKind::Rendered, &RunOptions::default())?;
     let tracking = Tracking::new(RenderedConfig::from_scenario(sc, gpu, FullFrames::Never))?;
     Ok((sc.model()?, tracking))
 }

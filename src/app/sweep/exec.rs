@@ -13,11 +13,11 @@ use super::plan::{Plan, Shard};
 use super::report::figures_and_report;
 use super::results::{Groups, Outcome, ResultsHeader, RunRow, results_header, show};
 use crate::Error;
-use crate::app::runner::{self, Assembled, Wants};
+use crate::app::runner::{self, Assembled, RunOptions};
 use crate::report::output;
 use crate::run::lockstep::{Batcher, BorrowingLane, Lane, LaneSensor};
 use crate::run::sensor::Tracking;
-use crate::scenario::{Base, Model, Scenario};
+use crate::scenario::{Model, Scenario, ScenarioTree};
 use crate::sim::{self, FrameRecord};
 use crate::vision::gpu::{BackendChoice, Gpu};
 
@@ -67,11 +67,11 @@ fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunR
 }
 
 /// Run plan run `i` on its own; None when `stop` cut it short (only whole runs are rows).
-fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64, stop: Option<&AtomicBool>) -> Option<RunRow> {
+fn run_one(plan: &Plan, base: &ScenarioTree, gpu: Option<&Gpu>, i: u64, stop: Option<&AtomicBool>) -> Option<RunRow> {
     let started = Instant::now();
     let result = (|| -> Result<Option<Outcome>, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
-        let Assembled { model, mut sensor, .. } = runner::assemble(&sc, plan.measurement, gpu, Wants::default())?;
+        let Assembled { model, mut sensor, .. } = runner::assemble(&sc, plan.measurement, gpu, RunOptions::default())?;
         let mut c = model.controller;
         let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), stop)?;
         Ok((!res.interrupted).then(|| outcome(&sc, &res)))
@@ -87,7 +87,7 @@ fn run_one(plan: &Plan, base: &Base, gpu: Option<&Gpu>, i: u64, stop: Option<&At
 /// the batch).
 pub fn run_batched(
     plan: &Plan,
-    base: &Base,
+    base: &ScenarioTree,
     batcher: &mut Batcher<'_>,
     pool: &rayon::ThreadPool,
     batch: &[u64],
@@ -192,7 +192,7 @@ pub struct SweepProgress {
 
 /// What a sweep wrote.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SweepOutcome {
+pub struct FinishedSweep {
     /// Runs done.
     pub done: u64,
     /// Runs that succeeded.
@@ -215,9 +215,9 @@ pub fn run(
     req: &SweepRequest,
     stop: Option<&AtomicBool>,
     progress: &mut dyn FnMut(&SweepProgress),
-) -> Result<SweepOutcome, Error> {
+) -> Result<FinishedSweep, Error> {
     let plan = &req.plan;
-    let base = Base::read(&plan.scenario)?;
+    let base = ScenarioTree::read(&plan.scenario)?;
     let indices = shard_indices(req)?;
     let (dir, gpu, previous) = match req.resume {
         true => resume_folder(req)?,
@@ -299,7 +299,7 @@ pub fn run(
     info.finish(done, interrupted);
     info.write(&dir)?;
     let wall_s = started.elapsed().as_secs_f64();
-    let outcome = SweepOutcome { done, succeeded, failed, interrupted, planned, wall_s, dir };
+    let outcome = FinishedSweep { done, succeeded, failed, interrupted, planned, wall_s, dir };
     let machine = machine(gpu.as_ref(), jobs, lanes);
     let shard = req.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
     let mut facts =

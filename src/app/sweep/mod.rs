@@ -18,7 +18,7 @@ mod plan;
 mod report;
 mod results;
 
-pub use exec::{DEFAULT_BATCH, SweepOutcome, SweepProgress, SweepRequest, run, run_batched};
+pub use exec::{DEFAULT_BATCH, FinishedSweep, SweepProgress, SweepRequest, run, run_batched};
 pub use info::{SweepInfo, plan_hash};
 pub use merge::merge;
 pub use plan::{Axis, Plan, Shard};

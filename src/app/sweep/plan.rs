@@ -2,9 +2,9 @@
 //! success threshold; which runs a shard does.
 
 use crate::Error;
-use crate::app::runner::{self, MeasurementKind, Wants};
+use crate::app::runner::{self, MeasurementKind, RunOptions};
 use crate::error::{At, Param, PlanKeys};
-use crate::scenario::Base;
+use crate::scenario::ScenarioTree;
 
 /// One axis: a scenario key and its values (TOML values, as `--set` takes them).
 #[derive(Debug, Clone, PartialEq)]
@@ -142,17 +142,17 @@ impl Plan {
             }
         }
         let plan = Plan { scenario, measurement, duration, seeds, success_px, set, axes };
-        let base = Base::read(&plan.scenario)?;
+        let base = ScenarioTree::read(&plan.scenario)?;
         for i in 0..plan.runs() {
             let sc = base.with(&plan.overrides(i)).map_err(|e| plan.blame(origin, i, e))?;
-            runner::check(&sc, plan.measurement, &Wants::default()).map_err(|e| plan.blame(origin, i, e))?;
+            runner::check(&sc, plan.measurement, &RunOptions::default()).map_err(|e| plan.blame(origin, i, e))?;
         }
         Ok(plan)
     }
 
     /// The base scenario as TOML (what a sweep folder's `scenario.toml` holds).
     pub fn scenario_toml(&self) -> Result<String, Error> {
-        Ok(Base::read(&self.scenario)?.with(&[])?.to_toml())
+        Ok(ScenarioTree::read(&self.scenario)?.with(&[])?.to_toml())
     }
 
     /// An error of run i's scenario as the plan's: at the axis or `set` entry whose key it

@@ -60,7 +60,7 @@ impl Default for SceneLook {
 pub struct FrameSpec {
     /// The camera map at this frame's ψ.
     pub projection: Projection,
-    /// Base position, world mm.
+    /// ScenarioTree position, world mm.
     pub base: Vector2<f64>,
     /// Elbow position, world mm.
     pub elbow: Vector2<f64>,

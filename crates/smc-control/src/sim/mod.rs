@@ -267,9 +267,9 @@ fn integrate<P: Plant + ?Sized>(
 /// drives many steppers in lock step (their renders in one GPU submission), and since every run
 /// goes through the same two calls, a run's results do not depend on how it was driven.
 pub struct Stepper<P: Plant, C: Controller> {
-    lp: ClosedLoop<P>,
+    closed_loop: ClosedLoop<P>,
     servo: Servo<C>,
-    res: RunResult,
+    result: RunResult,
     failed: bool,
 }
 
@@ -279,21 +279,21 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     /// owned pair for a stepper that outlives its caller's frame).
     pub fn new(timing: &Timing, plant: P, controller: C) -> Self {
         Stepper {
-            lp: ClosedLoop::new(plant, *timing),
+            closed_loop: ClosedLoop::new(plant, *timing),
             servo: Servo::new(controller, timing.loss, timing.period()).with_latency(timing.latency),
-            res: RunResult::empty(timing),
+            result: RunResult::empty(timing),
             failed: false,
         }
     }
 
     /// Whether the run is over: every sample taken, or a step failed.
     pub fn done(&self) -> bool {
-        self.failed || self.lp.done()
+        self.failed || self.closed_loop.done()
     }
 
     /// The world at the current sample, to be measured (None when the run is over).
     pub fn sample(&self) -> Option<Sample> {
-        (!self.done()).then(|| self.lp.sample())
+        (!self.done()).then(|| self.closed_loop.sample())
     }
 
     /// The servo's step on `measurement` of `sample` (the one [`Stepper::sample`] gave), the
@@ -313,14 +313,14 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     fn step(&mut self, sample: Sample, measurement: Measurement, observer: &mut dyn Observer) -> Result<(), Error> {
         let step = self.servo.step_measurement(sample.t, &measurement)?;
         if let Some(sw) = step.control.switch {
-            self.lp.switched(sw.t);
+            self.closed_loop.switched(sw.t);
         }
-        self.lp.unanswered = step.unanswered;
-        self.lp.predicted = step.predicted;
-        let advanced = self.lp.advance(step.control.u.clone());
+        self.closed_loop.unanswered = step.unanswered;
+        self.closed_loop.predicted = step.predicted;
+        let advanced = self.closed_loop.advance(step.control.u.clone());
         let flags = advanced.as_ref().copied().unwrap_or_default();
-        let joints = self.lp.plant.joint_rates(&sample.state, &step.control.u);
-        self.res.record(sample.t, Some(&sample.truth.y), &measurement, step, flags, joints.as_ref());
+        let joints = self.closed_loop.plant.joint_rates(&sample.state, &step.control.u);
+        self.result.record(sample.t, Some(&sample.truth.y), &measurement, step, flags, joints.as_ref());
         let control = step.control.clone();
         if flags.saturated || flags.damped || flags.at_limit || flags.accel_limited {
             // The output could not answer this command in full.
@@ -333,12 +333,12 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
     /// The next sample, if it cannot depend on the command the current one will produce
     /// ([`ClosedLoop::peek_next`]).
     pub fn peek_next(&mut self) -> Option<Sample> {
-        if self.done() { None } else { self.lp.peek_next() }
+        if self.done() { None } else { self.closed_loop.peek_next() }
     }
 
     /// Mark the run as stopped early (the result says `interrupted`).
     pub fn interrupt(&mut self) {
-        self.res.interrupted = true;
+        self.result.interrupted = true;
     }
 
     /// The servo: the controller and the lost-target policy.
@@ -358,12 +358,12 @@ impl<P: Plant, C: Controller> Stepper<P, C> {
 
     /// What the run produced so far.
     pub fn result(&self) -> &RunResult {
-        &self.res
+        &self.result
     }
 
     /// What the run produced.
     pub fn finish(self) -> RunResult {
-        self.res
+        self.result
     }
 }
 

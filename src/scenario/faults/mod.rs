@@ -31,10 +31,13 @@
 //! added, so the noise is a camera's, on top of what it sees. A fault is active at the samples
 //! t with t0 ≤ t < t1.
 
-use image::RgbaImage;
 use serde::{Deserialize, Serialize};
 
-use crate::sim::{FrameRecord, TrackStatus};
+mod paint;
+mod stats;
+
+pub use paint::{DiscImage, MAX_BLUR_SAMPLES, paint};
+pub use stats::{AFTER_S, FaultReport, FaultStats, PEAK_WINDOW_S, fault_switches};
 
 /// One fault of a scenario's `[[faults]]` list (see the module docs).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,7 +50,7 @@ pub enum Fault {
         /// End, s.
         t1: f64,
         /// Part of the disc's diameter covered, from its left edge, 0..=1.
-        #[serde(default = "one")]
+        #[serde(default = "whole")]
         fraction: f64,
         /// A fixed rectangle [x, y, w, h] in image px instead.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -62,7 +65,7 @@ pub enum Fault {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         t1: Option<f64>,
         /// Chance that a frame in [t0, t1) is dropped.
-        #[serde(default = "one")]
+        #[serde(default = "every_frame")]
         probability: f64,
     },
     /// A second red disc in the image.
@@ -74,13 +77,13 @@ pub enum Fault {
         /// Its centre at t0, image px.
         image_px: [f64; 2],
         /// Radius, px.
-        #[serde(default = "ten")]
+        #[serde(default = "distractor_radius")]
         radius: f64,
         /// Image velocity, px/s.
         #[serde(default)]
         velocity: [f64; 2],
         /// RGB.
-        #[serde(default = "red")]
+        #[serde(default = "distractor_red")]
         colour: [u8; 3],
     },
     /// Motion blur along the disc's image velocity.
@@ -123,7 +126,7 @@ pub enum Fault {
         /// End, s.
         t1: f64,
         /// Gain on every channel.
-        #[serde(default = "one")]
+        #[serde(default = "unit_gain")]
         gain: f64,
         /// Offset, grey levels.
         #[serde(default)]
@@ -134,14 +137,22 @@ pub enum Fault {
     },
 }
 
-fn one() -> f64 {
+// The keys' defaults: the whole disc hidden, every frame of the span dropped, a distractor
+// of 10 px, red, the light unchanged.
+fn whole() -> f64 {
     1.0
 }
-fn ten() -> f64 {
+fn every_frame() -> f64 {
+    1.0
+}
+fn distractor_radius() -> f64 {
     10.0
 }
-fn red() -> [u8; 3] {
+fn distractor_red() -> [u8; 3] {
     [220, 30, 30]
+}
+fn unit_gain() -> f64 {
+    1.0
 }
 
 /// The occluder's grey (R = G = B: it weighs nothing for the tracker).
@@ -286,288 +297,10 @@ fn unit(seed: u64, frame: u64, fault: u64) -> f64 {
     (z >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// The disc's image where the faults need it: centre and radius, px, and image velocity, px/s.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DiscImage {
-    /// Centre, px.
-    pub centre: [f64; 2],
-    /// Radius, px.
-    pub radius: f64,
-    /// Image velocity, px/s (from the last frame; 0 at the first).
-    pub velocity: [f64; 2],
-}
-
-/// Longest blur kernel, samples (a streak of up to 63 px).
-pub const MAX_BLUR_SAMPLES: usize = 64;
-
-/// Paint the faults active at `t` on `img`, a noise-free part of the frame whose top-left pixel
-/// is `origin` in the frame: distractors, then occluders (in front), then blur, then
-/// illumination.
-/// Returns whether anything was painted.
-pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, disc: DiscImage) -> bool {
-    let mut painted = false;
-    let (ox, oy) = (origin.0 as f64, origin.1 as f64);
-    let (w, h) = img.dimensions();
-    // Pixels whose centre lies in [v0, v1) (frame px) along an axis of n pixels from o.
-    let range = |v0: f64, v1: f64, o: f64, n: u32| -> (u32, u32) {
-        let a = (v0 - o - 0.5).ceil().clamp(0.0, n as f64) as u32;
-        let b = (v1 - o - 0.5).ceil().clamp(0.0, n as f64) as u32;
-        (a, b.max(a))
-    };
-    let cols = |x0, x1| range(x0, x1, ox, w);
-    let rows = |y0, y1| range(y0, y1, oy, h);
-    for f in faults.iter().filter(|f| f.active(t)) {
-        if let Fault::Distractor { t0, image_px, radius, velocity, colour, .. } = *f {
-            let c = [image_px[0] + velocity[0] * (t - t0), image_px[1] + velocity[1] * (t - t0)];
-            let (x0, x1) = cols(c[0] - radius, c[0] + radius + 1.0);
-            let (y0, y1) = rows(c[1] - radius, c[1] + radius + 1.0);
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let (dx, dy) = (ox + x as f64 + 0.5 - c[0], oy + y as f64 + 0.5 - c[1]);
-                    if dx * dx + dy * dy <= radius * radius {
-                        img.put_pixel(x, y, image::Rgba([colour[0], colour[1], colour[2], 255]));
-                        painted = true;
-                    }
-                }
-            }
-        }
-    }
-    for f in faults.iter().filter(|f| f.active(t)) {
-        if let Fault::Occlusion { fraction, rect, .. } = *f {
-            let [x0, y0, x1, y1] = match rect {
-                Some([x, y, rw, rh]) => [x, y, x + rw, y + rh],
-                None if fraction <= 0.0 => continue,
-                None => {
-                    let r = disc.radius + 2.0;
-                    let [cx, cy] = disc.centre;
-                    let right = if fraction >= 1.0 { cx + r } else { cx - disc.radius + 2.0 * disc.radius * fraction };
-                    [cx - r, cy - r, right, cy + r]
-                }
-            };
-            let (a, b) = cols(x0, x1);
-            let (c, d) = rows(y0, y1);
-            for y in c..d {
-                for x in a..b {
-                    img.put_pixel(x, y, image::Rgba([OCCLUDER_GREY, OCCLUDER_GREY, OCCLUDER_GREY, 255]));
-                    painted = true;
-                }
-            }
-        }
-    }
-    for f in faults.iter().filter(|f| f.active(t)) {
-        if let Fault::Blur { exposure, .. } = *f {
-            painted |= blur(img, disc.velocity, exposure);
-        }
-    }
-    for f in faults.iter().filter(|f| f.active(t)) {
-        if let Fault::Illumination { t0, t1, gain, offset, ramp } = *f {
-            // 0 → 1 over the ramp after t0, 1 → 0 over the ramp before t1.
-            let k = if ramp > 0.0 { ((t - t0) / ramp).min((t1 - t) / ramp).clamp(0.0, 1.0) } else { 1.0 };
-            let (g, o) = (1.0 + k * (gain - 1.0), k * offset);
-            for p in img.pixels_mut() {
-                for v in &mut p.0[..3] {
-                    *v = (g * *v as f64 + o).round().clamp(0.0, 255.0) as u8;
-                }
-            }
-            painted = true;
-        }
-    }
-    painted
-}
-
-/// The exposure's motion blur on `img` (the scene moving at the disc's image `velocity`, px/s);
-/// whether anything moved far enough to blur.
-fn blur(img: &mut RgbaImage, velocity: [f64; 2], exposure: f64) -> bool {
-    let (w, h) = img.dimensions();
-    // The mean of the image over the exposure, as if everything moved with the disc:
-    // at a time a·exposure earlier the scene stood v·a·exposure behind, so pixel x
-    // sees the frame's x + v·a·exposure (nearest pixel, cut to the image).
-    let [vx, vy] = velocity;
-    let len = vx.hypot(vy) * exposure;
-    if len < 0.5 {
-        return false;
-    }
-    let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
-    let src = img.clone();
-    let offsets: Vec<(f64, f64)> = (0..k)
-        .map(|s| {
-            let a = s as f64 / (k - 1) as f64;
-            (vx * exposure * a, vy * exposure * a)
-        })
-        .collect();
-    for y in 0..h {
-        for x in 0..w {
-            let mut acc = [0u32; 3];
-            for &(dx, dy) in &offsets {
-                let sx = (x as f64 + dx).round().clamp(0.0, (w - 1) as f64) as u32;
-                let sy = (y as f64 + dy).round().clamp(0.0, (h - 1) as f64) as u32;
-                let p = src.get_pixel(sx, sy).0;
-                for (a, v) in acc.iter_mut().zip(p) {
-                    *a += v as u32;
-                }
-            }
-            let p = img.get_pixel_mut(x, y);
-            for (v, a) in p.0.iter_mut().zip(acc) {
-                *v = ((a + k as u32 / 2) / k as u32) as u8;
-            }
-        }
-    }
-    true
-}
-
-/// Per-fault figures of a run, gathered frame by frame: for each fault, the frames in its span,
-/// the lost and dropped ones, the switches in it, `recovery_frames` (from the first frame at or
-/// after t1 to the first frame with a measurement; 0 when that first frame has one) and the
-/// true error's peak over the 5 s after t1, or until the next fault starts
-/// (`peak_true_error_after_px`).
-#[derive(Debug, Clone)]
-pub struct FaultStats {
-    faults: Vec<Fault>,
-    per: Vec<PerFault>,
-}
-
-#[derive(Debug, Clone, Default)]
-struct PerFault {
-    frames: u64,
-    lost: u64,
-    dropped: u64,
-    switches: u64,
-    extra_switches: u64,
-    identity_errors: u64,
-    /// Frames at or after t1 so far without a measurement, until one comes.
-    waiting: Option<u64>,
-    recovery: Option<u64>,
-    peak_after: f64,
-    /// The peak is taken for t1 ≤ t < this.
-    peak_until: f64,
-}
-
-/// Seconds after a fault's end over which its true-error peak is taken.
-pub const PEAK_WINDOW_S: f64 = 5.0;
-
-/// Seconds after a fault's end over which switches and identity errors are still its own.
-pub const AFTER_S: f64 = 2.0;
-
-/// Whether t is in a fault's span or within [`AFTER_S`] after it.
-fn in_or_after(f: &Fault, t: f64) -> bool {
-    let (t0, t1) = f.span();
-    t >= t0 && t < t1 + AFTER_S
-}
-
-/// Switches during a fault or within [`AFTER_S`] after it, summed over the faults (a
-/// `results.csv` column; each fault's own is `extra_switches` in the summary).
-pub fn fault_switches(faults: &[Fault], switch_times: impl Iterator<Item = f64> + Clone) -> u64 {
-    faults.iter().map(|f| switch_times.clone().filter(|&t| in_or_after(f, t)).count() as u64).sum()
-}
-
-impl FaultStats {
-    /// Figures for `faults`, none seen yet.
-    pub fn new(faults: &[Fault]) -> Self {
-        let per = faults
-            .iter()
-            .map(|f| {
-                let t1 = f.span().1;
-                let next = faults.iter().map(|g| g.span().0).filter(|&t0| t0 >= t1).fold(f64::INFINITY, f64::min);
-                PerFault { peak_until: (t1 + PEAK_WINDOW_S).min(next), ..PerFault::default() }
-            })
-            .collect();
-        FaultStats { faults: faults.to_vec(), per }
-    }
-
-    /// Take one frame's record into account.
-    pub fn frame(&mut self, r: &FrameRecord) {
-        let t = r.sample.t;
-        let measured = r.measurement.y.is_some();
-        let true_error = (&r.sample.truth.y - &r.control.ym).norm();
-        let tracked = matches!(r.measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
-        let off = r.measurement.y.as_ref().is_some_and(|y| (y - &r.sample.truth.y).norm() > crate::sim::IDENTITY_PX);
-        for (f, p) in self.faults.iter().zip(&mut self.per) {
-            if in_or_after(f, t) {
-                p.extra_switches += r.control.switch.is_some() as u64;
-                p.identity_errors += (tracked && off) as u64;
-            }
-            let (_, t1) = f.span();
-            if f.active(t) {
-                p.frames += 1;
-                match r.measurement.status {
-                    TrackStatus::Lost => p.lost += 1,
-                    TrackStatus::Dropped => p.dropped += 1,
-                    _ => {}
-                }
-                p.switches += r.control.switch.is_some() as u64;
-            } else if t >= t1 {
-                if p.recovery.is_none() {
-                    let n = p.waiting.get_or_insert(0);
-                    if measured {
-                        p.recovery = Some(*n);
-                    } else {
-                        *n += 1;
-                    }
-                }
-                if t < p.peak_until && true_error.is_finite() {
-                    p.peak_after = p.peak_after.max(true_error);
-                }
-            }
-        }
-    }
-
-    /// The `faults` section of the summary: one entry per fault, in the scenario's order.
-    pub fn report(&self) -> Vec<FaultReport> {
-        self.faults
-            .iter()
-            .zip(&self.per)
-            .map(|(f, p)| {
-                let (t0, t1) = f.span();
-                FaultReport {
-                    kind: f.kind(),
-                    t0,
-                    t1: t1.is_finite().then_some(t1),
-                    frames: p.frames,
-                    lost_frames: p.lost,
-                    dropped_frames: p.dropped,
-                    switches: p.switches,
-                    extra_switches: p.extra_switches,
-                    identity_errors: p.identity_errors,
-                    recovery_frames: p.recovery,
-                    peak_true_error_after_px: p.waiting.map(|_| p.peak_after),
-                }
-            })
-            .collect()
-    }
-}
-
-/// One fault's figures in the summary.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct FaultReport {
-    /// The fault's kind.
-    pub kind: &'static str,
-    /// When it starts, s.
-    pub t0: f64,
-    /// When it ends, s (None: never).
-    pub t1: Option<f64>,
-    /// Frames while it was active.
-    pub frames: u64,
-    /// Of those, frames without a measurement.
-    pub lost_frames: u64,
-    /// Of those, frames that never came.
-    pub dropped_frames: u64,
-    /// Switches while it was active.
-    pub switches: u64,
-    /// Switches while it was active or within [`AFTER_S`] after it (a fault-free run of the
-    /// same scenario makes none there once the monitor has settled).
-    pub extra_switches: u64,
-    /// Tracked frames while it was active or within [`AFTER_S`] after it measured more than
-    /// 1 px off the disc ([`crate::sim::IDENTITY_PX`]).
-    pub identity_errors: u64,
-    /// Frames from its end to the next measurement.
-    pub recovery_frames: Option<u64>,
-    /// The largest true error in the seconds after it, px.
-    pub peak_true_error_after_px: Option<f64>,
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use image::RgbaImage;
 
     fn grey(w: u32, h: u32) -> RgbaImage {
         RgbaImage::from_pixel(w, h, image::Rgba([100, 100, 100, 255]))
