@@ -10,11 +10,11 @@
 
 mod builtins;
 pub mod faults;
-mod kinds;
 mod load;
 mod model;
 mod overrides;
 mod schema;
+mod sections;
 mod validate;
 
 use builtins::paper;
@@ -22,10 +22,10 @@ use load::{first_line, from_table};
 use overrides::apply_override;
 
 pub use builtins::{builtin, builtins};
-pub use kinds::{CONTROLLER_KINDS, PLANT_KINDS, REFERENCE_KINDS};
 pub use load::{ScenarioTree, from_toml, load};
 pub use model::*;
 pub use schema::*;
+pub use sections::{CONTROLLER_KINDS, PLANT_KINDS, REFERENCE_KINDS};
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::Path;

@@ -173,7 +173,7 @@ const LAYERS: &[(&str, &[&[&str]])] = &[
     ("error", &[]),
     ("vision", &[&["rect"], &["scene", "gpu"], &["render", "tracker"]]),
     // (The scenario's private modules name each other through `super::`.)
-    ("scenario", &[&["faults"], &["builtins", "kinds", "load", "model", "overrides", "schema", "validate"]]),
+    ("scenario", &[&["faults"], &["builtins", "load", "model", "overrides", "schema", "sections", "validate"]]),
     ("run", &[&["sensor"], &["lockstep"]]),
     ("report", &[&["output"], &["plot"]]),
     ("app", &[&["runner"], &["commands", "sweep"], &["bench"]]),

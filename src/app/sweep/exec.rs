@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use super::info::{SweepInfo, plan_hash};
 use super::plan::{Plan, Shard};
 use super::report::figures_and_report;
-use super::results::{Groups, Outcome, ResultsHeader, RunRow, results_header, show};
+use super::results::{Groups, ResultsHeader, RunFigures, RunRow, results_header, show};
 use crate::Error;
 use crate::app::runner::{self, Assembled, RunOptions};
 use crate::report::output;
@@ -21,9 +21,9 @@ use crate::scenario::{Model, Scenario, ScenarioTree};
 use crate::sim::{self, FrameRecord};
 use crate::vision::gpu::{BackendChoice, Gpu};
 
-fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
+fn figures(sc: &Scenario, res: &sim::RunResult) -> RunFigures {
     let (r, t, chatter) = (res.residual(), res.true_residual(), res.chatter());
-    Outcome {
+    RunFigures {
         switches: res.switches.len(),
         final_q: res.final_q,
         residual: (r.rms, r.max),
@@ -42,7 +42,7 @@ fn outcome(sc: &Scenario, res: &sim::RunResult) -> Outcome {
     }
 }
 
-/// [`Outcome::misalignment_deg`]: K_p at the run's final ψ against the final S_q.
+/// [`RunFigures::misalignment_deg`]: K_p at the run's final ψ against the final S_q.
 fn misalignment_deg(sc: &Scenario, res: &sim::RunResult) -> Option<f64> {
     if !sc.has_camera() {
         return None;
@@ -57,7 +57,7 @@ fn misalignment_deg(sc: &Scenario, res: &sim::RunResult) -> Option<f64> {
     m.complex_eigenvalues().iter().map(|z| z.im.abs().atan2(z.re).to_degrees()).reduce(f64::max)
 }
 
-fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunRow {
+fn row(plan: &Plan, i: u64, result: Result<RunFigures, Error>, wall_s: f64) -> RunRow {
     let (idx, seed) = plan.point(i);
     let values = plan.axes.iter().zip(&idx).map(|(a, &j)| show(&a.values[j])).collect();
     match result {
@@ -69,12 +69,12 @@ fn row(plan: &Plan, i: u64, result: Result<Outcome, Error>, wall_s: f64) -> RunR
 /// Run plan run `i` on its own; None when `stop` cut it short (only whole runs are rows).
 fn run_one(plan: &Plan, base: &ScenarioTree, gpu: Option<&Gpu>, i: u64, stop: Option<&AtomicBool>) -> Option<RunRow> {
     let started = Instant::now();
-    let result = (|| -> Result<Option<Outcome>, Error> {
+    let result = (|| -> Result<Option<RunFigures>, Error> {
         let sc: Scenario = base.with(&plan.overrides(i))?;
         let Assembled { model, mut sensor, .. } = runner::assemble(&sc, plan.measurement, gpu, RunOptions::default())?;
         let mut c = model.controller;
         let res = sim::run(&model.timing, &model.plant, &mut c, &mut sensor, &mut |_: &FrameRecord| Ok(()), stop)?;
-        Ok((!res.interrupted).then(|| outcome(&sc, &res)))
+        Ok((!res.interrupted).then(|| figures(&sc, &res)))
     })();
     let wall = started.elapsed().as_secs_f64();
     // A run the stop cut short is not a row: only whole runs are written.
@@ -124,7 +124,7 @@ pub fn run_batched(
                 Ok((None, _)) => (Err(Error::Runtime("batch: run missing".into())), Default::default()),
                 Ok((Some((r, wall)), sc)) => match &gpu_error {
                     Some(e) => (Err(Error::Runtime(e.clone())), wall),
-                    None => (r.map(|r| (!r.interrupted).then(|| outcome(&sc, &r))), wall),
+                    None => (r.map(|r| (!r.interrupted).then(|| figures(&sc, &r))), wall),
                 },
             };
             // A run the stop cut short is not a row: only whole runs are written.

@@ -23,4 +23,4 @@ pub use info::{SweepInfo, plan_hash};
 pub use merge::merge;
 pub use plan::{Axis, Plan, Shard};
 pub use report::figures_and_report;
-pub use results::{Outcome, RunRow, results_header};
+pub use results::{RunFigures, RunRow, results_header};

@@ -16,7 +16,7 @@ pub struct RunRow {
     /// The axis values (as in `plan.toml`).
     pub values: Vec<String>,
     /// Switches, final q, measured-|e| RMS and max, true-error RMS and max, lost frames.
-    pub outcome: Option<Outcome>,
+    pub outcome: Option<RunFigures>,
     /// Wall time of the run, s.
     pub wall_s: f64,
     /// Why the run failed.
@@ -25,7 +25,7 @@ pub struct RunRow {
 
 /// The figures of a run that finished.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Outcome {
+pub struct RunFigures {
     /// Switches of the pre-compensator.
     pub switches: usize,
     /// Index of the pre-compensator at the end.
@@ -62,7 +62,7 @@ pub struct Outcome {
     pub health: crate::sim::HealthStatus,
 }
 
-impl Outcome {
+impl RunFigures {
     /// The true-error RMS, if the run has one (None: it never measured the target, NaN in
     /// `results.csv` — a failure, left out of quantiles and plots).
     pub fn true_rms(&self) -> Option<f64> {
@@ -79,7 +79,7 @@ impl RunRow {
             && self.outcome.and_then(|o| o.true_rms()).is_some_and(|t| t < success_px)
     }
 
-    /// The run's true-error RMS, if it ran and has one ([`Outcome::true_rms`]).
+    /// The run's true-error RMS, if it ran and has one ([`RunFigures::true_rms`]).
     pub fn true_rms(&self) -> Option<f64> {
         self.outcome.and_then(|o| o.true_rms())
     }
@@ -188,7 +188,7 @@ impl Column {
     }
 
     /// An outcome's field in this column, as written.
-    fn outcome_field(self, o: &Outcome) -> String {
+    fn outcome_field(self, o: &RunFigures) -> String {
         let opt = |v: Option<f64>, digits: usize| v.map(|v| format!("{v:.digits$}")).unwrap_or_default();
         match self {
             Column::Switches => o.switches.to_string(),
@@ -273,7 +273,7 @@ impl ResultsHeader {
         let rec = fields(line).ok_or_else(|| Error::input(format!("results.csv: run {index}: not a CSV row")))?;
         let get = |c: Column| self.at.get(c.name()).and_then(|&k| rec.get(k)).map_or("", String::as_str);
         let f = |c: Column| get(c).parse::<f64>().ok();
-        let outcome = f(Column::TrueRms).map(|true_rms| Outcome {
+        let outcome = f(Column::TrueRms).map(|true_rms| RunFigures {
             switches: get(Column::Switches).parse().unwrap_or(0),
             final_q: get(Column::FinalQ).parse().unwrap_or(0),
             residual: (f(Column::ResidualRms).unwrap_or(0.0), f(Column::ResidualMax).unwrap_or(0.0)),

@@ -15,7 +15,7 @@ mod precomp;
 mod reference;
 mod refined;
 mod smc;
-mod uvc;
+mod unit_vector;
 
 pub use adaptive::Adaptive;
 pub use bounds::{Bounds, NormObserver, OutputFn, PlantBounds};
@@ -27,7 +27,7 @@ pub use precomp::{PreCompensators, is_hurwitz};
 pub use reference::{ReferenceModel, ReferenceSignal};
 pub use refined::{RefinedMode, Refinement, SmcRefined};
 pub use smc::SmcMonitor;
-pub use uvc::UnitVectorControl;
+pub use unit_vector::UnitVectorControl;
 
 use nalgebra::DVector;
 

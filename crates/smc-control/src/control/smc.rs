@@ -18,7 +18,7 @@ pub struct SmcMonitor {
     /// The modulation (8)/(10).
     pub modulation: Modulation,
     /// The unit vector control (12).
-    pub uvc: UnitVectorControl,
+    pub unit_vector: UnitVectorControl,
     /// The ordered set 𝒬 of pre-compensators.
     pub precompensators: PreCompensators,
     /// The monitoring function (13)–(15).
@@ -39,7 +39,7 @@ impl std::fmt::Debug for SmcMonitor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SmcMonitor")
             .field("modulation", &self.modulation)
-            .field("uvc", &self.uvc)
+            .field("unit_vector", &self.unit_vector)
             .field("precompensators", &self.precompensators)
             .field("monitor", &self.monitor)
             .field("q", &self.q)
@@ -53,7 +53,7 @@ impl SmcMonitor {
     pub fn new(
         reference: ReferenceModel,
         modulation: Modulation,
-        uvc: UnitVectorControl,
+        unit_vector: UnitVectorControl,
         precompensators: PreCompensators,
         monitor: MonitoringFunction,
         initial_q: usize,
@@ -62,7 +62,7 @@ impl SmcMonitor {
         SmcMonitor {
             reference,
             modulation,
-            uvc,
+            unit_vector,
             precompensators,
             monitor,
             q,
@@ -173,7 +173,7 @@ impl Controller for SmcMonitor {
         let (bound, eta_bar) = self.bound_terms(t, y);
         self.reference.am_y_plus_r_into(y, t, resize(&mut self.scratch, l));
         let rho = self.modulation.rho(self.scratch.norm(), bound);
-        self.uvc.apply_into(self.precompensators.get(self.q), rho, &out.e, resize(&mut out.u, l));
+        self.unit_vector.apply_into(self.precompensators.get(self.q), rho, &out.e, resize(&mut out.u, l));
         out.e_norm = e_norm;
         out.phi_m = mon.map(|m| m.phi);
         out.q = self.q;
