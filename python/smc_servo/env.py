@@ -208,10 +208,9 @@ class VisualServoEnv(PsiRangeKnob, gym.Env):
         s = self._loop.step([float(u[0]), float(u[1])], switch)
         if s["done"]:
             # The last sample's command was the run's last: the episode ends at its duration
-            # (its last observation again, with the episode's final figures).
-            prev = dict(self._state)
-            for k in ("switches", "true_rms", "residual_rms", "lost_frames"):
-                prev[k] = s[k]
+            # (the native loop's last observation again, with the episode's final figures; the
+            # window's origin stays the last step's).
+            prev = {**self._state, **s}
             self._state = None
             self._over = "the episode was truncated at its duration: call reset() first"
             info = self._info(prev)

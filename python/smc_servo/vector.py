@@ -205,11 +205,10 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         y = s["y"]
         have = going & ~np.isnan(y[:, 0])
         self._last_y[have] = y[have]
-        # A truncated sub-env shows its last sample again, with the episode's final figures.
-        self._merge(s, ~done)
+        # A truncated sub-env shows its last sample again, with the episode's final figures (the
+        # native state of a sub-env whose episode is over), a fresh one its reset's.
+        self._merge(s, np.ones(n, dtype=bool))
         cur = self._state
-        for k in ("true_rms", "residual_rms", "lost_frames", "switches"):
-            np.copyto(cur[k], s[k])
         self._steps[going] += 1
         self._features.observe(going, self._last_y, cur["y"], cur["ym"], a)
         obs = self._obs(cur["ym"])

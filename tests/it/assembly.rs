@@ -127,6 +127,34 @@ fn a_rendered_episode_is_the_loops_rendered_run() {
     }
 }
 
+/// Once an episode is over, its observation is its last sample's — t, frame, y, y_m, the truth,
+/// θ, ψ — marked done, with the episode's final figures (whether the last one was read or taken).
+#[test]
+fn the_final_observation_keeps_the_last_sample() {
+    for (take, duration) in [(false, "duration=1.0"), (true, "duration=0.7")] {
+        let s = sc("paper", &[duration]);
+        with_episode(&s, MeasurementKind::Ideal, None, RunOptions::default(), |ep| {
+            let ep = ep.unwrap();
+            let mut last = ep.observation().clone();
+            let mut k = 0.0;
+            while !ep.observation().done {
+                last = if take { ep.take_observation() } else { ep.observation().clone() };
+                k += 1.0;
+                ep.step(Action { u: vec![(k * 0.3_f64).sin() * 40.0, 20.0], switch: None }).unwrap();
+            }
+            let end = ep.observation();
+            assert!(!last.done && last.ym.len() == 2 && last.frame > 10, "{last:?}");
+            assert_eq!(
+                (end.t, end.frame, &end.y, &end.ym, &end.true_y),
+                (last.t, last.frame, &last.y, &last.ym, &last.true_y)
+            );
+            assert_eq!((end.theta, end.psi, end.status), (last.theta, last.psi, last.status));
+            // The figures are the run's, which the last step added to.
+            assert!(end.so_far.true_rms.is_finite() && end.so_far.lost_frames == last.so_far.lost_frames);
+        });
+    }
+}
+
 #[test]
 fn a_bad_action_is_refused_and_the_sample_waits() {
     let s = sc("paper", &["duration=1.0"]);

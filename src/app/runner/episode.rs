@@ -183,10 +183,11 @@ impl Episode<'_, '_> {
         &self.obs
     }
 
-    /// The latest observation, moved out (its frame and window pixels without a copy); what
-    /// is left is its default until the next step.
+    /// The latest observation, its frame and window pixels moved out (without a copy); the
+    /// rest stays, for the final observation to keep.
     pub fn take_observation(&mut self) -> Observation {
-        std::mem::take(&mut self.obs)
+        let (image, window) = (self.obs.image.take(), self.obs.window.take());
+        Observation { image, window, ..self.obs.clone() }
     }
 
     /// The output dimension l (the length of an action).
