@@ -635,39 +635,20 @@ impl RenderedSensor<'_> {
             FramePlan::Dropped => self.tracking.measure(Pixels::Dropped),
             FramePlan::Full { spec, keep, window } => {
                 let full = self.renderer.full_rect();
-                let (m, frame) = match (window, self.gpu_moments.is_some()) {
-                    // Wanted, not needed (CPU path): clean, tracked in its window as a window
-                    // render would be; the frame's noise travels with it.
-                    (Some(rect), false) => {
-                        let clean = spec.clean();
-                        let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
-                        let m = self.tracking.measure(Pixels::Frame {
-                            spec: &spec,
-                            t: sample.t,
-                            px: &mut img,
-                            window: Some(rect),
-                            kept: true,
-                        })?;
-                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: Some(spec) })
-                    }
-                    // Faults are painted before the noise, so the frame comes clean.
-                    _ if self.tracking.paints() => {
-                        let clean = spec.clean();
-                        let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
-                        let m = self.tracking.measure(Pixels::Frame {
-                            spec: &spec,
-                            t: sample.t,
-                            px: &mut img,
-                            window: None,
-                            kept: true,
-                        })?;
-                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
-                    }
-                    _ => {
-                        let img = self.renderer.render_read(self.gpu, &spec, full)?;
-                        let m = self.tracking.measure(Pixels::NoisyFrame(&img))?;
-                        (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
-                    }
+                // Wanted, not needed (CPU path): clean, tracked in its window as a window render
+                // would be, the frame's noise travelling with it. With painting faults: clean,
+                // the faults painted before the noise.
+                let window = window.filter(|_| self.gpu_moments.is_none());
+                let (m, frame) = if window.is_some() || self.tracking.paints() {
+                    let clean = spec.clean();
+                    let mut img = self.renderer.render_read(self.gpu, &clean, full)?;
+                    let (t, px) = (sample.t, &mut img);
+                    let m = self.tracking.measure(Pixels::Frame { spec: &spec, t, px, window, kept: true })?;
+                    (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: window.map(|_| spec) })
+                } else {
+                    let img = self.renderer.render_read(self.gpu, &spec, full)?;
+                    let m = self.tracking.measure(Pixels::NoisyFrame(&img))?;
+                    (m, WholeFrame { index: sample.frame, image: Arc::new(img), noise: None })
                 };
                 if self.windows.is_some() {
                     // The window's size around the centroid just measured (or the frame's centre).
