@@ -22,6 +22,7 @@ use smc_servo::Error;
 use smc_servo::app::commands::{self, RunRequest, SceneFrame};
 use smc_servo::app::runner::episode::{self, Action, Observation};
 use smc_servo::app::runner::{MeasurementKind, RunOptions};
+use smc_servo::app::sweep as sweeps;
 use smc_servo::control::Switch;
 use smc_servo::error::{Keywords, Param};
 use smc_servo::run::sensor::FullFrames;
@@ -361,21 +362,20 @@ fn sweep<'py>(
     } else {
         ("plan".to_string(), plan.to_string())
     };
-    let plan = smc_servo::app::sweep::Plan::parse(&origin, &text).map_err(py_err)?;
+    let plan = sweeps::Plan::parse(&origin, &text).map_err(py_err)?;
     if batch == Some(0) || jobs == Some(0) {
         return Err(PyValueError::new_err("batch and jobs must be ≥ 1"));
     }
     let (dir, _tmp) = out_dir(out.as_deref(), "sweep")?;
-    let req = smc_servo::app::sweep::SweepRequest {
+    let req = sweeps::SweepRequest {
         out: Some(dir),
         force,
         jobs,
         backend: self::backend(backend)?,
         batch,
-        ..smc_servo::app::sweep::SweepRequest::new(plan)
+        ..sweeps::SweepRequest::new(plan)
     };
-    let outcome =
-        interruptible(py, |stop| smc_servo::app::sweep::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
+    let outcome = interruptible(py, |stop| sweeps::run(&req, Some(stop), &mut |_| {}))?.map_err(py_err)?;
     let results = csv_columns(py, &outcome.dir.join("results.csv"))?;
     let summary = csv_columns(py, &outcome.dir.join("summary.csv"))?;
     Ok((results, summary, out.map(|_| outcome.dir)))
@@ -570,14 +570,10 @@ fn worker(backend: BackendChoice, rx: mpsc::Receiver<Request>, tx: mpsc::Sender<
                     }
                 }
                 let kind = if rendered { MeasurementKind::Rendered } else { MeasurementKind::Ideal };
-                let wants = RunOptions {
-                    frames: if frames { FullFrames::Every(1) } else { FullFrames::Never },
-                    frames_by: Param::Frames,
-                    windows,
-                    look_ahead: false,
-                };
+                let frames = if frames { FullFrames::Every(1) } else { FullFrames::Never };
+                let options = RunOptions { frames, frames_by: Param::Frames, windows, look_ahead: false };
                 // Reply to the reset, then to each step, until the next reset or close.
-                next = episode::with_episode(&scenario, kind, gpu.as_ref(), wants, |ep| {
+                next = episode::with_episode(&scenario, kind, gpu.as_ref(), options, |ep| {
                     let mut ep = match ep {
                         Ok(ep) => {
                             let _ = tx.send(Ok(ep.take_observation()));

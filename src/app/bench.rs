@@ -235,12 +235,12 @@ fn loop_fps(gpu: &Gpu, sc: &Scenario, mode: LoopMode, tmp: &std::path::Path) -> 
     let timing = sc.timing();
     let frames = timing.frames() as f64;
     let kind = if mode == LoopMode::Ideal { MeasurementKind::Ideal } else { MeasurementKind::Rendered };
-    let wants = RunOptions {
+    let options = RunOptions {
         frames: if mode == LoopMode::Dump { FullFrames::Every(1) } else { FullFrames::Never },
         look_ahead: mode == LoopMode::Pipelined,
         ..RunOptions::default()
     };
-    let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), wants)?;
+    let Assembled { model, mut sensor, frames: slot, .. } = runner::assemble(&sc, kind, Some(gpu), options)?;
     let mut c = model.controller;
     let dumper = if mode == LoopMode::Dump { Some(crate::report::output::FrameDumper::new(tmp)?) } else { None };
     let start = Instant::now();

@@ -115,9 +115,9 @@ fn tracker_by_hand_is_the_loops_tracker() {
             .with_overrides(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())
             .unwrap();
         sc.duration = duration;
-        let wants = RunOptions { frames: FullFrames::Every(1), ..RunOptions::default() };
+        let options = RunOptions { frames: FullFrames::Every(1), ..RunOptions::default() };
         let Assembled { model, mut sensor, frames: slot, .. } =
-            runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), wants).unwrap();
+            runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), options).unwrap();
         let (w, h) = (sc.camera.width, sc.camera.height);
         let mut whole = Tracker::new(sc.tracker_config(), w, h).unwrap();
         let mut windowed = Tracker::new(sc.tracker_config(), w, h).unwrap();

@@ -107,7 +107,7 @@ pub fn run(
     let timing = sc.timing();
     // The animation shows about 10 frames per simulated second.
     let anim_every = ((timing.fps / 10.0).round() as u64).max(1);
-    let wants = RunOptions {
+    let options = RunOptions {
         frames: match (req.dump_frames, req.animation) {
             (true, _) => FullFrames::Every(1),
             (false, true) => FullFrames::Every(anim_every),
@@ -117,10 +117,10 @@ pub fn run(
         windows: false,
         look_ahead: req.look_ahead,
     };
-    runner::check(sc, req.measurement, &wants)?;
+    runner::check(sc, req.measurement, &options)?;
     let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), &sc.name, req.force, req.measurement, req.backend)?;
     let Assembled { model, mut sensor, frames: slot, report, .. } =
-        runner::assemble(sc, req.measurement, gpu.as_ref(), wants)?;
+        runner::assemble(sc, req.measurement, gpu.as_ref(), options)?;
     let size = [sc.camera.width, sc.camera.height];
     let mut obs = RunObserver {
         slot,

@@ -159,13 +159,13 @@ pub fn with_episode<R>(
     sc: &Scenario,
     kind: MeasurementKind,
     gpu: Option<&Gpu>,
-    wants: RunOptions,
+    options: RunOptions,
     f: impl FnOnce(Result<&mut Episode<'_, '_>, Error>) -> R,
 ) -> R {
     if !sc.has_camera() {
         return f(Err(Error::input("an episode needs the visual servo plant (plant.kind = \"visual-servo\")")));
     }
-    let Assembled { model, sensor, frames, windows, .. } = match assemble(sc, kind, gpu, wants) {
+    let Assembled { model, sensor, frames, windows, .. } = match assemble(sc, kind, gpu, options) {
         Ok(a) => a,
         Err(e) => return f(Err(e)),
     };

@@ -80,7 +80,7 @@ impl Default for RunOptions {
 
 /// Every cross-check between the scenario, the measurement and what is wanted, before any GPU
 /// or file is touched.
-pub fn check(sc: &Scenario, kind: MeasurementKind, wants: &RunOptions) -> Result<(), Error> {
+pub fn check(sc: &Scenario, kind: MeasurementKind, options: &RunOptions) -> Result<(), Error> {
     match kind {
         MeasurementKind::Rendered if !sc.has_camera() => Err(Error::param(
             Param::Measurement,
@@ -88,7 +88,7 @@ pub fn check(sc: &Scenario, kind: MeasurementKind, wants: &RunOptions) -> Result
             format!("the {} plant has no camera; use ⟦measurement=ideal⟧", sc.plant.kind()),
         )),
         MeasurementKind::Rendered => {
-            if wants.windows && sc.tracker.path == crate::scenario::TrackerPathChoice::Gpu {
+            if options.windows && sc.tracker.path == crate::scenario::TrackerPathChoice::Gpu {
                 return Err(Error::param(
                     Param::Windows,
                     None,
@@ -98,14 +98,14 @@ pub fn check(sc: &Scenario, kind: MeasurementKind, wants: &RunOptions) -> Result
             Ok(())
         }
         MeasurementKind::Ideal => {
-            if wants.frames != FullFrames::Never {
+            if options.frames != FullFrames::Never {
                 return Err(Error::param(
-                    wants.frames_by,
+                    options.frames_by,
                     None,
                     "needs ⟦measurement=rendered⟧ (ideal measurement has no images)",
                 ));
             }
-            if wants.windows {
+            if options.windows {
                 return Err(Error::param(
                     Param::Windows,
                     None,
@@ -219,9 +219,9 @@ pub fn assemble<'g>(
     sc: &Scenario,
     kind: MeasurementKind,
     gpu: Option<&'g Gpu>,
-    wants: RunOptions,
+    options: RunOptions,
 ) -> Result<Assembled<'g>, Error> {
-    check(sc, kind, &wants)?;
+    check(sc, kind, &options)?;
     let model = sc.model()?;
     let frames: FrameSlot = Arc::new(Mutex::new(None));
     let windows: WindowSlot = Arc::new(Mutex::new(None));
@@ -229,10 +229,10 @@ pub fn assemble<'g>(
         MeasurementKind::Ideal => (AnySensor::Ideal(IdealSensor::new(model.measurement_sigma, model.seed)), None),
         MeasurementKind::Rendered => {
             let gpu = gpu.ok_or_else(|| Error::runtime("rendered measurement needs a GPU adapter"))?;
-            let mut s = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, wants.frames))?
+            let mut s = RenderedSensor::new(gpu, RenderedConfig::from_scenario(sc, gpu, options.frames))?
                 .with_frame_slot(frames.clone())
-                .with_look_ahead(wants.look_ahead)?;
-            if wants.windows {
+                .with_look_ahead(options.look_ahead)?;
+            if options.windows {
                 s = s.with_window_slot(windows.clone())?;
             }
             let report = s.report();
