@@ -328,6 +328,79 @@ pub fn sweep_figures(gpu: &Gpu, runs: usize, batch: usize, jobs: usize) -> Resul
     Ok(m)
 }
 
+/// Where a lane-frame of a batch goes: `lanes` runs of `paper` (ψ spread over the circle, no ψ
+/// step) stepped in lock step through one atlas on one thread, each phase timed over the batch
+/// and divided by the lanes — `batch_lane_plan_us` (each lane's sample and window planned),
+/// `batch_lane_submit_us` (the atlas's draws encoded and submitted), `batch_lane_wait_us` (the
+/// GPU's render and the map of the read-back), `batch_lane_read_us` (the window out of the
+/// atlas, its noise, moments and the tracker), `batch_lane_complete_us` (servo, plant, record),
+/// `batch_lane_frame_us` their sum — medians over the frames after the first second (the
+/// acquisitions' whole frames left out).
+pub fn batch_phase_figures(gpu: &Gpu, lanes: usize, frames: usize) -> Result<Map<String, Value>, Error> {
+    use crate::run::lockstep::{Lane, LaneSensor};
+    use crate::vision::render::WindowBatch;
+    let base = crate::scenario::builtin("paper")?;
+    let mut models = Vec::with_capacity(lanes);
+    for k in 0..lanes {
+        let psi = -std::f64::consts::PI + std::f64::consts::TAU * k as f64 / lanes as f64;
+        let sc = base.with_overrides(&[
+            "camera.psi.events=[]".into(),
+            format!("camera.psi.initial={psi:?}"),
+            format!("duration={:?}", (frames as f64 + 1.0) / base.timing().fps),
+        ])?;
+        models.push(crate::app::runner::lane(&sc, gpu)?);
+    }
+    let [w, h] = models[0].1.config().size;
+    let win = models[0].1.config().tracker.window;
+    let mut atlas = WindowBatch::new(gpu, (w, h), (win, win), lanes)?;
+    let mut lanes_: Vec<_> = models
+        .iter_mut()
+        .map(|(m, t)| Lane::new(&m.timing, &m.plant, m.controller.as_mut(), LaneSensor::batched(t.clone())))
+        .collect();
+    let skip = base.timing().fps.round() as usize;
+    let mut phases: [Vec<f64>; 5] = Default::default();
+    for frame in 0..frames {
+        let mut t = [0.0f64; 5];
+        let clock = Instant::now();
+        let mut jobs = Vec::with_capacity(lanes);
+        for (slot, lane) in lanes_.iter_mut().enumerate() {
+            if lane.start(slot)? {
+                jobs.extend(lane.job());
+            }
+        }
+        t[0] = clock.elapsed().as_secs_f64();
+        atlas.submit(gpu, &jobs)?;
+        t[1] = clock.elapsed().as_secs_f64();
+        atlas.wait(gpu)?;
+        t[2] = clock.elapsed().as_secs_f64();
+        for lane in lanes_.iter_mut() {
+            lane.read(Some(&atlas))?;
+        }
+        t[3] = clock.elapsed().as_secs_f64();
+        for lane in lanes_.iter_mut() {
+            lane.complete()?;
+        }
+        t[4] = clock.elapsed().as_secs_f64();
+        if frame >= skip {
+            for (k, v) in phases.iter_mut().enumerate() {
+                let start = if k == 0 { 0.0 } else { t[k - 1] };
+                v.push((t[k] - start) * 1e6 / lanes as f64);
+            }
+        }
+    }
+    let mut m = Map::new();
+    let names = ["plan", "submit", "wait", "read", "complete"];
+    let mut sum = 0.0;
+    for (name, v) in names.iter().zip(phases) {
+        let us = median(v);
+        sum += us;
+        m.insert(format!("batch_lane_{name}_us"), json!(us));
+    }
+    m.insert("batch_lane_frame_us".into(), json!(sum));
+    m.insert("batch_lanes".into(), json!(lanes));
+    Ok(m)
+}
+
 /// Every figure of `smc-servo bench` on the `paper` scenario, measured in this process: the
 /// renderer's, the tracker's and the loop's, and their ratios measured in the same run:
 /// `loop_frame_over_bare` (a rendered loop frame against the naive full-frame round trip),
@@ -376,6 +449,7 @@ pub fn all_figures(gpu: &Gpu, quick: bool) -> Result<Map<String, Value>, Error> 
     m.insert("loop_pinhole_in_turn_fps".into(), json!(median(p)));
     let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
     m.extend(sweep_figures(gpu, if quick { 64 } else { 128 }, crate::app::sweep::DEFAULT_BATCH, jobs)?);
+    m.extend(batch_phase_figures(gpu, crate::app::sweep::DEFAULT_BATCH, if quick { 90 } else { 300 })?);
     let fig = |k: &str| m.get(k).and_then(Value::as_f64);
     let mut ratios = Map::new();
     if let (Some(fps), Some(piped), Some(bare)) =

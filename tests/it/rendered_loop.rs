@@ -366,3 +366,16 @@ fn look_ahead_logs_the_bytes_of_a_plain_run() {
         }
     }
 }
+
+/// The batch's per-lane phase figures of `smc-servo bench`: every phase timed (positive,
+/// finite), the lane-frame their sum.
+#[test]
+fn a_batchs_phases_are_each_timed() {
+    let gpu = common::gpu_or_skip!();
+    let m = smc_servo::app::bench::batch_phase_figures(&gpu, 4, 40).unwrap();
+    let f = |k: &str| m.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+    let phases = ["plan", "submit", "wait", "read", "complete"].map(|p| f(&format!("batch_lane_{p}_us")));
+    assert!(phases.iter().all(|v| v.is_finite() && *v > 0.0), "{m:?}");
+    assert!((phases.iter().sum::<f64>() - f("batch_lane_frame_us")).abs() < 1e-9, "{m:?}");
+    assert_eq!(f("batch_lanes"), 4.0);
+}
