@@ -198,6 +198,8 @@ pub struct Tracking {
     /// for the blur, comes from it; a frame painted twice — its window kept for an observer,
     /// then tracked — gets the same image).
     painted: Option<(f64, DiscImage)>,
+    /// The exposure's lag of the frame painted last ([`crate::scenario::faults::exposure_lag`]).
+    lag: Option<[f64; 2]>,
 }
 
 impl Tracking {
@@ -208,7 +210,7 @@ impl Tracking {
             Some(p) => crate::vision::scene::noise::noise_bound(p.sigma_at(255) as f64),
             None => crate::vision::scene::noise::noise_bound(cfg.noise_sigma),
         };
-        Ok(Tracking { cfg, tracker, noise_bound, painted: None })
+        Ok(Tracking { cfg, tracker, noise_bound, painted: None, lag: None })
     }
 
     /// The configuration.
@@ -255,7 +257,8 @@ impl Tracking {
     /// the one entry point of the tracker's half (what each kind of pixels needs — the faults
     /// painted, the noise added where it can weigh — is done here).
     pub fn measure(&mut self, pixels: Pixels<'_>) -> Result<Measurement, Error> {
-        match pixels {
+        self.lag = None;
+        let mut m = match pixels {
             Pixels::Window { spec, t, rect, px } => Ok(self.clean_window(spec, t, rect, px)),
             Pixels::Frame { spec, t, px, window: Some(rect), .. } => Ok(self.clean_frame_window(spec, t, px, rect)),
             Pixels::Frame { spec, t, px, window: None, kept: true } => self.clean_full(spec, t, px),
@@ -263,7 +266,10 @@ impl Tracking {
             Pixels::NoisyFrame(img) => self.full(img),
             Pixels::Moments(m) => Ok(measurement(self.tracker.accept_window(m))),
             Pixels::Dropped => Ok(Measurement::new(None, TrackStatus::Dropped)),
-        }
+        }?;
+        // (What the blur painted moved the disc's truth: the identity check judges against it.)
+        m.truth_lag = self.lag;
+        Ok(m)
     }
 
     /// Whether only the pixels the disc colours can weigh in a measurement, so that a window may
@@ -342,6 +348,7 @@ impl Tracking {
             return false;
         }
         let disc = self.disc_at(spec, t);
+        self.lag = crate::scenario::faults::exposure_lag(&self.cfg.faults, t, &disc);
         crate::scenario::faults::paint(&self.cfg.faults, img, origin, t, disc)
     }
 
@@ -381,7 +388,7 @@ fn measurement(track: Track) -> Measurement {
         Status::Lost => TrackStatus::Lost,
     };
     let y = track.centroid.map(|(x, y)| DVector::from_row_slice(&[x, y]));
-    Measurement { y, status, ambiguous: track.ambiguous, reason: track.reason }
+    Measurement { y, status, ambiguous: track.ambiguous, reason: track.reason, truth_lag: None }
 }
 
 /// Render + track as a [`Sensor`].

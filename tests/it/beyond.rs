@@ -323,3 +323,28 @@ fn a_look_alike_on_the_path_for_good_is_coasted_through() {
     // The case the reckoning is for: without it the pass through the look-alike shows.
     assert!(worst_off > 1.25, "without dead reckoning the residual stayed within {worst_off:.2}× the twin's");
 }
+
+/// A blurred exposure moves the disc's image behind the disc (about −v·T_e/2): that is the
+/// truth of what the camera saw, so a run that tracks the disc through 20–60 ms of blur, at
+/// any ψ and with the camera turning, has no identity errors and its health does not say a
+/// look-alike was taken (judged against the sample-time centre, 30 ms gave 159 such frames
+/// and 50 ms 1 103 in a 40 s run).
+#[test]
+fn a_blurred_disc_is_not_taken_for_a_look_alike() {
+    let gpu = common::gpu_or_skip!();
+    for (psi, exposure) in [(-2.0, 0.02), (0.4, 0.05), (2.5, 0.06)] {
+        let sets = [format!("faults=[{{kind=\"blur\",t0=0.0,exposure={exposure}}}]"), "duration=15.0".into()];
+        let res = run(&paper_at(psi, &sets), MeasurementKind::Rendered, Some(&gpu));
+        let what = format!("ψ = {psi}, exposure {exposure} s");
+        assert_eq!(res.identity_errors, 0, "{what}");
+        assert!(res.lost_frames <= 2, "{what}: {} lost", res.lost_frames);
+        assert!(!res.health().reasons.iter().any(|r| r.contains("look-alike")), "{what}: {:?}", res.health());
+    }
+    // With the paper's ψ step after the second switch too.
+    let sc = scenario::builtin("paper")
+        .unwrap()
+        .with_overrides(&["faults=[{kind=\"blur\",t0=0.0,exposure=0.05}]".into(), "duration=25.0".into()])
+        .unwrap();
+    let res = run(&sc, MeasurementKind::Rendered, Some(&gpu));
+    assert_eq!(res.identity_errors, 0, "paper with 50 ms blur");
+}

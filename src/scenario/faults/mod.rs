@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 mod paint;
 mod stats;
 
-pub use paint::{DiscImage, MAX_BLUR_SAMPLES, paint};
+pub use paint::{DiscImage, MAX_BLUR_SAMPLES, exposure_lag, paint};
 pub use stats::{AFTER_S, FaultReport, FaultStats, PEAK_WINDOW_S, fault_switches};
 
 /// One fault of a scenario's `[[faults]]` list (see the module docs).
@@ -378,6 +378,59 @@ mod tests {
         let (m1, x1, y1) = centroid(&img);
         assert!((x1 - (x0 - 6.0)).abs() < 0.2 && (y1 - y0).abs() < 0.05, "({x0}, {y0}) → ({x1}, {y1})");
         assert!((m1 / m0 - 1.0).abs() < 0.01, "mass {m0} → {m1}");
+    }
+
+    /// `exposure_lag` is where the blur moves the disc's centroid: painted at random
+    /// velocities and exposures (streaks of 0.5 to 40 px, any direction), the blurred centroid
+    /// is the unblurred one plus the lag within 0.1 px; no lag without a blur that moves.
+    #[test]
+    fn the_exposure_lag_is_where_the_blur_moves_the_centroid() {
+        let mut rng = smc_control::rng::Rng::new(11, 0);
+        for _ in 0..40 {
+            let mut img = grey(160, 120);
+            let c = [80.0 + 10.0 * rng.gaussian(), 60.0 + 10.0 * rng.gaussian()];
+            for y in 0..120u32 {
+                for x in 0..160u32 {
+                    let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
+                    if dx * dx + dy * dy <= 64.0 {
+                        img.put_pixel(x, y, image::Rgba([230, 20, 20, 255]));
+                    }
+                }
+            }
+            let weight = |img: &RgbaImage| {
+                let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+                for (x, y, p) in img.enumerate_pixels() {
+                    let w = (p.0[0] as f64 - p.0[1].max(p.0[2]) as f64).max(0.0);
+                    (m, mx, my) = (m + w, mx + w * (x as f64 + 0.5), my + w * (y as f64 + 0.5));
+                }
+                [mx / m, my / m]
+            };
+            let before = weight(&img);
+            let exposure = 0.01 + 0.09 * rng.uniform();
+            let (speed, angle) = (5.0 + 395.0 * rng.uniform(), std::f64::consts::TAU * rng.uniform());
+            let disc = DiscImage { centre: c, radius: 8.0, velocity: [speed * angle.cos(), speed * angle.sin()] };
+            let f = vec![Fault::Blur { t0: 0.0, t1: None, exposure }];
+            let lag = exposure_lag(&f, 1.0, &disc);
+            let painted = paint(&f, &mut img, (0, 0), 1.0, disc);
+            let after = weight(&img);
+            match lag {
+                Some([lx, ly]) => {
+                    assert!(painted);
+                    let off = ((after[0] - before[0] - lx).powi(2) + (after[1] - before[1] - ly).powi(2)).sqrt();
+                    assert!(
+                        off < 0.1,
+                        "v {:?}, T_e {exposure}: lag {lag:?}, moved {:?}",
+                        disc.velocity,
+                        [after[0] - before[0], after[1] - before[1]]
+                    );
+                }
+                None => assert!(speed * exposure < 0.5 && !painted),
+            }
+        }
+        // Not while the blur is inactive, nor with another fault.
+        let still = DiscImage { centre: [80.0, 60.0], radius: 8.0, velocity: [300.0, 0.0] };
+        assert_eq!(exposure_lag(&[Fault::Blur { t0: 2.0, t1: None, exposure: 0.05 }], 1.0, &still), None);
+        assert_eq!(exposure_lag(&[], 1.0, &still), None);
     }
 
     #[test]

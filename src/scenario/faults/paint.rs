@@ -94,6 +94,25 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
     painted
 }
 
+/// How far the exposure's blur ([`paint`]'s, of the faults active at t) moves the disc's
+/// centroid: pixel x sees the frame at x + round(v·a·T_e), a over the kernel's samples, so the
+/// image stands at the mean of those offsets behind (−v·T_e/2, to rounding); None without a
+/// blur that moves the image.
+pub fn exposure_lag(faults: &[Fault], t: f64, disc: &DiscImage) -> Option<[f64; 2]> {
+    let exposure = faults.iter().filter(|f| f.active(t)).find_map(|f| match *f {
+        Fault::Blur { exposure, .. } => Some(exposure),
+        _ => None,
+    })?;
+    let [vx, vy] = disc.velocity;
+    if vx.hypot(vy) * exposure < 0.5 {
+        return None;
+    }
+    let k = ((vx.hypot(vy) * exposure).ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
+    let mean =
+        |v: f64| -> f64 { (0..k).map(|s| (v * exposure * s as f64 / (k - 1) as f64).round()).sum::<f64>() / k as f64 };
+    Some([-mean(vx), -mean(vy)])
+}
+
 /// The exposure's motion blur on `img` (the scene moving at the disc's image `velocity`, px/s);
 /// whether anything moved far enough to blur.
 fn blur(img: &mut RgbaImage, velocity: [f64; 2], exposure: f64) -> bool {

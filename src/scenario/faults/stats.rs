@@ -68,7 +68,7 @@ impl FaultStats {
         let measured = r.measurement.y.is_some();
         let true_error = (&r.sample.truth.y - &r.control.ym).norm();
         let tracked = matches!(r.measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
-        let off = r.measurement.y.as_ref().is_some_and(|y| (y - &r.sample.truth.y).norm() > crate::sim::IDENTITY_PX);
+        let off = r.measurement.distance_to_truth(&r.sample.truth.y).is_some_and(|d| d > crate::sim::IDENTITY_PX);
         for (f, p) in self.faults.iter().zip(&mut self.per) {
             if in_or_after(f, t) {
                 p.extra_switches += r.control.switch.is_some() as u64;

@@ -102,12 +102,26 @@ pub struct Measurement {
     pub ambiguous: bool,
     /// Why there is no measurement, when the sensor says (a tracker's reason for a lost frame).
     pub reason: Option<&'static str>,
+    /// Where the truth of what the sensor saw stands from the sample's true output, when the
+    /// two differ by design (l = 2: a motion-blurred disc's centroid is the mean of its image
+    /// over the exposure, behind the disc at the sample time): what the identity check
+    /// ([`crate::sim::RunResult::identity_errors`]) judges the measurement against.
+    pub truth_lag: Option<[f64; 2]>,
 }
 
 impl Measurement {
     /// A measurement (`ambiguous` false, no reason).
     pub fn new(y: Option<DVector<f64>>, status: TrackStatus) -> Self {
-        Measurement { y, status, ambiguous: false, reason: None }
+        Measurement { y, status, ambiguous: false, reason: None, truth_lag: None }
+    }
+
+    /// How far y is from `truth`, the sample's true output, moved by [`Measurement::truth_lag`]:
+    /// the identity check's distance (None when nothing was measured).
+    pub fn distance_to_truth(&self, truth: &DVector<f64>) -> Option<f64> {
+        let y = self.y.as_ref()?;
+        let lag = |j: usize| self.truth_lag.and_then(|l| l.get(j).copied()).unwrap_or(0.0);
+        let squares = y.iter().zip(truth.iter()).enumerate().map(|(j, (a, b))| (a - b - lag(j)).powi(2));
+        Some(squares.sum::<f64>().sqrt())
     }
 }
 

@@ -134,7 +134,8 @@ pub struct RunResult {
     /// look-alikes ([`Measurement::ambiguous`]).
     pub probe_frames: u64,
     /// Tracked samples (not ideal ones) whose measurement is more than [`IDENTITY_PX`] off the
-    /// true output: the tracker measured something else (a look-alike, a merge).
+    /// true output (of what the sensor saw: moved by [`crate::servo::Measurement::truth_lag`]):
+    /// the tracker measured something else (a look-alike, a merge).
     pub identity_errors: u64,
     /// When the measured output stopped answering the commands ([`ServoStep::unanswered`]: a
     /// look-alike taken for the target, most likely; the sensor searched again), s.
@@ -311,10 +312,10 @@ impl RunResult {
             self.doubts.push(t);
         }
         match &measurement.y {
-            Some(y) => {
+            Some(_) => {
                 if let Some(truth) = truth {
                     let tracked = matches!(measurement.status, TrackStatus::Acquired | TrackStatus::Ok);
-                    let off = y.iter().zip(truth.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt();
+                    let off = measurement.distance_to_truth(truth).unwrap_or(0.0);
                     self.identity_errors += (tracked && off > IDENTITY_PX) as u64;
                 }
             }
