@@ -306,6 +306,29 @@ mod tests {
         RgbaImage::from_pixel(w, h, image::Rgba([100, 100, 100, 255]))
     }
 
+    /// A red disc of radius r centred at c (frame px) painted on `img`.
+    fn red_disc(img: &mut RgbaImage, c: [f64; 2], r: f64) {
+        let (w, h) = img.dimensions();
+        for y in 0..h {
+            for x in 0..w {
+                let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
+                if dx * dx + dy * dy <= r * r {
+                    img.put_pixel(x, y, image::Rgba([230, 20, 20, 255]));
+                }
+            }
+        }
+    }
+
+    /// The redness-weighted centroid of `img` and its mass.
+    fn red_centroid(img: &RgbaImage) -> (f64, f64, f64) {
+        let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for (x, y, p) in img.enumerate_pixels() {
+            let w = (p.0[0] as f64 - p.0[1].max(p.0[2]) as f64).max(0.0);
+            (m, mx, my) = (m + w, mx + w * (x as f64 + 0.5), my + w * (y as f64 + 0.5));
+        }
+        (m, mx / m, my / m)
+    }
+
     #[test]
     fn a_full_occlusion_covers_the_disc_and_a_half_one_its_left_half() {
         let disc = DiscImage { centre: [50.0, 40.0], radius: 10.0, velocity: [0.0; 2] };
@@ -353,24 +376,8 @@ mod tests {
     #[test]
     fn blur_centres_the_disc_at_mid_exposure() {
         let mut img = grey(120, 60);
-        for y in 0..60u32 {
-            for x in 0..120u32 {
-                let (dx, dy) = (x as f64 + 0.5 - 70.0, y as f64 + 0.5 - 30.0);
-                if dx * dx + dy * dy <= 100.0 {
-                    img.put_pixel(x, y, image::Rgba([230, 20, 20, 255]));
-                }
-            }
-        }
-        let centroid = |img: &RgbaImage| {
-            let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
-            for (x, y, p) in img.enumerate_pixels() {
-                let w = (p.0[0] as f64 - p.0[1].max(p.0[2]) as f64).max(0.0);
-                m += w;
-                mx += w * (x as f64 + 0.5);
-                my += w * (y as f64 + 0.5);
-            }
-            (m, mx / m, my / m)
-        };
+        red_disc(&mut img, [70.0, 30.0], 10.0);
+        let centroid = red_centroid;
         let (m0, x0, y0) = centroid(&img);
         let f = vec![Fault::Blur { t0: 0.0, t1: None, exposure: 0.1 }];
         let disc = DiscImage { centre: [70.0, 30.0], radius: 10.0, velocity: [120.0, 0.0] };
@@ -389,21 +396,10 @@ mod tests {
         for _ in 0..40 {
             let mut img = grey(160, 120);
             let c = [80.0 + 10.0 * rng.gaussian(), 60.0 + 10.0 * rng.gaussian()];
-            for y in 0..120u32 {
-                for x in 0..160u32 {
-                    let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
-                    if dx * dx + dy * dy <= 64.0 {
-                        img.put_pixel(x, y, image::Rgba([230, 20, 20, 255]));
-                    }
-                }
-            }
+            red_disc(&mut img, c, 8.0);
             let weight = |img: &RgbaImage| {
-                let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
-                for (x, y, p) in img.enumerate_pixels() {
-                    let w = (p.0[0] as f64 - p.0[1].max(p.0[2]) as f64).max(0.0);
-                    (m, mx, my) = (m + w, mx + w * (x as f64 + 0.5), my + w * (y as f64 + 0.5));
-                }
-                [mx / m, my / m]
+                let (_, x, y) = red_centroid(img);
+                [x, y]
             };
             let before = weight(&img);
             let exposure = 0.01 + 0.09 * rng.uniform();
