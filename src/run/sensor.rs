@@ -301,7 +301,7 @@ impl Tracking {
     /// painted on the frame itself (so that whoever keeps the frame sees them too).
     fn clean_frame_window(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage, rect: Rect) -> Measurement {
         let painted = self.paint_faults(spec, t, img, (0, 0));
-        let mut win = image::imageops::crop_imm(img, rect.x, rect.y, rect.w, rect.h).to_image();
+        let mut win = rect.crop(img);
         self.track_clean_window(spec, rect, &mut win, painted)
     }
 
@@ -601,9 +601,7 @@ impl RenderedSensor<'_> {
                 let a = self.ahead.as_mut().ok_or_else(|| Error::Runtime("look-ahead dropped".into()))?;
                 a.batches[b].wait(self.gpu)?;
                 let grown = a.batches[b].window(&job)?;
-                let mut win =
-                    image::imageops::crop_imm(&grown, rect.x - job.rect.x, rect.y - job.rect.y, rect.w, rect.h)
-                        .to_image();
+                let mut win = Rect { x: rect.x - job.rect.x, y: rect.y - job.rect.y, ..rect }.crop(&grown);
                 self.tracking.measure(Pixels::Window { spec: &spec, t: sample.t, rect, px: &mut win })
             }
             None => {
@@ -664,7 +662,7 @@ impl RenderedSensor<'_> {
                     let (cx, cy) = m.y.as_ref().map_or((w as f64 / 2.0, h as f64 / 2.0), |y| (y[0], y[1]));
                     let at = |c: f64, size: u32| ((c - n as f64 / 2.0).round().max(0.0) as u32).min(size - n);
                     let rect = Rect { x: at(cx, w), y: at(cy, h), w: n, h: n };
-                    let mut win = image::imageops::crop_imm(&*frame.image, rect.x, rect.y, n, n).to_image();
+                    let mut win = rect.crop(&frame.image);
                     if let Some(noise) = &frame.noise {
                         crate::vision::scene::noise::add_noise(&mut win, (rect.x, rect.y), noise);
                     }

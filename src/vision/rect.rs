@@ -40,10 +40,41 @@ impl Rect {
     pub fn contains(&self, o: &Rect) -> bool {
         o.x >= self.x && o.y >= self.y && o.x + o.w <= self.x + self.w && o.y + o.h <= self.y + self.h
     }
+
+    /// This rectangle's pixels of `img` (cut to the image, as `image::imageops::crop_imm`),
+    /// copied row by row.
+    pub fn crop(&self, img: &image::RgbaImage) -> image::RgbaImage {
+        let (iw, ih) = img.dimensions();
+        let (x, y) = (self.x.min(iw), self.y.min(ih));
+        let (w, h) = (self.w.min(iw - x), self.h.min(ih - y));
+        let (stride, row) = (iw as usize * 4, w as usize * 4);
+        let mut out = Vec::with_capacity(row * h as usize);
+        for r in y as usize..(y + h) as usize {
+            let start = r * stride + x as usize * 4;
+            out.extend_from_slice(&img.as_raw()[start..start + row]);
+        }
+        image::RgbaImage::from_raw(w, h, out).unwrap_or_else(|| image::RgbaImage::new(0, 0))
+    }
 }
 
 #[cfg(test)]
 mod tests {
+    /// `crop` is `image`'s crop, byte for byte: inside, at the edges, past them, empty.
+    #[test]
+    fn crop_is_images_crop() {
+        let mut img = image::RgbaImage::new(37, 23);
+        for (i, p) in img.pixels_mut().enumerate() {
+            *p = image::Rgba([(i * 7) as u8, (i * 13) as u8, (i / 3) as u8, 255]);
+        }
+        for (x, y, w, h) in
+            [(0, 0, 37, 23), (5, 3, 10, 11), (30, 20, 20, 20), (36, 22, 1, 1), (40, 30, 5, 5), (2, 2, 0, 4)]
+        {
+            let ours = super::Rect { x, y, w, h }.crop(&img);
+            let theirs = image::imageops::crop_imm(&img, x, y, w, h).to_image();
+            assert_eq!(ours, theirs, "({x}, {y}) {w}×{h}");
+        }
+    }
+
     use super::Rect;
 
     #[test]

@@ -567,7 +567,7 @@ impl Tracker {
                 if self.is_plainly_the_disc(&m) {
                     return Ok(self.accept_window(&m));
                 }
-                let win = image::imageops::crop_imm(frame, rect.x, rect.y, rect.w, rect.h).to_image();
+                let win = rect.crop(frame);
                 self.accept_window_pixels(&m, &win, (rect.x, rect.y))
             }
             None => self.acquire(frame),
