@@ -95,22 +95,37 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
 }
 
 /// How far the exposure's blur ([`paint`]'s, of the faults active at t) moves the disc's
-/// centroid: pixel x sees the frame at x + round(v·a·T_e), a over the kernel's samples, so the
-/// image stands at the mean of those offsets behind (−v·T_e/2, to rounding); None without a
-/// blur that moves the image.
+/// centroid: pixel x sees the frame at x + round(v·a·T_e), a over the kernel's samples
+/// ([`blur_offsets`]), so the image stands at the mean of those offsets behind (−v·T_e/2, to
+/// rounding), summed over the active blurs as `paint` applies each; None without a blur that
+/// moves the image.
 pub fn exposure_lag(faults: &[Fault], t: f64, disc: &DiscImage) -> Option<[f64; 2]> {
-    let exposure = faults.iter().filter(|f| f.active(t)).find_map(|f| match *f {
-        Fault::Blur { exposure, .. } => Some(exposure),
-        _ => None,
-    })?;
-    let [vx, vy] = disc.velocity;
-    if vx.hypot(vy) * exposure < 0.5 {
+    let mut lag: Option<[f64; 2]> = None;
+    for f in faults.iter().filter(|f| f.active(t)) {
+        let Fault::Blur { exposure, .. } = *f else { continue };
+        let Some(offsets) = blur_offsets(disc.velocity, exposure) else { continue };
+        let n = offsets.len() as f64;
+        let l = lag.get_or_insert([0.0; 2]);
+        l[0] -= offsets.iter().map(|o| o.0.round()).sum::<f64>() / n;
+        l[1] -= offsets.iter().map(|o| o.1.round()).sum::<f64>() / n;
+    }
+    lag
+}
+
+/// The blur kernel of an exposure at image velocity `velocity` (px/s): the offsets v·a·T_e, a
+/// from 0 to 1 over up to [`MAX_BLUR_SAMPLES`] samples; None when the streak is under half a
+/// pixel (nothing moves).
+fn blur_offsets([vx, vy]: [f64; 2], exposure: f64) -> Option<Vec<(f64, f64)>> {
+    let len = vx.hypot(vy) * exposure;
+    if len < 0.5 {
         return None;
     }
-    let k = ((vx.hypot(vy) * exposure).ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
-    let mean =
-        |v: f64| -> f64 { (0..k).map(|s| (v * exposure * s as f64 / (k - 1) as f64).round()).sum::<f64>() / k as f64 };
-    Some([-mean(vx), -mean(vy)])
+    let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
+    let offsets = (0..k).map(|s| {
+        let a = s as f64 / (k - 1) as f64;
+        (vx * exposure * a, vy * exposure * a)
+    });
+    Some(offsets.collect())
 }
 
 /// The exposure's motion blur on `img` (the scene moving at the disc's image `velocity`, px/s);
@@ -120,19 +135,9 @@ fn blur(img: &mut RgbaImage, velocity: [f64; 2], exposure: f64) -> bool {
     // The mean of the image over the exposure, as if everything moved with the disc:
     // at a time a·exposure earlier the scene stood v·a·exposure behind, so pixel x
     // sees the frame's x + v·a·exposure (nearest pixel, cut to the image).
-    let [vx, vy] = velocity;
-    let len = vx.hypot(vy) * exposure;
-    if len < 0.5 {
-        return false;
-    }
-    let k = (len.ceil() as usize + 1).min(MAX_BLUR_SAMPLES);
+    let Some(offsets) = blur_offsets(velocity, exposure) else { return false };
+    let k = offsets.len();
     let src = img.clone();
-    let offsets: Vec<(f64, f64)> = (0..k)
-        .map(|s| {
-            let a = s as f64 / (k - 1) as f64;
-            (vx * exposure * a, vy * exposure * a)
-        })
-        .collect();
     for y in 0..h {
         for x in 0..w {
             let mut acc = [0u32; 3];
