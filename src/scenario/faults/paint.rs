@@ -96,7 +96,7 @@ pub fn paint(faults: &[Fault], img: &mut RgbaImage, origin: (u32, u32), t: f64, 
 
 /// How far the exposure's blur ([`paint`]'s, of the faults active at t) moves the disc's
 /// centroid: pixel x sees the frame at x + round(v·a·T_e), a over the kernel's samples
-/// ([`blur_offsets`]), so the image stands at the mean of those offsets behind (−v·T_e/2, to
+/// (`blur_offsets`), so the image stands at the mean of those offsets behind (−v·T_e/2, to
 /// rounding), summed over the active blurs as `paint` applies each; None without a blur that
 /// moves the image.
 pub fn exposure_lag(faults: &[Fault], t: f64, disc: &DiscImage) -> Option<[f64; 2]> {
