@@ -52,7 +52,7 @@ for obs in ["centroid", "window", "image"]:
     print(f"single env obs={obs:8}            {rate:8.0f} steps/s")
     env.close()
 
-for n in [8, 16, 64, 256]:
+for n in [8, 16, 64, 256, 1024]:
     venv = gymnasium.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point")
     print(f"vector_entry_point num_envs={n:3}     {vector_rate(venv, n):8.0f} env steps/s (summed)")
 for mode in ["sync", "async"]:

@@ -25,6 +25,7 @@ messages (``ValueError`` naming the key) and the same results.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import numbers
@@ -37,8 +38,26 @@ import numpy as np
 
 # Mesa's CPU drivers (lavapipe, llvmpipe) hand each draw to a thread pool; for the window-sized
 # work of runs and the environment the hand-offs cost more than they save (the command line
-# sets the same for `run` and rendered sweeps). A value set before the import wins.
+# sets the same for `run` and rendered sweeps). A value set before the import wins. Mesa reads
+# it when a GPU is opened, so a GPU opened inside `_mesa_pool()` gets the pool back.
+_LP_OURS = "LP_NUM_THREADS" not in os.environ
 os.environ.setdefault("LP_NUM_THREADS", "0")
+
+
+@contextlib.contextmanager
+def _mesa_pool():
+    """Mesa's own thread pool for a GPU opened inside: what the vector environment's batch of
+    windows wants (its one render of every sub-env's window is most of a step, and on 2 cores
+    the pool's two rasterisers make a 64-window step about a fifth faster). Unless the user set
+    ``LP_NUM_THREADS``, which always wins."""
+    ours = _LP_OURS and os.environ.get("LP_NUM_THREADS") == "0"
+    if ours:
+        del os.environ["LP_NUM_THREADS"]
+    try:
+        yield
+    finally:
+        if ours:
+            os.environ["LP_NUM_THREADS"] = "0"
 
 from . import _native  # noqa: E402
 

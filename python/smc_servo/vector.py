@@ -2,9 +2,11 @@
 
 ``gymnasium.make_vec("smc_servo/VisualServo-v0", num_envs=N,
 vectorization_mode="vector_entry_point")`` returns :class:`VisualServoVectorEnv`: every step
-completes all N loops, renders their N tracking windows in one GPU submission, reads them back
-with one map and tracks them on the CPU threads — the batch renderer of rendered sweeps — with
-the GIL released. Sub-env i is the single environment with the same arguments, reset with seed
+completes all N loops, renders their N tracking windows in one GPU submission (one per 256
+sub-envs beyond that, all submitted before the first is read), reads them back with one map and
+tracks them on the CPU threads — the batch renderer of rendered sweeps — with the GIL released,
+on a GPU opened with Mesa's own thread pool (unless ``LP_NUM_THREADS`` was set before
+``import smc_servo``, which then holds). Sub-env i is the single environment with the same arguments, reset with seed
 ``seed + i`` (Gymnasium's convention): the same ψ, the same noise, the same observations,
 rewards and ends, bit for bit (tested).
 
@@ -38,7 +40,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import Scenario, _before_gl, _native
+from . import Scenario, _before_gl, _mesa_pool, _native
 from ._spec import EnvSpec, PsiRangeKnob, StateFeatures, check_int, check_options
 
 INFO_KEYS = ("t", "frame", "psi", "true_y", "y", "status", "true_rms", "residual_rms", "lost_frames", "switches")
@@ -94,14 +96,16 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
         if measurement == "rendered":
             _before_gl(backend)
-        self._loop = _native.VecLoop(n, measurement == "rendered", backend)
+        with _mesa_pool():
+            self._loop = _native.VecLoop(n, measurement == "rendered", backend)
         self._rngs: List[Optional[np.random.Generator]] = [None] * n
         self._noise_seeds = np.zeros(n, dtype=np.int64)
         self._scenarios: List[Optional[Scenario]] = [None] * n
         self._last_y = np.zeros((n, 2))
         self._state: Optional[Dict[str, np.ndarray]] = None
         self._live = np.zeros(n, dtype=bool)
-        self._features = StateFeatures(self._cfg, n)
+        #: The state features (``obs="state"`` only: a centroid observation needs none).
+        self._features: Optional[StateFeatures] = StateFeatures(self._cfg, n) if obs == "state" else None
         self._steps = np.zeros(n, dtype=np.int64)
         #: NEXT_STEP: the sub-envs whose episode ended at the last step, reset at the next.
         self._pending = np.zeros(n, dtype=bool)
@@ -143,13 +147,14 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         self._last_y[lanes] = np.where(have[:, None], y, ty)[lanes]
         self._live[lanes] = True
         self._steps[lanes] = 0
-        self._features.start(lanes, s["ym"], y)
-        self._features.observe(lanes, self._last_y, y, s["ym"], None)
+        if self._features is not None:
+            self._features.start(lanes, s["ym"], y)
+            self._features.observe(lanes, self._last_y, y, s["ym"], None)
         return s
 
     def _obs(self, ym: np.ndarray) -> np.ndarray:
         """Every sub-env's observation (the state features as last updated)."""
-        if self._cfg.obs_mode == "state":
+        if self._features is not None:
             return self._features.last.copy()
         return self._cfg.centroid(self._last_y, ym)
 
@@ -159,6 +164,10 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         the next call, so what is kept is copied)."""
         if self._state is None:
             self._state = {k: np.array(v, copy=True) for k, v in state.items()}
+            return
+        if lanes.all():
+            for k, v in state.items():
+                np.copyto(self._state[k], v)
             return
         rows = lanes[:, None]
         for k, v in state.items():
@@ -210,7 +219,8 @@ class VisualServoVectorEnv(PsiRangeKnob, VectorEnv):
         self._merge(s, np.ones(n, dtype=bool))
         cur = self._state
         self._steps[going] += 1
-        self._features.observe(going, self._last_y, cur["y"], cur["ym"], a)
+        if self._features is not None:
+            self._features.observe(going, self._last_y, cur["y"], cur["ym"], a)
         obs = self._obs(cur["ym"])
         yr = cur["true_y"] if self._cfg.reward_mode == "true" else self._last_y
         reward = -self._cfg.cost(yr, cur["ym"])

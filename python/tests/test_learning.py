@@ -79,6 +79,29 @@ def test_the_vector_env_is_the_single_envs_with_the_state_observation(gpu):
     vector_equals_singles("rendered", 16, 120, seed=3, obs="state")
 
 
+@pytest.mark.parametrize("users", [None, "3"])
+def test_the_vector_env_opens_its_gpu_with_mesas_thread_pool(monkeypatch, users):
+    # What Mesa reads as the vector env's GPU is opened: its own pool (LP_NUM_THREADS unset)
+    # where the import set 0; the user's own value, untouched, where they set one. After it,
+    # the process's value is what it was.
+    seen = []
+
+    class Loop:
+        def __init__(self, *args):
+            seen.append(os.environ.get("LP_NUM_THREADS"))
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(smc_servo._native, "VecLoop", Loop)
+    monkeypatch.setattr(smc_servo, "_LP_OURS", users is None)
+    monkeypatch.setenv("LP_NUM_THREADS", users or "0")
+    env = gymnasium.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point")
+    assert seen == [users]
+    assert os.environ["LP_NUM_THREADS"] == (users or "0")
+    env.close()
+
+
 @pytest.mark.parametrize("mode", ["SAME_STEP", "NEXT_STEP"])
 def test_the_vector_envs_state_arrays_are_made_once(mode):
     """The native state's arrays and the environment's own are made at the first reset and

@@ -217,8 +217,9 @@ fn estimator_resets_are_said_in_the_summary_and_the_terminal() {
 /// A batch of episodes ([`smc_servo::app::runner::batch::EpisodeBatch`]), each lane's policy its
 /// scenario's controller: every lane's run is the loop's run of its scenario, bit for bit,
 /// whatever the other lanes do — lanes of different angles, seeds, controllers and durations
-/// (so they end apart), one reset again with another scenario when its first episode ends.
-fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::vision::gpu::Gpu>) {
+/// (so they end apart), one reset again with another scenario when its first episode ends;
+/// `per_atlas`: the lanes drawn into one atlas (the 4 lanes in several atlases when fewer).
+fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::vision::gpu::Gpu>, per_atlas: usize) {
     use smc_servo::app::runner::batch::EpisodeBatch;
     let cases = [
         ("paper", "seed=1", "duration=6.0", "controller.kind=\"smc\""),
@@ -239,7 +240,7 @@ fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::
     };
     let expected: Vec<Summary> = scs.iter().map(by_loop).collect();
     let expected_later = by_loop(&later);
-    let mut batch = EpisodeBatch::new(scs.len(), kind, gpu).unwrap();
+    let mut batch = EpisodeBatch::with_lanes_per_atlas(scs.len(), kind, gpu, per_atlas).unwrap();
     batch.reset(scs.iter().cloned().enumerate().collect()).unwrap();
     let mut policies: Vec<_> = scs.iter().map(|s| (s.model().unwrap().controller, None)).collect();
     let mut got: Vec<Option<Summary>> = vec![None; scs.len()];
@@ -294,7 +295,7 @@ fn batch_lanes_are_the_loops_runs(kind: MeasurementKind, gpu: Option<smc_servo::
 
 #[test]
 fn a_batch_of_ideal_episodes_is_the_loops_runs_lane_by_lane() {
-    batch_lanes_are_the_loops_runs(MeasurementKind::Ideal, None);
+    batch_lanes_are_the_loops_runs(MeasurementKind::Ideal, None, 256);
 }
 
 /// Rendered: the lanes' windows in one submission per step. Needs a GPU adapter (lavapipe in
@@ -302,5 +303,14 @@ fn a_batch_of_ideal_episodes_is_the_loops_runs_lane_by_lane() {
 #[test]
 fn a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane() {
     let gpu = common::gpu_or_skip!();
-    batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu));
+    batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu), 256);
+}
+
+/// More lanes than one atlas holds (here 3 an atlas, so the 4 lanes draw into two, and the
+/// lane reset is the second atlas's only one): each atlas submitted before the first is read,
+/// the same runs bit for bit.
+#[test]
+fn a_batch_over_several_atlases_is_the_loops_runs_lane_by_lane() {
+    let gpu = common::gpu_or_skip!();
+    batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu), 3);
 }

@@ -1,8 +1,9 @@
 //! A batch of episodes stepped in lock step by a policy: what a vector environment drives. N
 //! episodes, each the loop [`super::episode`] steps alone (the same plant, agent, tracker and
 //! noise), their tracking windows rendered in one GPU submission per step and read back with
-//! one map ([`WindowBatch`], as a batched sweep does), the CPU half of each — noise, moments,
-//! the loop — on the CPU threads in parallel. An episode's observations do not depend on the
+//! one map ([`WindowBatch`], as a batched sweep does; more lanes than one atlas holds take
+//! several, submitted together), the CPU half of each — noise, moments, the loop — on the CPU
+//! threads in parallel. An episode's observations do not depend on the
 //! batch it is in, its size or its place (the sweep's guarantee: the same pixels, the same
 //! calls), so lane k of a batch equals an episode of the same scenario alone.
 //!
@@ -49,26 +50,49 @@ impl Slot {
     }
 }
 
+/// The lanes of one atlas, at most (and at most the adapter's texture layers, a background
+/// layer each): a batch of more has several, all submitted before the first is read, so that
+/// one atlas's windows are read while the next is drawn. (Smaller atlases for the overlap do
+/// not pay: 64 lanes in atlases of 16 or 32 ran at 0.82–0.89× one atlas's rate, in turn in
+/// one process.)
+const GROUP: usize = 256;
+
 /// N episodes in lock step (see the module's documentation).
 pub struct EpisodeBatch {
     gpu: Option<Gpu>,
     kind: MeasurementKind,
     lanes: Vec<Option<Slot>>,
-    /// The atlas, for one frame and window size.
-    atlas: Option<((u32, u32), u32, WindowBatch)>,
+    /// The atlases, for one frame and window size: lane k draws into atlas k / group, at slot
+    /// k % group.
+    atlases: Option<((u32, u32), u32, Vec<WindowBatch>)>,
+    /// Lanes per atlas.
+    group: usize,
 }
 
 impl EpisodeBatch {
     /// `n` lanes measured as `kind` (`gpu`: needed for rendered measurement). No lane has an
     /// episode until it is reset.
     pub fn new(n: usize, kind: MeasurementKind, gpu: Option<Gpu>) -> Result<Self, Error> {
+        Self::with_lanes_per_atlas(n, kind, gpu, GROUP)
+    }
+
+    /// [`EpisodeBatch::new`] with at most `per_atlas` lanes drawn into one atlas (256 by
+    /// default, and never more than the adapter's texture layers): what the tests use to step
+    /// a few lanes through several atlases.
+    pub fn with_lanes_per_atlas(
+        n: usize,
+        kind: MeasurementKind,
+        gpu: Option<Gpu>,
+        per_atlas: usize,
+    ) -> Result<Self, Error> {
         if n == 0 {
             return Err(Error::input("num_envs: at least 1"));
         }
         if kind == MeasurementKind::Rendered && gpu.is_none() {
             return Err(Error::runtime("rendered measurement needs a GPU adapter"));
         }
-        Ok(EpisodeBatch { gpu, kind, lanes: (0..n).map(|_| None).collect(), atlas: None })
+        let group = gpu.as_ref().map_or(per_atlas, WindowBatch::max_slots).min(per_atlas).max(1);
+        Ok(EpisodeBatch { gpu, kind, lanes: (0..n).map(|_| None).collect(), atlases: None, group })
     }
 
     /// The number of lanes.
@@ -150,10 +174,10 @@ impl EpisodeBatch {
     }
 
     /// Measure the current samples of lanes `which`: each lane started (a lane that measures by
-    /// itself measures now), one render for all, then each lane's tracking and observation in
-    /// parallel.
+    /// itself measures now), every atlas's windows submitted, then, atlas by atlas, each lane's
+    /// tracking and observation in parallel (while the next atlas is drawn).
     fn measure(&mut self, which: &[usize]) -> Result<(), Error> {
-        let n = self.lanes.len();
+        let (n, group) = (self.lanes.len(), self.group);
         let mut wanted = vec![false; n];
         which.iter().filter(|&&k| k < n).for_each(|&k| wanted[k] = true);
         let mut chosen: Vec<(usize, &mut Slot)> = self
@@ -163,40 +187,58 @@ impl EpisodeBatch {
             .filter(|(k, _)| wanted[*k])
             .filter_map(|(k, l)| l.as_mut().map(|l| (k, l)))
             .collect();
-        let planned: Vec<Result<bool, Error>> =
-            chosen.par_iter_mut().map(|(k, s)| s.lane.start(*k).map_err(|e| e.context(format!("env {k}")))).collect();
+        let planned: Vec<Result<bool, Error>> = chosen
+            .par_iter_mut()
+            .map(|(k, s)| s.lane.start(*k % group).map_err(|e| e.context(format!("env {k}"))))
+            .collect();
         planned.into_iter().collect::<Result<Vec<bool>, Error>>()?;
-        let jobs: Vec<_> = chosen.iter().filter_map(|(_, s)| s.lane.job()).collect();
         let mut sizes =
             chosen.iter().filter_map(|(_, s)| s.lane.tracking()).map(|t| (t.config().size, t.config().tracker.window));
-        let atlas = match (sizes.next(), &self.gpu) {
+        let mut atlases = match (sizes.next(), &self.gpu) {
             (Some(([w, h], win)), Some(gpu)) => {
                 if sizes.any(|s| s != ([w, h], win)) {
                     return Err(Error::input("the batch's episodes must share one frame size and tracker window"));
                 }
-                let fits = matches!(&self.atlas, Some((f, wn, _)) if *f == (w, h) && *wn == win);
+                let fits = matches!(&self.atlases, Some((f, wn, _)) if *f == (w, h) && *wn == win);
                 if !fits {
-                    self.atlas = None;
-                    self.atlas = Some(((w, h), win, WindowBatch::new(gpu, (w, h), (win, win), n)?));
+                    self.atlases = None;
+                    let each = |g: usize| WindowBatch::new(gpu, (w, h), (win, win), group.min(n - g * group));
+                    let all = (0..n.div_ceil(group)).map(each).collect::<Result<Vec<_>, Error>>()?;
+                    self.atlases = Some(((w, h), win, all));
                 }
-                let Some((_, _, atlas)) = self.atlas.as_mut() else {
+                let Some((_, _, atlases)) = self.atlases.as_mut() else {
                     return Err(Error::runtime("batch: no atlas"));
                 };
-                atlas.submit(gpu, &jobs)?;
-                atlas.wait(gpu)?;
-                Some(&*atlas)
+                for (g, atlas) in atlases.iter_mut().enumerate() {
+                    let jobs: Vec<_> =
+                        chosen.iter().filter(|(k, _)| k / group == g).filter_map(|(_, s)| s.lane.job()).collect();
+                    atlas.submit(gpu, &jobs)?;
+                }
+                Some(atlases)
             }
             _ => None,
         };
-        let done: Vec<Result<(), Error>> = chosen
-            .par_iter_mut()
-            .map(|(k, s)| {
-                s.lane.read(atlas).map_err(|e| e.context(format!("env {k}")))?;
-                observe(&mut s.lane, &mut s.obs);
-                Ok(())
-            })
-            .collect();
-        first_error(done)
+        // Atlas by atlas (`chosen` is in lane order), each waited for just before its lanes read it.
+        for lanes in chosen.chunk_by_mut(|(a, _), (b, _)| a / group == b / group) {
+            let atlas = match (atlases.as_deref_mut(), &self.gpu) {
+                (Some(all), Some(gpu)) => {
+                    let a = &mut all[lanes[0].0 / group];
+                    a.wait(gpu)?;
+                    Some(&*a)
+                }
+                _ => None,
+            };
+            let done: Vec<Result<(), Error>> = lanes
+                .par_iter_mut()
+                .map(|(k, s)| {
+                    s.lane.read(atlas).map_err(|e| e.context(format!("env {k}")))?;
+                    observe(&mut s.lane, &mut s.obs);
+                    Ok(())
+                })
+                .collect();
+            first_error(done)?;
+        }
+        Ok(())
     }
 }
 

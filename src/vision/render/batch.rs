@@ -294,6 +294,11 @@ impl WindowBatch {
         Ok(true)
     }
 
+    /// The most slots one batch can have on `gpu` (a background layer each).
+    pub fn max_slots(gpu: &Gpu) -> usize {
+        gpu.device.limits().max_texture_array_layers as usize
+    }
+
     /// Number of slots.
     pub fn slots(&self) -> usize {
         self.background_for.len()
