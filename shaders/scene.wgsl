@@ -75,6 +75,8 @@ fn inv_kp() -> mat2x2<f32> {
 // LENS = false, so the lens code below is constant-folded out of them (llvmpipe compiles and
 // runs none of it for the paper's camera); the lens pipelines keep the per-frame flag.
 override LENS: bool = true;
+// The arm's shapes in `fs_arm_lens`'s pass: 5, or 2 for a window's (see there).
+override ARM_SHAPES: u32 = 5u;
 
 fn pinhole() -> bool {
     return LENS && cam.noise.y == 1u;
@@ -291,11 +293,15 @@ fn cover(x: vec2<f32>, inv: mat2x2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32
 fn fs_arm_lens(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     let x = lens_unproject(pos.xy + cam.misc.zw);
     var out = vec4<f32>(0.0);
-    for (var i = 0; i < 5; i = i + 1) {
-        let ab = cam.arm[4 * i];
-        let inv = cam.arm[4 * i + 3];
+    // ARM_SHAPES shapes, in painter's order: all five, or (a window's pass) the two or fewer
+    // that can reach its pixels, padded with empty ones — the CPU leaves out the others, which
+    // would add exactly 0 here. A constant per pipeline, so the loop is unrolled: a loop to a
+    // uniform's bound, or a test on one per shape, costs as much as the five shapes.
+    for (var i = 0u; i < ARM_SHAPES; i = i + 1u) {
+        let ab = cam.arm[4u * i];
+        let inv = cam.arm[4u * i + 3u];
         let j = mat2x2<f32>(vec2<f32>(inv.x, inv.z), vec2<f32>(inv.y, inv.w));
-        let c = cover(x, j, ab.xy, ab.zw, cam.arm[4 * i + 1].x, cam.arm[4 * i + 2]);
+        let c = cover(x, j, ab.xy, ab.zw, cam.arm[4u * i + 1u].x, cam.arm[4u * i + 2u]);
         out = c + (1.0 - c.a) * out;
     }
     return out;

@@ -187,3 +187,66 @@ fn a_lens_sweep_is_the_same_batched_and_alone() {
     assert_eq!(rows[0], rows[1]);
     assert_eq!(rows[0].lines().count(), 13, "{}", rows[0]);
 }
+
+/// Through a lens, a window's arm pass draws only the shapes that can reach its pixels
+/// (`FrameSpec::lens_reach`; two or fewer: a pipeline of two) — and its bytes are still those
+/// of the whole frame's pass of all five: windows alone (the whole window, or only the disc's
+/// part) and batched (only the disc's part), around the disc and anywhere else, over random
+/// tilts up to 25°, lenses, poses and ψ. Both pass sizes are met.
+#[test]
+fn through_a_lens_a_window_that_skips_the_shapes_out_of_its_reach_has_the_frames_bytes() {
+    use smc_servo::vision::rect::Rect;
+    use smc_servo::vision::render::{WindowBatch, WindowJob};
+    let gpu = common::gpu_or_skip!();
+    let mut full_r = Renderer::new(&gpu, 640, 480).unwrap();
+    let mut alone = Renderer::new(&gpu, 640, 480).unwrap();
+    let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), 4).unwrap();
+    let mut rng = Rng::new(36, 1);
+    let (mut few, mut many) = (0, 0);
+    for case in 0..24 {
+        let (tilt, k) = random_lens(&mut rng, 0.03, 2e-3, 0.01);
+        let sc = lens(tilt, k);
+        let theta = Vector2::new(u(&mut rng, -0.5, 1.5), u(&mut rng, 0.8, 2.6));
+        let spec = FrameSpec::new(&sc.arm(), theta, sc.camera().projection(u(&mut rng, -3.1, 3.1)));
+        full_r.render(&gpu, &spec, None).unwrap();
+        let full = full_r.read_full(&gpu).unwrap();
+        let c = spec.disc_centroid_px();
+        let (w, h) = (u(&mut rng, 20.0, 140.0) as u32, u(&mut rng, 20.0, 140.0) as u32);
+        let at = |x: f64, y: f64, w: u32, h: u32| Rect {
+            x: (x - w as f64 / 2.0).clamp(0.0, (640 - w) as f64) as u32,
+            y: (y - h as f64 / 2.0).clamp(0.0, (480 - h) as f64) as u32,
+            w,
+            h,
+        };
+        let windows = [
+            at(c[0], c[1], 100, 100),
+            at(u(&mut rng, 0.0, 640.0), u(&mut rng, 0.0, 480.0), w, h),
+            at(c[0] + u(&mut rng, -60.0, 60.0), c[1] + u(&mut rng, -60.0, 60.0), w, h),
+        ];
+        for (n, rect) in windows.into_iter().enumerate() {
+            let reaching = spec.lens_reach(rect).iter().filter(|r| **r).count();
+            (few, many) = if reaching <= 2 { (few + 1, many) } else { (few, many + 1) };
+            let want = image::imageops::crop_imm(&full, rect.x, rect.y, rect.w, rect.h).to_image();
+            let whole = alone.render_read_part(&gpu, &spec, rect, None).unwrap();
+            assert!(whole == want, "case {case} window {n} {rect:?} ({reaching} shapes reach it): not the frame's");
+            // Only the disc's part drawn: those pixels the frame's, the rest the background's.
+            let Some(part) = spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&rect)) else { continue };
+            let got = alone.render_read_part(&gpu, &spec, rect, Some(part)).unwrap();
+            let job = WindowJob { slot: n, spec, rect, only_disc: true };
+            batch.render(&gpu, &[job]).unwrap();
+            let batched = batch.window(&job).unwrap();
+            for (i, j, p) in want.enumerate_pixels() {
+                let inside = part.contains(&Rect { x: rect.x + i, y: rect.y + j, w: 1, h: 1 });
+                if inside {
+                    assert_eq!(got.get_pixel(i, j), p, "case {case} window {n}: alone, part {part:?} at ({i}, {j})");
+                    assert_eq!(
+                        batched.get_pixel(i, j),
+                        p,
+                        "case {case} window {n}: batched, part {part:?} at ({i}, {j})"
+                    );
+                }
+            }
+        }
+    }
+    assert!(few >= 10 && many >= 5, "the two pass sizes met {few} and {many} times");
+}

@@ -340,17 +340,20 @@ impl WindowBatch {
                 return Err(Error::Runtime(format!("batch: two windows for slot {}", job.slot)));
             }
         }
-        for job in jobs {
-            self.render_background(gpu, job)?;
-        }
         // What each job wants rendered (None: nothing), and whether that fits a slot.
         let (fw, fh) = self.frame;
-        let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
-        for j in jobs {
-            let part = match j.only_disc {
+        let parts: Vec<Option<Rect>> = jobs
+            .iter()
+            .map(|j| match j.only_disc {
                 true => j.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&j.rect)),
                 false => Some(j.rect),
-            };
+            })
+            .collect();
+        for (job, part) in jobs.iter().zip(&parts) {
+            self.render_background(gpu, job, *part)?;
+        }
+        let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
+        for (j, &part) in jobs.iter().zip(&parts) {
             match part.is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1) {
                 true => small.push((j, part)),
                 false => large.push(j),
@@ -376,21 +379,16 @@ impl WindowBatch {
 
     /// The background `job` needs into its slot's layer, when the layer does not hold it yet:
     /// in its own submission (the jobs' backgrounds share one shape region; the writes before a
-    /// submission land before its commands).
-    fn render_background(&mut self, gpu: &Gpu, job: &WindowJob) -> Result<(), Error> {
+    /// submission land before its commands). `part`: what the job wants rendered (None:
+    /// nothing).
+    fn render_background(&mut self, gpu: &Gpu, job: &WindowJob, part: Option<Rect>) -> Result<(), Error> {
         let key = job.spec.background_key();
         let (fw, fh) = self.frame;
         // The background the job needs: its window's; when only the disc can weigh, only
         // under the disc's part (its edge pixels blend with it), since elsewhere the plate's
         // flat grey (the pass clears to it) weighs nothing either — so a whole-frame
         // acquisition under a new camera (an episode's reset, a ψ step) draws no more of it.
-        let need = match job.only_disc {
-            true => match job.spec.disc_px_bounds(fw, fh).and_then(|d| d.intersect(&job.rect)) {
-                Some(d) => d,
-                None => return Ok(()),
-            },
-            false => job.rect,
-        };
+        let Some(need) = part else { return Ok(()) };
         let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
         if have.is_some_and(|r| r.contains(&need)) {
             return Ok(());
@@ -525,22 +523,25 @@ impl WindowBatch {
             };
             enc.copy_texture_to_texture(self.layer(job.slot, w), at, extent(w));
             let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
-            let u = job.spec.uniforms(atlas_size, offset)?;
             parts.push((job.slot, w, (px, py)));
             if job.spec.projection.pinhole.is_some() {
                 // Through a lens the instances' K_p⁻¹ is not the camera: the slot's arm is
                 // drawn as a frame's is (`fs_arm_lens`, the lens and the arm in its camera) over
-                // the pixels of the part it can colour, after the instanced draw.
+                // the pixels of the part it can colour, after the instanced draw, skipping the
+                // shapes that cannot reach them ([`FrameSpec::lens_reach`]).
                 // (Only the disc's part: the part itself; a whole window: where the arm is.)
                 let arm =
                     if job.only_disc { Some(w) } else { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&w)) };
+                let reach = arm.map_or([true; 5], |a| job.spec.lens_reach(a));
+                let u = job.spec.uniforms_reaching(atlas_size, offset, reach)?;
                 gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
                 if let Some(a) = arm {
                     let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
-                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }));
+                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, super::lens_pass_shapes(reach)));
                 }
                 continue;
             }
+            let u = job.spec.uniforms(atlas_size, offset)?;
             // In painter's order: instances are drawn in the order given.
             for shape in job.spec.arm_shapes() {
                 let Some(r) = job.spec.px_bounds(&[shape], fw, fh).and_then(|r| r.intersect(&w)) else { continue };
@@ -568,9 +569,12 @@ impl WindowBatch {
             p.set_vertex_buffer(0, self.instances.slice(..));
             p.draw(0..6, 0..instances.len() as u32);
         }
-        for &(slot, r) in &lens_parts {
+        for &(slot, r, shapes) in &lens_parts {
             let mut p = begin_pass(enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
-            p.set_pipeline(&self.pipelines.arm_lens);
+            p.set_pipeline(match shapes {
+                2 => &self.pipelines.arm_lens_two,
+                _ => &self.pipelines.arm_lens,
+            });
             p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
             p.draw(0..3, 0..1);
         }

@@ -71,10 +71,17 @@ impl FrameSpec {
     /// The shader's uniforms for a render target of `target` (width, height) px whose pixel
     /// (i, j) is the frame's (i, j) + `offset` (the frame itself: offset 0).
     fn uniforms(&self, target: (u32, u32), offset: (i32, i32)) -> Result<Uniforms, Error> {
+        self.uniforms_reaching(target, offset, [true; 5])
+    }
+
+    /// [`FrameSpec::uniforms`] with the lens pass told which of the arm's shapes can reach its
+    /// pixels (`reach[n]`, [`FrameSpec::lens_reach`]): where at most two can, only they go to
+    /// the pass ([`lens_pass_shapes`]); the others' coverage there is exactly 0.
+    fn uniforms_reaching(&self, target: (u32, u32), offset: (i32, i32), reach: [bool; 5]) -> Result<Uniforms, Error> {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
         let f = |v: f64| v as f32;
-        let arm = self.lens_arm();
+        let arm = self.lens_arm(reach);
         Ok(Uniforms {
             kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
             inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
@@ -88,18 +95,21 @@ impl FrameSpec {
         })
     }
 
-    /// `Camera.arm`: through a lens, the arm's five shapes for `fs_arm_lens` (a, b;
-    /// radius; colour; the pixel → plane Jacobian at each shape's middle, row-major:
-    /// [`FrameSpec::lens_inv_jacobian`]), in painter's order. Zeros for the affine camera.
-    /// (Leaving out the shapes that cannot reach the pass's pixels was tried: no measurable
-    /// gain.)
-    fn lens_arm(&self) -> [[f32; 4]; 20] {
+    /// `Camera.arm`: through a lens, the arm's shapes for `fs_arm_lens` (a, b; radius; colour;
+    /// the pixel → plane Jacobian at each shape's middle, row-major:
+    /// [`FrameSpec::lens_inv_jacobian`]) in painter's order — all five, or, for a pass of two
+    /// ([`lens_pass_shapes`]), those that reach it (`reach`), then empty ones
+    /// (zeros: coverage 0). Zeros for the affine camera.
+    fn lens_arm(&self, reach: [bool; 5]) -> [[f32; 4]; 20] {
         let mut out = [[0.0; 4]; 20];
         if self.projection.pinhole.is_none() {
             return out;
         }
         let inv_kp = self.projection.kp.try_inverse().unwrap_or_else(nalgebra::Matrix2::zeros);
-        for (n, s) in self.arm_shapes().iter().enumerate() {
+        let shapes = self.arm_shapes();
+        let two = lens_pass_shapes(reach) == 2;
+        let reaching = shapes.iter().zip(reach).filter(|(_, r)| *r || !two).map(|(s, _)| s);
+        for (n, s) in reaching.enumerate() {
             let inv = self.lens_inv_jacobian(s).unwrap_or(inv_kp);
             out[4 * n] = [s.a[0], s.a[1], s.b[0], s.b[1]];
             out[4 * n + 1] = [s.radius[0], 0.0, 0.0, 0.0];
@@ -107,6 +117,15 @@ impl FrameSpec {
             out[4 * n + 3] = [inv[(0, 0)] as f32, inv[(0, 1)] as f32, inv[(1, 0)] as f32, inv[(1, 1)] as f32];
         }
         out
+    }
+}
+
+/// The shapes a lens pass draws (its pipeline's `ARM_SHAPES`): 2 where at most two of the
+/// arm's shapes reach its pixels (a tracking window: the second link and the disc), else 5.
+fn lens_pass_shapes(reach: [bool; 5]) -> u32 {
+    match reach.iter().filter(|r| **r).count() {
+        0..=2 => 2,
+        _ => 5,
     }
 }
 
@@ -154,6 +173,7 @@ pub struct Renderer {
     shape_pipeline: wgpu::RenderPipeline,
     shape_lens_pipeline: wgpu::RenderPipeline,
     arm_lens_pipeline: wgpu::RenderPipeline,
+    arm_lens_two_pipeline: wgpu::RenderPipeline,
     noise_pipeline: wgpu::RenderPipeline,
     bind_group: wgpu::BindGroup,
     /// The noise pass's input: the clean frame.
@@ -267,6 +287,7 @@ impl Renderer {
             shape: shape_pipeline,
             shape_lens: shape_lens_pipeline,
             arm_lens: arm_lens_pipeline,
+            arm_lens_two: arm_lens_two_pipeline,
             noise: noise_pipeline,
             layout,
             texture_layout,
@@ -322,6 +343,7 @@ impl Renderer {
             shape_pipeline,
             shape_lens_pipeline,
             arm_lens_pipeline,
+            arm_lens_two_pipeline,
             noise_pipeline,
             bind_group,
             clean_group,
@@ -426,8 +448,8 @@ impl Renderer {
             None => Some(rect),
             Some(p) => p.intersect(&rect),
         };
-        let drawn = spec.arm_px_bounds(self.width, self.height).and_then(|a| draw.and_then(|d| a.intersect(&d)));
-        let u = spec.uniforms((self.width, self.height), (0, 0))?;
+        let (drawn, reach) = self.arm_reach(spec, draw, part.is_some());
+        let u = spec.uniforms_reaching((self.width, self.height), (0, 0), reach)?;
         gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&u));
         let key = spec.background_key();
         let arm = spec.arm_shapes();
@@ -486,7 +508,10 @@ impl Renderer {
             (true, _) => {
                 if let Some(d) = drawn {
                     let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, d, &self.bind_group, false);
-                    p.set_pipeline(&self.arm_lens_pipeline);
+                    p.set_pipeline(match lens_pass_shapes(reach) {
+                        2 => &self.arm_lens_two_pipeline,
+                        _ => &self.arm_lens_pipeline,
+                    });
                     p.draw(0..3, 0..1);
                 }
             }
@@ -505,6 +530,25 @@ impl Renderer {
             p.draw(0..3, 0..1);
         }
         Ok(())
+    }
+
+    /// Where the arm can colour pixels of `draw` (None: nowhere) and, through a lens and in a
+    /// window, which of its shapes can ([`FrameSpec::lens_reach`]: the lens pass skips the
+    /// others, whose coverage there is exactly 0; a whole frame's arm reaches it all). Only
+    /// the disc's part wanted (`part`): all of it, which the arm (the disc among its shapes)
+    /// covers anyway — a pass over more pixels than the arm reaches leaves them as they are.
+    fn arm_reach(&self, spec: &FrameSpec, draw: Option<Rect>, part: bool) -> (Option<Rect>, [bool; 5]) {
+        let (w, h) = (self.width, self.height);
+        let lens = spec.projection.pinhole.is_some();
+        let drawn = match (lens && part, draw) {
+            (true, d) => d,
+            (false, d) => spec.arm_px_bounds(w, h).and_then(|a| d.and_then(|d| a.intersect(&d))),
+        };
+        let reach = match (lens, drawn, draw) {
+            (true, Some(d), Some(r)) if r != self.full_rect() => spec.lens_reach(d),
+            _ => [true; 5],
+        };
+        (drawn, reach)
     }
 
     /// Forget the cached background (for benchmarks of the cold path).

@@ -12,8 +12,10 @@ pub(super) struct Pipelines {
     pub(super) shape: wgpu::RenderPipeline,
     /// The shapes through a lens (the background's strips).
     pub(super) shape_lens: wgpu::RenderPipeline,
-    /// The arm through a lens: one pass over its pixels (`vs_fullscreen`/`fs_arm_lens`).
+    /// The arm through a lens: one pass over its pixels (`vs_fullscreen`/`fs_arm_lens`), with
+    /// all five shapes, and with two ([`super::lens_pass_shapes`]).
     pub(super) arm_lens: wgpu::RenderPipeline,
+    pub(super) arm_lens_two: wgpu::RenderPipeline,
     pub(super) noise: wgpu::RenderPipeline,
     /// A batch's: every window's shapes in one draw, pre-clipped (`vs_clipped`/`fs_clipped`);
     /// built only with `dynamic`.
@@ -53,15 +55,25 @@ impl Pipelines {
         };
         let blend = Some(wgpu::BlendState::PREMULTIPLIED_ALPHA_BLENDING);
         let shapes = [Some(instance_layout)];
-        let stage = |label, layout, vs, fs, buffers, blend, lens| Stage { label, layout, vs, fs, buffers, blend, lens };
+        let stage = |label, layout, vs, fs, buffers, blend, lens| Stage {
+            label,
+            layout,
+            vs,
+            fs,
+            buffers,
+            blend,
+            lens,
+            shapes: 5,
+        };
         let shape_pipeline =
             stage("shapes", &pipeline_layout, "vs_shape", "fs_shape", &shapes, blend, false).pipeline(device, &shader);
         let shape_lens = stage("shapes through a lens", &pipeline_layout, "vs_shape", "fs_shape", &shapes, blend, true)
             .pipeline(device, &shader);
         let noise_pipeline =
             stage("noise", &noise_layout, "vs_fullscreen", "fs_noise", &[], None, false).pipeline(device, &shader);
-        let arm_lens = stage("arm through a lens", &pipeline_layout, "vs_fullscreen", "fs_arm_lens", &[], blend, true)
-            .pipeline(device, &shader);
+        let arm = stage("arm through a lens", &pipeline_layout, "vs_fullscreen", "fs_arm_lens", &[], blend, true);
+        let arm_lens = arm.pipeline(device, &shader);
+        let arm_lens_two = Stage { shapes: 2, ..arm }.pipeline(device, &shader);
         let clipped = dynamic.then(|| {
             let buffers = [Some(wgpu::VertexBufferLayout {
                 array_stride: std::mem::size_of::<batch::ClippedShape>() as u64,
@@ -69,12 +81,13 @@ impl Pipelines {
                 attributes: &batch::CLIPPED_ATTRIBUTES,
             })];
             let (label, layout, vs, fs, lens) = ("clipped shapes", &empty, "vs_clipped", "fs_clipped", false);
-            Stage { label, layout, vs, fs, buffers: &buffers, blend, lens }.pipeline(device, &shader)
+            Stage { label, layout, vs, fs, buffers: &buffers, blend, lens, shapes: 5 }.pipeline(device, &shader)
         });
         Pipelines {
             shape: shape_pipeline,
             shape_lens,
             arm_lens,
+            arm_lens_two,
             noise: noise_pipeline,
             clipped,
             layout,
@@ -127,8 +140,10 @@ fn bind_group_layouts(device: &wgpu::Device, dynamic: bool) -> (wgpu::BindGroupL
     (layout, texture_layout)
 }
 
-/// What the scene's pipelines differ in: their entry points, vertex input, layout, blending and
-/// whether they may draw through a lens (the shader's `LENS`).
+/// What the scene's pipelines differ in: their entry points, vertex input, layout, blending,
+/// whether they may draw through a lens (the shader's `LENS`) and the arm's shapes in a lens
+/// pass (`ARM_SHAPES`).
+#[derive(Clone, Copy)]
 struct Stage<'a> {
     label: &'a str,
     layout: &'a wgpu::PipelineLayout,
@@ -137,11 +152,17 @@ struct Stage<'a> {
     buffers: &'a [Option<wgpu::VertexBufferLayout<'a>>],
     blend: Option<wgpu::BlendState>,
     lens: bool,
+    shapes: u32,
 }
 
 impl Stage<'_> {
     fn pipeline(&self, device: &wgpu::Device, shader: &wgpu::ShaderModule) -> wgpu::RenderPipeline {
-        let constants: &[(&str, f64)] = if self.lens { &[] } else { &[("LENS", 0.0)] };
+        let shapes = [("ARM_SHAPES", self.shapes as f64)];
+        let constants: &[(&str, f64)] = match (self.lens, self.shapes) {
+            (false, _) => &[("LENS", 0.0)],
+            (true, 5) => &[],
+            (true, _) => &shapes,
+        };
         let options = || wgpu::PipelineCompilationOptions { constants, ..Default::default() };
         device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some(self.label),

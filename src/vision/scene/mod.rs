@@ -393,16 +393,19 @@ impl FrameSpec {
             let ext = s.radius[0] as f64 + self.lens_inv_jacobian(s).map_or(f64::INFINITY, |inv| inv.norm());
             let ab = b - a;
             let n = if ab.norm() > 1e-9 { Vector2::new(-ab[1], ab[0]) / ab.norm() } else { Vector2::zeros() };
+            // A disc or a joint (a = b): each of these points but its 32-gon's is a itself, and
+            // a point met twice moves no bound, so each is projected once.
+            let round = a == b;
             let circle = (0..SIDES).flat_map(|k| {
                 let t = k as f64 * std::f64::consts::TAU / SIDES as f64;
                 let u = Vector2::new(t.cos(), t.sin()) * (ext * circumscribed);
-                [a + u, b + u]
+                [Some(a + u), (!round).then_some(b + u)]
             });
             let sides = (0..=16).flat_map(|k| {
                 let m = a + ab * (k as f64 / 16.0);
-                [m + n * ext, m - n * ext]
+                [(!round || k == 0).then_some(m + n * ext), (!round).then_some(m - n * ext)]
             });
-            for p in circle.chain(sides) {
+            for p in circle.chain(sides).flatten() {
                 let Some(q) = ph.try_project(p) else { return whole };
                 (x0, y0, x1, y1) = (x0.min(q[0] - 2.0), y0.min(q[1] - 2.0), x1.max(q[0] + 2.0), y1.max(q[1] + 2.0));
             }
@@ -413,6 +416,44 @@ impl FrameSpec {
         let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
         let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
+    /// Through a lens, whether each of the arm's shapes ([`FrameSpec::arm_shapes`]) can colour
+    /// a pixel centre of `region` (all true for the affine camera, or when a ray there misses
+    /// the plane). The region's preimage on the plane is held by the box of its boundary
+    /// unprojected every 16 px, grown by the longest step between those points (the boundary
+    /// between two of them stays within it); a shape reaches the region only if its capsule
+    /// grown by ‖J⁻¹‖ (as in `FrameSpec::px_bounds`: twice the anti-aliasing ramp's reach)
+    /// meets that box. Cheaper and tighter than the shapes' pixel boxes, which for a long
+    /// link hold most of the frame.
+    pub fn lens_reach(&self, region: Rect) -> [bool; 5] {
+        const STEP: f64 = 16.0;
+        let all = [true; 5];
+        let Some(ph) = self.projection.pinhole.as_ref() else { return all };
+        let (x0, y0) = (region.x as f64, region.y as f64);
+        let (x1, y1) = (x0 + region.w as f64, y0 + region.h as f64);
+        let (nx, ny) = (((x1 - x0) / STEP).ceil().max(1.0) as usize, ((y1 - y0) / STEP).ceil().max(1.0) as usize);
+        let lerp = |a: f64, b: f64, k: usize, n: usize| a + (b - a) * k as f64 / n as f64;
+        // Around the boundary, corner to corner.
+        let top = (0..nx).map(|k| Vector2::new(lerp(x0, x1, k, nx), y0));
+        let right = (0..ny).map(|k| Vector2::new(x1, lerp(y0, y1, k, ny)));
+        let bottom = (0..nx).map(|k| Vector2::new(lerp(x1, x0, k, nx), y1));
+        let left = (0..=ny).map(|k| Vector2::new(x0, lerp(y1, y0, k, ny)));
+        let (mut lo, mut hi) = (Vector2::repeat(f64::MAX), Vector2::repeat(f64::MIN));
+        let (mut last, mut step) = (None::<Vector2<f64>>, 0.0f64);
+        for p in top.chain(right).chain(bottom).chain(left) {
+            let Some(q) = ph.unproject(p) else { return all };
+            step = last.map_or(step, |l| step.max((q - l).norm()));
+            (lo, hi, last) = (lo.inf(&q), hi.sup(&q), Some(q));
+        }
+        if !(lo.iter().chain(hi.iter()).all(|v| v.is_finite()) && step.is_finite()) {
+            return all;
+        }
+        self.arm_shapes().map(|s| {
+            let grow = s.radius[0] as f64 + self.lens_inv_jacobian(&s).map_or(f64::INFINITY, |j| j.norm()) + step;
+            let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+            segment_meets_box(a, b, lo.add_scalar(-grow), hi.add_scalar(grow))
+        })
     }
 
     /// The centroid of the disc's image: what a perfect moment tracker measures (affine: the
@@ -463,4 +504,25 @@ impl WholeFrame {
             _ => self.image.clone(),
         }
     }
+}
+
+/// Whether the segment ab meets the box [lo, hi] (slabs; a point segment too). Not finite: yes.
+fn segment_meets_box(a: Vector2<f64>, b: Vector2<f64>, lo: Vector2<f64>, hi: Vector2<f64>) -> bool {
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for i in 0..2 {
+        let d = b[i] - a[i];
+        if d == 0.0 {
+            if a[i] < lo[i] || a[i] > hi[i] {
+                return false;
+            }
+            continue;
+        }
+        let (u, v) = ((lo[i] - a[i]) / d, (hi[i] - a[i]) / d);
+        let (u, v) = (u.min(v), u.max(v));
+        (t0, t1) = (t0.max(u), t1.min(v));
+        if t0 > t1 {
+            return false;
+        }
+    }
+    true
 }
