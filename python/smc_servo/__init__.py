@@ -48,7 +48,7 @@ os.environ.setdefault("LP_NUM_THREADS", "0")
 def _mesa_pool():
     """Mesa's own thread pool for a GPU opened inside: what the vector environment's batch of
     windows wants (its one render of every sub-env's window is most of a step, and on 2 cores
-    the pool's two rasterisers make a 64-window step about a fifth faster). Unless the user set
+    the pool's two rasterisers take about a fifth off a 64-window step). Unless the user set
     ``LP_NUM_THREADS``, which always wins."""
     ours = _LP_OURS and os.environ.get("LP_NUM_THREADS") == "0"
     if ours:
