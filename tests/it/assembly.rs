@@ -306,11 +306,13 @@ fn a_batch_of_rendered_episodes_is_the_loops_runs_lane_by_lane() {
     batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu), 256);
 }
 
-/// More lanes than one atlas holds (here 3 an atlas, so the 4 lanes draw into two, and the
-/// lane reset is the second atlas's only one): each atlas submitted before the first is read,
-/// the same runs bit for bit.
+/// More lanes than one atlas holds (3 an atlas: the 4 lanes draw into two, and the lane reset
+/// is the second atlas's only one; 2: two full atlases; 1: an atlas a lane): each atlas
+/// submitted before the first is read, the same runs bit for bit.
 #[test]
 fn a_batch_over_several_atlases_is_the_loops_runs_lane_by_lane() {
-    let gpu = common::gpu_or_skip!();
-    batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu), 3);
+    for per_atlas in [3, 2, 1] {
+        let gpu = common::gpu_or_skip!();
+        batch_lanes_are_the_loops_runs(MeasurementKind::Rendered, Some(gpu), per_atlas);
+    }
 }

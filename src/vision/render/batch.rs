@@ -532,12 +532,11 @@ impl WindowBatch {
                 // (Only the disc's part: the part itself; a whole window: where the arm is.)
                 let arm =
                     if job.only_disc { Some(w) } else { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&w)) };
-                let reach = arm.map_or([true; 5], |a| job.spec.lens_reach(a));
-                let u = job.spec.uniforms_reaching(atlas_size, offset, reach)?;
+                let (u, shapes) = job.spec.uniforms_for_pass(atlas_size, offset, arm)?;
                 gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
                 if let Some(a) = arm {
                     let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
-                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, super::lens_pass_shapes(reach)));
+                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, shapes));
                 }
                 continue;
             }

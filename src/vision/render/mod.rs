@@ -71,46 +71,66 @@ impl FrameSpec {
     /// The shader's uniforms for a render target of `target` (width, height) px whose pixel
     /// (i, j) is the frame's (i, j) + `offset` (the frame itself: offset 0).
     fn uniforms(&self, target: (u32, u32), offset: (i32, i32)) -> Result<Uniforms, Error> {
-        self.uniforms_reaching(target, offset, [true; 5])
+        Ok(self.uniforms_for_pass(target, offset, None)?.0)
     }
 
-    /// [`FrameSpec::uniforms`] with the lens pass told which of the arm's shapes can reach its
-    /// pixels (`reach[n]`, [`FrameSpec::lens_reach`]): where at most two can, only they go to
-    /// the pass ([`lens_pass_shapes`]); the others' coverage there is exactly 0.
-    fn uniforms_reaching(&self, target: (u32, u32), offset: (i32, i32), reach: [bool; 5]) -> Result<Uniforms, Error> {
+    /// [`FrameSpec::uniforms`] for a lens pass over `region` (frame pixels; None: wherever the
+    /// arm is, all five shapes) and the shapes that pass draws (its pipeline's `ARM_SHAPES`):
+    /// where at most two of the arm's shapes can reach the region ([`FrameSpec::lens_reach`]),
+    /// only they, on a pass of two — the others' coverage there is exactly 0.
+    fn uniforms_for_pass(
+        &self,
+        target: (u32, u32),
+        offset: (i32, i32),
+        region: Option<Rect>,
+    ) -> Result<(Uniforms, u32), Error> {
         let kp = self.projection.kp;
         let inv = kp.try_inverse().ok_or_else(|| Error::input("camera: K_p is singular"))?;
         let f = |v: f64| v as f32;
-        let arm = self.lens_arm(reach);
-        Ok(Uniforms {
-            kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
-            inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
-            y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), target.0 as f32, target.1 as f32],
-            // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
-            misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
-            // One key per (seed, frame); the shader mixes in the pixel.
-            noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
-            lens: lens_uniforms(self.projection.pinhole.as_ref()),
-            arm,
-        })
+        let lens = self.projection.pinhole.is_some();
+        let jacobians = if lens { self.arm_inv_jacobians() } else { [None; 5] };
+        let reach = match (lens, region) {
+            (true, Some(r)) => self.lens_reach_with(r, &jacobians),
+            _ => [true; 5],
+        };
+        let shapes = lens_pass_shapes(reach);
+        let arm = self.lens_arm(reach, shapes, &jacobians);
+        Ok((
+            Uniforms {
+                kp: [f(kp[(0, 0)]), f(kp[(0, 1)]), f(kp[(1, 0)]), f(kp[(1, 1)])],
+                inv_kp: [f(inv[(0, 0)]), f(inv[(0, 1)]), f(inv[(1, 0)]), f(inv[(1, 1)])],
+                y0_size: [f(self.projection.y0[0]), f(self.projection.y0[1]), target.0 as f32, target.1 as f32],
+                // Quads are grown by 2 px (in mm: 2 |K_p⁻¹|) to hold the anti-aliasing ramp.
+                misc: [f(2.0 * inv.norm()), f(self.noise_sigma), offset.0 as f32, offset.1 as f32],
+                // One key per (seed, frame); the shader mixes in the pixel.
+                noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
+                lens: lens_uniforms(self.projection.pinhole.as_ref()),
+                arm,
+            },
+            shapes,
+        ))
     }
 
     /// `Camera.arm`: through a lens, the arm's shapes for `fs_arm_lens` (a, b; radius; colour;
     /// the pixel → plane Jacobian at each shape's middle, row-major:
     /// [`FrameSpec::lens_inv_jacobian`]) in painter's order — all five, or, for a pass of two
-    /// ([`lens_pass_shapes`]), those that reach it (`reach`), then empty ones
-    /// (zeros: coverage 0). Zeros for the affine camera.
-    fn lens_arm(&self, reach: [bool; 5]) -> [[f32; 4]; 20] {
+    /// (`shapes` = 2), those that reach it (`reach`), then empty ones (zeros: coverage 0).
+    /// Zeros for the affine camera. `jacobians`: [`FrameSpec::arm_inv_jacobians`].
+    fn lens_arm(
+        &self,
+        reach: [bool; 5],
+        shapes: u32,
+        jacobians: &[Option<nalgebra::Matrix2<f64>>; 5],
+    ) -> [[f32; 4]; 20] {
         let mut out = [[0.0; 4]; 20];
         if self.projection.pinhole.is_none() {
             return out;
         }
         let inv_kp = self.projection.kp.try_inverse().unwrap_or_else(nalgebra::Matrix2::zeros);
-        let shapes = self.arm_shapes();
-        let two = lens_pass_shapes(reach) == 2;
-        let reaching = shapes.iter().zip(reach).filter(|(_, r)| *r || !two).map(|(s, _)| s);
-        for (n, s) in reaching.enumerate() {
-            let inv = self.lens_inv_jacobian(s).unwrap_or(inv_kp);
+        let arm = self.arm_shapes();
+        let drawn = arm.iter().zip(jacobians).zip(reach).filter(|(_, r)| *r || shapes == 5).map(|(s, _)| s);
+        for (n, (s, j)) in drawn.enumerate() {
+            let inv = j.unwrap_or(inv_kp);
             out[4 * n] = [s.a[0], s.a[1], s.b[0], s.b[1]];
             out[4 * n + 1] = [s.radius[0], 0.0, 0.0, 0.0];
             out[4 * n + 2] = s.colour;
@@ -448,8 +468,10 @@ impl Renderer {
             None => Some(rect),
             Some(p) => p.intersect(&rect),
         };
-        let (drawn, reach) = self.arm_reach(spec, draw, part.is_some());
-        let u = spec.uniforms_reaching((self.width, self.height), (0, 0), reach)?;
+        let drawn = self.arm_drawn(spec, draw, part.is_some());
+        // A window's pass only the shapes that reach it; a whole frame's arm reaches it all.
+        let window = drawn.filter(|_| draw != Some(self.full_rect()));
+        let (u, shapes) = spec.uniforms_for_pass((self.width, self.height), (0, 0), window)?;
         gpu.queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&u));
         let key = spec.background_key();
         let arm = spec.arm_shapes();
@@ -508,7 +530,7 @@ impl Renderer {
             (true, _) => {
                 if let Some(d) = drawn {
                     let mut p = begin_pass(enc, target_view, wgpu::LoadOp::Load, d, &self.bind_group, false);
-                    p.set_pipeline(match lens_pass_shapes(reach) {
+                    p.set_pipeline(match shapes {
                         2 => &self.arm_lens_two_pipeline,
                         _ => &self.arm_lens_pipeline,
                     });
@@ -532,23 +554,14 @@ impl Renderer {
         Ok(())
     }
 
-    /// Where the arm can colour pixels of `draw` (None: nowhere) and, through a lens and in a
-    /// window, which of its shapes can ([`FrameSpec::lens_reach`]: the lens pass skips the
-    /// others, whose coverage there is exactly 0; a whole frame's arm reaches it all). Only
-    /// the disc's part wanted (`part`): all of it, which the arm (the disc among its shapes)
-    /// covers anyway — a pass over more pixels than the arm reaches leaves them as they are.
-    fn arm_reach(&self, spec: &FrameSpec, draw: Option<Rect>, part: bool) -> (Option<Rect>, [bool; 5]) {
-        let (w, h) = (self.width, self.height);
-        let lens = spec.projection.pinhole.is_some();
-        let drawn = match (lens && part, draw) {
-            (true, d) => d,
-            (false, d) => spec.arm_px_bounds(w, h).and_then(|a| d.and_then(|d| a.intersect(&d))),
-        };
-        let reach = match (lens, drawn, draw) {
-            (true, Some(d), Some(r)) if r != self.full_rect() => spec.lens_reach(d),
-            _ => [true; 5],
-        };
-        (drawn, reach)
+    /// Where the arm can colour pixels of `draw` (None: nowhere). Through a lens with only the
+    /// disc's part wanted (`part`): all of it, which the arm (the disc among its shapes) covers
+    /// anyway — a pass over more pixels than the arm reaches leaves them as they are.
+    fn arm_drawn(&self, spec: &FrameSpec, draw: Option<Rect>, part: bool) -> Option<Rect> {
+        match spec.projection.pinhole.is_some() && part {
+            true => draw,
+            false => spec.arm_px_bounds(self.width, self.height).and_then(|a| draw.and_then(|d| a.intersect(&d))),
+        }
     }
 
     /// Forget the cached background (for benchmarks of the cold path).

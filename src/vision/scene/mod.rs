@@ -427,6 +427,17 @@ impl FrameSpec {
     /// meets that box. Cheaper and tighter than the shapes' pixel boxes, which for a long
     /// link hold most of the frame.
     pub fn lens_reach(&self, region: Rect) -> [bool; 5] {
+        self.lens_reach_with(region, &self.arm_inv_jacobians())
+    }
+
+    /// [`FrameSpec::lens_inv_jacobian`] of each of the arm's shapes (None through the affine
+    /// camera, or where it has none).
+    pub fn arm_inv_jacobians(&self) -> [Option<nalgebra::Matrix2<f64>>; 5] {
+        self.arm_shapes().map(|s| self.lens_inv_jacobian(&s))
+    }
+
+    /// [`FrameSpec::lens_reach`] with the shapes' Jacobians already at hand.
+    pub fn lens_reach_with(&self, region: Rect, inv: &[Option<nalgebra::Matrix2<f64>>; 5]) -> [bool; 5] {
         const STEP: f64 = 16.0;
         let all = [true; 5];
         let Some(ph) = self.projection.pinhole.as_ref() else { return all };
@@ -449,8 +460,10 @@ impl FrameSpec {
         if !(lo.iter().chain(hi.iter()).all(|v| v.is_finite()) && step.is_finite()) {
             return all;
         }
-        self.arm_shapes().map(|s| {
-            let grow = s.radius[0] as f64 + self.lens_inv_jacobian(&s).map_or(f64::INFINITY, |j| j.norm()) + step;
+        let shapes = self.arm_shapes();
+        std::array::from_fn(|n| {
+            let s = &shapes[n];
+            let grow = s.radius[0] as f64 + inv[n].map_or(f64::INFINITY, |j| j.norm()) + step;
             let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
             segment_meets_box(a, b, lo.add_scalar(-grow), hi.add_scalar(grow))
         })
