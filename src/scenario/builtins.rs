@@ -70,7 +70,7 @@ fn nonlinear_mimo() -> Scenario {
         timing: TimingSpec { fps: 1000.0, latency: 0.0, inner_step: 0.0005 },
         reference: ReferenceSpec::Circle(CircleRef { gamma: [1.0, 1.0], radius: 1.0, omega: 1.0, phase: 0.0 }),
         controller: ControllerSpec::Smc(SmcSpec { c: 3.0, c_d: 4.0, delta: 0.5, ..SmcSpec::default() }),
-        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.15, a0: 1.0, a1: 1.0 },
+        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.15, a0: 1.0, a1: 1.0, ..Default::default() },
         noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0, ..Default::default() },
         plant: PlantSpec::NonlinearMimo(NonlinearMimoSpec::default()),
         ..paper()
@@ -95,7 +95,7 @@ fn siso_unknown_sign() -> Scenario {
             precompensators: PreCompSpec::Named(PreCompSet::Sign),
             ..SmcSpec::default()
         }),
-        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.05, a0: 1.0, a1: 1.0 },
+        monitor: MonitorSpec { lambda_m: 0.5, lambda_c: 0.4, offset: 0.05, a0: 1.0, a1: 1.0, ..Default::default() },
         noise: NoiseSpec { measurement_px: 0.0, image_sigma: 0.0, ..Default::default() },
         plant: PlantSpec::SisoUnknownSign(SisoSpec::default()),
         ..paper()

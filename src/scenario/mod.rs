@@ -127,6 +127,7 @@ mod tests {
             ("[timing]\nfps = 0", "timing.fps"),
             ("[controller]\nc = nan", "controller.c"),
             ("[monitor]\nlambda_m = inf", "monitor.lambda_m"),
+            ("[monitor]\nnext = \"sideways\"", "monitor.next"),
             ("[arm]\nl1 = \"long\"", "arm.l1"),
             ("[arm]\nbogus = 1", "bogus"),
             ("[controller]\nprecompensators = []", "precompensators"),

@@ -343,7 +343,11 @@ impl Scenario {
             self.precompensators().map_err(Error::input)?,
             MonitoringFunction::new(m.lambda_m, m.lambda_c, m.offset, m.a0, m.a1),
             k.initial_q,
-        );
+        )
+        .with_order(match m.next {
+            MonitorNext::Cycle => crate::control::SwitchOrder::Cycle,
+            MonitorNext::BestAligned => crate::control::SwitchOrder::BestAligned,
+        });
         if let Some(b) = bounds {
             c = c.with_bounds(Arc::new(b));
         }

@@ -544,6 +544,27 @@ pub struct MonitorSpec {
     pub a0: f64,
     /// a(k) = a0 + a1·k: a1.
     pub a1: f64,
+    /// Which pre-compensator a switch moves to: `"cycle"` (the next in the set's order, the
+    /// paper's; the default) or `"best-aligned"` (beyond the paper: the untried one of this
+    /// round that the image's learned response says is best aligned;
+    /// [`crate::control::SwitchOrder`]).
+    #[serde(skip_serializing_if = "is_cycle")]
+    pub next: MonitorNext,
+}
+
+/// `monitor.next`: see [`crate::control::SwitchOrder`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MonitorNext {
+    /// The next S_q in the set's order, cycling (the paper).
+    #[default]
+    Cycle,
+    /// The untried S_q of this round best aligned by the learned response.
+    BestAligned,
+}
+
+fn is_cycle(n: &MonitorNext) -> bool {
+    *n == MonitorNext::Cycle
 }
 
 /// `[noise]`: measurement and image noise.
@@ -766,7 +787,7 @@ impl Default for SmcSpec {
 
 impl Default for MonitorSpec {
     fn default() -> Self {
-        MonitorSpec { lambda_m: 0.9, lambda_c: 0.9, offset: 15.0, a0: 1.0, a1: 1.0 }
+        MonitorSpec { lambda_m: 0.9, lambda_c: 0.9, offset: 15.0, a0: 1.0, a1: 1.0, next: MonitorNext::Cycle }
     }
 }
 

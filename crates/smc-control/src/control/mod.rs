@@ -26,10 +26,15 @@ pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};
 pub use reference::{ReferenceModel, ReferenceSignal};
 pub use refined::{RefinedMode, Refinement, SmcRefined};
-pub use smc::SmcMonitor;
+pub use smc::{REALIGN_AFTER_S, REALIGN_BELOW, REALIGN_MARGIN, SmcMonitor, SwitchOrder};
 pub use unit_vector::UnitVectorControl;
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
+
+/// The output's learned response to the input, ẏ ≈ K̂ u, as the servo fits it from the run's own
+/// measured steps ([`crate::servo::Reckoner::model`]; None while the fit cannot be trusted, or
+/// for l ≠ 2): computed only when called, so a controller asks for it only when it needs it.
+pub type Response<'a> = &'a dyn Fn() -> Option<DMatrix<f64>>;
 
 /// One switch of the pre-compensator: at time `t` the monitor's counter became `k` and the
 /// index moved from `from` to `to`.
@@ -124,6 +129,13 @@ pub trait Controller {
     fn step_into(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep) {
         *out = self.step(t, y);
     }
+    /// [`Controller::step_into`] with the output's learned [`Response`] at hand: what
+    /// [`crate::servo::Servo`] calls. A controller that chooses its next pre-compensator by it
+    /// ([`SwitchOrder::BestAligned`]) overrides it; the others ignore it.
+    fn step_into_with_response(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep, response: Response) {
+        let _ = response;
+        self.step_into(t, y, out)
+    }
     /// [`Controller::hold`] written into `out` (see [`Controller::step_into`]).
     fn hold_into(&mut self, t: f64, last_y: &DVector<f64>, out: &mut ControlStep) {
         *out = self.hold(t, last_y);
@@ -214,6 +226,9 @@ macro_rules! forward_controller {
             }
             fn step_into(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep) {
                 (**self).step_into(t, y, out)
+            }
+            fn step_into_with_response(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep, response: Response) {
+                (**self).step_into_with_response(t, y, out, response)
             }
             fn hold_into(&mut self, t: f64, last_y: &DVector<f64>, out: &mut ControlStep) {
                 (**self).hold_into(t, last_y, out)

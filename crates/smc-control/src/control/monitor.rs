@@ -76,6 +76,19 @@ impl MonitoringFunction {
         self.t_k = t;
     }
 
+    /// A switch that (15) did not force (a re-alignment, [`crate::control::SwitchOrder`]): the
+    /// index advances and the interval restarts at t with |e(t)|, as at a switch.
+    pub fn switch_now(&mut self, t: f64, e_norm: f64) {
+        self.k += 1;
+        self.t_k = t;
+        self.e_tk = e_norm;
+    }
+
+    /// The start of the current interval, t_k (the last switch, start or re-arm).
+    pub fn t_k(&self) -> f64 {
+        self.t_k
+    }
+
     /// Evaluate at a sample: switch if |e(t)| ≥ φ_k(t) and t > t_k (15).
     pub fn update(&mut self, t: f64, e_norm: f64) -> MonitorStep {
         let switched = t > self.t_k && e_norm >= self.phi(t);

@@ -56,6 +56,26 @@ impl PreCompensators {
         Ok(PreCompensators { set })
     }
 
+    /// How well S_q suits a plant whose output responds as ẏ = K u: the smallest eigenvalue of
+    /// the symmetric part of K S_q over its Frobenius norm (scale-free; −∞ for a K of another
+    /// size or non-finite). Under the unit vector control u = −S_q ρ e/|e|, d|e|/dt =
+    /// −ρ eᵀ K S_q e / |e|², so a positive alignment means |e| falls along every direction of e,
+    /// the faster the larger; for K S_q = λ R(φ) it is cos φ / √2 (the image plane, an isotropic
+    /// camera: φ the misalignment).
+    pub fn alignment(&self, k: &DMatrix<f64>, q: usize) -> f64 {
+        let s = self.get(q);
+        if k.nrows() != s.nrows() || k.ncols() != s.nrows() || k.iter().any(|v| !v.is_finite()) {
+            return f64::NEG_INFINITY;
+        }
+        let m = k * s;
+        let norm = m.norm();
+        if norm.is_nan() || norm <= 0.0 {
+            return f64::NEG_INFINITY;
+        }
+        let sym = (&m + m.transpose()) * 0.5;
+        sym.symmetric_eigenvalues().min() / norm
+    }
+
     /// Number of matrices in the set.
     pub fn len(&self) -> usize {
         self.set.len()

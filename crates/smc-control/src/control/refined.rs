@@ -2,7 +2,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{ControlStep, Controller, EstimatorLimits, SmcMonitor, is_hurwitz};
+use super::{ControlStep, Controller, EstimatorLimits, Response, SmcMonitor, is_hurwitz};
 
 /// The constants of [`SmcRefined`] (`controller.kind = "smc-refined"`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -301,20 +301,14 @@ impl SmcRefined {
     }
 }
 
-impl Controller for SmcRefined {
-    fn dim(&self) -> usize {
-        self.smc.dim()
-    }
-
-    fn name(&self) -> &str {
-        "smc-refined"
-    }
-
-    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+impl SmcRefined {
+    /// A step: the paper's controller, then the refined law where it may act.
+    fn step_responding(&mut self, t: f64, y: &DVector<f64>, response: Response) -> ControlStep {
         self.learn(t, y);
         // The paper's controller, unchanged: e, the monitor's verdict, the switch, ρ, and the
         // unit vector control with the (possibly new) S_q.
-        let mut step = self.smc.step(t, y);
+        let mut step = ControlStep::plain(DVector::zeros(0), DVector::zeros(0), DVector::zeros(0));
+        self.smc.step_into_with_response(t, y, &mut step, response);
         let phi = step.phi_m.unwrap_or(f64::INFINITY);
         let near_phi = step.e_norm >= self.refinement.fallback * phi;
         if step.switch.is_some() || (near_phi && self.mode == RefinedMode::Refined) {
@@ -361,7 +355,25 @@ impl Controller for SmcRefined {
         self.remember(t, Some(y), &step.u);
         step
     }
+}
 
+impl Controller for SmcRefined {
+    fn dim(&self) -> usize {
+        self.smc.dim()
+    }
+
+    fn name(&self) -> &str {
+        "smc-refined"
+    }
+
+    fn step(&mut self, t: f64, y: &DVector<f64>) -> ControlStep {
+        self.step_responding(t, y, &|| None)
+    }
+
+    /// The monitor's [`SwitchOrder::BestAligned`](super::SwitchOrder) asks the response.
+    fn step_into_with_response(&mut self, t: f64, y: &DVector<f64>, out: &mut ControlStep, response: Response) {
+        *out = self.step_responding(t, y, response);
+    }
     fn hold(&mut self, t: f64, last_y: &DVector<f64>) -> ControlStep {
         let step = self.smc.hold(t, last_y);
         self.remember(t, None, &step.u);

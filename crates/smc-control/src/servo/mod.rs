@@ -513,7 +513,9 @@ impl<C: Controller> Servo<C> {
                     }
                     _ => last_y.insert(DVector::from_row_slice(y)),
                 };
-                controller.step_into(t, y, &mut out.control);
+                let rk: &Reckoner = reckoner;
+                let response = || rk.model().map(|k| nalgebra::DMatrix::from_iterator(2, 2, k.iter().copied()));
+                controller.step_into_with_response(t, y, &mut out.control, &response);
                 out.status = ServoStatus::Tracking;
                 recent.push(t, &out.control.u, policy.coast_window);
                 self.measured_run += 1;
