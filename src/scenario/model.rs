@@ -232,6 +232,7 @@ impl Scenario {
             window: self.tracker.window,
             threshold: self.tracker.threshold,
             follow_size: self.camera.model == CameraModel::Pinhole,
+            camera_fixed: self.tracker.camera_fixed.unwrap_or(self.camera.psi.events.is_empty()),
             ..Default::default()
         }
     }

@@ -621,6 +621,13 @@ pub struct TrackerSpec {
     pub threshold: u8,
     /// Where the window's moments are computed.
     pub path: TrackerPathChoice,
+    /// Whether the camera stays where it is during the run (default: unless `camera.psi.events`
+    /// turn it). Then the disc cannot jump: after a loss a disc-like blob away from where the
+    /// loop's dead reckoning expects the target is a look-alike until it moves with the arm
+    /// ([`crate::vision::tracker::TrackerConfig::camera_fixed`]); a camera that may turn has its
+    /// jumped disc taken at once.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera_fixed: Option<bool>,
 }
 
 /// `tracker.path` (and `--tracker`): where the window's moments are computed.
@@ -808,7 +815,7 @@ impl Default for NoiseSpec {
 impl Default for TrackerSpec {
     fn default() -> Self {
         let t = TrackerConfig::default();
-        TrackerSpec { window: t.window, threshold: t.threshold, path: TrackerPathChoice::Auto }
+        TrackerSpec { window: t.window, threshold: t.threshold, path: TrackerPathChoice::Auto, camera_fixed: None }
     }
 }
 

@@ -352,6 +352,79 @@ fn a_look_alike_where_the_disc_vanished_is_doubted_and_dropped() {
     eprintln!("{doubted} of 12 runs without reckoning doubted the look-alike");
 }
 
+/// A look-alike of the disc's own size that appears 15–60 px from where the disc vanishes,
+/// in any direction, while the disc is hidden for 1.5–3.5 s, at the camera angles, lenses and
+/// controllers below: with the camera fixed (the default without ψ events) it is never
+/// measured — a candidate away from where the dead reckoning expects the target is watched
+/// while the loop coasts and taken only once it moves with the arm, whole — so no frame is
+/// more than 5 px off, no switch is added to the fault-free twin's, and the disc is back
+/// within 1 s of its return. With `tracker.camera_fixed = false` (a camera that may turn, whose
+/// jumped disc is taken at once) some of these runs take the look-alike: asserted, so the
+/// cases are ones that tell the two apart. (A held-out study of 72 runs, radii 11–15 px,
+/// offsets 0–60 px, losses 1–4 s, half through lenses: 48 with frames > 5 px off and 26 with
+/// extra switches before, 0 and 0 after.)
+#[test]
+fn a_look_alike_beside_where_the_disc_vanished_is_not_taken_with_the_camera_fixed() {
+    let gpu = common::gpu_or_skip!();
+    let cases = [
+        (-2.6, "smc", None, 20.0, 0.4, 1.5),
+        (-1.3, "smc-refined", Some(("[0.3, -0.15]", -0.2)), 35.0, 2.1, 2.5),
+        (0.2, "kalman", None, 50.0, 4.0, 3.5),
+        (1.4, "smc", Some(("[-0.35, 0.25]", 0.15)), 60.0, 5.5, 2.0),
+        (2.7, "smc-refined", None, 15.0, 3.0, 3.0),
+    ];
+    let mut taken_when_turning = 0;
+    for (psi, kind, lens, off, dir, len) in cases {
+        let mut base = vec![format!("controller.kind=\"{kind}\"")];
+        if let Some((tilt, k1)) = lens {
+            base.extend([
+                "camera.model=\"pinhole\"".to_string(),
+                format!("camera.tilt={tilt}"),
+                format!("camera.distortion=[{k1}, 0, 0, 0, 0]"),
+            ]);
+        }
+        let (twin, at_time) = twin_and_its_path(&paper_at(psi, &base), &gpu);
+        let t0 = 13.0 + psi.abs();
+        let p = at_time(t0);
+        let faults = format!(
+            "faults=[{{kind=\"occlusion\",t0={t0},t1={t1}}}, {{kind=\"distractor\",t0={t0},t1={t1},image_px=[{x},{y}],radius=14.2}}]",
+            t1 = t0 + len,
+            x = p[0] + off * f64::cos(dir),
+            y = p[1] + off * f64::sin(dir)
+        );
+        let what = format!("ψ = {psi}, {kind}, lens {lens:?}, {off} px away, {len} s");
+        for fixed in [true, false] {
+            let mut sets = base.clone();
+            sets.extend([faults.clone(), format!("tracker.camera_fixed={fixed}")]);
+            let sc = paper_at(psi, &sets);
+            let Assembled { model, mut sensor, .. } =
+                runner::assemble(&sc, MeasurementKind::Rendered, Some(&gpu), RunOptions::default()).unwrap();
+            let (mut off5, mut back) = (0u64, None::<f64>);
+            let mut watch = |r: &FrameRecord| {
+                if r.measurement.distance_to_truth(&r.sample.truth.y).is_some_and(|d| d > 5.0) {
+                    off5 += 1;
+                }
+                if r.sample.t >= t0 + len && back.is_none() && r.measurement.y.is_some() {
+                    back = Some(r.sample.t - (t0 + len));
+                }
+                Ok(())
+            };
+            let mut c = model.controller;
+            let res = sim::run(&model.timing, model.plant.as_plant(), &mut c, &mut sensor, &mut watch, None).unwrap();
+            if !fixed {
+                taken_when_turning += (off5 > 0) as u32;
+                continue;
+            }
+            assert_eq!(off5, 0, "{what}: {off5} frames more than 5 px off");
+            assert_eq!(res.switches.len(), twin.switches.len(), "{what}: {:?}", res.switches);
+            assert!(back.is_some_and(|b| b <= 1.0), "{what}: back after {back:?} s");
+            let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
+            assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+        }
+    }
+    assert!(taken_when_turning > 0, "with a camera that may turn no look-alike was taken: the cases prove nothing");
+}
+
 /// A look-alike of the disc's size sitting on its path for good (from 10 s, placed where the
 /// fault-free twin's disc is at 13 s, so it is met on every lap): the disc is lost while they
 /// merge, and the servo coasts through by dead reckoning (`loss.reckon`), so the disc comes

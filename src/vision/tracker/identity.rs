@@ -7,6 +7,11 @@ use super::{Blob, GATE_FRAMES, JUMP_PX, Status, Track, Tracker, dist};
 impl Tracker {
     /// A lost frame while the first acquisition is undecided.
     pub(super) fn undecided(&mut self) -> Track {
+        if self.confirm.as_ref().is_some_and(|c| c.coasting) {
+            // The loop coasts on its dead reckoning meanwhile: that moves the arm, and the
+            // disc with it, as a probe would.
+            return self.lose(0, AWAY_FROM_RECKONING);
+        }
         let mut t = self.lose(0, "several look-alike candidates, none has moved yet");
         t.ambiguous = true;
         t
@@ -29,7 +34,7 @@ impl Tracker {
         // After a long loss the target may come back while others are watched: a new blob of
         // the disc's mass and shape starts the search again with it (next frame, whole).
         if cf.after_loss {
-            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o)| dist(o.centre(), b.centre()) <= JUMP_PX);
+            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o, _)| dist(o.centre(), b.centre()) <= JUMP_PX);
             let in_mass = |b: &Blob| {
                 self.expected_mass.is_none_or(|e| {
                     let r = b.mass as f64 / e as f64;
@@ -49,11 +54,31 @@ impl Tracker {
             }
         }
         // Candidates that left the search are dropped.
-        cf.candidates =
-            cf.candidates.iter().filter_map(|(start, last)| follow(last.centre()).map(|b| (*start, b))).collect();
-        let moved = |(start, b): &((f64, f64), Blob)| dist(b.centre(), *start);
-        let movers: Vec<usize> =
-            (0..cf.candidates.len()).filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX).collect();
+        cf.candidates = cf
+            .candidates
+            .iter()
+            .filter_map(|(start, last, m0)| follow(last.centre()).map(|b| (*start, b, *m0)))
+            .collect();
+        let moved = |(start, b, _): &((f64, f64), Blob, u64)| dist(b.centre(), *start);
+        // Watched while coasting: only a motion like the reckoned one counts (a look-alike's
+        // centroid also shifts as the occluder slides over it).
+        let reckoned = match (cf.coasting, cf.hint_start, self.hint) {
+            (true, Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
+            _ => None,
+        };
+        let with_arm = |(start, b, m0): &((f64, f64), Blob, u64)| match reckoned {
+            Some(d) => {
+                let (dx, dy) = (b.centre().0 - start.0, b.centre().1 - start.1);
+                let len = d.0.hypot(d.1);
+                // ... and whole: a blob that an occluder slides over loses mass as it "moves".
+                let whole = (b.mass as f64 / (*m0).max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
+                whole && len >= RECKONED_MOVE_PX && (dx - d.0).hypot(dy - d.1) <= 0.5 * len + CONFIRM_MOVE_PX
+            }
+            None => !cf.coasting,
+        };
+        let movers: Vec<usize> = (0..cf.candidates.len())
+            .filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX && with_arm(&cf.candidates[k]))
+            .collect();
         let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
         cf.left = cf.left.saturating_sub(1);
         let pick = match (cf.candidates.len(), movers.as_slice()) {
@@ -80,7 +105,7 @@ impl Tracker {
             return self.undecided();
         };
         let b = cf.candidates[k].1;
-        for (j, (_, o)) in cf.candidates.iter().enumerate() {
+        for (j, (_, o, _)) in cf.candidates.iter().enumerate() {
             if j != k {
                 self.saw_look_alike(o.centre());
             }
@@ -121,6 +146,16 @@ impl Tracker {
     }
 }
 
+/// Why a frame is lost while candidates away from the dead reckoning's prediction are watched
+/// (with [`TrackerConfig::camera_fixed`](super::TrackerConfig::camera_fixed)).
+pub const AWAY_FROM_RECKONING: &str =
+    "a disc-like blob away from where the dead reckoning expects the target: watched until it moves with the arm";
+
+/// A watched candidate's mass may change by this share of its first and still count as moving.
+pub const WATCHED_MASS_TOLERANCE: f64 = 0.03;
+/// A watched candidate is judged once the dead reckoning moved by this much, px.
+pub const RECKONED_MOVE_PX: f64 = 2.0;
+
 /// Frames a first acquisition among look-alikes is confirmed for, at most (1 s at 30 fps).
 pub const CONFIRM_FRAMES: u32 = 30;
 /// A candidate that moved this far (px) since the first search behaves like the disc.
@@ -136,17 +171,34 @@ pub(super) const MAX_LOOK_ALIKES: usize = 8;
 #[derive(Debug, Clone)]
 pub(super) struct Confirm {
     left: u32,
-    candidates: Vec<((f64, f64), Blob)>,
+    candidates: Vec<((f64, f64), Blob, u64)>,
     /// After a long loss (the target was seen before): a candidate is taken only once it moves
     /// (one alone too: it may be a look-alike while the target is still hidden), and the search
     /// starts again rather than falling back to the largest.
     after_loss: bool,
+    /// Watched while the loop coasts on its dead reckoning (candidates away from where it
+    /// expects the target, [`Confirm::coasting`]): the frames are lost, not ambiguous, so the
+    /// loop goes on coasting rather than probing.
+    coasting: bool,
+    /// Where the dead reckoning expected the target when the watch began ([`Confirm::coasting`]).
+    hint_start: Option<(f64, f64)>,
 }
 
 impl Confirm {
     /// A confirmation among `candidates` from where they are now, for [`CONFIRM_FRAMES`].
     pub(super) fn new(candidates: &[Blob], after_loss: bool) -> Self {
-        Confirm { left: CONFIRM_FRAMES, candidates: candidates.iter().map(|o| (o.centre(), *o)).collect(), after_loss }
+        let candidates = candidates.iter().map(|o| (o.centre(), *o, o.mass)).collect();
+        Confirm { left: CONFIRM_FRAMES, candidates, after_loss, coasting: false, hint_start: None }
+    }
+
+    /// A confirmation after a loss among candidates away from where the loop's dead reckoning
+    /// expects the target: the disc after a camera turn (its image jumped) moves with the
+    /// coasting arm, a look-alike that appeared as the disc vanished stands still.
+    /// A candidate is taken once it moved like the reckoned target since `hint` (within half
+    /// that motion, plus [`CONFIRM_MOVE_PX`]), after the reckoning moved by at least
+    /// [`RECKONED_MOVE_PX`].
+    pub(super) fn coasting(candidates: &[Blob], hint: (f64, f64)) -> Self {
+        Confirm { coasting: true, hint_start: Some(hint), ..Confirm::new(candidates, true) }
     }
 }
 

@@ -33,7 +33,7 @@ mod sequence;
 
 pub use blobs::{Blob, blobs};
 pub use gpu::GpuMoments;
-pub use identity::{CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX};
+pub use identity::{AWAY_FROM_RECKONING, CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX, RECKONED_MOVE_PX};
 use identity::{Confirm, LookAlike};
 pub use moments::{Moments, moments_cpu, weight};
 pub use sequence::{SequenceTracker, Tracked};
@@ -60,11 +60,27 @@ pub struct TrackerConfig {
     /// disc grows and shrinks over the frame); off, they are the ones first seen (the affine
     /// camera's disc has one size everywhere).
     pub follow_size: bool,
+    /// The camera stays where it is, so the disc's image cannot jump: after a loss, where the
+    /// loop's dead reckoning expects the target ([`Tracker::expect`]), a candidate is taken only
+    /// within [`HINT_PX`] (+ [`HINT_GROWTH_PX`] a lost frame) of it, and a disc-like blob
+    /// elsewhere is watched while the loop coasts and taken only once it moves with the arm —
+    /// a look-alike that appeared as the disc vanished is never taken. Off (the default, and
+    /// for a camera that may turn): a candidate that did not stay behind is taken at once, so
+    /// that the disc whose image jumped as the camera turned is found at the next frame.
+    pub camera_fixed: bool,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { window: 100, threshold: 40, mass_low: 0.5, mass_high: 2.0, min_mass: 2000, follow_size: false }
+        TrackerConfig {
+            window: 100,
+            threshold: 40,
+            mass_low: 0.5,
+            mass_high: 2.0,
+            min_mass: 2000,
+            follow_size: false,
+            camera_fixed: false,
+        }
     }
 }
 
@@ -165,6 +181,15 @@ pub struct Tracker {
 /// misses the disc by at most about 7 px in the paper's runs, right after a switch; a
 /// look-alike entering or leaving the window moves the centroid by tens of px.
 pub const JUMP_PX: f64 = 15.0;
+
+/// Where the loop's dead reckoning expects a lost target ([`Tracker::expect`]), a candidate is
+/// taken within this many px of it, plus [`HINT_GROWTH_PX`] a lost frame (up to
+/// [`GATE_FRAMES`]): measured over 72 rendered losses of 1–4 s (affine and tilted, distorted
+/// lenses), the reckoning is off by a median 0.1–2.4 px and a 90th percentile of at most
+/// 3.9 px, so 16.5 px after 3 s leaves room, and a look-alike farther from it is not taken.
+pub const HINT_PX: f64 = 7.5;
+/// See [`HINT_PX`], px a lost frame.
+pub const HINT_GROWTH_PX: f64 = 0.1;
 
 /// A re-acquisition after a loss looks for the target within N + n (1.5 |v| + 0.25) px of
 /// where it was last seen (n frames lost, at most this many counted; v its image velocity
@@ -725,7 +750,8 @@ impl Tracker {
     /// while the target is hidden or merged is not taken for it. Without a last sighting the
     /// candidates are returned as they are (false).
     fn after_loss<'b>(&mut self, blobs: &'b [Blob], candidates: Vec<&'b Blob>) -> Result<(Vec<&'b Blob>, bool), Track> {
-        let hint = self.hint.take().filter(|_| self.lost_frames <= GATE_FRAMES);
+        let fixed = self.cfg.camera_fixed;
+        let hint = self.hint.take().filter(|_| fixed || self.lost_frames <= GATE_FRAMES);
         let Some((seen, (vx, vy))) = self.last_seen else { return Ok((candidates, false)) };
         let n = self.lost_frames.min(GATE_FRAMES) as f64;
         let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
@@ -736,13 +762,23 @@ impl Tracker {
             // nearest to it); else none that stayed behind where the target was while the target
             // moved on (a look-alike left where it vanished). A target that jumped (the camera
             // turned) is neither, and is taken as without the hint.
-            let there: Vec<&Blob> =
-                near.iter().copied().filter(|b| dist(b.centre(), h) <= JUMP_PX + 0.25 * n).collect();
+            let within = if fixed { HINT_PX + HINT_GROWTH_PX * n } else { JUMP_PX + 0.25 * n };
+            let there: Vec<&Blob> = near.iter().copied().filter(|b| dist(b.centre(), h) <= within).collect();
             if !there.is_empty() {
                 near = there;
                 coasted = h;
-            } else {
+            } else if !fixed {
                 near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
+            } else {
+                // None where it expects the target: what is elsewhere within the gate (the disc
+                // whose image jumped as the camera turned, or a look-alike that appeared as the
+                // disc vanished) is watched while the loop coasts, and taken once it moves.
+                let all: Vec<Blob> = near.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+                if !all.is_empty() {
+                    self.confirm = Some(Confirm::coasting(&all, h));
+                    return Err(self.undecided());
+                }
+                near.clear();
             }
         }
         let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
