@@ -346,6 +346,48 @@ fn a_look_alike_crossing_the_disc_never_takes_its_place() {
 /// ambiguous, so the loop probes, for as long as it stands still); when the disc comes back far
 /// away beside it, the one that moves (with the probe) is taken — wherever it is, for losses of
 /// several lengths.
+/// The disc merged with a look-alike (the arm came to rest on it once coasting ended): lost
+/// with the merge's reason, and once the loss is longer than coasting can carry the loop
+/// ([`GATE_FRAMES`]) ambiguous, so that the loop probes and the disc moves out of the merge —
+/// never before, and the disc is taken back once it has.
+#[test]
+fn a_disc_left_merged_with_a_look_alike_asks_for_the_probe() {
+    use smc_servo::vision::tracker::{GATE_FRAMES, MERGED};
+    for (disc, gap) in [((300.0, 240.0), 18.0), ((420.0, 200.0), 24.0), ((150.0, 330.0), 10.0)] {
+        let cfg = TrackerConfig { camera_fixed: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        for k in 0..4 {
+            let c = (disc.0 + 0.7 * k as f64, disc.1);
+            assert!(t.update(&synthetic(&[(c, 14.0)])).unwrap().centroid.is_some());
+        }
+        let at = (disc.0 + 2.1, disc.1);
+        let alike = (at.0 + gap, at.1 + 3.0);
+        for k in 0..GATE_FRAMES + 20 {
+            // The loop's dead reckoning: the arm at rest where the disc is.
+            t.expect(Some((at.0 + 0.8, at.1 - 0.5)));
+            let tr = t.update(&synthetic(&[(at, 14.0), (alike, 14.0)])).unwrap();
+            assert_eq!(tr.status, Status::Lost, "{disc:?}: frame {k}");
+            if k > 1 {
+                assert_eq!(tr.reason, Some(MERGED), "{disc:?}: frame {k}");
+            }
+            // (The first lost frame is the window's; the loss counts from it.)
+            assert_eq!(tr.ambiguous, k >= GATE_FRAMES, "{disc:?}: frame {k}: ambiguous {}", tr.ambiguous);
+        }
+        // The probe moves the disc out of the merge.
+        let mut taken = None;
+        for k in 0..40 {
+            let c = (at.0 - 1.5 * k as f64, at.1 - 0.5 * k as f64);
+            t.expect(Some((c.0 + 1.0, c.1 + 0.7)));
+            if let Some(got) = t.update(&synthetic(&[(c, 14.0), (alike, 14.0)])).unwrap().centroid {
+                assert!((got.0 - c.0).hypot(got.1 - c.1) < 0.05, "{disc:?}: took {got:?}, the disc at {c:?}");
+                taken = Some(k);
+                break;
+            }
+        }
+        assert!(taken.is_some(), "{disc:?}: the disc never taken back");
+    }
+}
+
 #[test]
 fn after_a_long_loss_only_a_candidate_that_moves_is_taken() {
     for (disc, alike, back, lost) in [

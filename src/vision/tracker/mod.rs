@@ -685,11 +685,15 @@ impl Tracker {
             let why = if big.is_empty() {
                 if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
             } else if big.iter().all(|b| !self.shape_ok(b.spread(), b.mass)) {
-                "a red blob, but not of the disc's shape (the disc merged with something red, or partly hidden)"
+                MERGED
             } else {
                 "only red blobs where look-alikes were seen"
             };
-            return self.lose(0, why);
+            let mut t = self.lose(0, why);
+            // Merged for longer than coasting can carry the loop (the arm came to rest on a
+            // look-alike): ambiguous, so that the loop probes and the disc moves out of it.
+            t.ambiguous = why == MERGED && self.lost_frames > GATE_FRAMES;
+            return t;
         };
         if b.touches_edge {
             return self.lose(b.mass, "the blob is cut by the frame's edge");
@@ -815,6 +819,11 @@ impl Tracker {
         Ok((candidates, false))
     }
 }
+
+/// Why a whole-frame search is lost when the only red blobs big enough are not of the disc's
+/// shape.
+pub const MERGED: &str =
+    "a red blob, but not of the disc's shape (the disc merged with something red, or partly hidden)";
 
 /// Why a frame is lost while the target it followed is doubted ([`Tracker::doubt`]).
 pub const DOUBTED: &str = "the blob followed stopped answering the commands (a look-alike?): searching by motion";
