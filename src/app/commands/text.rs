@@ -110,7 +110,9 @@ pub fn unsettled_warning(cycles: u32) -> String {
         "the monitor went through all its pre-compensators {cycles} times without one that holds: \
          either no S_q makes −K_p S_q Hurwitz — is the image mirrored (det K_p < 0: a camera above \
          a z-up world, a mirror, a sensor read out flipped)? The paper's convention is y = K_p x + \
-         y₀ with the world's z axis pointing away from the camera — or the arm cannot follow its \
-         commands (blocked at a joint limit, held back by its servo)"
+         y₀ with the world's z axis pointing away from the camera; for either handedness set \
+         controller.precompensators = \"image-plane-with-reflections\" and monitor.next = \
+         \"best-aligned\" — or the arm cannot follow its commands (blocked at a joint limit, held \
+         back by its servo)"
     )
 }
