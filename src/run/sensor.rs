@@ -278,7 +278,7 @@ impl Tracking {
     /// so that 0 stays at most τ − 2·max|noise| it weighs 0 whatever its grey. Not with faults
     /// that paint, nor with noise that can lift grey over τ.
     pub fn only_the_disc_weighs(&self) -> bool {
-        let floor = self.tracker.config().threshold as i32 - 2 * self.noise_bound;
+        let floor = self.tracker.threshold() as i32 - 2 * self.noise_bound;
         !self.paints() && floor >= 0
     }
 
@@ -306,7 +306,7 @@ impl Tracking {
     }
 
     fn track_clean_window(&mut self, spec: &FrameSpec, rect: Rect, win: &mut RgbaImage, painted: bool) -> Measurement {
-        let tau = self.tracker.config().threshold;
+        let tau = self.tracker.threshold();
         if painted {
             // Painted pixels may weigh anywhere: the noise goes everywhere.
             crate::vision::scene::noise::add_noise(win, (rect.x, rect.y), spec);
@@ -336,7 +336,7 @@ impl Tracking {
     /// measurement exactly that of the noisy frame; its other pixels need not be right.
     fn clean_full_for_tracking(&mut self, spec: &FrameSpec, t: f64, img: &mut RgbaImage) -> Result<Measurement, Error> {
         let Some(only) = self.disc_part(spec) else { return self.clean_full(spec, t, img) };
-        let tau = self.tracker.config().threshold;
+        let tau = self.tracker.threshold();
         crate::vision::scene::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
         self.full(img)
     }
@@ -622,7 +622,7 @@ impl RenderedSensor<'_> {
             FramePlan::Window { spec, rect } => match self.gpu_moments.as_mut() {
                 Some(g) => {
                     self.renderer.render(self.gpu, &spec, Some(rect))?;
-                    let m = g.moments(self.gpu, rect, self.tracking.tracker.config().threshold)?;
+                    let m = g.moments(self.gpu, rect, self.tracking.tracker.threshold())?;
                     self.tracking.measure(Pixels::Moments(&m))
                 }
                 None => {

@@ -270,18 +270,42 @@ fn a_ruined_run_says_so_and_strict_exits_nonzero() {
     assert_eq!((&rows[1][col("health")], &rows[1][col("success")]), ("failed", "0"));
 }
 
-/// A scene too dark for the disc's red to weigh loses the frames and says why (too dark), and
-/// the light's return gives the target back.
+/// The light dims to 0.15–0.4 of itself for 3 s and comes back, at two angles: the tracker's
+/// threshold follows the dim scene ([`Tracker::threshold`]: at a fixed τ = 40 the disc's red
+/// falls under it below a third of the light, 45–90 frames lost before) and the light's return
+/// is taken as such (0.35–0.4 lost 106 frames before): at most 3 frames lost, none measured off
+/// the disc, the residual within 1.25× the fault-free twin's. Darker (0.05, 0.1) no τ can
+/// separate the disc's red from the noise: the frames are lost, and say why (too dark), and the
+/// light's return gives the target back.
+///
+/// [`Tracker::threshold`]: smc_servo::vision::tracker::Tracker::threshold
 #[test]
-fn a_dark_scene_says_it_is_too_dark() {
+fn a_dim_scene_is_tracked_and_a_dark_one_says_it_is_too_dark() {
     let gpu = common::gpu_or_skip!();
-    for gain in [0.1, 0.2] {
-        let sets =
-            vec![format!("faults=[{{kind=\"illumination\",t0=10.0,t1=13.0,gain={gain}}}]"), "duration=20".into()];
-        let res = run(&paper_at(1.0, &sets), MeasurementKind::Rendered, Some(&gpu));
-        let dark = res.lost_reasons.iter().find(|(r, _)| *r == smc_servo::vision::tracker::TOO_DARK).map_or(0, |r| r.1);
-        assert!(dark >= 85, "gain {gain}: {:?}", res.lost_reasons);
-        assert!(res.lost_frames <= 92 && res.lost_at_end == 0, "gain {gain}: {} lost", res.lost_frames);
+    for psi in [1.0, -2.0] {
+        let twin = run(&paper_at(psi, &["duration=20".into()]), MeasurementKind::Rendered, Some(&gpu));
+        for gain in [0.05, 0.1, 0.15, 0.2, 0.3, 0.4] {
+            let sets =
+                vec![format!("faults=[{{kind=\"illumination\",t0=10.0,t1=13.0,gain={gain}}}]"), "duration=20".into()];
+            let res = run(&paper_at(psi, &sets), MeasurementKind::Rendered, Some(&gpu));
+            let what = format!("ψ = {psi}, gain {gain}");
+            let dark =
+                res.lost_reasons.iter().find(|(r, _)| *r == smc_servo::vision::tracker::TOO_DARK).map_or(0, |r| r.1);
+            assert_eq!(res.identity_errors, 0, "{what}");
+            assert_eq!(res.lost_at_end, 0, "{what}");
+            if gain <= 0.1 {
+                assert!(
+                    dark >= 85 && res.lost_frames <= 92,
+                    "{what}: {} lost, {:?}",
+                    res.lost_frames,
+                    res.lost_reasons
+                );
+            } else {
+                assert!(res.lost_frames <= 3, "{what}: {} lost, {:?}", res.lost_frames, res.lost_reasons);
+                let (a, b) = (res.true_residual().rms, twin.true_residual().rms);
+                assert!(a <= 1.25 * b || a < 1.0, "{what}: residual {a:.3} vs the twin's {b:.3}");
+            }
+        }
     }
 }
 

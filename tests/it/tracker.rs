@@ -499,6 +499,46 @@ fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
 /// affine camera and a lens's tracker (`follow_size`): the disc alone in its window keeps its
 /// shape, so it is still tracked on every frame, exactly, and the expected mass follows it; under the dim light a half-hidden disc or one merged with
 /// a look-alike (another shape) is still lost, and the light's return costs no frame either.
+/// A dim frame's threshold (`dim_threshold`) lies above its noise and below the disc's red,
+/// whatever the light and the noise: the tracker that found nothing at τ = 40 finds the disc
+/// at it, within 0.75 px; a frame in normal light keeps τ = 40; a frame with no red has none.
+#[test]
+fn a_dim_frame_gets_a_threshold_between_its_noise_and_the_disc() {
+    use smc_servo::vision::tracker::{blobs, dim_threshold};
+    let mut rng = Rng::new(17, 3);
+    let noisy = |img: &RgbaImage, sigma: f64, rng: &mut Rng| {
+        let mut img = img.clone();
+        for p in img.pixels_mut() {
+            for ch in 0..3 {
+                p[ch] = (p[ch] as f64 + sigma * rng.gaussian()).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        img
+    };
+    for trial in 0..24 {
+        // The disc's red 190·gain: 21–38 grey levels, under τ = 40.
+        let gain = 0.11 + 0.09 * rng.uniform();
+        let sigma = 1.0 + 3.0 * rng.uniform();
+        let c = (120.0 + 400.0 * rng.uniform(), 100.0 + 280.0 * rng.uniform());
+        let img = noisy(&dimmed(synthetic(&[(c, 14.0)]), gain), sigma, &mut rng);
+        let what = format!("trial {trial}: gain {gain:.2}, σ {sigma:.1}");
+        let tau = dim_threshold(&img).unwrap_or_else(|| panic!("{what}: no threshold"));
+        assert!(tau < (190.0 * gain) as u8, "{what}: τ = {tau} not under the disc's red");
+        // The same noise without the disc weighs nothing like a target at that τ.
+        let empty = noisy(&dimmed(synthetic(&[]), gain), sigma, &mut rng);
+        assert!(blobs(&empty, tau).iter().all(|b| b.mass < 200), "{what}: the noise weighs at τ = {tau}");
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let got = t.update(&img).unwrap().centroid.unwrap_or_else(|| panic!("{what}: not found"));
+        assert_eq!(t.threshold(), tau, "{what}");
+        // (A dim disc's weights are as noisy as they are small: up to 0.39 px seen at gain 0.11.)
+        assert!((got.0 - c.0).hypot(got.1 - c.1) < 0.75, "{what}: {got:?} vs {c:?}");
+    }
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    assert!(t.update(&synthetic(&[((300.0, 200.0), 14.0)])).unwrap().centroid.is_some());
+    assert_eq!(t.threshold(), 40, "normal light keeps τ");
+    assert_eq!(dim_threshold(&dimmed(synthetic(&[]), 0.2)), None, "nothing red, no threshold");
+}
+
 #[test]
 fn a_change_of_light_costs_no_frame_but_a_merge_is_still_lost() {
     for (gain, follow_size) in [0.45, 0.6, 0.8, 1.3].into_iter().flat_map(|g| [(g, false), (g, true)]) {
