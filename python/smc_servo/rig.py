@@ -108,7 +108,8 @@ class Servo:
     ``"coasting"``, ``"waiting"``, ``"probing"``), ``resumed``, ``unsettled_cycles`` and
     ``unanswered`` (the measured output stopped answering the commands — it stands still where
     they should have moved it, as a look-alike where the target vanished does: call your
-    :meth:`Tracker.doubt`).
+    :meth:`Tracker.doubt`) and, while lost, ``predicted`` (where the dead reckoning puts the
+    output at the next sample: give it to :meth:`Tracker.expect`).
 
     While lost it *holds* (no switching decision, the reference runs on, u = 0 at the loss's
     first sample), then *coasts* on the mean of the last 0.3 s of commands for up to
@@ -183,6 +184,7 @@ class Tracker:
         threshold: int = 40,
         follow_size: bool = False,
         min_mass: int = 2000,
+        camera_fixed: bool = False,
     ):
         from . import _check_int
 
@@ -194,6 +196,7 @@ class Tracker:
             _check_int("threshold", threshold, 0, 255),
             bool(follow_size),
             _check_int("min_mass", min_mass, 0, 2**64 - 1),
+            bool(camera_fixed),
         )
 
     @staticmethod
@@ -235,6 +238,21 @@ class Tracker:
         whole, and a candidate — that one too — is taken only once it moves with the servo's
         probe while the others stand still (those frames are lost and ``ambiguous``)."""
         self._inner.doubt()
+
+    def expect(self, at: Optional[Tuple[float, float]]) -> None:
+        """Where the servo's dead reckoning puts the lost target this frame
+        (``ServoStep.predicted`` of the last step; None: nowhere): the next re-acquisition
+        prefers a candidate there and refuses one left behind where the target vanished. With
+        ``camera_fixed=True`` (a camera that does not turn) only a candidate within 7.5 px
+        (+ 0.1 px a lost frame) of it is taken; one elsewhere is watched until it moves like the
+        reckoned target. Call before ``update`` / ``update_window``; it holds for one frame."""
+        self._inner.expect(None if at is None else (float(at[0]), float(at[1])))
+
+    @property
+    def threshold(self) -> int:
+        """The redness threshold τ in use, grey levels: the one given, or lower in a dark frame
+        where nothing weighs at it (set from the frame's redness, until the light is back)."""
+        return self._inner.threshold
 
     @property
     def next_window(self) -> Optional[Tuple[int, int, int, int]]:

@@ -58,6 +58,7 @@ pub struct PyServoStep {
     resumed: bool,
     unsettled_cycles: u32,
     unanswered: bool,
+    predicted: Option<[f64; 2]>,
 }
 
 #[pymethods]
@@ -81,6 +82,7 @@ impl PyServo {
             resumed: s.resumed,
             unsettled_cycles: s.unsettled_cycles,
             unanswered: s.unanswered,
+            predicted: s.predicted,
         })
     }
 
@@ -181,6 +183,10 @@ impl PyServoStep {
     fn unanswered(&self) -> bool {
         self.unanswered
     }
+    #[getter]
+    fn predicted(&self) -> Option<(f64, f64)> {
+        self.predicted.map(|p| (p[0], p[1]))
+    }
 
     fn __repr__(&self) -> String {
         let c = &self.control;
@@ -256,9 +262,17 @@ fn image_shape(arg: &str, arr: &PyReadonlyArrayDyn<'_, u8>) -> PyResult<(u32, u3
 #[pymethods]
 impl PyTracker {
     #[new]
-    #[pyo3(signature = (width, height, window=100, threshold=40, follow_size=false, min_mass=2000))]
-    fn new(width: u32, height: u32, window: u32, threshold: u8, follow_size: bool, min_mass: u64) -> PyResult<Self> {
-        let cfg = TrackerConfig { window, threshold, follow_size, min_mass, ..TrackerConfig::default() };
+    #[pyo3(signature = (width, height, window=100, threshold=40, follow_size=false, min_mass=2000, camera_fixed=false))]
+    fn new(
+        width: u32,
+        height: u32,
+        window: u32,
+        threshold: u8,
+        follow_size: bool,
+        min_mass: u64,
+        camera_fixed: bool,
+    ) -> PyResult<Self> {
+        let cfg = TrackerConfig { window, threshold, follow_size, min_mass, camera_fixed, ..TrackerConfig::default() };
         if width == 0 || height == 0 {
             return Err(bad("frame_size", format!("must be positive (got {width}×{height})")));
         }
@@ -314,6 +328,16 @@ impl PyTracker {
         self.inner.doubt();
     }
 
+    #[pyo3(signature = (at=None))]
+    fn expect(&mut self, at: Option<(f64, f64)>) -> PyResult<()> {
+        let at = match at {
+            Some((x, y)) => Some((finite("at", x)?, finite("at", y)?)),
+            None => None,
+        };
+        self.inner.expect(at);
+        Ok(())
+    }
+
     #[getter]
     fn next_window(&self) -> Option<(u32, u32, u32, u32)> {
         self.inner.next_window().map(|r| (r.x, r.y, r.w, r.h))
@@ -336,7 +360,7 @@ impl PyTracker {
 
     #[getter]
     fn threshold(&self) -> u8 {
-        self.inner.config().threshold
+        self.inner.threshold()
     }
 }
 

@@ -192,6 +192,79 @@ def test_tracker_settings_are_checked():
         smc_servo.Tracker(frame_size=(0, 480))
 
 
+def _discs(discs, gain=1.0):
+    """A 640×480 grey frame with red discs ((cx, cy), r), anti-aliased, at `gain` of the light."""
+    h, w = 480, 640
+    ys, xs = np.mgrid[0:h, 0:w]
+    img = np.full((h, w, 3), 180.0)
+    for (cx, cy), r in discs:
+        cov = np.zeros((h, w))
+        for sy in range(4):
+            for sx in range(4):
+                px, py = xs + (sx + 0.5) / 4, ys + (sy + 0.5) / 4
+                cov += ((px - cx) ** 2 + (py - cy) ** 2 <= r * r) / 16.0
+        for ch, v in enumerate((220.0, 30.0, 30.0)):
+            img[..., ch] = img[..., ch] * (1 - cov) + v * cov
+    return np.clip(np.round(img * gain), 0, 255).astype(np.uint8)
+
+
+def test_a_fixed_cameras_tracker_refuses_a_look_alike_away_from_the_expectation():
+    """With ``camera_fixed`` and the servo's prediction (``expect``), a look-alike that appears
+    30 px from where the disc vanished is never taken, and the disc is taken back where the
+    prediction says; without ``camera_fixed`` the same look-alike is taken at once."""
+    for fixed, want_taken in ((True, False), (False, True)):
+        t = smc_servo.Tracker(camera_fixed=fixed)
+        c = [300.0, 240.0]
+        for _ in range(4):
+            assert t.update(_discs([(c, 14.0)])).centroid is not None
+            c[0] += 0.8
+        alike = (c[0] - 10.0, c[1] + 28.0)
+        taken = False
+        for k in range(40):
+            c[0] += 0.8  # the reckoned disc moves on, hidden
+            t.expect((c[0], c[1]))
+            tr = t.update(_discs([(alike, 14.0)]))
+            if tr.centroid is not None:
+                taken = True
+                assert math.dist(tr.centroid, alike) < 0.1
+                break
+        assert taken == want_taken, f"camera_fixed={fixed}: taken {taken}"
+        if fixed:
+            # The disc shows again where expected: taken at once, or at the next frame (the
+            # first ends the watch of the look-alike); never ambiguous (the loop coasts).
+            for k in range(2):
+                c[0] += 0.8
+                t.expect((c[0], c[1]))
+                back = t.update(_discs([(alike, 14.0), ((c[0], c[1]), 14.0)]))
+                assert not back.ambiguous
+                if back.centroid is not None:
+                    break
+            assert back.centroid is not None and math.dist(back.centroid, (c[0], c[1])) < 0.1
+
+
+def test_the_tracker_follows_a_dim_scene_with_its_threshold():
+    """At a fifth of the light the disc's red is under τ = 40; the tracker sets its threshold
+    from the frame and finds it, and goes back to 40 in normal light."""
+    t = smc_servo.Tracker()
+    tr = t.update(_discs([((320.0, 200.0), 14.0)], gain=0.18))
+    assert tr.centroid is not None and math.dist(tr.centroid, (320.0, 200.0)) < 0.2
+    assert 0 < t.threshold < 40
+    t2 = smc_servo.Tracker()
+    assert t2.update(_discs([((320.0, 200.0), 14.0)])).centroid is not None and t2.threshold == 40
+
+
+def test_a_servo_step_says_where_the_lost_output_is_predicted():
+    s = smc_servo.Servo(paper_at(1.0))
+    y = [330.0, 275.0]
+    for n in range(60):
+        # A fixed image gain and turn: y follows the commands as the camera would make it.
+        step = s.step(n / 30.0, y)
+        assert step.predicted is None
+        y = [y[0] + 0.5 * step.u[0] / 30.0, y[1] + 0.5 * step.u[1] / 30.0]
+    lost = [s.step((60 + k) / 30.0, None) for k in range(5)]
+    assert all(st.predicted is not None for st in lost[1:]), [st.predicted for st in lost]
+
+
 # ---- Arm and the scenario's accessors ---------------------------------------------------------
 
 

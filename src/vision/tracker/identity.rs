@@ -50,7 +50,8 @@ impl Tracker {
                     && !watched(b)
             });
             if fresh {
-                return self.undecided();
+                // (Watched while coasting: the loop goes on coasting meanwhile.)
+                return if cf.coasting { self.lose(0, AWAY_FROM_RECKONING) } else { self.undecided() };
             }
         }
         // Candidates that left the search are dropped.
