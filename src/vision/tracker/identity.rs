@@ -7,7 +7,7 @@ use super::{Blob, GATE_FRAMES, JUMP_PX, Status, Track, Tracker, dist};
 impl Tracker {
     /// A lost frame while the first acquisition is undecided.
     pub(super) fn undecided(&mut self) -> Track {
-        if self.confirm.as_ref().is_some_and(|c| c.coasting) {
+        if self.confirm.as_ref().is_some_and(Confirm::is_coasting) {
             // The loop coasts on its dead reckoning meanwhile: that moves the arm, and the
             // disc with it, as a probe would.
             return self.lose(0, AWAY_FROM_RECKONING);
@@ -51,7 +51,7 @@ impl Tracker {
             });
             if fresh {
                 // (Watched while coasting: the loop goes on coasting meanwhile.)
-                return if cf.coasting { self.lose(0, AWAY_FROM_RECKONING) } else { self.undecided() };
+                return if cf.is_coasting() { self.lose(0, AWAY_FROM_RECKONING) } else { self.undecided() };
             }
         }
         // Candidates that left the search are dropped.
@@ -63,8 +63,8 @@ impl Tracker {
         let moved = |(start, b, _): &((f64, f64), Blob, u64)| dist(b.centre(), *start);
         // Watched while coasting: only a motion like the reckoned one counts (a look-alike's
         // centroid also shifts as the occluder slides over it).
-        let reckoned = match (cf.coasting, cf.hint_start, self.hint) {
-            (true, Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
+        let reckoned = match (cf.hint_start, self.hint) {
+            (Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
             _ => None,
         };
         let with_arm = |(start, b, m0): &((f64, f64), Blob, u64)| match reckoned {
@@ -75,7 +75,7 @@ impl Tracker {
                 let whole = (b.mass as f64 / (*m0).max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
                 whole && len >= RECKONED_MOVE_PX && (dx - d.0).hypot(dy - d.1) <= 0.5 * len + CONFIRM_MOVE_PX
             }
-            None => !cf.coasting,
+            None => !cf.is_coasting(),
         };
         let movers: Vec<usize> = (0..cf.candidates.len())
             .filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX && with_arm(&cf.candidates[k]))
@@ -177,11 +177,10 @@ pub(super) struct Confirm {
     /// (one alone too: it may be a look-alike while the target is still hidden), and the search
     /// starts again rather than falling back to the largest.
     after_loss: bool,
-    /// Watched while the loop coasts on its dead reckoning (candidates away from where it
-    /// expects the target, [`Confirm::coasting`]): the frames are lost, not ambiguous, so the
-    /// loop goes on coasting rather than probing.
-    coasting: bool,
-    /// Where the dead reckoning expected the target when the watch began ([`Confirm::coasting`]).
+    /// Where the dead reckoning expected the target when the watch began, for a watch while
+    /// the loop coasts on it ([`Confirm::coasting`]: candidates away from where it expects the
+    /// target; the frames are lost, not ambiguous, so the loop goes on coasting rather than
+    /// probing). None for every other confirmation.
     hint_start: Option<(f64, f64)>,
 }
 
@@ -189,7 +188,7 @@ impl Confirm {
     /// A confirmation among `candidates` from where they are now, for [`CONFIRM_FRAMES`].
     pub(super) fn new(candidates: &[Blob], after_loss: bool) -> Self {
         let candidates = candidates.iter().map(|o| (o.centre(), *o, o.mass)).collect();
-        Confirm { left: CONFIRM_FRAMES, candidates, after_loss, coasting: false, hint_start: None }
+        Confirm { left: CONFIRM_FRAMES, candidates, after_loss, hint_start: None }
     }
 
     /// A confirmation after a loss among candidates away from where the loop's dead reckoning
@@ -199,7 +198,12 @@ impl Confirm {
     /// that motion, plus [`CONFIRM_MOVE_PX`]), after the reckoning moved by at least
     /// [`RECKONED_MOVE_PX`].
     pub(super) fn coasting(candidates: &[Blob], hint: (f64, f64)) -> Self {
-        Confirm { coasting: true, hint_start: Some(hint), ..Confirm::new(candidates, true) }
+        Confirm { hint_start: Some(hint), ..Confirm::new(candidates, true) }
+    }
+
+    /// Whether it is a watch while the loop coasts ([`Confirm::coasting`]).
+    fn is_coasting(&self) -> bool {
+        self.hint_start.is_some()
     }
 }
 

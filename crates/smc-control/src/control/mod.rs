@@ -26,7 +26,7 @@ pub use monitor::{MonitorStep, MonitoringFunction};
 pub use precomp::{PreCompensators, is_hurwitz};
 pub use reference::{ReferenceModel, ReferenceSignal};
 pub use refined::{RefinedMode, Refinement, SmcRefined};
-pub use smc::{REALIGN_AFTER_S, REALIGN_BELOW, REALIGN_MARGIN, SmcMonitor, SwitchOrder};
+pub use smc::{REALIGN_AFTER_S, REALIGN_BELOW, REALIGN_EVERY_S, REALIGN_MARGIN, SmcMonitor, SwitchOrder};
 pub use unit_vector::UnitVectorControl;
 
 use nalgebra::{DMatrix, DVector};

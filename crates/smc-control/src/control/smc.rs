@@ -14,6 +14,9 @@ pub const REALIGN_AFTER_S: f64 = 2.0;
 pub const REALIGN_BELOW: f64 = 0.4545;
 /// [`SwitchOrder::BestAligned`]: by how much another S_q's alignment must be larger.
 pub const REALIGN_MARGIN: f64 = 0.1;
+/// [`SwitchOrder::BestAligned`]: the learned response is asked for a re-alignment at most this
+/// often, s (the fit's memory is 1.5 s: asking at every sample adds nothing but its cost).
+pub const REALIGN_EVERY_S: f64 = 0.5;
 
 /// Which pre-compensator the monitor moves to when it switches (15).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -69,6 +72,8 @@ pub struct SmcMonitor {
     order: SwitchOrder,
     /// For [`SwitchOrder::BestAligned`]: the S_q tried in this round (the one in use included).
     tried: Vec<bool>,
+    /// For [`SwitchOrder::BestAligned`]: when a re-alignment was last considered.
+    realign_checked: f64,
     /// A_m y + r of the modulation, reused each step.
     scratch: DVector<f64>,
 }
@@ -112,6 +117,7 @@ impl SmcMonitor {
             resume_pending: false,
             order: SwitchOrder::Cycle,
             tried,
+            realign_checked: f64::NEG_INFINITY,
             scratch: DVector::zeros(0),
         }
     }
@@ -128,10 +134,11 @@ impl SmcMonitor {
     }
 
     /// The S_q to re-align to at t, if any ([`SwitchOrder::BestAligned`]).
-    fn realignment(&self, t: f64, response: Response) -> Option<usize> {
-        if t - self.monitor.t_k() < REALIGN_AFTER_S {
+    fn realignment(&mut self, t: f64, response: Response) -> Option<usize> {
+        if t - self.monitor.t_k() < REALIGN_AFTER_S || t < self.realign_checked + REALIGN_EVERY_S {
             return None;
         }
+        self.realign_checked = t;
         let k = response()?;
         let now = self.precompensators.alignment(&k, self.q);
         let n = self.precompensators.len();
