@@ -5,7 +5,10 @@ numpy, OpenCV's moments of the redness, the scenario's :class:`smc_servo.Servo` 
 :class:`smc_servo.Arm` (so the controller costs the same in both), the arm's kinematics in
 MuJoCo — against ``smc_servo.run`` of the same scenario, rendered, in the same process and
 sitting, each timed three times in turn (the project's rate is the loop's own, as its
-``summary.json`` reports it: the frames over the loop's wall time).
+``summary.json`` reports it: the frames over the loop's wall time). Each side keeps its GPU
+context from loop to loop (the peer its ``mujoco.Renderer``, ``smc_servo.run`` the process's
+device), so each one's first loop pays its driver's first draws (the shaders compiled, or
+read from Mesa's cache) and the next two do not.
 
     MUJOCO_GL=egl python python/examples/bench_mujoco_peer.py [SECONDS_SIMULATED]
 
@@ -50,8 +53,6 @@ class Peer:
         self.sc, self.psi, self.sigma = sc, psi, sigma
         self.model = mujoco.MjModel.from_xml_string(self._with_window(model_xml(sc, psi), cam, fx, fy, pix))
         self.data = mujoco.MjData(self.model)
-        self.data.qpos[:] = sc.theta0
-        mujoco.mj_forward(self.model, self.data)
         self.renderer = mujoco.Renderer(self.model, N, N)
         self.win = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "win")
         self.cam = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
@@ -59,9 +60,16 @@ class Peer:
         self.pix, self.fx, self.fy = pix, fx, fy
         self.cx, self.cy = cam.centre
         self.width, self.height = cam.width, cam.height
-        self.rng = np.random.default_rng(seed)
-        self.tau = 40
-        self.servo, self.arm = smc_servo.Servo(sc), sc.arm
+        self.seed, self.tau = seed, 40
+        self.reset()
+
+    def reset(self) -> None:
+        """The arm, the noise and the servo as at the start; the renderer is kept, as one
+        keeps it from run to run (as ``smc_servo.run`` keeps the process's device)."""
+        self.data.qpos[:] = self.sc.theta0
+        mujoco.mj_forward(self.model, self.data)
+        self.rng = np.random.default_rng(self.seed)
+        self.servo, self.arm = smc_servo.Servo(self.sc), self.sc.arm
         self.period = self.servo.period
 
     @staticmethod
@@ -150,16 +158,17 @@ def main() -> None:
     )
     frames = int(round(seconds * 30)) + 1
     peer_fps, own_fps, worst, phases = [], [], 0.0, {}
+    p = Peer(sc, psi)
     for _ in range(3):
-        p = Peer(sc, psi)
+        p.reset()
         wall, w, ph = p.run(frames)
-        p.close()
         phases = {k: phases.get(k, 0.0) + v / (3 * frames) for k, v in ph.items()}
         peer_fps.append(frames / wall)
         worst = max(worst, w)
         # The loop's own rate (its frames over its wall time, as summary.json says: without
         # the GPU's opening and the log, summary and figures written after it).
         own_fps.append(smc_servo.run(sc, measurement="rendered").summary["fps"])
+    p.close()
     a, b = statistics.median(own_fps), statistics.median(peer_fps)
     print(f"smc_servo.run, rendered:        {', '.join(f'{v:.0f}' for v in own_fps)} fps (median {a:.0f})")
     print(f"MuJoCo 100×100-window peer:     {', '.join(f'{v:.0f}' for v in peer_fps)} fps (median {b:.0f})")

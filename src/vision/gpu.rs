@@ -104,6 +104,9 @@ pub struct Gpu {
     pub adapter: wgpu::Adapter,
     /// What the adapter is, for logs.
     pub report: AdapterReport,
+    /// Objects made once per device and shared by everything that renders on it
+    /// ([`Gpu::shared`]).
+    shared: std::sync::Mutex<Vec<std::sync::Arc<dyn std::any::Any + Send + Sync>>>,
 }
 
 fn rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
@@ -177,7 +180,22 @@ impl Gpu {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| Error::Runtime(format!("cannot open GPU device on {report}: {e}")))?;
-        Ok(Gpu { device, queue, adapter, report })
+        Ok(Gpu { device, queue, adapter, report, shared: Default::default() })
+    }
+
+    /// The device's one `T`, made by `make` the first time it is asked for. For pipelines: a
+    /// CPU driver compiles a pipeline's shaders at its first draws, once per pipeline object,
+    /// so every renderer and batch on one device drawing with the same objects compiles them
+    /// once (a run's look-ahead has two batches; a sweep two half-batches per job).
+    pub fn shared<T: std::any::Any + Send + Sync>(&self, make: impl FnOnce() -> T) -> std::sync::Arc<T> {
+        // (A poisoned lock held only a list: its contents are still whole.)
+        let mut list = self.shared.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(t) = list.iter().find_map(|a| a.clone().downcast::<T>().ok()) {
+            return t;
+        }
+        let t = std::sync::Arc::new(make());
+        list.push(t.clone());
+        t
     }
 
     /// Block until all submitted work is done.

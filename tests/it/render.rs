@@ -382,3 +382,62 @@ fn a_used_renderer_renders_like_a_fresh_one() {
         }
     }
 }
+
+/// Renderers and batches on one device draw with its one set of pipelines (`Gpu::shared`: a CPU
+/// driver compiles a pipeline's shaders at its first draws), and a renderer made on a device
+/// whose pipelines have drawn many frames — affine and through a lens, whole and windows —
+/// gives the bytes of one on a device opened anew.
+#[test]
+fn renderers_on_one_device_share_its_pipelines_and_render_a_new_devices_bytes() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let lens = scenario::builtin("paper")
+        .unwrap()
+        .with_overrides(&[
+            "camera.model=\"pinhole\"".into(),
+            "camera.tilt=[0.3, -0.25]".into(),
+            "camera.distortion=[-0.2, 0.03, 0.001, -0.001, 0.0]".into(),
+        ])
+        .unwrap();
+    for (backend, gpu) in common::backends(common::test_name!()) {
+        // One object per type and device, made once.
+        let made = AtomicUsize::new(0);
+        let a = gpu.shared(|| 7u32 + made.fetch_add(1, Ordering::Relaxed) as u32);
+        let b = gpu.shared(|| 70u32 + made.fetch_add(1, Ordering::Relaxed) as u32);
+        let c = gpu.shared(|| 9u64 + made.fetch_add(1, Ordering::Relaxed) as u64);
+        assert!(std::sync::Arc::ptr_eq(&a, &b) && *b == 7 && *c == 10, "{backend:?}: {a} {b} {c}");
+        assert_eq!(made.load(Ordering::Relaxed), 2);
+        let mut rng = Rng::new(5, 1);
+        let mut used = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut specs = Vec::new();
+        for step in 0..24 {
+            let theta = Vector2::new(rng.uniform() * 1.5, 0.6 + rng.uniform() * 2.0);
+            let psi = 0.3 + rng.uniform();
+            let mut s = match step % 2 {
+                0 => spec([theta[0], theta[1]], psi),
+                _ => FrameSpec::new(&lens.arm(), theta, lens.camera().projection(psi)),
+            };
+            s.noise_sigma = 4.0;
+            s.seed = 3;
+            s.frame = step;
+            let c = s.disc_px();
+            let window = Rect {
+                x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+                y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+                w: 100,
+                h: 100,
+            };
+            used.render(&gpu, &s, Some(window)).unwrap();
+            used.read_rect(&gpu, window).unwrap();
+            render_full(&gpu, &mut used, &s);
+            specs.push(s);
+        }
+        let other = Gpu::open(backend).unwrap();
+        let (mut second, mut fresh) =
+            (Renderer::new(&gpu, 640, 480).unwrap(), Renderer::new(&other, 640, 480).unwrap());
+        for (k, s) in specs.iter().enumerate() {
+            let (got, want) = (render_full(&gpu, &mut second, s), render_full(&other, &mut fresh, s));
+            let diff = got.pixels().zip(want.pixels()).filter(|(a, b)| a != b).count();
+            assert_eq!(diff, 0, "{backend:?} frame {k}: {diff} pixels differ");
+        }
+    }
+}

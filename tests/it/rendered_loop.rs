@@ -379,3 +379,46 @@ fn a_batchs_phases_are_each_timed() {
     assert!((phases.iter().sum::<f64>() - f("batch_lane_frame_us")).abs() < 1e-9, "{m:?}");
     assert_eq!(f("batch_lanes"), 4.0);
 }
+
+/// Runs in one process render on its one device (`runner::process_gpu`: opened once, so that a
+/// library's caller does not pay a device and the driver's first draws per run), and a run on
+/// that device — its pipelines warm from other runs, affine and through a lens — logs the bytes
+/// of the binary's run in a process of its own.
+#[test]
+fn runs_in_one_process_share_its_device_and_log_a_lone_processs_bytes() {
+    use smc_servo::app::commands::{self, RunRequest};
+    use smc_servo::app::runner;
+    let gpu = match runner::process_gpu(BackendChoice::Auto) {
+        Ok(g) => g,
+        Err(e) => {
+            assert!(!common::in_ci(), "CI requires a GPU adapter: {e}");
+            return common::report_skip(common::test_name!(), "no GPU adapter");
+        }
+    };
+    let again = runner::process_gpu(BackendChoice::Auto).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&gpu, &again));
+    let lens = ["camera.model=\"pinhole\"", "camera.tilt=[-0.3, 0.2]", "camera.distortion=[0.15, 0.0, 0.0, 0.0, 0.0]"];
+    for (k, extra) in [&[][..], &lens[..]].into_iter().enumerate() {
+        let mut sets: Vec<String> = vec!["duration=3.0".into()];
+        sets.extend(extra.iter().map(|s| s.to_string()));
+        let sc = scenario::builtin("faults").unwrap().with_overrides(&sets).unwrap();
+        let mut logs = Vec::new();
+        for i in 0..2 {
+            let dir = tmp(&format!("process-device-{k}-{i}"));
+            let mut req = RunRequest::new(sc.clone()).unwrap();
+            req.out = Some(dir.clone());
+            req.force = true;
+            commands::run(&req, None, &mut |_| {}).unwrap();
+            logs.push(std::fs::read_to_string(dir.join("log.csv")).unwrap());
+        }
+        let dir = tmp(&format!("process-device-{k}-binary"));
+        let mut args = vec!["run", "--scenario", "faults", "--force", "--out", dir.to_str().unwrap()];
+        for s in &sets {
+            args.extend(["--set", s.as_str()]);
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let lone = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+        assert!(logs[0] == lone && logs[1] == lone, "camera {k}: a run on the process's device logged other bytes");
+    }
+}

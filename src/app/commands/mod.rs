@@ -120,7 +120,7 @@ pub fn run(
     runner::check(sc, req.measurement, &options)?;
     let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), &sc.name, req.force, req.measurement, req.backend)?;
     let Assembled { model, mut sensor, frames: slot, report, .. } =
-        runner::assemble(sc, req.measurement, gpu.as_ref(), options)?;
+        runner::assemble(sc, req.measurement, gpu.as_deref(), options)?;
     let size = [sc.camera.width, sc.camera.height];
     let mut obs = RunObserver {
         slot,

@@ -124,12 +124,30 @@ pub fn check(sc: &Scenario, kind: MeasurementKind, options: &RunOptions) -> Resu
     }
 }
 
-/// The GPU that `kind` needs: opened for rendered measurement, none for ideal.
-pub fn open_gpu(kind: MeasurementKind, backend: BackendChoice) -> Result<Option<Gpu>, Error> {
+/// The GPU that `kind` needs: the process's device for `backend` for rendered measurement
+/// ([`process_gpu`]), none for ideal.
+pub fn open_gpu(kind: MeasurementKind, backend: BackendChoice) -> Result<Option<Arc<Gpu>>, Error> {
     match kind {
-        MeasurementKind::Rendered => Gpu::open(backend).map(Some),
+        MeasurementKind::Rendered => process_gpu(backend).map(Some),
         MeasurementKind::Ideal => Ok(None),
     }
+}
+
+/// The device runs and sweeps render on: opened at the first call for `backend` and kept for
+/// the life of the process, so that a library's caller making run after run (Python) opens it
+/// once — opening one (an instance, its adapters, a device) costs tens of ms, and a CPU
+/// driver compiles each pipeline's shaders at its first draws on a device ([`Gpu::shared`]),
+/// more than a short run's whole loop. A failed open is not kept.
+pub fn process_gpu(backend: BackendChoice) -> Result<Arc<Gpu>, Error> {
+    static OPEN: Mutex<Vec<(BackendChoice, Arc<Gpu>)>> = Mutex::new(Vec::new());
+    // (Opened under the lock: two threads asking at once open one device.)
+    let mut open = OPEN.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((_, g)) = open.iter().find(|(b, _)| *b == backend) {
+        return Ok(g.clone());
+    }
+    let g = Arc::new(Gpu::open(backend)?);
+    open.push((backend, g.clone()));
+    Ok(g)
 }
 
 /// The output folder of a run or sweep ([`output::prepare_dir`]: `out`, else a new one under
@@ -141,7 +159,7 @@ pub fn folder_and_gpu(
     force: bool,
     kind: MeasurementKind,
     backend: BackendChoice,
-) -> Result<(PathBuf, Option<Gpu>), Error> {
+) -> Result<(PathBuf, Option<Arc<Gpu>>), Error> {
     let existed = out.is_some_and(Path::exists);
     let dir = output::prepare_dir(out, name, force)?;
     let gpu = open_gpu(kind, backend).inspect_err(|_| {

@@ -266,9 +266,8 @@ pub fn run(
         }
         let rows: Vec<RunRow> = match batcher.as_mut() {
             Some(b) => run_batched(plan, &base, b, &pool, batch, stop),
-            None => {
-                pool.install(|| batch.par_iter().filter_map(|&i| run_one(plan, &base, gpu.as_ref(), i, stop)).collect())
-            }
+            None => pool
+                .install(|| batch.par_iter().filter_map(|&i| run_one(plan, &base, gpu.as_deref(), i, stop)).collect()),
         };
         for row in rows {
             let line = row.csv_line(plan.success_px);
@@ -300,7 +299,7 @@ pub fn run(
     info.write(&dir)?;
     let wall_s = started.elapsed().as_secs_f64();
     let outcome = FinishedSweep { done, succeeded, failed, interrupted, planned, wall_s, dir };
-    let machine = machine(gpu.as_ref(), jobs, lanes);
+    let machine = machine(gpu.as_deref(), jobs, lanes);
     let shard = req.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
     let mut facts =
         format!("{done} runs{shard} in {wall_s:.2} s ({:.0} runs/s) on {machine}", done as f64 / wall_s.max(1e-9));
@@ -346,7 +345,7 @@ fn shard_indices(req: &SweepRequest) -> Result<Vec<u64>, Error> {
 /// The folder of a new sweep (with `--force`, nothing of an earlier sweep left in it to be
 /// taken for this one's) and the GPU.
 #[allow(clippy::type_complexity)]
-fn new_folder(req: &SweepRequest) -> Result<(PathBuf, Option<Gpu>, BTreeMap<u64, String>), Error> {
+fn new_folder(req: &SweepRequest) -> Result<(PathBuf, Option<std::sync::Arc<Gpu>>, BTreeMap<u64, String>), Error> {
     let (dir, gpu) = runner::folder_and_gpu(req.out.as_deref(), "sweep", req.force, req.plan.measurement, req.backend)?;
     for owned in OWNED {
         let p = dir.join(owned);
@@ -381,7 +380,7 @@ fn machine(gpu: Option<&Gpu>, jobs: usize, lanes: usize) -> String {
 /// The folder of a sweep to resume: its `sweep.json` must be this plan's and shard's; the runs
 /// already in its `results.csv` (whole lines, by run index), and the GPU.
 #[allow(clippy::type_complexity)]
-fn resume_folder(req: &SweepRequest) -> Result<(PathBuf, Option<Gpu>, BTreeMap<u64, String>), Error> {
+fn resume_folder(req: &SweepRequest) -> Result<(PathBuf, Option<std::sync::Arc<Gpu>>, BTreeMap<u64, String>), Error> {
     use crate::error::Param;
     let Some(dir) = req.out.clone() else {
         return Err(Error::param(Param::Resume, None, "needs ⟦out⟧: the folder of the sweep to continue"));

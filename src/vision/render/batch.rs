@@ -193,7 +193,7 @@ impl WindowBatch {
         if rows * h > max {
             return Err(Error::input(format!("batch: {slots} windows of {w}×{h} px do not fit a {max} px atlas")));
         }
-        let pipelines = Pipelines::new(device, true);
+        let pipelines = Pipelines::of(gpu, true);
         let stride = (std::mem::size_of::<Uniforms>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         // Per slot: the window's camera (atlas offset) and the background's (frame itself).

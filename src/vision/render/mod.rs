@@ -312,7 +312,7 @@ impl Renderer {
             layout,
             texture_layout,
             ..
-        } = Pipelines::new(device, false);
+        } = Pipelines::of(gpu, false);
         let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("scene uniforms"),
             size: std::mem::size_of::<Uniforms>() as u64,

@@ -6,7 +6,9 @@ use crate::vision::scene::Shape;
 use super::{FORMAT, batch};
 
 /// The scene's two pipelines and their bind-group layouts. `dynamic`: the camera uniforms are
-/// bound at a dynamic offset (one buffer of many cameras, for a batch of windows).
+/// bound at a dynamic offset (one buffer of many cameras, for a batch of windows). Made once
+/// per device for each ([`Pipelines::of`]); a clone shares the pipeline objects.
+#[derive(Clone)]
 pub(super) struct Pipelines {
     /// The shapes through the affine camera (made with the shader's `LENS` off).
     pub(super) shape: wgpu::RenderPipeline,
@@ -24,8 +26,22 @@ pub(super) struct Pipelines {
     pub(super) texture_layout: wgpu::BindGroupLayout,
 }
 
+/// The device's pipelines for frames and for batches, each made when first asked for.
+struct ForFrames(Pipelines);
+struct ForBatches(Pipelines);
+
 impl Pipelines {
-    pub(super) fn new(device: &wgpu::Device, dynamic: bool) -> Self {
+    /// The device's pipelines (`dynamic`: a batch's), made at the first call for the device —
+    /// so that a CPU driver, which compiles a pipeline's shaders at its first draws, compiles
+    /// them once per device rather than once per renderer and batch.
+    pub(super) fn of(gpu: &crate::vision::gpu::Gpu, dynamic: bool) -> Self {
+        match dynamic {
+            true => gpu.shared(|| ForBatches(Pipelines::new(&gpu.device, true))).0.clone(),
+            false => gpu.shared(|| ForFrames(Pipelines::new(&gpu.device, false))).0.clone(),
+        }
+    }
+
+    fn new(device: &wgpu::Device, dynamic: bool) -> Self {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("scene.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/scene.wgsl").into()),
