@@ -118,6 +118,11 @@ pub struct ClosedLoop<P: Plant> {
     /// the plant shows is a function of t, x and the switch times), so a camera's truth —
     /// through a lens a polygon of projections — is not computed twice a frame.
     peeked: Option<(Sample, usize)>,
+    /// What that peek's integration left (at frame n: the state, the commands, the flags):
+    /// [`ClosedLoop::advance`] at the same frame makes that very integration — the command it
+    /// queues acts from t₁ or later — so it takes this rather than integrating twice a frame
+    /// (the plant's RK4 was a quarter of the look-ahead loop's main thread).
+    integrated: Option<(u64, DVector<f64>, CommandQueue, Flags)>,
     /// The servo's last step said the output stopped answering (the next sample says so).
     unanswered: bool,
     /// The servo's dead-reckoned output for the next sample while lost (the next sample says so).
@@ -145,6 +150,7 @@ impl<P: Plant> ClosedLoop<P> {
             switch_times: Vec::new(),
             rk4: Rk4::new(n),
             peeked: None,
+            integrated: None,
             unanswered: false,
             predicted: None,
         }
@@ -197,9 +203,21 @@ impl<P: Plant> ClosedLoop<P> {
     pub fn advance(&mut self, u: DVector<f64>) -> Result<Flags, Error> {
         let t0 = self.t();
         let t1 = self.timing.period_end(self.n, t0);
-        self.commands.push(&self.timing, self.n, t0, u);
-        let ClosedLoop { plant, timing, x, commands, rk4, .. } = self;
-        let flags = integrate(&*plant, timing, x, commands, rk4, t0, t1);
+        let ta = self.commands.activation(&self.timing, self.n, t0);
+        let flags = match self.integrated.take() {
+            // The peek integrated [t0, t1) from this state with these commands; one acting
+            // from ta > t1 would not have entered it (`CommandQueue::pieces`).
+            Some((n, x, commands, flags)) if n == self.n && ta > t1 + 1e-9 => {
+                (self.x, self.commands) = (x, commands);
+                self.commands.push_at(ta, u);
+                flags
+            }
+            _ => {
+                self.commands.push_at(ta, u);
+                let ClosedLoop { plant, timing, x, commands, rk4, .. } = self;
+                integrate(&*plant, timing, x, commands, rk4, t0, t1)
+            }
+        };
         self.n += 1;
         if self.x.iter().any(|v| !v.is_finite()) {
             return Err(Error::Runtime(format!(
@@ -222,11 +240,12 @@ impl<P: Plant> ClosedLoop<P> {
         }
         let t0 = self.t();
         let t1 = self.timing.period_end(self.n, t0);
-        let (mut x, mut commands, mut rk4) = (self.x.clone(), self.commands.clone(), self.rk4.clone());
-        integrate(&self.plant, &self.timing, &mut x, &mut commands, &mut rk4, t0, t1);
+        let (mut x, mut commands) = (self.x.clone(), self.commands.clone());
+        let flags = integrate(&self.plant, &self.timing, &mut x, &mut commands, &mut self.rk4, t0, t1);
         if x.iter().any(|v| !v.is_finite()) {
             return None;
         }
+        self.integrated = Some((self.n, x.clone(), commands, flags));
         let t = self.timing.sample_time(self.n + 1);
         let truth = self.plant.observe(t, &x, &self.switch_times);
         let next = Sample { t, frame: self.n + 1, state: x, truth, unanswered: false, predicted: None };
@@ -470,6 +489,51 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A loop that peeks (and so integrates each period once, in the peek) is, state and flags,
+    /// bit for bit the loop that does not, whatever the latency, its jitter and the frames'
+    /// jitter (a frame longer than L: the peek's integration is not taken, shown to fail
+    /// without that check); frames that do not peek integrate as before.
+    #[test]
+    fn a_loop_that_peeks_integrates_as_one_that_does_not() {
+        let plant = NormalForm {
+            kp: nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 0.3, -0.2, 0.8]),
+            eta0: DVector::from_element(1, 0.5),
+            y0: DVector::from_row_slice(&[1.0, -2.0]),
+            phi0: Arc::new(|eta, y, _| DVector::from_element(1, -eta[0] + 0.1 * y[0])),
+            phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
+        };
+        let mut peeked_frames = 0;
+        for case in 0..24u64 {
+            let mut rng = crate::rng::Rng::new(case, 9);
+            let latency = [1.0 / 30.0, 0.035, 0.05, 0.1, 0.02][case as usize % 5];
+            let timing = Timing {
+                fps: 30.0,
+                latency,
+                inner_step: 0.001 + 0.004 * rng.uniform(),
+                duration: 1.5,
+                jitter: (case % 2 == 1).then(|| LatencyJitter {
+                    sigma: 0.04 * rng.uniform(),
+                    t0: 0.0,
+                    t1: 1.0,
+                    seed: case,
+                }),
+                frame_jitter: (case % 3 == 2).then_some(FrameJitter { sigma: 0.004, t0: 0.2, t1: 1.2, seed: case }),
+                loss: LossPolicy::default(),
+            };
+            let (mut a, mut b) = (ClosedLoop::new(&plant, timing), ClosedLoop::new(&plant, timing));
+            while !a.done() {
+                // Some frames peek, some not.
+                if rng.uniform() < 0.8 && a.peek_next().is_some() {
+                    peeked_frames += 1;
+                }
+                let u = DVector::from_row_slice(&[(rng.uniform() - 0.5) * 10.0, rng.uniform() - 0.5]);
+                let (fa, fb) = (a.advance(u.clone()).unwrap(), b.advance(u).unwrap());
+                assert_eq!((fa, &a.x), (fb, &b.x), "case {case}, frame {}", a.frame());
+            }
+        }
+        assert!(peeked_frames > 300, "{peeked_frames} frames peeked");
     }
 
     /// Jittered commands act later than L: with ẏ = u and u = 1 from the start, y(t) stays at

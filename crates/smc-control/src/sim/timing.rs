@@ -125,10 +125,19 @@ impl CommandQueue {
 
     /// Queue `u`, computed at sample `n` (time `t0`), to act after `timing`'s latency.
     pub fn push(&mut self, timing: &Timing, n: u64, t0: f64, u: DVector<f64>) {
+        let ta = self.activation(timing, n, t0);
+        self.push_at(ta, u);
+    }
+
+    /// When a command computed at sample `n` (time `t0`) would act: after the latency (and its
+    /// jitter), never before the command queued before it.
+    pub fn activation(&self, timing: &Timing, n: u64, t0: f64) -> f64 {
         let jitter = timing.jitter.map_or(0.0, |j| j.delay(n, t0));
-        // (Never before the command queued before it.)
-        let ta =
-            self.pending.back().map_or(t0 + timing.latency + jitter, |(tb, _)| tb.max(t0 + timing.latency + jitter));
+        self.pending.back().map_or(t0 + timing.latency + jitter, |(tb, _)| tb.max(t0 + timing.latency + jitter))
+    }
+
+    /// Queue `u` to act from `ta` (from [`CommandQueue::activation`]).
+    pub fn push_at(&mut self, ta: f64, u: DVector<f64>) {
         self.pending.push_back((ta, u));
     }
 
