@@ -621,3 +621,50 @@ fn the_loops_expectation_keeps_the_tracker_off_what_stayed_behind() {
     let c = t.update(&synthetic(&[((380.0, 280.0), 14.0)])).unwrap().centroid;
     assert!(c.is_some_and(|c| (c.0 - 380.0).hypot(c.1 - 280.0) < 0.3), "the jumped disc: {c:?}");
 }
+
+/// Under a lens (`follow_size`) a look-alike merged with the disc where the merge's spread per
+/// mass is the disc's — what the disc's image grown by the perspective would show, so the
+/// spread alone takes it for the disc — is not taken for the disc: its weight is stretched
+/// along the line between them (the elongation of its second moments). In full light and
+/// dimmed, at many sizes, distances and directions; the disc alone, moving and growing, is
+/// tracked on every frame.
+#[test]
+fn under_a_lens_a_merge_at_the_discs_own_spread_per_mass_is_not_taken_for_it() {
+    use smc_servo::vision::tracker::blobs;
+    let mut rng = Rng::new(23, 5);
+    let mut cases = 0;
+    for trial in 0..400 {
+        let gain = if trial % 2 == 0 { 1.0 } else { 0.5 + 0.4 * rng.uniform() };
+        let (r, r2) = (12.0 + 3.0 * rng.uniform(), 5.0 + 9.0 * rng.uniform());
+        // (At the spread per mass of the disc alone when its centre is about on the disc's rim.)
+        let (d, a) = (r * (0.7 + 0.6 * rng.uniform()), std::f64::consts::TAU * rng.uniform());
+        let c = (250.0 + 60.0 * rng.uniform(), 200.0 + 60.0 * rng.uniform());
+        let other = (c.0 + d * a.cos(), c.1 + d * a.sin());
+        let alone = |k: usize| dimmed(synthetic(&[((c.0 - 10.0 + k as f64, c.1), r * (0.9 + 0.01 * k as f64))]), gain);
+        let merged = dimmed(synthetic(&[(c, r), (other, r2)]), gain);
+        // Only the merges whose spread per mass is within 5 % of the lone disc's (and that are
+        // one blob of more than 1 % more mass): the ones the spread cannot tell.
+        let (lone, both) = (blobs(&alone(10), 40), blobs(&merged, 40));
+        if lone.len() != 1 || both.len() != 1 || (both[0].mass as f64) < 1.05 * lone[0].mass as f64 {
+            continue;
+        }
+        let per_mass = |b: &smc_servo::vision::tracker::Blob| b.spread() / b.mass as f64;
+        if (per_mass(&both[0]) / per_mass(&lone[0]) - 1.0).abs() > 0.05 {
+            continue;
+        }
+        cases += 1;
+        let cfg = TrackerConfig { follow_size: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        for k in 0..=10 {
+            let tr = t.update(&alone(k)).unwrap();
+            assert!(tr.centroid.is_some(), "trial {trial}, frame {k}: the lone disc lost ({:?})", tr.reason);
+        }
+        let m = t.update(&merged).unwrap();
+        let what = format!("trial {trial}: r {r:.1}, look-alike {r2:.1} at {d:.1} px, light {gain:.2}");
+        if let Some(got) = m.centroid {
+            let off = (got.0 - c.0).hypot(got.1 - c.1);
+            assert!(off < 0.5, "{what}: the merge taken for the disc, {off:.2} px off");
+        }
+    }
+    assert!(cases >= 20, "{cases} merges at the disc's spread per mass");
+}

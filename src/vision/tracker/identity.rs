@@ -112,7 +112,7 @@ impl Tracker {
             }
         }
         self.expected_mass = Some(b.mass);
-        self.expected_spread = Some(b.spread());
+        (self.expected_spread, self.expected_elongation) = (Some(b.spread()), None);
         self.history.clear();
         self.doubted = false;
         self.found(b.centre(), b.mass, Status::Acquired)

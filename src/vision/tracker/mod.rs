@@ -163,6 +163,10 @@ pub struct Tracker {
     expected_mass: Option<u64>,
     /// The target's spread Σ w r² / Σ w as first seen in a window (CPU path), px².
     expected_spread: Option<f64>,
+    /// The target's elongation ([`spread`]) where a window's was last measured (CPU path).
+    expected_elongation: Option<(f64, f64)>,
+    /// The mean square of its deviation from that while the window was the disc's alone.
+    elongation_noise: f64,
     /// Where the target was last measured, and its image velocity then, px/frame.
     last_seen: Option<((f64, f64), (f64, f64))>,
     /// Frames lost since it was last measured.
@@ -216,32 +220,56 @@ pub const SPREAD_TOLERANCE: f64 = 0.08;
 /// check (see [`Tracker::accept_window_pixels`]).
 pub const MASS_TOLERANCE: f64 = 0.01;
 
-/// Σ w r² / Σ w about the moments' centroid, over `win` (the frame from `origin`), px².
-/// Sums of w X² and w Y² in the moments' doubled coordinates X = 2x + 1, exact in u64.
-fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> f64 {
-    let Some((cx, cy)) = m.centroid() else { return 0.0 };
+/// The weight's spread s = Σ w r² / Σ w about the moments' centroid over `win` (the frame from
+/// `origin`), px², and its elongation: ((μ20 − μ02), 2μ11) / (μ20 + μ02), the anisotropy of its
+/// second moments (0 for a circle; (1 − q²)/(1 + q²) long for an ellipse of axis ratio q).
+/// Sums of w X², w Y² and w X Y in the moments' doubled coordinates X = 2x + 1, exact in u64.
+fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> (f64, (f64, f64)) {
+    let Some((cx, cy)) = m.centroid() else { return (0.0, (0.0, 0.0)) };
     let w = win.width() as usize;
-    let (mut sw, mut sxx, mut syy) = (0u64, 0u64, 0u64);
+    let (mut sw, mut sxx, mut syy, mut sxy) = (0u64, 0u64, 0u64, 0u64);
     for (j, row) in win.as_raw().chunks_exact(w * 4).enumerate() {
         let big_y = 2 * (origin.1 as u64 + j as u64) + 1;
-        let mut row_w = 0u64;
+        let (mut row_w, mut row_x) = (0u64, 0u64);
         for (i, p) in row.chunks_exact(4).enumerate() {
             let wt = weight(p, tau) as u64;
             if wt > 0 {
                 let big_x = 2 * (origin.0 as u64 + i as u64) + 1;
                 row_w += wt;
+                row_x += wt * big_x;
                 sxx += wt * big_x * big_x;
             }
         }
         sw += row_w;
         syy += row_w * big_y * big_y;
+        sxy += row_x * big_y;
     }
     if sw == 0 {
-        return 0.0;
+        return (0.0, (0.0, 0.0));
     }
     let n = sw as f64;
-    ((sxx as f64 / n + syy as f64 / n) / 4.0 - cx * cx - cy * cy).max(0.0)
+    let (mxx, myy, mxy) =
+        (sxx as f64 / n / 4.0 - cx * cx, syy as f64 / n / 4.0 - cy * cy, sxy as f64 / n / 4.0 - cx * cy);
+    let s = (mxx + myy).max(0.0);
+    let elongation = if s > 0.0 { ((mxx - myy) / s, 2.0 * mxy / s) } else { (0.0, 0.0) };
+    (s, elongation)
 }
+
+/// How far a window's elongation may be from the disc's last measured one before its weight
+/// is not taken as the disc's: a red blob merged at the disc's own spread — which the spread
+/// per mass takes for the disc grown under a lens — stretches it by about f/(1 + f) for a
+/// share f of the weight; the disc itself changes it slowly as it moves and blurs. The least
+/// tolerance: in a noisy window, [`ELONGATION_SIGMAS`] of the disc's own scatter.
+pub const ELONGATION_TOLERANCE: f64 = 0.08;
+
+/// The tolerance in root-mean-square deviations of the disc's elongation from its expected one.
+pub const ELONGATION_SIGMAS: f64 = 4.0;
+
+/// The largest tolerance, however noisy the window (a merge of a fifth of the weight).
+pub const ELONGATION_MAX: f64 = 0.16;
+
+/// How much of a frame's squared deviation goes into that mean square per frame.
+const NOISE_GAIN: f64 = 0.05;
 
 impl Tracker {
     /// A tracker for `width`×`height` frames; the window must fit.
@@ -254,6 +282,8 @@ impl Tracker {
             history: Vec::new(),
             expected_mass: None,
             expected_spread: None,
+            expected_elongation: None,
+            elongation_noise: 0.0,
             last_seen: None,
             lost_frames: 0,
             frame: 0,
@@ -280,6 +310,7 @@ impl Tracker {
         self.history = vec![(x, y)];
         self.expected_mass = None;
         self.expected_spread = None;
+        self.expected_elongation = None;
         self.last_seen = None;
         self.lost_frames = 0;
         self.looks.clear();
@@ -450,16 +481,34 @@ impl Tracker {
             }
             return t;
         }
-        let spread = spread(win, origin, m, self.tau);
+        let (spread, elongation) = spread(win, origin, m, self.tau);
         let Some(e) = self.expected_spread else {
             let t = self.accept_window(m);
             if t.centroid.is_some() {
-                self.expected_spread = Some(spread);
+                (self.expected_spread, self.expected_elongation) = (Some(spread), Some(elongation));
             }
             return t;
         };
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
-        if self.shape_ok(spread, m.m00) && !jumped {
+        // (Its elongation where the weight is no longer the disc's alone tells nothing of the disc's.)
+        let off = self.expected_elongation.map(|x| dist(x, elongation));
+        // Beyond the noise the disc's own elongation shows here (dim light, few pixels over τ:
+        // measured up to 0.10 at a 0.45 light with a 50 ms blur, 0.03 in full light).
+        let tolerance = (ELONGATION_SIGMAS * self.elongation_noise.sqrt()).clamp(ELONGATION_TOLERANCE, ELONGATION_MAX);
+        // (Under a lens, where a merge can pass the spread per mass as the disc grown; the
+        // affine camera's disc keeps its spread, which a merge changes.)
+        let stretched = self.cfg.follow_size && off.is_some_and(|d| d > tolerance);
+        if !stretched && m.border == 0 {
+            // Slowly, as the spread: a merge that grows over frames does not drag it along.
+            let x = self.expected_elongation.unwrap_or(elongation);
+            self.expected_elongation =
+                Some((x.0 + FOLLOW_GAIN * (elongation.0 - x.0), x.1 + FOLLOW_GAIN * (elongation.1 - x.1)));
+            // (From deviations well inside it: a merge's growth must not widen it.)
+            if let Some(d) = off.filter(|d| *d <= tolerance / 2.0) {
+                self.elongation_noise += NOISE_GAIN * (d * d - self.elongation_noise);
+            }
+        }
+        if self.shape_ok(spread, m.m00) && !jumped && !stretched {
             if !self.cfg.follow_size
                 && let Some(t) = self.under_other_light(m)
             {
@@ -476,6 +525,7 @@ impl Tracker {
         // with the mass) is the light's, not the size's.
         if self.cfg.follow_size
             && !jumped
+            && !stretched
             && (spread / e - 1.0).abs() <= SPREAD_TOLERANCE
             && let Some(t) = self.under_other_light(m)
         {
@@ -706,6 +756,8 @@ impl Tracker {
         }
         self.expected_mass.get_or_insert(b.mass);
         self.expected_spread.get_or_insert(b.spread());
+        // (Measured again in the next window.)
+        self.expected_elongation = None;
         self.history.clear();
         self.found(c, b.mass, Status::Acquired)
     }
