@@ -668,3 +668,70 @@ fn under_a_lens_a_merge_at_the_discs_own_spread_per_mass_is_not_taken_for_it() {
     }
     assert!(cases >= 20, "{cases} merges at the disc's spread per mass");
 }
+
+/// A disc's image alone has a disc's own shape (`Blob::disc_like`: round, the spread per pixel
+/// of a filled disc) at any size, light and noise; a disc merged with a look-alike of a fifth of
+/// its weight or more beside it has not.
+#[test]
+fn a_lone_disc_is_disc_like_and_a_merge_is_not() {
+    use smc_servo::vision::tracker::blobs;
+    let mut rng = Rng::new(29, 4);
+    let (mut lone, mut merges) = (0, 0);
+    for trial in 0..300 {
+        let (r, gain, sigma) = (8.0 + 12.0 * rng.uniform(), 0.6 + 0.7 * rng.uniform(), 3.0 * rng.uniform());
+        let c = (200.0 + 200.0 * rng.uniform(), 150.0 + 150.0 * rng.uniform());
+        let noisy = |img: RgbaImage, rng: &mut Rng| {
+            let mut img = dimmed(img, gain);
+            for p in img.pixels_mut() {
+                for ch in 0..3 {
+                    p[ch] = (p[ch] as f64 + sigma * rng.gaussian()).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            img
+        };
+        let what = format!("trial {trial}: r {r:.1}, light {gain:.2}, σ {sigma:.1}");
+        let alone = blobs(&noisy(synthetic(&[(c, r)]), &mut rng), 40);
+        let big: Vec<_> = alone.iter().filter(|b| b.mass > 500).collect();
+        assert_eq!(big.len(), 1, "{what}");
+        assert!(big[0].disc_like(), "{what}: the lone disc not disc-like ({:?})", big[0].elongation());
+        let disc_mass = big[0].mass as f64;
+        lone += 1;
+        let r2 = r * (0.45 + 0.55 * rng.uniform());
+        let (d, a) = ((r + r2) * (0.5 + 0.45 * rng.uniform()), std::f64::consts::TAU * rng.uniform());
+        let both = blobs(&noisy(synthetic(&[(c, r), ((c.0 + d * a.cos(), c.1 + d * a.sin()), r2)]), &mut rng), 40);
+        let big: Vec<_> = both.iter().filter(|b| b.mass > 500).collect();
+        // (One blob whose look-alike adds a fifth of the disc's weight or more.)
+        if big.len() == 1 && big[0].mass as f64 >= 1.2 * disc_mass {
+            merges += 1;
+            assert!(!big[0].disc_like(), "{what}: a merge with {r2:.1} at {d:.1} px taken as disc-like");
+        }
+    }
+    assert!(lone == 300 && merges > 200, "{lone} lone, {merges} merges");
+}
+
+/// A tracker whose learned shape no longer fits the disc (here: the disc's image grew by a
+/// third while the affine camera's tracker expected its old spread) refuses it while coasting
+/// can carry the loop, and takes it back — its shape learned anew — once the loss is longer
+/// than that and the disc moves: the run does not stay lost.
+#[test]
+fn a_lone_disc_that_no_longer_fits_its_learned_shape_is_taken_back_after_a_long_loss() {
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let at = |k: usize| (260.0 + 0.8 * k as f64, 230.0 + 0.5 * k as f64);
+    for k in 0..5 {
+        assert!(t.update(&synthetic(&[(at(k), 13.0)])).unwrap().centroid.is_some(), "frame {k}");
+    }
+    let mut back = None;
+    for k in 5..400 {
+        let tr = t.update(&synthetic(&[(at(k), 17.5)])).unwrap();
+        match tr.centroid {
+            Some(c) => {
+                back.get_or_insert(k);
+                let off = (c.0 - at(k).0).hypot(c.1 - at(k).1);
+                assert!(off < 0.3, "frame {k}: {off:.2} px off");
+            }
+            None => assert!(back.is_none(), "frame {k}: lost again after it was taken back ({:?})", tr.reason),
+        }
+    }
+    let back = back.expect("the disc never taken back");
+    assert!((5 + 90..5 + 120).contains(&back), "taken back at frame {back}");
+}

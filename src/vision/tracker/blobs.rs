@@ -19,7 +19,23 @@ pub struct Blob {
     pub touches_edge: bool,
     /// Σ w |p|² over the pixel centres p, px² (for the spread).
     pub m2: f64,
+    /// Σ w x² and Σ w x y over the pixel centres (with `m2`, for the elongation), px².
+    pub mxx: f64,
+    /// Σ w x y, px².
+    pub mxy: f64,
+    /// Its pixels of positive weight.
+    pub pixels: u64,
 }
+
+/// How elongated a blob may be and still be a disc's image on its own — an ellipse of axis
+/// ratio 0.82 or rounder (measured 0.17 for a disc through a lens tilted 0.28 rad, dimmed and
+/// blurred), where a disc merged with a look-alike of a fifth its weight on its rim is about
+/// 0.27.
+pub const DISC_ELONGATION: f64 = 0.2;
+
+/// The spread per pixel of a disc's image, px² a pixel: 1/(2π) for a uniform disc; its
+/// anti-aliased rim and an ellipse's shape move it by about −10 % and +2 %.
+const DISC_SPREAD_PER_PIXEL: (f64, f64) = (0.8 / std::f64::consts::TAU, 1.1 / std::f64::consts::TAU);
 
 impl Blob {
     /// The blob's centroid in the frame's px.
@@ -34,6 +50,29 @@ impl Blob {
         }
         let (cx, cy) = (self.m10 as f64 / (2.0 * self.mass as f64), self.m01 as f64 / (2.0 * self.mass as f64));
         (self.m2 / self.mass as f64 - cx * cx - cy * cy).max(0.0)
+    }
+
+    /// The anisotropy of the blob's second moments about its centroid, ((μ20 − μ02), 2μ11) /
+    /// (μ20 + μ02) (0 for a circle).
+    pub fn elongation(&self) -> (f64, f64) {
+        let (s, n) = (self.spread(), self.mass as f64);
+        if s <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let (cx, cy) = self.centre();
+        let mxx = self.mxx / n - cx * cx;
+        let myy = (self.m2 - self.mxx) / n - cy * cy;
+        ((mxx - myy) / s, 2.0 * (self.mxy / n - cx * cy) / s)
+    }
+
+    /// Whether the blob alone has a disc's shape, whatever disc was expected: as round as
+    /// [`DISC_ELONGATION`] says, with the spread per pixel of a filled disc (a ring, a bar or
+    /// two discs side by side have more) — for taking a lone disc back when what the tracker
+    /// had learned of its shape no longer fits it.
+    pub fn disc_like(&self) -> bool {
+        let (ex, ey) = self.elongation();
+        let per_pixel = self.spread() / self.pixels.max(1) as f64;
+        ex.hypot(ey) <= DISC_ELONGATION && (DISC_SPREAD_PER_PIXEL.0..=DISC_SPREAD_PER_PIXEL.1).contains(&per_pixel)
     }
 }
 
@@ -74,7 +113,10 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
             continue;
         }
         if out.len() < l {
-            out.resize(l, Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0 });
+            out.resize(
+                l,
+                Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0, mxx: 0.0, mxy: 0.0, pixels: 0 },
+            );
         }
         let (fx, fy) = (x0 + x - 1, y0 + y - 1);
         let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
@@ -85,6 +127,9 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
         b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
         let (px, py) = (fx as f64 + 0.5, fy as f64 + 0.5);
         b.m2 += wt as f64 * (px * px + py * py);
+        b.mxx += wt as f64 * px * px;
+        b.mxy += wt as f64 * px * py;
+        b.pixels += 1;
     }
     out
 }

@@ -675,7 +675,11 @@ impl Tracker {
         // Once the disc's spread is known, a blob of another shape (the disc merged with a red
         // object, or partly hidden) is not taken for it; nor is a blob where a look-alike was
         // seen beside the target.
-        let shaped = |b: &&Blob| self.shape_ok(b.spread(), b.mass);
+        // After a loss longer than coasting, a blob with a disc's own shape is a candidate even
+        // where what was learned of the disc's shape says no: a merge taken in before may have
+        // taught it, and the lone disc must not stay refused for the rest of the run.
+        let relearn = self.lost_frames > GATE_FRAMES;
+        let shaped = |b: &&Blob| self.shape_ok(b.spread(), b.mass) || (relearn && b.disc_like());
         let candidates: Vec<&Blob> = blobs
             .iter()
             .filter(|b| b.mass >= self.cfg.min_mass)
@@ -726,6 +730,10 @@ impl Tracker {
         };
         if b.touches_edge {
             return self.lose(b.mass, "the blob is cut by the frame's edge");
+        }
+        if !self.shape_ok(b.spread(), b.mass) {
+            // (Taken for its own shape: its mass and spread are learned anew from it.)
+            (self.expected_mass, self.expected_spread) = (None, None);
         }
         let c = b.centre();
         // The first acquisition among blobs alike in mass cannot tell the disc by its looks:
