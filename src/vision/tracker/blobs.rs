@@ -66,7 +66,7 @@ impl Blob {
     }
 
     /// Whether the blob alone has a disc's shape, whatever disc was expected: as round as
-    /// [`DISC_ELONGATION`] says, with the spread per pixel of a filled disc (a ring, a bar or
+    /// `DISC_ELONGATION` (0.2) says, with the spread per pixel of a filled disc (a ring, a bar or
     /// two discs side by side have more) — for taking a lone disc back when what the tracker
     /// had learned of its shape no longer fits it.
     pub fn disc_like(&self) -> bool {
