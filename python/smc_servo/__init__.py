@@ -376,7 +376,9 @@ def run(
     ``measurement``: ``"rendered"`` (render and track every frame; the visual servo's default)
     or ``"ideal"`` (the exact output plus the scenario's noise; no GPU). ``out``: a folder to
     write ``log.csv``, ``summary.json`` and the figures into (default: none kept). The GIL is
-    released while it runs; Ctrl-C stops it cleanly and raises KeyboardInterrupt.
+    released while it runs; Ctrl-C stops it cleanly and raises KeyboardInterrupt. Rendered runs
+    (and sweeps) share one GPU device per backend for the life of the process, opened by the
+    first: run after run pays neither its opening nor the driver's first draws again.
     """
     sc = _scenario(scenario)
     if measurement != "ideal":
