@@ -452,17 +452,22 @@ mod tests {
         assert_eq!(lp.frame(), 11);
     }
 
-    /// With L ≥ T the look-ahead is the next sample bit for bit, whatever command follows; with
-    /// L < T there is none.
-    #[test]
-    fn peek_next_is_the_next_sample_when_the_latency_covers_a_period() {
-        let plant = NormalForm {
+    /// A two-output plant with coupled, time-varying internal dynamics (for the look-ahead).
+    fn coupled_plant() -> NormalForm {
+        NormalForm {
             kp: nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 0.3, -0.2, 0.8]),
             eta0: DVector::from_element(1, 0.5),
             y0: DVector::from_row_slice(&[1.0, -2.0]),
             phi0: Arc::new(|eta, y, _| DVector::from_element(1, -eta[0] + 0.1 * y[0])),
             phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
-        };
+        }
+    }
+
+    /// With L ≥ T the look-ahead is the next sample bit for bit, whatever command follows; with
+    /// L < T there is none.
+    #[test]
+    fn peek_next_is_the_next_sample_when_the_latency_covers_a_period() {
+        let plant = coupled_plant();
         for (latency, peeks) in [(0.035, true), (1.0 / 30.0, true), (0.1, true), (0.02, false)] {
             let timing = Timing {
                 fps: 30.0,
@@ -497,13 +502,7 @@ mod tests {
     /// without that check); frames that do not peek integrate as before.
     #[test]
     fn a_loop_that_peeks_integrates_as_one_that_does_not() {
-        let plant = NormalForm {
-            kp: nalgebra::DMatrix::from_row_slice(2, 2, &[1.0, 0.3, -0.2, 0.8]),
-            eta0: DVector::from_element(1, 0.5),
-            y0: DVector::from_row_slice(&[1.0, -2.0]),
-            phi0: Arc::new(|eta, y, _| DVector::from_element(1, -eta[0] + 0.1 * y[0])),
-            phi1: Arc::new(|eta, y, t: f64| DVector::from_row_slice(&[eta[0].sin(), (t * 3.0).cos() * y[1] * 0.1])),
-        };
+        let plant = coupled_plant();
         let mut peeked_frames = 0;
         for case in 0..24u64 {
             let mut rng = crate::rng::Rng::new(case, 9);
