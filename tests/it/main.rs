@@ -26,3 +26,4 @@ mod servo;
 mod slurm;
 mod sweep;
 mod tracker;
+mod tracker_looks;

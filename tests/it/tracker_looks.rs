@@ -1,0 +1,213 @@
+//! The tracker's view of the disc's looks: a scene under other light (a dim frame's threshold,
+//! a change of light that costs no frame), and its shape — a merge that the spread per mass
+//! takes for the disc under a lens, a lone disc's own shape, a disc taken back when what was
+//! learned of its shape no longer fits. The synthetic frames are `tracker`'s.
+
+use image::RgbaImage;
+
+use smc_servo::rng::Rng;
+use smc_servo::vision::tracker::{Tracker, TrackerConfig};
+
+use crate::tracker::{hide_left, synthetic};
+
+/// A frame at `gain` of its light (every channel scaled, as the `illumination` fault does).
+fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
+    for p in img.pixels_mut() {
+        for c in 0..3 {
+            p[c] = (p[c] as f64 * gain).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    img
+}
+
+/// A dim frame's threshold (`dim_threshold`) lies above its noise and below the disc's red,
+/// whatever the light and the noise: the tracker that found nothing at τ = 40 finds the disc
+/// at it, within 0.75 px; a frame in normal light keeps τ = 40; a frame with no red has none.
+#[test]
+fn a_dim_frame_gets_a_threshold_between_its_noise_and_the_disc() {
+    use smc_servo::vision::tracker::{blobs, dim_threshold};
+    let mut rng = Rng::new(17, 3);
+    let noisy = |img: &RgbaImage, sigma: f64, rng: &mut Rng| {
+        let mut img = img.clone();
+        for p in img.pixels_mut() {
+            for ch in 0..3 {
+                p[ch] = (p[ch] as f64 + sigma * rng.gaussian()).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        img
+    };
+    for trial in 0..24 {
+        // The disc's red 190·gain: 21–38 grey levels, under τ = 40.
+        let gain = 0.11 + 0.09 * rng.uniform();
+        let sigma = 1.0 + 3.0 * rng.uniform();
+        let c = (120.0 + 400.0 * rng.uniform(), 100.0 + 280.0 * rng.uniform());
+        let img = noisy(&dimmed(synthetic(&[(c, 14.0)]), gain), sigma, &mut rng);
+        let what = format!("trial {trial}: gain {gain:.2}, σ {sigma:.1}");
+        let tau = dim_threshold(&img).unwrap_or_else(|| panic!("{what}: no threshold"));
+        assert!(tau < (190.0 * gain) as u8, "{what}: τ = {tau} not under the disc's red");
+        // The same noise without the disc weighs nothing like a target at that τ.
+        let empty = noisy(&dimmed(synthetic(&[]), gain), sigma, &mut rng);
+        assert!(blobs(&empty, tau).iter().all(|b| b.mass < 200), "{what}: the noise weighs at τ = {tau}");
+        let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+        let got = t.update(&img).unwrap().centroid.unwrap_or_else(|| panic!("{what}: not found"));
+        assert_eq!(t.threshold(), tau, "{what}");
+        // (A dim disc's weights are as noisy as they are small: up to 0.39 px seen at gain 0.11.)
+        assert!((got.0 - c.0).hypot(got.1 - c.1) < 0.75, "{what}: {got:?} vs {c:?}");
+    }
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    assert!(t.update(&synthetic(&[((300.0, 200.0), 14.0)])).unwrap().centroid.is_some());
+    assert_eq!(t.threshold(), 40, "normal light keeps τ");
+    assert_eq!(dim_threshold(&dimmed(synthetic(&[]), 0.2)), None, "nothing red, no threshold");
+}
+
+/// The light changes (a step down to 0.45–0.8 of it, or up to 1.3, as the disc moves), for the
+/// affine camera and a lens's tracker (`follow_size`): the disc alone in its window keeps its
+/// shape, so it is still tracked on every frame, exactly, and the expected mass follows it;
+/// under the dim light a half-hidden disc or one merged with a look-alike (another shape) is
+/// still lost, and the light's return costs no frame either.
+#[test]
+fn a_change_of_light_costs_no_frame_but_a_merge_is_still_lost() {
+    for (gain, follow_size) in [0.45, 0.6, 0.8, 1.3].into_iter().flat_map(|g| [(g, false), (g, true)]) {
+        let cfg = TrackerConfig { follow_size, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        let at = |k: usize| (250.0 + 1.3 * k as f64, 240.0 + 0.4 * k as f64);
+        for k in 0..50 {
+            let g = if (10..40).contains(&k) { gain } else { 1.0 };
+            let tr = t.update(&dimmed(synthetic(&[(at(k), 14.0)]), g)).unwrap();
+            let c =
+                tr.centroid.unwrap_or_else(|| panic!("gain {gain} ({follow_size}), frame {k}: lost ({:?})", tr.reason));
+            let off = (c.0 - at(k).0).hypot(c.1 - at(k).1);
+            assert!(off < 0.3, "gain {gain}, frame {k}: {off:.3} px off");
+            if gain < 1.0 && k == 39 {
+                // Under the dim light: merged with a look-alike beside it, or half hidden.
+                let p = at(k + 1);
+                let mut merged = t.clone();
+                let m = merged.update(&dimmed(synthetic(&[(p, 14.0), ((p.0 + 20.0, p.1), 14.0)]), g)).unwrap();
+                assert!(
+                    m.centroid.is_none(),
+                    "gain {gain}: a merge taken for the disc at {:?} ({:?}, m00 {})",
+                    m.centroid,
+                    m.status,
+                    m.m00
+                );
+                let mut hidden = t.clone();
+                let h = hidden.update(&dimmed(hide_left(synthetic(&[(p, 14.0)]), p, 14.0, p.0), g)).unwrap();
+                assert!(h.centroid.is_none(), "gain {gain}: a half-hidden disc taken at {:?}", h.centroid);
+            }
+        }
+    }
+}
+
+/// Under a lens (`follow_size`) a look-alike merged with the disc where the merge's spread per
+/// mass is the disc's — what the disc's image grown by the perspective would show, so the
+/// spread alone takes it for the disc — is not taken for the disc: its weight is stretched
+/// along the line between them (the elongation of its second moments). In full light and
+/// dimmed, at many sizes, distances and directions; the disc alone, moving and growing, is
+/// tracked on every frame.
+#[test]
+fn under_a_lens_a_merge_at_the_discs_own_spread_per_mass_is_not_taken_for_it() {
+    use smc_servo::vision::tracker::blobs;
+    let mut rng = Rng::new(23, 5);
+    let mut cases = 0;
+    for trial in 0..400 {
+        let gain = if trial % 2 == 0 { 1.0 } else { 0.5 + 0.4 * rng.uniform() };
+        let (r, r2) = (12.0 + 3.0 * rng.uniform(), 5.0 + 9.0 * rng.uniform());
+        // (At the spread per mass of the disc alone when its centre is about on the disc's rim.)
+        let (d, a) = (r * (0.7 + 0.6 * rng.uniform()), std::f64::consts::TAU * rng.uniform());
+        let c = (250.0 + 60.0 * rng.uniform(), 200.0 + 60.0 * rng.uniform());
+        let other = (c.0 + d * a.cos(), c.1 + d * a.sin());
+        let alone = |k: usize| dimmed(synthetic(&[((c.0 - 10.0 + k as f64, c.1), r * (0.9 + 0.01 * k as f64))]), gain);
+        let merged = dimmed(synthetic(&[(c, r), (other, r2)]), gain);
+        // Only the merges whose spread per mass is within 5 % of the lone disc's (and that are
+        // one blob of more than 1 % more mass): the ones the spread cannot tell.
+        let (lone, both) = (blobs(&alone(10), 40), blobs(&merged, 40));
+        if lone.len() != 1 || both.len() != 1 || (both[0].mass as f64) < 1.05 * lone[0].mass as f64 {
+            continue;
+        }
+        let per_mass = |b: &smc_servo::vision::tracker::Blob| b.spread() / b.mass as f64;
+        if (per_mass(&both[0]) / per_mass(&lone[0]) - 1.0).abs() > 0.05 {
+            continue;
+        }
+        cases += 1;
+        let cfg = TrackerConfig { follow_size: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        for k in 0..=10 {
+            let tr = t.update(&alone(k)).unwrap();
+            assert!(tr.centroid.is_some(), "trial {trial}, frame {k}: the lone disc lost ({:?})", tr.reason);
+        }
+        let m = t.update(&merged).unwrap();
+        let what = format!("trial {trial}: r {r:.1}, look-alike {r2:.1} at {d:.1} px, light {gain:.2}");
+        if let Some(got) = m.centroid {
+            let off = (got.0 - c.0).hypot(got.1 - c.1);
+            assert!(off < 0.5, "{what}: the merge taken for the disc, {off:.2} px off");
+        }
+    }
+    assert!(cases >= 20, "{cases} merges at the disc's spread per mass");
+}
+
+/// A disc's image alone has a disc's own shape (`Blob::disc_like`: round, the spread per pixel
+/// of a filled disc) at any size, light and noise; a disc merged with a look-alike of a fifth of
+/// its weight or more beside it has not.
+#[test]
+fn a_lone_disc_is_disc_like_and_a_merge_is_not() {
+    use smc_servo::vision::tracker::blobs;
+    let mut rng = Rng::new(29, 4);
+    let (mut lone, mut merges) = (0, 0);
+    for trial in 0..300 {
+        let (r, gain, sigma) = (8.0 + 12.0 * rng.uniform(), 0.6 + 0.7 * rng.uniform(), 3.0 * rng.uniform());
+        let c = (200.0 + 200.0 * rng.uniform(), 150.0 + 150.0 * rng.uniform());
+        let noisy = |img: RgbaImage, rng: &mut Rng| {
+            let mut img = dimmed(img, gain);
+            for p in img.pixels_mut() {
+                for ch in 0..3 {
+                    p[ch] = (p[ch] as f64 + sigma * rng.gaussian()).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            img
+        };
+        let what = format!("trial {trial}: r {r:.1}, light {gain:.2}, σ {sigma:.1}");
+        let alone = blobs(&noisy(synthetic(&[(c, r)]), &mut rng), 40);
+        let big: Vec<_> = alone.iter().filter(|b| b.mass > 500).collect();
+        assert_eq!(big.len(), 1, "{what}");
+        assert!(big[0].disc_like(), "{what}: the lone disc not disc-like ({:?})", big[0].elongation());
+        let disc_mass = big[0].mass as f64;
+        lone += 1;
+        let r2 = r * (0.45 + 0.55 * rng.uniform());
+        let (d, a) = ((r + r2) * (0.5 + 0.45 * rng.uniform()), std::f64::consts::TAU * rng.uniform());
+        let both = blobs(&noisy(synthetic(&[(c, r), ((c.0 + d * a.cos(), c.1 + d * a.sin()), r2)]), &mut rng), 40);
+        let big: Vec<_> = both.iter().filter(|b| b.mass > 500).collect();
+        // (One blob whose look-alike adds a fifth of the disc's weight or more.)
+        if big.len() == 1 && big[0].mass as f64 >= 1.2 * disc_mass {
+            merges += 1;
+            assert!(!big[0].disc_like(), "{what}: a merge with {r2:.1} at {d:.1} px taken as disc-like");
+        }
+    }
+    assert!(lone == 300 && merges > 200, "{lone} lone, {merges} merges");
+}
+
+/// A tracker whose learned shape no longer fits the disc (here: the disc's image grew by a
+/// third while the affine camera's tracker expected its old spread) refuses it while coasting
+/// can carry the loop, and takes it back — its shape learned anew — once the loss is longer
+/// than that and the disc moves: the run does not stay lost.
+#[test]
+fn a_lone_disc_that_no_longer_fits_its_learned_shape_is_taken_back_after_a_long_loss() {
+    let mut t = Tracker::new(TrackerConfig::default(), 640, 480).unwrap();
+    let at = |k: usize| (260.0 + 0.8 * k as f64, 230.0 + 0.5 * k as f64);
+    for k in 0..5 {
+        assert!(t.update(&synthetic(&[(at(k), 13.0)])).unwrap().centroid.is_some(), "frame {k}");
+    }
+    let mut back = None;
+    for k in 5..400 {
+        let tr = t.update(&synthetic(&[(at(k), 17.5)])).unwrap();
+        match tr.centroid {
+            Some(c) => {
+                back.get_or_insert(k);
+                let off = (c.0 - at(k).0).hypot(c.1 - at(k).1);
+                assert!(off < 0.3, "frame {k}: {off:.2} px off");
+            }
+            None => assert!(back.is_none(), "frame {k}: lost again after it was taken back ({:?})", tr.reason),
+        }
+    }
+    let back = back.expect("the disc never taken back");
+    assert!((5 + 90..5 + 120).contains(&back), "taken back at frame {back}");
+}
