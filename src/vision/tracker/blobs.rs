@@ -29,12 +29,13 @@ pub struct Blob {
 
 /// How elongated a blob may be and still be a disc's image on its own — an ellipse of axis
 /// ratio 0.82 or rounder (measured 0.17 for a disc through a lens tilted 0.28 rad, dimmed and
-/// blurred), where a disc merged with a look-alike of a fifth its weight on its rim is about
-/// 0.27.
+/// blurred), where a disc merged with a look-alike of a fifth its weight on its rim has, by
+/// its second moments, about 0.27.
 pub const DISC_ELONGATION: f64 = 0.2;
 
-/// The spread per pixel of a disc's image, px² a pixel: 1/(2π) for a uniform disc; its
-/// anti-aliased rim and an ellipse's shape move it by about −10 % and +2 %.
+/// The spread per pixel of a disc's image, px² a pixel: 1/(2π) for a uniform disc (measured
+/// 0.95–0.99 of it for a dimmed, blurred disc through a lens; its anti-aliased rim lowers it,
+/// an ellipse's shape raises it).
 const DISC_SPREAD_PER_PIXEL: (f64, f64) = (0.8 / std::f64::consts::TAU, 1.1 / std::f64::consts::TAU);
 
 impl Blob {
@@ -52,17 +53,15 @@ impl Blob {
         (self.m2 / self.mass as f64 - cx * cx - cy * cy).max(0.0)
     }
 
-    /// The anisotropy of the blob's second moments about its centroid, ((μ20 − μ02), 2μ11) /
-    /// (μ20 + μ02) (0 for a circle).
+    /// The anisotropy of the blob's second moments about its centroid, as a window's
+    /// ([`super::moments::spread_and_elongation`]; 0 for a circle).
     pub fn elongation(&self) -> (f64, f64) {
-        let (s, n) = (self.spread(), self.mass as f64);
-        if s <= 0.0 {
+        if self.mass == 0 {
             return (0.0, 0.0);
         }
-        let (cx, cy) = self.centre();
-        let mxx = self.mxx / n - cx * cx;
-        let myy = (self.m2 - self.mxx) / n - cy * cy;
-        ((mxx - myy) / s, 2.0 * (self.mxy / n - cx * cy) / s)
+        let (n, (cx, cy)) = (self.mass as f64, self.centre());
+        let (mxx, myy) = (self.mxx / n - cx * cx, (self.m2 - self.mxx) / n - cy * cy);
+        super::moments::spread_and_elongation(mxx, myy, self.mxy / n - cx * cy).1
     }
 
     /// Whether the blob alone has a disc's shape, whatever disc was expected: as round as

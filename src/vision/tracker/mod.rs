@@ -221,9 +221,7 @@ pub const SPREAD_TOLERANCE: f64 = 0.08;
 pub const MASS_TOLERANCE: f64 = 0.01;
 
 /// The weight's spread s = Σ w r² / Σ w about the moments' centroid over `win` (the frame from
-/// `origin`), px², and its elongation: ((μ20 − μ02), 2μ11) / (μ20 + μ02), the anisotropy of its
-/// second moments (0 for a circle; (1 − q²)/(1 + q²) long for an ellipse of axis ratio q).
-/// Sums of w X², w Y² and w X Y in the moments' doubled coordinates X = 2x + 1, exact in u64.
+/// `origin`), px², and its elongation ([`moments::spread_and_elongation`]). Sums of w X², w Y² and w X Y in the moments' doubled coordinates X = 2x + 1, exact in u64.
 fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> (f64, (f64, f64)) {
     let Some((cx, cy)) = m.centroid() else { return (0.0, (0.0, 0.0)) };
     let w = win.width() as usize;
@@ -248,11 +246,11 @@ fn spread(win: &RgbaImage, origin: (u32, u32), m: &Moments, tau: u8) -> (f64, (f
         return (0.0, (0.0, 0.0));
     }
     let n = sw as f64;
-    let (mxx, myy, mxy) =
-        (sxx as f64 / n / 4.0 - cx * cx, syy as f64 / n / 4.0 - cy * cy, sxy as f64 / n / 4.0 - cx * cy);
-    let s = (mxx + myy).max(0.0);
-    let elongation = if s > 0.0 { ((mxx - myy) / s, 2.0 * mxy / s) } else { (0.0, 0.0) };
-    (s, elongation)
+    moments::spread_and_elongation(
+        sxx as f64 / n / 4.0 - cx * cx,
+        syy as f64 / n / 4.0 - cy * cy,
+        sxy as f64 / n / 4.0 - cx * cy,
+    )
 }
 
 /// How far a window's elongation may be from the disc's last measured one before its weight
@@ -498,7 +496,7 @@ impl Tracker {
         // (Under a lens, where a merge can pass the spread per mass as the disc grown; the
         // affine camera's disc keeps its spread, which a merge changes.)
         let stretched = self.cfg.follow_size && off.is_some_and(|d| d > tolerance);
-        if !stretched && m.border == 0 {
+        if self.cfg.follow_size && !stretched && m.border == 0 {
             // Slowly, as the spread: a merge that grows over frames does not drag it along.
             let x = self.expected_elongation.unwrap_or(elongation);
             self.expected_elongation =

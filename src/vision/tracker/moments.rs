@@ -32,6 +32,16 @@ impl Moments {
     }
 }
 
+/// The spread μ20 + μ02 (px²) and the elongation ((μ20 − μ02), 2μ11) / (μ20 + μ02) of a weight's
+/// central second moments — the anisotropy that a merge of two blobs stretches (0 for a circle;
+/// (1 − q²)/(1 + q²) long for an ellipse of axis ratio q). A window's (`Tracker`) and a blob's
+/// alike.
+pub(super) fn spread_and_elongation(mxx: f64, myy: f64, mxy: f64) -> (f64, (f64, f64)) {
+    let s = (mxx + myy).max(0.0);
+    let elongation = if s > 0.0 { ((mxx - myy) / s, 2.0 * mxy / s) } else { (0.0, 0.0) };
+    (s, elongation)
+}
+
 /// Redness weight of one RGBA pixel.
 #[inline(always)]
 pub fn weight(p: &[u8], tau: u8) -> u32 {
