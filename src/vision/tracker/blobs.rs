@@ -54,7 +54,7 @@ impl Blob {
     }
 
     /// The anisotropy of the blob's second moments about its centroid, as a window's
-    /// ([`super::moments::spread_and_elongation`]; 0 for a circle).
+    /// (`moments::spread_and_elongation`; 0 for a circle).
     pub fn elongation(&self) -> (f64, f64) {
         if self.mass == 0 {
             return (0.0, 0.0);
