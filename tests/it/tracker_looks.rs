@@ -211,3 +211,57 @@ fn a_lone_disc_that_no_longer_fits_its_learned_shape_is_taken_back_after_a_long_
     let back = back.expect("the disc never taken back");
     assert!((5 + 90..5 + 120).contains(&back), "taken back at frame {back}");
 }
+
+/// Under a lens (`follow_size`, the spread per mass: any disc looks like the disc at another
+/// size) with the camera fixed, a look-alike of another size (0.55–0.85 or 1.2–1.8 times the
+/// disc's radius, at any light) is never taken for the disc: one that passes over the disc and
+/// covers it, then moves off, or one that stands where the disc vanished for a short loss
+/// (5–40 frames) and moves off once it is back. Every centroid reported is the disc's, within
+/// 1 px, while the disc itself moves and grows by 0.2 % of its radius a frame; once clear of
+/// the look-alike it is tracked again within 3 frames, and from then on in every frame.
+#[test]
+fn under_a_lens_a_look_alike_of_another_size_is_not_taken_for_the_disc() {
+    let mut rng = Rng::new(31, 6);
+    for trial in 0..40 {
+        let (r, gain) = (9.0 + 6.0 * rng.uniform(), if trial % 3 == 0 { 1.0 } else { 0.6 + 0.35 * rng.uniform() });
+        let k = if trial % 2 == 0 { 1.2 + 0.6 * rng.uniform() } else { 0.55 + 0.3 * rng.uniform() };
+        let (a, speed, near) = (std::f64::consts::TAU * rng.uniform(), 1.0 + 2.0 * rng.uniform(), 4.0 * rng.uniform());
+        let hidden = 5 + (35.0 * rng.uniform()) as usize;
+        let disc = |f: usize| ((250.0 + 0.4 * f as f64, 240.0 - 0.3 * f as f64), r * (1.0 + 0.002 * f as f64));
+        let over = trial % 4 < 2;
+        let what = format!("trial {trial}: r {r:.1}, look-alike ×{k:.2}, light {gain:.2}, over {over}");
+        let cfg = TrackerConfig { follow_size: true, camera_fixed: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        let mut clear_from = None;
+        for f in 0..150 {
+            let (c, rd) = disc(f);
+            // Over: drawn over the disc from frame 10, leaving at `speed` px a frame. Else: the
+            // disc hidden for `hidden` frames from frame 10, the look-alike where it vanished
+            // (within 4 px) from then, leaving once the disc is back.
+            let (from, start, gone) =
+                if over { (10, c, false) } else { (10 + hidden, disc(10).0, (10..10 + hidden).contains(&f)) };
+            let s = if over { 0.0 } else { near } + speed * f.saturating_sub(from) as f64;
+            let other = ((start.0 + s * a.cos(), start.1 + s * a.sin()), r * k);
+            let mut scene = if gone { vec![] } else { vec![(c, rd)] };
+            if f >= 10 {
+                scene.push(other);
+            }
+            let apart = (c.0 - other.0.0).hypot(c.1 - other.0.1) > rd + r * k + 3.0;
+            let clear = f < 10 || (!gone && f >= from && apart);
+            let tr = t.update(&dimmed(synthetic(&scene), gain)).unwrap();
+            if let Some(got) = tr.centroid {
+                let off = (got.0 - c.0).hypot(got.1 - c.1);
+                assert!(off < 1.0, "{what}, frame {f}: {off:.1} px off the disc ({:?})", tr.status);
+            }
+            if f >= 10 && clear {
+                let since = *clear_from.get_or_insert(f);
+                assert!(
+                    tr.centroid.is_some() || f <= since + 3,
+                    "{what}, frame {f}: lost, clear of the look-alike since frame {since} ({:?})",
+                    tr.reason
+                );
+            }
+        }
+        assert!(clear_from.is_some(), "{what}: never clear of the look-alike");
+    }
+}

@@ -1,8 +1,9 @@
 //! The target's identity among look-alikes: the confirmation by motion (a first acquisition
-//! among candidates alike in mass, a search after a long loss or a doubt) and the look-alikes
-//! remembered where they were seen.
+//! among candidates alike in mass, a search after a long loss or a doubt), the look-alikes
+//! remembered where they were seen, and where a re-acquisition after a loss may take a
+//! candidate (where the target can be since it was seen, where the dead reckoning expects it).
 
-use super::{Blob, GATE_FRAMES, JUMP_PX, Status, Track, Tracker, dist};
+use super::{Blob, DOUBTED, GATE_FRAMES, HINT_GROWTH_PX, HINT_PX, JUMP_PX, Status, Track, Tracker, dist};
 
 impl Tracker {
     /// A lost frame while the first acquisition is undecided.
@@ -113,6 +114,7 @@ impl Tracker {
         }
         self.expected_mass = Some(b.mass);
         (self.expected_spread, self.expected_elongation) = (Some(b.spread()), None);
+        self.seen_spread = Some(b.spread());
         self.history.clear();
         self.doubted = false;
         self.found(b.centre(), b.mass, Status::Acquired)
@@ -144,6 +146,98 @@ impl Tracker {
             let df = self.frame.saturating_sub(l.frame);
             df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= 4.0 + 0.2 * df as f64
         })
+    }
+
+    /// The target followed stopped answering the commands: every blob of the disc's looks, that
+    /// one too, is watched until one moves with the probe ([`Tracker::doubt`]); the look-alike
+    /// memory, made while following it, is not used. The frame is ambiguous.
+    pub(super) fn search_doubted(&mut self, blobs: &[Blob]) -> Track {
+        let all: Vec<Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
+            .copied()
+            .collect();
+        if !all.is_empty() {
+            self.confirm = Some(Confirm::new(&all, true));
+        }
+        let mut t = self.lose(0, DOUBTED);
+        t.ambiguous = true;
+        t
+    }
+    /// The candidates of an acquisition after a loss, nearest first to where the target would be
+    /// (true), or an early verdict: only where the target can be since it was last seen (a
+    /// window's side around it, growing with the frames lost as far as it can have coasted), or
+    /// where the loop's dead reckoning expects it ([`Tracker::expect`]) — a look-alike elsewhere
+    /// while the target is hidden or merged is not taken for it. Without a last sighting the
+    /// candidates are returned as they are (false).
+    pub(super) fn after_loss<'b>(
+        &mut self,
+        blobs: &'b [Blob],
+        candidates: Vec<&'b Blob>,
+    ) -> Result<(Vec<&'b Blob>, bool), Track> {
+        let fixed = self.cfg.camera_fixed;
+        let hint = self.hint.take().filter(|_| fixed || self.lost_frames <= GATE_FRAMES);
+        let Some((seen, (vx, vy))) = self.last_seen else { return Ok((candidates, false)) };
+        let n = self.lost_frames.min(GATE_FRAMES) as f64;
+        let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
+        let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
+        let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+        if let Some(h) = hint {
+            // Where the loop's dead reckoning expects it: a candidate there is the target (the
+            // nearest to it); else none that stayed behind where the target was while the target
+            // moved on (a look-alike left where it vanished). A target that jumped (the camera
+            // turned) is neither, and is taken as without the hint.
+            let within = if fixed { HINT_PX + HINT_GROWTH_PX * n } else { JUMP_PX + 0.25 * n };
+            let there: Vec<&Blob> = near.iter().copied().filter(|b| dist(b.centre(), h) <= within).collect();
+            if !there.is_empty() {
+                near = there;
+                coasted = h;
+            } else if !fixed {
+                near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
+            } else {
+                // None where it expects the target: what is elsewhere within the gate (the disc
+                // whose image jumped as the camera turned, or a look-alike that appeared as the
+                // disc vanished) is watched while the loop coasts, and taken once it moves.
+                let all: Vec<Blob> = near.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+                if !all.is_empty() {
+                    self.confirm = Some(Confirm::coasting(&all, h));
+                    return Err(self.undecided());
+                }
+                near.clear();
+            }
+        }
+        let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
+        // Red weight nearer to where the target would be than any candidate is the target
+        // itself, hidden in part or merged: not a reason to take a look-alike instead.
+        let nearest =
+            |bs: &mut dyn Iterator<Item = &Blob>| bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min);
+        let red = nearest(&mut blobs.iter().filter(reddish));
+        if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
+            return Err(
+                self.lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)")
+            );
+        }
+        if !near.is_empty() {
+            near.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
+            return Ok((near, true));
+        }
+        if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
+            // A loss longer than coasting can explain (a camera turned, an arm moved by someone
+            // else): the target may be anywhere, and these may be look-alikes. It is searched for
+            // among them by motion — frames reported ambiguous, so that the loop probes, until
+            // one of them moves with the probe while the others stand still; the search never
+            // gives up while the run lasts.
+            let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
+            if !all.is_empty() {
+                self.confirm = Some(Confirm::new(&all, true));
+                return Err(self.undecided());
+            }
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        if !candidates.is_empty() {
+            return Err(self.lose(0, "only look-alikes far from where the target was"));
+        }
+        Ok((candidates, false))
     }
 }
 

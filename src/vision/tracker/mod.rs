@@ -24,6 +24,10 @@
 //!   path sees only sums); at acquisition, a
 //!   chosen blob that touches the frame's edge. A lost frame gives no centroid; the next frame
 //!   re-acquires over the whole frame.
+//! - Size (`TrackerConfig::follow_size`, a lens): the disc's mass and spread are followed as
+//!   its image grows and shrinks, and its shape is the spread per mass — but its size changes
+//!   slowly ([`SIZE_CHANGE_PER_FRAME`]): a look-alike of another size over the disc, or after
+//!   a short loss with the camera fixed, is not taken for it.
 
 mod blobs;
 mod gpu;
@@ -165,6 +169,9 @@ pub struct Tracker {
     expected_spread: Option<f64>,
     /// The target's elongation ([`spread`]) where a window's was last measured (CPU path).
     expected_elongation: Option<(f64, f64)>,
+    /// With `follow_size`: the spread of the last frame taken for the target, as measured
+    /// (the expected spread follows it slowly), for [`Tracker::size_plausible`].
+    seen_spread: Option<f64>,
     /// The mean square of its deviation from that while the window was the disc's alone.
     elongation_noise: f64,
     /// Where the target was last measured, and its image velocity then, px/frame.
@@ -215,6 +222,12 @@ fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
 /// with 10 % of it hidden or a red blob a tenth its size merged with it changes the spread by
 /// about 10–40 %; noise by well under 1 %.
 pub const SPREAD_TOLERANCE: f64 = 0.08;
+
+/// With `TrackerConfig::follow_size`: a frame's spread must be within [`SPREAD_TOLERANCE`] of
+/// the spread of the last frame taken for the disc, plus this (relative) for each frame lost
+/// between them (up to [`GATE_FRAMES`]) — about 5 times the ~0.1 %/frame by which the disc's
+/// image changes size under the perspective cameras swept here.
+pub const SIZE_CHANGE_PER_FRAME: f64 = 0.005;
 
 /// A window whose mass is within this (relative) of the disc's is taken without the spread
 /// check (see [`Tracker::accept_window_pixels`]).
@@ -280,6 +293,7 @@ impl Tracker {
             history: Vec::new(),
             expected_mass: None,
             expected_spread: None,
+            seen_spread: None,
             expected_elongation: None,
             elongation_noise: 0.0,
             last_seen: None,
@@ -308,6 +322,7 @@ impl Tracker {
         self.history = vec![(x, y)];
         self.expected_mass = None;
         self.expected_spread = None;
+        self.seen_spread = None;
         self.expected_elongation = None;
         self.last_seen = None;
         self.lost_frames = 0;
@@ -475,6 +490,7 @@ impl Tracker {
                 self.follow_mass(m.m00);
                 if let (Some(b), Some(a), Some(s)) = (before, self.expected_mass, self.expected_spread) {
                     self.expected_spread = Some(s * a as f64 / b.max(1) as f64);
+                    self.seen_spread = self.expected_spread;
                 }
             }
             return t;
@@ -490,12 +506,8 @@ impl Tracker {
         let jumped = m.centroid().is_some_and(|c| self.jumped(c));
         // (Its elongation where the weight is no longer the disc's alone tells nothing of the disc's.)
         let off = self.expected_elongation.map(|x| dist(x, elongation));
-        // Beyond the noise the disc's own elongation shows here (dim light, few pixels over τ:
-        // measured up to 0.10 at a 0.45 light with a 50 ms blur, 0.03 in full light).
-        let tolerance = (ELONGATION_SIGMAS * self.elongation_noise.sqrt()).clamp(ELONGATION_TOLERANCE, ELONGATION_MAX);
-        // (Under a lens, where a merge can pass the spread per mass as the disc grown; the
-        // affine camera's disc keeps its spread, which a merge changes.)
-        let stretched = self.cfg.follow_size && off.is_some_and(|d| d > tolerance);
+        let tolerance = self.elongation_tolerance();
+        let stretched = self.stretched(elongation);
         if self.cfg.follow_size && !stretched && m.border == 0 {
             // Slowly, as the spread: a merge that grows over frames does not drag it along.
             let x = self.expected_elongation.unwrap_or(elongation);
@@ -506,7 +518,10 @@ impl Tracker {
                 self.elongation_noise += NOISE_GAIN * (d * d - self.elongation_noise);
             }
         }
-        if self.shape_ok(spread, m.m00) && !jumped && !stretched {
+        // (A look-alike of another size over the disc passes the spread per mass: the disc's
+        // own image cannot change size at once.)
+        let resized = !self.size_plausible(spread, 0);
+        if self.shape_ok(spread, m.m00) && !jumped && !stretched && !resized {
             if !self.cfg.follow_size
                 && let Some(t) = self.under_other_light(m)
             {
@@ -515,6 +530,7 @@ impl Tracker {
             let t = self.accept_window(m);
             if self.cfg.follow_size && t.centroid.is_some() {
                 self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
+                self.seen_spread = Some(spread);
                 self.follow_mass(m.m00);
             }
             return t;
@@ -527,6 +543,7 @@ impl Tracker {
             && (spread / e - 1.0).abs() <= SPREAD_TOLERANCE
             && let Some(t) = self.under_other_light(m)
         {
+            self.seen_spread = Some(spread);
             return t;
         }
         // The window's blobs: of those with the disc's mass and shape, not cut by the window and
@@ -541,7 +558,13 @@ impl Tracker {
         let target = self.prediction().unwrap_or_default();
         let disc = found
             .iter()
-            .filter(|b| !b.touches_edge && self.is_disc(b) && !self.jumped(at(b)) && !self.is_look_alike(at(b)))
+            .filter(|b| {
+                !b.touches_edge
+                    && self.is_disc(b)
+                    && self.size_plausible(b.spread(), 0)
+                    && !self.jumped(at(b))
+                    && !self.is_look_alike(at(b))
+            })
             .min_by(|a, b| dist(at(a), target).total_cmp(&dist(at(b), target)));
         match disc {
             Some(b) if found.len() > 1 || jumped => {
@@ -552,6 +575,17 @@ impl Tracker {
                     .map(at)
                     .collect();
                 others.into_iter().for_each(|c| self.saw_look_alike(c));
+                if self.cfg.follow_size {
+                    // (The disc's own blob: its size and elongation are followed as in a window
+                    // of it alone — a reference first taken from a window that held more than
+                    // the disc comes back to the disc's own.)
+                    (self.expected_spread, self.seen_spread) =
+                        (Some(e + FOLLOW_GAIN * (b.spread() - e)), Some(b.spread()));
+                    self.follow_mass(b.mass);
+                    let (own, x) = (b.elongation(), self.expected_elongation.unwrap_or(b.elongation()));
+                    self.expected_elongation =
+                        Some((x.0 + FOLLOW_GAIN * (own.0 - x.0), x.1 + FOLLOW_GAIN * (own.1 - x.1)));
+                }
                 self.found(at(b), b.mass, Status::Ok)
             }
             _ if jumped => self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)"),
@@ -575,6 +609,34 @@ impl Tracker {
         if let Some(e) = self.expected_mass {
             self.expected_mass = Some((e as f64 + FOLLOW_GAIN * (m00 as f64 - e as f64)).round() as u64);
         }
+    }
+
+    /// Whether a spread can be the disc's image's `frames` frames after the last frame taken
+    /// for it, with `follow_size`: within [`SPREAD_TOLERANCE`] plus [`SIZE_CHANGE_PER_FRAME`]
+    /// a frame (up to [`GATE_FRAMES`]) of that frame's, as a ratio either way. The spread per mass
+    /// ([`Tracker::shape_ok`]) takes any disc for the disc at another size; this keeps a
+    /// look-alike of another size, seen over the disc or after a short loss, from being taken
+    /// for it. True without `follow_size` (the spread itself is checked) or while unknown.
+    fn size_plausible(&self, spread: f64, frames: u64) -> bool {
+        let seen = self.seen_spread.or(self.expected_spread);
+        let Some(e) = seen.filter(|e| self.cfg.follow_size && *e > 0.0) else { return true };
+        let budget = SPREAD_TOLERANCE + SIZE_CHANGE_PER_FRAME * frames.min(GATE_FRAMES) as f64;
+        (spread / e).ln().abs() <= budget.ln_1p()
+    }
+
+    /// How far an elongation may be from the disc's expected one: beyond the noise the disc's
+    /// own elongation shows (dim light, few pixels over τ: measured up to 0.10 at a 0.45 light
+    /// with a 50 ms blur, 0.03 in full light).
+    fn elongation_tolerance(&self) -> f64 {
+        (ELONGATION_SIGMAS * self.elongation_noise.sqrt()).clamp(ELONGATION_TOLERANCE, ELONGATION_MAX)
+    }
+
+    /// Whether weight of this elongation is stretched beyond the disc's expected one, with
+    /// `follow_size` (under a lens, where a merge can pass the spread per mass as the disc
+    /// grown; the affine camera's disc keeps its spread, which a merge changes).
+    fn stretched(&self, elongation: (f64, f64)) -> bool {
+        self.cfg.follow_size
+            && self.expected_elongation.is_some_and(|x| dist(x, elongation) > self.elongation_tolerance())
     }
 
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
@@ -677,11 +739,20 @@ impl Tracker {
         // where what was learned of the disc's shape says no: a merge taken in before may have
         // taught it, and the lone disc must not stay refused for the rest of the run.
         let relearn = self.lost_frames > GATE_FRAMES;
-        let shaped = |b: &&Blob| self.shape_ok(b.spread(), b.mass) || (relearn && b.disc_like());
+        // Nor, while the camera stays and the loss is short, one of a size the disc's image
+        // cannot have grown or shrunk to since, or (under a lens) stretched as a merge at the
+        // disc's spread per mass is: a camera that turns moves the disc across the lens, where
+        // its image has another size and elongation.
+        let (near_as_seen, lost) = (self.cfg.camera_fixed && !relearn, self.lost_frames);
+        let as_seen = |t: &Tracker, b: &Blob| {
+            !near_as_seen || (t.size_plausible(b.spread(), lost) && !t.stretched(b.elongation()))
+        };
+        let shaped =
+            |t: &Tracker, b: &Blob| (t.shape_ok(b.spread(), b.mass) && as_seen(t, b)) || (relearn && b.disc_like());
         let candidates: Vec<&Blob> = blobs
             .iter()
             .filter(|b| b.mass >= self.cfg.min_mass)
-            .filter(shaped)
+            .filter(|b| shaped(self, b))
             .filter(|b| !self.is_look_alike(b.centre()))
             .collect();
         if self.doubted {
@@ -715,8 +786,13 @@ impl Tracker {
             let big: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
             let why = if big.is_empty() {
                 if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
-            } else if big.iter().all(|b| !self.shape_ok(b.spread(), b.mass)) {
+            } else if big
+                .iter()
+                .all(|b| !self.shape_ok(b.spread(), b.mass) || (near_as_seen && self.stretched(b.elongation())))
+            {
                 MERGED
+            } else if big.iter().all(|b| !shaped(self, b)) {
+                RESIZED
             } else {
                 "only red blobs where look-alikes were seen"
             };
@@ -758,7 +834,8 @@ impl Tracker {
         // unless the disc's size follows the camera (`follow_size`): then the blob passed the
         // shape gate at its own size, and that is the disc's size where it is now.
         if self.cfg.follow_size {
-            (self.expected_mass, self.expected_spread) = (Some(b.mass), Some(b.spread()));
+            (self.expected_mass, self.expected_spread, self.seen_spread) =
+                (Some(b.mass), Some(b.spread()), Some(b.spread()));
         }
         self.expected_mass.get_or_insert(b.mass);
         self.expected_spread.get_or_insert(b.spread());
@@ -767,100 +844,16 @@ impl Tracker {
         self.history.clear();
         self.found(c, b.mass, Status::Acquired)
     }
-
-    /// The target followed stopped answering the commands: every blob of the disc's looks, that
-    /// one too, is watched until one moves with the probe ([`Tracker::doubt`]); the look-alike
-    /// memory, made while following it, is not used. The frame is ambiguous.
-    fn search_doubted(&mut self, blobs: &[Blob]) -> Track {
-        let all: Vec<Blob> = blobs
-            .iter()
-            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && self.is_disc(b))
-            .copied()
-            .collect();
-        if !all.is_empty() {
-            self.confirm = Some(Confirm::new(&all, true));
-        }
-        let mut t = self.lose(0, DOUBTED);
-        t.ambiguous = true;
-        t
-    }
-    /// The candidates of an acquisition after a loss, nearest first to where the target would be
-    /// (true), or an early verdict: only where the target can be since it was last seen (a
-    /// window's side around it, growing with the frames lost as far as it can have coasted), or
-    /// where the loop's dead reckoning expects it ([`Tracker::expect`]) — a look-alike elsewhere
-    /// while the target is hidden or merged is not taken for it. Without a last sighting the
-    /// candidates are returned as they are (false).
-    fn after_loss<'b>(&mut self, blobs: &'b [Blob], candidates: Vec<&'b Blob>) -> Result<(Vec<&'b Blob>, bool), Track> {
-        let fixed = self.cfg.camera_fixed;
-        let hint = self.hint.take().filter(|_| fixed || self.lost_frames <= GATE_FRAMES);
-        let Some((seen, (vx, vy))) = self.last_seen else { return Ok((candidates, false)) };
-        let n = self.lost_frames.min(GATE_FRAMES) as f64;
-        let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
-        let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
-        let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
-        if let Some(h) = hint {
-            // Where the loop's dead reckoning expects it: a candidate there is the target (the
-            // nearest to it); else none that stayed behind where the target was while the target
-            // moved on (a look-alike left where it vanished). A target that jumped (the camera
-            // turned) is neither, and is taken as without the hint.
-            let within = if fixed { HINT_PX + HINT_GROWTH_PX * n } else { JUMP_PX + 0.25 * n };
-            let there: Vec<&Blob> = near.iter().copied().filter(|b| dist(b.centre(), h) <= within).collect();
-            if !there.is_empty() {
-                near = there;
-                coasted = h;
-            } else if !fixed {
-                near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
-            } else {
-                // None where it expects the target: what is elsewhere within the gate (the disc
-                // whose image jumped as the camera turned, or a look-alike that appeared as the
-                // disc vanished) is watched while the loop coasts, and taken once it moves.
-                let all: Vec<Blob> = near.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
-                if !all.is_empty() {
-                    self.confirm = Some(Confirm::coasting(&all, h));
-                    return Err(self.undecided());
-                }
-                near.clear();
-            }
-        }
-        let reddish = |b: &&Blob| b.mass >= self.cfg.min_mass / 4 && !self.is_look_alike(b.centre());
-        // Red weight nearer to where the target would be than any candidate is the target
-        // itself, hidden in part or merged: not a reason to take a look-alike instead.
-        let nearest =
-            |bs: &mut dyn Iterator<Item = &Blob>| bs.map(|b| dist(b.centre(), coasted)).fold(f64::INFINITY, f64::min);
-        let red = nearest(&mut blobs.iter().filter(reddish));
-        if !near.is_empty() && red + JUMP_PX < nearest(&mut near.iter().copied()) {
-            return Err(
-                self.lose(0, "the red weight where the target was is not the disc's shape (merged or partly hidden)")
-            );
-        }
-        if !near.is_empty() {
-            near.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
-            return Ok((near, true));
-        }
-        if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
-            // A loss longer than coasting can explain (a camera turned, an arm moved by someone
-            // else): the target may be anywhere, and these may be look-alikes. It is searched for
-            // among them by motion — frames reported ambiguous, so that the loop probes, until
-            // one of them moves with the probe while the others stand still; the search never
-            // gives up while the run lasts.
-            let all: Vec<Blob> = candidates.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
-            if !all.is_empty() {
-                self.confirm = Some(Confirm::new(&all, true));
-                return Err(self.undecided());
-            }
-            return Err(self.lose(0, "only look-alikes far from where the target was"));
-        }
-        if !candidates.is_empty() {
-            return Err(self.lose(0, "only look-alikes far from where the target was"));
-        }
-        Ok((candidates, false))
-    }
 }
 
 /// Why a whole-frame search is lost when the only red blobs big enough are not of the disc's
 /// shape.
 pub const MERGED: &str =
     "a red blob, but not of the disc's shape (the disc merged with something red, or partly hidden)";
+
+/// Why a whole-frame search is lost when the only red blobs of the disc's shape have a size the
+/// disc's image cannot have taken since it was seen ([`SIZE_CHANGE_PER_FRAME`]).
+pub const RESIZED: &str = "a red blob of the disc's shape but not of its size (a look-alike, or the disc under it)";
 
 /// Why a frame is lost while the target it followed is doubted ([`Tracker::doubt`]).
 pub const DOUBTED: &str = "the blob followed stopped answering the commands (a look-alike?): searching by motion";
