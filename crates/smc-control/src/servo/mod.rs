@@ -142,7 +142,9 @@ impl Measurement {
 ///   freezing it there; its speed is bounded (1.5 × the reference's or the recent commands').
 /// - When the sensor sees several candidates it cannot tell apart ([`Measurement::ambiguous`]:
 ///   before the first measurement, or after a long loss), the servo probes: `probe_speed` along
-///   each input axis in turn, back and forth, until one candidate moves with it.
+///   each input axis in turn, back and forth, until one candidate moves with it — after
+///   [`PROBE_SHORT`] samples, farther and both ways (a target at rest in a merge with a
+///   look-alike is moved out of it).
 /// - After a loss of at least `resume_after` s (losses of two samples or more with only brief
 ///   re-acquisitions between them, shorter than `coast_window`, add up; single lost samples
 ///   are one-offs and do not count) the controller resumes at the first measurement
@@ -315,6 +317,9 @@ pub struct Servo<C: Controller> {
     loss: Option<(f64, u64)>,
     /// Samples probed so far.
     probes: u64,
+    /// `probes` when the current stretch of probed samples began (None: the last sample was not
+    /// probed).
+    probe_start: Option<u64>,
     /// The time of the last step.
     last_t: Option<f64>,
     /// Switches in a row, none of them followed by a settled interval (see `unsettled_cycles`).
@@ -349,6 +354,7 @@ impl<C: Controller> Servo<C> {
             lost_time: 0.0,
             loss: None,
             probes: 0,
+            probe_start: None,
             last_t: None,
             streak: 0,
             last_switch: None,
@@ -488,6 +494,7 @@ impl<C: Controller> Servo<C> {
         self.reckoner.observe(if ambiguous { None } else { y });
         let policy = self.policy;
         let full_window = self.full_window();
+        let probe_start = self.probe_start.take().unwrap_or(self.probes);
         let Servo { controller, out, last_y, recent, reckoner, .. } = self;
         out.resumed = false;
         out.started = y.is_some() || last_y.is_some();
@@ -541,8 +548,9 @@ impl<C: Controller> Servo<C> {
                 if ambiguous && controller.coasts() {
                     // After a long loss, among candidates the sensor cannot tell apart: the
                     // probe, so that the target shows itself by moving.
-                    probe(&mut out.control.u, self.probes, policy.probe_speed);
+                    probe(&mut out.control.u, self.probes - probe_start, policy.probe_speed);
                     self.probes += 1;
+                    self.probe_start = Some(probe_start);
                     out.status = ServoStatus::Probing;
                 } else if coast && self.has_steady {
                     // By dead reckoning where the run taught the output's motion, else on the
@@ -559,8 +567,9 @@ impl<C: Controller> Servo<C> {
                 blind_step(&mut out.control, controller.dim());
                 out.status = ServoStatus::Waiting;
                 if ambiguous && controller.coasts() {
-                    probe(&mut out.control.u, self.probes, policy.probe_speed);
+                    probe(&mut out.control.u, self.probes - probe_start, policy.probe_speed);
                     self.probes += 1;
+                    self.probe_start = Some(probe_start);
                     out.status = ServoStatus::Probing;
                 }
             }
@@ -600,15 +609,38 @@ impl<C: Controller> Servo<C> {
     }
 }
 
-/// The probe at the n-th ambiguous sample into `u`: `speed` along each axis in turn for 5
-/// samples, then back, so that the arm returns to where it was after every 10 samples of an axis.
-fn probe(u: &mut DVector<f64>, n: u64, speed: f64) {
+/// Probed samples of a stretch before the probe reaches farther ([`probe`]).
+pub const PROBE_SHORT: u64 = 40;
+/// The first far excursion, samples out (and as many back); each whole cycle through the axes
+/// adds as much again, up to three times it.
+pub const PROBE_FAR: u64 = 15;
+
+/// The probe at the k-th sample of a stretch of probed samples into `u`: `speed` along each
+/// axis in turn for 5 samples, then back, so that the arm returns to where the stretch began
+/// after every 10 samples (a candidate that moves with it shows itself within a few samples).
+/// From the [`PROBE_SHORT`]-th on, farther: [`PROBE_FAR`] samples out and back along each
+/// axis, both ways, then twice and three times as far — a target at rest in a merge with a
+/// look-alike, which the sensor cannot see alone, is moved out of it in some direction.
+fn probe(u: &mut DVector<f64>, k: u64, speed: f64) {
     u.fill(0.0);
-    let l = u.len();
-    if l > 0 {
-        let axis = (n / 10) as usize % l;
-        u[axis] = if n % 10 < 5 { speed } else { -speed };
+    let l = u.len() as u64;
+    if l == 0 {
+        return;
     }
+    let Some(mut j) = k.checked_sub(PROBE_SHORT) else {
+        u[((k / 10) % l) as usize] = if k % 10 < 5 { speed } else { -speed };
+        return;
+    };
+    let mut reach = PROBE_FAR;
+    // Excursions of a cycle: both ways along each axis.
+    while j >= 4 * l * reach && reach < 3 * PROBE_FAR {
+        j -= 4 * l * reach;
+        reach += PROBE_FAR;
+    }
+    let j = j % (4 * l * reach);
+    let (excursion, within) = (j / (2 * reach), j % (2 * reach));
+    let way = if excursion % 2 == 0 { speed } else { -speed };
+    u[((excursion / 2) % l) as usize] = if within < reach { way } else { -way };
 }
 
 /// Lost before the first good measurement: nothing to hold on to (u, y_m, e zero; φ_m 0).
@@ -741,6 +773,55 @@ mod tests {
         assert_eq!(us[5], DVector::from_row_slice(&[-60.0, 0.0]));
         assert_eq!(us[10], DVector::from_row_slice(&[0.0, 60.0]));
         assert_eq!(us.iter().fold(DVector::zeros(2), |a, u| a + u), DVector::zeros(2));
+    }
+
+    /// A long stretch of probing (a target at rest in a merge) reaches farther, both ways along
+    /// each axis, up to three times `PROBE_FAR` samples out, and always comes back: wherever the
+    /// stretch starts in the run and whatever came before it, the arm's displacement (the sum of
+    /// the commands) is never beyond that reach, is back at zero after each excursion, and has
+    /// been as far as that reach in each of the four directions. A stretch that ends and starts
+    /// again probes near first.
+    #[test]
+    fn a_long_probe_reaches_out_both_ways_and_comes_back() {
+        let m = Measurement { ambiguous: true, ..Measurement::new(None, TrackStatus::Lost) };
+        let period = 1.0 / 30.0;
+        for before in [0usize, 3, 17, 26] {
+            let mut s = Servo::new(smc(), LossPolicy::default(), period);
+            let mut t = 0.0;
+            // Some probed samples, then a measured one: the stretch that follows starts anew.
+            for _ in 0..before {
+                t += period;
+                s.step_measurement(t, &m).unwrap();
+            }
+            t += period;
+            s.step(t, Some(&[330.0, 275.0])).unwrap();
+            let (mut at, mut lo, mut hi) = ([0.0f64; 2], [0.0f64; 2], [0.0f64; 2]);
+            let (mut first_far, mut home) = (None, 0u64);
+            for k in 0..1200u64 {
+                t += period;
+                let u = s.step_measurement(t, &m).unwrap().control.u.clone();
+                assert_eq!(u.iter().filter(|v| **v != 0.0).count(), 1, "before {before}, sample {k}: {u}");
+                for a in 0..2 {
+                    at[a] += u[a] / 60.0;
+                    lo[a] = lo[a].min(at[a]);
+                    hi[a] = hi[a].max(at[a]);
+                    assert!(at[a].abs() <= (3 * PROBE_FAR) as f64 + 1e-9, "before {before}, sample {k}: {at:?}");
+                }
+                if at == [0.0, 0.0] {
+                    home = k;
+                }
+                assert!(k - home <= 2 * 3 * PROBE_FAR, "before {before}, sample {k}: away since sample {home}");
+                if k < PROBE_SHORT {
+                    assert!(at.iter().all(|v| (0.0..=5.0).contains(v)), "before {before}, sample {k}: near, {at:?}");
+                } else if at.iter().any(|v| v.abs() > 5.0) {
+                    first_far.get_or_insert(k);
+                }
+            }
+            let first_far = first_far.expect("never reached farther");
+            assert_eq!(first_far, PROBE_SHORT + 5, "before {before}: farther from sample {first_far}");
+            let reach = (3 * PROBE_FAR) as f64;
+            assert_eq!((lo, hi), ([-reach, -reach], [reach, reach]), "before {before}");
+        }
     }
 
     /// ẏ = K_p u with K_p the paper's image Jacobian mirrored (det < 0): no S_q of the paper's
