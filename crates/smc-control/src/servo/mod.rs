@@ -609,7 +609,7 @@ impl<C: Controller> Servo<C> {
     }
 }
 
-/// Probed samples of a stretch before the probe reaches farther ([`probe`]).
+/// Probed samples of a stretch before the probe reaches farther (see [`LossPolicy::probe_speed`]).
 pub const PROBE_SHORT: u64 = 40;
 /// The first far excursion, samples out (and as many back); each whole cycle through the axes
 /// adds as much again, up to three times it.
