@@ -13,7 +13,8 @@
 //!
 //! Each run that has frames measured more than 5 px off the disc, more switches than its twin,
 //! or is ruined (last-10-s true RMS > 5 px and > 1.25× the twin's) is printed with its
-//! settings (to rerun it with `smc-servo run --scenario paper-fixed --set ...`); then the
+//! settings, ψ in full (to rerun it: `smc-servo run --scenario paper-fixed --set ...` with
+//! each of them); then the
 //! family's counts, and how many runs had a true RMS > 5 px with health ok (a ruined run that
 //! says nothing).
 //!
@@ -215,7 +216,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 silent += (a > 5.0 && health.status == HealthStatus::Ok) as u32;
                 if o.off > 0 || extra > 0 || is_ruined {
                     println!(
-                        "{family} ψ={psi:.2} seed {seed} {kind}: {} frames > 5 px off (worst {:.1}), {extra} extra switches, true RMS {a:.2} (twin {b:.2}), {} lost, health {:?} | {}",
+                        "{family} ψ={psi:.2} seed {seed} {kind}: {} frames > 5 px off (worst {:.1}), {extra} extra switches, true RMS {a:.2} (twin {b:.2}), {} lost, health {:?} | camera.psi.events=[] camera.psi.initial={psi} {}",
                         o.off,
                         o.worst,
                         o.result.lost_frames,
