@@ -169,8 +169,9 @@ pub struct Tracker {
     expected_spread: Option<f64>,
     /// The target's elongation ([`spread`]) where a window's was last measured (CPU path).
     expected_elongation: Option<(f64, f64)>,
-    /// With `follow_size`: the spread of the last frame taken for the target, as measured
-    /// (the expected spread follows it slowly), for [`Tracker::size_plausible`].
+    /// With `follow_size`: the spread of the last frame taken for the target, as measured (the
+    /// expected spread follows it slowly; a window taken on its mass alone, without its spread
+    /// measured, gives the expected one), for [`Tracker::size_plausible`].
     seen_spread: Option<f64>,
     /// The mean square of its deviation from that while the window was the disc's alone.
     elongation_noise: f64,
@@ -507,12 +508,11 @@ impl Tracker {
         // (Its elongation where the weight is no longer the disc's alone tells nothing of the disc's.)
         let off = self.expected_elongation.map(|x| dist(x, elongation));
         let tolerance = self.elongation_tolerance();
-        let stretched = self.stretched(elongation);
+        // (As `Tracker::stretched`, with the distance at hand.)
+        let stretched = self.cfg.follow_size && off.is_some_and(|d| d > tolerance);
         if self.cfg.follow_size && !stretched && m.border == 0 {
             // Slowly, as the spread: a merge that grows over frames does not drag it along.
-            let x = self.expected_elongation.unwrap_or(elongation);
-            self.expected_elongation =
-                Some((x.0 + FOLLOW_GAIN * (elongation.0 - x.0), x.1 + FOLLOW_GAIN * (elongation.1 - x.1)));
+            self.follow_elongation(elongation);
             // (From deviations well inside it: a merge's growth must not widen it.)
             if let Some(d) = off.filter(|d| *d <= tolerance / 2.0) {
                 self.elongation_noise += NOISE_GAIN * (d * d - self.elongation_noise);
@@ -529,8 +529,7 @@ impl Tracker {
             }
             let t = self.accept_window(m);
             if self.cfg.follow_size && t.centroid.is_some() {
-                self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
-                self.seen_spread = Some(spread);
+                self.follow_spread(spread);
                 self.follow_mass(m.m00);
             }
             return t;
@@ -579,12 +578,9 @@ impl Tracker {
                     // (The disc's own blob: its size and elongation are followed as in a window
                     // of it alone — a reference first taken from a window that held more than
                     // the disc comes back to the disc's own.)
-                    (self.expected_spread, self.seen_spread) =
-                        (Some(e + FOLLOW_GAIN * (b.spread() - e)), Some(b.spread()));
+                    self.follow_spread(b.spread());
                     self.follow_mass(b.mass);
-                    let (own, x) = (b.elongation(), self.expected_elongation.unwrap_or(b.elongation()));
-                    self.expected_elongation =
-                        Some((x.0 + FOLLOW_GAIN * (own.0 - x.0), x.1 + FOLLOW_GAIN * (own.1 - x.1)));
+                    self.follow_elongation(b.elongation());
                 }
                 self.found(at(b), b.mass, Status::Ok)
             }
@@ -602,6 +598,22 @@ impl Tracker {
         matches!((self.expected_mass, self.expected_spread), (Some(e), Some(_))
             if m.m00 > 0 && (m.m00 as f64 / e as f64 - 1.0).abs() <= MASS_TOLERANCE && m.border == 0)
             && m.centroid().is_some_and(|c| !self.jumped(c))
+    }
+
+    /// With `follow_size`, the expected spread moves toward this tracked frame's, which is the
+    /// last seen.
+    fn follow_spread(&mut self, spread: f64) {
+        if let Some(e) = self.expected_spread {
+            self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
+        }
+        self.seen_spread = Some(spread);
+    }
+
+    /// The expected elongation moves toward this frame's (its first value where none is known).
+    fn follow_elongation(&mut self, elongation: (f64, f64)) {
+        let x = self.expected_elongation.unwrap_or(elongation);
+        self.expected_elongation =
+            Some((x.0 + FOLLOW_GAIN * (elongation.0 - x.0), x.1 + FOLLOW_GAIN * (elongation.1 - x.1)));
     }
 
     /// With `follow_size`, the expected mass moves toward this tracked frame's.

@@ -315,11 +315,9 @@ pub struct Servo<C: Controller> {
     lost_time: f64,
     /// The current loss: its first sample's time and its samples so far.
     loss: Option<(f64, u64)>,
-    /// Samples probed so far.
-    probes: u64,
-    /// `probes` when the current stretch of probed samples began (None: the last sample was not
+    /// Samples probed in the current stretch of probed samples (0: the last sample was not
     /// probed).
-    probe_start: Option<u64>,
+    probing: u64,
     /// The time of the last step.
     last_t: Option<f64>,
     /// Switches in a row, none of them followed by a settled interval (see `unsettled_cycles`).
@@ -353,8 +351,7 @@ impl<C: Controller> Servo<C> {
             measured_run: 0,
             lost_time: 0.0,
             loss: None,
-            probes: 0,
-            probe_start: None,
+            probing: 0,
             last_t: None,
             streak: 0,
             last_switch: None,
@@ -494,7 +491,8 @@ impl<C: Controller> Servo<C> {
         self.reckoner.observe(if ambiguous { None } else { y });
         let policy = self.policy;
         let full_window = self.full_window();
-        let probe_start = self.probe_start.take().unwrap_or(self.probes);
+        // (A sample that is not probed ends the stretch.)
+        let probed = std::mem::take(&mut self.probing);
         let Servo { controller, out, last_y, recent, reckoner, .. } = self;
         out.resumed = false;
         out.started = y.is_some() || last_y.is_some();
@@ -548,9 +546,8 @@ impl<C: Controller> Servo<C> {
                 if ambiguous && controller.coasts() {
                     // After a long loss, among candidates the sensor cannot tell apart: the
                     // probe, so that the target shows itself by moving.
-                    probe(&mut out.control.u, self.probes - probe_start, policy.probe_speed);
-                    self.probes += 1;
-                    self.probe_start = Some(probe_start);
+                    probe(&mut out.control.u, probed, policy.probe_speed);
+                    self.probing = probed + 1;
                     out.status = ServoStatus::Probing;
                 } else if coast && self.has_steady {
                     // By dead reckoning where the run taught the output's motion, else on the
@@ -567,9 +564,8 @@ impl<C: Controller> Servo<C> {
                 blind_step(&mut out.control, controller.dim());
                 out.status = ServoStatus::Waiting;
                 if ambiguous && controller.coasts() {
-                    probe(&mut out.control.u, self.probes - probe_start, policy.probe_speed);
-                    self.probes += 1;
-                    self.probe_start = Some(probe_start);
+                    probe(&mut out.control.u, probed, policy.probe_speed);
+                    self.probing = probed + 1;
                     out.status = ServoStatus::Probing;
                 }
             }
