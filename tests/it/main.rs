@@ -27,3 +27,4 @@ mod slurm;
 mod sweep;
 mod tracker;
 mod tracker_looks;
+mod tracker_twins;

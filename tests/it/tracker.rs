@@ -109,6 +109,14 @@ fn centroid_accuracy_against_the_analytic_truth() {
     }
 }
 
+/// The servo's short probe (`smc_control::servo`), as image motion: `speed` px a frame along
+/// x for 5 frames, back for 5, then along y; at the k-th probed frame, the offset from where the probe began.
+pub(crate) fn probed(k: u64, speed: f64) -> (f64, f64) {
+    let cycle = k % 20;
+    let along = |j: u64| if j <= 5 { j as f64 } else { (10 - j.min(10)) as f64 };
+    if cycle < 10 { (speed * along(cycle), 0.0) } else { (0.0, speed * along(cycle - 10)) }
+}
+
 /// A synthetic frame: grey, with red discs (centre, radius, redness) painted with exact
 /// coverage by 4×4 supersampling.
 pub(crate) fn synthetic(discs: &[((f64, f64), f64)]) -> RgbaImage {
@@ -409,10 +417,12 @@ fn after_a_long_loss_only_a_candidate_that_moves_is_taken() {
             ambiguous += tr.ambiguous as u32;
         }
         assert!(ambiguous >= 50, "{disc:?}: only {ambiguous} ambiguous frames");
-        // The disc comes back far from where it was lost, and moves (the probe); the look-alike stands.
+        // The disc comes back far from where it was lost, and moves out and back with the probe;
+        // the look-alike stands.
         let mut taken = None;
         for k in 0..40 {
-            let c = (back.0 + 0.9 * k as f64, back.1 + 0.4 * k as f64);
+            let o = probed(k, 1.0);
+            let c = (back.0 + o.0, back.1 + o.1);
             let tr = t.update(&synthetic(&[(alike, 14.0), (c, 14.0)])).unwrap();
             if let Some(got) = tr.centroid {
                 assert!(
@@ -454,7 +464,8 @@ fn a_doubted_target_is_taken_back_only_once_it_moves() {
         }
         let mut taken = None;
         for k in 0..40 {
-            let c = (back.0 + 0.9 * k as f64, back.1 - 0.3 * k as f64);
+            let o = probed(k, 1.0);
+            let c = (back.0 + o.0, back.1 - o.1);
             let tr = t.update(&synthetic(&[(twin, 14.0), (c, 14.0)])).unwrap();
             if let Some(got) = tr.centroid {
                 assert!((got.0 - c.0).abs() < 0.05 && (got.1 - c.1).abs() < 0.05, "{disc:?}: took {got:?}, not {c:?}");

@@ -11,7 +11,7 @@ use smc_servo::vision::tracker::{Tracker, TrackerConfig};
 use crate::tracker::{hide_left, synthetic};
 
 /// A frame at `gain` of its light (every channel scaled, as the `illumination` fault does).
-fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
+pub(crate) fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
     for p in img.pixels_mut() {
         for c in 0..3 {
             p[c] = (p[c] as f64 * gain).round().clamp(0.0, 255.0) as u8;

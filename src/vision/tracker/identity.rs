@@ -1,7 +1,9 @@
 //! The target's identity among look-alikes: the confirmation by motion (a first acquisition
-//! among candidates alike in mass, a search after a long loss or a doubt), the look-alikes
-//! remembered where they were seen, and where a re-acquisition after a loss may take a
-//! candidate (where the target can be since it was seen, where the dead reckoning expects it).
+//! among candidates alike in mass, a search after a long loss, a doubt or a twin out of a
+//! merge — there the probe takes the disc out and back, so that a look-alike moving on its own
+//! is not taken for it), the look-alikes remembered where they were seen, and where a
+//! re-acquisition after a loss may take a candidate (where the target can be since it was
+//! seen, where the dead reckoning expects it).
 
 use super::{Blob, DOUBTED, GATE_FRAMES, HINT_GROWTH_PX, HINT_PX, JUMP_PX, Status, Track, Tracker, dist};
 
@@ -35,7 +37,7 @@ impl Tracker {
         // After a long loss the target may come back while others are watched: a new blob of
         // the disc's mass and shape starts the search again with it (next frame, whole).
         if cf.after_loss {
-            let watched = |b: &Blob| cf.candidates.iter().any(|(_, o, _)| dist(o.centre(), b.centre()) <= JUMP_PX);
+            let watched = |b: &Blob| cf.candidates.iter().any(|w| dist(w.last.centre(), b.centre()) <= JUMP_PX);
             let in_mass = |b: &Blob| {
                 self.expected_mass.is_none_or(|e| {
                     let r = b.mass as f64 / e as f64;
@@ -56,48 +58,62 @@ impl Tracker {
             }
         }
         // Candidates that left the search are dropped.
-        cf.candidates = cf
-            .candidates
-            .iter()
-            .filter_map(|(start, last, m0)| follow(last.centre()).map(|b| (*start, b, *m0)))
-            .collect();
-        let moved = |(start, b, _): &((f64, f64), Blob, u64)| dist(b.centre(), *start);
+        cf.candidates = cf.candidates.iter().filter_map(|w| follow(w.last.centre()).map(|b| w.seen(b))).collect();
+        let moved = |w: &Watched| w.moved();
         // Watched while coasting: only a motion like the reckoned one counts (a look-alike's
         // centroid also shifts as the occluder slides over it).
         let reckoned = match (cf.hint_start, self.hint) {
             (Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
             _ => None,
         };
-        let with_arm = |(start, b, m0): &((f64, f64), Blob, u64)| match reckoned {
+        let with_arm = |w: &Watched| match reckoned {
             Some(d) => {
-                let (dx, dy) = (b.centre().0 - start.0, b.centre().1 - start.1);
+                let (dx, dy) = (w.last.centre().0 - w.start.0, w.last.centre().1 - w.start.1);
                 let len = d.0.hypot(d.1);
                 // ... and whole: a blob that an occluder slides over loses mass as it "moves".
-                let whole = (b.mass as f64 / (*m0).max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
+                let whole = (w.last.mass as f64 / w.mass.max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
                 whole && len >= RECKONED_MOVE_PX && (dx - d.0).hypot(dy - d.1) <= 0.5 * len + CONFIRM_MOVE_PX
             }
             None => !cf.is_coasting(),
         };
+        // Searched by the probe (after a loss, not while coasting), a look-alike moving on its own
+        // would be the one mover while the disc has not answered the probe yet: there a mover
+        // must have started from rest (still at the first frame of the watch) — or, among
+        // candidates that all move, be the one that came back toward where it started while
+        // every other went on straight or stood: the probe takes the disc out and back.
+        let by_probe = cf.after_loss && !cf.is_coasting();
+        let from_rest = |w: &Watched| !by_probe || w.first_step.is_some_and(|d| d < CONFIRM_STILL_PX);
         let movers: Vec<usize> = (0..cf.candidates.len())
-            .filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX && with_arm(&cf.candidates[k]))
+            .filter(|&k| {
+                let w = &cf.candidates[k];
+                moved(w) >= CONFIRM_MOVE_PX && with_arm(w) && from_rest(w)
+            })
             .collect();
         let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
+        let turned: Vec<usize> = match cf.is_coasting() {
+            false => (0..cf.candidates.len()).filter(|&k| cf.candidates[k].turned() >= CONFIRM_MOVE_PX).collect(),
+            true => Vec::new(),
+        };
+        let straight =
+            |k: usize| (0..cf.candidates.len()).all(|j| j == k || cf.candidates[j].turned() < CONFIRM_STILL_PX);
         cf.left = cf.left.saturating_sub(1);
-        let pick = match (cf.candidates.len(), movers.as_slice()) {
-            (0, _) => return self.lose(0, "no red blob in the frame"),
-            (1, _) if !cf.after_loss => Some(0),
-            (_, [k]) if still(*k) => Some(*k),
+        let pick = match (cf.candidates.len(), movers.as_slice(), turned.as_slice()) {
+            (0, ..) => return self.lose(0, "no red blob in the frame"),
+            (1, ..) if !cf.after_loss => Some(0),
+            (_, [k], _) if still(*k) => Some(*k),
+            (_, _, [k]) if straight(*k) => Some(*k),
             _ if cf.left == 0 && cf.after_loss => {
-                // Nothing moved with the probe: look again at what the next frame holds (the
-                // target may have come back since), as long as the run lasts.
-                return self.undecided();
+                // Nothing moved with the probe (or, watched while coasting, with the arm): look
+                // again at what the next frame holds (the target may have come back since), as
+                // long as the run lasts.
+                return if cf.is_coasting() { self.lose(0, AWAY_FROM_RECKONING) } else { self.undecided() };
             }
             _ if cf.left == 0 => {
                 let most = (0..cf.candidates.len())
                     .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
                 match most.filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX) {
                     Some(k) => Some(k),
-                    None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].1.mass),
+                    None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].last.mass),
                 }
             }
             _ => None,
@@ -106,10 +122,10 @@ impl Tracker {
             self.confirm = Some(cf);
             return self.undecided();
         };
-        let b = cf.candidates[k].1;
-        for (j, (_, o, _)) in cf.candidates.iter().enumerate() {
+        let b = cf.candidates[k].last;
+        for (j, w) in cf.candidates.iter().enumerate() {
             if j != k {
-                self.saw_look_alike(o.centre());
+                self.saw_look_alike(w.last.centre());
             }
         }
         self.expected_mass = Some(b.mass);
@@ -174,6 +190,7 @@ impl Tracker {
         &mut self,
         blobs: &'b [Blob],
         candidates: Vec<&'b Blob>,
+        rivals: &[&Blob],
     ) -> Result<(Vec<&'b Blob>, bool), Track> {
         let fixed = self.cfg.camera_fixed;
         let hint = self.hint.take().filter(|_| fixed || self.lost_frames <= GATE_FRAMES);
@@ -182,6 +199,7 @@ impl Tracker {
         let gate = self.cfg.window as f64 + n * (1.5 * vx.hypot(vy) + 0.25);
         let mut coasted = (seen.0 + vx * n, seen.1 + vy * n);
         let mut near: Vec<&Blob> = candidates.iter().copied().filter(|b| dist(b.centre(), seen) <= gate).collect();
+        let mut at_hint = false;
         if let Some(h) = hint {
             // Where the loop's dead reckoning expects it: a candidate there is the target (the
             // nearest to it); else none that stayed behind where the target was while the target
@@ -192,14 +210,17 @@ impl Tracker {
             if !there.is_empty() {
                 near = there;
                 coasted = h;
+                at_hint = true;
             } else if !fixed {
                 near.retain(|b| dist(b.centre(), seen) + JUMP_PX >= dist(h, seen));
             } else {
                 // None where it expects the target: what is elsewhere within the gate (the disc
                 // whose image jumped as the camera turned, or a look-alike that appeared as the
-                // disc vanished) is watched while the loop coasts, and taken once it moves.
+                // disc vanished) is watched while the loop coasts, and taken once it moves —
+                // while it can coast: after that the reckoning stands still with the arm, and
+                // the candidates are searched by motion with the probe (below).
                 let all: Vec<Blob> = near.iter().filter(|b| !b.touches_edge).map(|b| **b).collect();
-                if !all.is_empty() {
+                if !all.is_empty() && self.lost_frames <= GATE_FRAMES {
                     self.confirm = Some(Confirm::coasting(&all, h));
                     return Err(self.undecided());
                 }
@@ -219,6 +240,22 @@ impl Tracker {
         }
         if !near.is_empty() {
             near.sort_by(|a, b| dist(a.centre(), coasted).total_cmp(&dist(b.centre(), coasted)));
+            // Without the dead reckoning's word, the last velocity says little of where the arm
+            // took the target over the loss: with a rival nearly as near (a twin that crossed
+            // it, out of a merge) — or any rival within reach when a look-alike was seen near
+            // there lately, which may have gone anywhere meanwhile — which one is the target is
+            // not known. They are watched until one moves with the probe (frames ambiguous).
+            let frame = self.frame;
+            let twin_seen =
+                self.looks.iter().any(|l| frame.saturating_sub(l.frame) <= GATE_FRAMES && dist(l.at, seen) <= gate);
+            let d0 = dist(near[0].centre(), coasted);
+            let close = |b: &Blob| twin_seen || dist(b.centre(), coasted) <= TWIN_DISTANCE_RATIO * d0 + JUMP_PX;
+            let twins: Vec<Blob> =
+                rivals.iter().filter(|b| dist(b.centre(), seen) <= gate && close(b)).map(|b| **b).collect();
+            if !at_hint && twins.len() > 1 {
+                self.confirm = Some(Confirm::new(&twins, true));
+                return Err(self.undecided());
+            }
             return Ok((near, true));
         }
         if !candidates.is_empty() && self.lost_frames > GATE_FRAMES {
@@ -246,6 +283,13 @@ impl Tracker {
 pub const AWAY_FROM_RECKONING: &str =
     "a disc-like blob away from where the dead reckoning expects the target: watched until it moves with the arm";
 
+/// After a loss, without a candidate where the dead reckoning expects the target, the nearest
+/// candidate to where the last velocity would have carried it is taken only if every other
+/// rival is farther than this many times its distance, plus [`JUMP_PX`] (and no look-alike was
+/// seen near where the target was in the last [`GATE_FRAMES`]); else the rivals are searched
+/// by the probe.
+pub const TWIN_DISTANCE_RATIO: f64 = 2.0;
+
 /// A watched candidate's mass may change by this share of its first and still count as moving.
 pub const WATCHED_MASS_TOLERANCE: f64 = 0.03;
 /// A watched candidate is judged once the dead reckoning moved by this much, px.
@@ -266,7 +310,7 @@ pub(super) const MAX_LOOK_ALIKES: usize = 8;
 #[derive(Debug, Clone)]
 pub(super) struct Confirm {
     left: u32,
-    candidates: Vec<((f64, f64), Blob, u64)>,
+    candidates: Vec<Watched>,
     /// After a long loss (the target was seen before): a candidate is taken only once it moves
     /// (one alone too: it may be a look-alike while the target is still hidden), and the search
     /// starts again rather than falling back to the largest.
@@ -281,7 +325,7 @@ pub(super) struct Confirm {
 impl Confirm {
     /// A confirmation among `candidates` from where they are now, for [`CONFIRM_FRAMES`].
     pub(super) fn new(candidates: &[Blob], after_loss: bool) -> Self {
-        let candidates = candidates.iter().map(|o| (o.centre(), *o, o.mass)).collect();
+        let candidates = candidates.iter().map(Watched::new).collect();
         Confirm { left: CONFIRM_FRAMES, candidates, after_loss, hint_start: None }
     }
 
@@ -296,8 +340,54 @@ impl Confirm {
     }
 
     /// Whether it is a watch while the loop coasts ([`Confirm::coasting`]).
-    fn is_coasting(&self) -> bool {
+    pub(super) fn is_coasting(&self) -> bool {
         self.hint_start.is_some()
+    }
+}
+
+/// A candidate watched by a [`Confirm`]: where it was first, its blob in the last frame, its
+/// first mass; for the probe's out and back, the farthest it has been from where it was while
+/// whole — its mass steady from frame to frame (a blob coming out of a merge, or going into
+/// one, has its centroid shifted as its weight changes).
+#[derive(Debug, Clone, Copy)]
+struct Watched {
+    start: (f64, f64),
+    last: Blob,
+    mass: u64,
+    /// Where it was when its mass last changed by more than [`WATCHED_MASS_TOLERANCE`] from a
+    /// frame to the next (first: `start`), and the farthest it has been from there since, px.
+    steady_from: (f64, f64),
+    farthest: f64,
+    /// How far it went from the first frame to the next (None until then), px.
+    first_step: Option<f64>,
+}
+
+impl Watched {
+    /// A candidate first seen as `b`.
+    fn new(b: &Blob) -> Self {
+        let c = b.centre();
+        Watched { start: c, last: *b, mass: b.mass, steady_from: c, farthest: 0.0, first_step: None }
+    }
+
+    /// Seen again as `b`.
+    fn seen(&self, b: Blob) -> Self {
+        let first_step = self.first_step.or(Some(dist(b.centre(), self.last.centre())));
+        let steady = (b.mass as f64 / self.last.mass.max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
+        let (steady_from, farthest) = match steady {
+            true => (self.steady_from, self.farthest.max(dist(b.centre(), self.steady_from))),
+            false => (b.centre(), 0.0),
+        };
+        Watched { last: b, steady_from, farthest, first_step, ..*self }
+    }
+
+    /// How far it is from where it was first, px.
+    fn moved(&self) -> f64 {
+        dist(self.last.centre(), self.start)
+    }
+
+    /// How far it has come back, while whole, toward where it was from the farthest it went, px.
+    fn turned(&self) -> f64 {
+        self.farthest - dist(self.last.centre(), self.steady_from)
     }
 }
 

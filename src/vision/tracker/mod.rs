@@ -191,6 +191,10 @@ pub struct Tracker {
     /// Where the loop expects the target at the next frame while it is lost (the servo's dead
     /// reckoning, [`Tracker::expect`]), for the next acquisition only.
     hint: Option<(f64, f64)>,
+    /// The frame at which the disc was last taken on its own shape after a loss longer than
+    /// coasting (what is learned of its size and stretch then may be a look-alike's that covered
+    /// it): for [`GATE_FRAMES`] after it, a blob that fails only those is still a rival.
+    relearned_at: Option<u64>,
 }
 
 /// How far (px) a window's centroid may be from the prediction (plus the target's speed in
@@ -305,6 +309,7 @@ impl Tracker {
             tau: cfg.threshold,
             doubted: false,
             hint: None,
+            relearned_at: None,
         })
     }
 
@@ -330,6 +335,7 @@ impl Tracker {
         self.looks.clear();
         self.confirm = None;
         self.doubted = false;
+        self.relearned_at = None;
     }
 
     /// Doubt the target being followed: the loop found that it stopped answering the commands
@@ -741,6 +747,11 @@ impl Tracker {
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
     pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
         let blobs = self.blobs_under_this_light(frame);
+        // A watch while the loop coasts ends with coasting (the reckoning then stands with the
+        // arm): the candidates are searched by the probe instead.
+        if self.confirm.as_ref().is_some_and(|c| c.is_coasting()) && self.lost_frames > GATE_FRAMES {
+            self.confirm = None;
+        }
         if self.confirm.is_some() {
             return self.confirming(&blobs);
         }
@@ -767,11 +778,25 @@ impl Tracker {
             .filter(|b| shaped(self, b))
             .filter(|b| !self.is_look_alike(b.centre()))
             .collect();
+        // Rivals, which make a choice among them ambiguous: the candidates — and, shortly after
+        // the disc was taken on its own shape after a long loss, those that pass without its
+        // size and stretch as last seen, which may have been learned from a look-alike over it.
+        let doubtful = self.relearned_at.is_some_and(|f| self.frame.saturating_sub(f) <= GATE_FRAMES);
+        let rival = |t: &Tracker, b: &Blob| match doubtful {
+            true => t.shape_ok(b.spread(), b.mass) || (relearn && b.disc_like()),
+            false => shaped(t, b),
+        };
+        let rivals: Vec<&Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge)
+            .filter(|b| rival(self, b))
+            .filter(|b| !self.is_look_alike(b.centre()))
+            .collect();
         if self.doubted {
             return self.search_doubted(&blobs);
         }
         // After a loss: only where the target can be since it was last seen.
-        let (candidates, nearest_first) = match self.after_loss(&blobs, candidates) {
+        let (candidates, nearest_first) = match self.after_loss(&blobs, candidates, &rivals) {
             Ok(c) => c,
             Err(t) => return t,
         };
@@ -853,6 +878,9 @@ impl Tracker {
         self.expected_spread.get_or_insert(b.spread());
         // (Measured again in the next window.)
         self.expected_elongation = None;
+        if relearn {
+            self.relearned_at = Some(self.frame);
+        }
         self.history.clear();
         self.found(c, b.mass, Status::Acquired)
     }
