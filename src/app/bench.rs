@@ -115,7 +115,8 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
 /// `tracker_gpu_window_us` (compute dispatch + read-back of the moments),
 /// `tracker_cpu_readback_us` (window copy from the GPU + CPU moments), `acquire_full_frame_us`
 /// (whole-frame blob search on a frame in memory), `cpu_noise_window_us` (the sensor noise added
-/// on the CPU to a 100×100 window, copy included).
+/// on the CPU to a 100×100 window, copy included), `cpu_noise_tracking_us` (the same window's
+/// noise as the loop adds it when only the disc can weigh: only where a weight can change).
 pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<String, Value>, Error> {
     let cam = sc.camera();
     let mut r = Renderer::new(gpu, cam.size[0], cam.size[1])?;
@@ -155,6 +156,26 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
         }
         Ok(())
     })? / 10.0;
+    // What the loop's CPU path adds when only the disc can weigh: the noise only where it can
+    // change a redness weight, looked for only where the disc can be (batches of 10, copy
+    // included).
+    let bound = crate::vision::scene::noise::noise_bound(noisy_spec.noise_sigma);
+    let only = spec.disc_px_bounds(cam.size[0], cam.size[1]);
+    let noise_tracking = median_us(iters, || {
+        for _ in 0..10 {
+            let mut w = win0.clone();
+            crate::vision::scene::noise::add_noise_for_tracking(
+                &mut w,
+                (rect.x, rect.y),
+                &noisy_spec,
+                tau,
+                bound,
+                only,
+            );
+            std::hint::black_box(w);
+        }
+        Ok(())
+    })? / 10.0;
     // The state machine's whole step on a window in memory (moments, gates, verdict): what a
     // rig's `Tracker::update_window` costs, batches of 100.
     let mut stateful = Tracker::new(cfg, cam.size[0], cam.size[1])?;
@@ -177,6 +198,7 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
     m.insert("tracker_cpu_readback_us".into(), json!(cpu_readback));
     m.insert("acquire_full_frame_us".into(), json!(acquire));
     m.insert("cpu_noise_window_us".into(), json!(noise_window));
+    m.insert("cpu_noise_tracking_us".into(), json!(noise_tracking));
     m.insert("tracker_update_window_us".into(), json!(update_window));
     Ok(m)
 }
