@@ -20,10 +20,12 @@ impl Tracker {
         t
     }
 
-    /// A whole frame while the first acquisition is confirmed ([`Confirm`]): each candidate
-    /// followed from where it was; the one that moves (with the loop's probe) while the others
-    /// stand still is the disc. After [`CONFIRM_FRAMES`] the one that moved most, if any did,
-    /// else the largest.
+    /// A whole frame while candidates are watched ([`Confirm`]): each candidate followed from
+    /// where it was; the one that moves (with the loop's probe) while the others stand still is
+    /// the disc — after a loss, one that started from rest — or the one that came back toward
+    /// where it was (the probe's out and back) while every other went on straight or stood. A
+    /// first acquisition takes, after [`CONFIRM_FRAMES`], the one that moved most, if any did,
+    /// else the largest; a search after a loss starts again.
     pub(super) fn confirming(&mut self, blobs: &[Blob]) -> Track {
         let Some(mut cf) = self.confirm.take() else { return self.lose(0, "no red blob in the frame") };
         let follow = |from: (f64, f64)| {
