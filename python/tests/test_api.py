@@ -154,7 +154,9 @@ def test_frames_have_their_truth_and_the_tracker_finds_it(gpu):
 
 
 def test_ctrl_c_stops_a_run_cleanly(tmp_path):
-    sc = Scenario.builtin("paper").set("duration", 3000.0)
+    # (Long enough that the interrupt 0.3 s in always lands mid-run: an ideal run of 3 000 s,
+    # 90 000 frames, can end before it on a quiet machine.)
+    sc = Scenario.builtin("paper").set("duration", 300000.0)
     signal.setitimer(signal.ITIMER_REAL, 0.3)
     old = signal.signal(signal.SIGALRM, lambda *_: signal.raise_signal(signal.SIGINT))
     started = time.monotonic()
@@ -165,7 +167,7 @@ def test_ctrl_c_stops_a_run_cleanly(tmp_path):
         signal.signal(signal.SIGALRM, old)
     assert time.monotonic() - started < 10.0
     summary = json.loads((tmp_path / "long" / "summary.json").read_text())
-    assert summary["interrupted"] is True and 0 < summary["frames"] < 90001
+    assert summary["interrupted"] is True and 0 < summary["frames"] < 9_000_001
 
 
 def test_a_target_never_seen_has_no_true_error(gpu):
