@@ -154,20 +154,24 @@ def test_frames_have_their_truth_and_the_tracker_finds_it(gpu):
 
 
 def test_ctrl_c_stops_a_run_cleanly(tmp_path):
-    # (Long enough that the interrupt 0.3 s in always lands mid-run: an ideal run of 3 000 s,
-    # 90 000 frames, can end before it on a quiet machine.)
-    sc = Scenario.builtin("paper").set("duration", 300000.0)
-    signal.setitimer(signal.ITIMER_REAL, 0.3)
+    # (Long enough that the interrupt 0.3 s in lands mid-run on any machine.)
+    sc = Scenario.builtin("paper").set("duration", 30000.0)
+    # Ctrl-C as Python's own handler takes it, whatever this process inherited: a shell's
+    # background job starts with SIGINT ignored, and Python then keeps it ignored.
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     old = signal.signal(signal.SIGALRM, lambda *_: signal.raise_signal(signal.SIGINT))
+    signal.setitimer(signal.ITIMER_REAL, 0.3)
     started = time.monotonic()
     try:
         with pytest.raises(KeyboardInterrupt):
             smc_servo.run(sc, measurement="ideal", out=tmp_path / "long")
     finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        signal.signal(signal.SIGINT, old_int)
     assert time.monotonic() - started < 10.0
     summary = json.loads((tmp_path / "long" / "summary.json").read_text())
-    assert summary["interrupted"] is True and 0 < summary["frames"] < 9_000_001
+    assert summary["interrupted"] is True and 0 < summary["frames"] < 900_001
 
 
 def test_a_target_never_seen_has_no_true_error(gpu):
