@@ -61,7 +61,6 @@ impl Tracker {
         }
         // Candidates that left the search are dropped.
         cf.candidates = cf.candidates.iter().filter_map(|w| follow(w.last.centre()).map(|b| w.seen(b))).collect();
-        let moved = |w: &Watched| w.moved();
         // Watched while coasting: only a motion like the reckoned one counts (a look-alike's
         // centroid also shifts as the occluder slides over it).
         let reckoned = match (cf.hint_start, self.hint) {
@@ -88,10 +87,10 @@ impl Tracker {
         let movers: Vec<usize> = (0..cf.candidates.len())
             .filter(|&k| {
                 let w = &cf.candidates[k];
-                moved(w) >= CONFIRM_MOVE_PX && with_arm(w) && from_rest(w)
+                w.moved() >= CONFIRM_MOVE_PX && with_arm(w) && from_rest(w)
             })
             .collect();
-        let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || moved(&cf.candidates[j]) < CONFIRM_STILL_PX);
+        let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || cf.candidates[j].moved() < CONFIRM_STILL_PX);
         let turned: Vec<usize> = match cf.is_coasting() {
             false => (0..cf.candidates.len()).filter(|&k| cf.candidates[k].turned() >= CONFIRM_MOVE_PX).collect(),
             true => Vec::new(),
@@ -112,8 +111,8 @@ impl Tracker {
             }
             _ if cf.left == 0 => {
                 let most = (0..cf.candidates.len())
-                    .max_by(|&a, &b| moved(&cf.candidates[a]).total_cmp(&moved(&cf.candidates[b])));
-                match most.filter(|&k| moved(&cf.candidates[k]) >= CONFIRM_MOVE_PX) {
+                    .max_by(|&a, &b| cf.candidates[a].moved().total_cmp(&cf.candidates[b].moved()));
+                match most.filter(|&k| cf.candidates[k].moved() >= CONFIRM_MOVE_PX) {
                     Some(k) => Some(k),
                     None => (0..cf.candidates.len()).max_by_key(|&k| cf.candidates[k].last.mass),
                 }

@@ -778,23 +778,19 @@ impl Tracker {
             .filter(|b| shaped(self, b))
             .filter(|b| !self.is_look_alike(b.centre()))
             .collect();
-        // Rivals, which make a choice among them ambiguous: the candidates — and, shortly after
-        // the disc was taken on its own shape after a long loss, those that pass without its
-        // size and stretch as last seen, which may have been learned from a look-alike over it.
-        let doubtful = self.relearned_at.is_some_and(|f| self.frame.saturating_sub(f) <= GATE_FRAMES);
-        let rival = |t: &Tracker, b: &Blob| match doubtful {
-            true => t.shape_ok(b.spread(), b.mass) || (relearn && b.disc_like()),
-            false => shaped(t, b),
-        };
-        let rivals: Vec<&Blob> = blobs
-            .iter()
-            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge)
-            .filter(|b| rival(self, b))
-            .filter(|b| !self.is_look_alike(b.centre()))
-            .collect();
         if self.doubted {
             return self.search_doubted(&blobs);
         }
+        // Rivals, which make a choice among them ambiguous: the candidates not cut by the edge —
+        // and, shortly after the disc was taken on its own shape after a long loss, those of the
+        // disc's shape whatever its size and stretch as last seen, which may have been learned
+        // from a look-alike over it.
+        let doubtful = self.relearned_at.is_some_and(|f| self.frame.saturating_sub(f) <= GATE_FRAMES);
+        let rivals: Vec<&Blob> = blobs
+            .iter()
+            .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && !self.is_look_alike(b.centre()))
+            .filter(|b| shaped(self, b) || (doubtful && self.shape_ok(b.spread(), b.mass)))
+            .collect();
         // After a loss: only where the target can be since it was last seen.
         let (candidates, nearest_first) = match self.after_loss(&blobs, candidates, &rivals) {
             Ok(c) => c,
