@@ -265,3 +265,169 @@ fn under_a_lens_a_look_alike_of_another_size_is_not_taken_for_the_disc() {
         assert!(clear_from.is_some(), "{what}: never clear of the look-alike");
     }
 }
+
+/// A synthetic frame as [`synthetic`]'s, its red blobs ellipses (centre, semi-major axis, axis
+/// ratio, the major axis's angle): a disc's image stretched by a lens.
+fn ellipses(shapes: &[((f64, f64), f64, f64, f64)]) -> RgbaImage {
+    let mut img = synthetic(&[]);
+    for &((cx, cy), a, q, angle) in shapes {
+        let (b, (c, s)) = (a * q, (angle.cos(), angle.sin()));
+        let (x0, x1) = ((cx - a - 1.0).max(0.0) as u32, ((cx + a + 2.0) as u32).min(640));
+        let (y0, y1) = ((cy - a - 1.0).max(0.0) as u32, ((cy + a + 2.0) as u32).min(480));
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let mut cov = 0.0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let (dx, dy) =
+                            (x as f64 + (sx as f64 + 0.5) / 4.0 - cx, y as f64 + (sy as f64 + 0.5) / 4.0 - cy);
+                        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+                        cov += ((u / a).powi(2) + (v / b).powi(2) <= 1.0) as u8 as f64 / 16.0;
+                    }
+                }
+                let p = img.get_pixel_mut(x, y);
+                let mix = |v: u8, to: f64| (v as f64 * (1.0 - cov) + to * cov).round() as u8;
+                *p = image::Rgba([mix(p[0], 220.0), mix(p[1], 30.0), mix(p[2], 30.0), 255]);
+            }
+        }
+    }
+    img
+}
+
+/// Under a lens with the camera fixed, the disc (an ellipse of axis ratio 0.8–1), hidden while
+/// the loop coasts and then holds, comes back after a loss longer than coasting merged with a
+/// look-alike (0.8–1.3 times its size, their
+/// centres 35–75 % of their radii apart) that then moves off at 0.5–1.5 px a frame. Past
+/// coasting the disc's learned size and stretch no longer bar a blob (a merge may have taught
+/// them) — but a blob both grown and stretched beyond the disc last seen is a merge, and is
+/// never taken for the disc, even where its spread per mass is the disc's. Every centroid
+/// reported is the disc's within 1 px; once apart, the disc, which moves out and back with the
+/// loop's probe while the look-alike goes on, is tracked within 40 frames. In full and dimmed
+/// light.
+#[test]
+fn under_a_lens_a_merge_met_after_a_long_loss_is_not_taken_for_the_disc() {
+    use smc_servo::vision::tracker::GATE_FRAMES;
+    let mut rng = Rng::new(59, 3);
+    for trial in 0..24 {
+        let gain = if trial % 2 == 0 { 1.0 } else { 0.55 + 0.35 * rng.uniform() };
+        let (r, q, tilt) =
+            (10.0 + 4.0 * rng.uniform(), 0.8 + 0.2 * rng.uniform(), std::f64::consts::PI * rng.uniform());
+        let r2 = r * (0.8 + 0.5 * rng.uniform());
+        let (a, speed) = (std::f64::consts::TAU * rng.uniform(), 0.5 + rng.uniform());
+        let d0 = (r + r2) * (0.35 + 0.4 * rng.uniform());
+        let hidden = GATE_FRAMES + 1 + (40.0 * rng.uniform()) as u64;
+        let what = format!("trial {trial}: r {r:.1} ×{q:.2}, look-alike {r2:.1} from {d0:.1} px, light {gain:.2}");
+        let cfg = TrackerConfig { follow_size: true, camera_fixed: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        let c0 = (250.0 + 140.0 * rng.uniform(), 180.0 + 120.0 * rng.uniform());
+        let frame = |disc: Option<(f64, f64)>, other: Option<(f64, f64)>| {
+            let mut shapes: Vec<_> = disc.map(|c| (c, r, q, tilt)).into_iter().collect();
+            shapes.extend(other.map(|c| (c, r2, 1.0, 0.0)));
+            dimmed(ellipses(&shapes), gain)
+        };
+        let mut disc = c0;
+        for k in 0..10 {
+            disc = (c0.0 + 0.3 * k as f64, c0.1);
+            let tr = t.update(&frame(Some(disc), None)).unwrap();
+            assert!(tr.centroid.is_some(), "{what}, frame {k}: the lone disc lost ({:?})", tr.reason);
+        }
+        // Hidden while the loop coasts on (the disc with it), then holds still.
+        for n in 0..hidden {
+            assert!(t.update(&frame(None, None)).unwrap().centroid.is_none(), "{what}, hidden frame {n}");
+            disc = (c0.0 + 0.3 * (10 + n.min(GATE_FRAMES)) as f64, c0.1);
+        }
+        let back = disc;
+        let (mut probe, mut apart_since, mut tracked) = (None::<u64>, None, false);
+        for f in 0..160u64 {
+            let s = d0 + speed * f as f64;
+            let other = (back.0 + s * a.cos(), back.1 + s * a.sin());
+            let tr = t.update(&frame(Some(disc), Some(other))).unwrap();
+            if let Some(got) = tr.centroid {
+                let off = (got.0 - disc.0).hypot(got.1 - disc.1);
+                assert!(off < 1.0, "{what}, frame {f} back: {off:.1} px off the disc ({:?})", tr.status);
+            }
+            let apart = (disc.0 - other.0).hypot(disc.1 - other.1) > r + r2 + 3.0;
+            if apart {
+                let since = *apart_since.get_or_insert(f);
+                if tr.centroid.is_some() {
+                    tracked = true;
+                    break;
+                }
+                assert!(f <= since + 40, "{what}: apart since frame {since}, not tracked by {f} ({:?})", tr.reason);
+            }
+            // The loop's probe while the frames are ambiguous; else the loop holds still.
+            if tr.ambiguous {
+                let k = *probe.get_or_insert(0) + 1;
+                probe = Some(k);
+                let o = crate::tracker::probed(k, 1.0);
+                disc = (back.0 + o.0, back.1 + o.1);
+            }
+        }
+        assert!(tracked, "{what}: never apart, or never tracked again");
+    }
+}
+
+/// Under a lens with the camera fixed, a tracker that learned the disc's shape from a merge
+/// (its first acquisition: the disc, an ellipse of axis ratio 0.72–0.85, with a look-alike
+/// over its rim where the merge's spread per mass is the lone disc's) takes the disc back once
+/// the look-alike is gone and the loss is longer than coasting: smaller than the merge, it is
+/// not a merge for being stretched beyond round — the lone disc is not locked out for the rest
+/// of the run. Every centroid after the look-alike left is the disc's within 1 px.
+#[test]
+fn under_a_lens_a_lone_stretched_disc_is_taken_back_after_a_merge_was_learned() {
+    use smc_servo::vision::tracker::{GATE_FRAMES, blobs};
+    let mut rng = Rng::new(61, 2);
+    let mut cases = 0;
+    for trial in 0..300 {
+        let gain = if trial % 2 == 0 { 1.0 } else { 0.6 + 0.3 * rng.uniform() };
+        let (r, q, tilt) =
+            (11.0 + 4.0 * rng.uniform(), 0.72 + 0.13 * rng.uniform(), std::f64::consts::PI * rng.uniform());
+        let (r2, d, a) =
+            (4.0 + 6.0 * rng.uniform(), r * (0.7 + 0.6 * rng.uniform()), std::f64::consts::TAU * rng.uniform());
+        let c0 = (250.0 + 100.0 * rng.uniform(), 200.0 + 60.0 * rng.uniform());
+        let at = |k: u64| (c0.0 + 0.2 * k as f64, c0.1 - 0.1 * k as f64);
+        let merged = |k: u64| {
+            let c = at(k);
+            dimmed(ellipses(&[(c, r, q, tilt), ((c.0 + d * a.cos(), c.1 + d * a.sin()), r2, 1.0, 0.0)]), gain)
+        };
+        let alone = |k: u64| dimmed(ellipses(&[(at(k), r, q, tilt)]), gain);
+        // Only the merges one blob of 10 % more weight at the lone disc's spread per mass
+        // (within 5 %), the disc alone stretched past round: what the spread cannot tell apart.
+        let (lone, both) = (blobs(&alone(0), 40), blobs(&merged(0), 40));
+        if lone.len() != 1
+            || both.len() != 1
+            || (both[0].mass as f64) < 1.1 * lone[0].mass as f64
+            || lone[0].disc_like()
+        {
+            continue;
+        }
+        let per_mass = |b: &smc_servo::vision::tracker::Blob| b.spread() / b.mass as f64;
+        if (per_mass(&both[0]) / per_mass(&lone[0]) - 1.0).abs() > 0.05 {
+            continue;
+        }
+        cases += 1;
+        let what = format!("trial {trial}: r {r:.1} ×{q:.2}, look-alike {r2:.1} at {d:.1} px, light {gain:.2}");
+        let cfg = TrackerConfig { follow_size: true, camera_fixed: true, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        for k in 0..10 {
+            assert!(t.update(&merged(k)).unwrap().centroid.is_some(), "{what}, frame {k}: the merge lost");
+        }
+        let mut back = None;
+        for k in 10..10 + GATE_FRAMES + 60 {
+            let tr = t.update(&alone(k)).unwrap();
+            match tr.centroid {
+                Some(got) => {
+                    back.get_or_insert(k);
+                    let off = (got.0 - at(k).0).hypot(got.1 - at(k).1);
+                    assert!(off < 1.0, "{what}, frame {k}: {off:.2} px off the disc");
+                }
+                None => {
+                    assert!(back.is_none(), "{what}, frame {k}: lost again after it was taken back ({:?})", tr.reason)
+                }
+            }
+        }
+        let back = back.unwrap_or_else(|| panic!("{what}: the lone disc never taken back"));
+        assert!(back <= 10 + GATE_FRAMES + 30, "{what}: taken back at frame {back}");
+    }
+    assert!(cases >= 10, "{cases} merges at the lone disc's spread per mass");
+}

@@ -35,6 +35,7 @@ mod identity;
 mod light;
 mod moments;
 mod sequence;
+mod shape;
 
 pub use blobs::{Blob, blobs};
 pub use gpu::GpuMoments;
@@ -606,80 +607,6 @@ impl Tracker {
             && m.centroid().is_some_and(|c| !self.jumped(c))
     }
 
-    /// With `follow_size`, the expected spread moves toward this tracked frame's, which is the
-    /// last seen.
-    fn follow_spread(&mut self, spread: f64) {
-        if let Some(e) = self.expected_spread {
-            self.expected_spread = Some(e + FOLLOW_GAIN * (spread - e));
-        }
-        self.seen_spread = Some(spread);
-    }
-
-    /// The expected elongation moves toward this frame's (its first value where none is known).
-    fn follow_elongation(&mut self, elongation: (f64, f64)) {
-        let x = self.expected_elongation.unwrap_or(elongation);
-        self.expected_elongation =
-            Some((x.0 + FOLLOW_GAIN * (elongation.0 - x.0), x.1 + FOLLOW_GAIN * (elongation.1 - x.1)));
-    }
-
-    /// With `follow_size`, the expected mass moves toward this tracked frame's.
-    fn follow_mass(&mut self, m00: u64) {
-        if let Some(e) = self.expected_mass {
-            self.expected_mass = Some((e as f64 + FOLLOW_GAIN * (m00 as f64 - e as f64)).round() as u64);
-        }
-    }
-
-    /// Whether a spread can be the disc's image's `frames` frames after the last frame taken
-    /// for it, with `follow_size`: within [`SPREAD_TOLERANCE`] plus [`SIZE_CHANGE_PER_FRAME`]
-    /// a frame (up to [`GATE_FRAMES`]) of that frame's, as a ratio either way. The spread per mass
-    /// ([`Tracker::shape_ok`]) takes any disc for the disc at another size; this keeps a
-    /// look-alike of another size, seen over the disc or after a short loss, from being taken
-    /// for it. True without `follow_size` (the spread itself is checked) or while unknown.
-    fn size_plausible(&self, spread: f64, frames: u64) -> bool {
-        let seen = self.seen_spread.or(self.expected_spread);
-        let Some(e) = seen.filter(|e| self.cfg.follow_size && *e > 0.0) else { return true };
-        let budget = SPREAD_TOLERANCE + SIZE_CHANGE_PER_FRAME * frames.min(GATE_FRAMES) as f64;
-        (spread / e).ln().abs() <= budget.ln_1p()
-    }
-
-    /// How far an elongation may be from the disc's expected one: beyond the noise the disc's
-    /// own elongation shows (dim light, few pixels over τ: measured up to 0.10 at a 0.45 light
-    /// with a 50 ms blur, 0.03 in full light).
-    fn elongation_tolerance(&self) -> f64 {
-        (ELONGATION_SIGMAS * self.elongation_noise.sqrt()).clamp(ELONGATION_TOLERANCE, ELONGATION_MAX)
-    }
-
-    /// Whether weight of this elongation is stretched beyond the disc's expected one, with
-    /// `follow_size` (under a lens, where a merge can pass the spread per mass as the disc
-    /// grown; the affine camera's disc keeps its spread, which a merge changes).
-    fn stretched(&self, elongation: (f64, f64)) -> bool {
-        self.cfg.follow_size
-            && self.expected_elongation.is_some_and(|x| dist(x, elongation) > self.elongation_tolerance())
-    }
-
-    /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
-    fn is_disc(&self, b: &Blob) -> bool {
-        let mass_ok = self.expected_mass.is_none_or(|e| {
-            let r = b.mass as f64 / e as f64;
-            r >= self.cfg.mass_low && r <= self.cfg.mass_high
-        });
-        mass_ok && self.shape_ok(b.spread(), b.mass)
-    }
-
-    /// Whether a weight of spread `spread` and mass `m00` has the disc's shape (true while the
-    /// disc's is unknown): its spread within [`SPREAD_TOLERANCE`] of the disc's — with
-    /// `follow_size`, of the disc's at this mass (a disc's spread and mass both grow with its
-    /// image's area, so their ratio is the same at any size: under perspective, the disc found
-    /// elsewhere after a loss has another size but the same shape).
-    fn shape_ok(&self, spread: f64, m00: u64) -> bool {
-        let Some(e) = self.expected_spread else { return true };
-        let expected = match (self.cfg.follow_size, self.expected_mass) {
-            (true, Some(em)) if em > 0 => e * m00 as f64 / em as f64,
-            _ => e,
-        };
-        (spread / expected - 1.0).abs() <= SPREAD_TOLERANCE
-    }
-
     /// One frame of tracking on a whole frame in memory: the moments of the next window
     /// ([`Tracker::next_window`]) and their verdict, or a whole-frame acquisition when there is
     /// no window. The frame must have the size the tracker was made for.
@@ -767,7 +694,15 @@ impl Tracker {
         // disc's spread per mass is: a camera that turns moves the disc across the lens, where
         // its image has another size and elongation.
         let (near_as_seen, lost) = (self.cfg.camera_fixed && !relearn, self.lost_frames);
+        // Past coasting, the camera fixed, a blob both grown and stretched well beyond what was
+        // last seen is the disc merged with a look-alike, for another GATE_FRAMES (then any
+        // blob of the disc's shape is a candidate again): a lone disc is not both, even where
+        // what was last seen was itself a merge (then the disc alone is smaller).
+        let merge_watch = self.cfg.camera_fixed && relearn && lost <= 2 * GATE_FRAMES;
         let as_seen = |t: &Tracker, b: &Blob| {
+            if merge_watch {
+                return !t.looks_merged(b, lost);
+            }
             !near_as_seen || (t.size_plausible(b.spread(), lost) && !t.stretched(b.elongation()))
         };
         let shaped =
@@ -819,10 +754,11 @@ impl Tracker {
             let big: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
             let why = if big.is_empty() {
                 if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
-            } else if big
-                .iter()
-                .all(|b| !self.shape_ok(b.spread(), b.mass) || (near_as_seen && self.stretched(b.elongation())))
-            {
+            } else if big.iter().all(|b| {
+                !self.shape_ok(b.spread(), b.mass)
+                    || (near_as_seen && self.stretched(b.elongation()))
+                    || (merge_watch && self.looks_merged(b, lost))
+            }) {
                 MERGED
             } else if big.iter().all(|b| !shaped(self, b)) {
                 RESIZED
