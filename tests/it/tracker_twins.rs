@@ -158,3 +158,113 @@ fn a_disc_back_away_from_the_reckoning_is_probed_for_once_coasting_is_over() {
         assert!(from <= GATE_FRAMES + 3, "{what}: ambiguous only from lost frame {from}");
     }
 }
+
+/// After a loss longer than coasting the disc comes back at rest, and a look-alike of its size
+/// moving on its own (0.4–1.5 px a frame) is in view 40–90 px away; the frames are ambiguous and
+/// the loop probes. An exposure's blur (the `blur` fault's: the whole image smeared along the
+/// disc's motion) shifts every blob's centroid back along the disc's last motion by half its
+/// streak, 30–55 ms of it — so when the probe turns the disc, the look-alike's centroid jumps
+/// back by up to a streak too (1.5 px at 1 px a frame and 50 ms) before the disc itself has
+/// turned. The look-alike is never taken for the disc; the disc, which goes out and back with
+/// the probe, is taken within 40 frames. With the camera fixed or not.
+#[test]
+fn a_look_alike_that_the_blur_moves_back_as_the_disc_turns_is_not_taken_for_it() {
+    let mut rng = Rng::new(67, 2);
+    for trial in 0..24 {
+        let r = 11.0 + 4.0 * rng.uniform();
+        let exposure_frames = 0.9 + 0.75 * rng.uniform();
+        let c0 = (250.0 + 140.0 * rng.uniform(), 180.0 + 120.0 * rng.uniform());
+        let (a, d) = (std::f64::consts::TAU * rng.uniform(), 40.0 + 50.0 * rng.uniform());
+        let (b, speed) = (std::f64::consts::TAU * rng.uniform(), 0.4 + 1.1 * rng.uniform());
+        let cfg = TrackerConfig { camera_fixed: trial % 2 == 0, ..TrackerConfig::default() };
+        let what =
+            format!("trial {trial}: r {r:.1}, blur {exposure_frames:.2} frames, look-alike at {speed:.2} px a frame");
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        for k in 0..5 {
+            let c = (c0.0 + 0.3 * k as f64, c0.1);
+            assert!(t.update(&synthetic(&[(c, r)])).unwrap().centroid.is_some(), "{what}");
+        }
+        for _ in 0..GATE_FRAMES + 5 {
+            assert!(t.update(&synthetic(&[])).unwrap().centroid.is_none(), "{what}");
+        }
+        let back = (c0.0 + 1.2, c0.1);
+        let mut other = (back.0 + d * a.cos(), back.1 + d * a.sin());
+        let (mut disc, mut last, mut probe, mut taken) = (back, back, None::<u64>, None);
+        for f in 0..120u64 {
+            // The blur: every centroid half a streak behind along the disc's last motion.
+            let lag = (-0.5 * exposure_frames * (disc.0 - last.0), -0.5 * exposure_frames * (disc.1 - last.1));
+            let shifted = |p: (f64, f64)| (p.0 + lag.0, p.1 + lag.1);
+            let tr = t.update(&synthetic(&[(shifted(disc), r), (shifted(other), r)])).unwrap();
+            if let Some(got) = tr.centroid {
+                let off = (got.0 - shifted(disc).0).hypot(got.1 - shifted(disc).1);
+                assert!(off < 1.0, "{what}, frame {f}: {off:.1} px off the disc ({:?})", tr.status);
+                taken = Some(f);
+                break;
+            }
+            last = disc;
+            if tr.ambiguous {
+                let k = *probe.get_or_insert(0) + 1;
+                probe = Some(k);
+                let o = probed(k, 1.0);
+                disc = (back.0 + o.0, back.1 + o.1);
+            }
+            other = (other.0 + speed * b.cos(), other.1 + speed * b.sin());
+        }
+        let f = taken.unwrap_or_else(|| panic!("{what}: the disc never taken"));
+        assert!(f <= 40, "{what}: taken at frame {f}");
+    }
+}
+
+/// A look-alike seen once beside the disc — among the candidates when the disc was
+/// re-acquired — moves on sideways, and the disc, tracked, passes later where it
+/// was and is hidden there for 1–3 frames. Its windows showed no look-alike there (a window
+/// whose weight is the disc's alone holds nothing else red): the disc is taken back on the first
+/// frame it is in view again, not refused as the look-alike remembered at that place.
+#[test]
+fn where_a_window_showed_no_look_alike_none_is_remembered() {
+    let mut rng = Rng::new(71, 3);
+    for trial in 0..24 {
+        let r = 10.0 + 4.0 * rng.uniform();
+        let (a, speed) = (std::f64::consts::TAU * rng.uniform(), 0.8 + 0.7 * rng.uniform());
+        let v = (speed * a.cos(), speed * a.sin());
+        let start = (320.0 - 30.0 * v.0, 240.0 - 30.0 * v.1);
+        // Where the look-alike stands when the disc is re-acquired: 30–45 frames ahead on the
+        // disc's path; then it goes off sideways.
+        let ahead = 30.0 + 15.0 * rng.uniform();
+        let seen_at = (start.0 + (5.0 + ahead) * v.0, start.1 + (5.0 + ahead) * v.1);
+        let side = a + std::f64::consts::FRAC_PI_2 * if rng.uniform() < 0.5 { 1.0 } else { -1.0 };
+        // (Far enough by then not to merge with the disc: 2.5 radii and more.)
+        let ls = (2.5 * r + 5.0) / ahead * (1.0 + 0.5 * rng.uniform());
+        let hidden = 1 + (3.0 * rng.uniform()) as u64;
+        let cfg = TrackerConfig { camera_fixed: trial % 2 == 0, ..TrackerConfig::default() };
+        let what = format!("trial {trial}: r {r:.1}, look-alike {ahead:.0} frames ahead, hidden {hidden}");
+        let mut t = Tracker::new(cfg, 640, 480).unwrap();
+        let at = |f: u64| (start.0 + f as f64 * v.0, start.1 + f as f64 * v.1);
+        for f in 0..3 {
+            assert!(t.update(&synthetic(&[(at(f), r)])).unwrap().centroid.is_some(), "{what}, frame {f}");
+        }
+        // Lost for a frame, then re-acquired with the look-alike in view (it is remembered).
+        assert!(t.update(&synthetic(&[])).unwrap().centroid.is_none(), "{what}");
+        let tr = t.update(&synthetic(&[(at(4), r), (seen_at, r)])).unwrap();
+        assert!(tr.centroid.is_some_and(|c| (c.0 - at(4).0).hypot(c.1 - at(4).1) < 1.0), "{what}: {tr:?}");
+        let pass = (5.0 + ahead).round() as u64;
+        for f in 5..pass + 20 {
+            let n = (f - 4) as f64;
+            let other = (seen_at.0 + n * ls * side.cos(), seen_at.1 + n * ls * side.sin());
+            let gone = (pass..pass + hidden).contains(&f);
+            let scene = if gone { vec![(other, r)] } else { vec![(at(f), r), (other, r)] };
+            let tr = t.update(&synthetic(&scene)).unwrap();
+            if let Some(c) = tr.centroid {
+                let off = (c.0 - at(f).0).hypot(c.1 - at(f).1);
+                assert!(off < 1.0, "{what}, frame {f}: {off:.1} px off the disc");
+            }
+            if !gone && f >= pass {
+                assert!(
+                    tr.centroid.is_some(),
+                    "{what}, frame {f}: not taken back where the look-alike was ({:?})",
+                    tr.reason
+                );
+            }
+        }
+    }
+}

@@ -67,13 +67,13 @@ impl Tracker {
             (Some(a), Some(b)) => Some((b.0 - a.0, b.1 - a.1)),
             _ => None,
         };
+        // A mover must be whole: a blob that an occluder slides over loses mass as it "moves".
+        let whole = |w: &Watched| (w.last.mass as f64 / w.mass.max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
         let with_arm = |w: &Watched| match reckoned {
             Some(d) => {
                 let (dx, dy) = (w.last.centre().0 - w.start.0, w.last.centre().1 - w.start.1);
                 let len = d.0.hypot(d.1);
-                // ... and whole: a blob that an occluder slides over loses mass as it "moves".
-                let whole = (w.last.mass as f64 / w.mass.max(1) as f64 - 1.0).abs() <= WATCHED_MASS_TOLERANCE;
-                whole && len >= RECKONED_MOVE_PX && (dx - d.0).hypot(dy - d.1) <= 0.5 * len + CONFIRM_MOVE_PX
+                len >= RECKONED_MOVE_PX && (dx - d.0).hypot(dy - d.1) <= 0.5 * len + CONFIRM_MOVE_PX
             }
             None => !cf.is_coasting(),
         };
@@ -87,16 +87,18 @@ impl Tracker {
         let movers: Vec<usize> = (0..cf.candidates.len())
             .filter(|&k| {
                 let w = &cf.candidates[k];
-                w.moved() >= CONFIRM_MOVE_PX && with_arm(w) && from_rest(w)
+                w.moved() >= CONFIRM_MOVE_PX && whole(w) && with_arm(w) && from_rest(w)
             })
             .collect();
         let still = |k: usize| (0..cf.candidates.len()).all(|j| j == k || cf.candidates[j].moved() < CONFIRM_STILL_PX);
         let turned: Vec<usize> = match cf.is_coasting() {
-            false => (0..cf.candidates.len()).filter(|&k| cf.candidates[k].turned() >= CONFIRM_MOVE_PX).collect(),
+            false => (0..cf.candidates.len()).filter(|&k| cf.candidates[k].turned() >= CONFIRM_TURN_PX).collect(),
             true => Vec::new(),
         };
-        let straight =
-            |k: usize| (0..cf.candidates.len()).all(|j| j == k || cf.candidates[j].turned() < CONFIRM_STILL_PX);
+        let straight = |k: usize| {
+            let within = CONFIRM_STILL_PX.max(cf.candidates[k].turned() / CONFIRM_TURN_RATIO);
+            (0..cf.candidates.len()).all(|j| j == k || cf.candidates[j].turned() < within)
+        };
         cf.left = cf.left.saturating_sub(1);
         let pick = match (cf.candidates.len(), movers.as_slice(), turned.as_slice()) {
             (0, ..) => return self.lose(0, "no red blob in the frame"),
@@ -143,7 +145,7 @@ impl Tracker {
         match self.looks.iter_mut().find(|l| dist(l.predicted(frame), c) <= JUMP_PX) {
             Some(l) => {
                 let df = frame.saturating_sub(l.frame).max(1) as f64;
-                l.velocity = ((c.0 - l.at.0) / df, (c.1 - l.at.1) / df);
+                l.velocity = Some(((c.0 - l.at.0) / df, (c.1 - l.at.1) / df));
                 l.at = c;
                 l.frame = frame;
             }
@@ -151,9 +153,39 @@ impl Tracker {
                 if self.looks.len() == MAX_LOOK_ALIKES {
                     self.looks.remove(0);
                 }
-                self.looks.push(LookAlike { at: c, frame, velocity: (0.0, 0.0) });
+                self.looks.push(LookAlike { at: c, frame, velocity: None });
             }
         }
+    }
+
+    /// A window in which the disc was found (`t`) shows where look-alikes are: one remembered
+    /// inside it — whole, not at the disc (overlapping it, it would have made one blob with it
+    /// that is not the disc's) — with no red blob there (`present`: the centres of
+    /// the window's other blobs; none where its weight is the disc's alone) is gone from there.
+    /// (A look-alike that crossed the disc's path, seen once, would otherwise refuse the disc
+    /// where it passes later.)
+    pub(super) fn clear_look_alikes_in(
+        &mut self,
+        t: &Track,
+        present: &[(f64, f64)],
+        win: &image::RgbaImage,
+        origin: (u32, u32),
+    ) {
+        let (Some(c), Some(s)) = (t.centroid, self.expected_spread) else { return };
+        if self.looks.is_empty() {
+            return;
+        }
+        // (A uniform disc's spread is r²/2.)
+        let r = (2.0 * s).sqrt();
+        let (x0, y0) = (origin.0 as f64 + r, origin.1 as f64 + r);
+        let (x1, y1) = ((origin.0 + win.width()) as f64 - r, (origin.1 + win.height()) as f64 - r);
+        let frame = self.frame;
+        self.looks.retain(|l| {
+            let p = l.predicted(frame);
+            let inside = (x0..=x1).contains(&p.0) && (y0..=y1).contains(&p.1);
+            let df = frame.saturating_sub(l.frame);
+            !inside || dist(p, c) <= l.reach(df) || present.iter().any(|q| dist(*q, p) <= JUMP_PX + l.reach(df))
+        });
     }
 
     /// Whether a blob centred at `c` is where a look-alike seen in the last [`GATE_FRAMES`]
@@ -161,7 +193,7 @@ impl Tracker {
     pub(super) fn is_look_alike(&self, c: (f64, f64)) -> bool {
         self.looks.iter().any(|l| {
             let df = self.frame.saturating_sub(l.frame);
-            df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= 4.0 + 0.2 * df as f64
+            df <= GATE_FRAMES && dist(l.predicted(self.frame), c) <= l.reach(df)
         })
     }
 
@@ -303,6 +335,14 @@ pub const CONFIRM_MOVE_PX: f64 = 1.0;
 /// ... while every other candidate moved less than this (px): a still blob's centroid moves
 /// by about 0.02 px with the image noise.
 pub const CONFIRM_STILL_PX: f64 = 0.3;
+/// Searched by the probe, a candidate that came back this far (px) toward where it was — the
+/// probe's way back, 5 px at 1 px a frame — while every other came back less than a
+/// [`CONFIRM_TURN_RATIO`]th of that, is the disc. Farther than a look-alike's centroid jumps
+/// back when the disc turns under an exposure's blur (the whole image smeared along the disc's
+/// motion: v·T_e, 1.5 px at 1 px a frame and 50 ms).
+pub const CONFIRM_TURN_PX: f64 = 2.5;
+/// See [`CONFIRM_TURN_PX`].
+pub const CONFIRM_TURN_RATIO: f64 = 2.5;
 /// Look-alikes remembered at most.
 pub(super) const MAX_LOOK_ALIKES: usize = 8;
 
@@ -393,18 +433,29 @@ impl Watched {
 }
 
 /// A disc-like blob seen while the target was tracked elsewhere: where, at which frame, and
-/// its image velocity, px/frame.
+/// its image velocity, px/frame (None while seen once).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct LookAlike {
     at: (f64, f64),
     frame: u64,
-    velocity: (f64, f64),
+    velocity: Option<(f64, f64)>,
 }
 
 impl LookAlike {
-    /// Where it would be at `frame`.
+    /// Where it would be at `frame` (where it was, while its velocity is unknown).
     fn predicted(&self, frame: u64) -> (f64, f64) {
         let df = frame.saturating_sub(self.frame) as f64;
-        (self.at.0 + self.velocity.0 * df, self.at.1 + self.velocity.1 * df)
+        let v = self.velocity.unwrap_or((0.0, 0.0));
+        (self.at.0 + v.0 * df, self.at.1 + v.1 * df)
+    }
+
+    /// How near its prediction a blob must be to be it, `df` frames after it was seen, px: 4,
+    /// and 0.2 a frame more for an error in its measured velocity. Seen once, it is where it
+    /// was, within 4 px: a look-alike that stood still is refused there as long as it is
+    /// remembered, and one that moves on does not spread its refusal around where it was (a
+    /// disc passing there 26 frames after a moving look-alike was seen once was refused at
+    /// 4.8 px).
+    fn reach(&self, df: u64) -> f64 {
+        4.0 + if self.velocity.is_some() { 0.2 * df as f64 } else { 0.0 }
     }
 }

@@ -39,7 +39,10 @@ mod shape;
 
 pub use blobs::{Blob, blobs};
 pub use gpu::GpuMoments;
-pub use identity::{AWAY_FROM_RECKONING, CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX, RECKONED_MOVE_PX};
+pub use identity::{
+    AWAY_FROM_RECKONING, CONFIRM_FRAMES, CONFIRM_MOVE_PX, CONFIRM_STILL_PX, CONFIRM_TURN_PX, CONFIRM_TURN_RATIO,
+    RECKONED_MOVE_PX,
+};
 use identity::{Confirm, LookAlike};
 pub use light::{DARK_GREY, DIM_CORE_PX, DIM_MARGIN, LIGHT_RATIOS, TOO_DARK, dim_threshold, is_dark, mean_grey};
 pub use moments::{Moments, moments_cpu, weight};
@@ -493,6 +496,7 @@ impl Tracker {
         if self.is_plainly_the_disc(m) {
             let before = self.expected_mass;
             let t = self.accept_window(m);
+            self.clear_look_alikes_in(&t, &[], win, origin);
             if self.cfg.follow_size && t.centroid.is_some() {
                 // The disc's image grows or shrinks: its spread with its area (∝ mass).
                 self.follow_mass(m.m00);
@@ -535,6 +539,7 @@ impl Tracker {
                 return t;
             }
             let t = self.accept_window(m);
+            self.clear_look_alikes_in(&t, &[], win, origin);
             if self.cfg.follow_size && t.centroid.is_some() {
                 self.follow_spread(spread);
                 self.follow_mass(m.m00);
@@ -589,7 +594,10 @@ impl Tracker {
                     self.follow_mass(b.mass);
                     self.follow_elongation(b.elongation());
                 }
-                self.found(at(b), b.mass, Status::Ok)
+                let t = self.found(at(b), b.mass, Status::Ok);
+                let present: Vec<(f64, f64)> = found.iter().filter(|o| !std::ptr::eq(*o, b)).map(at).collect();
+                self.clear_look_alikes_in(&t, &present, win, origin);
+                t
             }
             _ if jumped => self.lose(m.m00, "the centroid jumped away from the prediction (a look-alike?)"),
             _ => self.lose(m.m00, "the red weight in the window is not the disc's shape (merged or partly hidden)"),
@@ -718,13 +726,14 @@ impl Tracker {
         }
         // Rivals, which make a choice among them ambiguous: the candidates not cut by the edge —
         // and, shortly after the disc was taken on its own shape after a long loss, those of the
-        // disc's shape whatever its size and stretch as last seen, which may have been learned
-        // from a look-alike over it.
+        // disc's shape whatever its size and stretch as last seen, or of a disc's own shape
+        // (`Blob::disc_like`) whatever its spread: what was learned may have been a look-alike's
+        // that lay over the disc.
         let doubtful = self.relearned_at.is_some_and(|f| self.frame.saturating_sub(f) <= GATE_FRAMES);
         let rivals: Vec<&Blob> = blobs
             .iter()
             .filter(|b| b.mass >= self.cfg.min_mass && !b.touches_edge && !self.is_look_alike(b.centre()))
-            .filter(|b| shaped(self, b) || (doubtful && self.shape_ok(b.spread(), b.mass)))
+            .filter(|b| shaped(self, b) || (doubtful && (self.shape_ok(b.spread(), b.mass) || b.disc_like())))
             .collect();
         // After a loss: only where the target can be since it was last seen.
         let (candidates, nearest_first) = match self.after_loss(&blobs, candidates, &rivals) {
