@@ -294,30 +294,35 @@ fn ellipses(shapes: &[((f64, f64), f64, f64, f64)]) -> RgbaImage {
     img
 }
 
-/// Under a lens with the camera fixed, the disc (an ellipse of axis ratio 0.8–1), hidden while
-/// the loop coasts and then holds, comes back after a loss longer than coasting merged with a
-/// look-alike (0.8–1.3 times its size, their
-/// centres 35–75 % of their radii apart) that then moves off at 0.5–1.5 px a frame. Past
-/// coasting the disc's learned size and stretch no longer bar a blob (a merge may have taught
-/// them) — but a blob both grown and stretched beyond the disc last seen is a merge, and is
-/// never taken for the disc, even where its spread per mass is the disc's. Every centroid
-/// reported is the disc's within 1 px; once apart, the disc, which moves out and back with the
-/// loop's probe while the look-alike goes on, is tracked within 40 frames. In full and dimmed
-/// light.
+/// With the camera fixed, the disc, hidden while the loop coasts and then holds, comes back
+/// after a loss longer than coasting merged with a look-alike that then moves off at 0.5–1.5 px
+/// a frame. Past coasting the disc's learned size and stretch no longer bar a blob (a merge may
+/// have taught them) — but a merge is never taken for the disc: under a lens (the disc an
+/// ellipse of axis ratio 0.8–1, the look-alike 0.8–1.3 times its size, their centres 35–75 % of
+/// their radii apart) a blob both grown and stretched beyond the disc last seen, even where its
+/// spread per mass is the disc's; with the affine camera (a look-alike 1.15–1.4 times the disc's
+/// size lying over most of it: a round blob) a disc-like blob spread beyond the disc's. Every
+/// centroid reported is the disc's within 1 px; once apart, the disc, which moves out and back
+/// with the loop's probe while the look-alike goes on, is tracked within 40 frames. In full and
+/// dimmed light.
 #[test]
-fn under_a_lens_a_merge_met_after_a_long_loss_is_not_taken_for_the_disc() {
+fn a_merge_met_after_a_long_loss_is_not_taken_for_the_disc() {
     use smc_servo::vision::tracker::GATE_FRAMES;
     let mut rng = Rng::new(59, 3);
-    for trial in 0..24 {
+    for trial in 0..40 {
+        let lens = trial < 24;
         let gain = if trial % 2 == 0 { 1.0 } else { 0.55 + 0.35 * rng.uniform() };
         let (r, q, tilt) =
             (10.0 + 4.0 * rng.uniform(), 0.8 + 0.2 * rng.uniform(), std::f64::consts::PI * rng.uniform());
-        let r2 = r * (0.8 + 0.5 * rng.uniform());
+        let q = if lens { q } else { 1.0 };
+        let r2 = if lens { r * (0.8 + 0.5 * rng.uniform()) } else { r * (1.15 + 0.25 * rng.uniform()) };
         let (a, speed) = (std::f64::consts::TAU * rng.uniform(), 0.5 + rng.uniform());
-        let d0 = (r + r2) * (0.35 + 0.4 * rng.uniform());
+        let d0 = if lens { (r + r2) * (0.35 + 0.4 * rng.uniform()) } else { (r2 - r) * (0.2 + 0.8 * rng.uniform()) };
         let hidden = GATE_FRAMES + 1 + (40.0 * rng.uniform()) as u64;
-        let what = format!("trial {trial}: r {r:.1} ×{q:.2}, look-alike {r2:.1} from {d0:.1} px, light {gain:.2}");
-        let cfg = TrackerConfig { follow_size: true, camera_fixed: true, ..TrackerConfig::default() };
+        let what = format!(
+            "trial {trial}: r {r:.1} ×{q:.2}, look-alike {r2:.1} from {d0:.1} px, light {gain:.2}, lens {lens}"
+        );
+        let cfg = TrackerConfig { follow_size: lens, camera_fixed: true, ..TrackerConfig::default() };
         let mut t = Tracker::new(cfg, 640, 480).unwrap();
         let c0 = (250.0 + 140.0 * rng.uniform(), 180.0 + 120.0 * rng.uniform());
         let frame = |disc: Option<(f64, f64)>, other: Option<(f64, f64)>| {

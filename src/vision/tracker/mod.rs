@@ -705,7 +705,8 @@ impl Tracker {
         // Past coasting, the camera fixed, a blob both grown and stretched well beyond what was
         // last seen is the disc merged with a look-alike, for another GATE_FRAMES (then any
         // blob of the disc's shape is a candidate again): a lone disc is not both, even where
-        // what was last seen was itself a merge (then the disc alone is smaller).
+        // what was last seen was itself a merge (then the disc alone is smaller). With the
+        // affine camera, so is a disc-like blob spread beyond the disc's.
         let merge_watch = self.cfg.camera_fixed && relearn && lost <= 2 * GATE_FRAMES;
         let as_seen = |t: &Tracker, b: &Blob| {
             if merge_watch {
@@ -713,8 +714,10 @@ impl Tracker {
             }
             !near_as_seen || (t.size_plausible(b.spread(), lost) && !t.stretched(b.elongation()))
         };
-        let shaped =
-            |t: &Tracker, b: &Blob| (t.shape_ok(b.spread(), b.mass) && as_seen(t, b)) || (relearn && b.disc_like());
+        let shaped = |t: &Tracker, b: &Blob| {
+            (t.shape_ok(b.spread(), b.mass) && as_seen(t, b))
+                || (relearn && b.disc_like() && !(merge_watch && t.covered_by_look_alike(b)))
+        };
         let candidates: Vec<&Blob> = blobs
             .iter()
             .filter(|b| b.mass >= self.cfg.min_mass)

@@ -84,6 +84,13 @@ impl Tracker {
         stretched || !self.size_plausible(b.spread(), frames)
     }
 
+    /// Whether a blob of a disc's own shape is, with the affine camera (whose disc keeps its
+    /// image's size), spread beyond the disc's (more than [`SPREAD_TOLERANCE`]): the disc with
+    /// a look-alike lying over most of it, which is round enough to be disc-like.
+    pub(super) fn covered_by_look_alike(&self, b: &Blob) -> bool {
+        !self.cfg.follow_size && self.expected_spread.is_some_and(|e| b.spread() > e * (1.0 + SPREAD_TOLERANCE))
+    }
+
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
     pub(super) fn is_disc(&self, b: &Blob) -> bool {
         let mass_ok = self.expected_mass.is_none_or(|e| {
