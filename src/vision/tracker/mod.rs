@@ -716,7 +716,7 @@ impl Tracker {
         };
         let shaped = |t: &Tracker, b: &Blob| {
             (t.shape_ok(b.spread(), b.mass) && as_seen(t, b))
-                || (relearn && b.disc_like() && !(merge_watch && t.covered_by_look_alike(b)))
+                || (relearn && b.disc_like() && !(merge_watch && t.looks_merged(b, lost)))
         };
         let candidates: Vec<&Blob> = blobs
             .iter()

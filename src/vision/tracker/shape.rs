@@ -71,9 +71,15 @@ impl Tracker {
     /// measured — a window that is plainly the disc is not looked into — beyond any lone disc's
     /// under a lens, [`DISC_ELONGATION`] plus [`ELONGATION_TOLERANCE`]). A lens stretches the
     /// disc's image smoothly as it moves; a merge stretches it along the line between the two.
+    /// With the affine camera, whose disc keeps its image's size: a spread more than
+    /// [`SPREAD_TOLERANCE`] beyond the disc's (a look-alike lying over most of the disc makes a
+    /// round blob, disc-like).
     pub(super) fn looks_merged(&self, b: &Blob, frames: u64) -> bool {
+        if !self.cfg.follow_size {
+            return self.expected_spread.is_some_and(|e| b.spread() > e * (1.0 + SPREAD_TOLERANCE));
+        }
         let seen = self.seen_spread.or(self.expected_spread);
-        if !self.cfg.follow_size || b.disc_like() || seen.is_none_or(|e| b.spread() <= e * (1.0 + SPREAD_TOLERANCE)) {
+        if b.disc_like() || seen.is_none_or(|e| b.spread() <= e * (1.0 + SPREAD_TOLERANCE)) {
             return false;
         }
         let el = b.elongation();
@@ -82,13 +88,6 @@ impl Tracker {
             None => dist(el, (0.0, 0.0)) > DISC_ELONGATION + ELONGATION_TOLERANCE,
         };
         stretched || !self.size_plausible(b.spread(), frames)
-    }
-
-    /// Whether a blob of a disc's own shape is, with the affine camera (whose disc keeps its
-    /// image's size), spread beyond the disc's (more than [`SPREAD_TOLERANCE`]): the disc with
-    /// a look-alike lying over most of it, which is round enough to be disc-like.
-    pub(super) fn covered_by_look_alike(&self, b: &Blob) -> bool {
-        !self.cfg.follow_size && self.expected_spread.is_some_and(|e| b.spread() > e * (1.0 + SPREAD_TOLERANCE))
     }
 
     /// Whether a blob has the disc's mass and spread (as first seen); true while unknown.
