@@ -346,6 +346,70 @@ fn batched_windows_equal_full_renders() {
     }
 }
 
+/// A batch whose parts fill more than one shelf of the atlas (more windows than fit across it,
+/// whole windows and only the disc's parts of several heights, in any order) gives each window
+/// the bytes of its frame's.
+#[test]
+fn a_batch_of_more_windows_than_the_atlas_is_wide_gives_each_its_frames_bytes() {
+    use smc_servo::vision::render::{WindowBatch, WindowJob};
+    let gpu = common::gpu_or_skip!();
+    let across = (gpu.device.limits().max_texture_dimension_2d / 100) as usize;
+    let slots = (across * 3 / 2).min(WindowBatch::max_slots(&gpu));
+    let mut single = Renderer::new(&gpu, 640, 480).unwrap();
+    let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), slots).unwrap();
+    let mut rng = Rng::new(5, 8);
+    // A few frames, each with its full render, shared by many slots.
+    let specs: Vec<FrameSpec> =
+        (0..5).map(|_| spec([rng.uniform() * 1.2, 1.2 + rng.uniform() * 1.2], (rng.uniform() - 0.5) * 6.0)).collect();
+    let fulls: Vec<RgbaImage> = specs.iter().map(|s| render_full(&gpu, &mut single, s)).collect();
+    let mut jobs = Vec::new();
+    for slot in 0..slots {
+        let k = (rng.uniform() * specs.len() as f64) as usize % specs.len();
+        let c = specs[k].disc_px();
+        let (w, h) = (100, 40 + (rng.uniform() * 61.0) as u32);
+        let rect = Rect {
+            x: (c[0] - w as f64 / 2.0 + (rng.uniform() - 0.5) * 30.0).round().clamp(0.0, (640 - w) as f64) as u32,
+            y: (c[1] - h as f64 / 2.0 + (rng.uniform() - 0.5) * 30.0).round().clamp(0.0, (480 - h) as f64) as u32,
+            w,
+            h,
+        };
+        jobs.push((k, WindowJob { slot, spec: specs[k], rect, only_disc: rng.uniform() < 0.3 }));
+    }
+    // The parts' widths (the disc's part of a window that wants only it) overflow one shelf.
+    let width: u32 = jobs
+        .iter()
+        .map(|(_, j)| match j.only_disc {
+            true => j.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&j.rect)).map_or(0, |p| p.w),
+            false => j.rect.w,
+        })
+        .sum();
+    assert!(width as usize > across * 100, "{slots} parts of {width} px fit one shelf");
+    let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
+    for round in 0..2 {
+        // The second round in another order: other parts share the shelves.
+        if round == 1 {
+            jobs.reverse();
+        }
+        let batch_jobs: Vec<WindowJob> = jobs.iter().map(|(_, j)| *j).collect();
+        batch.render(&gpu, &batch_jobs).unwrap();
+        for (k, job) in &jobs {
+            let r = job.rect;
+            let want = image::imageops::crop_imm(&fulls[*k], r.x, r.y, r.w, r.h).to_image();
+            let got = batch.window(job).unwrap();
+            let diff = got
+                .pixels()
+                .zip(want.pixels())
+                .filter(|(a, b)| if job.only_disc && grey(b) { !grey(a) } else { a != b })
+                .count();
+            assert_eq!(
+                diff, 0,
+                "round {round} slot {} ({r:?}, only the disc: {}): {diff} pixels differ",
+                job.slot, job.only_disc
+            );
+        }
+    }
+}
+
 /// A renderer that has drawn other frames (other poses, windows, noise on and off, the camera
 /// turned) gives the bytes of a fresh one: it restores the background only where an arm was,
 /// and that must be everywhere an arm was.

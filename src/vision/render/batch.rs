@@ -1,7 +1,8 @@
 //! Many runs' tracking windows in one GPU submission: B slots, each with its own camera and
 //! background (a layer of an array texture, rendered only around the windows that need it and
 //! again only when that slot's camera changes or a window leaves what was rendered),
-//! drawn into one atlas in one instanced draw, read back with one map. Each instance is one
+//! drawn into one atlas in one instanced draw, read back with one map (the windows' parts packed
+//! on shelves, one copy a shelf). Each instance is one
 //! shape of one window, drawn over the rectangle where it can colour a pixel
 //! ([`FrameSpec::px_bounds`]) cut to the window's wanted pixels (all, or only those the disc can
 //! colour: [`WindowJob::only_disc`]), its camera carried with it, so nothing changes between
@@ -18,6 +19,7 @@ use image::RgbaImage;
 
 use bytemuck::{Pod, Zeroable};
 
+use super::shelves::Shelves;
 use super::{BackgroundKey, MAX_SHAPES, Pipelines, Uniforms, background_pass, begin_pass, padded_row_bytes};
 use crate::Error;
 use crate::vision::gpu::Gpu;
@@ -117,11 +119,12 @@ struct Pending {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Placed {
-    /// In the atlas: the wanted part, read back from a byte offset of the read-back (rows
-    /// padded to wgpu's alignment).
+    /// In the atlas: the wanted part, read back from a byte offset of the read-back, its rows
+    /// `pitch` bytes apart (its shelf's).
     Atlas {
         wanted: Option<Rect>,
         offset: usize,
+        pitch: usize,
     },
     Large {
         offset: usize,
@@ -223,8 +226,9 @@ impl WindowBatch {
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
         let frame_view = frame_texture.create_view(&wgpu::TextureViewDescriptor::default());
-        // Each slot's wanted part, one after another.
-        let readback_size = padded_row_bytes(w) as u64 * h as u64 * slots as u64;
+        // The atlas's shelves of wanted parts (see `Shelves`): at most `rows` shelves of at
+        // most the atlas's width and a slot's height.
+        let readback_size = padded_row_bytes(cols * w) as u64 * h as u64 * rows as u64;
         let readback = buffer(device, "batch readback", readback_size, wgpu::BufferUsages::MAP_READ | copy_dst);
         Ok(WindowBatch {
             pipelines,
@@ -302,12 +306,6 @@ impl WindowBatch {
     /// Number of slots.
     pub fn slots(&self) -> usize {
         self.background_for.len()
-    }
-
-    /// Top-left pixel of a slot in the atlas.
-    fn origin(&self, slot: usize) -> (u32, u32) {
-        let s = slot as u32;
-        ((s % self.cols) * self.slot_size.0, (s / self.cols) * self.slot_size.1)
     }
 
     fn check(&self, job: &WindowJob) -> Result<(), Error> {
@@ -493,10 +491,11 @@ impl WindowBatch {
         Ok(offset)
     }
 
-    /// Windows that fit a slot: the background under each wanted part into its slot's corner;
-    /// every window's shapes, each over its rectangle within the part, in one instanced draw (a
-    /// window's in painter's order; windows do not overlap); through a lens the arm in a pass
-    /// of its own; each part copied to the read-back. The bytes to read back.
+    /// Windows that fit a slot: the background under each wanted part into its place on the
+    /// atlas's shelves ([`Shelves`]); every window's shapes, each over its rectangle within the
+    /// part, in one instanced draw (a window's in painter's order; windows do not overlap);
+    /// through a lens the arm in a pass of its own; each shelf copied to the read-back. The
+    /// bytes to read back.
     fn encode_small(
         &mut self,
         gpu: &Gpu,
@@ -508,13 +507,14 @@ impl WindowBatch {
         let mut instances = Vec::with_capacity(ARM * small.len());
         let mut parts = Vec::with_capacity(small.len());
         let mut lens_parts = Vec::new();
+        let mut shelves = Shelves::new(atlas_size.0);
         for &(job, part) in small {
             let Some(w) = part else {
-                self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0 });
+                self.placed[job.slot] = Some(Placed::Atlas { wanted: None, offset: 0, pitch: 0 });
                 continue;
             };
-            // The wanted part goes to the slot's corner.
-            let (px, py) = self.origin(job.slot);
+            // The wanted part goes to its place on a shelf.
+            let (px, py) = shelves.place(w);
             let at = wgpu::TexelCopyTextureInfo {
                 texture: &self.atlas,
                 mip_level: 0,
@@ -577,20 +577,31 @@ impl WindowBatch {
             p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
             p.draw(0..3, 0..1);
         }
+        // One copy per shelf (a copy costs the driver more than the bytes it moves): shelf s's
+        // rows from byte `starts[s]`, each part at its column.
+        let mut starts = Vec::new();
         let mut small_bytes = 0u64;
-        for (slot, w, (px, py)) in parts {
-            let pitch = padded_row_bytes(w.w);
+        for &(y, width, height) in shelves.all() {
+            let pitch = padded_row_bytes(width);
             let from = wgpu::TexelCopyTextureInfo {
                 texture: &self.atlas,
                 mip_level: 0,
-                origin: wgpu::Origin3d { x: px, y: py, z: 0 },
+                origin: wgpu::Origin3d { x: 0, y, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
             let layout =
                 wgpu::TexelCopyBufferLayout { offset: small_bytes, bytes_per_row: Some(pitch), rows_per_image: None };
-            enc.copy_texture_to_buffer(from, wgpu::TexelCopyBufferInfo { buffer: &self.readback, layout }, extent(w));
-            self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset: small_bytes as usize });
-            small_bytes += pitch as u64 * w.h as u64;
+            let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+            enc.copy_texture_to_buffer(from, wgpu::TexelCopyBufferInfo { buffer: &self.readback, layout }, size);
+            starts.push((y, small_bytes as usize, pitch as usize));
+            small_bytes += pitch as u64 * height as u64;
+        }
+        for (slot, w, (px, py)) in parts {
+            let Some(&(y, start, pitch)) = starts.iter().rev().find(|(y, _, _)| *y <= py) else {
+                return Err(Error::Runtime("batch: a part off its shelves".into()));
+            };
+            let offset = start + (py - y) as usize * pitch + px as usize * 4;
+            self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset, pitch });
         }
         Ok(small_bytes)
     }
@@ -634,8 +645,8 @@ impl WindowBatch {
         // (The bytes, their row pitch, the part of the window they hold.)
         let (data, pitch, part) = match self.placed.get(job.slot).copied().flatten() {
             Some(Placed::Atlas { wanted: None, .. }) => return Ok(RgbaImage::new(r.w, r.h)),
-            Some(Placed::Atlas { wanted: Some(w), offset }) => {
-                (self.scratch.get(offset..).unwrap_or_default(), padded_row_bytes(w.w) as usize, w)
+            Some(Placed::Atlas { wanted: Some(w), offset, pitch }) => {
+                (self.scratch.get(offset..).unwrap_or_default(), pitch, w)
             }
             // The window's part of the large read-back starts at its first row and column.
             Some(Placed::Large { offset }) => {

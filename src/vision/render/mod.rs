@@ -22,6 +22,7 @@ use crate::vision::scene::{FrameSpec, PLATE, Shape};
 
 mod batch;
 mod pipelines;
+mod shelves;
 
 pub use batch::{WindowBatch, WindowJob};
 use pipelines::Pipelines;
