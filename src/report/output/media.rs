@@ -69,7 +69,12 @@ impl FrameDumper {
 pub fn write_png_fast(path: &Path, img: &image::RgbaImage) -> Result<(), Error> {
     use image::ImageEncoder;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    let rgb: Vec<u8> = img.as_raw().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
+    // (A preallocated buffer filled three bytes a pixel: collecting a flat_map pushes a byte at
+    // a time, 5 % of a dump.)
+    let mut rgb = vec![0u8; img.as_raw().len() / 4 * 3];
+    for (o, p) in rgb.chunks_exact_mut(3).zip(img.as_raw().chunks_exact(4)) {
+        o.copy_from_slice(&p[..3]);
+    }
     let f = File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
     let enc = PngEncoder::new_with_quality(BufWriter::new(f), CompressionType::Fast, FilterType::Sub);
     enc.write_image(&rgb, img.width(), img.height(), image::ExtendedColorType::Rgb8)
