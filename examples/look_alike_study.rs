@@ -24,32 +24,13 @@
 //! disc's own size). About 2–4 minutes a family on two cores with lavapipe.
 
 use smc_servo::app::runner::{self, Assembled, MeasurementKind, RunOptions};
-use smc_servo::scenario::{self, Scenario};
+use smc_servo::scenario::Scenario;
 use smc_servo::sim::{self, FrameRecord, HealthStatus};
 use smc_servo::vision::gpu::{BackendChoice, Gpu};
 
-/// SplitMix64: the study's draws, the same on every platform.
-struct Draws(u64);
-
-impl Draws {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn between(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.uniform()
-    }
-}
-
-/// `paper-fixed` at ψ with the settings `sets`.
-fn scenario_at(psi: f64, sets: &[String]) -> Result<Scenario, smc_servo::Error> {
-    let mut all = vec!["camera.psi.events=[]".to_string(), format!("camera.psi.initial={psi}")];
-    all.extend_from_slice(sets);
-    scenario::builtin("paper-fixed")?.with_overrides(&all)
-}
+#[path = "study/mod.rs"]
+mod study;
+use study::{Draws, scenario_at};
 
 /// A run's result, its frames measured more than 5 px off the disc, the worst, and the true
 /// centroid at each frame.

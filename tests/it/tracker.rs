@@ -117,29 +117,45 @@ pub(crate) fn probed(k: u64, speed: f64) -> (f64, f64) {
     if cycle < 10 { (speed * along(cycle), 0.0) } else { (0.0, speed * along(cycle - 10)) }
 }
 
-/// A synthetic frame: grey, with red discs (centre, radius, redness) painted with exact
-/// coverage by 4×4 supersampling.
+/// A synthetic frame: grey, with red discs (centre, radius) painted with exact coverage by 4×4
+/// supersampling.
 pub(crate) fn synthetic(discs: &[((f64, f64), f64)]) -> RgbaImage {
     let mut img = RgbaImage::from_pixel(640, 480, Rgba([180, 180, 180, 255]));
-    for &((cx, cy), r) in discs {
-        let (x0, x1) = ((cx - r - 1.0).max(0.0) as u32, ((cx + r + 2.0) as u32).min(640));
-        let (y0, y1) = ((cy - r - 1.0).max(0.0) as u32, ((cy + r + 2.0) as u32).min(480));
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let mut cov = 0.0;
-                for sy in 0..4 {
-                    for sx in 0..4 {
-                        let (px, py) = (x as f64 + (sx as f64 + 0.5) / 4.0, y as f64 + (sy as f64 + 0.5) / 4.0);
-                        cov += (((px - cx).powi(2) + (py - cy).powi(2)) <= r * r) as u8 as f64 / 16.0;
-                    }
-                }
-                let p = img.get_pixel_mut(x, y);
-                let mix = |a: u8, b: f64| (a as f64 * (1.0 - cov) + b * cov).round() as u8;
-                *p = Rgba([mix(p[0], 220.0), mix(p[1], 30.0), mix(p[2], 30.0), 255]);
-            }
-        }
+    for &(c, r) in discs {
+        paint_ellipse(&mut img, c, r, 1.0, 0.0);
     }
     img
+}
+
+/// Paint a red ellipse on `img` as [`synthetic`] paints a disc: centre c, major semi-axis a,
+/// axis ratio q (≤ 1), the major axis at `angle` rad from x (q = 1 and angle 0: the disc of
+/// radius a).
+pub(crate) fn paint_ellipse(img: &mut RgbaImage, (cx, cy): (f64, f64), a: f64, q: f64, angle: f64) {
+    let (b, (c, s)) = (a * q, (angle.cos(), angle.sin()));
+    let round = q == 1.0 && angle == 0.0;
+    let (x0, x1) = ((cx - a - 1.0).max(0.0) as u32, ((cx + a + 2.0) as u32).min(img.width()));
+    let (y0, y1) = ((cy - a - 1.0).max(0.0) as u32, ((cy + a + 2.0) as u32).min(img.height()));
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let mut cov = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let (dx, dy) = (x as f64 + (sx as f64 + 0.5) / 4.0 - cx, y as f64 + (sy as f64 + 0.5) / 4.0 - cy);
+                    let inside = match round {
+                        true => dx.powi(2) + dy.powi(2) <= a * a,
+                        false => {
+                            let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
+                            (u / a).powi(2) + (v / b).powi(2) <= 1.0
+                        }
+                    };
+                    cov += inside as u8 as f64 / 16.0;
+                }
+            }
+            let p = img.get_pixel_mut(x, y);
+            let mix = |v: u8, to: f64| (v as f64 * (1.0 - cov) + to * cov).round() as u8;
+            *p = Rgba([mix(p[0], 220.0), mix(p[1], 30.0), mix(p[2], 30.0), 255]);
+        }
+    }
 }
 
 #[test]

@@ -8,7 +8,7 @@ use image::RgbaImage;
 use smc_servo::rng::Rng;
 use smc_servo::vision::tracker::{Tracker, TrackerConfig};
 
-use crate::tracker::{hide_left, synthetic};
+use crate::tracker::{hide_left, paint_ellipse, synthetic};
 
 /// A frame at `gain` of its light (every channel scaled, as the `illumination` fault does).
 pub(crate) fn dimmed(mut img: RgbaImage, gain: f64) -> RgbaImage {
@@ -270,26 +270,8 @@ fn under_a_lens_a_look_alike_of_another_size_is_not_taken_for_the_disc() {
 /// ratio, the major axis's angle): a disc's image stretched by a lens.
 fn ellipses(shapes: &[((f64, f64), f64, f64, f64)]) -> RgbaImage {
     let mut img = synthetic(&[]);
-    for &((cx, cy), a, q, angle) in shapes {
-        let (b, (c, s)) = (a * q, (angle.cos(), angle.sin()));
-        let (x0, x1) = ((cx - a - 1.0).max(0.0) as u32, ((cx + a + 2.0) as u32).min(640));
-        let (y0, y1) = ((cy - a - 1.0).max(0.0) as u32, ((cy + a + 2.0) as u32).min(480));
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let mut cov = 0.0;
-                for sy in 0..4 {
-                    for sx in 0..4 {
-                        let (dx, dy) =
-                            (x as f64 + (sx as f64 + 0.5) / 4.0 - cx, y as f64 + (sy as f64 + 0.5) / 4.0 - cy);
-                        let (u, v) = (c * dx + s * dy, -s * dx + c * dy);
-                        cov += ((u / a).powi(2) + (v / b).powi(2) <= 1.0) as u8 as f64 / 16.0;
-                    }
-                }
-                let p = img.get_pixel_mut(x, y);
-                let mix = |v: u8, to: f64| (v as f64 * (1.0 - cov) + to * cov).round() as u8;
-                *p = image::Rgba([mix(p[0], 220.0), mix(p[1], 30.0), mix(p[2], 30.0), 255]);
-            }
-        }
+    for &(c, a, q, angle) in shapes {
+        paint_ellipse(&mut img, c, a, q, angle);
     }
     img
 }
