@@ -68,8 +68,18 @@ impl Arm {
     /// approaches the singularity, so there is never a division by zero. The result is then
     /// scaled uniformly so that no joint exceeds `max_joint_speed`.
     pub fn cartesian_to_joint(&self, theta: Vector2<f64>, u: Vector2<f64>) -> JointCommand {
-        let j = self.jacobian(theta);
-        let w = self.manipulability(theta);
+        let (t1, t12) = (theta[0], theta[0] + theta[1]);
+        let (s1, c1, s12, c12) = (t1.sin(), t1.cos(), t12.sin(), t12.cos());
+        // J(θ) as `Arm::jacobian` computes it (the same sin and cos, the same products).
+        let j =
+            Matrix2::new(-self.l1 * s1 - self.l2 * s12, -self.l2 * s12, self.l1 * c1 + self.l2 * c12, self.l2 * c12);
+        // sin θ₂ = sin(θ₁+θ₂) cos θ₁ − cos(θ₁+θ₂) sin θ₁ from the sines at hand, off libm's
+        // sin θ₂ by the rounding of θ₁+θ₂ (half an ulp of it) and a few ulps of 1: when that
+        // clears the threshold by more, w ≥ threshold is known without libm's sin, whose value
+        // only the damped branch uses. (The run's bytes are those of always calling it.)
+        let margin = 1e-12 + 4.0 * f64::EPSILON * (t1.abs() + t12.abs());
+        let clear = (s12 * c1 - c12 * s1).abs() >= self.singular_threshold + margin;
+        let w = if clear { f64::INFINITY } else { self.manipulability(theta) };
         let (mut v, damped) = match (w >= self.singular_threshold).then(|| j.try_inverse()).flatten() {
             Some(inv) => (inv * u, false),
             None => {
@@ -96,6 +106,58 @@ impl Arm {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The command is the one computed with libm's sin θ₂ every time (the shortcut decides only
+    /// when it cannot change the branch): bit for bit, over angles of any size and around the
+    /// singular threshold on both sides.
+    #[test]
+    fn the_manipulability_shortcut_never_changes_the_command() {
+        let arm = Arm::default();
+        let reference = |theta: Vector2<f64>, u: Vector2<f64>| {
+            let j = arm.jacobian(theta);
+            let w = arm.manipulability(theta);
+            let (mut v, damped) = match (w >= arm.singular_threshold).then(|| j.try_inverse()).flatten() {
+                Some(inv) => (inv * u, false),
+                None => {
+                    let mu0 = 0.1 * arm.l1.min(arm.l2);
+                    let s = 1.0 - (w / arm.singular_threshold).min(1.0);
+                    let mu2 = (mu0 * s).powi(2).max(1e-9 * arm.l1 * arm.l2);
+                    let a = j * j.transpose() + Matrix2::identity() * mu2;
+                    (j.transpose() * a.try_inverse().unwrap_or_else(Matrix2::zeros) * u, true)
+                }
+            };
+            let peak = v.amax();
+            let saturated = peak > arm.max_joint_speed;
+            if saturated {
+                v *= arm.max_joint_speed / peak;
+            }
+            JointCommand { v, saturated, damped }
+        };
+        let mut rng = crate::rng::Rng::new(19, 1);
+        let mut near = 0;
+        for k in 0..200_000 {
+            let scale = [1.0, 10.0, 1e3, 1e6][(k / 4) % 4];
+            let t1 = (rng.uniform() - 0.5) * 2.0 * scale;
+            // Every fourth θ₂ within 1e-9 of where |sin θ₂| is the threshold.
+            let t2 = match k % 4 == 1 {
+                true => {
+                    let edge = arm.singular_threshold.asin() + std::f64::consts::PI * (rng.uniform() * 8.0).floor();
+                    near += 1;
+                    edge + (rng.uniform() - 0.5) * 2e-9
+                }
+                false => (rng.uniform() - 0.5) * 2.0 * scale,
+            };
+            let (th, u) = (Vector2::new(t1, t2), Vector2::new(rng.uniform() - 0.5, rng.uniform() - 0.5) * 200.0);
+            let (got, want) = (arm.cartesian_to_joint(th, u), reference(th, u));
+            assert!(
+                got.v[0].to_bits() == want.v[0].to_bits()
+                    && got.v[1].to_bits() == want.v[1].to_bits()
+                    && (got.saturated, got.damped) == (want.saturated, want.damped),
+                "θ = {th:?}: {got:?} against {want:?}"
+            );
+        }
+        assert!(near > 40_000);
+    }
 
     #[test]
     fn jacobian_matches_finite_differences() {
