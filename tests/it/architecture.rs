@@ -303,14 +303,22 @@ fn the_docs_links_resolve() {
 
 /// Each crate's features as `cargo tree` resolves them for `args` run in `dir` (name and
 /// version → the sorted feature list), or None when cargo cannot say (no cargo on PATH).
+/// Offline first; `--target all` needs every platform's crates (Android's, Windows'), which a
+/// machine that only built for Linux has not downloaded, so then again from the registry.
 fn resolved_features(dir: &Path, args: &[&str]) -> Option<BTreeMap<String, BTreeSet<String>>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = std::process::Command::new(cargo)
-        .current_dir(dir)
-        .args(["tree", "--offline", "--locked", "--target", "all", "--prefix", "none", "-f", "{p}|{f}"])
-        .args(args)
-        .output()
-        .ok()?;
+    let tree = |offline: bool| {
+        std::process::Command::new(&cargo)
+            .current_dir(dir)
+            .args(offline.then_some("--offline"))
+            .args(["tree", "--locked", "--target", "all", "--prefix", "none", "-f", "{p}|{f}"])
+            .args(args)
+            .output()
+    };
+    let mut out = tree(true).ok()?;
+    if !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--offline") {
+        out = tree(false).ok()?;
+    }
     assert!(out.status.success(), "cargo tree in {}: {}", dir.display(), String::from_utf8_lossy(&out.stderr));
     let mut map: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     for line in String::from_utf8_lossy(&out.stdout).lines() {
