@@ -291,7 +291,29 @@ fn cover(x: vec2<f32>, inv: mat2x2<f32>, a: vec2<f32>, b: vec2<f32>, radius: f32
 // for each shape.
 @fragment
 fn fs_arm_lens(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
-    let x = lens_unproject(pos.xy + cam.misc.zw);
+    return arm_lens_at(lens_unproject(pos.xy + cam.misc.zw));
+}
+
+// Frame pixel → its plane point through the lens (`lens_unproject` of its centre), for the
+// layer `cam.noise.z` of a batch's plane points (`src/render/batch.rs`): the camera is fixed
+// over many frames, so a window's pixels are undistorted once rather than every frame.
+@group(1) @binding(2) var planes: texture_2d_array<f32>;
+
+@fragment
+fn fs_plane(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
+    return vec4<f32>(lens_unproject(pos.xy + cam.misc.zw), 0.0, 0.0);
+}
+
+// `fs_arm_lens` with each pixel's plane point read from `planes` (what `fs_plane` wrote there:
+// the same f32 bits, so the same bytes).
+@fragment
+fn fs_arm_lens_planes(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
+    let px = vec2<i32>(pos.xy + cam.misc.zw);
+    return arm_lens_at(textureLoad(planes, px, i32(cam.noise.z), 0).xy);
+}
+
+// The arm's shapes composited at plane point x (`fs_arm_lens`).
+fn arm_lens_at(x: vec2<f32>) -> vec4<f32> {
     var out = vec4<f32>(0.0);
     // ARM_SHAPES shapes, in painter's order: all five, or (a window's pass) the two or fewer
     // that can reach its pixels, padded with empty ones — the CPU leaves out the others, which

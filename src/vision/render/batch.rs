@@ -12,6 +12,10 @@
 //! bytes of the same window of a full render: a pixel of the rectangle outside the shape has
 //! coverage 0 and keeps the colour under it, as one under the margin of a frame's quad does.
 //!
+//! Through a lens the arm is drawn over each window's part in a pass of its own, each pixel's
+//! plane point read from the slot's layer of plane points (computed once per camera around the
+//! windows that need it, as the background is: [`WindowBatch::encode_planes`]).
+//!
 //! Windows come back without noise; the caller adds the frame's noise on the CPU
 //! ([`super::add_noise`], the GPU noise pass's very bytes), as the single-run CPU path does.
 
@@ -107,6 +111,19 @@ pub struct WindowBatch {
     /// Where each slot's window of the last render is: None (not rendered), in the atlas, or
     /// at a byte offset of the large read-back.
     placed: Vec<Option<Placed>>,
+    /// Through a lens, each frame pixel's plane point, a layer per slot (made at the first
+    /// lens window; None before, or where the adapter cannot render to their format), and per
+    /// slot the camera and the rectangle its layer holds them for.
+    planes: Option<Planes>,
+    plane_for: Vec<Option<(BackgroundKey, Rect)>>,
+}
+
+/// The plane points' layers (`planes` in `shaders/scene.wgsl`): a view of each to render
+/// into, and the bind group of all of them for the lens passes that read them.
+struct Planes {
+    _texture: wgpu::Texture,
+    views: Vec<wgpu::TextureView>,
+    group: wgpu::BindGroup,
 }
 
 struct Pending {
@@ -170,6 +187,57 @@ fn background_layers(
         })
         .collect();
     (backgrounds, background_views)
+}
+
+/// `slots` layers of plane points for `frame` (width, height) px, a view of each and the bind
+/// group of them all (`layout`: the plane pipelines').
+fn plane_layers(device: &wgpu::Device, layout: &wgpu::BindGroupLayout, frame: (u32, u32), slots: usize) -> Planes {
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("batch plane points"),
+        size: wgpu::Extent3d { width: frame.0, height: frame.1, depth_or_array_layers: slots as u32 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: super::pipelines::PLANE_FORMAT,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    });
+    let views = (0..slots as u32)
+        .map(|layer| {
+            texture.create_view(&wgpu::TextureViewDescriptor {
+                dimension: Some(wgpu::TextureViewDimension::D2),
+                base_array_layer: layer,
+                array_layer_count: Some(1),
+                ..Default::default()
+            })
+        })
+        .collect();
+    let all = texture.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("batch plane points"),
+        layout,
+        entries: &[wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&all) }],
+    });
+    Planes { _texture: texture, views, group }
+}
+
+/// The pixels of `outer` outside `inner` (which it holds, or None: all of `outer`), as up to
+/// four rectangles: the bands above and below `inner`, and beside it.
+fn rect_minus(outer: Rect, inner: Option<Rect>) -> Vec<Rect> {
+    let Some(i) = inner.and_then(|i| i.intersect(&outer)) else { return vec![outer] };
+    let (ox1, oy1, ix1, iy1) = (outer.x + outer.w, outer.y + outer.h, i.x + i.w, i.y + i.h);
+    [
+        Rect { x: outer.x, y: outer.y, w: outer.w, h: i.y - outer.y },
+        Rect { x: outer.x, y: iy1, w: outer.w, h: oy1 - iy1 },
+        Rect { x: outer.x, y: i.y, w: i.x - outer.x, h: i.h },
+        Rect { x: ix1, y: i.y, w: ox1 - ix1, h: i.h },
+    ]
+    .into_iter()
+    .filter(|r| r.w > 0 && r.h > 0)
+    .collect()
 }
 
 /// A rectangle's size as a copy extent.
@@ -254,6 +322,8 @@ impl WindowBatch {
             large_readback: None,
             large_scratch: Vec::new(),
             placed: vec![None; slots],
+            planes: None,
+            plane_for: vec![None; slots],
         })
     }
 
@@ -532,11 +602,14 @@ impl WindowBatch {
                 // (Only the disc's part: the part itself; a whole window: where the arm is.)
                 let arm =
                     if job.only_disc { Some(w) } else { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&w)) };
-                let (u, shapes) = job.spec.uniforms_for_pass(atlas_size, offset, arm)?;
+                let (mut u, shapes) = job.spec.uniforms_for_pass(atlas_size, offset, arm)?;
+                // The slot's layer of plane points (`fs_arm_lens_planes`).
+                u.noise[2] = job.slot as u32;
                 gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
                 if let Some(a) = arm {
+                    let planes = self.encode_planes(gpu, enc, job, a)?;
                     let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
-                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, shapes));
+                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, shapes, planes));
                 }
                 continue;
             }
@@ -568,12 +641,15 @@ impl WindowBatch {
             p.set_vertex_buffer(0, self.instances.slice(..));
             p.draw(0..6, 0..instances.len() as u32);
         }
-        for &(slot, r, shapes) in &lens_parts {
+        for &(slot, r, shapes, with_planes) in &lens_parts {
             let mut p = begin_pass(enc, &self.atlas_view, wgpu::LoadOp::Load, r, &self.group, true);
-            p.set_pipeline(match shapes {
-                2 => &self.pipelines.arm_lens_two,
-                _ => &self.pipelines.arm_lens,
-            });
+            match (with_planes, &self.planes, &self.pipelines.planes) {
+                (true, Some(planes), Some(pipes)) => {
+                    p.set_pipeline(if shapes == 2 { &pipes.arm_lens_two } else { &pipes.arm_lens });
+                    p.set_bind_group(1, &planes.group, &[]);
+                }
+                _ => p.set_pipeline(if shapes == 2 { &self.pipelines.arm_lens_two } else { &self.pipelines.arm_lens }),
+            }
             p.set_bind_group(0, &self.group, &[(self.stride * 2 * slot as u64) as u32]);
             p.draw(0..3, 0..1);
         }
@@ -604,6 +680,47 @@ impl WindowBatch {
             self.placed[slot] = Some(Placed::Atlas { wanted: Some(w), offset, pitch });
         }
         Ok(small_bytes)
+    }
+
+    /// Through a lens, the plane points of `need` (frame pixels) into `job`'s layer, when the
+    /// layer does not hold them for its camera yet (encoded before the lens passes that read
+    /// them): a rectangle grown by [`BACKGROUND_MARGIN`] around it, as the background's, with
+    /// what the layer held (only the pixels it lacks are computed). Whether the lens pass can
+    /// read them (false where the adapter cannot render to their format: it undistorts each
+    /// pixel itself, `fs_arm_lens`).
+    fn encode_planes(
+        &mut self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        job: &WindowJob,
+        need: Rect,
+    ) -> Result<bool, Error> {
+        let Some(pipes) = self.pipelines.planes.as_ref() else { return Ok(false) };
+        let key = job.spec.background_key();
+        let have = self.plane_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
+        if have.is_some_and(|r| r.contains(&need)) {
+            return Ok(true);
+        }
+        let (fw, fh) = self.frame;
+        let planes = match &mut self.planes {
+            Some(p) => p,
+            empty => empty.insert(plane_layers(&gpu.device, &pipes.layout, self.frame, self.background_for.len())),
+        };
+        let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
+        let rect = have.map_or(want, |r| r.union(&want));
+        // The frame's own camera (pixel offset 0), at the slot's background uniforms.
+        let u_at = self.stride * (2 * job.slot as u64 + 1);
+        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
+        let mut p = begin_pass(enc, &planes.views[job.slot], wgpu::LoadOp::Load, rect, &self.group, true);
+        p.set_pipeline(&pipes.plane);
+        p.set_bind_group(0, &self.group, &[u_at as u32]);
+        for r in rect_minus(rect, have) {
+            p.set_scissor_rect(r.x, r.y, r.w, r.h);
+            p.draw(0..3, 0..1);
+        }
+        drop(p);
+        self.plane_for[job.slot] = Some((key, rect));
+        Ok(true)
     }
 
     /// Wait for the last [`WindowBatch::submit`] (only it: a batch submitted after it may
@@ -677,4 +794,40 @@ impl WindowBatch {
 
 fn short() -> Error {
     Error::Runtime("batch read-back too short".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rect_minus;
+    use crate::vision::rect::Rect;
+
+    /// The bands `rect_minus` gives and the inner rectangle cover the outer one, each of its
+    /// pixels once, for inner rectangles anywhere inside it (touching its sides or not).
+    #[test]
+    fn the_bands_outside_a_rectangle_cover_the_rest_once() {
+        let outer = Rect { x: 3, y: 5, w: 9, h: 7 };
+        let mut cases = vec![None];
+        for (x, y) in [(3, 5), (4, 7), (8, 5)] {
+            for (w, h) in [(1, 1), (4, 3), (12 - x, 12 - y)] {
+                cases.push(Some(Rect { x, y, w: w.min(12 - x), h: h.min(12 - y) }));
+            }
+        }
+        for inner in cases {
+            let mut count = vec![0u32; 20 * 20];
+            for r in rect_minus(outer, inner).into_iter().chain(inner) {
+                assert!(outer.contains(&r) && r.w > 0 && r.h > 0, "{inner:?}: {r:?}");
+                for y in r.y..r.y + r.h {
+                    for x in r.x..r.x + r.w {
+                        count[(y * 20 + x) as usize] += 1;
+                    }
+                }
+            }
+            for y in 0..20 {
+                for x in 0..20 {
+                    let want = outer.contains(&Rect { x, y, w: 1, h: 1 }) as u32;
+                    assert_eq!(count[(y * 20 + x) as usize], want, "{inner:?} at ({x}, {y})");
+                }
+            }
+        }
+    }
 }

@@ -22,9 +22,27 @@ pub(super) struct Pipelines {
     /// A batch's: every window's shapes in one draw, pre-clipped (`vs_clipped`/`fs_clipped`);
     /// built only with `dynamic`.
     pub(super) clipped: Option<wgpu::RenderPipeline>,
+    /// A batch's plane points through a lens ([`PlanePipelines`]); only with `dynamic`, where
+    /// the adapter can render to their format.
+    pub(super) planes: Option<PlanePipelines>,
     pub(super) layout: wgpu::BindGroupLayout,
     pub(super) texture_layout: wgpu::BindGroupLayout,
 }
+
+/// A batch's plane points (each frame pixel's point on the workspace plane through the lens,
+/// [`PLANE_FORMAT`], a layer per slot): their pass (`fs_plane`), and the arm's lens passes that
+/// read them (`fs_arm_lens_planes`) with all five shapes and with two, in a layout whose
+/// group 1 is the layers (`layout`).
+#[derive(Clone)]
+pub(super) struct PlanePipelines {
+    pub(super) plane: wgpu::RenderPipeline,
+    pub(super) arm_lens: wgpu::RenderPipeline,
+    pub(super) arm_lens_two: wgpu::RenderPipeline,
+    pub(super) layout: wgpu::BindGroupLayout,
+}
+
+/// A plane point's texel: (x, y) mm in f32, the very bits `lens_unproject` computed.
+pub(super) const PLANE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rg32Float;
 
 /// The device's pipelines for frames and for batches, each made when first asked for.
 struct ForFrames(Pipelines);
@@ -36,12 +54,14 @@ impl Pipelines {
     /// them once per device rather than once per renderer and batch.
     pub(super) fn of(gpu: &crate::vision::gpu::Gpu, dynamic: bool) -> Self {
         match dynamic {
-            true => gpu.shared(|| ForBatches(Pipelines::new(&gpu.device, true))).0.clone(),
-            false => gpu.shared(|| ForFrames(Pipelines::new(&gpu.device, false))).0.clone(),
+            true => gpu.shared(|| ForBatches(Pipelines::new(&gpu.device, true, planes_renderable(gpu)))).0.clone(),
+            false => gpu.shared(|| ForFrames(Pipelines::new(&gpu.device, false, false))).0.clone(),
         }
     }
 
-    fn new(device: &wgpu::Device, dynamic: bool) -> Self {
+    /// `planes`: with the plane points' pipelines (a batch's, where the adapter can render to
+    /// their format).
+    fn new(device: &wgpu::Device, dynamic: bool, planes: bool) -> Self {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("scene.wgsl"),
             source: wgpu::ShaderSource::Wgsl(include_str!("../../../shaders/scene.wgsl").into()),
@@ -80,6 +100,7 @@ impl Pipelines {
             blend,
             lens,
             shapes: 5,
+            format: FORMAT,
         };
         let shape_pipeline =
             stage("shapes", &pipeline_layout, "vs_shape", "fs_shape", &shapes, blend, false).pipeline(device, &shader);
@@ -97,7 +118,37 @@ impl Pipelines {
                 attributes: &batch::CLIPPED_ATTRIBUTES,
             })];
             let (label, layout, vs, fs, lens) = ("clipped shapes", &empty, "vs_clipped", "fs_clipped", false);
-            Stage { label, layout, vs, fs, buffers: &buffers, blend, lens, shapes: 5 }.pipeline(device, &shader)
+            Stage { label, layout, vs, fs, buffers: &buffers, blend, lens, shapes: 5, format: FORMAT }
+                .pipeline(device, &shader)
+        });
+        let planes = (dynamic && planes).then(|| {
+            let planes_layout = plane_layout(device);
+            let with_planes = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("arm over plane points"),
+                bind_group_layouts: &[Some(&layout), Some(&planes_layout)],
+                immediate_size: 0,
+            });
+            let plane = Stage {
+                format: PLANE_FORMAT,
+                ..stage("plane points", &pipeline_layout, "vs_fullscreen", "fs_plane", &[], None, true)
+            };
+            let arm = Stage {
+                label: "arm over plane points",
+                layout: &with_planes,
+                vs: "vs_fullscreen",
+                fs: "fs_arm_lens_planes",
+                buffers: &[],
+                blend,
+                lens: true,
+                shapes: 5,
+                format: FORMAT,
+            };
+            PlanePipelines {
+                plane: plane.pipeline(device, &shader),
+                arm_lens: arm.pipeline(device, &shader),
+                arm_lens_two: Stage { shapes: 2, ..arm }.pipeline(device, &shader),
+                layout: planes_layout,
+            }
         });
         Pipelines {
             shape: shape_pipeline,
@@ -106,6 +157,7 @@ impl Pipelines {
             arm_lens_two,
             noise: noise_pipeline,
             clipped,
+            planes,
             layout,
             texture_layout,
         }
@@ -156,9 +208,35 @@ fn bind_group_layouts(device: &wgpu::Device, dynamic: bool) -> (wgpu::BindGroupL
     (layout, texture_layout)
 }
 
+/// Whether the adapter can render to [`PLANE_FORMAT`] (WebGPU guarantees it; OpenGL ES only
+/// with float colour buffers).
+fn planes_renderable(gpu: &crate::vision::gpu::Gpu) -> bool {
+    gpu.adapter
+        .get_texture_format_features(PLANE_FORMAT)
+        .allowed_usages
+        .contains(wgpu::TextureUsages::RENDER_ATTACHMENT)
+}
+
+/// The plane points' layout (`planes` in the shader: group 1, binding 2, a layer per slot).
+fn plane_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("plane points"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 2,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                view_dimension: wgpu::TextureViewDimension::D2Array,
+                multisampled: false,
+            },
+            count: None,
+        }],
+    })
+}
+
 /// What the scene's pipelines differ in: their entry points, vertex input, layout, blending,
 /// whether they may draw through a lens (the shader's `LENS`) and the arm's shapes in a lens
-/// pass (`ARM_SHAPES`).
+/// pass (`ARM_SHAPES`), and the target's format.
 #[derive(Clone, Copy)]
 struct Stage<'a> {
     label: &'a str,
@@ -169,6 +247,7 @@ struct Stage<'a> {
     blend: Option<wgpu::BlendState>,
     lens: bool,
     shapes: u32,
+    format: wgpu::TextureFormat,
 }
 
 impl Stage<'_> {
@@ -197,7 +276,7 @@ impl Stage<'_> {
                 entry_point: Some(self.fs),
                 compilation_options: options(),
                 targets: &[Some(wgpu::ColorTargetState {
-                    format: FORMAT,
+                    format: self.format,
                     blend: self.blend,
                     write_mask: wgpu::ColorWrites::ALL,
                 })],
