@@ -40,6 +40,9 @@ struct Camera {
     // Through a lens, the arm's five shapes for `fs_arm_lens`, four vec4 each: (a, b), (radius,
     // unused x3), colour, the pixel → plane Jacobian at its middle (row-major).
     arm: array<vec4<f32>, 20>,
+    // A batch's plane points for this pass (`fs_arm_lens_planes`): the slot's layer of
+    // `planes` in x, the frame pixel its texel (0, 0) holds in (y, z), unused w.
+    plane: vec4<u32>,
 };
 
 @group(0) @binding(0) var<uniform> cam: Camera;
@@ -294,9 +297,10 @@ fn fs_arm_lens(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     return arm_lens_at(lens_unproject(pos.xy + cam.misc.zw));
 }
 
-// Frame pixel → its plane point through the lens (`lens_unproject` of its centre), for the
-// layer `cam.noise.z` of a batch's plane points (`src/render/batch.rs`): the camera is fixed
-// over many frames, so a window's pixels are undistorted once rather than every frame.
+// A batch's plane points (`src/render/batch.rs`): per slot a layer of the plane points of a
+// region of frame pixels around its window (the camera is fixed over many frames, so a
+// window's pixels are undistorted once rather than every frame). `fs_plane` writes a region's
+// (its target's pixel (i, j) is the frame's (i, j) + the pixel offset `cam.misc.zw`).
 @group(1) @binding(2) var planes: texture_2d_array<f32>;
 
 @fragment
@@ -304,12 +308,12 @@ fn fs_plane(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
     return vec4<f32>(lens_unproject(pos.xy + cam.misc.zw), 0.0, 0.0);
 }
 
-// `fs_arm_lens` with each pixel's plane point read from `planes` (what `fs_plane` wrote there:
-// the same f32 bits, so the same bytes).
+// `fs_arm_lens` with each pixel's plane point read from its slot's layer (what `fs_plane`
+// wrote there: the same f32 bits, so the same bytes).
 @fragment
 fn fs_arm_lens_planes(@builtin(position) pos: vec4<f32>) -> @location(0) vec4<f32> {
-    let px = vec2<i32>(pos.xy + cam.misc.zw);
-    return arm_lens_at(textureLoad(planes, px, i32(cam.noise.z), 0).xy);
+    let px = vec2<i32>(pos.xy + cam.misc.zw) - vec2<i32>(cam.plane.yz);
+    return arm_lens_at(textureLoad(planes, px, i32(cam.plane.x), 0).xy);
 }
 
 // The arm's shapes composited at plane point x (`fs_arm_lens`).

@@ -159,11 +159,11 @@ fn a_lens_that_folds_back_or_a_tilt_too_far_is_refused_at_its_key() {
     assert!(e.to_string().contains("camera.model"), "{e}");
 }
 
-/// Through a lens a batch reads each pixel's plane point from its slot's layer, computed once
-/// per camera around the windows that need it (`fs_plane`) — and a window that moves over the
-/// frame (small steps inside what the layer holds, steps past it, jumps across the frame), whose
-/// camera turns now and then, has the bytes of the whole frame's pass (`Renderer`, each pixel
-/// undistorted in place): every pixel of a whole window, the disc's part of one that wants only
+/// Through a lens a batch reads each pixel's plane point from its slot's layer, computed around
+/// the window once per camera and again when the window leaves them (`fs_plane`) — and a window
+/// that moves over the frame (small steps inside what the layer holds, steps past it, jumps
+/// across the frame), whose camera turns now and then, has the bytes of the whole frame's pass
+/// (`Renderer`, each pixel undistorted in place): every pixel of a whole window, the disc's part of one that wants only
 /// it; over random tilts up to 25°, lenses and poses, in two slots at once.
 #[test]
 fn through_a_lens_a_moving_batched_window_has_the_frames_bytes() {

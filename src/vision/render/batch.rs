@@ -13,8 +13,8 @@
 //! coverage 0 and keeps the colour under it, as one under the margin of a frame's quad does.
 //!
 //! Through a lens the arm is drawn over each window's part in a pass of its own, each pixel's
-//! plane point read from the slot's layer of plane points (computed once per camera around the
-//! windows that need it, as the background is: [`WindowBatch::encode_planes`]).
+//! plane point read from the slot's layer of plane points (computed around the window once per
+//! camera, and again when the window leaves them: [`WindowBatch::encode_planes`]).
 //!
 //! Windows come back without noise; the caller adds the frame's noise on the CPU
 //! ([`super::add_noise`], the GPU noise pass's very bytes), as the single-run CPU path does.
@@ -111,9 +111,9 @@ pub struct WindowBatch {
     /// Where each slot's window of the last render is: None (not rendered), in the atlas, or
     /// at a byte offset of the large read-back.
     placed: Vec<Option<Placed>>,
-    /// Through a lens, each frame pixel's plane point, a layer per slot (made at the first
-    /// lens window; None before, or where the adapter cannot render to their format), and per
-    /// slot the camera and the rectangle its layer holds them for.
+    /// Through a lens, the plane points of the frame pixels around each slot's window, a layer
+    /// per slot (made at the first lens window; None before), and per slot the camera and the
+    /// region of frame pixels its layer holds them for (its texel (0, 0) the region's corner).
     planes: Option<Planes>,
     plane_for: Vec<Option<(BackgroundKey, Rect)>>,
 }
@@ -189,12 +189,12 @@ fn background_layers(
     (backgrounds, background_views)
 }
 
-/// `slots` layers of plane points for `frame` (width, height) px, a view of each and the bind
+/// `slots` layers of plane points of `size` (width, height) px, a view of each and the bind
 /// group of them all (`layout`: the plane pipelines').
-fn plane_layers(device: &wgpu::Device, layout: &wgpu::BindGroupLayout, frame: (u32, u32), slots: usize) -> Planes {
+fn plane_layers(device: &wgpu::Device, layout: &wgpu::BindGroupLayout, size: (u32, u32), slots: usize) -> Planes {
     let texture = device.create_texture(&wgpu::TextureDescriptor {
         label: Some("batch plane points"),
-        size: wgpu::Extent3d { width: frame.0, height: frame.1, depth_or_array_layers: slots as u32 },
+        size: wgpu::Extent3d { width: size.0, height: size.1, depth_or_array_layers: slots as u32 },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
@@ -222,22 +222,6 @@ fn plane_layers(device: &wgpu::Device, layout: &wgpu::BindGroupLayout, frame: (u
         entries: &[wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&all) }],
     });
     Planes { _texture: texture, views, group }
-}
-
-/// The pixels of `outer` outside `inner` (which it holds, or None: all of `outer`), as up to
-/// four rectangles: the bands above and below `inner`, and beside it.
-fn rect_minus(outer: Rect, inner: Option<Rect>) -> Vec<Rect> {
-    let Some(i) = inner.and_then(|i| i.intersect(&outer)) else { return vec![outer] };
-    let (ox1, oy1, ix1, iy1) = (outer.x + outer.w, outer.y + outer.h, i.x + i.w, i.y + i.h);
-    [
-        Rect { x: outer.x, y: outer.y, w: outer.w, h: i.y - outer.y },
-        Rect { x: outer.x, y: iy1, w: outer.w, h: oy1 - iy1 },
-        Rect { x: outer.x, y: i.y, w: i.x - outer.x, h: i.h },
-        Rect { x: ix1, y: i.y, w: ox1 - ix1, h: i.h },
-    ]
-    .into_iter()
-    .filter(|r| r.w > 0 && r.h > 0)
-    .collect()
 }
 
 /// A rectangle's size as a copy extent.
@@ -603,14 +587,16 @@ impl WindowBatch {
                 let arm =
                     if job.only_disc { Some(w) } else { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&w)) };
                 let (mut u, shapes) = job.spec.uniforms_for_pass(atlas_size, offset, arm)?;
-                // The slot's layer of plane points (`fs_arm_lens_planes`).
-                u.noise[2] = job.slot as u32;
-                gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
                 if let Some(a) = arm {
-                    let planes = self.encode_planes(gpu, enc, job, a)?;
+                    // The slot's plane points (`fs_arm_lens_planes`): its layer, and where.
+                    let region = self.encode_planes(gpu, enc, job, a)?;
+                    if let Some(r) = region {
+                        u.plane = [job.slot as u32, r.x, r.y, 0];
+                    }
                     let (ax, ay) = ((a.x as i32 - offset.0) as u32, (a.y as i32 - offset.1) as u32);
-                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, shapes, planes));
+                    lens_parts.push((job.slot, Rect { x: ax, y: ay, w: a.w, h: a.h }, shapes, region.is_some()));
                 }
+                gpu.queue.write_buffer(&self.uniforms, self.stride * 2 * job.slot as u64, bytemuck::bytes_of(&u));
                 continue;
             }
             let u = job.spec.uniforms(atlas_size, offset)?;
@@ -682,45 +668,56 @@ impl WindowBatch {
         Ok(small_bytes)
     }
 
-    /// Through a lens, the plane points of `need` (frame pixels) into `job`'s layer, when the
-    /// layer does not hold them for its camera yet (encoded before the lens passes that read
-    /// them): a rectangle grown by [`BACKGROUND_MARGIN`] around it, as the background's, with
-    /// what the layer held (only the pixels it lacks are computed). Whether the lens pass can
-    /// read them (false where the adapter cannot render to their format: it undistorts each
-    /// pixel itself, `fs_arm_lens`).
+    /// Through a lens, the plane points of `need` (frame pixels, at most a slot's size) in
+    /// `job`'s layer: the region of frame pixels the layer holds them for, computed when it does
+    /// not hold `need` for the job's camera yet (encoded before the lens passes that read them)
+    /// — `need` grown by [`BACKGROUND_MARGIN`] on each side, as the background, so that a
+    /// moving window stays inside it a while. None where the adapter cannot render to their
+    /// format: the lens pass undistorts each pixel itself (`fs_arm_lens`).
     fn encode_planes(
         &mut self,
         gpu: &Gpu,
         enc: &mut wgpu::CommandEncoder,
         job: &WindowJob,
         need: Rect,
-    ) -> Result<bool, Error> {
-        let Some(pipes) = self.pipelines.planes.as_ref() else { return Ok(false) };
+    ) -> Result<Option<Rect>, Error> {
+        let Some(pipes) = self.pipelines.planes.as_ref() else { return Ok(None) };
         let key = job.spec.background_key();
-        let have = self.plane_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
-        if have.is_some_and(|r| r.contains(&need)) {
-            return Ok(true);
+        if let Some((k, r)) = self.plane_for[job.slot]
+            && k == key
+            && r.contains(&need)
+        {
+            return Ok(Some(r));
         }
         let (fw, fh) = self.frame;
+        let size = self.plane_size();
+        let region = need.grown_within(BACKGROUND_MARGIN, fw, fh);
+        if region.w > size.0 || region.h > size.1 {
+            return Ok(None);
+        }
         let planes = match &mut self.planes {
             Some(p) => p,
-            empty => empty.insert(plane_layers(&gpu.device, &pipes.layout, self.frame, self.background_for.len())),
+            empty => empty.insert(plane_layers(&gpu.device, &pipes.layout, size, self.background_for.len())),
         };
-        let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
-        let rect = have.map_or(want, |r| r.union(&want));
-        // The frame's own camera (pixel offset 0), at the slot's background uniforms.
+        // The layer's pixel (i, j) is the region's: the frame's (i, j) + its corner.
+        let u = job.spec.uniforms(size, (region.x as i32, region.y as i32))?;
         let u_at = self.stride * (2 * job.slot as u64 + 1);
-        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
-        let mut p = begin_pass(enc, &planes.views[job.slot], wgpu::LoadOp::Load, rect, &self.group, true);
+        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&u));
+        let held = Rect { x: 0, y: 0, w: region.w, h: region.h };
+        let mut p = begin_pass(enc, &planes.views[job.slot], wgpu::LoadOp::Load, held, &self.group, true);
         p.set_pipeline(&pipes.plane);
         p.set_bind_group(0, &self.group, &[u_at as u32]);
-        for r in rect_minus(rect, have) {
-            p.set_scissor_rect(r.x, r.y, r.w, r.h);
-            p.draw(0..3, 0..1);
-        }
+        p.draw(0..3, 0..1);
         drop(p);
-        self.plane_for[job.slot] = Some((key, rect));
-        Ok(true)
+        self.plane_for[job.slot] = Some((key, region));
+        Ok(Some(region))
+    }
+
+    /// A layer of plane points: a slot's window grown by [`BACKGROUND_MARGIN`] on each side
+    /// (within the frame).
+    fn plane_size(&self) -> (u32, u32) {
+        let m = 2 * BACKGROUND_MARGIN;
+        ((self.slot_size.0 + m).min(self.frame.0), (self.slot_size.1 + m).min(self.frame.1))
     }
 
     /// Wait for the last [`WindowBatch::submit`] (only it: a batch submitted after it may
@@ -794,40 +791,4 @@ impl WindowBatch {
 
 fn short() -> Error {
     Error::Runtime("batch read-back too short".into())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::rect_minus;
-    use crate::vision::rect::Rect;
-
-    /// The bands `rect_minus` gives and the inner rectangle cover the outer one, each of its
-    /// pixels once, for inner rectangles anywhere inside it (touching its sides or not).
-    #[test]
-    fn the_bands_outside_a_rectangle_cover_the_rest_once() {
-        let outer = Rect { x: 3, y: 5, w: 9, h: 7 };
-        let mut cases = vec![None];
-        for (x, y) in [(3, 5), (4, 7), (8, 5)] {
-            for (w, h) in [(1, 1), (4, 3), (12 - x, 12 - y)] {
-                cases.push(Some(Rect { x, y, w: w.min(12 - x), h: h.min(12 - y) }));
-            }
-        }
-        for inner in cases {
-            let mut count = vec![0u32; 20 * 20];
-            for r in rect_minus(outer, inner).into_iter().chain(inner) {
-                assert!(outer.contains(&r) && r.w > 0 && r.h > 0, "{inner:?}: {r:?}");
-                for y in r.y..r.y + r.h {
-                    for x in r.x..r.x + r.w {
-                        count[(y * 20 + x) as usize] += 1;
-                    }
-                }
-            }
-            for y in 0..20 {
-                for x in 0..20 {
-                    let want = outer.contains(&Rect { x, y, w: 1, h: 1 }) as u32;
-                    assert_eq!(count[(y * 20 + x) as usize], want, "{inner:?} at ({x}, {y})");
-                }
-            }
-        }
-    }
 }

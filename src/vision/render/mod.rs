@@ -107,6 +107,7 @@ impl FrameSpec {
                 noise: [self.noise_key(), self.projection.pinhole.is_some() as u32, 0, 0],
                 lens: lens_uniforms(self.projection.pinhole.as_ref()),
                 arm,
+                plane: [0; 4],
             },
             shapes,
         ))
@@ -165,6 +166,9 @@ struct Uniforms {
     lens: [[f32; 4]; 8],
     /// Through a lens, the arm's five shapes (`Camera.arm`; zeros for the affine camera).
     arm: [[f32; 4]; 20],
+    /// A batch's plane points for this pass (`Camera.plane`): the slot's layer and the frame
+    /// pixel its texel (0, 0) holds (zeros elsewhere).
+    plane: [u32; 4],
 }
 
 /// `Camera.lens_*`: R's rows, t, the optical centre, (f, c), (k1, k2, p1, p2), (k3).
