@@ -169,62 +169,68 @@ fn a_lens_that_folds_back_or_a_tilt_too_far_is_refused_at_its_key() {
 fn through_a_lens_a_moving_batched_window_has_the_frames_bytes() {
     use smc_servo::vision::rect::Rect;
     use smc_servo::vision::render::{WindowBatch, WindowJob};
-    let gpu = common::gpu_or_skip!();
-    let mut full_r = Renderer::new(&gpu, 640, 480).unwrap();
-    let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), 2).unwrap();
-    let mut rng = Rng::new(41, 2);
-    let (mut turns, mut compared) = (0, 0);
-    for case in 0..4 {
-        let (tilt, k) = random_lens(&mut rng, 0.03, 2e-3, 0.01);
-        let sc = lens(tilt, k);
-        let mut psi = u(&mut rng, -3.1, 3.1);
-        let mut theta = [Vector2::new(0.3, 1.6), Vector2::new(1.0, 1.2)];
-        for step in 0..40 {
-            if step % 13 == 12 {
-                psi += u(&mut rng, 0.05, 0.5);
-                turns += 1;
-            }
-            let mut jobs = Vec::new();
-            for (slot, th) in theta.iter_mut().enumerate() {
-                // Mostly a few px a frame; now and then a jump across the workspace.
-                let reach = if rng.uniform() < 0.15 { 0.6 } else { 0.02 };
-                *th += Vector2::new(u(&mut rng, -reach, reach), u(&mut rng, -reach, reach));
-                th[0] = th[0].clamp(-0.5, 1.5);
-                th[1] = th[1].clamp(0.8, 2.6);
-                let spec = FrameSpec::new(&sc.arm(), *th, sc.camera().projection(psi));
-                let c = spec.disc_centroid_px();
-                let rect = Rect {
-                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
-                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
-                    w: 100,
-                    h: 100,
-                };
-                jobs.push(WindowJob { slot, spec, rect, only_disc: (step + slot) % 3 != 0 });
-            }
-            batch.render(&gpu, &jobs).unwrap();
-            for job in &jobs {
-                full_r.render(&gpu, &job.spec, None).unwrap();
-                let full = full_r.read_full(&gpu).unwrap();
-                let r = job.rect;
-                let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
-                let got = batch.window(job).unwrap();
-                let part = match job.only_disc {
-                    true => job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r)),
-                    false => Some(r),
-                };
-                let Some(part) = part else { continue };
-                let differ = want
-                    .enumerate_pixels()
-                    .filter(|(i, j, p)| {
-                        part.contains(&Rect { x: r.x + i, y: r.y + j, w: 1, h: 1 }) && got.get_pixel(*i, *j) != *p
-                    })
-                    .count();
-                assert_eq!(differ, 0, "case {case} step {step} slot {}: {differ} pixels of {part:?} differ", job.slot);
-                compared += 1;
+    // On GL (no Rg32Float target there) the pass undistorts in place: the same bytes either way.
+    for (backend, gpu) in common::backends(common::test_name!()) {
+        let mut full_r = Renderer::new(&gpu, 640, 480).unwrap();
+        let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), 2).unwrap();
+        let mut rng = Rng::new(41, 2);
+        let (mut turns, mut compared) = (0, 0);
+        for case in 0..4 {
+            let (tilt, k) = random_lens(&mut rng, 0.03, 2e-3, 0.01);
+            let sc = lens(tilt, k);
+            let mut psi = u(&mut rng, -3.1, 3.1);
+            let mut theta = [Vector2::new(0.3, 1.6), Vector2::new(1.0, 1.2)];
+            for step in 0..40 {
+                if step % 13 == 12 {
+                    psi += u(&mut rng, 0.05, 0.5);
+                    turns += 1;
+                }
+                let mut jobs = Vec::new();
+                for (slot, th) in theta.iter_mut().enumerate() {
+                    // Mostly a few px a frame; now and then a jump across the workspace.
+                    let reach = if rng.uniform() < 0.15 { 0.6 } else { 0.02 };
+                    *th += Vector2::new(u(&mut rng, -reach, reach), u(&mut rng, -reach, reach));
+                    th[0] = th[0].clamp(-0.5, 1.5);
+                    th[1] = th[1].clamp(0.8, 2.6);
+                    let spec = FrameSpec::new(&sc.arm(), *th, sc.camera().projection(psi));
+                    let c = spec.disc_centroid_px();
+                    let rect = Rect {
+                        x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+                        y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+                        w: 100,
+                        h: 100,
+                    };
+                    jobs.push(WindowJob { slot, spec, rect, only_disc: (step + slot) % 3 != 0 });
+                }
+                batch.render(&gpu, &jobs).unwrap();
+                for job in &jobs {
+                    full_r.render(&gpu, &job.spec, None).unwrap();
+                    let full = full_r.read_full(&gpu).unwrap();
+                    let r = job.rect;
+                    let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
+                    let got = batch.window(job).unwrap();
+                    let part = match job.only_disc {
+                        true => job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r)),
+                        false => Some(r),
+                    };
+                    let Some(part) = part else { continue };
+                    let differ = want
+                        .enumerate_pixels()
+                        .filter(|(i, j, p)| {
+                            part.contains(&Rect { x: r.x + i, y: r.y + j, w: 1, h: 1 }) && got.get_pixel(*i, *j) != *p
+                        })
+                        .count();
+                    let slot = job.slot;
+                    assert_eq!(
+                        differ, 0,
+                        "{backend:?} case {case} step {step} slot {slot}: {differ} pixels of {part:?} differ"
+                    );
+                    compared += 1;
+                }
             }
         }
+        assert!(turns >= 8 && compared >= 250, "{backend:?}: {turns} turns, {compared} windows compared");
     }
-    assert!(turns >= 8 && compared >= 250, "{turns} turns, {compared} windows compared");
 }
 
 /// A rendered sweep through a lens gives the same rows batched (lens windows drawn with
