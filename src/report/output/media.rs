@@ -30,12 +30,16 @@ impl FrameDumper {
                 let frames = frames.clone();
                 std::thread::spawn(move || {
                     let mut written = 0u64;
+                    // The noisy frame's and its RGB bytes' buffers, the thread's own for every
+                    // frame: a frame's worth freed and taken again each frame, glibc hands the
+                    // thread's heap top back to the kernel and takes it again page by page.
+                    let (mut noisy, mut rgb) = (Vec::new(), Vec::new());
                     loop {
                         let job = rx.lock().map_err(|_| Error::Runtime("frame writer: queue poisoned".into()))?.recv();
                         let Ok(frame) = job else { return Ok(written) };
                         let path = frames.join(format!("{:06}.png", frame.index));
                         // The sensor noise is added here, on the encoder's thread.
-                        write_png_fast(&path, &frame.noisy())?;
+                        frame.with_noisy(&mut noisy, |img| write_png_with(&path, img, &mut rgb))?;
                         written += 1;
                     }
                 })
@@ -67,17 +71,21 @@ impl FrameDumper {
 /// filter: measured on a noisy 640×480 frame, 1.9 ms and 627 KB against 2.4 ms and 702 KB as
 /// RGBA, and 16 ms for zlib level 1 (frame dumps favour speed).
 pub fn write_png_fast(path: &Path, img: &image::RgbaImage) -> Result<(), Error> {
+    write_png_with(path, img, &mut Vec::new())
+}
+
+/// [`write_png_fast`] with the RGB bytes in `rgb` (a buffer the caller keeps for the next).
+fn write_png_with(path: &Path, img: &image::RgbaImage, rgb: &mut Vec<u8>) -> Result<(), Error> {
     use image::ImageEncoder;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    // (A preallocated buffer filled three bytes a pixel: collecting a flat_map pushes a byte at
-    // a time, 5 % of a dump.)
-    let mut rgb = vec![0u8; img.as_raw().len() / 4 * 3];
+    // (Filled three bytes a pixel: collecting a flat_map pushes a byte at a time, 5 % of a dump.)
+    rgb.resize(img.as_raw().len() / 4 * 3, 0);
     for (o, p) in rgb.chunks_exact_mut(3).zip(img.as_raw().chunks_exact(4)) {
         o.copy_from_slice(&p[..3]);
     }
     let f = File::create(path).map_err(|e| Error::Runtime(format!("{}: {}", path.display(), crate::io_reason(&e))))?;
     let enc = PngEncoder::new_with_quality(BufWriter::new(f), CompressionType::Fast, FilterType::Sub);
-    enc.write_image(&rgb, img.width(), img.height(), image::ExtendedColorType::Rgb8)
+    enc.write_image(rgb, img.width(), img.height(), image::ExtendedColorType::Rgb8)
         .map_err(|e| Error::Runtime(format!("{}: {e}", path.display())))
 }
 

@@ -506,6 +506,25 @@ pub struct WholeFrame {
 }
 
 impl WholeFrame {
+    /// `f` of the camera's frame, noise included: [`WholeFrame::noisy`] made in `buf` (its
+    /// bytes replaced), so that whoever writes frame after frame takes no frame's memory anew.
+    pub fn with_noisy<R>(&self, buf: &mut Vec<u8>, f: impl FnOnce(&RgbaImage) -> R) -> R {
+        let Some(spec) = self.noise.as_ref().filter(|s| s.noisy()) else { return f(&self.image) };
+        buf.clear();
+        buf.extend_from_slice(self.image.as_raw());
+        let (w, h) = self.image.dimensions();
+        match RgbaImage::from_raw(w, h, std::mem::take(buf)) {
+            Some(mut img) => {
+                add_noise(&mut img, (0, 0), spec);
+                let r = f(&img);
+                *buf = img.into_raw();
+                r
+            }
+            // (Not reached: the bytes are the image's own.)
+            None => f(&self.noisy()),
+        }
+    }
+
     /// The camera's frame, noise included.
     pub fn noisy(&self) -> Arc<RgbaImage> {
         match &self.noise {
@@ -538,4 +557,32 @@ fn segment_meets_box(a: Vector2<f64>, b: Vector2<f64>, lo: Vector2<f64>, hi: Vec
         }
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame made noisy in a buffer kept from frame to frame (of other sizes, noise, or none)
+    /// is [`WholeFrame::noisy`]'s, byte for byte, and leaves the buffer for the next.
+    #[test]
+    fn a_frame_made_noisy_in_a_kept_buffer_is_the_noisy_frame() {
+        let arm = Arm::default();
+        let cam = smc_control::camera::Camera::default();
+        let mut buf = Vec::new();
+        for (k, (w, h, sigma)) in
+            [(640, 480, 4.0), (640, 480, 9.0), (320, 200, 2.5), (640, 480, 0.0), (64, 48, 6.0)].into_iter().enumerate()
+        {
+            let mut spec = FrameSpec::new(&arm, Vector2::new(0.5, 1.5), cam.projection(0.3));
+            (spec.noise_sigma, spec.seed, spec.frame) = (sigma, 11, k as u64);
+            let image =
+                Arc::new(RgbaImage::from_fn(w, h, |x, y| image::Rgba([(x % 251) as u8, (y % 241) as u8, 90, 255])));
+            let frame = WholeFrame { index: k as u64, image, noise: Some(spec) };
+            let want = frame.noisy();
+            let got = frame.with_noisy(&mut buf, |img| img.clone());
+            assert!(got == *want, "frame {k}: not the noisy frame");
+            assert!(sigma == 0.0 || got != *frame.image, "frame {k}: no noise added");
+        }
+        assert!(buf.capacity() >= 640 * 480 * 4, "the buffer was not kept");
+    }
 }
