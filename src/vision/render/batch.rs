@@ -23,6 +23,7 @@ use image::RgbaImage;
 
 use bytemuck::{Pod, Zeroable};
 
+use super::planes::{Camera, Planes};
 use super::shelves::Shelves;
 use super::{BackgroundKey, MAX_SHAPES, Pipelines, Uniforms, background_pass, begin_pass, padded_row_bytes};
 use crate::Error;
@@ -111,19 +112,9 @@ pub struct WindowBatch {
     /// Where each slot's window of the last render is: None (not rendered), in the atlas, or
     /// at a byte offset of the large read-back.
     placed: Vec<Option<Placed>>,
-    /// Through a lens, the plane points of the frame pixels around each slot's window, a layer
-    /// per slot (made at the first lens window; None before), and per slot the camera and the
-    /// region of frame pixels its layer holds them for (its texel (0, 0) the region's corner).
+    /// Through a lens, the plane points around each slot's window ([`Planes`]; made at the
+    /// first lens window).
     planes: Option<Planes>,
-    plane_for: Vec<Option<(BackgroundKey, Rect)>>,
-}
-
-/// The plane points' layers (`planes` in `shaders/scene.wgsl`): a view of each to render
-/// into, and the bind group of all of them for the lens passes that read them.
-struct Planes {
-    _texture: wgpu::Texture,
-    views: Vec<wgpu::TextureView>,
-    group: wgpu::BindGroup,
 }
 
 struct Pending {
@@ -154,74 +145,6 @@ const ARM: usize = 5;
 /// A buffer of `size` bytes for `usage`, not mapped.
 fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsages) -> wgpu::Buffer {
     device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
-}
-
-/// One background layer of `frame` px per slot (a 2-D array texture) and a view of each.
-fn background_layers(
-    device: &wgpu::Device,
-    frame: (u32, u32),
-    slots: usize,
-) -> (wgpu::Texture, Vec<wgpu::TextureView>) {
-    let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
-        | wgpu::TextureUsages::COPY_SRC
-        | wgpu::TextureUsages::COPY_DST
-        | wgpu::TextureUsages::TEXTURE_BINDING;
-    let backgrounds = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("batch backgrounds"),
-        size: wgpu::Extent3d { width: frame.0, height: frame.1, depth_or_array_layers: slots as u32 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: super::FORMAT,
-        usage,
-        view_formats: &[],
-    });
-    let background_views = (0..slots as u32)
-        .map(|layer| {
-            backgrounds.create_view(&wgpu::TextureViewDescriptor {
-                dimension: Some(wgpu::TextureViewDimension::D2),
-                base_array_layer: layer,
-                array_layer_count: Some(1),
-                ..Default::default()
-            })
-        })
-        .collect();
-    (backgrounds, background_views)
-}
-
-/// `slots` layers of plane points of `size` (width, height) px, a view of each and the bind
-/// group of them all (`layout`: the plane pipelines').
-fn plane_layers(device: &wgpu::Device, layout: &wgpu::BindGroupLayout, size: (u32, u32), slots: usize) -> Planes {
-    let texture = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("batch plane points"),
-        size: wgpu::Extent3d { width: size.0, height: size.1, depth_or_array_layers: slots as u32 },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: super::pipelines::PLANE_FORMAT,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
-        view_formats: &[],
-    });
-    let views = (0..slots as u32)
-        .map(|layer| {
-            texture.create_view(&wgpu::TextureViewDescriptor {
-                dimension: Some(wgpu::TextureViewDimension::D2),
-                base_array_layer: layer,
-                array_layer_count: Some(1),
-                ..Default::default()
-            })
-        })
-        .collect();
-    let all = texture.create_view(&wgpu::TextureViewDescriptor {
-        dimension: Some(wgpu::TextureViewDimension::D2Array),
-        ..Default::default()
-    });
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("batch plane points"),
-        layout,
-        entries: &[wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&all) }],
-    });
-    Planes { _texture: texture, views, group }
 }
 
 /// A rectangle's size as a copy extent.
@@ -273,7 +196,12 @@ impl WindowBatch {
         let shapes = buffer(device, "batch shapes", shapes_size, vertex);
         let instances_size = (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64;
         let instances = buffer(device, "batch clipped shapes", instances_size, vertex);
-        let (backgrounds, background_views) = background_layers(device, frame, slots);
+        let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
+            | wgpu::TextureUsages::COPY_SRC
+            | wgpu::TextureUsages::COPY_DST
+            | wgpu::TextureUsages::TEXTURE_BINDING;
+        let (backgrounds, background_views) =
+            super::texture_layers(device, "batch backgrounds", frame, slots, super::FORMAT, usage);
         let atlas = super::frame_texture(device, "batch atlas", cols * w, rows * h);
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
@@ -307,7 +235,6 @@ impl WindowBatch {
             large_scratch: Vec::new(),
             placed: vec![None; slots],
             planes: None,
-            plane_for: vec![None; slots],
         })
     }
 
@@ -632,7 +559,7 @@ impl WindowBatch {
             match (with_planes, &self.planes, &self.pipelines.planes) {
                 (true, Some(planes), Some(pipes)) => {
                     p.set_pipeline(if shapes == 2 { &pipes.arm_lens_two } else { &pipes.arm_lens });
-                    p.set_bind_group(1, &planes.group, &[]);
+                    p.set_bind_group(1, planes.group(), &[]);
                 }
                 _ => p.set_pipeline(if shapes == 2 { &self.pipelines.arm_lens_two } else { &self.pipelines.arm_lens }),
             }
@@ -668,11 +595,10 @@ impl WindowBatch {
         Ok(small_bytes)
     }
 
-    /// Through a lens, the plane points of `need` (frame pixels, at most a slot's size) in
-    /// `job`'s layer: the region of frame pixels the layer holds them for, computed when it does
-    /// not hold `need` for the job's camera yet (encoded before the lens passes that read them)
-    /// — `need` grown by [`BACKGROUND_MARGIN`] on each side, as the background, so that a
-    /// moving window stays inside it a while. None where the adapter cannot render to their
+    /// Through a lens, the region of frame pixels whose plane points `job`'s layer holds,
+    /// holding `need` (at most a slot's size; computed first when it does not:
+    /// [`Planes::encode`]) — `need` grown by [`BACKGROUND_MARGIN`], as the background, so that
+    /// a moving window stays inside it a while. None where the adapter cannot render to their
     /// format: the lens pass undistorts each pixel itself (`fs_arm_lens`).
     fn encode_planes(
         &mut self,
@@ -682,42 +608,13 @@ impl WindowBatch {
         need: Rect,
     ) -> Result<Option<Rect>, Error> {
         let Some(pipes) = self.pipelines.planes.as_ref() else { return Ok(None) };
-        let key = job.spec.background_key();
-        if let Some((k, r)) = self.plane_for[job.slot]
-            && k == key
-            && r.contains(&need)
-        {
-            return Ok(Some(r));
-        }
-        let (fw, fh) = self.frame;
-        let size = self.plane_size();
-        let region = need.grown_within(BACKGROUND_MARGIN, fw, fh);
-        if region.w > size.0 || region.h > size.1 {
-            return Ok(None);
-        }
-        let planes = match &mut self.planes {
-            Some(p) => p,
-            empty => empty.insert(plane_layers(&gpu.device, &pipes.layout, size, self.background_for.len())),
-        };
-        // The layer's pixel (i, j) is the region's: the frame's (i, j) + its corner.
-        let u = job.spec.uniforms(size, (region.x as i32, region.y as i32))?;
-        let u_at = self.stride * (2 * job.slot as u64 + 1);
-        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&u));
-        let held = Rect { x: 0, y: 0, w: region.w, h: region.h };
-        let mut p = begin_pass(enc, &planes.views[job.slot], wgpu::LoadOp::Load, held, &self.group, true);
-        p.set_pipeline(&pipes.plane);
-        p.set_bind_group(0, &self.group, &[u_at as u32]);
-        p.draw(0..3, 0..1);
-        drop(p);
-        self.plane_for[job.slot] = Some((key, region));
-        Ok(Some(region))
-    }
-
-    /// A layer of plane points: a slot's window grown by [`BACKGROUND_MARGIN`] on each side
-    /// (within the frame).
-    fn plane_size(&self) -> (u32, u32) {
         let m = 2 * BACKGROUND_MARGIN;
-        ((self.slot_size.0 + m).min(self.frame.0), (self.slot_size.1 + m).min(self.frame.1))
+        let size = ((self.slot_size.0 + m).min(self.frame.0), (self.slot_size.1 + m).min(self.frame.1));
+        let slots = self.background_for.len();
+        let planes = self.planes.get_or_insert_with(|| Planes::new(&gpu.device, pipes, size, slots));
+        let camera =
+            Camera { uniforms: &self.uniforms, group: &self.group, offset: self.stride * (2 * job.slot as u64 + 1) };
+        planes.encode(gpu, enc, camera, (job.slot, &job.spec), need, (BACKGROUND_MARGIN, self.frame))
     }
 
     /// Wait for the last [`WindowBatch::submit`] (only it: a batch submitted after it may

@@ -22,6 +22,7 @@ use crate::vision::scene::{FrameSpec, PLATE, Shape};
 
 mod batch;
 mod pipelines;
+mod planes;
 mod shelves;
 
 pub use batch::{WindowBatch, WindowJob};
@@ -286,6 +287,39 @@ fn background_vertices(spec: &FrameSpec) -> u32 {
 /// Bytes per row of a `width`-pixel RGBA8 copy, padded to wgpu's 256-byte alignment.
 pub fn padded_row_bytes(width: u32) -> u32 {
     (width * 4).div_ceil(ROW_ALIGN) * ROW_ALIGN
+}
+
+/// `slots` layers of `size` (width, height) px of `format` for `usage` (a 2-D array texture), and
+/// a view of each: a batch's backgrounds and plane points.
+fn texture_layers(
+    device: &wgpu::Device,
+    label: &str,
+    size: (u32, u32),
+    slots: usize,
+    format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
+) -> (wgpu::Texture, Vec<wgpu::TextureView>) {
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d { width: size.0, height: size.1, depth_or_array_layers: slots as u32 },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage,
+        view_formats: &[],
+    });
+    let views = (0..slots as u32)
+        .map(|layer| {
+            texture.create_view(&wgpu::TextureViewDescriptor {
+                dimension: Some(wgpu::TextureViewDimension::D2),
+                base_array_layer: layer,
+                array_layer_count: Some(1),
+                ..Default::default()
+            })
+        })
+        .collect();
+    (texture, views)
 }
 
 fn frame_texture(device: &wgpu::Device, label: &str, width: u32, height: u32) -> wgpu::Texture {
