@@ -80,6 +80,13 @@ impl Arm {
         let margin = 1e-12 + 4.0 * f64::EPSILON * (t1.abs() + t12.abs());
         let clear = (s12 * c1 - c12 * s1).abs() >= self.singular_threshold + margin;
         let w = if clear { f64::INFINITY } else { self.manipulability(theta) };
+        self.command(j, w, u)
+    }
+
+    /// The joint command for u at a pose of Jacobian `j` and manipulability `w` (∞: known to
+    /// clear the threshold): [`Arm::cartesian_to_joint`]'s inverse or damped least squares,
+    /// then the speed limit.
+    fn command(&self, j: Matrix2<f64>, w: f64, u: Vector2<f64>) -> JointCommand {
         let (mut v, damped) = match (w >= self.singular_threshold).then(|| j.try_inverse()).flatten() {
             Some(inv) => (inv * u, false),
             None => {
@@ -113,26 +120,8 @@ mod tests {
     #[test]
     fn the_manipulability_shortcut_never_changes_the_command() {
         let arm = Arm::default();
-        let reference = |theta: Vector2<f64>, u: Vector2<f64>| {
-            let j = arm.jacobian(theta);
-            let w = arm.manipulability(theta);
-            let (mut v, damped) = match (w >= arm.singular_threshold).then(|| j.try_inverse()).flatten() {
-                Some(inv) => (inv * u, false),
-                None => {
-                    let mu0 = 0.1 * arm.l1.min(arm.l2);
-                    let s = 1.0 - (w / arm.singular_threshold).min(1.0);
-                    let mu2 = (mu0 * s).powi(2).max(1e-9 * arm.l1 * arm.l2);
-                    let a = j * j.transpose() + Matrix2::identity() * mu2;
-                    (j.transpose() * a.try_inverse().unwrap_or_else(Matrix2::zeros) * u, true)
-                }
-            };
-            let peak = v.amax();
-            let saturated = peak > arm.max_joint_speed;
-            if saturated {
-                v *= arm.max_joint_speed / peak;
-            }
-            JointCommand { v, saturated, damped }
-        };
+        // The command with J from `Arm::jacobian` and libm's sin θ₂, every time.
+        let reference = |theta: Vector2<f64>, u| arm.command(arm.jacobian(theta), arm.manipulability(theta), u);
         let mut rng = crate::rng::Rng::new(19, 1);
         let mut near = 0;
         for k in 0..200_000 {
