@@ -79,23 +79,9 @@ impl Blob {
 pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
     let (w, h) = frame.dimensions();
     // Bounding box of weighted pixels first: labelling runs only there.
-    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
-    let raw = frame.as_raw();
-    for y in 0..h {
-        let row = &raw[(y * w * 4) as usize..((y + 1) * w * 4) as usize];
-        for (x, p) in row.chunks_exact(4).enumerate() {
-            if weight(p, tau) > 0 {
-                let x = x as u32;
-                x0 = x0.min(x);
-                x1 = x1.max(x);
-                y0 = y0.min(y);
-                y1 = y1.max(y);
-            }
-        }
-    }
-    if x0 == u32::MAX {
+    let Some((x0, y0, x1, y1)) = super::scan::weighted_box(frame, tau) else {
         return Vec::new();
-    }
+    };
     // One pixel of background around the box: imageproc 0.27's labelling panics on a 1×1
     // mask (its label 1 overruns a forest of one), i.e. on a frame with one weighted pixel.
     let (cw, ch) = (x1 - x0 + 3, y1 - y0 + 3);

@@ -88,10 +88,7 @@ pub const TOO_DARK: &str = "too dark: no red weight in a dim image (mean grey be
 /// [`DIM_CORE_PX`]-th reddest pixel, inside a disc's image); None when that part does not stand
 /// out from the noise (nothing red to track, or too little light for any τ).
 pub fn dim_threshold(img: &RgbaImage) -> Option<u8> {
-    let mut hist = [0u32; 256];
-    for p in img.as_raw().chunks_exact(4) {
-        hist[(p[0] as i32 - p[1].max(p[2]) as i32).max(0) as usize] += 1;
-    }
+    let hist = super::scan::redness_histogram(img);
     let n = img.width() as u64 * img.height() as u64;
     // The redness below which `count` pixels lie, from the top.
     let from_top = |count: u64| {
@@ -124,6 +121,5 @@ pub const DARK_GREY: f64 = 60.0;
 /// The mean grey level (R + G + B)/3 of an image.
 pub fn mean_grey(img: &RgbaImage) -> f64 {
     let n = (img.width() as u64 * img.height() as u64).max(1);
-    let sum: u64 = img.as_raw().chunks_exact(4).map(|p| p[0] as u64 + p[1] as u64 + p[2] as u64).sum();
-    sum as f64 / (3 * n) as f64
+    super::scan::grey_sum(img) as f64 / (3 * n) as f64
 }

@@ -34,6 +34,7 @@ mod gpu;
 mod identity;
 mod light;
 mod moments;
+mod scan;
 mod sequence;
 mod shape;
 
