@@ -14,7 +14,7 @@ use super::weight;
 pub fn weighted_box(frame: &RgbaImage, tau: u8) -> Option<(u32, u32, u32, u32)> {
     let w = frame.width() as usize;
     let mut found: Option<(u32, u32, u32, u32)> = None;
-    for (y, row) in frame.as_raw().chunks_exact(4 * w.max(1)).enumerate() {
+    for (y, row) in pixels(frame).chunks_exact(4 * w.max(1)).enumerate() {
         if !row_has_weight(row, tau) {
             continue;
         }
@@ -30,6 +30,12 @@ pub fn weighted_box(frame: &RgbaImage, tau: u8) -> Option<(u32, u32, u32, u32)> 
         }
     }
     found
+}
+
+/// The image's own bytes (its buffer may be longer).
+fn pixels(frame: &RgbaImage) -> &[u8] {
+    let raw = frame.as_raw();
+    &raw[..(4 * frame.width() as usize * frame.height() as usize).min(raw.len())]
 }
 
 /// Whether any pixel of `row` (RGBA) has positive weight at τ.
@@ -67,7 +73,7 @@ unsafe fn row_has_weight_sse2(row: &[u8], tau: u8) -> bool {
 /// The frame's histogram of redness R − max(G, B) (0 where negative), 256 bins.
 pub fn redness_histogram(frame: &RgbaImage) -> [u32; 256] {
     let mut hist = [0u32; 256];
-    let raw = frame.as_raw();
+    let raw = pixels(frame);
     #[cfg(target_arch = "x86_64")]
     {
         // SAFETY: SSE2 is part of the x86_64 baseline.
@@ -115,10 +121,10 @@ pub fn grey_sum(frame: &RgbaImage) -> u64 {
     #[cfg(target_arch = "x86_64")]
     {
         // SAFETY: SSE2 is part of the x86_64 baseline.
-        unsafe { grey_sum_sse2(frame.as_raw()) }
+        unsafe { grey_sum_sse2(pixels(frame)) }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    grey_sum_scalar(frame.as_raw())
+    grey_sum_scalar(pixels(frame))
 }
 
 /// The reference: one pixel at a time.
@@ -210,5 +216,11 @@ mod tests {
         let hist = redness_histogram(&flat);
         assert_eq!((hist[0], hist[200], hist[190], hist[180], hist[170]), (641 * 3 - 4, 1, 1, 1, 1));
         assert_eq!(weighted_box(&flat, 40), Some((0, 0, 640, 2)));
+        // A buffer longer than its image: the rows past the image's are not the image's.
+        let mut raw = vec![128u8; 4 * 8 * 3];
+        raw.extend((0..8).flat_map(|_| [255, 0, 0, 255]));
+        let long = RgbaImage::from_raw(8, 3, raw).expect("large enough");
+        assert_eq!(weighted_box(&long, 40), None);
+        assert_eq!((grey_sum(&long), redness_histogram(&long)[0]), (24 * 384, 24));
     }
 }
