@@ -114,7 +114,8 @@ pub fn render_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Stri
 /// moments over a 100×100 RGBA window already in memory, weight included),
 /// `tracker_gpu_window_us` (compute dispatch + read-back of the moments),
 /// `tracker_cpu_readback_us` (window copy from the GPU + CPU moments), `acquire_full_frame_us`
-/// (whole-frame blob search on a frame in memory), `cpu_noise_window_us` (the sensor noise added
+/// (whole-frame blob search on a frame in memory), `acquire_empty_frame_us` (the same search
+/// finding nothing in a black frame: a lost sub-env's), `cpu_noise_window_us` (the sensor noise added
 /// on the CPU to a 100×100 window, copy included), `cpu_noise_tracking_us` (the same window's
 /// noise as the loop adds it when only the disc can weigh: only where a weight can change).
 pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<String, Value>, Error> {
@@ -192,7 +193,16 @@ pub fn tracker_figures(gpu: &Gpu, sc: &Scenario, iters: usize) -> Result<Map<Str
         std::hint::black_box(t.acquire(&frame));
         Ok(())
     })?;
+    // A search that finds nothing: the frame a batch's sub-env searches while the disc is out of
+    // view (nothing of it drawn, black: dark, so its redness is looked at too).
+    let empty = image::RgbaImage::new(cam.size[0], cam.size[1]);
+    let acquire_empty = median_us(iters.min(100), || {
+        let mut t = Tracker::new(cfg, cam.size[0], cam.size[1])?;
+        std::hint::black_box(t.acquire(std::hint::black_box(&empty)));
+        Ok(())
+    })?;
     let mut m = Map::new();
+    m.insert("acquire_empty_frame_us".into(), json!(acquire_empty));
     m.insert("tracker_cpu_window_us".into(), json!(cpu_window));
     m.insert("tracker_gpu_window_us".into(), json!(gpu_window));
     m.insert("tracker_cpu_readback_us".into(), json!(cpu_readback));
