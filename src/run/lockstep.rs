@@ -220,6 +220,13 @@ impl LaneRender {
         let LaneRender { sample, job, whole } = self;
         let measured = match job {
             None => tracking.measure(Pixels::Dropped),
+            // A whole frame of which only the disc's part was drawn: that part, the frame black
+            // elsewhere (no 640×480 copy of it is made).
+            Some(job) if whole && job.only_disc => atlas.part(&job).and_then(|(mut px, origin)| {
+                let cfg = tracking.config();
+                let spec = &FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };
+                tracking.measure(Pixels::FramePart { spec, px: &mut px, origin })
+            }),
             Some(job) => atlas.window(&job).and_then(|mut px| {
                 let cfg = tracking.config();
                 let spec = &FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };

@@ -19,7 +19,7 @@ use crate::vision::gpu::Gpu;
 use crate::vision::rect::Rect;
 use crate::vision::render::{Renderer, WindowBatch, WindowJob};
 use crate::vision::scene::{FrameSpec, SceneLook, WholeFrame};
-use crate::vision::tracker::{GpuMoments, Moments, Status, Track, Tracker, TrackerConfig};
+use crate::vision::tracker::{GpuMoments, Moments, SearchFrame, Status, Track, Tracker, TrackerConfig};
 
 /// Where the window's moments are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -176,6 +176,18 @@ pub enum Pixels<'a> {
         /// Whether a frame tracked whole is kept (then its pixels must all be right).
         kept: bool,
     },
+    /// The whole frame `spec` at t when only the disc can weigh
+    /// ([`Tracking::only_the_disc_weighs`]) and only its part was rendered: `px` from `origin`,
+    /// the frame black elsewhere; tracked whole, as [`Pixels::Frame`] of that frame (not kept)
+    /// would be, without the frame.
+    FramePart {
+        /// The frame, noise included.
+        spec: &'a FrameSpec,
+        /// The part's pixels.
+        px: &'a mut RgbaImage,
+        /// Where they are in the frame.
+        origin: (u32, u32),
+    },
     /// A whole frame with its noise (nothing left to add).
     NoisyFrame(&'a RgbaImage),
     /// The window's moments, computed on the GPU.
@@ -263,6 +275,7 @@ impl Tracking {
             Pixels::Frame { spec, t, px, window: Some(rect), .. } => Ok(self.clean_frame_window(spec, t, px, rect)),
             Pixels::Frame { spec, t, px, window: None, kept: true } => self.clean_full(spec, t, px),
             Pixels::Frame { spec, t, px, window: None, kept: false } => self.clean_full_for_tracking(spec, t, px),
+            Pixels::FramePart { spec, px, origin } => self.part_for_tracking(spec, px, origin),
             Pixels::NoisyFrame(img) => self.full(img),
             Pixels::Moments(m) => Ok(measurement(self.tracker.accept_window(m))),
             Pixels::Dropped => Ok(Measurement::new(None, TrackStatus::Dropped)),
@@ -339,6 +352,25 @@ impl Tracking {
         let tau = self.tracker.threshold();
         crate::vision::scene::noise::add_noise_for_tracking(img, (0, 0), spec, tau, self.noise_bound, Some(only));
         self.full(img)
+    }
+
+    /// [`Tracking::clean_full_for_tracking`] of the frame that is `px` from `origin` and black
+    /// elsewhere: the noise where it can change a weight (in the disc's part), then the
+    /// tracker's verdict on that frame ([`Tracker::update_search_frame`]).
+    fn part_for_tracking(
+        &mut self,
+        spec: &FrameSpec,
+        px: &mut RgbaImage,
+        origin: (u32, u32),
+    ) -> Result<Measurement, Error> {
+        let Some(only) = self.disc_part(spec) else {
+            return Err(Error::runtime("a frame's part tracked whole where more than the disc can weigh"));
+        };
+        let tau = self.tracker.threshold();
+        crate::vision::scene::noise::add_noise_for_tracking(px, origin, spec, tau, self.noise_bound, Some(only));
+        let frame = SearchFrame::black_outside(px, origin, (self.cfg.size[0], self.cfg.size[1]))
+            .ok_or_else(|| Error::runtime("a frame's part outside the frame"))?;
+        Ok(measurement(self.tracker.update_search_frame(&frame)?))
     }
 
     /// Paint the faults active at t on `img` (the frame from `origin`); whether anything was.

@@ -562,3 +562,63 @@ fn the_loops_expectation_keeps_the_tracker_off_what_stayed_behind() {
     let c = t.update(&synthetic(&[((380.0, 280.0), 14.0)])).unwrap().centroid;
     assert!(c.is_some_and(|c| (c.0 - 380.0).hypot(c.1 - 280.0) < 0.3), "the jumped disc: {c:?}");
 }
+
+/// A frame's part, black elsewhere ([`SearchFrame`], what a batch's sub-env searches when only
+/// the disc was drawn), gets the tracker's verdict on that whole frame: over runs of frames in
+/// which a disc moves, jumps, leaves the frame and comes back, dims (τ follows a dark scene)
+/// is cut by the frame's edge and is joined by a look-alike, the same tracks, next windows and thresholds frame by frame.
+#[test]
+fn a_frames_part_is_tracked_as_the_whole_black_frame() {
+    use smc_servo::vision::tracker::SearchFrame;
+    let mut rng = Rng::new(77, 5);
+    let (mut searched, mut windows, mut dim) = (0, 0, 0);
+    for run in 0..12 {
+        let cfg = TrackerConfig::default();
+        let (mut whole, mut part) = (Tracker::new(cfg, 640, 480).unwrap(), Tracker::new(cfg, 640, 480).unwrap());
+        let mut c = (100.0 + 440.0 * rng.uniform(), 80.0 + 320.0 * rng.uniform());
+        for k in 0..120 {
+            c = match k % 40 {
+                // (A jump, then off the frame for a while: whole-frame searches.)
+                10 => (40.0 + 560.0 * rng.uniform(), 40.0 + 400.0 * rng.uniform()),
+                20..=24 => (c.0 + 150.0, c.1),
+                25 => (640.0 - 6.0 * rng.uniform(), c.1),
+                _ => (c.0 + 4.0 * (rng.uniform() - 0.5), c.1 + 4.0 * (rng.uniform() - 0.5)),
+            };
+            c = (c.0.clamp(-200.0, 900.0), c.1.clamp(-50.0, 530.0));
+            c = match k % 40 {
+                26..=30 => (100.0 + 440.0 * rng.uniform(), 80.0 + 320.0 * rng.uniform()),
+                // (Cut by the frame's right and bottom edges, most of it inside.)
+                31..=34 => (633.0 + 3.0 * rng.uniform(), 100.0 + 280.0 * rng.uniform()),
+                35..=37 => (100.0 + 440.0 * rng.uniform(), 473.0 + 3.0 * rng.uniform()),
+                _ => c,
+            };
+            let mut frame = RgbaImage::new(640, 480);
+            paint_ellipse(&mut frame, c, 13.0, 1.0, 0.0);
+            if run % 3 == 1 && (50..70).contains(&k) {
+                paint_ellipse(&mut frame, (c.0 + 40.0, c.1 + 5.0), 12.0, 1.0, 0.0);
+            }
+            // A dim scene in some runs (its redness a fifth: below τ but for the disc's core).
+            let light = if run % 4 == 2 && (60..90).contains(&k) { 0.2 } else { 1.0 };
+            frame.pixels_mut().for_each(|p| p.0[..3].iter_mut().for_each(|v| *v = (*v as f64 * light) as u8));
+            // The part: the box of every pixel that is not black (a corner pixel when none is).
+            let lit: Vec<(u32, u32)> =
+                frame.enumerate_pixels().filter(|(_, _, p)| p.0 != [0; 4]).map(|(x, y, _)| (x, y)).collect();
+            let b = lit.iter().fold(None, |b: Option<Rect>, &(x, y)| {
+                let one = Rect { x, y, w: 1, h: 1 };
+                Some(b.map_or(one, |b| b.union(&one)))
+            });
+            let b = b.unwrap_or(Rect { x: 639, y: 479, w: 0, h: 0 });
+            let px = b.crop(&frame);
+            let sf = SearchFrame::black_outside(&px, (b.x, b.y), (640, 480)).unwrap();
+            let searching = whole.next_window().is_none();
+            let (t0, t1) = (whole.update(&frame).unwrap(), part.update_search_frame(&sf).unwrap());
+            assert_eq!(t0, t1, "run {run}, frame {k}: disc at {c:?}");
+            assert_eq!(whole.threshold(), part.threshold(), "run {run}, frame {k}");
+            searched += searching as u32;
+            windows += !searching as u32;
+            dim += (whole.threshold() != cfg.threshold) as u32;
+        }
+    }
+    // Both kinds of frame, and the threshold lowered for a dark scene, were seen.
+    assert!(searched > 100 && windows > 200 && dim > 0, "{searched} searches, {windows} windows, {dim} dim");
+}

@@ -653,28 +653,11 @@ impl WindowBatch {
     /// outside its wanted part).
     pub fn window(&self, job: &WindowJob) -> Result<RgbaImage, Error> {
         let r = job.rect;
-        // (The bytes, their row pitch, the part of the window they hold.)
-        let (data, pitch, part) = match self.placed.get(job.slot).copied().flatten() {
-            Some(Placed::Atlas { wanted: None, .. }) => return Ok(RgbaImage::new(r.w, r.h)),
-            Some(Placed::Atlas { wanted: Some(w), offset, pitch }) => {
-                (self.scratch.get(offset..).unwrap_or_default(), pitch, w)
-            }
-            // The window's part of the large read-back starts at its first row and column.
-            Some(Placed::Large { offset }) => {
-                (self.large_scratch.get(offset..).unwrap_or_default(), padded_row_bytes(self.frame.0) as usize, r)
-            }
-            None => return Err(Error::Runtime(format!("batch: slot {} was not rendered", job.slot))),
-        };
-        if part == r {
-            let row = (r.w * 4) as usize;
-            let mut px = Vec::with_capacity(row * r.h as usize);
-            for y in 0..r.h as usize {
-                let line = data.get(y * pitch..y * pitch + row).ok_or_else(short)?;
-                px.extend_from_slice(line);
-            }
-            return RgbaImage::from_raw(r.w, r.h, px)
-                .ok_or_else(|| Error::Runtime("batch read-back size mismatch".into()));
+        let (data, pitch, part) = self.wanted(job)?;
+        if part == Some(r) {
+            return copy_rows(data, pitch, r);
         }
+        let Some(part) = part else { return Ok(RgbaImage::new(r.w, r.h)) };
         let mut img = RgbaImage::new(r.w, r.h);
         let (row, x0) = ((part.w * 4) as usize, ((part.x - r.x) * 4) as usize);
         for y in 0..part.h as usize {
@@ -684,6 +667,45 @@ impl WindowBatch {
         }
         Ok(img)
     }
+
+    /// The part of `job`'s window that the last [`WindowBatch::render`] drew (noise-free), and
+    /// where it lies in the frame: the whole window unless only the disc's part was wanted
+    /// (an empty image at the window's corner when none of it was). The window is black
+    /// outside it ([`WindowBatch::window`]).
+    pub fn part(&self, job: &WindowJob) -> Result<(RgbaImage, (u32, u32)), Error> {
+        match self.wanted(job)? {
+            (data, pitch, Some(p)) => Ok((copy_rows(data, pitch, p)?, (p.x, p.y))),
+            (_, _, None) => Ok((RgbaImage::new(0, 0), (job.rect.x, job.rect.y))),
+        }
+    }
+
+    /// The read-back bytes of `job`'s slot from the part's first row and column, their row
+    /// pitch, and the part of the window they hold (None: nothing was drawn).
+    fn wanted(&self, job: &WindowJob) -> Result<(&[u8], usize, Option<Rect>), Error> {
+        Ok(match self.placed.get(job.slot).copied().flatten() {
+            Some(Placed::Atlas { wanted: None, .. }) => (&[], 0, None),
+            Some(Placed::Atlas { wanted: Some(w), offset, pitch }) => {
+                (self.scratch.get(offset..).unwrap_or_default(), pitch, Some(w))
+            }
+            // The window's part of the large read-back starts at its first row and column.
+            Some(Placed::Large { offset }) => (
+                self.large_scratch.get(offset..).unwrap_or_default(),
+                padded_row_bytes(self.frame.0) as usize,
+                Some(job.rect),
+            ),
+            None => return Err(Error::Runtime(format!("batch: slot {} was not rendered", job.slot))),
+        })
+    }
+}
+
+/// The `r.w × r.h` pixels of rows `pitch` bytes apart from the start of `data`.
+fn copy_rows(data: &[u8], pitch: usize, r: Rect) -> Result<RgbaImage, Error> {
+    let row = (r.w * 4) as usize;
+    let mut px = Vec::with_capacity(row * r.h as usize);
+    for y in 0..r.h as usize {
+        px.extend_from_slice(data.get(y * pitch..y * pitch + row).ok_or_else(short)?);
+    }
+    RgbaImage::from_raw(r.w, r.h, px).ok_or_else(|| Error::Runtime("batch read-back size mismatch".into()))
 }
 
 fn short() -> Error {

@@ -82,7 +82,7 @@ fn add_noise_rows(
     spec: &FrameSpec,
     span: impl Fn(usize, &[u8]) -> Option<(usize, usize)>,
 ) {
-    if !spec.noisy() {
+    if !spec.noisy() || img.width() == 0 || img.height() == 0 {
         return;
     }
     let table = normal_table();

@@ -77,7 +77,12 @@ impl Blob {
 
 /// The 8-connected blobs of positive weight in `frame`.
 pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
-    let (w, h) = frame.dimensions();
+    blobs_in(frame, (0, 0), frame.dimensions(), tau)
+}
+
+/// [`blobs`] of a frame of size (w, h) that is `frame` from `origin` and weighs nothing
+/// elsewhere ([`super::SearchFrame`]): in frame coordinates, cut by the frame's edge.
+pub(super) fn blobs_in(frame: &RgbaImage, origin: (u32, u32), (w, h): (u32, u32), tau: u8) -> Vec<Blob> {
     // Bounding box of weighted pixels first: labelling runs only there.
     let Some((x0, y0, x1, y1)) = super::scan::weighted_box(frame, tau) else {
         return Vec::new();
@@ -103,17 +108,18 @@ pub fn blobs(frame: &RgbaImage, tau: u8) -> Vec<Blob> {
                 Blob { mass: 0, m10: 0, m01: 0, touches_edge: false, m2: 0.0, mxx: 0.0, mxy: 0.0, pixels: 0 },
             );
         }
-        let (fx, fy) = (x0 + x - 1, y0 + y - 1);
-        let wt = weight(&frame.get_pixel(fx, fy).0, tau) as u64;
+        let (px, py) = (x0 + x - 1, y0 + y - 1);
+        let wt = weight(&frame.get_pixel(px, py).0, tau) as u64;
+        let (fx, fy) = (origin.0 + px, origin.1 + py);
         let b = &mut out[l - 1];
         b.mass += wt;
         b.m10 += wt * (2 * fx as u64 + 1);
         b.m01 += wt * (2 * fy as u64 + 1);
         b.touches_edge |= fx == 0 || fy == 0 || fx + 1 == w || fy + 1 == h;
-        let (px, py) = (fx as f64 + 0.5, fy as f64 + 0.5);
-        b.m2 += wt as f64 * (px * px + py * py);
-        b.mxx += wt as f64 * px * px;
-        b.mxy += wt as f64 * px * py;
+        let (cx, cy) = (fx as f64 + 0.5, fy as f64 + 0.5);
+        b.m2 += wt as f64 * (cx * cx + cy * cy);
+        b.mxx += wt as f64 * cx * cx;
+        b.mxy += wt as f64 * cx * cy;
         b.pixels += 1;
     }
     out

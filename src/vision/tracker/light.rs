@@ -3,7 +3,7 @@
 
 use image::RgbaImage;
 
-use super::{Blob, FOLLOW_GAIN, MASS_TOLERANCE, Moments, Status, Track, Tracker, blobs};
+use super::{Blob, FOLLOW_GAIN, MASS_TOLERANCE, Moments, SearchFrame, Status, Track, Tracker};
 
 /// The mass ratios (to the expected mass) within which a window outside the mass gate is
 /// still taken for the disc under another light when its shape is the disc's (see
@@ -48,26 +48,26 @@ impl Tracker {
     /// no longer dark, the configured τ is back. Each change of τ forgets the target's mass (its
     /// weights scale with τ), so the next acquisition takes it as it is. A scene in normal
     /// light never changes τ.
-    pub(super) fn blobs_under_this_light(&mut self, frame: &RgbaImage) -> Vec<Blob> {
+    pub(super) fn blobs_under_this_light(&mut self, frame: &SearchFrame) -> Vec<Blob> {
         // (The frame's grey is looked at only where τ was lowered or nothing target-like weighs:
         // a scene in normal light pays nothing for this.)
-        if self.tau != self.cfg.threshold && !is_dark(frame) {
+        if self.tau != self.cfg.threshold && !frame.is_dark() {
             self.set_tau(self.cfg.threshold);
         }
-        let found = blobs(frame, self.tau);
+        let found = frame.blobs(self.tau);
         // A blob the size of a target at τ, and of the target's mass where that is known (in
         // dim light a disc still over τ weighs a fraction of what it did).
         let low = self.cfg.mass_low;
         let target_like = |b: &Blob| {
             b.mass >= self.cfg.min_mass && self.expected_mass.is_none_or(|e| b.mass as f64 >= low * e as f64)
         };
-        if found.iter().any(target_like) || !is_dark(frame) {
+        if found.iter().any(target_like) || !frame.is_dark() {
             return found;
         }
-        match dim_threshold(frame).filter(|&t| t < self.tau) {
+        match dim_threshold_of(frame).filter(|&t| t < self.tau) {
             Some(t) => {
                 self.set_tau(t);
-                blobs(frame, t)
+                frame.blobs(t)
             }
             None => found,
         }
@@ -88,8 +88,13 @@ pub const TOO_DARK: &str = "too dark: no red weight in a dim image (mean grey be
 /// [`DIM_CORE_PX`]-th reddest pixel, inside a disc's image); None when that part does not stand
 /// out from the noise (nothing red to track, or too little light for any τ).
 pub fn dim_threshold(img: &RgbaImage) -> Option<u8> {
-    let hist = super::scan::redness_histogram(img);
-    let n = img.width() as u64 * img.height() as u64;
+    dim_threshold_of(&SearchFrame::whole(img))
+}
+
+/// [`dim_threshold`] of a frame for a search.
+fn dim_threshold_of(frame: &SearchFrame) -> Option<u8> {
+    let hist = frame.redness_histogram();
+    let n = frame.size().0 as u64 * frame.size().1 as u64;
     // The redness below which `count` pixels lie, from the top.
     let from_top = |count: u64| {
         let mut seen = 0u64;
@@ -120,6 +125,5 @@ pub const DARK_GREY: f64 = 60.0;
 
 /// The mean grey level (R + G + B)/3 of an image.
 pub fn mean_grey(img: &RgbaImage) -> f64 {
-    let n = (img.width() as u64 * img.height() as u64).max(1);
-    super::scan::grey_sum(img) as f64 / (3 * n) as f64
+    SearchFrame::whole(img).mean_grey()
 }

@@ -47,6 +47,7 @@ pub use identity::{
 use identity::{Confirm, LookAlike};
 pub use light::{DARK_GREY, DIM_CORE_PX, DIM_MARGIN, LIGHT_RATIOS, TOO_DARK, dim_threshold, is_dark, mean_grey};
 pub use moments::{Moments, moments_cpu, weight};
+pub use scan::SearchFrame;
 pub use sequence::{SequenceTracker, Tracked};
 
 use image::RgbaImage;
@@ -642,6 +643,28 @@ impl Tracker {
         })
     }
 
+    /// [`Tracker::update`] on a frame that is `frame`'s part and black elsewhere
+    /// ([`SearchFrame::black_outside`]), without the frame: a batch's whole-frame search when only
+    /// the disc can weigh (only the disc's part is rendered).
+    pub fn update_search_frame(&mut self, frame: &SearchFrame) -> Result<Track, Error> {
+        let (w, h) = frame.size();
+        if (w, h) != (self.width, self.height) {
+            return Err(Error::input(format!("frame: is {w}×{h}, the tracker expects {}×{}", self.width, self.height)));
+        }
+        Ok(match self.next_window() {
+            // (As `update`: the window's moments, and its pixels only when they are needed.)
+            Some(rect) => {
+                let win = frame.crop(rect);
+                let m = moments_cpu(&win, (rect.x, rect.y), rect, self.tau);
+                match self.is_plainly_the_disc(&m) {
+                    true => self.accept_window(&m),
+                    false => self.accept_window_pixels(&m, &win, (rect.x, rect.y)),
+                }
+            }
+            None => self.acquire_in(frame),
+        })
+    }
+
     /// One frame of tracking on the pixels of a window only: `pixels` hold the frame from
     /// `origin` (normally the rectangle of [`Tracker::next_window`], cut out of the camera's
     /// frame; another rectangle inside the frame is measured as given). The same verdict as
@@ -682,6 +705,12 @@ impl Tracker {
 
     /// Search the whole frame for the target blob (see the module docs) and start tracking it.
     pub fn acquire(&mut self, frame: &RgbaImage) -> Track {
+        self.acquire_in(&SearchFrame::whole(frame))
+    }
+
+    /// [`Tracker::acquire`] in a frame for a search ([`SearchFrame`]: a part of it, black
+    /// elsewhere): the same verdict as on the whole frame.
+    fn acquire_in(&mut self, frame: &SearchFrame) -> Track {
         let blobs = self.blobs_under_this_light(frame);
         // A watch while the loop coasts ends with coasting (the reckoning then stands with the
         // arm): the candidates are searched by the probe instead.
@@ -766,7 +795,7 @@ impl Tracker {
             // only where look-alikes were seen.
             let big: Vec<&Blob> = blobs.iter().filter(|b| b.mass >= self.cfg.min_mass).collect();
             let why = if big.is_empty() {
-                if is_dark(frame) { TOO_DARK } else { "no red blob in the frame" }
+                if frame.is_dark() { TOO_DARK } else { "no red blob in the frame" }
             } else if big.iter().all(|b| {
                 !self.shape_ok(b.spread(), b.mass)
                     || (near_as_seen && self.stretched(b.elongation()))

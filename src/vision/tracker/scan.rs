@@ -8,7 +8,88 @@
 
 use image::RgbaImage;
 
-use super::weight;
+use super::{Blob, DARK_GREY, weight};
+use crate::vision::rect::Rect;
+
+/// A whole frame for a search: `pixels`, its part from `origin`, in a frame of `size` that is
+/// black — every byte 0 — elsewhere (what a batch renders for a whole-frame search when only the
+/// disc can weigh: the disc's part). Each pass over it gives what the same pass over the whole
+/// frame gives, without the frame. A frame in memory is its own part ([`SearchFrame::whole`]).
+#[derive(Debug, Clone, Copy)]
+pub struct SearchFrame<'a> {
+    pixels: &'a RgbaImage,
+    origin: (u32, u32),
+    size: (u32, u32),
+}
+
+impl<'a> SearchFrame<'a> {
+    /// The whole frame in memory.
+    pub fn whole(frame: &'a RgbaImage) -> Self {
+        SearchFrame { pixels: frame, origin: (0, 0), size: frame.dimensions() }
+    }
+
+    /// The frame of `size` that is `pixels` from `origin` and black elsewhere; None when the
+    /// part does not lie inside the frame.
+    pub fn black_outside(pixels: &'a RgbaImage, origin: (u32, u32), size: (u32, u32)) -> Option<Self> {
+        let inside = |o: u32, w: u32, s: u32| o.checked_add(w).is_some_and(|e| e <= s);
+        (inside(origin.0, pixels.width(), size.0) && inside(origin.1, pixels.height(), size.1)).then_some(SearchFrame {
+            pixels,
+            origin,
+            size,
+        })
+    }
+
+    /// The frame's size.
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    /// Its pixels, w × h.
+    fn area(&self) -> u64 {
+        self.size.0 as u64 * self.size.1 as u64
+    }
+
+    /// The 8-connected blobs of positive weight ([`super::blobs`]).
+    pub fn blobs(&self, tau: u8) -> Vec<Blob> {
+        super::blobs::blobs_in(self.pixels, self.origin, self.size, tau)
+    }
+
+    /// The mean grey level (R + G + B)/3 ([`super::mean_grey`]).
+    pub fn mean_grey(&self) -> f64 {
+        grey_sum(self.pixels) as f64 / (3 * self.area().max(1)) as f64
+    }
+
+    /// Whether the frame is dim ([`super::is_dark`]).
+    pub fn is_dark(&self) -> bool {
+        self.mean_grey() < DARK_GREY
+    }
+
+    /// The histogram of redness R − max(G, B), 256 bins: the part's, and the black pixels'
+    /// redness 0.
+    pub fn redness_histogram(&self) -> [u32; 256] {
+        let mut hist = redness_histogram(self.pixels);
+        let part = self.pixels.width() as u64 * self.pixels.height() as u64;
+        hist[0] += (self.area() - part) as u32;
+        hist
+    }
+
+    /// The frame's pixels in `rect` (cut to the frame), black outside the part.
+    pub fn crop(&self, rect: Rect) -> RgbaImage {
+        let (x, y) = (rect.x.min(self.size.0), rect.y.min(self.size.1));
+        let (w, h) = (rect.w.min(self.size.0 - x), rect.h.min(self.size.1 - y));
+        let mut out = RgbaImage::new(w, h);
+        let part = Rect { x: self.origin.0, y: self.origin.1, w: self.pixels.width(), h: self.pixels.height() };
+        if let Some(both) = part.intersect(&Rect { x, y, w, h }) {
+            let row = both.w as usize * 4;
+            for r in 0..both.h as usize {
+                let from = ((both.y - part.y) as usize + r) * part.w as usize * 4 + (both.x - part.x) as usize * 4;
+                let to = ((both.y - y) as usize + r) * w as usize * 4 + (both.x - x) as usize * 4;
+                out.as_mut()[to..to + row].copy_from_slice(&self.pixels.as_raw()[from..from + row]);
+            }
+        }
+        out
+    }
+}
 
 /// The box (x0, y0, x1, y1), inclusive, of the pixels of positive weight at τ; None if none has.
 pub fn weighted_box(frame: &RgbaImage, tau: u8) -> Option<(u32, u32, u32, u32)> {
