@@ -328,7 +328,8 @@ impl Tracking {
         // When only the disc can weigh, its pixels are looked for only where it can be.
         let only = self.disc_part(spec);
         crate::vision::scene::noise::add_noise_for_tracking(win, (rect.x, rect.y), spec, tau, self.noise_bound, only);
-        measurement(self.tracker.window_track(win, (rect.x, rect.y)))
+        // (And its moments summed only there: elsewhere every pixel weighs 0.)
+        measurement(self.tracker.window_track_within(win, (rect.x, rect.y), only))
     }
 
     /// The measurement from a whole frame (noise included).

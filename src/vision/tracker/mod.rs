@@ -46,7 +46,7 @@ pub use identity::{
 };
 use identity::{Confirm, LookAlike};
 pub use light::{DARK_GREY, DIM_CORE_PX, DIM_MARGIN, LIGHT_RATIOS, TOO_DARK, dim_threshold, is_dark, mean_grey};
-pub use moments::{Moments, moments_cpu, weight};
+pub use moments::{Moments, moments_cpu, moments_cpu_within, weight};
 pub use scan::SearchFrame;
 pub use sequence::{SequenceTracker, Tracked};
 
@@ -698,8 +698,18 @@ impl Tracker {
     /// moments, then [`Tracker::accept_window_pixels`]. What the loop's CPU path does with the
     /// window it read back.
     pub fn window_track(&mut self, win: &RgbaImage, origin: (u32, u32)) -> Track {
+        self.window_track_within(win, origin, None)
+    }
+
+    /// [`Tracker::window_track`] of a window in which only the frame pixels of `weighs` (when
+    /// given) can weigh at τ — a rendered window where only the disc can ([`moments_cpu_within`]):
+    /// its moments summed there alone, the same integers and so the same verdict.
+    pub fn window_track_within(&mut self, win: &RgbaImage, origin: (u32, u32), weighs: Option<Rect>) -> Track {
         let rect = Rect { x: origin.0, y: origin.1, w: win.width(), h: win.height() };
-        let m = moments_cpu(win, origin, rect, self.tau);
+        let m = match weighs {
+            Some(part) => moments_cpu_within(win, origin, rect, part, self.tau),
+            None => moments_cpu(win, origin, rect, self.tau),
+        };
         self.accept_window_pixels(&m, win, origin)
     }
 

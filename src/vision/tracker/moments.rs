@@ -51,38 +51,62 @@ pub fn weight(p: &[u8], tau: u8) -> u32 {
 /// Moments over `rect` of a frame of which `img` holds the part starting at `origin` (the whole
 /// frame: origin (0, 0); a read-back window: origin (rect.x, rect.y)).
 pub fn moments_cpu(img: &RgbaImage, origin: (u32, u32), rect: Rect, tau: u8) -> Moments {
+    moments_over(img, origin, rect, rect, tau)
+}
+
+/// [`moments_cpu`] of `rect` where only the pixels of `weighs` can have weight (every other
+/// pixel of `rect` weighs 0: the rest of a window in which only the disc can weigh, its pixels
+/// grey or black): the same integers, summed over `rect ∩ weighs` alone.
+pub fn moments_cpu_within(img: &RgbaImage, origin: (u32, u32), rect: Rect, weighs: Rect, tau: u8) -> Moments {
+    match rect.intersect(&weighs) {
+        Some(part) => moments_over(img, origin, part, rect, tau),
+        None => Moments::default(),
+    }
+}
+
+/// The moments of `part` (inside `rect`), with the weight on `rect`'s border: `rect`'s
+/// moments when nothing outside `part` weighs.
+fn moments_over(img: &RgbaImage, origin: (u32, u32), part: Rect, rect: Rect, tau: u8) -> Moments {
     assert!(
-        rect.x >= origin.0
-            && rect.y >= origin.1
-            && rect.x + rect.w <= origin.0 + img.width()
-            && rect.y + rect.h <= origin.1 + img.height(),
-        "window {rect:?} is not inside the image"
+        part.x >= origin.0
+            && part.y >= origin.1
+            && part.x + part.w <= origin.0 + img.width()
+            && part.y + part.h <= origin.1 + img.height(),
+        "window {part:?} is not inside the image"
     );
     let stride = img.width() as usize * 4;
     let raw = img.as_raw();
-    let (ox, oy) = ((rect.x - origin.0) as usize, (rect.y - origin.1) as usize);
-    let w = rect.w as usize;
+    let (ox, oy) = ((part.x - origin.0) as usize, (part.y - origin.1) as usize);
+    let w = part.w as usize;
     let (mut s0, mut s1, mut sy) = (0u64, 0u64, 0u64);
     let mut border = 0u64;
+    // Which of `rect`'s border lines `part` holds: its first and last rows, and of every other
+    // row its first and last pixels (one pixel where `rect` is one wide).
+    let (top, end) = (rect.y as usize, (rect.y + rect.h) as usize);
+    let left = part.x == rect.x;
+    let right = rect.w > 1 && part.x + part.w == rect.x + rect.w;
     let kernel = RowKernel::new(w);
-    for r in 0..rect.h as usize {
+    for r in 0..part.h as usize {
         let start = (oy + r) * stride + ox * 4;
         let row = &raw[start..start + w * 4];
         let (a0, a1) = kernel.sums(row, tau);
         s0 += a0;
         s1 += a1;
         sy += a0 * (2 * r as u64 + 1);
-        if r == 0 || r + 1 == rect.h as usize {
+        let y = part.y as usize + r;
+        if y == top || y + 1 == end {
             border += a0;
         } else if w > 0 {
-            border += weight(&row[..4], tau) as u64;
-            if w > 1 {
+            if left {
+                border += weight(&row[..4], tau) as u64;
+            }
+            if right {
                 border += weight(&row[(w - 1) * 4..], tau) as u64;
             }
         }
     }
-    // Local → full frame: X = x + 2·rect.x.
-    Moments { m00: s0, m10: s1 + 2 * rect.x as u64 * s0, m01: sy + 2 * rect.y as u64 * s0, border }
+    // Local → full frame: X = x + 2·part.x.
+    Moments { m00: s0, m10: s1 + 2 * part.x as u64 * s0, m01: sy + 2 * part.y as u64 * s0, border }
 }
 
 /// (Σ w, Σ w x) over one row of RGBA pixels, x = 2i + 1 (row-local, doubled).
@@ -310,6 +334,62 @@ mod tests {
             let row = &row[..row.len() / 4 * 4];
             proptest::prop_assert_eq!(row_sums(row, tau), row_sums_scalar(row, tau));
         }
+    }
+
+    /// The moments of a whole window (`img` from `origin`) a pixel at a time, from their
+    /// definition.
+    fn pixel_by_pixel(img: &RgbaImage, origin: (u32, u32), tau: u8) -> Moments {
+        let (w, h) = img.dimensions();
+        let mut m = Moments::default();
+        for (x, y, p) in img.enumerate_pixels() {
+            let v = weight(&p.0, tau) as u64;
+            m.m00 += v;
+            m.m10 += v * (2 * (origin.0 + x) as u64 + 1);
+            m.m01 += v * (2 * (origin.1 + y) as u64 + 1);
+            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+                m.border += v;
+            }
+        }
+        m
+    }
+
+    /// A window in which only `weighs` can weigh (grey elsewhere, red and noise inside, the part
+    /// often cut by the window's sides or one pixel wide): its moments summed there alone are
+    /// the whole window's, its border weight included.
+    #[test]
+    fn moments_within_the_part_that_weighs_are_the_windows() {
+        let mut rng = Rng::new(7, 3);
+        let mut pick = |n: u32| (rng.next_u64() % n as u64) as u32;
+        let (mut cut, mut n) = (0, 0);
+        for _ in 0..3000 {
+            let (w, h) = (1 + pick(40), 1 + pick(40));
+            let origin = (pick(30), pick(30));
+            let rect = Rect { x: origin.0, y: origin.1, w, h };
+            // The part: anywhere around the window, often over its edges.
+            let (px, py) = ((origin.0 + pick(w + 10)).saturating_sub(5), (origin.1 + pick(h + 10)).saturating_sub(5));
+            let weighs = Rect { x: px, y: py, w: pick(w + 6), h: pick(h + 6) };
+            let tau = [0u8, 40, 120][pick(3) as usize];
+            let mut img = RgbaImage::new(w, h);
+            for (x, y, p) in img.enumerate_pixels_mut() {
+                let inside = weighs.intersect(&Rect { x: origin.0 + x, y: origin.1 + y, w: 1, h: 1 }).is_some();
+                let g = (pick(256)) as u8;
+                *p = match inside {
+                    true => image::Rgba([pick(256) as u8, pick(256) as u8, pick(256) as u8, 255]),
+                    false => image::Rgba([g, g, g, 255]),
+                };
+            }
+            let want = pixel_by_pixel(&img, origin, tau);
+            assert_eq!(moments_cpu(&img, origin, rect, tau), want, "{rect:?}, τ = {tau}");
+            assert_eq!(
+                moments_cpu_within(&img, origin, rect, weighs, tau),
+                want,
+                "{rect:?}, part {weighs:?}, τ = {tau}"
+            );
+            n += 1;
+            cut += (want.border > 0 && rect.intersect(&weighs) != Some(rect)) as u32;
+        }
+        // (Parts that hold border weight without being the whole window: the border's cases.)
+        assert!(cut > 300, "{cut} of {n} windows had border weight in a part");
     }
 
     #[test]
