@@ -86,6 +86,8 @@ pub struct WindowBatch {
     /// Bytes between two slots' uniforms (the device's dynamic-offset alignment).
     stride: u64,
     shapes: wgpu::Buffer,
+    /// The shapes of the backgrounds a submission draws, one after another (grown as needed).
+    background_shapes: wgpu::Buffer,
     /// The windows' clipped shapes, for the one draw.
     instances: wgpu::Buffer,
     backgrounds: wgpu::Texture,
@@ -174,10 +176,12 @@ impl WindowBatch {
         let pipelines = Pipelines::of(gpu, true);
         let stride = (std::mem::size_of::<Uniforms>() as u64)
             .next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
-        // Per slot: the window's camera (atlas offset) and the background's (frame itself).
+        // Per slot: the window's camera (atlas offset), the plane points' or a large window's
+        // (frame itself), then, after all slots', each slot's background's (frame itself) —
+        // their own, as a background is drawn in the submission that draws the windows.
         let copy_dst = wgpu::BufferUsages::COPY_DST;
         let uniforms =
-            buffer(device, "batch uniforms", stride * 2 * slots as u64, wgpu::BufferUsages::UNIFORM | copy_dst);
+            buffer(device, "batch uniforms", stride * 3 * slots as u64, wgpu::BufferUsages::UNIFORM | copy_dst);
         let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("batch camera"),
             layout: &pipelines.layout,
@@ -190,10 +194,12 @@ impl WindowBatch {
                 }),
             }],
         });
-        // The arms of all slots, then room for one background's shapes.
+        // The arms of all slots; the backgrounds' shapes in a buffer of their own.
         let vertex = wgpu::BufferUsages::VERTEX | copy_dst;
-        let shapes_size = ((ARM * slots + MAX_SHAPES) * std::mem::size_of::<Shape>()) as u64;
+        let shapes_size = (ARM * slots * std::mem::size_of::<Shape>()) as u64;
         let shapes = buffer(device, "batch shapes", shapes_size, vertex);
+        let background_shapes =
+            buffer(device, "batch background shapes", (MAX_SHAPES * std::mem::size_of::<Shape>()) as u64, vertex);
         let instances_size = (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64;
         let instances = buffer(device, "batch clipped shapes", instances_size, vertex);
         let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
@@ -216,6 +222,7 @@ impl WindowBatch {
             uniforms,
             stride,
             shapes,
+            background_shapes,
             instances,
             backgrounds,
             background_views,
@@ -328,9 +335,8 @@ impl WindowBatch {
                 false => Some(j.rect),
             })
             .collect();
-        for (job, part) in jobs.iter().zip(&parts) {
-            self.render_background(gpu, job, *part)?;
-        }
+        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
+        self.encode_backgrounds(gpu, &mut enc, jobs, &parts)?;
         let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
         for (j, &part) in jobs.iter().zip(&parts) {
             match part.is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1) {
@@ -339,7 +345,6 @@ impl WindowBatch {
             }
         }
         self.placed.iter_mut().for_each(|p| *p = None);
-        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
         let large_bytes = self.encode_large(gpu, &mut enc, &large)?;
         let small_bytes = self.encode_small(gpu, &mut enc, &small)?;
         let index = gpu.queue.submit([enc.finish()]);
@@ -356,47 +361,72 @@ impl WindowBatch {
         Ok(())
     }
 
-    /// The background `job` needs into its slot's layer, when the layer does not hold it yet:
-    /// in its own submission (the jobs' backgrounds share one shape region; the writes before a
-    /// submission land before its commands). `part`: what the job wants rendered (None:
-    /// nothing).
-    fn render_background(&mut self, gpu: &Gpu, job: &WindowJob, part: Option<Rect>) -> Result<(), Error> {
-        let key = job.spec.background_key();
+    /// The backgrounds the jobs need into their slots' layers, where a layer does not hold
+    /// its job's yet: drawn first in the submission's encoder, each with its shapes at its own
+    /// place in `background_shapes` and its camera at its slot's background uniforms (the
+    /// writes before a submission land before its commands). `parts`: what each job wants
+    /// rendered (None: nothing).
+    fn encode_backgrounds(
+        &mut self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        jobs: &[WindowJob],
+        parts: &[Option<Rect>],
+    ) -> Result<(), Error> {
         let (fw, fh) = self.frame;
-        // The background the job needs: its window's; when only the disc can weigh, only
-        // under the disc's part (its edge pixels blend with it), since elsewhere the plate's
-        // flat grey (the pass clears to it) weighs nothing either — so a whole-frame
-        // acquisition under a new camera (an episode's reset, a ψ step) draws no more of it.
-        let Some(need) = part else { return Ok(()) };
-        let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
-        if have.is_some_and(|r| r.contains(&need)) {
+        let mut shapes: Vec<Shape> = Vec::new();
+        // (slot, rectangle, through a lens, its uniforms' offset, its first shape, its shapes, vertices)
+        let mut draws = Vec::new();
+        for (job, part) in jobs.iter().zip(parts) {
+            let key = job.spec.background_key();
+            // The background the job needs: its window's; when only the disc can weigh, only
+            // under the disc's part (its edge pixels blend with it), since elsewhere the
+            // plate's flat grey (the pass clears to it) weighs nothing either — so a
+            // whole-frame acquisition under a new camera (an episode's reset, a ψ step) draws
+            // no more of it.
+            let Some(need) = *part else { continue };
+            let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
+            if have.is_some_and(|r| r.contains(&need)) {
+                continue;
+            }
+            // Only the part windows need, grown so that a moving window stays inside it a
+            // while (with what was there, for the same camera): a scissored render's pixels
+            // are the full render's, and through a lens a whole frame's background costs as
+            // much as many frames.
+            let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
+            let rect = have.map_or(want, |r| r.union(&want));
+            let mut bg = job.spec.background_shapes(fw, fh)?;
+            bg.truncate(MAX_SHAPES);
+            let u_at = self.stride * (2 * self.slots() + job.slot) as u64;
+            gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
+            let lens = job.spec.projection.pinhole.is_some();
+            let vertices = super::background_vertices(&job.spec);
+            draws.push((job.slot, rect, lens, u_at, shapes.len(), bg.len(), vertices));
+            shapes.extend(bg);
+            self.background_for[job.slot] = Some((key, rect));
+        }
+        if draws.is_empty() {
             return Ok(());
         }
-        // Only the part windows need, grown so that a moving window stays inside it a while
-        // (with what was there, for the same camera): a scissored render's pixels are the
-        // full render's, and through a lens a whole frame's background costs as much as
-        // many frames.
-        let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
-        let rect = have.map_or(want, |r| r.union(&want));
-        let mut bg = job.spec.background_shapes(self.frame.0, self.frame.1)?;
-        bg.truncate(MAX_SHAPES);
-        let bg_at = (ARM * self.slots() * std::mem::size_of::<Shape>()) as u64;
-        gpu.queue.write_buffer(&self.shapes, bg_at, bytemuck::cast_slice(&bg));
-        let u_at = self.stride * (2 * job.slot as u64 + 1);
-        gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
-        let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch bg") });
-        {
-            let view = &self.background_views[job.slot];
-            let mut p = background_pass(&mut enc, view, rect, &self.group, Some(u_at as u32));
-            p.set_pipeline(match job.spec.projection.pinhole.is_some() {
+        let size = std::mem::size_of::<Shape>();
+        let bytes = (shapes.len() * size) as u64;
+        if bytes > self.background_shapes.size() {
+            let vertex = wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST;
+            let grown = bytes.next_power_of_two();
+            self.background_shapes = buffer(&gpu.device, "batch background shapes", grown, vertex);
+        }
+        gpu.queue.write_buffer(&self.background_shapes, 0, bytemuck::cast_slice(&shapes));
+        for (slot, rect, lens, u_at, first, count, vertices) in draws {
+            let view = &self.background_views[slot];
+            let mut p = background_pass(enc, view, rect, &self.group, Some(u_at as u32));
+            p.set_pipeline(match lens {
                 true => &self.pipelines.shape_lens,
                 false => &self.pipelines.shape,
             });
-            p.set_vertex_buffer(0, self.shapes.slice(bg_at..));
-            p.draw(0..super::background_vertices(&job.spec), 0..bg.len() as u32);
+            let from = (first * size) as u64;
+            p.set_vertex_buffer(0, self.background_shapes.slice(from..from + (count * size) as u64));
+            p.draw(0..vertices, 0..count as u32);
         }
-        gpu.queue.submit([enc.finish()]);
-        self.background_for[job.slot] = Some((key, rect));
         Ok(())
     }
 
