@@ -92,6 +92,12 @@ pub struct WindowBatch {
     instances: wgpu::Buffer,
     backgrounds: wgpu::Texture,
     background_views: Vec<wgpu::TextureView>,
+    /// A frame of the plate's flat grey (cleared at the first background drawn): copied under
+    /// a background before its shapes are drawn, where clearing the layer would clear all of
+    /// it.
+    plate: wgpu::Texture,
+    plate_view: wgpu::TextureView,
+    plate_ready: bool,
     /// Per slot: the camera its background layer was rendered for, and the rectangle rendered
     /// (the rest of the layer is not kept: only what windows need is drawn).
     background_for: Vec<Option<(BackgroundKey, Rect)>>,
@@ -212,6 +218,8 @@ impl WindowBatch {
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
         let frame_view = frame_texture.create_view(&wgpu::TextureViewDescriptor::default());
+        let plate = super::frame_texture(device, "batch plate", frame.0, frame.1);
+        let plate_view = plate.create_view(&wgpu::TextureViewDescriptor::default());
         // The atlas's shelves of wanted parts (see `Shelves`): at most `rows` shelves of at
         // most the atlas's width and a slot's height.
         let readback_size = padded_row_bytes(cols * w) as u64 * h as u64 * rows as u64;
@@ -227,6 +235,9 @@ impl WindowBatch {
             backgrounds,
             background_views,
             background_for: vec![None; slots],
+            plate,
+            plate_view,
+            plate_ready: false,
             atlas,
             atlas_view,
             readback,
@@ -381,7 +392,7 @@ impl WindowBatch {
             let key = job.spec.background_key();
             // The background the job needs: its window's; when only the disc can weigh, only
             // under the disc's part (its edge pixels blend with it), since elsewhere the
-            // plate's flat grey (the pass clears to it) weighs nothing either — so a
+            // plate's flat grey weighs nothing either — so a
             // whole-frame acquisition under a new camera (an episode's reset, a ψ step) draws
             // no more of it.
             let Some(need) = *part else { continue };
@@ -416,9 +427,24 @@ impl WindowBatch {
             self.background_shapes = buffer(&gpu.device, "batch background shapes", grown, vertex);
         }
         gpu.queue.write_buffer(&self.background_shapes, 0, bytemuck::cast_slice(&shapes));
+        if !self.plate_ready {
+            let full = Rect { x: 0, y: 0, w: fw, h: fh };
+            drop(background_pass(enc, &self.plate_view, full, &self.group, Some(0)));
+            self.plate_ready = true;
+        }
         for (slot, rect, lens, u_at, first, count, vertices) in draws {
+            // The plate under the rectangle (the pass's clear would clear the whole layer).
+            let origin = wgpu::Origin3d { x: rect.x, y: rect.y, z: 0 };
+            let from = wgpu::TexelCopyTextureInfo {
+                texture: &self.plate,
+                mip_level: 0,
+                origin,
+                aspect: wgpu::TextureAspect::All,
+            };
+            enc.copy_texture_to_texture(from, self.layer(slot, rect), extent(rect));
             let view = &self.background_views[slot];
-            let mut p = background_pass(enc, view, rect, &self.group, Some(u_at as u32));
+            let mut p = begin_pass(enc, view, wgpu::LoadOp::Load, rect, &self.group, true);
+            p.set_bind_group(0, &self.group, &[u_at as u32]);
             p.set_pipeline(match lens {
                 true => &self.pipelines.shape_lens,
                 false => &self.pipelines.shape,
