@@ -392,9 +392,8 @@ impl WindowBatch {
             let key = job.spec.background_key();
             // The background the job needs: its window's; when only the disc can weigh, only
             // under the disc's part (its edge pixels blend with it), since elsewhere the
-            // plate's flat grey weighs nothing either — so a
-            // whole-frame acquisition under a new camera (an episode's reset, a ψ step) draws
-            // no more of it.
+            // plate's flat grey weighs nothing either — so a whole-frame acquisition under a
+            // new camera (an episode's reset, a ψ step) draws no more of it.
             let Some(need) = *part else { continue };
             let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
             if have.is_some_and(|r| r.contains(&need)) {
