@@ -218,18 +218,17 @@ impl LaneRender {
     /// the noise added on the CPU, tracked by `tracking`.
     fn measure(self, atlas: &WindowBatch, tracking: &mut Tracking) -> (Sample, Result<Measurement, Error>) {
         let LaneRender { sample, job, whole } = self;
-        let measured = match job {
-            None => tracking.measure(Pixels::Dropped),
+        let Some(job) = job else { return (sample, tracking.measure(Pixels::Dropped)) };
+        // The frame with the sensor's noise (rendered clean).
+        let cfg = tracking.config();
+        let spec = &FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };
+        let measured = match whole && job.only_disc {
             // A whole frame of which only the disc's part was drawn: that part, the frame black
             // elsewhere (no 640×480 copy of it is made).
-            Some(job) if whole && job.only_disc => atlas.part(&job).and_then(|(mut px, origin)| {
-                let cfg = tracking.config();
-                let spec = &FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };
-                tracking.measure(Pixels::FramePart { spec, px: &mut px, origin })
-            }),
-            Some(job) => atlas.window(&job).and_then(|mut px| {
-                let cfg = tracking.config();
-                let spec = &FrameSpec { noise_sigma: cfg.noise_sigma, photon: cfg.photon, ..job.spec };
+            true => atlas
+                .part(&job)
+                .and_then(|(mut px, origin)| tracking.measure(Pixels::FramePart { spec, px: &mut px, origin })),
+            false => atlas.window(&job).and_then(|mut px| {
                 let (t, px) = (sample.t, &mut px);
                 tracking.measure(match whole {
                     true => Pixels::Frame { spec, t, px, window: None, kept: false },

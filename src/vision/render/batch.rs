@@ -23,16 +23,14 @@ use image::RgbaImage;
 
 use bytemuck::{Pod, Zeroable};
 
+use super::backgrounds::{BACKGROUND_MARGIN, Backgrounds, extent};
 use super::planes::{Camera, Planes};
 use super::shelves::Shelves;
-use super::{BackgroundKey, MAX_SHAPES, Pipelines, Uniforms, background_pass, begin_pass, padded_row_bytes};
+use super::{Pipelines, Uniforms, begin_pass, padded_row_bytes};
 use crate::Error;
 use crate::vision::gpu::Gpu;
 use crate::vision::rect::Rect;
 use crate::vision::scene::{FrameSpec, Shape};
-
-/// Pixels a slot's background is rendered beyond the window that needs it, on each side.
-const BACKGROUND_MARGIN: u32 = 64;
 
 /// One window to render: the slot (the run's place in the batch), its frame and its window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,21 +84,10 @@ pub struct WindowBatch {
     /// Bytes between two slots' uniforms (the device's dynamic-offset alignment).
     stride: u64,
     shapes: wgpu::Buffer,
-    /// The shapes of the backgrounds a submission draws, one after another (grown as needed).
-    background_shapes: wgpu::Buffer,
     /// The windows' clipped shapes, for the one draw.
     instances: wgpu::Buffer,
-    backgrounds: wgpu::Texture,
-    background_views: Vec<wgpu::TextureView>,
-    /// A frame of the plate's flat grey (cleared at the first background drawn): copied under
-    /// a background before its shapes are drawn, where clearing the layer would clear all of
-    /// it.
-    plate: wgpu::Texture,
-    plate_view: wgpu::TextureView,
-    plate_ready: bool,
-    /// Per slot: the camera its background layer was rendered for, and the rectangle rendered
-    /// (the rest of the layer is not kept: only what windows need is drawn).
-    background_for: Vec<Option<(BackgroundKey, Rect)>>,
+    /// Each slot's background layer ([`Backgrounds`]).
+    backgrounds: Backgrounds,
     atlas: wgpu::Texture,
     atlas_view: wgpu::TextureView,
     readback: wgpu::Buffer,
@@ -155,11 +142,6 @@ fn buffer(device: &wgpu::Device, label: &str, size: u64, usage: wgpu::BufferUsag
     device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size, usage, mapped_at_creation: false })
 }
 
-/// A rectangle's size as a copy extent.
-fn extent(r: Rect) -> wgpu::Extent3d {
-    wgpu::Extent3d { width: r.w, height: r.h, depth_or_array_layers: 1 }
-}
-
 impl WindowBatch {
     /// `slots` slots for frames of `frame` (width, height) px and windows of at most
     /// `window` (width, height) px.
@@ -200,26 +182,17 @@ impl WindowBatch {
                 }),
             }],
         });
-        // The arms of all slots; the backgrounds' shapes in a buffer of their own.
+        // The arms of all slots (the backgrounds' shapes are `Backgrounds`').
         let vertex = wgpu::BufferUsages::VERTEX | copy_dst;
         let shapes_size = (ARM * slots * std::mem::size_of::<Shape>()) as u64;
         let shapes = buffer(device, "batch shapes", shapes_size, vertex);
-        let background_shapes =
-            buffer(device, "batch background shapes", (MAX_SHAPES * std::mem::size_of::<Shape>()) as u64, vertex);
         let instances_size = (ARM * slots * std::mem::size_of::<ClippedShape>()) as u64;
         let instances = buffer(device, "batch clipped shapes", instances_size, vertex);
-        let usage = wgpu::TextureUsages::RENDER_ATTACHMENT
-            | wgpu::TextureUsages::COPY_SRC
-            | wgpu::TextureUsages::COPY_DST
-            | wgpu::TextureUsages::TEXTURE_BINDING;
-        let (backgrounds, background_views) =
-            super::texture_layers(device, "batch backgrounds", frame, slots, super::FORMAT, usage);
+        let backgrounds = Backgrounds::new(device, frame, slots);
         let atlas = super::frame_texture(device, "batch atlas", cols * w, rows * h);
         let atlas_view = atlas.create_view(&wgpu::TextureViewDescriptor::default());
         let frame_texture = super::frame_texture(device, "batch frame", frame.0, frame.1);
         let frame_view = frame_texture.create_view(&wgpu::TextureViewDescriptor::default());
-        let plate = super::frame_texture(device, "batch plate", frame.0, frame.1);
-        let plate_view = plate.create_view(&wgpu::TextureViewDescriptor::default());
         // The atlas's shelves of wanted parts (see `Shelves`): at most `rows` shelves of at
         // most the atlas's width and a slot's height.
         let readback_size = padded_row_bytes(cols * w) as u64 * h as u64 * rows as u64;
@@ -230,14 +203,8 @@ impl WindowBatch {
             uniforms,
             stride,
             shapes,
-            background_shapes,
             instances,
             backgrounds,
-            background_views,
-            background_for: vec![None; slots],
-            plate,
-            plate_view,
-            plate_ready: false,
             atlas,
             atlas_view,
             readback,
@@ -273,27 +240,15 @@ impl WindowBatch {
         }
         let key = spec.background_key();
         let full = Rect { x: 0, y: 0, w: self.frame.0, h: self.frame.1 };
-        if renderer.full_rect() != full || self.background_for[slot].is_some_and(|(k, r)| k == key && r.contains(&full))
-        {
+        if renderer.full_rect() != full || self.backgrounds.holds(slot, key, full) {
             return Ok(false);
         }
         let Some(texture) = renderer.background_of(key) else { return Ok(false) };
         // Not while a submission may still read the layer.
         self.wait(gpu)?;
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("shared bg") });
-        let at = |texture, z| wgpu::TexelCopyTextureInfo {
-            texture,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: 0, y: 0, z },
-            aspect: wgpu::TextureAspect::All,
-        };
-        enc.copy_texture_to_texture(
-            at(texture, 0),
-            at(&self.backgrounds, slot as u32),
-            wgpu::Extent3d { width: full.w, height: full.h, depth_or_array_layers: 1 },
-        );
+        self.backgrounds.copy_whole(&mut enc, texture, slot, key);
         gpu.queue.submit([enc.finish()]);
-        self.background_for[slot] = Some((key, full));
         Ok(true)
     }
 
@@ -304,7 +259,7 @@ impl WindowBatch {
 
     /// Number of slots.
     pub fn slots(&self) -> usize {
-        self.background_for.len()
+        self.backgrounds.slots()
     }
 
     fn check(&self, job: &WindowJob) -> Result<(), Error> {
@@ -347,7 +302,12 @@ impl WindowBatch {
             })
             .collect();
         let mut enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("batch") });
-        self.encode_backgrounds(gpu, &mut enc, jobs, &parts)?;
+        // Backgrounds first (the windows copy from them), each at its own camera uniforms,
+        // after every slot's window and plane-point ones (written in this same submission).
+        let (uniforms, group, stride, slots) = (&self.uniforms, &self.group, self.stride, self.slots());
+        let camera = |slot: usize| Camera { uniforms, group, offset: stride * (2 * slots + slot) as u64 };
+        let needs = jobs.iter().zip(&parts).map(|(j, p)| (j.slot, &j.spec, *p));
+        self.backgrounds.encode(gpu, &mut enc, &self.pipelines, camera, needs)?;
         let (mut large, mut small): (Vec<&WindowJob>, Vec<(&WindowJob, Option<Rect>)>) = (Vec::new(), Vec::new());
         for (j, &part) in jobs.iter().zip(&parts) {
             match part.is_none_or(|r| r.w <= self.slot_size.0 && r.h <= self.slot_size.1) {
@@ -370,99 +330,6 @@ impl WindowBatch {
         }
         self.pending = Some(Pending { index, rx: std::sync::Mutex::new(rx), small_bytes, large_bytes });
         Ok(())
-    }
-
-    /// The backgrounds the jobs need into their slots' layers, where a layer does not hold
-    /// its job's yet: drawn first in the submission's encoder, each with its shapes at its own
-    /// place in `background_shapes` and its camera at its slot's background uniforms (the
-    /// writes before a submission land before its commands). `parts`: what each job wants
-    /// rendered (None: nothing).
-    fn encode_backgrounds(
-        &mut self,
-        gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
-        jobs: &[WindowJob],
-        parts: &[Option<Rect>],
-    ) -> Result<(), Error> {
-        let (fw, fh) = self.frame;
-        let mut shapes: Vec<Shape> = Vec::new();
-        // (slot, rectangle, through a lens, its uniforms' offset, its first shape, its shapes, vertices)
-        let mut draws = Vec::new();
-        for (job, part) in jobs.iter().zip(parts) {
-            let key = job.spec.background_key();
-            // The background the job needs: its window's; when only the disc can weigh, only
-            // under the disc's part (its edge pixels blend with it), since elsewhere the
-            // plate's flat grey weighs nothing either — so a whole-frame acquisition under a
-            // new camera (an episode's reset, a ψ step) draws no more of it.
-            let Some(need) = *part else { continue };
-            let have = self.background_for[job.slot].filter(|(k, _)| *k == key).map(|(_, r)| r);
-            if have.is_some_and(|r| r.contains(&need)) {
-                continue;
-            }
-            // Only the part windows need, grown so that a moving window stays inside it a
-            // while (with what was there, for the same camera): a scissored render's pixels
-            // are the full render's, and through a lens a whole frame's background costs as
-            // much as many frames.
-            let want = need.grown_within(BACKGROUND_MARGIN, fw, fh);
-            let rect = have.map_or(want, |r| r.union(&want));
-            let mut bg = job.spec.background_shapes(fw, fh)?;
-            bg.truncate(MAX_SHAPES);
-            let u_at = self.stride * (2 * self.slots() + job.slot) as u64;
-            gpu.queue.write_buffer(&self.uniforms, u_at, bytemuck::bytes_of(&job.spec.uniforms(self.frame, (0, 0))?));
-            let lens = job.spec.projection.pinhole.is_some();
-            let vertices = super::background_vertices(&job.spec);
-            draws.push((job.slot, rect, lens, u_at, shapes.len(), bg.len(), vertices));
-            shapes.extend(bg);
-            self.background_for[job.slot] = Some((key, rect));
-        }
-        if draws.is_empty() {
-            return Ok(());
-        }
-        let size = std::mem::size_of::<Shape>();
-        let bytes = (shapes.len() * size) as u64;
-        if bytes > self.background_shapes.size() {
-            let vertex = wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST;
-            let grown = bytes.next_power_of_two();
-            self.background_shapes = buffer(&gpu.device, "batch background shapes", grown, vertex);
-        }
-        gpu.queue.write_buffer(&self.background_shapes, 0, bytemuck::cast_slice(&shapes));
-        if !self.plate_ready {
-            let full = Rect { x: 0, y: 0, w: fw, h: fh };
-            drop(background_pass(enc, &self.plate_view, full, &self.group, Some(0)));
-            self.plate_ready = true;
-        }
-        for (slot, rect, lens, u_at, first, count, vertices) in draws {
-            // The plate under the rectangle (the pass's clear would clear the whole layer).
-            let origin = wgpu::Origin3d { x: rect.x, y: rect.y, z: 0 };
-            let from = wgpu::TexelCopyTextureInfo {
-                texture: &self.plate,
-                mip_level: 0,
-                origin,
-                aspect: wgpu::TextureAspect::All,
-            };
-            enc.copy_texture_to_texture(from, self.layer(slot, rect), extent(rect));
-            let view = &self.background_views[slot];
-            let mut p = begin_pass(enc, view, wgpu::LoadOp::Load, rect, &self.group, true);
-            p.set_bind_group(0, &self.group, &[u_at as u32]);
-            p.set_pipeline(match lens {
-                true => &self.pipelines.shape_lens,
-                false => &self.pipelines.shape,
-            });
-            let from = (first * size) as u64;
-            p.set_vertex_buffer(0, self.background_shapes.slice(from..from + (count * size) as u64));
-            p.draw(0..vertices, 0..count as u32);
-        }
-        Ok(())
-    }
-
-    /// The slot's background layer at `rect`, as a copy source.
-    fn layer(&self, slot: usize, rect: Rect) -> wgpu::TexelCopyTextureInfo<'_> {
-        wgpu::TexelCopyTextureInfo {
-            texture: &self.backgrounds,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: rect.x, y: rect.y, z: slot as u32 },
-            aspect: wgpu::TextureAspect::All,
-        }
     }
 
     /// Windows larger than a slot: each through the frame texture (its background, then its
@@ -496,7 +363,7 @@ impl WindowBatch {
                 origin: wgpu::Origin3d { x: r.x, y: r.y, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(self.layer(job.slot, r), at, extent(r));
+            enc.copy_texture_to_texture(self.backgrounds.layer(job.slot, r), at, extent(r));
             let lens = job.spec.projection.pinhole.is_some();
             // Through a lens, the arm in one pass over the pixels it can colour (as a frame's).
             let scissor = if lens { job.spec.arm_px_bounds(fw, fh).and_then(|a| a.intersect(&r)) } else { Some(r) };
@@ -557,7 +424,7 @@ impl WindowBatch {
                 origin: wgpu::Origin3d { x: px, y: py, z: 0 },
                 aspect: wgpu::TextureAspect::All,
             };
-            enc.copy_texture_to_texture(self.layer(job.slot, w), at, extent(w));
+            enc.copy_texture_to_texture(self.backgrounds.layer(job.slot, w), at, extent(w));
             let offset = (w.x as i32 - px as i32, w.y as i32 - py as i32);
             parts.push((job.slot, w, (px, py)));
             if job.spec.projection.pinhole.is_some() {
@@ -665,7 +532,7 @@ impl WindowBatch {
         let Some(pipes) = self.pipelines.planes.as_ref() else { return Ok(None) };
         let m = 2 * BACKGROUND_MARGIN;
         let size = ((self.slot_size.0 + m).min(self.frame.0), (self.slot_size.1 + m).min(self.frame.1));
-        let slots = self.background_for.len();
+        let slots = self.slots();
         let planes = self.planes.get_or_insert_with(|| Planes::new(&gpu.device, pipes, size, slots));
         let camera =
             Camera { uniforms: &self.uniforms, group: &self.group, offset: self.stride * (2 * job.slot as u64 + 1) };

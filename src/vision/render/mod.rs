@@ -20,6 +20,7 @@ use crate::vision::gpu::Gpu;
 use crate::vision::rect::Rect;
 use crate::vision::scene::{FrameSpec, PLATE, Shape};
 
+mod backgrounds;
 mod batch;
 mod pipelines;
 mod planes;

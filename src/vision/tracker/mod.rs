@@ -621,26 +621,7 @@ impl Tracker {
     /// ([`Tracker::next_window`]) and their verdict, or a whole-frame acquisition when there is
     /// no window. The frame must have the size the tracker was made for.
     pub fn update(&mut self, frame: &RgbaImage) -> Result<Track, Error> {
-        if frame.dimensions() != (self.width, self.height) {
-            return Err(Error::input(format!(
-                "frame: is {}×{}, the tracker expects {}×{}",
-                frame.width(),
-                frame.height(),
-                self.width,
-                self.height
-            )));
-        }
-        Ok(match self.next_window() {
-            Some(rect) => {
-                let m = moments_cpu(frame, (0, 0), rect, self.tau);
-                if self.is_plainly_the_disc(&m) {
-                    return Ok(self.accept_window(&m));
-                }
-                let win = rect.crop(frame);
-                self.accept_window_pixels(&m, &win, (rect.x, rect.y))
-            }
-            None => self.acquire(frame),
-        })
+        self.update_search_frame(&SearchFrame::whole(frame))
     }
 
     /// [`Tracker::update`] on a frame that is `frame`'s part and black elsewhere
@@ -652,13 +633,12 @@ impl Tracker {
             return Err(Error::input(format!("frame: is {w}×{h}, the tracker expects {}×{}", self.width, self.height)));
         }
         Ok(match self.next_window() {
-            // (As `update`: the window's moments, and its pixels only when they are needed.)
+            // The window's moments, and its pixels only when they are needed.
             Some(rect) => {
-                let win = frame.crop(rect);
-                let m = moments_cpu(&win, (rect.x, rect.y), rect, self.tau);
+                let m = frame.moments(rect, self.tau);
                 match self.is_plainly_the_disc(&m) {
                     true => self.accept_window(&m),
-                    false => self.accept_window_pixels(&m, &win, (rect.x, rect.y)),
+                    false => self.accept_window_pixels(&m, &frame.crop(rect), (rect.x, rect.y)),
                 }
             }
             None => self.acquire_in(frame),

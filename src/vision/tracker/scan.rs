@@ -8,7 +8,7 @@
 
 use image::RgbaImage;
 
-use super::{Blob, DARK_GREY, weight};
+use super::{Blob, DARK_GREY, Moments, moments_cpu_within, weight};
 use crate::vision::rect::Rect;
 
 /// A whole frame for a search: `pixels`, its part from `origin`, in a frame of `size` that is
@@ -42,6 +42,17 @@ impl<'a> SearchFrame<'a> {
     /// The frame's size.
     pub fn size(&self) -> (u32, u32) {
         self.size
+    }
+
+    /// Where its part lies in the frame.
+    fn part(&self) -> Rect {
+        Rect { x: self.origin.0, y: self.origin.1, w: self.pixels.width(), h: self.pixels.height() }
+    }
+
+    /// The moments over `rect`, a rectangle inside the frame ([`super::moments_cpu`] of the
+    /// frame; black weighs nothing, so only the part's pixels are summed).
+    pub fn moments(&self, rect: Rect, tau: u8) -> Moments {
+        moments_cpu_within(self.pixels, self.origin, rect, self.part(), tau)
     }
 
     /// Its pixels, w × h.
@@ -78,7 +89,7 @@ impl<'a> SearchFrame<'a> {
         let (x, y) = (rect.x.min(self.size.0), rect.y.min(self.size.1));
         let (w, h) = (rect.w.min(self.size.0 - x), rect.h.min(self.size.1 - y));
         let mut out = RgbaImage::new(w, h);
-        let part = Rect { x: self.origin.0, y: self.origin.1, w: self.pixels.width(), h: self.pixels.height() };
+        let part = self.part();
         if let Some(both) = part.intersect(&Rect { x, y, w, h }) {
             let row = both.w as usize * 4;
             for r in 0..both.h as usize {
