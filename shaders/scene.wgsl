@@ -345,9 +345,10 @@ fn fs_shape(in: ShapeOut) -> @location(0) vec4<f32> {
 
 // Batches (`src/render/batch.rs`): every shape of every window in one instanced draw, no state
 // changed between windows. An instance is one shape of one window, drawn over the rectangle of
-// atlas pixels where it can colour (two triangles), with the window's camera. A pixel of the
-// rectangle outside the shape has coverage 0 and keeps the colour under it, as one under the
-// margin of `vs_shape`'s quad does: the same bytes.
+// atlas pixels where it can show (two triangles; a link under the disc not where the disc covers
+// it fully), with the window's camera. A pixel of the rectangle outside the shape has coverage
+// 0 and keeps the colour under it, as one under the margin of `vs_shape`'s quad does: the same
+// bytes (`fs_clipped` discards it, which leaves the same colour without the blend's cost).
 struct ClippedIn {
     @location(0) a: vec2<f32>,
     @location(1) b: vec2<f32>,
@@ -389,7 +390,13 @@ fn vs_clipped(@builtin(vertex_index) vi: u32, s: ClippedIn) -> ClippedOut {
 @fragment
 fn fs_clipped(in: ClippedOut) -> @location(0) vec4<f32> {
     let inv = mat2x2<f32>(vec2<f32>(in.inv_kp.x, in.inv_kp.z), vec2<f32>(in.inv_kp.y, in.inv_kp.w));
-    return shade(in.pos.xy + in.y0_offset.zw, inv, in.y0_offset.xy, in.a, in.b, in.radius, in.colour);
+    let c = shade(in.pos.xy + in.y0_offset.zw, inv, in.y0_offset.xy, in.a, in.b, in.radius, in.colour);
+    // Coverage 0 blends to the colour under it exactly; discarded, a block of such pixels
+    // (the corners of a disc's square, a link's rectangle beside its band) skips the blend.
+    if (c.a == 0.0) {
+        discard;
+    }
+    return c;
 }
 
 @vertex

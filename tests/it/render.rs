@@ -233,6 +233,21 @@ fn s_outside(s: &FrameSpec, r: Rect) -> bool {
     c[0] < r.x as f64 || c[1] < r.y as f64 || c[0] > (r.x + r.w) as f64 || c[1] > (r.y + r.h) as f64
 }
 
+/// The pixels of a batch's window `got` that are not the full render's `want` (window `r` of
+/// its frame): every pixel; or, when the batch rendered only the disc's `part` (frame
+/// pixels), every pixel of the part, and outside it a grey pixel may come back any grey.
+fn window_diff(got: &RgbaImage, want: &RgbaImage, r: Rect, part: Option<Rect>) -> usize {
+    let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
+    let inside = |x: u32, y: u32| part.is_some_and(|p| p.contains(&Rect { x: r.x + x, y: r.y + y, w: 1, h: 1 }));
+    got.enumerate_pixels()
+        .zip(want.pixels())
+        .filter(|((x, y, a), b)| match part.is_some() && !inside(*x, *y) && grey(b) {
+            true => !grey(a),
+            false => a != b,
+        })
+        .count()
+}
+
 /// Only the disc is coloured: outside `FrameSpec::disc_px_bounds` every pixel is neutral grey
 /// (R = G = B, redness 0), whatever the pose, ψ, or a skewed, anisotropic K_p; inside, some
 /// pixel is red. (A batch renders a tracking window only there: `Tracking::weighing_part`.)
@@ -322,16 +337,13 @@ fn batched_windows_equal_full_renders() {
                 let got = batch.window(job).unwrap();
                 assert_eq!(got.dimensions(), (r.w, r.h));
                 let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
-                // Only the disc: its pixels are the full render's, all others grey (so every
-                // redness is the full render's); else (and always when what the disc can colour
-                // is larger than a slot) every pixel.
+                // Only the disc: the part it can colour is the full render's, all others grey
+                // (so every redness is the full render's); else (and always when what the disc
+                // can colour is larger than a slot) every pixel.
                 let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
                 let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
-                let diff = got
-                    .pixels()
-                    .zip(want.pixels())
-                    .filter(|(a, b)| if only_disc && grey(b) { !grey(a) } else { a != b })
-                    .count();
+                let only = only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+                let diff = window_diff(&got, &want, r, only);
                 assert_eq!(diff, 0, "{backend:?} round {round} slot {}: {diff} pixels differ", job.slot);
                 if only_disc {
                     let coloured = want.pixels().filter(|p| !grey(p)).count();
@@ -343,6 +355,70 @@ fn batched_windows_equal_full_renders() {
         let s = spec([0.6, 2.2], 0.0);
         assert!(batch.render(&gpu, &[WindowJob::whole(slots, s, Rect { x: 0, y: 0, w: 10, h: 10 })]).is_err());
         assert!(batch.render(&gpu, &[WindowJob::whole(0, s, Rect { x: 600, y: 0, w: 100, h: 10 })]).is_err());
+    }
+}
+
+/// A batch draws each arm shape only where it can show (a link under the disc is left out
+/// where the disc covers it fully), and its windows are still their frames' bytes: random
+/// poses, cameras (0.2–2.5 px/mm, rotated, sheared, mirrored), looks (discs of 4–40 mm, second
+/// links of 2–40 mm half-width, wider than the disc too) and windows (whole, only the disc's
+/// part, cut by the frame's border), on every backend.
+#[test]
+fn batched_windows_of_any_look_and_camera_equal_full_renders() {
+    use nalgebra::Matrix2;
+    use smc_servo::camera::Projection;
+    use smc_servo::vision::render::{WindowBatch, WindowJob};
+    for (backend, gpu) in common::backends(common::test_name!()) {
+        let mut single = Renderer::new(&gpu, 640, 480).unwrap();
+        let slots = 24;
+        let mut batch = WindowBatch::new(&gpu, (640, 480), (100, 100), slots).unwrap();
+        let mut rng = Rng::new(41, 2);
+        let (mut whole, mut parts) = (0, 0);
+        for round in 0..5 {
+            let mut jobs = Vec::new();
+            for slot in 0..slots {
+                let mut s = spec([rng.uniform() * 6.3, 0.3 + rng.uniform() * 2.6], rng.uniform() * 6.3);
+                let (sx, sy) = (0.2 + rng.uniform() * 2.3, 0.2 + rng.uniform() * 2.3);
+                let (c, sn) = ((rng.uniform() * 6.3).cos(), (rng.uniform() * 6.3).sin());
+                let mirror = if (slot + round) % 5 == 2 { -1.0 } else { 1.0 };
+                let kp =
+                    Matrix2::new(sx, (rng.uniform() - 0.5) * 0.6 * sx, 0.0, sy * mirror) * Matrix2::new(c, -sn, sn, c);
+                // The disc anywhere in the frame, a few near or past its border.
+                let at = Vector2::new(rng.uniform() * 700.0 - 30.0, rng.uniform() * 540.0 - 30.0);
+                s.projection = Projection::affine(kp, at - kp * s.wrist);
+                s.look.disc_radius = 4.0 + rng.uniform() * 36.0;
+                s.look.link2_half_width = 2.0 + rng.uniform() * 38.0;
+                let c = s.disc_px();
+                let rect = Rect {
+                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+                    w: 100,
+                    h: 100,
+                };
+                jobs.push(WindowJob { slot, spec: s, rect, only_disc: rng.uniform() < 0.5 });
+            }
+            batch.render(&gpu, &jobs).unwrap();
+            for job in &jobs {
+                let full = render_full(&gpu, &mut single, &job.spec);
+                let r = job.rect;
+                let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
+                let got = batch.window(job).unwrap();
+                let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
+                let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
+                let only = only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+                let diff = window_diff(&got, &want, r, only);
+                assert_eq!(
+                    diff, 0,
+                    "{backend:?} round {round} slot {} ({:?}): {diff} pixels differ",
+                    job.slot, job.spec
+                );
+                match only_disc {
+                    true => parts += 1,
+                    false => whole += 1,
+                }
+            }
+        }
+        assert!(whole > 30 && parts > 30, "{whole} whole windows, {parts} parts");
     }
 }
 
@@ -384,7 +460,6 @@ fn a_batch_of_more_windows_than_the_atlas_is_wide_gives_each_its_frames_bytes() 
         })
         .sum();
     assert!(width as usize > across * 100, "{slots} parts of {width} px fit one shelf");
-    let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
     for round in 0..2 {
         // The second round in another order: other parts share the shelves.
         if round == 1 {
@@ -396,11 +471,9 @@ fn a_batch_of_more_windows_than_the_atlas_is_wide_gives_each_its_frames_bytes() 
             let r = job.rect;
             let want = image::imageops::crop_imm(&fulls[*k], r.x, r.y, r.w, r.h).to_image();
             let got = batch.window(job).unwrap();
-            let diff = got
-                .pixels()
-                .zip(want.pixels())
-                .filter(|(a, b)| if job.only_disc && grey(b) { !grey(a) } else { a != b })
-                .count();
+            let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
+            let only = job.only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+            let diff = window_diff(&got, &want, r, only);
             assert_eq!(
                 diff, 0,
                 "round {round} slot {} ({r:?}, only the disc: {}): {diff} pixels differ",

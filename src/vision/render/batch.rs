@@ -3,9 +3,10 @@
 //! again only when that slot's camera changes or a window leaves what was rendered),
 //! drawn into one atlas in one instanced draw, read back with one map (the windows' parts packed
 //! on shelves, one copy a shelf). Each instance is one
-//! shape of one window, drawn over the rectangle where it can colour a pixel
-//! ([`FrameSpec::px_bounds`]) cut to the window's wanted pixels (all, or only those the disc can
-//! colour: [`WindowJob::only_disc`]), its camera carried with it, so nothing changes between
+//! shape of one window, drawn over the rectangle where it can show a pixel
+//! ([`FrameSpec::px_bounds`]; a link under the disc not where the disc covers it fully:
+//! `FrameSpec::px_bounds_past_disc`) cut to the window's wanted pixels (all, or only those the
+//! disc can colour: [`WindowJob::only_disc`]), its camera carried with it, so nothing changes between
 //! windows (on these drivers a bind-group change or a draw per window cost more than its
 //! pixels). The fragment's colour is computed as for a single frame (`shade` in
 //! `shaders/scene.wgsl`) from the frame position only, so a window in the atlas has exactly the
@@ -449,9 +450,13 @@ impl WindowBatch {
                 continue;
             }
             let u = job.spec.uniforms(atlas_size, offset)?;
-            // In painter's order: instances are drawn in the order given.
+            // In painter's order: instances are drawn in the order given; a shape under the
+            // disc only where the disc does not hide it (the pixels it covers fully are its
+            // colour whatever is under them).
             for shape in job.spec.arm_shapes() {
-                let Some(r) = job.spec.px_bounds(&[shape], fw, fh).and_then(|r| r.intersect(&w)) else { continue };
+                let Some(r) = job.spec.px_bounds_past_disc(&shape, fw, fh).and_then(|r| r.intersect(&w)) else {
+                    continue;
+                };
                 // Frame pixels to atlas pixels (integers: exact in f32).
                 let (x0, y0) = ((r.x as i32 - offset.0) as f32, (r.y as i32 - offset.1) as f32);
                 instances.push(ClippedShape {

@@ -341,17 +341,26 @@ impl FrameSpec {
         if self.projection.pinhole.is_some() {
             return self.lens_px_bounds(shapes, w, h);
         }
+        let ramp = 0.5 * self.projection.kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
+        let v = |p: [f32; 2]| Vector2::new(p[0] as f64, p[1] as f64);
+        self.reach_px_bounds(
+            shapes.iter().flat_map(|s| [(v(s.a), s.radius[0] as f64 + ramp), (v(s.b), s.radius[0] as f64 + ramp)]),
+            w,
+            h,
+        )
+    }
+
+    /// The affine camera's box of the pixels within reach of points (world point, reach mm):
+    /// each point's image grown by reach · |row i of K_p| along image axis i, and one more
+    /// pixel for rounding ([`FrameSpec::px_bounds`]).
+    fn reach_px_bounds(&self, points: impl Iterator<Item = (Vector2<f64>, f64)>, w: u32, h: u32) -> Option<Rect> {
         let kp = self.projection.kp;
-        let ramp = 0.5 * kp.try_inverse().map_or(f64::INFINITY, |inv| inv.norm());
         let (rx, ry) = (kp.row(0).norm(), kp.row(1).norm());
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for s in shapes {
-            let reach = s.radius[0] as f64 + ramp;
+        for (p, reach) in points {
             let (ex, ey) = (rx * reach + 1.0, ry * reach + 1.0);
-            for p in [s.a, s.b] {
-                let q = self.projection.project(Vector2::new(p[0] as f64, p[1] as f64));
-                (x0, y0, x1, y1) = (x0.min(q[0] - ex), y0.min(q[1] - ey), x1.max(q[0] + ex), y1.max(q[1] + ey));
-            }
+            let q = self.projection.project(p);
+            (x0, y0, x1, y1) = (x0.min(q[0] - ex), y0.min(q[1] - ey), x1.max(q[0] + ex), y1.max(q[1] + ey));
         }
         if !(x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite()) {
             return Some(Rect { x: 0, y: 0, w, h });
@@ -359,6 +368,41 @@ impl FrameSpec {
         let (fx0, fy0) = (x0.floor().clamp(0.0, w as f64) as u32, y0.floor().clamp(0.0, h as f64) as u32);
         let (fx1, fy1) = (x1.ceil().clamp(0.0, w as f64) as u32, y1.ceil().clamp(0.0, h as f64) as u32);
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
+    }
+
+    /// Where arm shape `s`, drawn before the disc, can still show once the disc is drawn over
+    /// it: within [`FrameSpec::px_bounds`] of `s`, less where the disc hides it. The disc
+    /// (opaque) covers every pixel centre within B = r − ½ |K_p⁻¹| mm of its centre fully
+    /// (coverage 1: the pixel is the disc's colour whatever was under it), and `s` colours only
+    /// within A = ρ + ½ |K_p⁻¹| of its segment (`px_bounds`' reach), each with a quarter of
+    /// |K_p⁻¹| more for f32 and rounding. A capsule ending at the disc's centre is then hidden
+    /// within c = √(B² − A²) of it along its segment (a cross-section of its band there lies
+    /// within B of the centre, and so does its round end when A < B): what shows lies in the
+    /// rectangle of half-width A along the segment from A behind `a` to c short of `b` (at
+    /// most to `a`). Any other shape, a lens, or a look where A ≥ B: `px_bounds` of `s`.
+    pub(crate) fn px_bounds_past_disc(&self, s: &Shape, w: u32, h: u32) -> Option<Rect> {
+        let all = self.px_bounds(std::slice::from_ref(s), w, h);
+        let disc = self.arm_shapes()[4];
+        let Some(inv) = self.projection.kp.try_inverse() else { return all };
+        let (ramp, slack) = (0.5 * inv.norm(), 0.25 * inv.norm());
+        let (reach, inner) = (s.radius[0] as f64 + ramp + slack, disc.radius[0] as f64 - ramp - slack);
+        if self.projection.pinhole.is_some()
+            || disc.colour[3] != 1.0
+            || s.b != disc.a
+            || reach.partial_cmp(&inner) != Some(std::cmp::Ordering::Less)
+        {
+            return all;
+        }
+        let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+        let len = (b - a).norm();
+        if len == 0.0 {
+            // A circle about the disc's centre, smaller than what the disc covers fully.
+            return None;
+        }
+        let (d, cut) = ((b - a) / len, (inner * inner - reach * reach).sqrt());
+        let (start, end, n) = (a - d * reach, b - d * cut.min(len), Vector2::new(-d[1], d[0]) * reach);
+        let corners = [start + n, start - n, end + n, end - n].map(|p| (p, 0.0));
+        all?.intersect(&self.reach_px_bounds(corners.into_iter(), w, h)?)
     }
 
     /// Through a lens, the plane step per pixel step at the middle of `s`: the inverse of the
@@ -584,5 +628,82 @@ mod tests {
             assert!(sigma == 0.0 || got != *frame.image, "frame {k}: no noise added");
         }
         assert!(buf.capacity() >= 640 * 480 * 4, "the buffer was not kept");
+    }
+
+    /// The coverage `cover` in `shaders/scene.wgsl` gives capsule `s` at pixel centre `p` of
+    /// the affine camera (in f64).
+    fn coverage(spec: &FrameSpec, s: &Shape, p: Vector2<f64>) -> f64 {
+        let inv = spec.projection.kp.try_inverse().unwrap();
+        let x = inv * (p - spec.projection.y0);
+        let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
+        let ab = b - a;
+        let h = ((x - a).dot(&ab) / ab.dot(&ab).max(1e-12)).clamp(0.0, 1.0);
+        let q = x - (a + ab * h);
+        let l = q.norm();
+        let n = if l > 0.0 { q / l } else { Vector2::new(1.0, 0.0) };
+        let g = (inv.transpose() * n).norm();
+        (0.5 - (l - s.radius[0] as f64) / g.max(1e-9)).clamp(0.0, 1.0) * s.colour[3] as f64
+    }
+
+    /// A shape under the disc is left out only where it cannot show: at every pixel centre
+    /// of its box outside `px_bounds_past_disc` it colours nothing or the disc covers it fully
+    /// (with a margin: coverage 1 a fifth of a pixel further in, nothing a fifth further out),
+    /// over random poses, cameras (scales of 0.15–3 px/mm, mirrored, sheared) and looks (the
+    /// link wider than the disc included); and in the paper's scene less than 60 % of the
+    /// link's pixels in the disc's part are left to draw.
+    #[test]
+    fn a_shape_under_the_disc_is_left_out_only_where_the_disc_hides_it() {
+        let (arm, (w, h)) = (Arm::default(), (640u32, 480u32));
+        let mut rng = crate::rng::Rng::new(23, 4);
+        let (mut left, mut whole, mut checked) = (0, 0, 0u64);
+        for k in 0..400 {
+            let theta = Vector2::new(rng.uniform() * 6.3, 0.2 + rng.uniform() * 2.8);
+            let mut spec =
+                FrameSpec::new(&arm, theta, smc_control::camera::Camera::default().projection(rng.uniform() * 6.3));
+            if k % 4 != 0 {
+                // Any invertible K_p: scales, a rotation, a shear, a mirror.
+                let (sx, sy) = (0.15 + rng.uniform() * 2.85, 0.15 + rng.uniform() * 2.85);
+                let (c, sn) = ((rng.uniform() * 6.3).cos(), (rng.uniform() * 6.3).sin());
+                let shear = (rng.uniform() - 0.5) * 0.6;
+                let mirror = if k % 7 == 3 { -1.0 } else { 1.0 };
+                let kp =
+                    nalgebra::Matrix2::new(sx, shear * sx, 0.0, sy * mirror) * nalgebra::Matrix2::new(c, -sn, sn, c);
+                let y0 = Vector2::new(rng.uniform() * 640.0, rng.uniform() * 480.0) - kp * spec.wrist;
+                spec.projection = Projection::affine(kp, y0);
+                spec.look.disc_radius = 4.0 + rng.uniform() * 40.0;
+                spec.look.link2_half_width = 2.0 + rng.uniform() * 40.0;
+            }
+            let disc = spec.arm_shapes()[4];
+            for s in spec.arm_shapes() {
+                let Some(all) = spec.px_bounds(&[s], w, h) else { continue };
+                let past = spec.px_bounds_past_disc(&s, w, h);
+                assert!(past.is_none_or(|p| all.contains(&p)), "frame {k}: {past:?} outside {all:?}");
+                if let (0, true, Some(part)) = (k % 4, s.b == disc.a && s.a != s.b, spec.disc_px_bounds(w, h)) {
+                    // Of the link's pixels in the disc's part, what is left to draw.
+                    let area = |r: Option<Rect>| r.and_then(|r| r.intersect(&part)).map_or(0, |r| r.w * r.h);
+                    (left, whole) = (left + area(past), whole + area(Some(all)));
+                }
+                let g = spec.projection.kp.try_inverse().unwrap().norm();
+                for y in all.y..all.y + all.h {
+                    for x in all.x..all.x + all.w {
+                        if past.is_some_and(|p| p.contains(&Rect { x, y, w: 1, h: 1 })) {
+                            continue;
+                        }
+                        checked += 1;
+                        let p = Vector2::new(x as f64 + 0.5, y as f64 + 0.5);
+                        let mut inward = disc;
+                        inward.radius[0] -= (0.2 * g) as f32;
+                        let mut outward = s;
+                        outward.radius[0] += (0.2 * g) as f32;
+                        assert!(
+                            coverage(&spec, &outward, p) == 0.0 || coverage(&spec, &inward, p) == 1.0,
+                            "frame {k}: pixel ({x}, {y}) of {s:?} shows past the disc"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(whole > 20_000 && left * 5 < whole * 3, "{left} of the link's {whole} px in the disc's parts left");
+        assert!(checked > 100_000, "{checked} pixels checked");
     }
 }
