@@ -504,6 +504,9 @@ impl Plant for PlantModel {
     fn constrain(&self, x: &mut DVector<f64>) -> bool {
         self.as_plant().constrain(x)
     }
+    fn kinematic_arm(&self) -> Option<&smc_control::kinematics::Arm> {
+        self.as_plant().kinematic_arm()
+    }
     fn joint_rates(&self, x: &DVector<f64>, u: &DVector<f64>) -> Option<smc_control::plant::JointRates> {
         self.as_plant().joint_rates(x, u)
     }

@@ -25,7 +25,7 @@ impl Rk4 {
     /// into dx (of x's length).
     ///
     /// x ← x + h/6 (k₁ + 2k₂ + 2k₃ + k₄), component by component in that order, so the result
-    /// does not depend on how the state is stored.
+    /// does not depend on how the state is stored ([`Rk4::step_array`] gives the same bits).
     #[inline]
     pub fn step(
         &mut self,
@@ -39,23 +39,51 @@ impl Rk4 {
             *self = Rk4::new(n);
         }
         let Rk4 { k1, k2, k3, k4, tmp } = self;
-        // Slices and zips: no bounds checks in the inner loops (this runs 132 times a frame).
-        let stage = |tmp: &mut DVector<f64>, x: &DVector<f64>, k: &DVector<f64>, c: f64| {
-            for ((t, x), k) in tmp.as_mut_slice().iter_mut().zip(x.as_slice()).zip(k.as_slice()) {
-                *t = x + k * c;
-            }
-        };
         f(t, x, k1);
-        stage(tmp, x, k1, h / 2.0);
+        stage(tmp.as_mut_slice(), x.as_slice(), k1.as_slice(), h / 2.0);
         f(t + h / 2.0, tmp, k2);
-        stage(tmp, x, k2, h / 2.0);
+        stage(tmp.as_mut_slice(), x.as_slice(), k2.as_slice(), h / 2.0);
         f(t + h / 2.0, tmp, k3);
-        stage(tmp, x, k3, h);
+        stage(tmp.as_mut_slice(), x.as_slice(), k3.as_slice(), h);
         f(t + h, tmp, k4);
-        let ks = k1.as_slice().iter().zip(k2.as_slice()).zip(k3.as_slice()).zip(k4.as_slice());
-        for (x, (((a, b), c), d)) in x.as_mut_slice().iter_mut().zip(ks) {
-            *x += (a + b * 2.0 + c * 2.0 + d) * (h / 6.0);
-        }
+        combine(x.as_mut_slice(), [k1.as_slice(), k2.as_slice(), k3.as_slice(), k4.as_slice()], h);
+    }
+
+    /// [`Rk4::step`] for a state of a fixed length held in an array (no buffers, nothing on the
+    /// heap): the same stages and sums, so the same bits.
+    #[inline]
+    pub fn step_array<const N: usize>(
+        t: f64,
+        h: f64,
+        x: &mut [f64; N],
+        mut f: impl FnMut(f64, &[f64; N], &mut [f64; N]),
+    ) {
+        let ([mut k1, mut k2, mut k3, mut k4], mut tmp) = ([[0.0; N]; 4], [0.0; N]);
+        f(t, x, &mut k1);
+        stage(&mut tmp, x, &k1, h / 2.0);
+        f(t + h / 2.0, &tmp, &mut k2);
+        stage(&mut tmp, x, &k2, h / 2.0);
+        f(t + h / 2.0, &tmp, &mut k3);
+        stage(&mut tmp, x, &k3, h);
+        f(t + h, &tmp, &mut k4);
+        combine(x, [&k1, &k2, &k3, &k4], h);
+    }
+}
+
+/// A stage's state x + c k (slices and zips: no bounds checks; this runs 132 times a frame).
+#[inline(always)]
+fn stage(tmp: &mut [f64], x: &[f64], k: &[f64], c: f64) {
+    for ((t, x), k) in tmp.iter_mut().zip(x).zip(k) {
+        *t = x + k * c;
+    }
+}
+
+/// x ← x + h/6 (k₁ + 2k₂ + 2k₃ + k₄), component by component.
+#[inline(always)]
+fn combine(x: &mut [f64], [k1, k2, k3, k4]: [&[f64]; 4], h: f64) {
+    let ks = k1.iter().zip(k2).zip(k3).zip(k4);
+    for (x, (((a, b), c), d)) in x.iter_mut().zip(ks) {
+        *x += (a + b * 2.0 + c * 2.0 + d) * (h / 6.0);
     }
 }
 
@@ -73,6 +101,31 @@ mod tests {
         }
         let err = (x[0] - (-1.0f64).exp()).abs();
         assert!(err < 5e-7 && err > 0.0, "error {err}");
+    }
+
+    /// The array step is the vector step, bit for bit (states of 2 and 3, fields of t and x).
+    #[test]
+    fn the_array_step_is_the_vector_step() {
+        let mut rng = crate::rng::Rng::new(3, 9);
+        let mut rk = Rk4::default();
+        let f = |t: f64, x: &[f64], d: &mut [f64]| {
+            for i in 0..x.len() {
+                d[i] = (x[(i + 1) % x.len()] * 1.7 + t).sin() - 0.3 * x[i];
+            }
+        };
+        for k in 0..2000 {
+            let (t, h) = (rng.uniform() * 10.0, 1e-3 + rng.uniform() * 0.05);
+            let a = [rng.uniform() - 0.5, rng.uniform() * 4.0, rng.uniform() * 1e3];
+            let (mut x2, mut x3) = ([a[0], a[1]], a);
+            let (mut v2, mut v3) = (DVector::from_row_slice(&x2), DVector::from_row_slice(&x3));
+            rk.step(t, h, &mut v2, |t, x, d| f(t, x.as_slice(), d.as_mut_slice()));
+            Rk4::step_array(t, h, &mut x2, |t, x, d| f(t, x, d));
+            rk.step(t, h, &mut v3, |t, x, d| f(t, x.as_slice(), d.as_mut_slice()));
+            Rk4::step_array(t, h, &mut x3, |t, x, d| f(t, x, d));
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(v2.as_slice()), bits(&x2), "step {k}");
+            assert_eq!(bits(v3.as_slice()), bits(&x3), "step {k}");
+        }
     }
 
     /// A time-dependent field sees the stage times t, t + h/2, t + h/2, t + h: ẋ = t² is

@@ -239,6 +239,12 @@ pub trait Plant: Send + Sync {
     fn constrain(&self, _x: &mut DVector<f64>) -> bool {
         false
     }
+    /// The arm, when the plant is the paper's kinematic arm alone: state θ, ẋ = θ̇ =
+    /// [`kinematic_rates`] of it, nothing to constrain. The loop then integrates θ as an array
+    /// (the same bits as through [`Plant::derivative`]). Default: None.
+    fn kinematic_arm(&self) -> Option<&Arm> {
+        None
+    }
     /// The joint rates at state x under command u, when the plant is an arm whose servo or
     /// limits make them worth logging (None for the rest, the paper's kinematic arm included).
     fn joint_rates(&self, _x: &DVector<f64>, _u: &DVector<f64>) -> Option<JointRates> {
@@ -262,6 +268,9 @@ impl<P: Plant + ?Sized> Plant for &P {
     }
     fn constrain(&self, x: &mut DVector<f64>) -> bool {
         (**self).constrain(x)
+    }
+    fn kinematic_arm(&self) -> Option<&Arm> {
+        (**self).kinematic_arm()
     }
     fn joint_rates(&self, x: &DVector<f64>, u: &DVector<f64>) -> Option<JointRates> {
         (**self).joint_rates(x, u)
@@ -445,6 +454,17 @@ impl VisualServo {
     }
 }
 
+/// The paper's kinematic arm: θ̇ = J(θ)⁻¹u (19) with the joint-speed limit, and what limited it.
+#[inline]
+pub fn kinematic_rates(arm: &Arm, theta: [f64; 2], u: [f64; 2]) -> ([f64; 2], Flags) {
+    if u == [0.0, 0.0] {
+        // No command, no motion: nothing was limited (and nothing to compute).
+        return ([0.0, 0.0], Flags::default());
+    }
+    let c = arm.cartesian_to_joint(Vector2::from(theta), Vector2::from(u));
+    ([c.v[0], c.v[1]], Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() })
+}
+
 impl Plant for VisualServo {
     fn dim(&self) -> usize {
         2
@@ -463,14 +483,9 @@ impl Plant for VisualServo {
         }
         let (x, u, dx) = (x.as_slice(), u.as_slice(), dx.as_mut_slice());
         let ([x0, x1, ..], [u0, u1, ..], [d0, d1, ..]) = (x, u, dx) else { return Flags::default() };
-        if *u0 == 0.0 && *u1 == 0.0 {
-            // No command, no motion: nothing was limited (and nothing to compute).
-            (*d0, *d1) = (0.0, 0.0);
-            return Flags::default();
-        }
-        let c = self.arm.cartesian_to_joint(Vector2::new(*x0, *x1), Vector2::new(*u0, *u1));
-        (*d0, *d1) = (c.v[0], c.v[1]);
-        Flags { saturated: c.saturated, damped: c.damped, ..Flags::default() }
+        let (d, flags) = kinematic_rates(&self.arm, [*x0, *x1], [*u0, *u1]);
+        (*d0, *d1) = (d[0], d[1]);
+        flags
     }
     fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Observation {
         let theta = Vector2::new(x[0], x[1]);
@@ -481,6 +496,9 @@ impl Plant for VisualServo {
         // The disc image's centroid: what a perfect moment tracker measures (affine: K_p x + y₀).
         let y = projection.disc_centroid(disc_world, self.disc_radius);
         Observation { y: DVector::from_row_slice(y.as_slice()), eta_norm: 0.0, camera: Some(view) }
+    }
+    fn kinematic_arm(&self) -> Option<&Arm> {
+        self.joints.is_ideal().then_some(&self.arm)
     }
     fn constrain(&self, x: &mut DVector<f64>) -> bool {
         let Some(lim) = &self.joints.limits else { return false };

@@ -21,7 +21,7 @@ use nalgebra::DVector;
 use crate::Error;
 use crate::control::Controller;
 use crate::integrate::Rk4;
-use crate::plant::{Flags, Observation, Plant};
+use crate::plant::{Flags, Observation, Plant, kinematic_rates};
 use crate::rng::Rng;
 pub use crate::servo::{LossPolicy, Measurement, Servo, ServoStatus, ServoStep, TrackStatus};
 
@@ -267,12 +267,29 @@ fn integrate<P: Plant + ?Sized>(
 ) -> Flags {
     const EPS: f64 = 1e-12;
     let mut flags = Flags::default();
+    let arm = plant.kinematic_arm();
     let _ = commands.pieces(t0, t1, |t, seg_end, u_now| {
         let steps = ((seg_end - t) / timing.inner_step - EPS).ceil().max(1.0) as usize;
         let h = (seg_end - t) / steps as f64;
-        for i in 0..steps {
-            rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
-            flags.at_limit |= plant.constrain(x);
+        match (arm, u_now.as_slice()) {
+            // The kinematic arm: θ in an array, nothing to constrain (the same bits).
+            (Some(arm), &[u0, u1]) if x.len() == 2 => {
+                let mut theta = [x[0], x[1]];
+                for i in 0..steps {
+                    Rk4::step_array(t + i as f64 * h, h, &mut theta, |_, th, d| {
+                        let (rates, f) = kinematic_rates(arm, *th, [u0, u1]);
+                        *d = rates;
+                        flags |= f;
+                    });
+                }
+                x.copy_from_slice(&theta);
+            }
+            _ => {
+                for i in 0..steps {
+                    rk4.step(t + i as f64 * h, h, x, |ts, xs, d| flags |= plant.derivative(ts, xs, u_now, d));
+                    flags.at_limit |= plant.constrain(x);
+                }
+            }
         }
         Ok::<(), ()>(())
     });
@@ -426,6 +443,75 @@ mod tests {
             phi0: Arc::new(|_, _, _| DVector::zeros(0)),
             phi1: Arc::new(|_, _, _| DVector::zeros(1)),
         }
+    }
+
+    /// The kinematic arm integrated as an array (`Plant::kinematic_arm`) is the arm integrated
+    /// through `Plant::derivative`, bit for bit, flags included: random poses (near the
+    /// singularities too), commands (zero, saturating), pieces of a period cut by commands
+    /// that act mid-way, inner steps.
+    #[test]
+    fn the_kinematic_arm_as_an_array_is_the_arm_as_a_vector() {
+        use crate::plant::{Observation as Obs, VisualServo};
+        /// The same arm, its kinematic form hidden: the loop takes the vector path.
+        struct Opaque<'a>(&'a VisualServo);
+        impl Plant for Opaque<'_> {
+            fn dim(&self) -> usize {
+                self.0.dim()
+            }
+            fn initial_state(&self) -> DVector<f64> {
+                self.0.initial_state()
+            }
+            fn derivative(&self, t: f64, x: &DVector<f64>, u: &DVector<f64>, dx: &mut DVector<f64>) -> Flags {
+                self.0.derivative(t, x, u, dx)
+            }
+            fn observe(&self, t: f64, x: &DVector<f64>, switch_times: &[f64]) -> Obs {
+                self.0.observe(t, x, switch_times)
+            }
+        }
+        let arm = VisualServo {
+            arm: crate::kinematics::Arm::default(),
+            camera: crate::camera::Camera::default(),
+            psi: crate::camera::PsiSchedule::constant(0.0),
+            theta0: nalgebra::Vector2::new(0.5, 1.5),
+            disc_radius: 20.0,
+            joints: crate::plant::Joints::default(),
+        };
+        assert!(arm.kinematic_arm().is_some() && Opaque(&arm).kinematic_arm().is_none());
+        let mut rng = Rng::new(31, 2);
+        let (mut damped, mut saturated) = (0, 0);
+        for k in 0..3000 {
+            let timing = Timing {
+                fps: [30.0, 25.0, 60.0][k % 3],
+                latency: rng.uniform() * 0.05,
+                inner_step: [0.001, 0.0025, 0.004][k % 3],
+                duration: 10.0,
+                jitter: None,
+                frame_jitter: None,
+                loss: LossPolicy::default(),
+            };
+            // θ₂ near 0 or π every fourth time (damped least squares), commands up to 3 m/s.
+            let t2 = match k % 4 {
+                0 => (rng.uniform() - 0.5) * 0.2 + if k % 8 == 0 { 0.0 } else { std::f64::consts::PI },
+                _ => (rng.uniform() - 0.5) * 6.0,
+            };
+            let x0 = DVector::from_row_slice(&[(rng.uniform() - 0.5) * 6.0, t2]);
+            let mut q = CommandQueue::new(2);
+            let n = (rng.uniform() * 100.0) as u64;
+            let t0 = n as f64 / timing.fps;
+            for j in 0..3 {
+                let scale = [0.0, 50.0, 3000.0][(k + j) % 3];
+                let u = DVector::from_row_slice(&[(rng.uniform() - 0.5) * scale, (rng.uniform() - 0.5) * scale]);
+                q.push_at(t0 + j as f64 * 0.012 + rng.uniform() * 0.01, u);
+            }
+            let t1 = timing.period_end(n, t0);
+            let (mut xa, mut xb, mut qa, mut qb) = (x0.clone(), x0.clone(), q.clone(), q);
+            let fa = integrate(&arm, &timing, &mut xa, &mut qa, &mut Rk4::default(), t0, t1);
+            let fb = integrate(&Opaque(&arm), &timing, &mut xb, &mut qb, &mut Rk4::default(), t0, t1);
+            assert_eq!((xa[0].to_bits(), xa[1].to_bits()), (xb[0].to_bits(), xb[1].to_bits()), "case {k}");
+            assert_eq!(fa, fb, "case {k}");
+            (damped, saturated) = (damped + fa.damped as u32, saturated + fa.saturated as u32);
+        }
+        assert!(damped > 200 && saturated > 500, "damped {damped}, saturated {saturated} of 3000");
     }
 
     /// ẏ = u with u = 1 held from t = L: y(t) = max(0, t − L) exactly (the pending commands
