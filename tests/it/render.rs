@@ -248,6 +248,36 @@ fn window_diff(got: &RgbaImage, want: &RgbaImage, r: Rect, part: Option<Rect>) -
         .count()
 }
 
+/// The 100×100 window about the disc's image `c`, inside the 640×480 frame.
+fn window_about(c: Vector2<f64>) -> Rect {
+    Rect {
+        x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
+        y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
+        w: 100,
+        h: 100,
+    }
+}
+
+/// A batch's window of `job` against the same window of its full render: how many pixels
+/// differ ([`window_diff`]: only the disc's part counts when the batch rendered only that, as it
+/// does when the part fits a slot), whether it rendered only that, and the full render's window.
+fn batch_diff(
+    gpu: &Gpu,
+    single: &mut Renderer,
+    batch: &smc_servo::vision::render::WindowBatch,
+    job: &smc_servo::vision::render::WindowJob,
+) -> (usize, bool, RgbaImage) {
+    let full = render_full(gpu, single, &job.spec);
+    let r = job.rect;
+    let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
+    let got = batch.window(job).unwrap();
+    assert_eq!(got.dimensions(), (r.w, r.h));
+    let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
+    let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
+    let only = only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
+    (window_diff(&got, &want, r, only), only_disc, want)
+}
+
 /// Only the disc is coloured: outside `FrameSpec::disc_px_bounds` every pixel is neutral grey
 /// (R = G = B, redness 0), whatever the pose, ψ, or a skewed, anisotropic K_p; inside, some
 /// pixel is red. (A batch renders a tracking window only there: `Tracking::weighing_part`.)
@@ -310,13 +340,7 @@ fn batched_windows_equal_full_renders() {
                 }
                 let psi = if slot == 2 { psi0 + 0.3 * round as f64 } else { psi0 };
                 let s = spec([rng.uniform() * 1.2, 1.2 + rng.uniform() * 1.2], psi);
-                let c = s.disc_px();
-                let rect = Rect {
-                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
-                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
-                    w: 100,
-                    h: 100,
-                };
+                let rect = window_about(s.disc_px());
                 // A window cut by the border, a whole frame (acquisition), one larger than a slot.
                 let rect = match slot {
                     5 => Rect { x: 600, y: 0, w: 40, h: 71 },
@@ -331,23 +355,12 @@ fn batched_windows_equal_full_renders() {
             }
             batch.render(&gpu, &jobs).unwrap();
             for job in &jobs {
-                let full = render_full(&gpu, &mut single, &job.spec);
-                let r = job.rect;
-                let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
-                let got = batch.window(job).unwrap();
-                assert_eq!(got.dimensions(), (r.w, r.h));
+                let (diff, only_disc, want) = batch_diff(&gpu, &mut single, &batch, job);
                 let grey = |p: &image::Rgba<u8>| p[0] == p[1] && p[1] == p[2];
-                // Only the disc: the part it can colour is the full render's, all others grey
-                // (so every redness is the full render's); else (and always when what the disc
-                // can colour is larger than a slot) every pixel.
-                let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
-                let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
-                let only = only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
-                let diff = window_diff(&got, &want, r, only);
                 assert_eq!(diff, 0, "{backend:?} round {round} slot {}: {diff} pixels differ", job.slot);
                 if only_disc {
                     let coloured = want.pixels().filter(|p| !grey(p)).count();
-                    assert!(coloured > 0 || s_outside(&job.spec, r), "{backend:?} slot {}: no disc", job.slot);
+                    assert!(coloured > 0 || s_outside(&job.spec, job.rect), "{backend:?} slot {}: no disc", job.slot);
                 }
             }
         }
@@ -388,25 +401,12 @@ fn batched_windows_of_any_look_and_camera_equal_full_renders() {
                 s.projection = Projection::affine(kp, at - kp * s.wrist);
                 s.look.disc_radius = 4.0 + rng.uniform() * 36.0;
                 s.look.link2_half_width = 2.0 + rng.uniform() * 38.0;
-                let c = s.disc_px();
-                let rect = Rect {
-                    x: (c[0] - 50.0).round().clamp(0.0, 540.0) as u32,
-                    y: (c[1] - 50.0).round().clamp(0.0, 380.0) as u32,
-                    w: 100,
-                    h: 100,
-                };
+                let rect = window_about(s.disc_px());
                 jobs.push(WindowJob { slot, spec: s, rect, only_disc: rng.uniform() < 0.5 });
             }
             batch.render(&gpu, &jobs).unwrap();
             for job in &jobs {
-                let full = render_full(&gpu, &mut single, &job.spec);
-                let r = job.rect;
-                let want = image::imageops::crop_imm(&full, r.x, r.y, r.w, r.h).to_image();
-                let got = batch.window(job).unwrap();
-                let part = job.spec.disc_px_bounds(640, 480).and_then(|d| d.intersect(&r));
-                let only_disc = job.only_disc && part.is_none_or(|p| p.w <= 100 && p.h <= 100);
-                let only = only_disc.then(|| part.unwrap_or(Rect { x: 0, y: 0, w: 0, h: 0 }));
-                let diff = window_diff(&got, &want, r, only);
+                let (diff, only_disc, _) = batch_diff(&gpu, &mut single, &batch, job);
                 assert_eq!(
                     diff, 0,
                     "{backend:?} round {round} slot {} ({:?}): {diff} pixels differ",
