@@ -453,8 +453,10 @@ impl WindowBatch {
             // In painter's order: instances are drawn in the order given; a shape under the
             // disc only where the disc does not hide it (the pixels it covers fully are its
             // colour whatever is under them).
-            for shape in job.spec.arm_shapes() {
-                let Some(r) = job.spec.px_bounds_past_disc(&shape, fw, fh).and_then(|r| r.intersect(&w)) else {
+            let arm = job.spec.arm_shapes();
+            for shape in arm {
+                let Some(r) = job.spec.px_bounds_past_disc(&shape, &arm[ARM - 1], fw, fh).and_then(|r| r.intersect(&w))
+                else {
                     continue;
                 };
                 // Frame pixels to atlas pixels (integers: exact in f32).

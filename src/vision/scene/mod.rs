@@ -370,27 +370,27 @@ impl FrameSpec {
         (fx1 > fx0 && fy1 > fy0).then(|| Rect { x: fx0, y: fy0, w: fx1 - fx0, h: fy1 - fy0 })
     }
 
-    /// Where arm shape `s`, drawn before the disc, can still show once the disc is drawn over
-    /// it: within [`FrameSpec::px_bounds`] of `s`, less where the disc hides it. The disc
-    /// (opaque) covers every pixel centre within B = r − ½ |K_p⁻¹| mm of its centre fully
-    /// (coverage 1: the pixel is the disc's colour whatever was under it), and `s` colours only
-    /// within A = ρ + ½ |K_p⁻¹| of its segment (`px_bounds`' reach), each with a quarter of
-    /// |K_p⁻¹| more for f32 and rounding. A capsule ending at the disc's centre is then hidden
-    /// within c = √(B² − A²) of it along its segment (a cross-section of its band there lies
-    /// within B of the centre, and so does its round end when A < B): what shows lies in the
-    /// rectangle of half-width A along the segment from A behind `a` to c short of `b` (at
-    /// most to `a`). Any other shape, a lens, or a look where A ≥ B: `px_bounds` of `s`.
-    pub(crate) fn px_bounds_past_disc(&self, s: &Shape, w: u32, h: u32) -> Option<Rect> {
+    /// Where arm shape `s`, drawn before `disc` (the arm's last shape, [`FrameSpec::arm_shapes`]),
+    /// can still show once the disc is drawn over it: within [`FrameSpec::px_bounds`] of `s`,
+    /// less where the disc hides it. The disc (opaque) covers every pixel centre within
+    /// B = r − ½ |K_p⁻¹| mm of its centre fully (coverage 1: the pixel is the disc's colour
+    /// whatever was under it), and `s` colours only within A = ρ + ½ |K_p⁻¹| of its segment
+    /// (`px_bounds`' reach), each with a quarter of |K_p⁻¹| more for f32 and rounding. A capsule
+    /// ending at the disc's centre is then hidden within c = √(B² − A²) of it along its segment
+    /// (a cross-section of its band there lies within B of the centre, and so does its round end
+    /// when A < B): what shows lies in the rectangle of half-width A along the segment from A
+    /// behind `a` to c short of `b` (at most to `a`). Any other shape, a lens, or a look where
+    /// A ≥ B: `px_bounds` of `s`.
+    pub(crate) fn px_bounds_past_disc(&self, s: &Shape, disc: &Shape, w: u32, h: u32) -> Option<Rect> {
         let all = self.px_bounds(std::slice::from_ref(s), w, h);
-        let disc = self.arm_shapes()[4];
+        // (The cheap tests first: this runs for each shape of each window of a batch's step.)
+        if self.projection.pinhole.is_some() || s.b != disc.a || disc.a != disc.b || disc.colour[3] != 1.0 {
+            return all;
+        }
         let Some(inv) = self.projection.kp.try_inverse() else { return all };
         let (ramp, slack) = (0.5 * inv.norm(), 0.25 * inv.norm());
         let (reach, inner) = (s.radius[0] as f64 + ramp + slack, disc.radius[0] as f64 - ramp - slack);
-        if self.projection.pinhole.is_some()
-            || disc.colour[3] != 1.0
-            || s.b != disc.a
-            || reach.partial_cmp(&inner) != Some(std::cmp::Ordering::Less)
-        {
+        if reach.partial_cmp(&inner) != Some(std::cmp::Ordering::Less) {
             return all;
         }
         let (a, b) = (Vector2::new(s.a[0] as f64, s.a[1] as f64), Vector2::new(s.b[0] as f64, s.b[1] as f64));
@@ -673,10 +673,11 @@ mod tests {
                 spec.look.disc_radius = 4.0 + rng.uniform() * 40.0;
                 spec.look.link2_half_width = 2.0 + rng.uniform() * 40.0;
             }
-            let disc = spec.arm_shapes()[4];
-            for s in spec.arm_shapes() {
+            let arm = spec.arm_shapes();
+            let disc = arm[4];
+            for s in arm {
                 let Some(all) = spec.px_bounds(&[s], w, h) else { continue };
-                let past = spec.px_bounds_past_disc(&s, w, h);
+                let past = spec.px_bounds_past_disc(&s, &disc, w, h);
                 assert!(past.is_none_or(|p| all.contains(&p)), "frame {k}: {past:?} outside {all:?}");
                 if let (0, true, Some(part)) = (k % 4, s.b == disc.a && s.a != s.b, spec.disc_px_bounds(w, h)) {
                     // Of the link's pixels in the disc's part, what is left to draw.
